@@ -1,0 +1,1 @@
+"""The ``laptraj`` command line (installed as the package ``laptraj_cli``)."""

@@ -1,0 +1,107 @@
+"""Helpers shared by the commands: reading inputs, writing outputs, errors."""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import io
+import os
+import sys
+import warnings
+from collections.abc import Callable, Iterator
+from typing import IO, Any
+
+import click
+
+from laptraj.errors import InputError, LaptrajError
+
+STDIO = "-"
+
+
+def fail(message: str) -> click.ClickException:
+    """A one-line ``Error: ...`` with exit status 1."""
+    return click.ClickException(" ".join(str(message).split("\n")))
+
+
+@contextlib.contextmanager
+def reported_errors() -> Iterator[None]:
+    """Turn library errors and OS errors into one ``Error:`` line; warnings to stderr."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        except LaptrajError as exc:
+            raise fail(str(exc)) from None
+        except OSError as exc:
+            name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+            raise fail(f"cannot access{name}: {exc.strerror or exc}") from None
+        finally:
+            for w in caught:
+                click.echo(f"Warning: {' '.join(str(w.message).split())}", err=True)
+
+
+def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Decorator form of :func:`reported_errors`."""
+
+    @functools.wraps(func)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with reported_errors():
+            return func(*args, **kwargs)
+
+    return wrapper
+
+
+def source_name(path: str) -> str:
+    """How a path is named in messages."""
+    return "<stdin>" if path == STDIO else path
+
+
+@contextlib.contextmanager
+def open_text(path: str) -> Iterator[IO[str]]:
+    """Open a UTF-8 text input; ``-`` is stdin."""
+    if path == STDIO:
+        yield click.get_text_stream("stdin")
+        return
+    if os.path.isdir(path):
+        raise InputError(f"{path}: is a folder, expected a file")
+    with open(path, encoding="utf-8-sig", newline="") as stream:
+        try:
+            yield stream
+        except UnicodeDecodeError:
+            raise InputError(f"{path}: not UTF-8 text") from None
+
+
+def read_text(path: str) -> str:
+    """The whole text of an input file (``-`` is stdin)."""
+    try:
+        with open_text(path) as stream:
+            return stream.read()
+    except UnicodeDecodeError:
+        raise InputError(f"{source_name(path)}: not UTF-8 text") from None
+
+
+def check_not_same(output: str | None, *inputs: str | None) -> None:
+    """Refuse an output path that is one of the inputs."""
+    if not output or output == STDIO:
+        return
+    out = os.path.realpath(output)
+    for path in inputs:
+        if path and path != STDIO and os.path.realpath(path) == out:
+            raise InputError(f"{output}: the output would overwrite the input; "
+                             "choose another output path")
+
+
+def emit(output: str | None, write: Callable[[IO[str]], None]) -> None:
+    """Write a result to ``output`` atomically, or to stdout for ``-``/None."""
+    from laptraj.io import write_atomic
+
+    if not output or output == STDIO:
+        buffer = io.StringIO()
+        write(buffer)
+        sys.stdout.write(buffer.getvalue())
+        sys.stdout.flush()
+        return
+    folder = os.path.dirname(os.path.abspath(output))
+    if not os.path.isdir(folder):
+        raise InputError(f"{output}: the folder {folder} does not exist")
+    write_atomic(output, write)

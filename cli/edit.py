@@ -1,0 +1,97 @@
+"""``laptraj edit``: move constrained samples, keep the trajectory's shape."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from laptraj.constraints import empty, read_constraints, resolve
+from laptraj.io import format_from_name, read_trajectory, write_table, write_trajectory
+from laptraj.io.formats import FORMATS
+from laptraj.pipeline import build_pipeline, parse_stage_list, read_config, run_pipeline
+from laptraj.stages import DEFAULT_STAGES, STAGES
+
+from .common import check_not_same, command_errors, emit, open_text, source_name
+from .stageopts import stage_options, stage_overrides
+
+
+def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | None):
+    """Read a trajectory and its constraints (resolved against it)."""
+    tfmt = format_from_name(trajectory_path, fmt)
+    with open_text(trajectory_path) as stream:
+        trajectory = read_trajectory(stream, source_name(trajectory_path), tfmt)
+    if constraints_path is None:
+        cset = empty()
+    else:
+        cfmt = "csv" if constraints_path.lower().endswith(".csv") else "yaml"
+        with open_text(constraints_path) as stream:
+            cset = read_constraints(stream, source_name(constraints_path), cfmt)
+    return trajectory, resolve(cset, trajectory)
+
+
+def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[str, Any]):
+    """Build the pipeline from a config file, a stage list and flag overrides."""
+    config = None
+    if config_path is not None:
+        with open_text(config_path) as stream:
+            config = read_config(stream, source_name(config_path))
+    names = parse_stage_list(stages) if stages else None
+    if "retime" in overrides and "method" in overrides["retime"]:
+        # --retime METHOD adds the time-parameterization stage at the end.
+        if names is None:
+            names = list((config or {}).get("stages", DEFAULT_STAGES))
+        if "retime" not in names:
+            names = [*names, "retime"]
+    return build_pipeline(config, stages=names, overrides=overrides)
+
+
+def write_result(output: str | None, state, trajectory, fmt: str, precision: int | None) -> None:
+    """Write the edited (or timed) trajectory."""
+    if state.timed is not None:
+        header, table = state.timed.columns(list(trajectory.coordinate_columns))
+        emit(output, lambda s: write_table(s, header, table, fmt, precision, times_key="t"))
+    else:
+        result = trajectory.with_points(state.points)
+        emit(output, lambda s: write_trajectory(s, result, fmt, precision))
+
+
+@click.command()
+@click.argument("trajectory", metavar="TRAJECTORY")
+@click.option("-c", "--constraints", "constraints_path", metavar="FILE",
+              help="Constraints file (YAML, or CSV with an 'index' column).")
+@click.option("-o", "--output", metavar="FILE", default="-", show_default=True,
+              help="Output file; '-' writes to stdout.")
+@click.option("--config", "config_path", metavar="FILE",
+              help="Pipeline file (YAML): stages and their parameters.")
+@click.option("--stages", metavar="LIST",
+              help=f"Comma-separated stages to run, in order (default: "
+                   f"{','.join(DEFAULT_STAGES)}; available: {', '.join(sorted(STAGES))}).")
+@click.option("--format", "fmt", type=click.Choice(FORMATS),
+              help="Input format (default: from the extension; CSV for stdin).")
+@click.option("--output-format", "out_fmt", type=click.Choice(FORMATS),
+              help="Output format (default: from the output's extension, else the input's).")
+@click.option("--precision", type=click.IntRange(1, 17), metavar="P",
+              help="Write numbers with P significant digits (default: shortest exact form).")
+@stage_options
+@command_errors
+def edit(trajectory: str, constraints_path: str | None, output: str, config_path: str | None,
+         stages: str | None, fmt: str | None, out_fmt: str | None, precision: int | None,
+         **kwargs: Any) -> None:
+    """Move constrained samples of TRAJECTORY and keep the rest of its shape.
+
+    TRAJECTORY is a CSV or YAML file ('-' for stdin). The constraints file
+    says which samples go where; the stages (default align,laplace) do the
+    edit. Example:
+
+        laptraj edit demo.csv -c demo.constraints.yaml -o edited.csv
+    """
+    overrides = stage_overrides(kwargs)
+    check_not_same(output, trajectory, constraints_path, config_path)
+    pipeline = load_pipeline(config_path, stages, overrides)
+    traj, resolved = load_inputs(trajectory, constraints_path, fmt)
+    state = run_pipeline(pipeline, traj, resolved)
+    in_fmt = format_from_name(trajectory, fmt)
+    if out_fmt is None:
+        out_fmt = format_from_name(output) if output not in ("-", None) else in_fmt
+    write_result(output, state, traj, out_fmt, precision)

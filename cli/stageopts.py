@@ -1,0 +1,74 @@
+"""Command-line flags generated from the stage registry.
+
+Each stage parameter that declares a ``flag`` becomes an option; its value
+is ``None`` unless given, so the pipeline file's value (or the default)
+stands unless the flag overrides it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import click
+
+from laptraj.stages import STAGES, Param
+
+
+def _dest(stage: str, param: str) -> str:
+    return f"stage__{stage}__{param.replace('-', '_')}"
+
+
+class FloatList(click.ParamType):
+    """One number or a comma-separated list of numbers."""
+
+    name = "N[,N...]"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> Any:
+        if isinstance(value, (list, tuple)):
+            return list(value)
+        try:
+            return [float(v) for v in str(value).split(",")]
+        except ValueError:
+            self.fail(f"expected a number or comma-separated numbers, got {value!r}", param, ctx)
+
+
+def _option(stage_name: str, p: Param) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    assert p.flag is not None
+    help_text = f"[{stage_name}] {p.help}"
+    if p.kind is bool:
+        return click.option(p.flag, _dest(stage_name, p.name), default=None, help=help_text)
+    if p.kind == "floats":
+        kind: Any = FloatList()
+    elif p.choices:
+        kind = click.Choice(p.choices)
+    elif p.kind is int:
+        kind = click.INT
+    elif p.kind is float:
+        kind = click.FLOAT
+    else:
+        kind = click.STRING
+    default = "" if p.default is None else f" (default: {p.default})"
+    return click.option(p.flag, _dest(stage_name, p.name), type=kind, default=None,
+                        help=help_text + default)
+
+
+def stage_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Add one option per flagged stage parameter of every registered stage."""
+    for name in sorted(STAGES, reverse=True):
+        for p in reversed(STAGES[name].params):
+            if p.flag:
+                func = _option(name, p)(func)
+    return func
+
+
+def stage_overrides(kwargs: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Pop the generated options out of ``kwargs`` as ``{stage: {param: value}}``."""
+    out: dict[str, dict[str, Any]] = {}
+    for key in [k for k in kwargs if k.startswith("stage__")]:
+        value = kwargs.pop(key)
+        if value is None:
+            continue
+        _, stage, param = key.split("__", 2)
+        out.setdefault(stage, {})[param] = value
+    return out

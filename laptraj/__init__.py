@@ -1,0 +1,37 @@
+"""laptraj: edit recorded robot trajectories by Laplacian mesh optimization.
+
+Move chosen samples of a trajectory to new positions while the rest keeps
+its shape: similarity alignment (:func:`align`), Laplacian editing
+(:func:`laplace`), and the stages registered in :data:`laptraj.stages.STAGES`.
+"""
+
+from laptraj.constraints import read_constraints, resolve
+from laptraj.errors import ConstraintError, InputError, LaptrajError, SolverError
+from laptraj.io import read_trajectory, write_trajectory
+from laptraj.pipeline import build_pipeline, edit, run_pipeline
+from laptraj.stages.align import Similarity, align, similarity_from_correspondences
+from laptraj.stages.laplace import differential_coordinates, laplace, laplacian_matrix
+from laptraj.trajectory import Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ConstraintError",
+    "InputError",
+    "LaptrajError",
+    "Similarity",
+    "SolverError",
+    "Trajectory",
+    "align",
+    "build_pipeline",
+    "differential_coordinates",
+    "edit",
+    "laplace",
+    "laplacian_matrix",
+    "read_constraints",
+    "read_trajectory",
+    "resolve",
+    "run_pipeline",
+    "similarity_from_correspondences",
+    "write_trajectory",
+]

@@ -1,0 +1,21 @@
+"""Exception family of laptraj.
+
+Every error a user can cause is a :class:`LaptrajError`; the command line
+turns it into one ``Error: ...`` line and exit status 1.
+"""
+
+
+class LaptrajError(Exception):
+    """Base class of every error laptraj raises on purpose."""
+
+
+class InputError(LaptrajError, ValueError):
+    """A trajectory, constraint or configuration that cannot be used."""
+
+
+class ConstraintError(InputError):
+    """Constraints that do not fit the trajectory they are applied to."""
+
+
+class SolverError(LaptrajError, RuntimeError):
+    """A numerical method that could not produce a trustworthy result."""

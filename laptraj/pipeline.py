@@ -1,0 +1,200 @@
+"""Pipeline configuration and execution.
+
+A pipeline file (YAML) looks like::
+
+    stages: [align, laplace]
+    laplace: {hard: false, omega: 100, weights: scale}
+
+``stages`` lists stage names in order; every other top-level key is the name
+of a stage and maps parameter names to values. Unknown keys and values of
+the wrong type are errors. Command-line flags override the file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import IO, Any
+
+import numpy as np
+
+from laptraj.constraints import Resolved
+from laptraj.errors import ConstraintError, InputError
+from laptraj.io.yamlfile import line_of, load_yaml
+from laptraj.stages import DEFAULT_STAGES, STAGES, EditState, Stage
+from laptraj.trajectory import Trajectory
+
+
+@dataclasses.dataclass(frozen=True)
+class Pipeline:
+    """An ordered list of stages with validated parameters."""
+
+    steps: tuple[tuple[Stage, Mapping[str, Any]], ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The stage names, in order."""
+        return tuple(stage.name for stage, _ in self.steps)
+
+    def describe(self) -> dict[str, Any]:
+        """The pipeline as plain data (the form a config file takes)."""
+        out: dict[str, Any] = {"stages": list(self.names)}
+        for stage, params in self.steps:
+            if params:
+                out[stage.name] = dict(params)
+        return out
+
+
+def read_config(stream: IO[str], source: str) -> dict[str, Any]:
+    """Read a pipeline file; structure is checked by :func:`build_pipeline`."""
+    data = load_yaml(stream, source)
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a mapping with 'stages' and stage parameters")
+    data = dict(data)
+    data["__source__"] = source
+    return data
+
+
+def parse_stage_list(text: str) -> list[str]:
+    """Split ``"align,laplace"`` into names (whitespace and empty items ignored)."""
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
+def build_pipeline(
+    config: Mapping[str, Any] | None = None,
+    *,
+    stages: Sequence[str] | None = None,
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+) -> Pipeline:
+    """Validate a configuration and turn it into a :class:`Pipeline`.
+
+    Parameters
+    ----------
+    config : mapping, optional
+        As read by :func:`read_config` (or built in code).
+    stages : sequence of str, optional
+        Stage names; override the config's ``stages``.
+    overrides : mapping, optional
+        ``{stage: {param: value}}`` from the command line; win over the config.
+    """
+    config = dict(config or {})
+    source = config.pop("__source__", "pipeline")
+    for key in config:
+        if key != "stages" and key not in STAGES:
+            raise InputError(
+                f"{line_of(config, source)}: unknown key {key!r} "
+                f"(expected 'stages' or a stage name: {', '.join(sorted(STAGES))})"
+            )
+    if stages is None:
+        raw = config.get("stages", list(DEFAULT_STAGES))
+        if isinstance(raw, str):
+            raw = parse_stage_list(raw)
+        if not isinstance(raw, list) or not all(isinstance(s, str) for s in raw):
+            raise InputError(f"{line_of(config, source)}: 'stages' must be a list of names")
+        stages = raw
+    names = list(stages)
+    if not names:
+        raise InputError(f"{source}: the pipeline has no stages")
+    for name in names:
+        if name not in STAGES:
+            raise InputError(
+                f"{source}: unknown stage {name!r} (expected one of {', '.join(sorted(STAGES))})"
+            )
+        if names.count(name) > 1:
+            raise InputError(f"{source}: stage {name!r} is listed more than once")
+    if "retime" in names and names[-1] != "retime":
+        raise InputError(f"{source}: 'retime' must be the last stage")
+    overrides = overrides or {}
+    steps = []
+    for name in names:
+        stage = STAGES[name]
+        params = stage.defaults()
+        section = config.get(name) or {}
+        if not isinstance(section, dict):
+            raise InputError(f"{line_of(config, source)}: '{name}' must map parameter names "
+                             "to values")
+        for key, value in list(section.items()) + list(overrides.get(name, {}).items()):
+            if key not in params:
+                valid = ", ".join(p.name for p in stage.params) or "none"
+                raise InputError(
+                    f"{line_of(section, source)}: unknown parameter {name}.{key} "
+                    f"(valid: {valid})"
+                )
+            params[key] = stage.param(key).validate(value, f"{line_of(section, source)}: "
+                                                           f"{name}.{key}")
+        steps.append((stage, params))
+    for name, section in overrides.items():
+        if name not in names and section:
+            flags = ", ".join(sorted(section))
+            raise InputError(f"options for stage {name!r} ({flags}) were given, but the "
+                             f"pipeline does not run it (stages: {','.join(names)})")
+    return Pipeline(tuple(steps))
+
+
+def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved) -> EditState:
+    """Run every stage in order on a trajectory and its resolved constraints."""
+    state = EditState.start(
+        trajectory.points,
+        resolved.indices,
+        resolved.targets,
+        resolved.weights,
+        resolved.align_mask,
+        trajectory.times,
+    )
+    for stage, params in pipeline.steps:
+        if stage.needs_constraints and len(state.indices) == 0:
+            raise ConstraintError(f"stage {stage.name!r} needs at least one constraint, got none")
+        state = stage.run(state, params)
+    return state
+
+
+def edit(
+    points,
+    indices,
+    targets,
+    *,
+    stages: Sequence[str] = DEFAULT_STAGES,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    weights=None,
+    times=None,
+) -> EditState:
+    """Run a pipeline on arrays: the library form of ``laptraj edit``.
+
+    Parameters
+    ----------
+    points : array-like, shape (n, d)
+    indices : array-like of int, shape (k,)
+        Constrained samples (negative values count from the end).
+    targets : array-like, shape (k, d)
+    stages : sequence of str
+        Stage names, default ``("align", "laplace")``.
+    params : mapping, optional
+        ``{stage: {param: value}}``.
+    weights : array-like, shape (k,), optional
+        Per-constraint weights (soft constraints).
+    times : array-like, shape (n,), optional
+
+    Returns
+    -------
+    EditState
+        ``.points`` is the result; ``.reference`` the aligned reference.
+    """
+    points = np.asarray(points, dtype=float)
+    n = len(points)
+    idx = np.asarray(indices, dtype=np.intp).ravel()
+    idx = np.where(idx < 0, idx + n, idx)
+    if idx.size and (idx.min() < 0 or idx.max() >= n):
+        raise ConstraintError(f"constraint index out of range for {n} samples")
+    tg = np.asarray(targets, dtype=float).reshape(len(idx), -1)
+    w = np.ones(len(idx)) if weights is None else np.asarray(weights, dtype=float)
+    order = np.argsort(idx, kind="stable")
+    if len(np.unique(idx)) != len(idx):
+        raise ConstraintError("constraint indices must be unique")
+    resolved = Resolved(idx[order], tg[order], w[order], np.ones(len(idx), dtype=bool))
+    columns = tuple(f"x{j}" for j in range(points.shape[1]))
+    trajectory = Trajectory(columns, points, None if times is None else np.asarray(times, float))
+    trajectory.validate("points")
+    pipeline = build_pipeline(stages=stages, overrides=params)
+    return run_pipeline(pipeline, trajectory, resolved)

@@ -1,0 +1,213 @@
+"""Least-squares similarity alignment (seed paper section IV-A, eqs 4-12).
+
+Finds scale ``c``, rotation ``R`` and translation ``t`` minimising
+``sum ||p_d - (c R p_s + t)||^2`` over the constrained samples (Umeyama's
+SVD solution, with the reflection fix of eq 12), and applies it to the
+whole trajectory.
+
+Degenerate correspondence sets never produce NaN:
+
+- one point, or all source (or all target) points coinciding: translation
+  only (``c = 1``, ``R = I``);
+- two points, or collinear points (any d >= 3): the rotation about the line
+  is undetermined, so the smallest rotation that turns the source line onto
+  the target line is used;
+- ``scale=False`` / ``rotation=False`` fix ``c = 1`` / ``R = I``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from laptraj.errors import ConstraintError, InputError
+from laptraj.stages.base import EditState, Param, Stage
+
+#: Singular values below this fraction of the largest count as zero.
+RANK_TOLERANCE = 1e-12
+
+
+@dataclasses.dataclass(frozen=True)
+class Similarity:
+    """A similarity transform ``p -> scale * rotation @ p + translation``.
+
+    Attributes
+    ----------
+    scale : float
+    rotation : ndarray, shape (d, d)
+        A proper rotation (determinant +1).
+    translation : ndarray, shape (d,)
+    """
+
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+
+    def apply(self, points) -> np.ndarray:
+        """Transform points of shape ``(n, d)``."""
+        points = np.asarray(points, dtype=float)
+        return self.scale * points @ self.rotation.T + self.translation
+
+    @classmethod
+    def identity(cls, d: int) -> Similarity:
+        """The identity transform in ``d`` dimensions."""
+        return cls(1.0, np.eye(d), np.zeros(d))
+
+
+def similarity_from_correspondences(
+    sources, targets, *, scale: bool = True, rotation: bool = True
+) -> Similarity:
+    """Least-squares similarity mapping ``sources`` onto ``targets`` (eqs 5-12).
+
+    Parameters
+    ----------
+    sources, targets : array-like, shape (k, d)
+        Corresponding points, k >= 1.
+    scale : bool
+        Estimate the scale factor (eq 10); otherwise ``c = 1``.
+    rotation : bool
+        Estimate the rotation (eq 9); otherwise ``R = I``.
+
+    Returns
+    -------
+    Similarity
+    """
+    src = np.asarray(sources, dtype=float)
+    dst = np.asarray(targets, dtype=float)
+    if src.ndim != 2 or src.shape != dst.shape or len(src) == 0:
+        raise InputError(
+            f"Expected sources and targets with the same shape (k, d), k >= 1, "
+            f"got {src.shape} and {dst.shape}"
+        )
+    k, d = src.shape
+    mean_s, mean_d = src.mean(axis=0), dst.mean(axis=0)  # eq 5
+    cs, cd = src - mean_s, dst - mean_d  # eq 6
+    var_s = np.einsum("ij,ij->", cs, cs) / k  # eq 8
+    var_d = np.einsum("ij,ij->", cd, cd) / k
+    span = max(np.abs(src).max(), np.abs(dst).max(), 1.0)
+    if var_s <= (RANK_TOLERANCE * span) ** 2 or var_d <= (RANK_TOLERANCE * span) ** 2:
+        return Similarity(1.0, np.eye(d), mean_d - mean_s)
+    # Q maps source directions to target directions: Q = U S V^T (eq 7 transposed
+    # so that R = U S' V^T acts on column vectors p_s).
+    Q = cd.T @ cs / k
+    if rotation:
+        R, trace = _rotation_from_covariance(Q)
+    else:
+        R, trace = np.eye(d), float(np.trace(Q))
+    c = trace / var_s if scale else 1.0  # eq 10
+    if not np.isfinite(c) or c <= 0:
+        c = 1.0
+    return Similarity(float(c), R, mean_d - c * R @ mean_s)  # eq 11
+
+
+def _rotation_from_covariance(Q: np.ndarray) -> tuple[np.ndarray, float]:
+    """Rotation maximising ``tr(R^T Q)``, and that maximum (eqs 9 and 12)."""
+    d = Q.shape[0]
+    U, S, Vt = np.linalg.svd(Q)
+    rank = int(np.sum(S > RANK_TOLERANCE * S[0])) if S[0] > 0 else 0
+    if d >= 3 and rank == 1:
+        # Collinear correspondences: the rotation about the line is free;
+        # take the smallest rotation turning the source line onto the target.
+        R = minimal_rotation(Vt[0], U[:, 0])
+        return R, float(S[0])
+    sign = np.ones(d)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:  # eq 12
+        sign[-1] = -1.0
+    R = (U * sign) @ Vt
+    return R, float(np.dot(S, sign))
+
+
+def minimal_rotation(u, v) -> np.ndarray:
+    """The rotation by the smallest angle that turns direction ``u`` onto ``v``.
+
+    It acts only in the plane spanned by ``u`` and ``v``. For opposite
+    directions, a half turn in a plane containing ``u`` is returned.
+
+    Parameters
+    ----------
+    u, v : array-like, shape (d,)
+        Non-zero vectors.
+
+    Returns
+    -------
+    ndarray, shape (d, d)
+    """
+    u = np.asarray(u, dtype=float)
+    v = np.asarray(v, dtype=float)
+    u = u / np.linalg.norm(u)
+    v = v / np.linalg.norm(v)
+    d = len(u)
+    c = float(np.dot(u, v))
+    if c > -1.0 + 1e-12:
+        w = u + v
+        return np.eye(d) - np.outer(w, w) / (1.0 + c) + 2.0 * np.outer(v, u)
+    # Opposite directions: rotate by pi in the plane of u and the axis least aligned with it.
+    e = np.zeros(d)
+    e[int(np.argmin(np.abs(u)))] = 1.0
+    w = e - np.dot(e, u) * u
+    w /= np.linalg.norm(w)
+    return np.eye(d) - 2.0 * np.outer(u, u) - 2.0 * np.outer(w, w)
+
+
+def align(points, indices, targets, *, scale: bool = True, rotation: bool = True):
+    """Align a trajectory so that chosen samples best match their targets.
+
+    Parameters
+    ----------
+    points : array-like, shape (n, d)
+        The reference trajectory.
+    indices : array-like of int, shape (k,)
+        Samples that drive the alignment, k >= 1.
+    targets : array-like, shape (k, d)
+        Where those samples should go.
+    scale, rotation : bool
+        Allow a scale factor / a rotation (default both).
+
+    Returns
+    -------
+    aligned_points : ndarray, shape (n, d)
+    transform : Similarity
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or len(points) == 0:
+        raise InputError(f"Expected points with shape (n, d), got shape {points.shape}")
+    indices = np.asarray(indices, dtype=np.intp).ravel()
+    if indices.size == 0:
+        raise ConstraintError("align needs at least one constrained sample, got none")
+    n = len(points)
+    if indices.min() < -n or indices.max() >= n:
+        raise ConstraintError(f"alignment index out of range for {n} samples")
+    transform = similarity_from_correspondences(
+        points[indices], targets, scale=scale, rotation=rotation
+    )
+    return transform.apply(points), transform
+
+
+def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
+    mask = state.align_mask
+    if not mask.any():
+        return state
+    aligned, _ = align(
+        state.reference,
+        state.indices[mask],
+        state.targets[mask],
+        scale=params["scale"],
+        rotation=params["rotation"],
+    )
+    return state.replace(points=aligned, reference=aligned)
+
+
+STAGE = Stage(
+    name="align",
+    run=_run,
+    params=(
+        Param("scale", bool, True, "estimate a scale factor (--no-scale: c = 1)",
+              flag="--scale/--no-scale"),
+        Param("rotation", bool, True, "estimate a rotation (--no-rotation: R = I)",
+              flag="--rotation/--no-rotation"),
+    ),
+    help="Similarity alignment (scale, rotation, translation) of the reference by SVD.",
+)

@@ -1,0 +1,177 @@
+"""The stage interface: an edit state, parameter declarations and a stage.
+
+A stage is a function ``(state, params) -> state``. It declares its
+parameters (name, type, default, allowed values, command-line flag), so the
+pipeline can validate configuration files and the command line can offer
+flags without either knowing about the stage.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from laptraj.errors import InputError
+
+
+@dataclasses.dataclass(frozen=True)
+class EditState:
+    """What flows from stage to stage.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, d)
+        The current trajectory (the result so far).
+    reference : ndarray, shape (n, d)
+        The reference the shape-preserving stages compare against: the input
+        trajectory, replaced by its aligned copy once ``align`` has run.
+    original : ndarray, shape (n, d)
+        The input trajectory, never changed.
+    indices : ndarray of int, shape (k,)
+        Constrained sample indices, sorted, unique, non-negative.
+    targets : ndarray, shape (k, d)
+        Target position of each constrained sample.
+    weights : ndarray, shape (k,)
+        Per-constraint weights (used by soft constraints).
+    align_mask : ndarray of bool, shape (k,)
+        Which constraints drive the alignment.
+    times : ndarray, shape (n,) or None
+        The input's time column, if any.
+    timed : object or None
+        Set by a time-parameterization stage: the timed trajectory to write
+        instead of ``points``.
+    """
+
+    points: np.ndarray
+    reference: np.ndarray
+    original: np.ndarray
+    indices: np.ndarray
+    targets: np.ndarray
+    weights: np.ndarray
+    align_mask: np.ndarray
+    times: np.ndarray | None = None
+    timed: Any = None
+
+    def replace(self, **changes: Any) -> EditState:
+        """Return a copy with some fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def start(
+        cls,
+        points: np.ndarray,
+        indices: np.ndarray,
+        targets: np.ndarray,
+        weights: np.ndarray | None = None,
+        align_mask: np.ndarray | None = None,
+        times: np.ndarray | None = None,
+    ) -> EditState:
+        """Build the state a pipeline starts from."""
+        points = np.asarray(points, dtype=float)
+        indices = np.asarray(indices, dtype=np.intp)
+        targets = np.asarray(targets, dtype=float).reshape(len(indices), points.shape[1])
+        if weights is None:
+            weights = np.ones(len(indices))
+        if align_mask is None:
+            align_mask = np.ones(len(indices), dtype=bool)
+        return cls(
+            points=points,
+            reference=points,
+            original=points,
+            indices=indices,
+            targets=targets,
+            weights=np.asarray(weights, dtype=float),
+            align_mask=np.asarray(align_mask, dtype=bool),
+            times=times,
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One parameter of a stage.
+
+    ``kind`` is one of ``float``, ``int``, ``bool``, ``str`` or ``"floats"``
+    (one number or a list of numbers, e.g. per-axis limits). ``flag`` is the
+    command-line flag of ``laptraj edit`` that sets it (``None`` for none);
+    a boolean flag may be given as ``"--on/--off"``.
+    """
+
+    name: str
+    kind: Any
+    default: Any
+    help: str
+    choices: tuple[str, ...] | None = None
+    minimum: float | None = None
+    exclusive_minimum: bool = False
+    flag: str | None = None
+
+    def validate(self, value: Any, where: str) -> Any:
+        """Check one value (from YAML or the command line) and normalize it."""
+        if value is None and self.default is None:
+            return None
+        kind = self.kind
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise InputError(f"{where}: expected true or false, got {value!r}")
+            return value
+        if kind is str:
+            if not isinstance(value, str):
+                raise InputError(f"{where}: expected a string, got {value!r}")
+            if self.choices and value not in self.choices:
+                raise InputError(
+                    f"{where}: expected one of {', '.join(self.choices)}, got {value!r}"
+                )
+            return value
+        if kind == "floats":
+            values = value if isinstance(value, (list, tuple)) else [value]
+            if not values:
+                raise InputError(f"{where}: expected one or more numbers, got an empty list")
+            return tuple(self._number(v, float, where) for v in values)
+        return self._number(value, kind, where)
+
+    def _number(self, value: Any, kind: type, where: str) -> Any:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            hint = ""
+            if isinstance(value, str):
+                hint = " (YAML reads numbers like 1e3 without a dot as text; write 1.0e3)"
+            raise InputError(f"{where}: expected a number, got {value!r}{hint}")
+        if kind is int:
+            if isinstance(value, float) and not value.is_integer():
+                raise InputError(f"{where}: expected a whole number, got {value!r}")
+            value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise InputError(f"{where}: expected a finite number, got {value!r}")
+        if self.minimum is not None:
+            low = self.minimum
+            if value < low or (self.exclusive_minimum and value == low):
+                relation = "greater than" if self.exclusive_minimum else "at least"
+                raise InputError(f"{where}: must be {relation} {low:g}, got {value!r}")
+        return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """A named step of the edit pipeline."""
+
+    name: str
+    run: Callable[[EditState, Mapping[str, Any]], EditState]
+    params: tuple[Param, ...]
+    help: str
+    needs_constraints: bool = True
+
+    def defaults(self) -> dict[str, Any]:
+        """The default value of every parameter."""
+        return {p.name: p.default for p in self.params}
+
+    def param(self, name: str) -> Param:
+        """The parameter called ``name``."""
+        for p in self.params:
+            if p.name == name:
+                return p
+        raise KeyError(name)
