@@ -24,7 +24,7 @@ def lasa_folder() -> Path:
     return Path(spec.origin).parent / "resources" / "LASAHandwritingDataset" / "DataSet"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _demos(shape: str):
     return scipy.io.loadmat(str(lasa_folder() / f"{shape}.mat"))["demos"][0]
 

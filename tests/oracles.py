@@ -114,10 +114,7 @@ def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
             u = (i - s0) / g
             h = 1.0 / g
             # phi(u) = u(1-u) for p = 0, u(1-u)(2u-1) = -2u^3 + 3u^2 - u for p = 1.
-            if p == 0:
-                second = -2.0 * np.ones_like(u)
-            else:
-                second = -12.0 * u + 6.0
+            second = -2.0 * np.ones_like(u) if p == 0 else -12.0 * u + 6.0
             # Interior rows: -(1/2) * h^2 * phi''(u) (exact for cubics).
             for ii, val in zip(i, -0.5 * h * h * second, strict=True):
                 add_row(ii, c, val)

@@ -211,8 +211,9 @@ def write_table(stream: IO[str], columns: Sequence[str], table: np.ndarray, fmt:
                 precision: int | None = None, times_key: str | None = None) -> None:
     """Write a table of floats with a header, as CSV or YAML.
 
-    For YAML, ``times_key`` names the column written under ``t`` instead of
-    inside ``points``.
+    ``times_key`` names the time column: it is always written exactly (never
+    rounded by ``precision``), and in YAML it goes under its own key instead
+    of inside ``points``.
     """
     number = number_formatter(precision)
     table = np.asarray(table, dtype=float)
@@ -220,18 +221,34 @@ def write_table(stream: IO[str], columns: Sequence[str], table: np.ndarray, fmt:
         _write_yaml(stream, list(columns), table, number, times_key)
         return
     stream.write(",".join(columns) + "\n")
+    formats = [repr if c == times_key else number for c in columns]
     for row in table.tolist():
-        stream.write(",".join(map(number, row)) + "\n")
+        stream.write(",".join([f(v) for f, v in zip(formats, row, strict=True)]) + "\n")
+
+
+def _yaml_number(number):
+    """YAML 1.1 reads ``1e-09`` (no dot) as text: write ``1.0e-09``."""
+
+    def fmt(value: float) -> str:
+        text = number(value)
+        if "e" in text and "." not in text:
+            mantissa, exponent = text.split("e")
+            text = f"{mantissa}.0e{exponent}"
+        return text
+
+    return fmt
 
 
 def _write_yaml(stream, columns, table, number, times_key) -> None:
+    number = _yaml_number(number)
     if times_key is not None and times_key in columns:
         j = columns.index(times_key)
         times = table[:, j]
         table = np.delete(table, j, axis=1)
         columns = [c for c in columns if c != times_key]
         stream.write(f"columns: [{', '.join(_yaml_name(c) for c in columns)}]\n")
-        stream.write(f"{times_key}: [{', '.join(map(number, times.tolist()))}]\n")
+        exact = _yaml_number(repr)
+        stream.write(f"{times_key}: [{', '.join(map(exact, times.tolist()))}]\n")
     else:
         stream.write(f"columns: [{', '.join(_yaml_name(c) for c in columns)}]\n")
     stream.write("points:\n")

@@ -107,7 +107,7 @@ def _rotation_from_covariance(Q: np.ndarray) -> tuple[np.ndarray, float]:
     """Rotation maximising ``tr(R^T Q)``, and that maximum (eqs 9 and 12)."""
     d = Q.shape[0]
     U, S, Vt = np.linalg.svd(Q)
-    rank = int(np.sum(S > RANK_TOLERANCE * S[0])) if S[0] > 0 else 0
+    rank = int(np.sum(RANK_TOLERANCE * S[0] < S)) if S[0] > 0 else 0
     if d >= 3 and rank == 1:
         # Collinear correspondences: the rotation about the line is free;
         # take the smallest rotation turning the source line onto the target.

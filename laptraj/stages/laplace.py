@@ -166,7 +166,8 @@ def laplace(
         raise InputError(
             f"Expected {len(indices)} constraint weights, got {constraint_weights.size}"
         )
-    if not hard and not (np.all(np.isfinite(constraint_weights)) and np.all(constraint_weights > 0)):
+    positive = np.all(np.isfinite(constraint_weights)) and np.all(constraint_weights > 0)
+    if not hard and not positive:
         raise InputError("constraint weights must be positive finite numbers")
 
     order = np.argsort(indices)
@@ -256,7 +257,8 @@ def _solve_hard(a, b, indices, shifts, ends):
     entries.append((sr[hi], sx[hi + 1], -b[hi]))
     # Column equations: sum_i L_ij s_i = 0 for free j; x_j = shift for fixed j.
     free = np.flatnonzero(~fixed)
-    entries.append((sx[free[rows[free]]], sr[free[rows[free]]], np.ones(np.count_nonzero(rows[free]))))
+    diag = free[rows[free]]
+    entries.append((sx[diag], sr[diag], np.ones(diag.size)))
     up = free[(free > 0)]
     up = up[rows[up - 1]]
     entries.append((sx[up], sr[up - 1], -b[up - 1]))
