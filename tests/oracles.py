@@ -60,8 +60,9 @@ def dense_laplace(points, indices, targets, *, hard=True, omega=1.0, ends="keep"
     return np.linalg.lstsq(A, B, rcond=None)[0]
 
 
-def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
-    """Uniform-weight, hard-constraint Laplacian edit via the cubic structure.
+def piecewise_cubic_laplace(points, indices, targets, *, ends="keep", hard=True, omega=1.0,
+                            weights=None):
+    """Uniform-weight Laplacian edit via the cubic structure of the optimum.
 
     Parameters
     ----------
@@ -69,6 +70,10 @@ def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
     indices : array-like of int, shape (k,), sorted, unique
     targets : array-like, shape (k, d)
     ends : {"keep", "free"}
+    hard : bool
+        Hard constraints; otherwise soft rows ``omega * w_c * (p_c - c)`` and
+        the knot values become unknowns.
+    omega, weights : soft-constraint weights
 
     Returns
     -------
@@ -77,7 +82,35 @@ def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
     points = np.asarray(points, dtype=float)
     n, d = points.shape
     knots = np.asarray(indices, dtype=np.int64)
-    shifts = np.asarray(targets, dtype=float) - points[knots]
+    wanted = np.asarray(targets, dtype=float) - points[knots]
+    k = len(knots)
+    A, knot_rhs, columns = _cubic_system(n, knots, ends)
+    # The rows are linear in the knot shifts V: L D = A theta + M V.
+    M = np.column_stack([knot_rhs(np.eye(k)[:, [a]])[:, 0] for a in range(k)])
+    if hard:
+        shifts = wanted
+        theta = _scaled_lstsq(A, -M @ shifts)
+    else:
+        # For given knot shifts V the best coefficients are theta = Z V; what
+        # remains is a small problem in V alone: min ||R V||^2 + ||w (V - wanted)||^2.
+        w = omega * (np.ones(k) if weights is None else np.asarray(weights, dtype=float))
+        Z = _scaled_lstsq(A, -M)
+        R = A @ Z + M
+        stacked = np.vstack([R, np.diag(w)])
+        rhs = np.vstack([np.zeros((R.shape[0], d)), w[:, None] * wanted])
+        shifts = _scaled_lstsq(stacked, rhs)
+        theta = Z @ shifts
+    return points + _evaluate(n, knots, shifts, columns, theta)
+
+
+def _scaled_lstsq(A, B):
+    norms = np.linalg.norm(A, axis=0)
+    norms[norms == 0] = 1.0
+    return np.linalg.lstsq(A / norms, B, rcond=None)[0] / norms[:, None]
+
+
+def _cubic_system(n, knots, ends):
+    """The rows of L applied to the cubic basis, and a function for knot shifts."""
     k = len(knots)
     # Parameters: for each interior stretch (knots a, a+1) two coefficients of
     # u (1 - u) (b0 + b1 (2u - 1)); for the head and tail stretches three
@@ -92,7 +125,6 @@ def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
         columns += [("tail", 0, p) for p in (1, 2, 3)]
     rows = np.arange(n) if ends == "keep" else np.arange(1, n - 1)
     A = np.zeros((len(rows), len(columns)))
-    B = np.zeros((len(rows), d))  # contribution of the fixed knot values
     rpos = np.full(n, -1)
     rpos[rows] = np.arange(len(rows))
 
@@ -101,10 +133,6 @@ def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
     def add_row(i, column, value):
         if rpos[i] >= 0:
             A[rpos[i], column] += value
-
-    def add_rhs(i, vector):
-        if rpos[i] >= 0:
-            B[rpos[i]] += vector
 
     for c, (kind, a, p) in enumerate(columns):
         if kind == "mid":
@@ -149,32 +177,38 @@ def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
             elif p == 2:
                 diff = 2 * h - h * h
             add_row(end, c, diff)
-    # Knot values: rows at and next to knots. Row i has -(1/2)(D_{i-1} - 2 D_i + D_{i+1})
-    # for interior i; on an interior stretch the linear part contributes
-    # (V_b - V_a)/g to each one-sided difference.
-    for a in range(k):
-        s = knots[a]
-        left = shifts[a - 1] if a > 0 else None
-        right = shifts[a + 1] if a < k - 1 else None
-        gl = s - knots[a - 1] if a > 0 else None
-        gr = knots[a + 1] - s if a < k - 1 else None
-        # One-sided differences at the knot s: D_{s+1} - D_s and D_{s-1} - D_s.
-        dr = (right - shifts[a]) / gr if right is not None else np.zeros(d)
-        dl = (left - shifts[a]) / gl if left is not None else np.zeros(d)
-        if 0 < s < n - 1:
-            add_rhs(s, -0.5 * (dl + dr))
-        elif s == 0 and n > 1:
-            add_rhs(s, -dr)  # D_0 - D_1
-        elif s == n - 1 and n > 1:
-            add_rhs(s, -dl)  # D_{n-1} - D_{n-2}
-        # Endpoint rows that lie inside an interior stretch next to this knot
-        # only arise when the endpoint is itself a knot (handled above).
-    # Interior-stretch endpoints are knots, so interior rows see only second
-    # differences of the linear part (zero). Solve min ||A theta + B||.
-    norms = np.linalg.norm(A, axis=0)
-    norms[norms == 0] = 1.0
-    theta = np.linalg.lstsq(A / norms, -B, rcond=None)[0] / norms[:, None]
-    # Evaluate the displacement.
+    def knot_rhs(shifts):
+        d = shifts.shape[1]
+        B = np.zeros((len(rows), d))
+
+        def add_rhs(i, vector):
+            if rpos[i] >= 0:
+                B[rpos[i]] += vector
+
+        for a in range(k):
+            s = knots[a]
+            left = shifts[a - 1] if a > 0 else None
+            right = shifts[a + 1] if a < k - 1 else None
+            gl = s - knots[a - 1] if a > 0 else None
+            gr = knots[a + 1] - s if a < k - 1 else None
+            # One-sided differences at the knot s: D_{s+1} - D_s and D_{s-1} - D_s.
+            dr = (right - shifts[a]) / gr if right is not None else np.zeros(d)
+            dl = (left - shifts[a]) / gl if left is not None else np.zeros(d)
+            if 0 < s < n - 1:
+                add_rhs(s, -0.5 * (dl + dr))
+            elif s == 0 and n > 1:
+                add_rhs(s, -dr)  # D_0 - D_1
+            elif s == n - 1 and n > 1:
+                add_rhs(s, -dl)  # D_{n-1} - D_{n-2}
+        return B
+
+    return A, knot_rhs, columns
+
+
+def _evaluate(n, knots, shifts, columns, theta):
+    """The displacement at every sample from knot shifts and coefficients."""
+    k = len(knots)
+    d = shifts.shape[1]
     out = np.empty((n, d))
     for a in range(k - 1):
         s0, s1 = knots[a], knots[a + 1]
@@ -201,7 +235,7 @@ def piecewise_cubic_laplace(points, indices, targets, *, ends="keep"):
             if p == 1:
                 out[s + 1:] = shifts[-1]
             out[s + 1:] += (v**p)[:, None] * theta[c]
-    return points + out
+    return out
 
 
 def _knot_row(add_row, s, n, column, near, ends):

@@ -235,41 +235,54 @@ def _alpha(n: int, indices: np.ndarray, ends: str) -> float:
 
 
 def _solve_hard(a, b, indices, shifts, ends):
-    n, d = len(a), shifts.shape[1]
+    n = len(a)
     fixed = np.zeros(n, dtype=bool)
     fixed[indices] = True
     if fixed.all():
         return shifts.copy()
     rows = _row_mask(n, ends)
     alpha = _alpha(n, indices, ends)
-    # Unknowns, sample by sample: s_j (scaled residual of row j) at 2j, x_j at 2j + 1.
+    free = ~fixed
+    # Unknowns, sample by sample: s_j (scaled residual of row j) at 2j, x_j at
+    # 2j + 1. The band is filled diagonal by diagonal; ab[kl + ku + i - j, j]
+    # holds K[i, j] (LAPACK's layout, with kl rows of room for pivoting fill).
+    kl = ku = 3
     N = 2 * n
-    sr = 2 * np.arange(n)
-    sx = sr + 1
-    entries = []
-    # Row equations: alpha s_i + x_i - a_i x_{i-1} - b_i x_{i+1} = 0 (or s_i = 0 if dropped).
-    entries.append((sr, sr, np.where(rows, alpha, 1.0)))
-    ri = np.flatnonzero(rows)
-    entries.append((sr[ri], sx[ri], np.ones(ri.size)))
-    lo = ri[ri > 0]
-    entries.append((sr[lo], sx[lo - 1], -a[lo]))
-    hi = ri[ri < n - 1]
-    entries.append((sr[hi], sx[hi + 1], -b[hi]))
-    # Column equations: sum_i L_ij s_i = 0 for free j; x_j = shift for fixed j.
-    free = np.flatnonzero(~fixed)
-    diag = free[rows[free]]
-    entries.append((sx[diag], sr[diag], np.ones(diag.size)))
-    up = free[(free > 0)]
-    up = up[rows[up - 1]]
-    entries.append((sx[up], sr[up - 1], -b[up - 1]))
-    dn = free[(free < n - 1)]
-    dn = dn[rows[dn + 1]]
-    entries.append((sx[dn], sr[dn + 1], -a[dn + 1]))
-    entries.append((sx[indices], sx[indices], np.ones(len(indices))))
-    rhs = np.zeros((N, d))
-    rhs[sx[indices]] = shifts
-    solution = _banded_solve(N, entries, rhs)
-    return solution[sx]
+    ab = np.zeros((2 * kl + ku + 1, N), order="F")
+    diag = lambda offset: ab[kl + ku + offset]  # noqa: E731 - row of one diagonal
+    ra = np.where(rows, a, 0.0)
+    rb = np.where(rows, b, 0.0)
+    # Row equations (row 2i): alpha s_i + x_i - a_i x_{i-1} - b_i x_{i+1} = 0,
+    # or s_i = 0 for a dropped endpoint row.
+    diag(0)[0::2] = np.where(rows, alpha, 1.0)
+    diag(-1)[1::2] = rows
+    diag(1)[1:-2:2] = -ra[1:]
+    diag(-3)[3::2] = -rb[:-1]
+    # Column equations (row 2j + 1): sum_i L_ij s_i = 0 for free j, x_j = shift
+    # for constrained j.
+    diag(0)[1::2] = fixed
+    diag(1)[0::2] = free & rows
+    diag(-1)[2::2] = np.where(free[:-1], -ra[1:], 0.0)
+    diag(3)[0:-2:2] = np.where(free[1:], -rb[:-1], 0.0)
+    rhs = np.zeros((N, shifts.shape[1]))
+    rhs[2 * indices + 1] = shifts
+
+    def matvec(v):
+        s, x = v[0::2], v[1::2]
+        out = np.empty_like(v)
+        lx = x.copy()
+        lx[1:] -= a[1:, None] * x[:-1]
+        lx[:-1] -= b[:-1, None] * x[1:]
+        out[0::2] = np.where(rows, alpha, 1.0)[:, None] * s + rows[:, None] * lx
+        rs = np.where(rows[:, None], s, 0.0)
+        lts = rs.copy()
+        lts[:-1] -= a[1:, None] * rs[1:]
+        lts[1:] -= b[:-1, None] * rs[:-1]
+        out[1::2] = np.where(free[:, None], lts, x)
+        return out
+
+    solution = _factor_and_solve(ab, kl, ku, rhs, matvec)
+    return solution[1::2]
 
 
 def _solve_soft(a, b, indices, shifts, penalties, ends):
@@ -296,49 +309,65 @@ def _solve_soft(a, b, indices, shifts, penalties, ends):
     entries.append((sx[up], sr[up - 1], -b[up - 1]))
     dn = cols[:-1][rows[1:]]
     entries.append((sx[dn], sr[dn + 1], -a[dn + 1]))
-    # Soft rows: alpha q_c + w_c x_c = w_c shift_c, and w_c q_c in column c.
-    entries.append((sq, sq, np.full(len(indices), alpha)))
-    entries.append((sq, sx[indices], penalties))
-    entries.append((sx[indices], sq, penalties))
+    # Soft rows w_c (x_c - shift_c), with the scaled residual written as
+    # q_c = w_c * (their s): (alpha / w_c^2) q_c + x_c = shift_c, and q_c in
+    # column c. The same system, scaled so that large weights tend smoothly to
+    # a Lagrange multiplier for a hard constraint instead of swamping the
+    # pivots (a weight of 1e9 stays accurate).
+    entries.append((sq, sq, alpha / penalties**2))
+    entries.append((sq, sx[indices], np.ones(len(indices))))
+    entries.append((sx[indices], sq, np.ones(len(indices))))
     rhs = np.zeros((N, d))
-    rhs[sq] = penalties[:, None] * shifts
-    solution = _banded_solve(N, entries, rhs)
+    rhs[sq] = shifts
+    diag_s = np.where(rows, alpha, 1.0)[:, None]
+    q_diag = (alpha / penalties**2)[:, None]
+
+    def matvec(v):
+        s, x, q = v[sr], v[sx], v[sq]
+        out = np.empty_like(v)
+        lx = x.copy()
+        lx[1:] -= a[1:, None] * x[:-1]
+        lx[:-1] -= b[:-1, None] * x[1:]
+        out[sr] = diag_s * s + rows[:, None] * lx
+        rs = np.where(rows[:, None], s, 0.0)
+        lts = rs.copy()
+        lts[:-1] -= a[1:, None] * rs[1:]
+        lts[1:] -= b[:-1, None] * rs[:-1]
+        lts[indices] += q
+        out[sx] = lts
+        out[sq] = q_diag * q + x[indices]
+        return out
+
+    solution = _banded_solve(N, entries, rhs, matvec)
     return solution[sx]
 
 
-def _banded_solve(N, entries, rhs):
+def _banded_solve(N, entries, rhs, matvec):
     """Solve the sparse system given as (row, col, value) triplets, banded LU."""
-    r = np.concatenate([e[0] for e in entries])
-    c = np.concatenate([e[1] for e in entries])
-    v = np.concatenate([e[2] for e in entries])
-    offsets = r - c
-    kl = int(max(offsets.max(), 0))
-    ku = int(max(-offsets.min(), 0))
-    band = np.zeros((kl + ku + 1, N))
-    band[ku + offsets, c] = v
-    # LAPACK band storage with kl extra rows for the fill of partial pivoting.
+    offsets = [r - c for r, c, _ in entries]
+    kl = int(max(max(o.max(initial=0) for o in offsets), 0))
+    ku = int(max(-min(o.min(initial=0) for o in offsets), 0))
     ab = np.zeros((2 * kl + ku + 1, N), order="F")
-    ab[kl:] = band
+    for (_, c, v), o in zip(entries, offsets, strict=True):
+        ab[kl + ku + o, c] = v
+    return _factor_and_solve(ab, kl, ku, rhs, matvec)
+
+
+def _factor_and_solve(ab, kl, ku, rhs, matvec):
+    """Banded LU with partial pivoting, a solve, and one refinement step.
+
+    ``ab`` is in LAPACK's band layout with ``kl`` spare rows; ``matvec``
+    multiplies by the system matrix, for the refinement residual.
+    """
     lu, piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=True)
     if info != 0:
         raise SolverError(
             "the Laplacian system is singular: the constraints do not fix the trajectory"
         )
     x, info = lapack.dgbtrs(lu, kl, ku, rhs, piv)
-    # One step of iterative refinement with the same factors.
-    residual = rhs - _band_matvec(band, kl, ku, x)
-    dx, info = lapack.dgbtrs(lu, kl, ku, residual, piv)
+    residual = rhs - matvec(x)
+    dx, info = lapack.dgbtrs(lu, kl, ku, residual, piv, overwrite_b=True)
     return x + dx
-
-
-def _band_matvec(band, kl, ku, x):
-    """``K @ x`` for ``K`` in compact band storage ``band[ku + i - j, j]``."""
-    out = band[ku][:, None] * x
-    for o in range(1, kl + 1):  # below the diagonal: i = j + o
-        out[o:] += band[ku + o, :-o, None] * x[:-o]
-    for o in range(1, ku + 1):  # above the diagonal: j = i + o
-        out[:-o] += band[ku - o, o:, None] * x[o:]
-    return out
 
 
 # ---------------------------------------------------------------- the stage

@@ -166,3 +166,14 @@ def test_bad_inputs_are_explained():
         laplace(points, [3], [[0.0, 0.0]], weights="cotangent")
     with pytest.raises(InputError, match="non-finite"):
         laplace(np.full((3, 2), np.nan), [0], [[0.0, 0.0]])
+
+
+@pytest.mark.parametrize("omega", [1.0, 100.0, 1e9])
+def test_soft_agrees_with_the_oracle_for_small_and_huge_weights(omega):
+    n = 20000
+    points = random_walk(n, 3, 12) * 0.01
+    idx = np.array([0, 7000, n - 1])
+    targets = points[idx] + [[1.0, 2.0, 3.0], [-2.0, 1.0, 0.5], [3.0, 3.0, -1.0]]
+    ours = laplace(points, idx, targets, hard=False, omega=omega)
+    ref = piecewise_cubic_laplace(points, idx, targets, hard=False, omega=omega)
+    assert np.abs(ours - ref).max() / np.abs(ref - points).max() < 1e-9
