@@ -1,0 +1,47 @@
+"""Checks that keep the project's docs, CI and code style from drifting."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from laptraj_cli.main import cli
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text()
+
+
+def test_readme_starts_with_the_two_commands_and_ci_runs_the_second():
+    blocks = re.findall(r"```bash\n(.*?)\n```", README, flags=re.S)
+    assert len(blocks) >= 2
+    setup_and_run, setup_and_test = blocks[0].strip(), blocks[1].strip()
+    assert "pip install ." in setup_and_run and "laptraj edit samples/" in setup_and_run
+    assert 'pip install ".[test]"' in setup_and_test and "pytest" in setup_and_test
+    assert setup_and_test in (ROOT / ".ci" / "run").read_text()
+
+
+def test_the_readme_sample_exists():
+    for path in re.findall(r"samples/[\w./-]+", README.split("```")[1]):
+        assert (ROOT / path).is_file(), path
+
+
+@pytest.mark.parametrize("name", sorted(cli.commands))
+def test_every_command_has_help_and_is_in_the_readme(name):
+    result = CliRunner().invoke(cli, [name, "--help"])
+    assert result.exit_code == 0
+    assert len(result.stdout.splitlines()) > 5
+    assert f"laptraj {name}" in README
+
+
+def test_ruff_is_clean():
+    ruff = shutil.which("ruff") or str(Path(sys.executable).with_name("ruff"))
+    if not Path(ruff).exists():
+        pytest.fail("ruff is a test dependency; install the 'test' extra")
+    result = subprocess.run([ruff, "check", "--output-format", "concise", str(ROOT)],
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
