@@ -37,7 +37,10 @@ def _option(stage_name: str, p: Param) -> Callable[[Callable[..., Any]], Callabl
     assert p.flag is not None
     help_text = f"[{stage_name}] {p.help}"
     if p.kind is bool:
-        return click.option(p.flag, _dest(stage_name, p.name), default=None, help=help_text)
+        if "/" in p.flag:
+            return click.option(p.flag, _dest(stage_name, p.name), default=None, help=help_text)
+        return click.option(p.flag, _dest(stage_name, p.name), is_flag=True, flag_value=True,
+                            default=None, help=help_text)
     if p.kind == "floats":
         kind: Any = FloatList()
     elif p.choices:

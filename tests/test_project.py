@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
-from laptraj_cli.main import cli
+from laptraj_cli.main import COMMANDS, cli
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
@@ -30,7 +30,7 @@ def test_the_readme_sample_exists():
         assert (ROOT / path).is_file(), path
 
 
-@pytest.mark.parametrize("name", sorted(cli.commands))
+@pytest.mark.parametrize("name", sorted(COMMANDS))
 def test_every_command_has_help_and_is_in_the_readme(name):
     result = CliRunner().invoke(cli, [name, "--help"])
     assert result.exit_code == 0

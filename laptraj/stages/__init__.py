@@ -5,7 +5,7 @@ Adding a stage is one module defining ``STAGE`` plus one line here.
 
 from __future__ import annotations
 
-from laptraj.stages import align, laplace
+from laptraj.stages import align, laplace, retime
 from laptraj.stages.base import EditState, Param, Stage
 
 STAGES: dict[str, Stage] = {
@@ -13,6 +13,7 @@ STAGES: dict[str, Stage] = {
     for stage in (
         align.STAGE,
         laplace.STAGE,
+        retime.STAGE,
     )
 }
 

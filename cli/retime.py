@@ -1,0 +1,72 @@
+"""``laptraj retime``: give a path timing (quintic splines or TOPPRA)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from laptraj.constraints import Resolved
+from laptraj.io import format_from_name
+from laptraj.io.formats import FORMATS
+from laptraj.pipeline import build_pipeline, run_pipeline
+from laptraj.retime import METHODS
+
+from .common import check_not_same, command_errors, open_text, source_name
+from .edit import write_result
+from .stageopts import FloatList
+
+
+@click.command()
+@click.argument("path", metavar="PATH")
+@click.option("-o", "--output", metavar="FILE", default="-", show_default=True,
+              help="Output file; '-' writes to stdout.")
+@click.option("--method", type=click.Choice(METHODS), default="quintic", show_default=True,
+              help="quintic: fifth-order polynomials between samples, at rest at both ends; "
+                   "toppra: time-optimal under --vmax and --amax.")
+@click.option("--duration", type=float, metavar="SECONDS",
+              help="quintic: total duration (default: the time column's, or the shortest "
+                   "that respects --vmax/--amax). Needed without a time column or limits.")
+@click.option("--dt", type=float, default=0.01, show_default=True, metavar="SECONDS",
+              help="Output sampling period.")
+@click.option("--vmax", type=FloatList(), help="Velocity limit: one value, or one per axis.")
+@click.option("--amax", type=FloatList(), help="Acceleration limit: one value, or one per axis.")
+@click.option("--at-knots", is_flag=True, help="Write one row per input sample instead of "
+                                               "every --dt.")
+@click.option("--format", "fmt", type=click.Choice(FORMATS),
+              help="Input format (default: from the extension; CSV for stdin).")
+@click.option("--output-format", "out_fmt", type=click.Choice(FORMATS),
+              help="Output format (default: from the output's extension, else the input's).")
+@click.option("--precision", type=click.IntRange(1, 17), metavar="P",
+              help="Write numbers with P significant digits (default: shortest exact form).")
+@command_errors
+def retime(path: str, output: str, method: str, duration: float | None, dt: float,
+           vmax: list[float] | None, amax: list[float] | None, at_knots: bool,
+           fmt: str | None, out_fmt: str | None, precision: int | None) -> None:
+    """Time-parameterize the path in PATH so a robot can execute it.
+
+    Writes columns t, the coordinates, then v_<name> (velocity) and
+    a_<name> (acceleration) for every coordinate, sampled every --dt
+    seconds. The output is checked against the limits it was given; a
+    trajectory over a limit by more than 1% is slowed down uniformly (said
+    on stderr). Examples:
+
+        laptraj retime path.csv --method quintic --duration 4 --dt 0.01 -o timed.csv
+
+        laptraj retime path.csv --method toppra --vmax 0.5 --amax 2 -o timed.csv
+    """
+    from laptraj.io import read_trajectory
+
+    check_not_same(output, path)
+    params: dict[str, Any] = {"method": method, "dt": dt, "at_knots": at_knots}
+    for key, value in (("duration", duration), ("vmax", vmax), ("amax", amax)):
+        if value is not None:
+            params[key] = value
+    pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})
+    in_fmt = format_from_name(path, fmt)
+    with open_text(path) as stream:
+        trajectory = read_trajectory(stream, source_name(path), in_fmt)
+    state = run_pipeline(pipeline, trajectory, Resolved.none(trajectory.d))
+    if out_fmt is None:
+        out_fmt = format_from_name(output) if output not in ("-", None) else in_fmt
+    write_result(output, state, trajectory, out_fmt, precision)
