@@ -37,7 +37,14 @@ def reported_errors() -> Iterator[None]:
             raise fail(f"cannot access{name}: {exc.strerror or exc}") from None
         finally:
             for w in caught:
-                click.echo(f"Warning: {' '.join(str(w.message).split())}", err=True)
+                if _ours(w.filename):
+                    click.echo(f"Warning: {' '.join(str(w.message).split())}", err=True)
+
+
+def _ours(filename: str) -> bool:
+    """Whether a warning was issued by laptraj itself (not numpy, click, ...)."""
+    parts = os.path.normpath(filename).split(os.sep)
+    return "laptraj" in parts or "laptraj_cli" in parts or "cli" in parts[-2:-1]
 
 
 def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
@@ -60,7 +67,13 @@ def source_name(path: str) -> str:
 def open_text(path: str) -> Iterator[IO[str]]:
     """Open a UTF-8 text input; ``-`` is stdin."""
     if path == STDIO:
-        yield click.get_text_stream("stdin")
+        stream = io.TextIOWrapper(sys.stdin.buffer, encoding="utf-8-sig", newline="")
+        try:
+            yield stream
+        except UnicodeDecodeError:
+            raise InputError("<stdin>: not UTF-8 text") from None
+        finally:
+            stream.detach()
         return
     if os.path.isdir(path):
         raise InputError(f"{path}: is a folder, expected a file")
@@ -80,10 +93,19 @@ def read_text(path: str) -> str:
         raise InputError(f"{source_name(path)}: not UTF-8 text") from None
 
 
+def check_inputs(*inputs: str | None) -> None:
+    """Refuse more than one input read from stdin."""
+    if sum(1 for path in inputs if path == STDIO) > 1:
+        raise click.UsageError("only one input can be read from stdin ('-')")
+
+
 def check_not_same(output: str | None, *inputs: str | None) -> None:
-    """Refuse an output path that is one of the inputs."""
+    """Refuse an output path that is one of the inputs, or a folder."""
+    check_inputs(*inputs)
     if not output or output == STDIO:
         return
+    if os.path.isdir(output):
+        raise InputError(f"{output}: is a folder; give a file name for the output")
     out = os.path.realpath(output)
     for path in inputs:
         if path and path != STDIO and os.path.realpath(path) == out:

@@ -7,6 +7,7 @@ from typing import Any
 import click
 
 from laptraj.constraints import empty, read_constraints, resolve
+from laptraj.errors import ConstraintError
 from laptraj.io import format_from_name, read_trajectory, write_table, write_trajectory
 from laptraj.io.formats import FORMATS
 from laptraj.pipeline import build_pipeline, parse_stage_list, read_config, run_pipeline
@@ -30,6 +31,23 @@ def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | N
     return trajectory, resolve(cset, trajectory)
 
 
+def check_stages(value: str | None) -> str | None:
+    """Validate ``--stages`` as a usage error (exit 2)."""
+    if value is None:
+        return None
+    names = parse_stage_list(value)
+    if not names:
+        raise click.BadParameter("expected stage names separated by commas",
+                                 param_hint="'--stages'")
+    for name in names:
+        if name not in STAGES:
+            raise click.BadParameter(
+                f"unknown stage {name!r} (available: {', '.join(sorted(STAGES))})",
+                param_hint="'--stages'",
+            )
+    return value
+
+
 def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[str, Any]):
     """Build the pipeline from a config file, a stage list and flag overrides."""
     config = None
@@ -44,6 +62,23 @@ def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[s
         if "retime" not in names:
             names = [*names, "retime"]
     return build_pipeline(config, stages=names, overrides=overrides)
+
+
+def run_constrained(pipeline, trajectory, resolved, trajectory_path: str,
+                    constraints_path: str | None):
+    """Run the pipeline; constraint errors name the constraints file."""
+    needs = [stage.name for stage, _ in pipeline.steps if stage.needs_constraints]
+    if needs and len(resolved.indices) == 0:
+        if constraints_path is None:
+            raise ConstraintError(f"{source_name(trajectory_path)}: no constraints given; "
+                                  f"stage {needs[0]!r} needs some (-c FILE)")
+        raise ConstraintError(f"{source_name(constraints_path)}: no constraints; "
+                              f"stage {needs[0]!r} needs at least one")
+    try:
+        return run_pipeline(pipeline, trajectory, resolved)
+    except ConstraintError as exc:
+        where = source_name(constraints_path) if constraints_path else "constraints"
+        raise ConstraintError(f"{where}: {exc}") from None
 
 
 def write_result(output: str | None, state, trajectory, fmt: str, precision: int | None) -> None:
@@ -64,7 +99,7 @@ def write_result(output: str | None, state, trajectory, fmt: str, precision: int
               help="Output file; '-' writes to stdout.")
 @click.option("--config", "config_path", metavar="FILE",
               help="Pipeline file (YAML): stages and their parameters.")
-@click.option("--stages", metavar="LIST",
+@click.option("--stages", metavar="LIST", callback=lambda ctx, param, value: check_stages(value),
               help=f"Comma-separated stages to run, in order (default: "
                    f"{','.join(DEFAULT_STAGES)}; available: {', '.join(sorted(STAGES))}).")
 @click.option("--format", "fmt", type=click.Choice(FORMATS),
@@ -90,7 +125,7 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     check_not_same(output, trajectory, constraints_path, config_path)
     pipeline = load_pipeline(config_path, stages, overrides)
     traj, resolved = load_inputs(trajectory, constraints_path, fmt)
-    state = run_pipeline(pipeline, traj, resolved)
+    state = run_constrained(pipeline, traj, resolved, trajectory, constraints_path)
     in_fmt = format_from_name(trajectory, fmt)
     if out_fmt is None:
         out_fmt = format_from_name(output) if output not in ("-", None) else in_fmt

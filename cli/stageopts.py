@@ -12,6 +12,7 @@ from typing import Any
 
 import click
 
+from laptraj.errors import InputError
 from laptraj.stages import STAGES, Param
 
 
@@ -53,7 +54,22 @@ def _option(stage_name: str, p: Param) -> Callable[[Callable[..., Any]], Callabl
         kind = click.STRING
     default = "" if p.default is None else f" (default: {p.default})"
     return click.option(p.flag, _dest(stage_name, p.name), type=kind, default=None,
-                        help=help_text + default)
+                        help=help_text + default, callback=_validator(p))
+
+
+def _validator(p: Param) -> Callable[[Any, Any, Any], Any]:
+    """A click callback applying the parameter's own checks (bad values exit 2)."""
+
+    def check(ctx: Any, param: Any, value: Any) -> Any:
+        if value is None:
+            return None
+        try:
+            p.validate(value, "value")
+        except InputError as exc:
+            raise click.BadParameter(str(exc).removeprefix("value: ")) from None
+        return value
+
+    return check
 
 
 def stage_options(func: Callable[..., Any]) -> Callable[..., Any]:

@@ -49,6 +49,8 @@ class ConstraintSet:
     constraints: tuple[Constraint, ...]
     align: tuple[int, ...] | None = None
     align_where: str = ""
+    #: Coordinate names of the positions (CSV form), matched by name.
+    columns: tuple[str, ...] | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +104,8 @@ def read_constraints(stream: IO[str], source: str, fmt: str = "yaml") -> Constra
     entries = data["constraints"]
     if not isinstance(entries, list):
         raise InputError(f"{line_of(data, source)}: 'constraints' must be a list")
-    constraints = tuple(_entry(e, i, source) for i, e in enumerate(entries))
+    constraints = tuple(_entry(e, i, source, line_of(entries, source))
+                        for i, e in enumerate(entries))
     align = None
     align_where = ""
     if "align" in data and data["align"] is not None:
@@ -114,8 +117,9 @@ def read_constraints(stream: IO[str], source: str, fmt: str = "yaml") -> Constra
     return ConstraintSet(source, constraints, align, align_where)
 
 
-def _entry(entry: Any, i: int, source: str) -> Constraint:
-    where = f"{line_of(entry, source)}: constraints[{i}]"
+def _entry(entry: Any, i: int, source: str, list_where: str) -> Constraint:
+    where = f"{line_of(entry, source) if getattr(entry, 'line', 0) else list_where}: " \
+        f"constraints[{i}]"
     if not isinstance(entry, dict):
         raise InputError(f"{where}: expected a mapping with index/time and position/offset")
     unknown = sorted(set(entry) - _ENTRY_KEYS)
@@ -157,9 +161,7 @@ def _index(value: Any, where: str) -> int:
 
 def _number(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        hint = " (YAML reads 1e3 without a dot as text; write 1.0e3)" \
-            if isinstance(value, str) else ""
-        raise InputError(f"{where}: expected a number, got {value!r}{hint}")
+        raise InputError(f"{where}: expected a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
         raise InputError(f"{where}: expected a finite number, got {value!r}")
@@ -199,7 +201,8 @@ def _read_csv(text: str, source: str) -> ConstraintSet:
                 raise InputError(f"{where}: weight must be positive, got {weight!r}")
         position = tuple(_csv_value(cells[j], where, names[j]) for j in coords)
         out.append(Constraint(where=where, index=index, position=position, weight=weight))
-    return ConstraintSet(source, tuple(out))
+    return ConstraintSet(source, tuple(out), align_where=f"{source}:{header_line}",
+                         columns=tuple(names[j] for j in coords))
 
 
 def _csv_value(cell: str, where: str, name: str) -> Any:
@@ -229,11 +232,14 @@ def resolve(constraints: ConstraintSet, trajectory: Trajectory) -> Resolved:
         places.
     """
     n, d = trajectory.n, trajectory.d
+    order = _column_order(constraints, trajectory)
     chosen: dict[int, tuple[np.ndarray, float, str]] = {}
     for c in constraints.constraints:
         i = _sample(c, trajectory)
         vector = c.position if c.position is not None else c.offset
         assert vector is not None
+        if order is not None:
+            vector = tuple(vector[j] for j in order)
         if len(vector) != d:
             raise ConstraintError(
                 f"{c.where}: has {len(vector)} coordinates, the trajectory has {d} "
@@ -244,10 +250,11 @@ def resolve(constraints: ConstraintSet, trajectory: Trajectory) -> Resolved:
             target = trajectory.points[i] + target
         if i in chosen:
             other, weight, where = chosen[i]
-            if not np.array_equal(other, target) or weight != c.weight:
+            what = "targets" if not np.array_equal(other, target) else "weights"
+            if what == "targets" or weight != c.weight:
                 raise ConstraintError(
                     f"{c.where}: conflicts with {where.split(': ')[-1]}: both constrain "
-                    f"sample {i} but to different targets"
+                    f"sample {i} but with different {what}"
                 )
             continue
         chosen[i] = (target, c.weight, c.where)
@@ -271,6 +278,22 @@ def resolve(constraints: ConstraintSet, trajectory: Trajectory) -> Resolved:
     return Resolved(indices, targets, weights, mask)
 
 
+def _column_order(constraints: ConstraintSet, trajectory: Trajectory) -> list[int] | None:
+    """Positions of the trajectory's coordinates among the file's columns."""
+    if constraints.columns is None:
+        return None
+    names = trajectory.coordinate_columns
+    where = constraints.align_where or constraints.source
+    for column in constraints.columns:
+        if column not in names:
+            raise ConstraintError(f"{where}: column {column!r} is not a coordinate of the "
+                                  f"trajectory ({', '.join(names)})")
+    for name in names:
+        if name not in constraints.columns:
+            raise ConstraintError(f"{where}: no column for the trajectory's coordinate {name!r}")
+    return [constraints.columns.index(name) for name in names]
+
+
 def _sample(c: Constraint, trajectory: Trajectory) -> int:
     n = trajectory.n
     if c.index is not None:
@@ -288,6 +311,6 @@ def _sample(c: Constraint, trajectory: Trajectory) -> int:
     if not times[0] <= c.time <= times[-1]:
         raise ConstraintError(
             f"{c.where}: time {c.time!r} is outside the trajectory's times "
-            f"[{times[0]!r}, {times[-1]!r}]"
+            f"[{float(times[0])!r}, {float(times[-1])!r}]"
         )
     return int(np.argmin(np.abs(times - c.time)))

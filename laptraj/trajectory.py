@@ -105,5 +105,5 @@ class Trajectory:
                 i = int(bad[0]) + 1
                 raise InputError(
                     f"{source}: time must increase strictly, but sample {i} has "
-                    f"t = {self.times[i]!r} after t = {self.times[i - 1]!r}"
+                    f"t = {float(self.times[i])!r} after t = {float(self.times[i - 1])!r}"
                 )

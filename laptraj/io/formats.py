@@ -76,7 +76,27 @@ def _read_csv(text: str, source: str) -> Trajectory:
     table = _parse_fast(body, len(columns))
     if table is None:
         table = _parse_slow(body, columns, source, header_at + 2)
+    _check_time_order(columns, table, body, source, header_at + 2)
     return Trajectory.from_table(columns, table, source)
+
+
+def _check_time_order(columns, table, body, source, first_line) -> None:
+    """Name the line of the first sample whose time does not increase."""
+    names = [c for c in columns if c in TIME_COLUMNS]
+    if len(names) != 1:
+        return
+    times = table[:, columns.index(names[0])]
+    bad = np.flatnonzero(np.diff(times) <= 0)
+    if not bad.size:
+        return
+    i = int(bad[0]) + 1
+    rows = (first_line + k for k, line in enumerate(body)
+            if line.strip() and not line.lstrip().startswith("#"))
+    line = next(r for k, r in enumerate(rows) if k == i)
+    raise InputError(
+        f"{source}:{line}: time must increase strictly, got {names[0]} = {float(times[i])!r} "
+        f"after {float(times[i - 1])!r}"
+    )
 
 
 def _check_header(columns: list[str], source: str, line: int) -> None:
@@ -153,6 +173,8 @@ def _read_yaml(text: str, source: str) -> Trajectory:
         raise InputError(f"{line_of(data, source)}: 'columns' must be a list of names")
     if any(c in TIME_COLUMNS for c in columns):
         raise InputError(f"{line_of(columns, source)}: give times under 't', not in 'columns'")
+    if "t" in data and "time" in data:
+        raise InputError(f"{line_of(data, source)}: give times under 't' or 'time', not both")
     points = data.get("points")
     if not isinstance(points, list) or not points:
         raise InputError(f"{line_of(data, source)}: 'points' must be a non-empty list of rows")
@@ -180,9 +202,7 @@ def _read_yaml(text: str, source: str) -> Trajectory:
 
 def _number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        hint = " (YAML reads 1e3 without a dot as text; write 1.0e3)" \
-            if isinstance(value, str) else ""
-        raise InputError(f"{where}: expected a number, got {value!r}{hint}")
+        raise InputError(f"{where}: expected a number, got {value!r}")
     value = float(value)
     if not math.isfinite(value):
         raise InputError(f"{where}: expected a finite number, got {value!r}")

@@ -8,6 +8,7 @@ messages can point at the line of a bad constraint.
 
 from __future__ import annotations
 
+import re
 from typing import IO, Any
 
 import yaml
@@ -32,6 +33,15 @@ class _Loader(yaml.SafeLoader):
 
 
 def _mapping(loader: _Loader, node: yaml.MappingNode) -> Located:
+    seen: set = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=True)
+        if key in seen:
+            raise InputError(
+                f"line {key_node.start_mark.line + 1}: duplicate key {key!r} (each key may appear "
+                "once in a mapping)"
+            )
+        seen.add(key)
     out = Located(loader.construct_mapping(node, deep=True))
     out.line = node.start_mark.line + 1
     return out
@@ -43,6 +53,12 @@ def _sequence(loader: _Loader, node: yaml.SequenceNode) -> LocatedList:
     return out
 
 
+# YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e3 and 1.0e3 as text.
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
+    list("-+0123456789."),
+)
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
 _Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
 
@@ -51,6 +67,8 @@ def load_yaml(stream: IO[str] | str, source: str) -> Any:
     """Parse one YAML document safely; raise InputError naming ``source`` and the line."""
     try:
         return yaml.load(stream, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}".replace(f"{source}: line ", f"{source}:")) from None
     except yaml.constructor.ConstructorError as exc:
         mark = exc.problem_mark
         where = f"{source}:{mark.line + 1}" if mark else source

@@ -135,10 +135,7 @@ class Param:
 
     def _number(self, value: Any, kind: type, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            hint = ""
-            if isinstance(value, str):
-                hint = " (YAML reads numbers like 1e3 without a dot as text; write 1.0e3)"
-            raise InputError(f"{where}: expected a number, got {value!r}{hint}")
+            raise InputError(f"{where}: expected a number, got {value!r}")
         if kind is int:
             if isinstance(value, float) and not value.is_integer():
                 raise InputError(f"{where}: expected a whole number, got {value!r}")

@@ -48,10 +48,17 @@ def test_identical_duplicates_merge_and_conflicts_fail():
         resolve(load(clash), traj())
 
 
-def test_csv_constraints():
-    r = resolve(load("index,x,y\n0,1,1\n-1,5,5\n", "csv"), traj())
+def test_csv_constraints_match_columns_by_name():
+    r = resolve(load("index,y,x\n0,1,2\n-1,5,6\n", "csv"), traj())
     np.testing.assert_array_equal(r.indices, [0, 9])
-    np.testing.assert_array_equal(r.targets, [[1, 1], [5, 5]])
+    np.testing.assert_array_equal(r.targets, [[2, 1], [6, 5]])
+    with pytest.raises(ConstraintError, match=r"moves.yaml:1: column 'a' is not a coordinate of the trajectory \(x, y\)"):
+        resolve(load("index,a,b\n0,1,2\n", "csv"), traj())
+
+
+def test_exponent_numbers_are_numbers():
+    r = resolve(load("constraints:\n- {index: 0, position: [1e3, 2.5E-1]}\n"), traj())
+    np.testing.assert_array_equal(r.targets, [[1000.0, 0.25]])
 
 
 @pytest.mark.parametrize(
@@ -78,7 +85,9 @@ def test_resolution_errors(text, message):
         ("constraints:\n- {index: 1}\n", "exactly one of 'position' or 'offset'"),
         ("constraints:\n- {position: [1, 1]}\n", "exactly one of 'index' or 'time'"),
         ("constraints:\n- {index: 1.5, position: [1, 1]}\n", "whole sample number"),
-        ("constraints:\n- {index: 1, position: [1e3, 1]}\n", "YAML reads 1e3"),
+        ("constraints:\n- {index: 1, position: [far, 1]}\n", "expected a number, got 'far'"),
+        ("constraints:\n- {index: 1, index: 2, position: [1, 1]}\n", "moves.yaml:2: duplicate key 'index'"),
+        ("constraints:\n- 5\n", r"moves.yaml:2: constraints\[0\]: expected a mapping"),
         ("constraints:\n- {index: 1, position: [1, 1], weight: 0}\n", "weight must be positive"),
         ("constraints:\n- {index: 1, position: [1, 1], colour: red}\n", "unknown key 'colour'"),
         ("constraints:\n- {index: true, position: [1, 1]}\n", "whole sample number"),

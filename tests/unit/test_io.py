@@ -73,7 +73,7 @@ def test_round_trip_is_exact(table, fmt):
         ("x,y\n1,2\n3,1e309\n", r"demo.csv:3: column 'y': not a finite number"),
         ("x,y\n1,2\n", "at least 2 samples"),
         ("x,x\n1,2\n3,4\n", "appears more than once"),
-        ("t,x\n0,1\n0,2\n", "time must increase strictly"),
+        ("t,x\n0,1\n# note\n0,2\n", r"demo.csv:4: time must increase strictly, got t = 0.0"),
         ("1,2\n3,4\n", "must name the columns"),
     ],
 )
@@ -86,7 +86,9 @@ def test_bad_csv_is_explained(text, message):
     ("text", "message"),
     [
         ("- 1\n- 2\n", "expected a mapping"),
-        ("columns: [x]\npoints: [[1], [1e3]]\n", "YAML reads 1e3"),
+        ("columns: [x]\npoints: [[1], [abc]]\n", "expected a number, got 'abc'"),
+        ("columns: [x]\npoints: [[1]]\npoints: [[2]]\n", "demo.csv:3: duplicate key 'points'"),
+        ("columns: [x]\nt: [0, 1]\ntime: [0, 1]\npoints: [[1], [2]]\n", "not both"),
         ("columns: [x]\npoints: [[1], [true]]\n", "expected a number"),
         ("columns: [x, y]\npoints: [[1, 2], [3]]\n", r"points\[1\]: expected 2 values"),
         ("columns: [x]\npoints: [[1], [2]]\nextra: 1\n", "unknown key 'extra'"),

@@ -29,7 +29,7 @@ def test_config_values_and_command_line_overrides():
         ("stages: [align, warp]\n", "unknown stage 'warp'"),
         ("stages: [laplace]\nlaplce: {}\n", "unknown key 'laplce'"),
         ("laplace: {omgea: 1}\n", r"unknown parameter laplace.omgea \(valid: hard, omega"),
-        ("laplace: {omega: 1e3}\n", "YAML reads numbers like 1e3"),
+        ("laplace: {omega: fast}\n", "expected a number, got 'fast'"),
         ("laplace: {omega: -1.0}\n", "must be greater than 0"),
         ("laplace: {hard: yes please}\n", "expected true or false"),
         ("laplace: {weights: cotangent}\n", "expected one of uniform, scale"),
