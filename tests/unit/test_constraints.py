@@ -52,7 +52,8 @@ def test_csv_constraints_match_columns_by_name():
     r = resolve(load("index,y,x\n0,1,2\n-1,5,6\n", "csv"), traj())
     np.testing.assert_array_equal(r.indices, [0, 9])
     np.testing.assert_array_equal(r.targets, [[2, 1], [6, 5]])
-    with pytest.raises(ConstraintError, match=r"moves.yaml:1: column 'a' is not a coordinate of the trajectory \(x, y\)"):
+    message = r"moves.yaml:1: column 'a' is not a coordinate of the trajectory \(x, y\)"
+    with pytest.raises(ConstraintError, match=message):
         resolve(load("index,a,b\n0,1,2\n", "csv"), traj())
 
 
@@ -86,7 +87,8 @@ def test_resolution_errors(text, message):
         ("constraints:\n- {position: [1, 1]}\n", "exactly one of 'index' or 'time'"),
         ("constraints:\n- {index: 1.5, position: [1, 1]}\n", "whole sample number"),
         ("constraints:\n- {index: 1, position: [far, 1]}\n", "expected a number, got 'far'"),
-        ("constraints:\n- {index: 1, index: 2, position: [1, 1]}\n", "moves.yaml:2: duplicate key 'index'"),
+        ("constraints:\n- {index: 1, index: 2, position: [1, 1]}\n",
+         "moves.yaml:2: duplicate key 'index'"),
         ("constraints:\n- 5\n", r"moves.yaml:2: constraints\[0\]: expected a mapping"),
         ("constraints:\n- {index: 1, position: [1, 1], weight: 0}\n", "weight must be positive"),
         ("constraints:\n- {index: 1, position: [1, 1], colour: red}\n", "unknown key 'colour'"),
