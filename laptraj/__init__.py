@@ -9,6 +9,7 @@ from laptraj.constraints import read_constraints, resolve
 from laptraj.errors import ConstraintError, InputError, LaptrajError, SolverError
 from laptraj.io import read_trajectory, write_trajectory
 from laptraj.pipeline import build_pipeline, edit, run_pipeline
+from laptraj.retime import LimitRepairWarning, TimedTrajectory, retime
 from laptraj.stages.align import Similarity, align, similarity_from_correspondences
 from laptraj.stages.laplace import differential_coordinates, laplace, laplacian_matrix
 from laptraj.trajectory import Trajectory
@@ -19,8 +20,10 @@ __all__ = [
     "ConstraintError",
     "InputError",
     "LaptrajError",
+    "LimitRepairWarning",
     "Similarity",
     "SolverError",
+    "TimedTrajectory",
     "Trajectory",
     "align",
     "build_pipeline",
@@ -31,6 +34,7 @@ __all__ = [
     "read_constraints",
     "read_trajectory",
     "resolve",
+    "retime",
     "run_pipeline",
     "similarity_from_correspondences",
     "write_trajectory",

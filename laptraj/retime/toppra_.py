@@ -1,0 +1,359 @@
+"""Time-optimal parameterization under per-axis limits, with toppra (TOPP-RA).
+
+The path is toppra's ``SplineInterpolator`` (a not-a-knot cubic spline)
+through the distinct samples, parametrized by cumulative arc length, so the
+path parameter is strictly increasing. toppra finds the fastest rest-to-rest
+motion along it under ``|v_j| <= vmax_j`` and ``|a_j| <= amax_j`` and
+returns it with the constant-acceleration parametrizer.
+
+Two choices keep toppra's output within its limits and its numbers sane:
+
+* Gridpoints (where toppra enforces the constraints) include every sample's
+  path parameter, with each interval between samples split in
+  ``GRID_PER_INTERVAL`` (more on short paths, at least ``MIN_GRIDPOINTS``).
+  The cubic's second derivative, which drives the acceleration, is linear
+  between samples and so peaks *at* samples: toppra's default grid misses
+  those peaks. Measured on five LASA demos (1000 samples, metres, vmax 0.5,
+  amax 2): default grid, acceleration up to 72x the limit; 2000 or 4000
+  uniform gridpoints, up to 3.1x and 2.7x; this grid, at most 1.006x.
+  Between gridpoints the acceleration can still bulge (measured: 1.08x and
+  1.47x on LASA Leaf_1 and NShape, mid-stage): where the solution exceeds a
+  limit by more than 1%, those stages are split and toppra runs again, which
+  costs less duration than stretching the whole motion in time.
+* The problem is solved in units where the path length is 1 and the
+  binding limit is about 1, since toppra's solver uses absolute tolerances
+  (an ``amax`` of 1e-12 m/s^2 otherwise fails).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import warnings
+from collections.abc import Iterator
+
+import numpy as np
+
+from laptraj.errors import InputError, SolverError
+from laptraj.retime.limits import (
+    TOLERANCE,
+    LimitRepairWarning,
+    Motion,
+    arc_lengths,
+    distinct_samples,
+    worst_excess,
+)
+
+#: Gridpoints per interval between adjacent samples (at least).
+GRID_PER_INTERVAL = 2
+#: Gridpoints over the whole path (at least).
+MIN_GRIDPOINTS = 1000
+#: Grid refinements where the solution exceeds a limit between gridpoints (at most).
+MAX_REFINEMENTS = 3
+#: Each refined stage is split in this many.
+REFINE_SPLIT = 4
+#: Largest limit passed to toppra, in units where the binding limit is 1.
+MAX_SOLVER_LIMIT = 1e12
+
+#: What to change, by toppra return code name.
+_ADVICE = {
+    "FailUncontrollable": (
+        "the path cannot be followed under these limits or is badly conditioned; "
+        "smooth the path (sharp corners, near-duplicate samples) or change `vmax`/`amax`"
+    ),
+    "ErrForwardPassFail": (
+        "numerical failure in toppra's forward pass; smooth or resample the path, "
+        "or use `vmax`/`amax` of less different magnitudes across axes"
+    ),
+    "ErrShortPath": "the path is too short for toppra; check its units",
+}
+_DEFAULT_ADVICE = (
+    "smooth or resample the path, or use `vmax`/`amax` of less different magnitudes across axes"
+)
+
+
+def gridpoints(path_params: np.ndarray) -> np.ndarray:
+    """toppra gridpoints: every sample's path parameter, each interval split evenly.
+
+    Parameters
+    ----------
+    path_params : ndarray, shape (k,)
+        Strictly increasing path parameters of the samples.
+
+    Returns
+    -------
+    ndarray, shape ((k - 1) * m + 1,)
+        With ``m = max(GRID_PER_INTERVAL, ceil((MIN_GRIDPOINTS - 1) / (k - 1)))``
+        stages per sample interval: sample ``i`` is gridpoint ``i * m``.
+    """
+    per_interval = max(GRID_PER_INTERVAL, -(-(MIN_GRIDPOINTS - 1) // (len(path_params) - 1)))
+    fractions = np.arange(per_interval) / per_interval
+    inner = path_params[:-1, None] + np.diff(path_params)[:, None] * fractions
+    return np.r_[inner.ravel(), path_params[-1]]
+
+
+def toppra_motion(points: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> Motion:
+    """The time-optimal motion along the samples under per-axis limits.
+
+    Where the solution exceeds a limit by more than 1% between gridpoints,
+    the grid is refined there and toppra runs again (up to
+    ``MAX_REFINEMENTS`` times), with a :class:`LimitRepairWarning`.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, d)
+        Validated samples (finite, at least two distinct); consecutive
+        duplicates are merged.
+    vmax, amax : ndarray, shape (d,)
+        Validated positive limits.
+
+    Returns
+    -------
+    Motion
+        Starting at time 0 at rest (zero velocity; the acceleration at the
+        ends is whatever is fastest).
+
+    Raises
+    ------
+    SolverError
+        When toppra fails; the message names its return code.
+    """
+    samples = points[distinct_samples(points)]
+    lengths = arc_lengths(samples)
+    problem = _Problem.scaled(samples, lengths, vmax, amax)
+    grid = gridpoints(problem.path_params)
+    for refinement in range(MAX_REFINEMENTS + 1):
+        motion = problem.solve(grid)
+        vpeaks, apeaks = motion.segment_peaks()
+        if refinement == 0:
+            first = (vpeaks.max(axis=0), apeaks.max(axis=0), len(grid))
+        over = np.maximum((vpeaks / vmax).max(axis=1), (apeaks / amax).max(axis=1))
+        if over.max() <= 1 + TOLERANCE or refinement == MAX_REFINEMENTS:
+            break
+        grid = refined_grid(grid, over > 1 + TOLERANCE)
+    if refinement:
+        _, where = worst_excess(first[0], first[1], vmax, amax)
+        warnings.warn(
+            f"toppra's solution exceeded {where} between its gridpoints; re-ran it with a "
+            f"finer grid there ({len(grid)} gridpoints instead of {first[2]})",
+            LimitRepairWarning,
+            stacklevel=4,
+        )
+    return motion
+
+
+def refined_grid(grid: np.ndarray, stages: np.ndarray) -> np.ndarray:
+    """Split the flagged grid stages and their neighbours in ``REFINE_SPLIT`` each.
+
+    Parameters
+    ----------
+    grid : ndarray, shape (N,)
+    stages : ndarray of bool, shape (N - 1,)
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        The finer, strictly increasing grid (a superset of ``grid``).
+    """
+    flagged = np.convolve(stages, np.ones(3), mode="same") > 0
+    fractions = np.arange(1, REFINE_SPLIT) / REFINE_SPLIT
+    inserted = grid[:-1][flagged, None] + np.diff(grid)[flagged, None] * fractions
+    return np.sort(np.r_[grid, inserted.ravel()])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """The toppra problem in solver units (path length 1, binding limit about 1)."""
+
+    waypoints: np.ndarray  # (k, d), (samples - origin) / length
+    path_params: np.ndarray  # (k,), arc length / length
+    vlim: np.ndarray  # (d,)
+    alim: np.ndarray  # (d,)
+    origin: np.ndarray  # (d,)
+    length: float  # metres (or the samples' unit) per solver unit
+    time_unit: float  # seconds per solver unit
+
+    @classmethod
+    def scaled(cls, samples, lengths, vmax, amax) -> _Problem:
+        length = float(lengths[-1])
+        time_unit, vlim, alim = _solver_units(length, vmax, amax)
+        return cls(
+            (samples - samples[0]) / length,
+            lengths / length,
+            vlim,
+            alim,
+            samples[0],
+            length,
+            time_unit,
+        )
+
+    def solve(self, grid: np.ndarray) -> Motion:
+        """Run toppra on ``grid``; the resulting motion in physical units."""
+        path, speeds = _parametrize(self.waypoints, self.path_params, grid, self.vlim, self.alim)
+        stage_times = _stage_times(grid, speeds)
+        knots = stage_times[np.searchsorted(grid, self.path_params)]
+        return Motion(
+            evaluate=_evaluator(path, grid, speeds, stage_times, self),
+            nominal_breaks=stage_times * self.time_unit,
+            nominal_knots=knots * self.time_unit,
+            coarse_peaks=lambda: _stage_peaks(path, grid, speeds, self),
+        )
+
+
+def _solver_units(
+    length: float, vmax: np.ndarray, amax: np.ndarray
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Time unit and limits in units where the path length and the binding limit are 1.
+
+    Returns
+    -------
+    time_unit : float
+        Seconds per solver time unit.
+    vlim, alim : ndarray, shape (d,)
+        The limits in solver units, at least 1, capped at ``MAX_SOLVER_LIMIT``.
+    """
+    with np.errstate(over="ignore"):
+        time_unit = max(length / float(vmax.min()), math.sqrt(length / float(amax.min())))
+        vlim = vmax * (time_unit / length)
+        alim = amax * (time_unit / length) * time_unit
+    if not math.isfinite(time_unit):
+        raise InputError(
+            f"`vmax`/`amax` are too small for a path of length {length:g}: "
+            "the duration would overflow"
+        )
+    # A limit this far above the binding one never binds; capping keeps toppra finite.
+    return time_unit, np.minimum(vlim, MAX_SOLVER_LIMIT), np.minimum(alim, MAX_SOLVER_LIMIT)
+
+
+@contextlib.contextmanager
+def _quiet_toppra() -> Iterator[None]:
+    """Silence toppra's log messages and numpy's warnings: failures are checked instead."""
+    logger = logging.getLogger("toppra")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL + 1)
+    try:
+        with np.errstate(all="ignore"):
+            yield
+    finally:
+        logger.setLevel(level)
+
+
+def _parametrize(
+    waypoints: np.ndarray,
+    path_params: np.ndarray,
+    grid: np.ndarray,
+    vlim: np.ndarray,
+    alim: np.ndarray,
+):
+    """Run toppra; return its path and the path velocity at the gridpoints, shape (N,)."""
+    # toppra costs ~1 s to import (scipy.interpolate, matplotlib): only retiming pays it.
+    import toppra
+    import toppra.algorithm
+    import toppra.constraint
+
+    with _quiet_toppra():
+        try:
+            path = toppra.SplineInterpolator(path_params, waypoints)
+            constraints = [
+                toppra.constraint.JointVelocityConstraint(np.c_[-vlim, vlim]),
+                toppra.constraint.JointAccelerationConstraint(np.c_[-alim, alim]),
+            ]
+            instance = toppra.algorithm.TOPPRA(
+                constraints, path, gridpoints=grid, parametrizer="ParametrizeConstAccel"
+            )
+            trajectory = instance.compute_trajectory()
+        except Exception as err:  # toppra reports bad input with asserts and ValueErrors
+            raise SolverError(
+                f"toppra raised {type(err).__name__} ({err}); {_DEFAULT_ADVICE}"
+            ) from err
+    code = instance.problem_data.return_code
+    speeds = instance.problem_data.sd_vec
+    if trajectory is None or speeds is None:
+        advice = _ADVICE.get(code.name, _DEFAULT_ADVICE)
+        reason = str(code.value).split(": ", 1)[-1]
+        raise SolverError(f"toppra failed with return code {code.name} ({reason}): {advice}")
+    return path, np.asarray(speeds, dtype=float)
+
+
+def _stage_times(grid: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+    """Time at each gridpoint under constant path acceleration per stage, shape (N,)."""
+    with np.errstate(all="ignore"):
+        durations = 2.0 * np.diff(grid) / (speeds[:-1] + speeds[1:])
+    if not np.all(np.isfinite(durations) & (durations > 0)):
+        raise SolverError(
+            "toppra returned a motion that stops inside the path (zero path velocity); "
+            + _DEFAULT_ADVICE
+        )
+    return np.r_[0.0, np.cumsum(durations)]
+
+
+def _evaluator(path, grid, speeds, stage_times, problem: _Problem):
+    """Vectorized evaluation of toppra's constant-acceleration parametrization.
+
+    Same formulas as ``toppra.ParametrizeConstAccel`` (which loops in
+    Python over the requested times), mapped back from the solver's units.
+    """
+    path_accels = 0.5 * np.diff(speeds**2) / np.diff(grid)
+    last = len(grid) - 2
+    length, time_unit = problem.length, problem.time_unit
+    rate_scales = {1: length / time_unit, 2: length / time_unit / time_unit}
+
+    def evaluate(times: np.ndarray, orders: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+        scaled = np.asarray(times, dtype=float) / time_unit
+        stage = np.clip(np.searchsorted(stage_times, scaled, side="right") - 1, 0, last)
+        elapsed = scaled - stage_times[stage]
+        u = path_accels[stage]
+        s = grid[stage] + speeds[stage] * elapsed + 0.5 * u * elapsed**2
+        s = np.clip(s, grid[stage], grid[stage + 1])
+        sd = np.maximum(speeds[stage] + u * elapsed, 0.0)[:, None]
+        q_s = _column(path(s, 1)) if max(orders) > 0 else None
+        results = []
+        for order in orders:
+            if order == 0:
+                results.append(problem.origin + length * _column(path(s)))
+            elif order == 1:
+                results.append(rate_scales[1] * (q_s * sd))
+            else:
+                results.append(rate_scales[2] * (_column(path(s, 2)) * sd**2 + q_s * u[:, None]))
+        return tuple(results)
+
+    return evaluate
+
+
+def _stage_peaks(path, grid, speeds, problem: _Problem) -> tuple[np.ndarray, np.ndarray]:
+    """Per-stage peaks of ``|v|`` and ``|a|`` at both ends and the middle of each stage.
+
+    With constant path acceleration ``u`` in a stage, the squared path
+    velocity is linear in the path parameter, so the same formulas as
+    :func:`_evaluator` can be evaluated at gridpoints and stage midpoints
+    directly, with no time lookup; the acceleration is taken on both sides
+    of every gridpoint, where ``u`` jumps.
+
+    Returns
+    -------
+    vpeaks, apeaks : ndarray, shape (N - 1, d)
+    """
+    squared = speeds**2
+    u = (0.5 * np.diff(squared) / np.diff(grid))[:, None]
+    n = len(grid)
+    where = np.r_[grid, 0.5 * (grid[:-1] + grid[1:])]
+    q_s, q_ss = _column(path(where, 1)), _column(path(where, 2))
+    x_ends = squared[:, None]
+    x_mid = 0.5 * (x_ends[:-1] + x_ends[1:])
+    speed = np.abs(q_s[:n]) * speeds[:, None]
+    vpeaks = np.maximum(np.maximum(speed[:-1], speed[1:]), np.abs(q_s[n:]) * np.sqrt(x_mid))
+    apeaks = np.maximum(
+        np.abs(q_ss[: n - 1] * x_ends[:-1] + q_s[: n - 1] * u),
+        np.abs(q_ss[1:n] * x_ends[1:] + q_s[1:n] * u),
+    )
+    apeaks = np.maximum(apeaks, np.abs(q_ss[n:] * x_mid + q_s[n:] * u))
+    length, time_unit = problem.length, problem.time_unit
+    return vpeaks * (length / time_unit), apeaks * (length / time_unit / time_unit)
+
+
+def _column(values: np.ndarray) -> np.ndarray:
+    """toppra returns shape (m,) for a one-axis path: make it (m, 1)."""
+    values = np.asarray(values, dtype=float)
+    return values[:, None] if values.ndim == 1 else values

@@ -1,0 +1,541 @@
+"""Tests of time parameterization: laptraj.retime and the ``retime`` stage."""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import subprocess
+import sys
+import warnings
+
+os.environ.setdefault("MPLBACKEND", "Agg")  # toppra imports matplotlib
+
+import numpy as np
+import pytest
+from scipy.interpolate import BSpline, PPoly
+
+from laptraj.errors import InputError, SolverError
+from laptraj.retime import TimedTrajectory, retime
+from laptraj.retime.limits import (
+    LimitRepairWarning,
+    arc_lengths,
+    fit_to_limits,
+    parse_limits,
+    require_within,
+)
+from laptraj.retime.quintic import (
+    knot_times,
+    minimum_jerk_inverse,
+    quintic_motion,
+    quintic_spline,
+)
+from laptraj.stages.base import EditState
+from laptraj.stages.retime import STAGE
+from tests.lasa import lasa_demo
+
+TOL = 1.01  # the output may exceed a limit by at most 1%
+
+
+# --- paths ------------------------------------------------------------------------------------
+
+
+def figure_eight(n: int = 600) -> np.ndarray:
+    """A smooth closed 2-D curve, shape (n, 2), in metres."""
+    s = np.linspace(0.0, 2.0 * np.pi, n)
+    return 0.4 * np.c_[np.sin(s), np.sin(s) * np.cos(s)]
+
+
+def helix(n: int = 700) -> np.ndarray:
+    """A 3-D helix with uneven sample spacing, shape (n, 3)."""
+    s = np.linspace(0.0, 1.0, n) ** 1.5 * 4.0 * np.pi
+    return np.c_[0.3 * np.cos(s), 0.2 * np.sin(s), 0.05 * s]
+
+
+def lasa(shape: str) -> np.ndarray:
+    """A LASA demo in metres, shape (1000, 2)."""
+    return lasa_demo(shape, 0)[0] * 0.01
+
+
+PATHS = {
+    "figure-eight-2d": figure_eight,
+    "helix-3d": helix,
+    "lasa-Sshape": lambda: lasa("Sshape"),
+    "lasa-heee": lambda: lasa("heee"),
+    "lasa-Angle": lambda: lasa("Angle"),
+}
+
+
+def dense(points: np.ndarray, **kwargs) -> TimedTrajectory:
+    """Retime with output every 0.5 ms, dense enough to see every peak."""
+    return retime(points, dt=5e-4, **kwargs)
+
+
+def peak_ratio(timed: TimedTrajectory, vmax, amax) -> tuple[float, float]:
+    """Largest ``|v| / vmax`` and ``|a| / amax`` over the output and the axes."""
+    vratio = np.abs(timed.velocities).max(axis=0) / np.asarray(vmax)
+    aratio = np.abs(timed.accelerations).max(axis=0) / np.asarray(amax)
+    return float(vratio.max()), float(aratio.max())
+
+
+# --- limits -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(PATHS))
+@pytest.mark.parametrize("method", ["quintic", "toppra"])
+@pytest.mark.parametrize("per_axis", [False, True])
+def test_limits_respected_and_reached(name, method, per_axis):
+    points = PATHS[name]()
+    dof = points.shape[1]
+    vmax = [0.5, 0.35, 0.2][:dof] if per_axis else 0.5
+    amax = [2.0, 1.5, 3.0][:dof] if per_axis else 2.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", LimitRepairWarning)
+        timed = dense(points, method=method, vmax=vmax, amax=amax)
+    vratio, aratio = peak_ratio(timed, vmax, amax)
+    assert vratio <= TOL and aratio <= TOL
+    # The shortest duration within the limits: one of them is reached.
+    assert max(vratio, aratio) > 0.98
+
+
+def test_sampled_output_respects_limits_at_default_dt():
+    timed = retime(lasa("Sshape"), method="toppra", vmax=0.5, amax=2.0)
+    vratio, aratio = peak_ratio(timed, 0.5, 2.0)
+    assert vratio <= TOL and aratio <= TOL
+    assert np.allclose(np.diff(timed.t)[:-1], 0.01)
+
+
+def test_requested_duration_too_short_is_stretched_with_warning():
+    points = figure_eight()
+    with pytest.warns(LimitRepairWarning, match=r"exceeded `vmax` by .*stretched its time"):
+        timed = dense(points, duration=0.5, vmax=0.5, amax=20.0)
+    assert timed.duration > 0.5
+    vratio, aratio = peak_ratio(timed, 0.5, 20.0)
+    assert vratio <= TOL and aratio <= TOL
+
+
+def test_requested_duration_within_limits_is_kept():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LimitRepairWarning)
+        timed = retime(figure_eight(), duration=20.0, vmax=0.5, amax=2.0)
+    assert timed.duration == 20.0
+
+
+def test_time_column_is_scaled_uniformly_to_the_limits():
+    points, times = lasa_demo("JShape", 0)
+    points = points * 0.01
+    timed = retime(points, times, vmax=0.5, amax=2.0, at_knots=True)
+    factor = timed.duration / (times[-1] - times[0])
+    np.testing.assert_allclose(timed.t, times[0] + (times - times[0]) * factor, rtol=1e-12)
+
+
+def test_parse_limits():
+    np.testing.assert_array_equal(parse_limits(2, 3, "amax"), [2.0, 2.0, 2.0])
+    np.testing.assert_array_equal(parse_limits((1, 2), 2, "vmax"), [1.0, 2.0])
+    assert parse_limits(None, 2, "vmax") is None
+
+
+def test_stretch_is_exact():
+    motion = quintic_motion(helix(50), None, 2.0)
+    slower = motion.stretched(1.5)
+    times = np.linspace(0.0, 2.0, 7)
+    p, v, a = motion.at(times)
+    p2, v2, a2 = slower.at(1.5 * times)
+    np.testing.assert_allclose(p2, p, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(v2, v / 1.5, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(a2, a / 1.5**2, rtol=1e-13, atol=1e-15)
+    assert slower.duration == 3.0
+    vmax, amax = np.full(3, 0.2), np.full(3, 0.5)
+    fitted = fit_to_limits(motion, vmax, amax)
+    vpeak, apeak = fitted.peaks()
+    assert max((vpeak / vmax).max(), (apeak / amax).max()) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_output_still_over_the_limits_is_an_error():
+    velocities = np.array([[0.5, 1.0], [0.2, 0.1]])
+    accelerations = np.array([[1.0, 2.1], [0.0, 0.0]])
+    with pytest.raises(SolverError, match=r"still exceeds `amax` by 5.0% on axis 1"):
+        require_within(velocities, accelerations, np.full(2, 1.0), np.full(2, 2.0), "quintic")
+    require_within(velocities, accelerations, np.full(2, 1.0), np.full(2, 2.1), "quintic")
+
+
+# --- quintic ----------------------------------------------------------------------------------
+
+
+def piecewise_polynomial(spline: BSpline) -> PPoly:
+    """A multi-axis B-spline as one PPoly (scipy converts one axis at a time)."""
+    axes = [
+        PPoly.from_spline(BSpline(spline.t, spline.c[:, j], spline.k))
+        for j in range(spline.c.shape[1])
+    ]
+    return PPoly(np.stack([pp.c for pp in axes], axis=2), axes[0].x)
+
+
+def one_sided_derivatives(pp: PPoly, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right limits of the ``order``-th derivative at the interior breakpoints.
+
+    Each polynomial piece is evaluated at its own ends, so a jump shows.
+
+    Returns
+    -------
+    left, right : ndarray, shape (breakpoints - 2, d)
+    """
+    c = pp.c if pp.c.ndim == 3 else pp.c[:, :, None]
+    widths = np.diff(pp.x)
+    pieces = np.flatnonzero(widths > 0)
+    degree = c.shape[0] - 1
+    powers = degree - np.arange(degree + 1)  # pp.c[m] multiplies x**powers[m]
+    falling = np.array([math.perm(p, order) if p >= order else 0 for p in powers], dtype=float)
+    coefficients = c[:, pieces] * falling[:, None, None]
+    at_start = coefficients[powers == order][0]
+    h = widths[pieces][None, :, None]
+    exponents = np.maximum(powers - order, 0)[:, None, None]
+    at_end = (coefficients * h**exponents).sum(axis=0)
+    return at_end[:-1], at_start[1:]
+
+
+@pytest.mark.parametrize("name", ["helix-3d", "lasa-heee"])
+def test_quintic_is_c2_at_every_knot(name):
+    points = PATHS[name]()
+    knots, kept = knot_times(points, None, 5.0)
+    spline = quintic_spline(knots, points[kept])
+    pieces = piecewise_polynomial(spline)
+    assert pieces.c.shape[0] == 6  # fifth-order polynomials
+    for order in range(3):
+        left, right = one_sided_derivatives(pieces, order)
+        scale = np.abs(spline(knots, order)).max()
+        assert left.shape == (len(knots) - 2, points.shape[1])
+        np.testing.assert_allclose(left, right, rtol=0, atol=1e-9 * scale)
+
+
+def test_c2_check_detects_a_jump():
+    # The check above must be able to fail: a cubic Hermite interpolant is only C1.
+    from scipy.interpolate import CubicHermiteSpline
+
+    t = np.linspace(0.0, 1.0, 8)
+    spline = CubicHermiteSpline(t, np.sin(3 * t), np.zeros_like(t))
+    left, right = one_sided_derivatives(spline, 2)
+    assert np.abs(left - right).max() > 1.0
+
+
+@pytest.mark.parametrize("times", [None, "column"])
+def test_quintic_starts_and_ends_at_rest(times):
+    points, column = lasa_demo("Angle", 0)
+    timed = retime(points * 0.01, column if times else None, duration=4.0, dt=0.01)
+    for row in (0, -1):
+        assert np.abs(timed.velocities[row]).max() < 1e-9 * np.abs(timed.velocities).max()
+        assert np.abs(timed.accelerations[row]).max() < 1e-9 * np.abs(timed.accelerations).max()
+    assert timed.t[0] == (column[0] if times else 0.0)
+    assert timed.duration == pytest.approx(4.0, rel=1e-14)
+
+
+def test_quintic_interpolates_samples_at_time_column():
+    points, times = lasa_demo("Sshape", 0)
+    timed = retime(points, times, at_knots=True)
+    np.testing.assert_array_equal(timed.t, times)
+    np.testing.assert_allclose(timed.positions, points, rtol=0, atol=1e-9)
+
+
+def test_quintic_arc_length_knots_follow_minimum_jerk_law():
+    points = helix()
+    timed = retime(points, duration=3.0, at_knots=True)
+    np.testing.assert_allclose(timed.positions, points, rtol=0, atol=1e-12)
+    lengths = arc_lengths(points)
+    fractions = timed.t / 3.0
+    law = fractions**3 * (10 - 15 * fractions + 6 * fractions**2)
+    np.testing.assert_allclose(law, lengths / lengths[-1], rtol=0, atol=1e-12)
+
+
+def test_minimum_jerk_inverse():
+    taus = np.linspace(0.0, 1.0, 101)
+    fractions = taus**3 * (10 - 15 * taus + 6 * taus**2)
+    np.testing.assert_allclose(minimum_jerk_inverse(fractions), taus, atol=1e-12)
+
+
+def test_time_column_rescaled_to_duration():
+    points, times = lasa_demo("Angle", 0)
+    timed = retime(points, times + 7.0, duration=2.0, at_knots=True)
+    np.testing.assert_allclose(timed.t, 7.0 + (times - times[0]) * 2.0 / times[-1], rtol=1e-12)
+    assert timed.t[-1] == 9.0
+
+
+# --- derivative consistency -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", ["quintic", "toppra"])
+def test_derivatives_integrate_to_positions(method):
+    points = PATHS["lasa-Angle"]()
+    kwargs = {"duration": 3.0} if method == "quintic" else {"vmax": 0.5, "amax": 2.0}
+    timed = retime(points, method=method, dt=1e-4, **kwargs)
+    t, p, v, a = timed.t, timed.positions, timed.velocities, timed.accelerations
+    steps = np.diff(t)[:, None]
+    # Trapezoid rule: exact to O(dt^2) for smooth pieces, O(dt) at toppra's acceleration jumps.
+    p_from_v = p[0] + np.r_[np.zeros((1, p.shape[1])), np.cumsum(0.5 * (v[1:] + v[:-1]) * steps, 0)]
+    v_from_a = v[0] + np.r_[np.zeros((1, v.shape[1])), np.cumsum(0.5 * (a[1:] + a[:-1]) * steps, 0)]
+    np.testing.assert_allclose(p_from_v, p, rtol=0, atol=1e-4 * np.ptp(p))
+    np.testing.assert_allclose(v_from_a, v, rtol=0, atol=2e-3 * np.abs(v).max())
+
+
+def test_quintic_derivatives_match_finite_differences():
+    points = helix()
+    timed = retime(points, duration=5.0, dt=1e-4)
+    h = 1e-4
+    p, v, a = timed.positions, timed.velocities, timed.accelerations
+    central_v = (p[2:-1] - p[:-3]) / (2 * h)  # last step may be shorter than dt
+    central_a = (v[2:-1] - v[:-3]) / (2 * h)
+    np.testing.assert_allclose(central_v, v[1:-2], rtol=0, atol=1e-5 * np.abs(v).max())
+    np.testing.assert_allclose(central_a, a[1:-2], rtol=0, atol=1e-4 * np.abs(a).max())
+
+
+# --- toppra -----------------------------------------------------------------------------------
+
+
+def direct_toppra_duration(points: np.ndarray, vmax, amax) -> float:
+    """toppra called directly: same spline path by arc length, gridpoints at samples + midpoints."""
+    import toppra
+    import toppra.algorithm
+    import toppra.constraint
+
+    s = arc_lengths(points)
+    grid = np.sort(np.r_[s, 0.5 * (s[1:] + s[:-1])])
+    dof = points.shape[1]
+    vlim = np.broadcast_to(vmax, (dof,))
+    alim = np.broadcast_to(amax, (dof,))
+    instance = toppra.algorithm.TOPPRA(
+        [
+            toppra.constraint.JointVelocityConstraint(np.c_[-vlim, vlim]),
+            toppra.constraint.JointAccelerationConstraint(np.c_[-alim, alim]),
+        ],
+        toppra.SplineInterpolator(s, points),
+        gridpoints=grid,
+        parametrizer="ParametrizeConstAccel",
+    )
+    return instance.compute_trajectory().duration
+
+
+@pytest.mark.parametrize("name", ["helix-3d", "lasa-Sshape", "lasa-heee"])
+def test_toppra_duration_matches_direct_call(name):
+    points = PATHS[name]()
+    vmax, amax = [0.5, 0.4, 0.3][: points.shape[1]], 2.0
+    timed = retime(points, method="toppra", vmax=vmax, amax=amax)
+    assert timed.duration == pytest.approx(direct_toppra_duration(points, vmax, amax), rel=0.01)
+
+
+def test_toppra_is_faster_than_quintic_under_the_same_limits():
+    points = lasa("Sshape")
+    fast = retime(points, method="toppra", vmax=0.5, amax=2.0)
+    slow = retime(points, vmax=0.5, amax=2.0)
+    assert fast.duration < slow.duration
+
+
+def test_toppra_passes_samples_and_rests_at_ends():
+    points = helix()
+    timed = retime(points, method="toppra", vmax=0.5, amax=2.0, at_knots=True)
+    np.testing.assert_allclose(timed.positions, points, rtol=0, atol=1e-9)
+    assert timed.t[0] == 0.0
+    assert np.abs(timed.velocities[[0, -1]]).max() < 1e-9
+
+
+def test_toppra_one_axis_and_extreme_units():
+    line = np.linspace(0.0, 2.0, 50)[:, None]
+    timed = retime(line, method="toppra", vmax=1.0, amax=1.0, at_knots=True)
+    # Bang-coast-bang on a straight 2 m line: 1 s up, 1 s coasting, 1 s down.
+    assert timed.duration == pytest.approx(3.0, rel=1e-3)
+    tiny = retime(line * 1e-9, method="toppra", vmax=1e-9, amax=1e-9, at_knots=True)
+    assert tiny.duration == pytest.approx(3.0, rel=1e-3)
+
+
+def test_toppra_stage_peaks_match_the_generic_search():
+    from laptraj.retime.limits import segment_peaks
+    from laptraj.retime.toppra_ import toppra_motion
+
+    motion = toppra_motion(lasa("heee"), np.array([0.5, 0.4]), np.array([2.0, 1.5]))
+    fast = motion.segment_peaks()
+    generic = segment_peaks(motion.evaluate, motion.nominal_breaks)
+    for ours, theirs in zip(fast, generic, strict=True):
+        np.testing.assert_allclose(ours.max(axis=0), theirs.max(axis=0), rtol=2e-3)
+
+
+def test_toppra_refines_its_grid_where_it_exceeds_a_limit():
+    # On LASA NShape toppra's solution bulges to 1.46 amax between gridpoints
+    # near the end; a uniform stretch would cost 20% of the duration.
+    points = lasa("NShape")
+    with pytest.warns(LimitRepairWarning, match=r"exceeded `amax` by .*finer grid there"):
+        timed = dense(points, method="toppra", vmax=0.5, amax=2.0)
+    vratio, aratio = peak_ratio(timed, 0.5, 2.0)
+    assert vratio <= TOL and aratio <= TOL
+    assert timed.duration == pytest.approx(direct_toppra_duration(points, 0.5, 2.0), rel=0.01)
+
+
+def test_toppra_failure_names_return_code(monkeypatch):
+    import toppra.algorithm
+    from toppra.algorithm.algorithm import ParameterizationReturnCode
+
+    def fail(self, sd_start=0, sd_end=0):
+        self.problem_data.return_code = ParameterizationReturnCode.FailUncontrollable
+        return None
+
+    monkeypatch.setattr(toppra.algorithm.TOPPRA, "compute_trajectory", fail)
+    with pytest.raises(SolverError, match=r"return code FailUncontrollable .*change `vmax`/`amax`"):
+        retime(helix(), method="toppra", vmax=0.5, amax=2.0)
+
+
+def test_toppra_logging_is_silenced(caplog):
+    caplog.set_level(logging.DEBUG)
+    retime(figure_eight(), method="toppra", vmax=0.5, amax=2.0)
+    assert not [r for r in caplog.records if r.name.startswith("toppra")]
+    assert logging.getLogger("toppra").level == logging.NOTSET
+
+
+def test_importing_retime_does_not_import_toppra():
+    code = (
+        "import sys, laptraj.retime, laptraj.stages.retime; "
+        "sys.exit('toppra' in sys.modules or 'matplotlib' in sys.modules)"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    assert subprocess.run([sys.executable, "-c", code], env=env).returncode == 0
+
+
+# --- duplicates -------------------------------------------------------------------------------
+
+
+def with_duplicates(points: np.ndarray) -> np.ndarray:
+    """Repeat the first, a middle and the last sample (a robot at standstill)."""
+    repeats = np.ones(len(points), dtype=int)
+    repeats[[0, len(points) // 2, -1]] = [3, 4, 2]
+    return np.repeat(points, repeats, axis=0)
+
+
+@pytest.mark.parametrize("method", ["quintic", "toppra"])
+def test_consecutive_duplicates(method):
+    points = helix(200)
+    doubled = with_duplicates(points)
+    kwargs = {"vmax": 0.5, "amax": 2.0}
+    timed = retime(doubled, method=method, at_knots=True, **kwargs)
+    clean = retime(points, method=method, at_knots=True, **kwargs)
+    np.testing.assert_allclose(timed.t, clean.t, rtol=1e-12)
+    np.testing.assert_allclose(timed.positions, points, rtol=0, atol=1e-9)
+    vratio, aratio = peak_ratio(dense(doubled, method=method, **kwargs), 0.5, 2.0)
+    assert vratio <= TOL and aratio <= TOL
+
+
+def test_duplicates_with_time_column_stand_still():
+    points = with_duplicates(helix(100))
+    times = np.arange(len(points)) * 0.05
+    timed = retime(points, times, at_knots=True)
+    np.testing.assert_allclose(timed.positions, points, rtol=0, atol=1e-12)
+
+
+# --- errors -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"vmax": 0.0, "amax": 1.0}, r"`vmax` must be positive and finite, got 0$"),
+        ({"vmax": 1.0, "amax": -2.0}, r"`amax` must be positive and finite, got -2$"),
+        ({"vmax": [1.0, math.inf], "amax": 1.0}, r"`vmax` .* got inf \(axis 1\)$"),
+        ({"vmax": 1.0, "amax": math.nan}, r"`amax` must be positive and finite, got nan$"),
+        ({"vmax": [1.0, 2.0, 3.0], "amax": 1.0}, r"`vmax` needs 1 value or 2 \(one per axis\)"),
+        ({"vmax": "fast", "amax": 1.0}, r"`vmax` must be a number or a list of numbers"),
+        ({"duration": 1.0, "dt": 1.0}, r"`dt` \(1 s\) must be smaller than .* \(1 s\)$"),
+        ({"duration": 0.0}, r"`duration` must be positive and finite, got 0$"),
+        ({"duration": 1.0, "dt": -0.1}, r"`dt` must be positive and finite"),
+        ({}, r"quintic method needs a `duration`, a time column, or `vmax`/`amax`"),
+        ({"method": "toppra", "vmax": 1.0}, r"toppra method needs both `vmax` and `amax`"),
+        ({"method": "toppra", "vmax": 1.0, "amax": 1.0, "duration": 2.0}, r"does not apply"),
+        ({"method": "linear", "duration": 1.0}, r"unknown retime method 'linear'; expected one"),
+        ({"method": "toppra", "vmax": 1e3, "amax": 1e3, "dt": 0.5}, r"`dt` \(0.5 s\) must be"),
+    ],
+)
+def test_input_errors(kwargs, message):
+    with pytest.raises(InputError, match=message):
+        retime(figure_eight(50), **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("points", "times", "message"),
+    [
+        (np.ones((5, 2)), None, r"only one distinct point"),
+        ([[0.0, 0.0], [1.0, math.nan], [2.0, 0.0]], None, r"non-finite value in row 1$"),
+        ([[0.0, 0.0]], None, r"at least 2 samples, got 1$"),
+        ([0.0, 1.0, 2.0], None, r"shape \(n, d\), got shape \(3,\)$"),
+        ([[0.0], [1.0], [2.0]], [0.0, 1.0, 1.0], r"strictly increasing: row 2 \(t=1\)"),
+        ([[0.0], [1.0], [2.0]], [0.0, 1.0], r"`times` has 2 values for 3 samples$"),
+        ([[0.0], [1.0], [2.0]], [0.0, math.inf, 3.0], r"`times` has a non-finite value in row 1"),
+    ],
+)
+@pytest.mark.parametrize("method", ["quintic", "toppra"])
+def test_path_errors(points, times, message, method):
+    with pytest.raises(InputError, match=message):
+        retime(points, times, method=method, vmax=1.0, amax=1.0)
+
+
+def test_errors_are_one_line():
+    with pytest.raises(InputError) as info:
+        retime(figure_eight(50), vmax=[1.0, 2.0, 3.0], amax=1.0)
+    assert "\n" not in str(info.value)
+
+
+# --- output table and stage -------------------------------------------------------------------
+
+
+def test_columns():
+    timed = retime(figure_eight(50), duration=1.0, dt=0.25)
+    header, table = timed.columns(["x", "y"])
+    assert header == ["t", "x", "y", "v_x", "v_y", "a_x", "a_y"]
+    assert table.shape == (5, 7)
+    np.testing.assert_array_equal(table[:, 0], [0.0, 0.25, 0.5, 0.75, 1.0])
+    np.testing.assert_array_equal(table[:, 3:5], timed.velocities)
+    with pytest.raises(InputError, match=r"expected 2 coordinate names, got 3"):
+        timed.columns(["x", "y", "z"])
+    with pytest.raises(InputError, match=r"column names would repeat: t"):
+        timed.columns(["t", "y"])
+
+
+def test_last_row_is_at_the_end_time():
+    timed = retime(figure_eight(50), duration=1.0, dt=0.3)
+    np.testing.assert_allclose(timed.t, [0.0, 0.3, 0.6, 0.9, 1.0])
+
+
+def test_timed_trajectory_is_read_only():
+    timed = retime(figure_eight(50), duration=1.0)
+    with pytest.raises(ValueError, match="read-only"):
+        timed.positions[0, 0] = 1.0
+
+
+def test_stage_runs_retime():
+    points = helix(100)
+    state = EditState.start(points, np.array([0]), points[:1])
+    params = STAGE.defaults() | {"method": "toppra", "vmax": (0.5,), "amax": (2.0, 2.0, 1.0)}
+    out = STAGE.run(state, params)
+    expected = retime(points, method="toppra", vmax=0.5, amax=[2.0, 2.0, 1.0])
+    np.testing.assert_array_equal(out.timed.positions, expected.positions)
+    np.testing.assert_array_equal(out.points, points)
+
+
+def test_stage_parameters():
+    flags = {p.name: p.flag for p in STAGE.params}
+    assert flags == {
+        "method": "--retime",
+        "duration": "--duration",
+        "dt": "--dt",
+        "vmax": "--vmax",
+        "amax": "--amax",
+        "at_knots": "--at-knots",
+    }
+    assert STAGE.defaults() == {
+        "method": "quintic",
+        "duration": None,
+        "dt": 0.01,
+        "vmax": None,
+        "amax": None,
+        "at_knots": False,
+    }
+    assert not STAGE.needs_constraints
+    assert STAGE.param("vmax").validate([0.5, 0.3], "vmax") == (0.5, 0.3)
+    assert STAGE.param("duration").validate(None, "duration") is None
+    with pytest.raises(InputError, match="must be greater than 0"):
+        STAGE.param("dt").validate(0.0, "dt")
+    with pytest.raises(InputError, match="expected one of quintic, toppra"):
+        STAGE.param("method").validate("spline", "method")
