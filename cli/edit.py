@@ -116,7 +116,7 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     """Move constrained samples of TRAJECTORY and keep the rest of its shape.
 
     TRAJECTORY is a CSV or YAML file ('-' for stdin). The constraints file
-    says which samples go where; the stages (default align,laplace) do the
+    says which samples go where; the stages (default align,laplace,arap) do the
     edit. Example:
 
         laptraj edit demo.csv -c demo.constraints.yaml -o edited.csv

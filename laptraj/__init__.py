@@ -2,7 +2,9 @@
 
 Move chosen samples of a trajectory to new positions while the rest keeps
 its shape: similarity alignment (:func:`align`), Laplacian editing
-(:func:`laplace`), and the stages registered in :data:`laptraj.stages.STAGES`.
+(:func:`laplace`), relaxed as-rigid-as-possible post-processing
+(:func:`arap`), baselines (:func:`smooth`, :func:`shear`), time
+parameterization (:func:`retime`), and the stages registered in :data:`laptraj.stages.STAGES`.
 """
 
 from laptraj.constraints import read_constraints, resolve
@@ -11,7 +13,10 @@ from laptraj.io import read_trajectory, write_trajectory
 from laptraj.pipeline import build_pipeline, edit, run_pipeline
 from laptraj.retime import LimitRepairWarning, TimedTrajectory, retime
 from laptraj.stages.align import Similarity, align, similarity_from_correspondences
+from laptraj.stages.arap import arap, arap_cost, length_ratios, segment_angles
 from laptraj.stages.laplace import differential_coordinates, laplace, laplacian_matrix
+from laptraj.stages.shear import shear
+from laptraj.stages.smooth import smooth
 from laptraj.trajectory import Trajectory
 
 __version__ = "0.1.0"
@@ -26,16 +31,22 @@ __all__ = [
     "TimedTrajectory",
     "Trajectory",
     "align",
+    "arap",
+    "arap_cost",
     "build_pipeline",
     "differential_coordinates",
     "edit",
     "laplace",
     "laplacian_matrix",
+    "length_ratios",
     "read_constraints",
     "read_trajectory",
     "resolve",
     "retime",
     "run_pipeline",
+    "segment_angles",
+    "shear",
     "similarity_from_correspondences",
+    "smooth",
     "write_trajectory",
 ]

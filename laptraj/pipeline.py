@@ -169,7 +169,7 @@ def edit(
         Constrained samples (negative values count from the end).
     targets : array-like, shape (k, d)
     stages : sequence of str
-        Stage names, default ``("align", "laplace")``.
+        Stage names, default ``("align", "laplace", "arap")``.
     params : mapping, optional
         ``{stage: {param: value}}``.
     weights : array-like, shape (k,), optional

@@ -36,6 +36,12 @@ from laptraj.stages.base import EditState, Param, Stage
 WEIGHTS = ("uniform", "scale")
 ENDS = ("keep", "free")
 
+#: Systems at least this large get one step of iterative refinement. Below
+#: it the plain solve is already within about 1e-10 of the exact optimum
+#: (measured against the oracle in tests/oracles.py); above it refinement
+#: brings n = 1e6 from about 1e-7 to 1e-11.
+REFINE_FROM = 100_000
+
 #: Segments shorter than this fraction of the path length count as this long
 #: when computing scale-dependent weights 1/l (duplicate samples have l = 0).
 MIN_SEGMENT_FRACTION = 1e-9
@@ -365,6 +371,8 @@ def _factor_and_solve(ab, kl, ku, rhs, matvec):
             "the Laplacian system is singular: the constraints do not fix the trajectory"
         )
     x, info = lapack.dgbtrs(lu, kl, ku, rhs, piv)
+    if len(rhs) < REFINE_FROM:
+        return x
     residual = rhs - matvec(x)
     dx, info = lapack.dgbtrs(lu, kl, ku, residual, piv, overwrite_b=True)
     return x + dx

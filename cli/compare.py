@@ -1,0 +1,294 @@
+"""``laptraj compare``: run several methods on one input, measure and draw them."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import os
+import time
+from collections.abc import Mapping
+from typing import IO, Any
+
+import click
+import numpy as np
+
+from laptraj.errors import InputError
+from laptraj.io import write_atomic, write_trajectory
+from laptraj.metrics import METRIC_KEYS, compute_metrics
+from laptraj.pipeline import build_pipeline, run_pipeline
+from laptraj.stages import STAGES, EditState, Stage
+
+from .common import check_not_same, command_errors, source_name
+from .edit import load_inputs
+from .metrics import format_value, read_config_file
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """A compared method: a stage, what it starts from, and fixed parameters."""
+
+    stage: str
+    start: str  # "aligned" or "laplace"
+    params: Mapping[str, Any]
+    description: str
+
+
+METHODS: dict[str, Method] = {
+    "laplace": Method("laplace", "aligned", {}, "Laplacian editing (eqs 13-15)"),
+    "arap": Method("arap", "laplace", {"method": "relaxed"},
+                   "relaxed ARAP (eq 21, solved exactly) after laplace"),
+    "arap-fast": Method("arap", "laplace", {"method": "relaxed-fast"},
+                        "relaxed fast ARAP (the paper's approximation) after laplace"),
+    "svd-arap": Method("arap", "laplace", {"method": "svd"},
+                       "SVD-based ARAP (local/global) after laplace"),
+    "smooth": Method("smooth", "laplace", {},
+                     "Laplacian smoothing (eq 24) after laplace"),
+    "shear": Method("shear", "aligned", {},
+                    "piecewise shearing of the aligned reference"),
+}
+
+#: Rows of report.md where the smallest value is the best one (set in bold).
+_LOWER_IS_BETTER = {
+    "constraint_error_max", "constraint_error_rms", "angle_deviation_rms", "angle_deviation_max",
+    "length_deviation_rms", "length_deviation_max", "arap_cost", "laplacian_deviation_rms",
+    "laplacian_deviation_max", "hausdorff", "frechet", "max_displacement",
+}
+_NOT_IN_REPORT = {"samples", "constraints", "mu", "max_displacement_index", "derivatives",
+                  "reference_path_length"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One method's result and run times (seconds)."""
+
+    name: str
+    points: np.ndarray
+    stage_time: float
+    total_time: float
+
+
+def find_stage(name: str) -> Stage:
+    """A stage from the registry, else from its module ``laptraj.stages.<name>``."""
+    if name in STAGES:
+        return STAGES[name]
+    try:
+        module = importlib.import_module(f"laptraj.stages.{name}")
+    except ModuleNotFoundError:
+        raise InputError(f"stage {name!r} is not available in this installation") from None
+    return module.STAGE
+
+
+def stage_params(stage: Stage, config: Mapping[str, Any] | None,
+                 overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """The stage's parameters: defaults, the pipeline file's section, then ``overrides``."""
+    if stage.name in STAGES:
+        pipeline = build_pipeline(config, stages=[stage.name],
+                                  overrides={stage.name: dict(overrides)})
+        return dict(pipeline.steps[0][1])
+    params = stage.defaults()
+    section = (config or {}).get(stage.name) or {}
+    for key, value in [*section.items(), *overrides.items()]:
+        if key not in params:
+            raise InputError(f"unknown parameter {stage.name}.{key}")
+        params[key] = stage.param(key).validate(value, f"{stage.name}.{key}")
+    return params
+
+
+def _timed(stage: Stage, state: EditState, params: Mapping[str, Any]) -> tuple[EditState, float]:
+    begin = time.perf_counter()
+    out = stage.run(state, params)
+    return out, time.perf_counter() - begin
+
+
+def run_methods(trajectory, resolved, config, names, mu: float | None):
+    """Align once, run laplace once, then every method from its start.
+
+    Returns
+    -------
+    aligned : EditState
+        The state after ``align`` (``.reference`` is the aligned reference).
+    runs : list of Run
+    mu : float
+        The mu used (``--mu``, else the pipeline file's ``arap.mu``, else 0.1).
+    """
+    stages = {METHODS[n].stage for n in names} | {"laplace", "arap"}
+    found = {s: find_stage(s) for s in sorted(stages)}
+    if mu is None:
+        mu = stage_params(found["arap"], config, {})["mu"]
+    params = {}
+    for name in names:
+        method = METHODS[name]
+        overrides = dict(method.params)
+        if method.stage == "arap":
+            overrides["mu"] = mu
+        params[name] = stage_params(found[method.stage], config, overrides)
+    begin = time.perf_counter()
+    aligned = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved)
+    align_time = time.perf_counter() - begin
+    laplace_params = stage_params(found["laplace"], config, {})
+    laplaced, laplace_time = _timed(found["laplace"], aligned, laplace_params)
+    starts = {"aligned": (aligned, align_time), "laplace": (laplaced, align_time + laplace_time)}
+    runs = []
+    for name in names:
+        method = METHODS[name]
+        if name == "laplace":
+            runs.append(Run(name, laplaced.points, laplace_time, align_time + laplace_time))
+            continue
+        start, before = starts[method.start]
+        state, seconds = _timed(found[method.stage], start, params[name])
+        runs.append(Run(name, state.points, seconds, before + seconds))
+    return aligned, runs, float(mu)
+
+
+def parse_methods(text: str) -> list[str]:
+    """Split and check ``--methods``; a bad name is a usage error."""
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [n for n in names if n not in METHODS]
+    if bad or not names:
+        raise click.BadParameter(
+            f"unknown method {bad[0]!r}" if bad else "no methods given",
+            param_hint="'--methods'") from None
+    if len(set(names)) != len(names):
+        raise click.BadParameter("a method is listed twice", param_hint="'--methods'")
+    return names
+
+
+# ------------------------------------------------------------- outputs
+
+
+def write_metrics_csv(stream: IO[str], runs, table) -> None:
+    """One row per method: name, run times, then every metric (empty for None)."""
+    keys = list(table[0])
+    stream.write(",".join(["method", "stage_time_s", "total_time_s", *keys]) + "\n")
+    for run, values in zip(runs, table, strict=True):
+        cells = [run.name, repr(run.stage_time), repr(run.total_time)]
+        cells += ["" if values[k] is None else repr(values[k]) if isinstance(values[k], float)
+                  else str(values[k]) for k in keys]
+        stream.write(",".join(cells) + "\n")
+
+
+def _ms(seconds: float) -> float:
+    """Seconds as milliseconds with 3 significant digits."""
+    return float(f"{1000 * seconds:.3g}")
+
+
+def _row(label: str, values: list[Any], best: bool) -> str:
+    cells = [format_value(v) for v in values]
+    numbers = [v for v in values if isinstance(v, (int, float))]
+    if best and len(numbers) > 1 and len(set(numbers)) > 1:
+        low = min(numbers)
+        cells = [f"**{c}**" if v == low else c for c, v in zip(cells, values, strict=True)]
+    return f"| {label} | " + " | ".join(cells) + " |\n"
+
+
+def _starts(names: list[str]) -> str:
+    """One sentence on what each method starts from."""
+    post = [f"`{n}`" for n in names if METHODS[n].start == "laplace"]
+    parts = ["every method starts from the same alignment"]
+    if post:
+        parts.append(f"{', '.join(post)} post-process{'es' if len(post) == 1 else ''} "
+                     "the laplace result")
+    if "shear" in names:
+        parts.append("`shear` works on the aligned reference")
+    return "; ".join(parts).capitalize() + "."
+
+
+def write_report(stream: IO[str], *, input_name: str, constraints_name: str, trajectory,
+                 resolved, runs, table, mu: float) -> None:
+    """The Markdown report: inputs, the figure, metrics side by side, definitions."""
+    names = [r.name for r in runs]
+    stream.write(f"# laptraj compare: {input_name}\n\n")
+    stream.write(
+        f"Input `{input_name}` ({trajectory.n} samples, {trajectory.d} coordinates: "
+        f"{', '.join(trajectory.coordinate_columns)}), constraints `{constraints_name}` "
+        f"({len(resolved.indices)} constrained samples). {_starts(names)} "
+        "Distances are to the aligned reference "
+        f"(path length {table[0]['reference_path_length']:.6g}); mu = {mu:g}. Best values are in "
+        "bold.\n\n")
+    stream.write("![overlay of the aligned reference and the results](overlay.png)\n\n")
+    stream.write("| metric | " + " | ".join(names) + " |\n")
+    stream.write("|---|" + "---:|" * len(names) + "\n")
+    stream.write(_row("run time, ms (this method's stage)",
+                      [_ms(r.stage_time) for r in runs], True))
+    stream.write(_row("run time, ms (align to result)", [_ms(r.total_time) for r in runs], True))
+    shown = [k for k in table[0]
+             if k not in _NOT_IN_REPORT and any(values[k] is not None for values in table)]
+    for key in shown:
+        stream.write(_row(f"`{key}`", [values[key] for values in table],
+                          key in _LOWER_IS_BETTER))
+    stream.write("\n## Methods\n\n")
+    for run in runs:
+        stream.write(f"- `{run.name}`: {METHODS[run.name].description}; "
+                     f"result in `{run.name}.csv`.\n")
+    stream.write("\n## Metrics\n\n")
+    for key, meaning in METRIC_KEYS.items():
+        if key in shown:
+            stream.write(f"- `{key}`: {meaning}.\n")
+    if any(k.startswith("peak_") for k in shown):
+        stream.write("- `peak_velocity_<axis>`, `peak_acceleration_<axis>`: largest |velocity| "
+                     "and |acceleration| along the axis, by finite differences over the input's "
+                     "time column.\n")
+    stream.write("\nRun times are wall-clock times of one run on this machine.\n")
+
+
+@click.command()
+@click.argument("trajectory", metavar="TRAJECTORY")
+@click.option("-c", "--constraints", "constraints_path", metavar="FILE", required=True,
+              help="Constraints file (YAML, or CSV with an 'index' column).")
+@click.option("-o", "--output", "folder", metavar="FOLDER", required=True,
+              help="Folder for the results, metrics.csv, report.md and overlay.png "
+                   "(created if missing).")
+@click.option("--methods", default=",".join(METHODS), show_default=True, metavar="LIST",
+              help=f"Comma-separated methods to run, in order ({', '.join(METHODS)}).")
+@click.option("--mu", type=click.FloatRange(min=0),
+              help="mu of the relaxed ARAP methods and of arap_cost (default: the config's "
+                   "arap.mu, else 0.1).")
+@click.option("--config", "config_path", metavar="FILE",
+              help="Pipeline file: the parameters of its stage sections are used (its stage "
+                   "list is not).")
+@command_errors
+def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
+            mu: float | None, config_path: str | None) -> None:
+    """Run several methods on TRAJECTORY and write a side-by-side report.
+
+    Every method starts from the same alignment (align stage): laplace edits
+    the aligned reference; arap, arap-fast, svd-arap and smooth post-process
+    the laplace result; shear shears the aligned reference. FOLDER receives
+    <method>.csv for each method, metrics.csv (one row per method),
+    report.md (the metrics side by side with run times) and overlay.png.
+    Example:
+
+        laptraj compare demo.csv -c moves.yaml -o report/ --methods laplace,arap
+    """
+    from laptraj.plot import plot_trajectories, save_figure
+
+    names = parse_methods(methods)
+    outputs = {n: os.path.join(folder, f"{n}.csv") for n in names}
+    for extra in ("metrics.csv", "report.md", "overlay.png"):
+        outputs[extra] = os.path.join(folder, extra)
+    for path in outputs.values():
+        check_not_same(path, trajectory, constraints_path, config_path)
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise InputError(f"{folder}: exists and is not a folder")
+    config = read_config_file(config_path)
+    traj, resolved = load_inputs(trajectory, constraints_path, None)
+    aligned, runs, mu = run_methods(traj, resolved, config, names, mu)
+    weights = stage_params(find_stage("laplace"), config, {})["weights"]
+    table = [compute_metrics(aligned.reference, run.points, resolved.indices, resolved.targets,
+                             mu=mu, times=traj.times, axes=traj.coordinate_columns,
+                             laplacian_weights=weights) for run in runs]
+    input_name = source_name(trajectory)
+    figure = plot_trajectories(
+        aligned.reference, [r.points for r in runs], resolved.indices, resolved.targets,
+        labels=names, reference_label="reference (aligned)", axes=traj.coordinate_columns,
+        title=f"{os.path.basename(input_name)}: {', '.join(names)}")
+
+    os.makedirs(folder, exist_ok=True)
+    for run in runs:
+        result = traj.with_points(run.points)
+        write_atomic(outputs[run.name], lambda s, r=result: write_trajectory(s, r, "csv"))
+    write_atomic(outputs["metrics.csv"], lambda s: write_metrics_csv(s, runs, table))
+    write_atomic(outputs["report.md"], lambda s: write_report(
+        s, input_name=input_name, constraints_name=source_name(constraints_path),
+        trajectory=traj, resolved=resolved, runs=runs, table=table, mu=mu))
+    save_figure(figure, outputs["overlay.png"])

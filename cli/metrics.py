@@ -1,0 +1,152 @@
+"""``laptraj metrics``: how far an edited trajectory is from its reference."""
+
+from __future__ import annotations
+
+import json
+from typing import IO, Any
+
+import click
+import numpy as np
+
+from laptraj.errors import InputError
+from laptraj.io import format_from_name, read_trajectory
+from laptraj.metrics import METRIC_KEYS, compute_metrics, split_timed_columns
+from laptraj.pipeline import build_pipeline, read_config, run_pipeline
+
+from .common import check_not_same, command_errors, emit, open_text, source_name
+from .edit import load_inputs
+
+
+def read_config_file(config_path: str | None) -> dict[str, Any] | None:
+    """The pipeline file's contents (stage parameters), or None."""
+    if config_path is None:
+        return None
+    with open_text(config_path) as stream:
+        return read_config(stream, source_name(config_path))
+
+
+def load_reference(reference_path: str, constraints_path: str | None,
+                   config: dict[str, Any] | None, align: bool):
+    """Read the unedited reference and its constraints, and align it as ``edit`` does.
+
+    The ``align`` stage runs with the same constraints (and the ``align``
+    parameters of the pipeline file, if one is given), so the measures
+    compare the result with the reference the edit started from.
+
+    Returns
+    -------
+    trajectory : Trajectory
+        The reference as read.
+    resolved : Resolved
+        The constraints, resolved against it.
+    aligned : ndarray, shape (n, d)
+        The aligned reference (the reference itself without constraints or
+        with ``align=False``).
+    """
+    trajectory, resolved = load_inputs(reference_path, constraints_path, None)
+    if not align or len(resolved.indices) == 0:
+        return trajectory, resolved, trajectory.points
+    state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved)
+    return trajectory, resolved, state.reference
+
+
+def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
+    """Read an edited (possibly timed) trajectory with the reference's coordinates.
+
+    Returns
+    -------
+    points : ndarray, shape (m, d)
+    times : ndarray, shape (m,), or None
+    velocities, accelerations : ndarray, shape (m, d), or None
+        From ``v_*`` / ``a_*`` columns, when present.
+    """
+    with open_text(path) as stream:
+        trajectory = read_trajectory(stream, source_name(path), format_from_name(path))
+    points, velocities, accelerations = split_timed_columns(
+        trajectory.coordinate_columns, trajectory.points, reference.coordinate_columns,
+        source_name(path))
+    return points, trajectory.times, velocities, accelerations
+
+
+def laplacian_weights(config: dict[str, Any] | None) -> str:
+    """The ``laplace.weights`` of a pipeline file (default ``uniform``)."""
+    params = build_pipeline(config, stages=["laplace"]).steps[0][1]
+    return params["weights"]
+
+
+def format_value(value: Any) -> str:
+    """A metric value for a human-readable table."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def write_metrics_table(stream: IO[str], metrics: dict[str, Any]) -> None:
+    """Two aligned columns: metric name and value."""
+    width = max(len(k) for k in metrics)
+    stream.write(f"{'metric':<{width}}  value\n")
+    for key, value in metrics.items():
+        stream.write(f"{key:<{width}}  {format_value(value)}\n")
+
+
+def write_metrics_json(stream: IO[str], metrics: dict[str, Any]) -> None:
+    """Strict JSON (no NaN or Infinity), keys in the documented order."""
+    stream.write(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+
+
+_KEYS_HELP = ", ".join(k for k in METRIC_KEYS if k not in ("duration", "derivatives"))
+
+
+@click.command()
+@click.argument("reference", metavar="REFERENCE")
+@click.argument("result", metavar="RESULT")
+@click.option("-c", "--constraints", "constraints_path", metavar="FILE",
+              help="The constraints file the edit used (YAML, or CSV with an 'index' column).")
+@click.option("--mu", type=click.FloatRange(min=0), default=0.1, show_default=True,
+              help="Weight of the length terms in the relaxed-ARAP cost (eq 21).")
+@click.option("--format", "out_format", type=click.Choice(["table", "json"]), default="table",
+              show_default=True, help="Output: an aligned table or strict JSON.")
+@click.option("-o", "--output", metavar="FILE", default="-", show_default=True,
+              help="Output file; '-' writes to stdout.")
+@click.option("--config", "config_path", metavar="FILE",
+              help="The pipeline file the edit used: its align and laplace.weights "
+                   "parameters are used.")
+@click.option("--align/--no-align", default=True, show_default=True,
+              help="Align the reference with the constraints before comparing "
+                   "(--no-align: REFERENCE is used as it is).")
+@command_errors
+def metrics(reference: str, result: str, constraints_path: str | None, mu: float,
+            out_format: str, output: str, config_path: str | None, align: bool) -> None:
+    """Measure how far RESULT is from REFERENCE, sample by sample.
+
+    REFERENCE is the unedited input and RESULT the edited trajectory (same
+    number of samples and coordinates; extra v_* and a_* columns of a timed
+    result are used for the peak velocity and acceleration). The reference
+    is aligned exactly as 'laptraj edit' aligns it: the align stage with
+    the same constraints (and the --config file's align parameters), so
+    distances are measured to the aligned reference. Example:
+
+        laptraj metrics demo.csv edited.csv -c moves.yaml --format json
+
+    Keys: """
+    check_not_same(output, reference, result, constraints_path, config_path)
+    config = read_config_file(config_path)
+    trajectory, resolved, aligned = load_reference(reference, constraints_path, config, align)
+    points, times, velocities, accelerations = read_result(result, trajectory)
+    if len(points) != len(aligned):
+        raise InputError(
+            f"{source_name(result)}: has {len(points)} samples, the reference "
+            f"{source_name(reference)} has {len(aligned)}; metrics compare sample by sample "
+            "(a retimed result needs the input's samples: retime with --at-knots)")
+    values = compute_metrics(
+        aligned, points, resolved.indices, resolved.targets, mu=mu, times=times,
+        velocities=velocities, accelerations=accelerations,
+        axes=trajectory.coordinate_columns, laplacian_weights=laplacian_weights(config))
+    writer = write_metrics_json if out_format == "json" else write_metrics_table
+    emit(output, lambda stream: writer(stream, values))
+
+
+metrics.help = (metrics.help or "") + _KEYS_HELP + "; for a result with a t column also " \
+    "duration, derivatives, peak_velocity_<axis> and peak_acceleration_<axis>."

@@ -1,0 +1,75 @@
+"""``laptraj plot``: a reference and edited trajectories in one figure."""
+
+from __future__ import annotations
+
+import os
+
+import click
+
+from laptraj.plot import figure_format, plot_trajectories, save_figure
+
+from .common import check_not_same, command_errors
+from .metrics import load_reference, read_config_file, read_result
+from .stageopts import FloatList
+
+
+def result_label(path: str) -> str:
+    """Legend entry of a result file: its name without folder and extension."""
+    return "stdin" if path == "-" else os.path.splitext(os.path.basename(path))[0]
+
+
+@click.command()
+@click.argument("reference", metavar="REFERENCE")
+@click.argument("results", metavar="RESULT [MORE ...]", nargs=-1, required=True)
+@click.option("-c", "--constraints", "constraints_path", metavar="FILE",
+              help="Constraints file: targets are marked and the reference is aligned.")
+@click.option("-o", "--output", metavar="FILE", required=True,
+              help="Figure file; the format comes from the extension (.png, .svg, .pdf).")
+@click.option("--profile", is_flag=True,
+              help="Add velocity and acceleration over time (for inputs with a t column).")
+@click.option("--vmax", type=FloatList(), help="Velocity limit to draw with --profile: one "
+              "value for all axes or one per axis.")
+@click.option("--amax", type=FloatList(), help="Acceleration limit to draw with --profile.")
+@click.option("--title", help="Figure title (default: the file names).")
+@click.option("--label", "labels", multiple=True, metavar="TEXT",
+              help="Legend entry of a result, once per result in order (default: file names).")
+@click.option("--config", "config_path", metavar="FILE",
+              help="Pipeline file: its align parameters are used to align the reference.")
+@click.option("--align/--no-align", default=True, show_default=True,
+              help="Draw the reference aligned with the constraints, as 'edit' aligns it.")
+@command_errors
+def plot(reference: str, results: tuple[str, ...], constraints_path: str | None, output: str,
+         profile: bool, vmax, amax, title: str | None, labels: tuple[str, ...],
+         config_path: str | None, align: bool) -> None:
+    """Draw REFERENCE and one or more results overlaid, with the constraint targets.
+
+    The reference is drawn aligned as 'laptraj edit' aligns it (the align
+    stage with the same constraints); targets are black dots. Two
+    coordinates give one panel, three give the xy, xz and yz projections.
+    Example:
+
+        laptraj plot demo.csv edited.csv arap.csv -c moves.yaml -o figure.png
+    """
+    figure_format(output)
+    check_not_same(output, reference, constraints_path, config_path, *results)
+    if labels and len(labels) != len(results):
+        raise click.BadParameter(f"got {len(labels)} labels for {len(results)} results",
+                                 param_hint="'--label'")
+    config = read_config_file(config_path)
+    trajectory, resolved, aligned = load_reference(reference, constraints_path, config, align)
+    drawn, timings = [], []
+    for path in results:
+        points, times, velocities, accelerations = read_result(path, trajectory)
+        drawn.append(points)
+        timings.append(None if times is None else (times, velocities, accelerations))
+    names = ", ".join(result_label(p) for p in results)
+    figure = plot_trajectories(
+        aligned, drawn, resolved.indices, resolved.targets,
+        labels=list(labels) if labels else [result_label(p) for p in results],
+        reference_label="reference (aligned)" if align and len(resolved.indices)
+        else "reference",
+        axes=trajectory.coordinate_columns,
+        title=title if title is not None else f"{names} vs {result_label(reference)}",
+        profile=profile, reference_times=trajectory.times, timings=timings,
+        vmax=vmax, amax=amax)
+    save_figure(figure, output)

@@ -1,0 +1,302 @@
+"""Figures: a reference and edited trajectories overlaid, optionally with timing.
+
+matplotlib is imported inside the functions (it is an optional dependency,
+``pip install "laptraj[plot]"``), and figures are drawn on matplotlib's
+``Figure`` with the Agg renderer, never through ``pyplot``, so no display
+and no global backend state is involved.
+
+Layout of :func:`plot_trajectories`:
+
+- 1 coordinate: the coordinate against the sample index;
+- 2 coordinates: one panel, x against y;
+- 3 coordinates: three projections (xy, xz, yz);
+- more: one panel per coordinate against the sample index.
+
+Spatial panels have equal axes. Targets of the constraints are black dots,
+joined by a dotted line to the reference sample they constrain. With
+``profile=True``, rows of velocity and acceleration against time follow
+(one panel per axis up to 3 axes, else the norms), with the limits as
+dashed lines when given.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from laptraj.errors import InputError, LaptrajError
+
+#: Figure formats, chosen by the output file's extension.
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+#: Longest polyline drawn as is; longer ones are thinned to about this many
+#: vertices (every k-th sample, endpoints and constrained samples kept).
+MAX_DRAWN_POINTS = 20_000
+
+_REFERENCE_STYLE = {"color": "0.6", "linewidth": 3.0, "zorder": 1}
+_PANEL_INCHES = 4.6
+#: Line styles cycled over the results, so that coinciding curves stay visible.
+_LINESTYLES = ("-", "--", "-.", ":")
+
+
+def _require_matplotlib() -> None:
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise LaptrajError('figures need matplotlib: pip install "laptraj[plot]"') from None
+
+
+def figure_format(path: str) -> str:
+    """The figure format named by a file's extension (``png``, ``svg`` or ``pdf``)."""
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    if ext not in FIGURE_FORMATS:
+        shown = f"'.{ext}'" if ext else "no extension"
+        raise InputError(f"{path}: cannot tell the figure format from {shown} "
+                         f"(expected {', '.join('.' + f for f in FIGURE_FORMATS)})")
+    return ext
+
+
+def plot_trajectories(
+    reference,
+    results: Sequence[Any],
+    indices=(),
+    targets=None,
+    *,
+    labels: Sequence[str] | None = None,
+    reference_label: str = "reference",
+    axes: Sequence[str] | None = None,
+    title: str | None = None,
+    profile: bool = False,
+    reference_times=None,
+    timings: Sequence[Any] | None = None,
+    vmax=None,
+    amax=None,
+):
+    """Draw a reference and results overlaid, with the constraint targets.
+
+    Parameters
+    ----------
+    reference : array-like, shape (n, d)
+        Drawn as a wide grey line underneath.
+    results : sequence of array-like, each shape (m_r, d)
+        The trajectories to compare (sample counts may differ).
+    indices : array-like of int, shape (k,)
+        Constrained samples of the reference.
+    targets : array-like, shape (k, d), optional
+    labels : sequence of str, optional
+        Legend entries of the results (default ``result 1``, ...).
+    reference_label : str
+    axes : sequence of str, length d, optional
+        Coordinate names for the axis labels (default ``x0, x1, ...``).
+    title : str, optional
+    profile : bool
+        Add velocity and acceleration over time.
+    reference_times : array-like, shape (n,), optional
+        Times of the reference, to draw its profile too (finite differences).
+    timings : sequence of (t, velocities, accelerations) or None, optional
+        One entry per result: ``t`` shape ``(m_r,)``, the others shape
+        ``(m_r, d)``; None for an untimed result. Required with ``profile``.
+    vmax, amax : float or array-like of shape (d,), optional
+        Limits drawn as dashed lines (``+-`` limit) in the profile panels.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Raises
+    ------
+    InputError
+        Mismatched dimensions, or ``profile`` without any timed trajectory.
+    """
+    _require_matplotlib()
+    from matplotlib.figure import Figure
+
+    reference = np.asarray(reference, dtype=float)
+    results = [np.asarray(r, dtype=float) for r in results]
+    d = reference.shape[1]
+    for r in results:
+        if r.ndim != 2 or r.shape[1] != d:
+            raise InputError(f"Expected results with {d} coordinates, got shape {r.shape}")
+    axes = [f"x{j}" for j in range(d)] if axes is None else list(axes)
+    labels = [f"result {i + 1}" for i in range(len(results))] if labels is None else list(labels)
+    if len(labels) != len(results):
+        raise InputError(f"Expected {len(results)} labels, got {len(labels)}")
+    idx = np.asarray(indices, dtype=np.intp).ravel() % len(reference)
+    tg = None if targets is None or idx.size == 0 else np.asarray(targets, float)
+    if tg is not None and tg.shape != (idx.size, d):
+        raise InputError(f"Expected `targets` with shape ({idx.size}, {d}), got {tg.shape}")
+    profiles = _profiles(results, timings, reference, reference_times) if profile else []
+    if profile and not any(p is not None for p in profiles):
+        raise InputError("a velocity/acceleration profile needs a timed trajectory "
+                         "(a t column), but none was given")
+
+    pairs = _panels(d)
+    ncols = min(len(pairs), 3) if d <= 3 else min(d, 4)
+    path_rows = -(-len(pairs) // ncols)
+    profile_cols = d if d <= 3 else 1
+    ncols_all = max(ncols, profile_cols if profile else 1)
+    rows = path_rows + (2 if profile else 0)
+    figure = Figure(figsize=(max(6.4, _PANEL_INCHES * ncols_all), 4.2 * rows + 0.6), dpi=100,
+                    layout="constrained")
+    grid = figure.add_gridspec(rows, ncols_all)
+    colors = _colors(len(results))
+    first = None
+    for k, (a, b) in enumerate(pairs):
+        # A single path panel spans the row above the profile panels.
+        cell = grid[0, :] if len(pairs) == 1 else grid[k // ncols, k % ncols]
+        ax = figure.add_subplot(cell)
+        _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label)
+        ax.set_xlabel("sample" if a is None else axes[a])
+        ax.set_ylabel(axes[b])
+        first = first or ax
+    if first is not None:
+        first.legend(loc="best", fontsize="small", framealpha=0.85)
+    if profile:
+        _draw_profiles(figure, grid, path_rows, profile_cols, profiles, colors, labels,
+                       reference_label, axes, vmax, amax)
+    if title:
+        figure.suptitle(title)
+    return figure
+
+
+def save_figure(figure, path: str) -> None:
+    """Write a figure in the format of ``path``'s extension, atomically."""
+    from matplotlib import rc_context
+
+    from laptraj.io import write_atomic
+
+    fmt = figure_format(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise InputError(f"{path}: the folder {folder} does not exist")
+    buffer = io.BytesIO()
+    # Fixed metadata and SVG ids make the files reproducible.
+    metadata = {"svg": {"Date": None}, "pdf": {"CreationDate": None}}.get(fmt)
+    with rc_context({"svg.hashsalt": "laptraj"}):
+        figure.savefig(buffer, format=fmt, dpi=100, metadata=metadata)
+    data = buffer.getvalue()
+
+    def write(stream) -> None:
+        stream.flush()
+        stream.buffer.write(data)  # binary formats go to the text stream's byte buffer
+
+    write_atomic(path, write)
+
+
+# ------------------------------------------------------------- drawing
+
+
+def _panels(d: int) -> list[tuple[int | None, int]]:
+    """(horizontal, vertical) coordinate of each path panel; None is the sample index."""
+    if d == 1:
+        return [(None, 0)]
+    if d == 2:
+        return [(0, 1)]
+    if d == 3:
+        return [(0, 1), (0, 2), (1, 2)]
+    return [(None, j) for j in range(d)]
+
+
+def _colors(count: int) -> list[Any]:
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10"]
+    return [cmap(i % 10) for i in range(count)]
+
+
+def _thin(n: int, keep: np.ndarray) -> np.ndarray:
+    """Sample numbers to draw of a polyline with ``n`` samples."""
+    if n <= MAX_DRAWN_POINTS:
+        return np.arange(n)
+    step = -(-n // MAX_DRAWN_POINTS)
+    return np.unique(np.concatenate([np.arange(0, n, step), keep[keep < n], [n - 1]]))
+
+
+def _coords(points: np.ndarray, a: int | None, rows: np.ndarray) -> np.ndarray:
+    return rows.astype(float) if a is None else points[rows, a]
+
+
+def _draw_path(ax, reference, results, idx, targets, a, b, colors, labels, reference_label):
+    rows = _thin(len(reference), idx)
+    ax.plot(_coords(reference, a, rows), reference[rows, b], label=reference_label,
+            **_REFERENCE_STYLE)
+    for k, (points, color, label) in enumerate(zip(results, colors, labels, strict=True)):
+        rows = _thin(len(points), idx)
+        ax.plot(_coords(points, a, rows), points[rows, b], color=color, linewidth=1.6,
+                linestyle=_LINESTYLES[k % len(_LINESTYLES)], label=label, zorder=2)
+    if targets is not None:
+        tx = idx.astype(float) if a is None else targets[:, a]
+        rx = idx.astype(float) if a is None else reference[idx, a]
+        for x0, y0, x1, y1 in zip(rx, reference[idx, b], tx, targets[:, b], strict=True):
+            ax.plot([x0, x1], [y0, y1], color="black", linewidth=0.8, linestyle=":", zorder=3)
+        ax.scatter(tx, targets[:, b], s=36, color="black", zorder=4, label="targets")
+    if a is not None:
+        ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, linewidth=0.4, alpha=0.5)
+
+
+def _profiles(results, timings, reference, reference_times):
+    """(t, v, a) for the reference then each result, or None where untimed."""
+    from laptraj.metrics import derivatives
+
+    out = [None]
+    if reference_times is not None:
+        t = np.asarray(reference_times, dtype=float)
+        out[0] = (t, *derivatives(reference, t))
+    timings = list(timings) if timings is not None else [None] * len(results)
+    if len(timings) != len(results):
+        raise InputError(f"Expected {len(results)} timings, got {len(timings)}")
+    for points, timing in zip(results, timings, strict=True):
+        if timing is None:
+            out.append(None)
+            continue
+        t, v, acc = timing
+        t = np.asarray(t, dtype=float)
+        out.append((t, *derivatives(points, t, v, acc)))
+    return out
+
+
+def _limits(value, d: int) -> np.ndarray | None:
+    if value is None:
+        return None
+    limits = np.broadcast_to(np.asarray(value, dtype=float).ravel(), (d,)) \
+        if np.size(value) == 1 else np.asarray(value, dtype=float).ravel()
+    if limits.shape != (d,):
+        raise InputError(f"Expected one limit or {d} (one per axis), got {np.size(value)}")
+    return limits
+
+
+def _draw_profiles(figure, grid, row0, ncols, profiles, colors, labels, reference_label,
+                   axes, vmax, amax):
+    d = len(axes)
+    styles = [(reference_label, _REFERENCE_STYLE)] + [
+        (label, {"color": color, "linewidth": 1.3, "zorder": 2,
+                 "linestyle": _LINESTYLES[k % len(_LINESTYLES)]})
+        for k, (label, color) in enumerate(zip(labels, colors, strict=True))
+    ]
+    for r, (kind, limit, unit) in enumerate(((1, _limits(vmax, d), "velocity"),
+                                             (2, _limits(amax, d), "acceleration"))):
+        for j in range(ncols):
+            ax = figure.add_subplot(grid[row0 + r, j])
+            for prof, (label, style) in zip(profiles, styles, strict=True):
+                if prof is None:
+                    continue
+                values = prof[kind]
+                y = values[:, j] if d <= 3 else np.linalg.norm(values, axis=1)
+                rows = _thin(len(y), np.zeros(0, dtype=np.intp))
+                ax.plot(prof[0][rows], y[rows], label=label, **style)
+            if limit is not None:
+                bound = limit[j] if d <= 3 else float(np.linalg.norm(limit))
+                for sign in (1.0, -1.0) if d <= 3 else (1.0,):
+                    ax.axhline(sign * bound, color="tab:red", linestyle="--", linewidth=1.0,
+                               label="limit" if sign > 0 else None)
+            name = axes[j] if d <= 3 else "(norm)"
+            ax.set_xlabel("t")
+            ax.set_ylabel(f"{unit} {name}")
+            ax.grid(True, linewidth=0.4, alpha=0.5)
+            if r == 0 and j == 0:
+                ax.legend(loc="best", fontsize="small", framealpha=0.85)

@@ -1,0 +1,96 @@
+"""Laplacian smoothing, the baseline of the seed paper's Fig. 7 (eq 24).
+
+Each iteration moves every sample that is neither an endpoint nor held to
+the centroid of its neighbours, ``p~_i = (p_{i-1} + p_{i+1}) / 2``, computing
+all new positions from the previous iterate (Jacobi style). The paper shows
+that even one iteration rounds off distinctive corners and drifts from the
+Laplacian result globally; the stage exists to reproduce that comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from laptraj.errors import ConstraintError, InputError
+from laptraj.stages.base import EditState, Param, Stage
+
+
+def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
+    """Laplacian smoothing (eq 24) with the endpoints and ``fixed`` samples held.
+
+    Parameters
+    ----------
+    points : array-like, shape (n, d)
+        The trajectory to smooth, d >= 1.
+    fixed : array-like of int, shape (k,)
+        Samples that keep their position (the constraints); the endpoints
+        are always held.
+    iterations : int
+        Number of Jacobi iterations, >= 0 (0 returns a copy).
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+        The smoothed trajectory. O(n d) per iteration.
+
+    Raises
+    ------
+    InputError
+        Bad shapes, non-finite values or a bad ``iterations``.
+    ConstraintError
+        A fixed index out of range.
+    """
+    points = np.array(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] < 1:
+        raise InputError(f"Expected `points` with shape (n, d), got shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise InputError("`points` contains non-finite values")
+    if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)):
+        raise InputError(f"`iterations` must be a whole number, got {iterations!r}")
+    if iterations < 0:
+        raise InputError(f"`iterations` must be at least 0, got {iterations!r}")
+    n = len(points)
+    moving = np.ones(n, dtype=bool)
+    moving[_check_fixed(fixed, n)] = False
+    if n < 3:
+        return points
+    moving[0] = moving[-1] = False
+    rows = np.flatnonzero(moving)
+    for _ in range(int(iterations)):
+        centroids = 0.5 * (points[rows - 1] + points[rows + 1])
+        points[rows] = centroids
+    return points
+
+
+def _check_fixed(fixed, n: int) -> np.ndarray:
+    index = np.asarray(fixed).ravel()
+    if index.size == 0:
+        return np.zeros(0, dtype=np.intp)
+    if not np.issubdtype(index.dtype, np.integer):
+        raise InputError(f"`fixed` must hold integer indices, got dtype {index.dtype}")
+    bad = index[(index < 0) | (index >= n)]
+    if bad.size:
+        raise ConstraintError(
+            f"`fixed` index {int(bad[0])} is out of range: expected 0 <= index < {n}"
+        )
+    return index.astype(np.intp)
+
+
+def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
+    start = np.array(state.points, dtype=float)
+    start[state.indices] = state.targets
+    return state.replace(points=smooth(start, state.indices, params["iterations"]))
+
+
+STAGE = Stage(
+    name="smooth",
+    run=_run,
+    params=(
+        Param("iterations", int, 1, "Laplacian smoothing iterations (eq 24)", minimum=0,
+              flag="--smooth-iterations"),
+    ),
+    help="Laplacian smoothing baseline (eq 24): constrained samples and endpoints held.",
+)

@@ -1,0 +1,461 @@
+"""Tests of laptraj.stages.arap: the relaxed ARAP objective (eqs 17-21) and its solvers."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from laptraj.errors import ConstraintError, InputError
+from laptraj.stages import arap as module
+from laptraj.stages.arap import (
+    METHODS,
+    STAGE,
+    angle_deviations,
+    arap,
+    arap_cost,
+    length_ratios,
+    ratio_deviations,
+    segment_angles,
+)
+from laptraj.stages.base import EditState
+from laptraj.stages.laplace import laplace
+from laptraj.stages.smooth import smooth
+from tests.lasa import lasa_demo
+
+MU = 0.1
+
+
+# ------------------------------------------------------------------ helpers
+
+
+def planar(angles, lengths, d=2, seed=0):
+    """A polyline with given turning angles (signed) and segment lengths.
+
+    Embedded in a random plane of R^d (random orthonormal pair, random
+    offset), so the answer does not depend on the coordinate axes.
+    """
+    heading = np.concatenate(([0.0], np.cumsum(angles)))
+    steps = np.stack((np.cos(heading), np.sin(heading)), axis=1) * np.asarray(lengths)[:, None]
+    flat = np.vstack((np.zeros(2), np.cumsum(steps, axis=0)))
+    rng = np.random.default_rng(seed)
+    basis, _ = np.linalg.qr(rng.normal(size=(d, 2)))
+    return flat @ basis.T + rng.normal(size=d)
+
+
+def slow_cost(points, reference, mu):
+    """Eq 21 term by term, in extended precision with arccos (angles kept moderate)."""
+    p = np.asarray(points, dtype=np.longdouble)
+    q = np.asarray(reference, dtype=np.longdouble)
+    total = np.longdouble(0)
+    for i in range(1, len(p) - 1):
+        def angle(x, i=i):
+            a, b = x[i] - x[i - 1], x[i + 1] - x[i]
+            c = np.dot(a, b) / np.sqrt(np.dot(a, a) * np.dot(b, b))
+            return np.arccos(np.clip(c, -1, 1))
+
+        def ratio(x, i=i):
+            return np.sqrt(np.dot(x[i + 1] - x[i], x[i + 1] - x[i])) / np.sqrt(
+                np.dot(x[i] - x[i - 1], x[i] - x[i - 1]))
+
+        theta = angle(q) - angle(p)
+        gamma = max(ratio(q) / ratio(p), ratio(p) / ratio(q)) - 1
+        total += theta**2 + mu * gamma**2
+    return float(total)
+
+
+def compressing_edit(reference, via_shift=0.25, end_pull=0.3):
+    """Start fixed, end pulled toward the start, the middle sample displaced sideways."""
+    n = len(reference)
+    fixed = np.array([0, n // 2, n - 1])
+    targets = reference[fixed].copy()
+    targets[2] = reference[-1] + end_pull * (reference[0] - reference[-1])
+    extent = float(np.max(np.ptp(reference, axis=0)))
+    side = np.zeros(reference.shape[1])
+    side[:2] = (0.6, -0.8)
+    targets[1] = reference[n // 2] + via_shift * extent * side
+    return fixed, targets
+
+
+def lasa_problem(shape, demo=0, step=1):
+    reference = lasa_demo(shape, demo)[0][::step]
+    fixed, targets = compressing_edit(reference)
+    return reference, laplace(reference, fixed, targets), fixed
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def quiet_arap(*args, **kwargs):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return arap(*args, **kwargs)
+
+
+# ------------------------------------------------------------- the objective
+
+
+def test_cost_matches_extended_precision_term_by_term_computation():
+    rng = np.random.default_rng(1)
+    for d in (2, 3, 4):
+        reference = np.cumsum(rng.normal(size=(40, d)), axis=0)
+        points = reference + 0.2 * rng.normal(size=(40, d))
+        expected = slow_cost(points, reference, 0.3)
+        assert arap_cost(points, reference, 0.3) == pytest.approx(expected, rel=1e-11)
+
+
+def test_cost_of_known_angles_and_lengths_in_any_plane():
+    rng = np.random.default_rng(2)
+    alpha = rng.uniform(-1.5, 1.5, 30)
+    beta = alpha + rng.uniform(-0.2, 0.2, 30)
+    lengths_ref = rng.uniform(0.5, 2.0, 31)
+    lengths_mod = lengths_ref * rng.uniform(0.7, 1.4, 31)
+    r_ref = lengths_ref[1:] / lengths_ref[:-1]
+    r_mod = lengths_mod[1:] / lengths_mod[:-1]
+    gamma = np.maximum(r_ref / r_mod, r_mod / r_ref) - 1
+    expected = np.sum((np.abs(alpha) - np.abs(beta)) ** 2 + MU * gamma**2)
+    for d in (2, 3, 4):
+        reference = planar(alpha, lengths_ref, d, seed=d)
+        points = planar(beta, lengths_mod, d, seed=10 + d)
+        assert arap_cost(points, reference, MU) == pytest.approx(expected, rel=1e-12)
+
+
+def test_similar_and_mirrored_copies_cost_nothing():
+    reference, _ = lasa_demo("GShape", 0)
+    c, s = math.cos(0.7), math.sin(0.7)
+    copy = 3.5 * reference @ np.array([[c, -s], [s, c]]) + [10.0, -4.0]
+    assert arap_cost(copy, reference) < 1e-20
+    # Eq 17 is unsigned: a mirror image has the same angles and ratios.
+    assert arap_cost(reference * [1.0, -1.0], reference) < 1e-20
+
+
+def test_tiny_angles_are_resolved_where_arccos_returns_zero():
+    """Turns of 1e-9 rad: arccos of the clipped cosine gives 0, atan2 keeps them."""
+    turns = np.full(50, 1e-9)
+    reference = planar(turns, np.ones(51), d=3)
+    straight = planar(np.zeros(50), np.ones(51), d=3)
+    assert np.allclose(segment_angles(reference), 1e-9, rtol=1e-5)
+    assert arap_cost(straight, reference, 0.0) == pytest.approx(50 * 1e-18, rel=1e-4)
+
+
+def test_metrics_add_up_to_the_cost_and_have_documented_shapes():
+    reference, start, _ = lasa_problem("Sshape", step=10)
+    theta, gamma = angle_deviations(start, reference), ratio_deviations(start, reference)
+    assert theta.shape == gamma.shape == (len(reference) - 2,)
+    assert np.all(gamma >= 0)
+    assert np.sum(theta**2 + 0.5 * gamma**2) == pytest.approx(arap_cost(start, reference, 0.5))
+    assert segment_angles(reference).shape == length_ratios(reference).shape == theta.shape
+    assert arap_cost(reference[:2], reference[:2]) == 0.0
+
+
+def test_degenerate_segments_leave_their_terms_out_without_nan():
+    reference = planar(np.full(9, 0.3), np.ones(10), d=2)
+    reference = np.insert(reference, 5, reference[5], axis=0)  # samples 5 and 6 coincide
+    # Segment 5 is degenerate: the terms at samples 5 and 6 (entries 4 and 5) are undefined.
+    angles, ratios = segment_angles(reference), length_ratios(reference)
+    assert np.isnan(angles[[4, 5]]).all() and np.isnan(ratios[[4, 5]]).all()
+    assert np.isfinite(np.delete(angles, [4, 5])).all()
+    moved = reference + 0.01 * np.random.default_rng(3).normal(size=reference.shape)
+    theta, gamma = angle_deviations(moved, reference), ratio_deviations(moved, reference)
+    assert theta[4] == theta[5] == gamma[4] == gamma[5] == 0.0
+    assert np.isfinite(arap_cost(moved, reference))
+    # A collapsed segment in the modified trajectory: large but finite.
+    collapsed = moved.copy()
+    collapsed[2] = collapsed[1]
+    assert np.isfinite(arap_cost(collapsed, moved))
+
+
+# --------------------------------------------------------------- derivatives
+
+
+def numeric_gradient(cost, x, h=1e-6):
+    grad = np.zeros(x.size)
+    for k in range(x.size):
+        e = np.zeros(x.size)
+        e[k] = h
+        grad[k] = (cost(x + e) - cost(x - e)) / (2 * h)
+    return grad
+
+
+def assembled(points, terms, second_order=False):
+    n, d = points.shape
+    system = module._NormalEquations(n, d, np.ones(n, dtype=bool))
+    lin = module._linearize(module._edges(points.T.copy(), terms.tol), terms, math.sqrt(MU),
+                            second_order)
+    g, edge_blocks = module._sample_gradients(lin)
+    band, grad, _ = system.assemble(g, lin.r, edge_blocks)
+    full = np.zeros((n * d, n * d))
+    u = system.u
+    for k in range(u + 1):
+        idx = np.arange(k, n * d)
+        full[idx - k, idx] = full[idx, idx - k] = band[u - k, k:]
+    return full, grad
+
+
+@pytest.mark.parametrize("d", [2, 3, 4])
+def test_analytic_gradient_matches_finite_differences(d):
+    rng = np.random.default_rng(4 + d)
+    reference = np.cumsum(rng.normal(size=(10, d)), axis=0)
+    points = reference + 0.3 * rng.normal(size=(10, d))
+    terms = module._reference_terms(reference)
+    _, grad = assembled(points, terms)
+
+    def cost(x):
+        return module._cost_and_edges(x.reshape(10, d).T.copy(), terms, math.sqrt(MU))[0]
+
+    assert np.allclose(2 * grad, numeric_gradient(cost, points.ravel()), rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_newton_hessian_2d_matches_finite_differences(signed):
+    d = 2
+    rng = np.random.default_rng(5 + d)
+    reference = np.cumsum(rng.normal(size=(8, d)), axis=0)
+    points = reference + 0.3 * rng.normal(size=(8, d))
+    terms = module._reference_terms(reference, signed=signed)
+    hessian, _ = assembled(points, terms, second_order=True)
+
+    def grad(x):
+        return 2 * assembled(x.reshape(8, d), terms)[1]
+
+    numeric = np.stack([(grad(points.ravel() + h) - grad(points.ravel() - h)) / 2e-6
+                        for h in 1e-6 * np.eye(8 * d)])
+    assert np.allclose(2 * hessian, numeric, rtol=1e-5, atol=1e-5)
+
+
+def test_collinear_segments_have_finite_one_sided_derivatives():
+    for d in (2, 3):
+        reference = planar(np.full(6, 0.2), np.ones(7), d)
+        straight = planar(np.zeros(6), np.ones(7), d, seed=5)
+        terms = module._reference_terms(reference)
+        _, grad = assembled(straight, terms)
+        assert np.all(np.isfinite(grad)) and np.abs(grad).max() > 0
+
+
+# ------------------------------------------------------------------ solvers
+
+
+@pytest.mark.parametrize("method", ["relaxed", "relaxed-fast"])
+def test_cost_never_increases_over_random_and_lasa_starts(method):
+    rng = np.random.default_rng(6)
+    cases = []
+    for d in (2, 3):
+        reference = np.cumsum(rng.normal(size=(60, d)), axis=0)
+        cases.append((reference, reference + 0.5 * rng.normal(size=(60, d)), [0, 30, 59]))
+    cases += [lasa_problem(shape) for shape in ("GShape", "Multi_Models_1", "Zshape")]
+    for reference, start, fixed in cases:
+        result = quiet_arap(start, reference, fixed, method=method)
+        assert arap_cost(result, reference) <= arap_cost(start, reference)
+        assert np.array_equal(result[fixed], np.asarray(start)[fixed])
+
+
+def test_svd_arap_energy_never_increases_and_fixed_samples_stay():
+    reference, start, fixed = lasa_problem("Angle", step=5)
+    edges = np.diff(reference, axis=0)
+    energies = []
+    for iterations in (1, 5, 25):
+        result = quiet_arap(start, reference, fixed, method="svd", max_iterations=iterations)
+        rotations = module._fit_rotations(edges, np.diff(result, axis=0))
+        energies.append(module._svd_energy(result, reference, rotations))
+        assert np.array_equal(result[fixed], start[fixed])
+    assert energies[0] >= energies[1] >= energies[2]
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("d", [2, 3])
+def test_unmodified_reference_is_returned(method, d):
+    reference, _ = lasa_demo("Khamesh", 0)
+    if d == 3:
+        reference = np.column_stack((reference, 0.1 * reference[:, 0] ** 2 / 40.0))
+    fixed = [0, 300, 999]
+    result = arap(reference, reference, fixed, method=method)
+    assert np.allclose(result, reference, rtol=0, atol=1e-12)
+
+
+def test_stage_holds_targets_and_returns_reference_when_unmodified():
+    reference, _ = lasa_demo("Leaf_1", 0)
+    fixed = np.array([0, 400, 999])
+    state = EditState.start(reference, fixed, reference[fixed])
+    for method in METHODS:
+        params = {**STAGE.defaults(), "method": method}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # svd: slow to converge
+            out = STAGE.run(state.replace(points=reference + 1e-3), params)
+        assert np.array_equal(out.points[fixed], reference[fixed])
+        assert np.allclose(STAGE.run(state, params).points, reference, atol=1e-12)
+    assert {p.name: p.flag for p in STAGE.params} == {
+        "method": "--arap", "mu": "--mu", "max_iterations": "--arap-iterations",
+        "tolerance": None}
+
+
+@pytest.mark.parametrize("shape,demo", [("Multi_Models_1", 3), ("JShape", 0)])
+def test_near_zero_lasa_segments(shape, demo):
+    """These demos have 5e-5 segments against spans of ~40."""
+    reference, start, fixed = lasa_problem(shape, demo)
+    assert np.min(np.linalg.norm(np.diff(reference, axis=0), axis=1)) < 1e-4
+    for method in METHODS:
+        result = quiet_arap(start, reference, fixed, method=method)
+        assert np.all(np.isfinite(result))
+        if method != "svd":
+            assert arap_cost(result, reference) <= 0.1 * arap_cost(start, reference)
+
+
+@pytest.mark.parametrize("d", [2, 3, 4])
+def test_duplicates_and_straight_stretches_in_any_dimension(d):
+    rng = np.random.default_rng(7 + d)
+    turns = np.concatenate((np.zeros(30), np.full(30, 0.05), np.zeros(19)))
+    reference = planar(turns, np.ones(80), d)
+    reference = np.insert(reference, [10, 10, 50], reference[[10, 10, 50]], axis=0)
+    n = len(reference)
+    fixed = np.array([0, n // 2, n - 1])
+    targets = reference[fixed] + rng.normal(size=(3, d))
+    start = laplace(reference, fixed, targets)
+    for method in METHODS:
+        result = quiet_arap(start, reference, fixed, method=method)
+        cost = arap_cost(result, reference)
+        assert np.all(np.isfinite(result)) and math.isfinite(cost)
+        if method != "svd":
+            assert cost <= arap_cost(start, reference)
+
+
+def test_exact_beats_scipy_least_squares_with_the_smooth_residual():
+    from scipy.optimize import least_squares
+    from scipy.sparse import lil_matrix
+
+    reference, start, fixed = lasa_problem("Sshape", step=5)  # n = 200
+    n, d = reference.shape
+    free = np.setdiff1d(np.arange(n), fixed)
+    terms = module._reference_terms(reference)
+
+    def residuals(x):
+        points = start.copy()
+        points[free] = x.reshape(-1, d)
+        edges = module._edges(points.T.copy(), terms.tol)
+        theta, s, _ = module._residuals(edges.units[:, :-1], edges.lengths[:-1],
+                                        edges.units[:, 1:], edges.lengths[1:], terms,
+                                        math.sqrt(MU))
+        return np.concatenate((theta, s))
+
+    column = np.full(n, -1)
+    column[free] = np.arange(free.size)
+    pattern = lil_matrix((2 * (n - 2), free.size * d))
+    for t in range(n - 2):
+        for sample in (t, t + 1, t + 2):
+            if column[sample] >= 0:
+                pattern[[t, n - 2 + t], column[sample] * d : column[sample] * d + d] = 1
+    fitted = least_squares(residuals, start[free].ravel(), jac_sparsity=pattern, method="trf",
+                           ftol=1e-12, xtol=1e-12, gtol=1e-12)
+    ours = arap_cost(arap(start, reference, fixed), reference)
+    assert ours <= 2 * fitted.cost * (1 + 1e-9)  # least_squares reports half the sum of squares
+
+
+def test_fast_method_cost_gap_to_exact():
+    """Measured gaps (fast / exact eq-21 cost), LASA compressing edit, n = 1000:
+    Sine 1.00, Angle 1.00, Worm 1.00, JShape 1.06, Sshape 1.09, GShape 1.18,
+    Zshape 3.5, Leaf_1 45 (the exact solver's signed-angle path finds a far
+    better minimum there). benchmarks/arap_bench.py (GShape resampled): 1.005
+    at n = 1e3, 1.015 at 1e4; 74 at 1e5 (no coarse-to-fine in the fast method).
+    """
+    for shape in ("Sine", "JShape"):
+        reference, start, fixed = lasa_problem(shape)
+        exact = arap_cost(arap(start, reference, fixed), reference)
+        fast = arap_cost(arap(start, reference, fixed, method="relaxed-fast"), reference)
+        assert exact <= fast * (1 + 1e-9)
+        assert fast <= 1.2 * exact
+
+
+def test_long_trajectory_is_solved_coarse_to_fine():
+    reference = lasa_demo("CShape", 0)[0]
+    index = np.linspace(0, 999, 6000)
+    reference = np.column_stack([np.interp(index, np.arange(1000), c) for c in reference.T])
+    fixed, targets = compressing_edit(reference)
+    start = laplace(reference, fixed, targets)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        result = arap(start, reference, fixed)
+    assert arap_cost(result, reference) < 0.01 * arap_cost(start, reference)
+
+
+def test_paper_claims_arap_beats_laplace_on_lasa():
+    """Figs 6-7: relaxed ARAP keeps angles and length ratios better than Laplace. Measured
+    on all 30 LASA shapes with this edit: RMS theta 3.1-370x lower (Trapezoid least), RMS
+    gamma 1.8-150x lower (Trapezoid least)."""
+    for shape in ("GShape", "Sshape", "Worm", "Trapezoid"):
+        reference, start, fixed = lasa_problem(shape)
+        result = arap(start, reference, fixed)
+        for metric, factor in ((angle_deviations, 3.0), (ratio_deviations, 1.5)):
+            assert rms(metric(result, reference)) * factor < rms(metric(start, reference))
+
+
+def test_paper_claims_laplace_beats_one_smoothing_iteration():
+    """Fig. 7: one smoothing iteration is worse than Laplace. Measured: on LASA (1000
+    samples) this holds for RMS gamma on 29 of 30 shapes (not PShape), but RMS theta is
+    lower after smoothing on 19 of 30, because one iteration barely changes a densely
+    sampled curve's turning angles; the claim concerns distinctive corners, checked on a
+    cornered zigzag (RMS theta: ARAP 0.004, Laplace 0.13, smoothing 0.45;
+    RMS gamma 0.02, 0.12, 0.34)."""
+    for shape in ("GShape", "Sshape", "Worm", "Leaf_1"):
+        reference, start, fixed = lasa_problem(shape)
+        smoothed = smooth(start, fixed, 1)
+        assert rms(ratio_deviations(start, reference)) < rms(ratio_deviations(smoothed, reference))
+    legs = np.repeat(np.array([[1.0, 0.0], [0.0, 1.0]] * 3)[:5], 20, axis=0)
+    zigzag = np.vstack((np.zeros(2), np.cumsum(legs, axis=0)))  # 5 legs of 20 unit steps
+    fixed = np.array([0, 50, 100])
+    targets = zigzag[fixed] + [[0.0, 0.0], [3.0, -4.0], [0.0, 0.0]]
+    targets[2] += 0.3 * (zigzag[0] - zigzag[-1])
+    start = laplace(zigzag, fixed, targets)
+    smoothed = smooth(start, fixed, 1)
+    result = arap(start, zigzag, fixed)
+    for metric in (angle_deviations, ratio_deviations):
+        values = [rms(metric(p, zigzag)) for p in (result, start, smoothed)]
+        assert values[0] < values[1] < values[2]
+
+
+def test_non_convergence_warns_and_returns_a_better_iterate():
+    reference, start, fixed = lasa_problem("Sshape", step=4)
+    for method in METHODS:
+        with pytest.warns(RuntimeWarning, match=r"arap \(.*\) did not converge in 1 iterations"):
+            result = arap(start, reference, fixed, method=method, max_iterations=1)
+        assert np.all(np.isfinite(result))
+        if method != "svd":
+            assert arap_cost(result, reference) < arap_cost(start, reference)
+
+
+# --------------------------------------------------------------- validation
+
+
+@pytest.mark.parametrize(
+    "kwargs,error,message",
+    [
+        ({"points": np.zeros((5, 2)), "reference": np.zeros((6, 2))}, InputError,
+         r"Expected `reference` with the shape of `points` \(5, 2\), got shape \(6, 2\)"),
+        ({"points": np.zeros((5, 1)), "reference": np.zeros((5, 1))}, InputError,
+         r"Expected `points` with shape \(n, d\), d >= 2, got shape \(5, 1\)"),
+        ({"points": np.full((5, 2), np.nan)}, InputError, r"`points` contains non-finite"),
+        ({"fixed": [0, 5]}, ConstraintError,
+         r"`fixed` index 5 is out of range: expected 0 <= index < 5"),
+        ({"fixed": [0.5]}, InputError, r"`fixed` must hold integer indices"),
+        ({"method": "rigid"}, InputError,
+         r"`method` must be one of relaxed, relaxed-fast, svd, got 'rigid'"),
+        ({"mu": -1.0}, InputError, r"`mu` must be a finite number >= 0, got -1.0"),
+        ({"max_iterations": 0}, InputError, r"`max_iterations` must be at least 1, got 0"),
+        ({"tolerance": float("nan")}, InputError, r"`tolerance` must be a finite number"),
+        ({"method": "svd", "fixed": []}, ConstraintError,
+         r"arap method 'svd' needs at least one fixed sample, got none"),
+    ],
+)
+def test_invalid_input_messages(kwargs, error, message):
+    args = {"points": np.arange(10.0).reshape(5, 2) ** 1.5, "reference": None, "fixed": [0, 4]}
+    args.update(kwargs)
+    if args["reference"] is None:
+        args["reference"] = np.ones_like(args["points"]) + np.arange(5)[:, None] ** 2
+    with pytest.raises(error, match=message):
+        arap(args.pop("points"), args.pop("reference"), args.pop("fixed"), **args)
+
+
+def test_cost_rejects_bad_mu():
+    with pytest.raises(InputError, match=r"`mu` must be a number, got 'a'"):
+        arap_cost(np.zeros((3, 2)), np.zeros((3, 2)), "a")
