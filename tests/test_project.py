@@ -45,3 +45,12 @@ def test_ruff_is_clean():
     result = subprocess.run([ruff, "check", "--output-format", "concise", str(ROOT)],
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_the_readme_library_example_runs(monkeypatch):
+    code = re.search(r"## Library\n\n```python\n(.*?)```", README, flags=re.S).group(1)
+    monkeypatch.chdir(ROOT)
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - our own README
+    assert namespace["state"].points.shape == (1000, 2)
+    assert namespace["timed"].duration == pytest.approx(3.0)
