@@ -36,11 +36,12 @@ from laptraj.stages.base import EditState, Param, Stage
 WEIGHTS = ("uniform", "scale")
 ENDS = ("keep", "free")
 
-#: Systems at least this large get one step of iterative refinement. Below
-#: it the plain solve is already within about 1e-10 of the exact optimum
-#: (measured against the oracle in tests/oracles.py); above it refinement
-#: brings n = 1e6 from about 1e-7 to 1e-11.
-REFINE_FROM = 100_000
+#: Systems of at least this many unknowns (two per sample) get one step of
+#: iterative refinement. Below it the plain solve is already within about
+#: 1e-10 of the exact optimum (measured against the oracle in
+#: tests/oracles.py); above it refinement brings n = 1e6 from about 1e-7 to
+#: 1e-11.
+REFINE_FROM = 400_000
 
 #: Segments shorter than this fraction of the path length count as this long
 #: when computing scale-dependent weights 1/l (duplicate samples have l = 0).
