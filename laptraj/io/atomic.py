@@ -8,6 +8,11 @@ import tempfile
 from collections.abc import Callable
 from typing import IO
 
+# The process umask, read once: os.umask can only be read by setting it, which
+# is not safe while other threads create files.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
 
 def write_atomic(path: str | os.PathLike, write: Callable[[IO[str]], None]) -> None:
     """Write a text file so that readers see either the old file or the whole new one.
@@ -25,9 +30,7 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[str]], None]) -> N
         if os.path.exists(path):
             os.chmod(tmp, os.stat(path).st_mode & 0o7777)
         else:
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)
+            os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -1,0 +1,143 @@
+"""``laptraj batch``: one pipeline over a folder of trajectories, in parallel."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import click
+
+from laptraj.batch import (
+    FAILED,
+    BatchReport,
+    FileResult,
+    is_inside,
+    run_batch,
+    summary,
+    write_summary,
+)
+from laptraj.errors import InputError
+from laptraj.stages import DEFAULT_STAGES, STAGES
+
+from .common import check_not_same, command_errors, fail
+from .edit import load_pipeline
+from .stageopts import stage_options, stage_overrides
+
+#: Exit status when some files failed and others were processed.
+SOME_FAILED = 3
+
+
+class _Progress:
+    """A progress bar on stderr, only when stderr is a terminal."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.bar: Any = None
+
+    def start(self, total: int) -> None:
+        if self.enabled:
+            self.bar = click.progressbar(length=total, label="laptraj batch", file=sys.stderr)
+            self.bar.__enter__()
+
+    def update(self, results: list[FileResult]) -> None:
+        if self.bar is not None:
+            self.bar.update(len(results))
+
+    def finish(self) -> None:
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)
+            self.bar = None
+
+
+def _report(report: BatchReport, quiet: bool) -> None:
+    counts = ", ".join(f"{report.count(s)} {s}" for s in ("done", "skipped", "failed"))
+    if not quiet:
+        workers = f", {report.workers} worker{'s' if report.workers != 1 else ''}" \
+            if report.workers else ""
+        click.echo(f"{len(report.results)} files: {counts} ({report.seconds:.2f} s{workers})",
+                   err=True)
+    for result in report.failures:
+        click.echo(f"failed: {result.reason}", err=True)
+
+
+@click.command()
+@click.argument("input_dir", metavar="INPUT_DIR")
+@click.option("-o", "--output", "output_dir", metavar="OUTPUT_DIR", required=True,
+              help="Output folder (created if needed); outputs keep their relative paths.")
+@click.option("--config", "config_path", metavar="FILE",
+              help="Pipeline file (YAML): stages and their parameters.")
+@click.option("-c", "--constraints", "constraints_path", metavar="FILE",
+              help="Shared constraints for files without their own <stem>.constraints.yaml.")
+@click.option("--stages", metavar="LIST",
+              help=f"Comma-separated stages to run, in order (default: "
+                   f"{','.join(DEFAULT_STAGES)}; available: {', '.join(sorted(STAGES))}).")
+@click.option("--workers", type=click.IntRange(min=1), metavar="N",
+              help="Local worker processes (default: the number of CPUs).")
+@click.option("--scheduler", metavar="ADDRESS",
+              help="Run on a Dask distributed cluster (e.g. tcp://host:8786); needs "
+                   "laptraj[dask].")
+@click.option("-r", "--recursive", is_flag=True, help="Also process subfolders.")
+@click.option("--overwrite", is_flag=True, help="Replace existing outputs (default: skip them).")
+@click.option("-q", "--quiet", is_flag=True,
+              help="No progress bar and no counts line; failures are still listed.")
+@click.option("--summary", "summary_path", metavar="FILE",
+              help="Write per-file status, reason, seconds and constraint error as JSON.")
+@click.option("--precision", type=click.IntRange(1, 17), metavar="P",
+              help="Write numbers with P significant digits (default: shortest exact form).")
+@stage_options
+@click.pass_context
+@command_errors
+def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str | None,
+          constraints_path: str | None, stages: str | None, workers: int | None,
+          scheduler: str | None, recursive: bool, overwrite: bool, quiet: bool,
+          summary_path: str | None, precision: int | None, **kwargs: Any) -> None:
+    """Run one pipeline on every trajectory file of INPUT_DIR.
+
+    Files: *.csv, *.yaml, *.yml (not hidden ones, not *.constraints.* and
+    not the --config / -c files). Each file's constraints come from
+    <stem>.constraints.yaml (or .yml, .csv) beside it, else from the shared
+    -c file; a file with neither fails. Existing outputs are skipped unless
+    --overwrite, so a re-run resumes. Examples:
+
+        laptraj batch demos/ -o edited/ --config pipeline.yaml -c moves.yaml
+
+        laptraj batch demos/ -o edited/ --scheduler tcp://dask-scheduler:8786
+
+    Exit status: 0 every file done or skipped, 3 some files failed, 1
+    nothing could be done (bad arguments, no files, every file failed).
+    """
+    if workers is not None and scheduler:
+        raise click.UsageError("--workers and --scheduler cannot be combined "
+                               "(the cluster's workers do the work)")
+    overrides = stage_overrides(kwargs)
+    check_not_same(summary_path, config_path, constraints_path)
+    if summary_path and is_inside(summary_path, input_dir):
+        raise InputError(f"{summary_path}: the summary would be written inside the input "
+                         f"folder {input_dir}; choose a path outside it")
+    pipeline = load_pipeline(config_path, stages, overrides)
+    progress = _Progress(sys.stderr.isatty() and not quiet)
+    try:
+        report = run_batch(
+            input_dir, output_dir, pipeline,
+            shared_constraints=constraints_path,
+            recursive=recursive,
+            overwrite=overwrite,
+            precision=precision,
+            workers=workers,
+            scheduler=scheduler,
+            exclude=[p for p in (config_path, summary_path) if p],
+            on_start=progress.start,
+            on_results=progress.update,
+        )
+    finally:
+        progress.finish()
+    if summary_path:
+        write_summary(summary_path, summary(
+            report, input=input_dir, output=output_dir, pipeline=pipeline.describe(),
+            constraints=constraints_path, scheduler=scheduler))
+    _report(report, quiet)
+    failed = report.count(FAILED)
+    if failed and failed == len(report.results):
+        raise fail(f"no file could be processed: all {failed} failed")
+    if failed:
+        ctx.exit(SOME_FAILED)
