@@ -13,7 +13,7 @@ from typing import IO, Any
 
 import click
 
-from laptraj.errors import InputError, LaptrajError
+from laptraj.errors import InputError, LaptrajError, LaptrajWarning
 
 STDIO = "-"
 
@@ -36,15 +36,11 @@ def reported_errors() -> Iterator[None]:
             name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
             raise fail(f"cannot access{name}: {exc.strerror or exc}") from None
         finally:
+            # Only laptraj's own warnings: numpy's floating-point warnings and
+            # other libraries' deprecations are not the user's business.
             for w in caught:
-                if _ours(w.filename):
+                if issubclass(w.category, LaptrajWarning):
                     click.echo(f"Warning: {' '.join(str(w.message).split())}", err=True)
-
-
-def _ours(filename: str) -> bool:
-    """Whether a warning was issued by laptraj itself (not numpy, click, ...)."""
-    parts = os.path.normpath(filename).split(os.sep)
-    return "laptraj" in parts or "laptraj_cli" in parts or "cli" in parts[-2:-1]
 
 
 def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:

@@ -45,6 +45,11 @@ def check_stages(value: str | None) -> str | None:
                 f"unknown stage {name!r} (available: {', '.join(sorted(STAGES))})",
                 param_hint="'--stages'",
             )
+        if names.count(name) > 1:
+            raise click.BadParameter(f"stage {name!r} is listed more than once",
+                                     param_hint="'--stages'")
+    if "retime" in names and names[-1] != "retime":
+        raise click.BadParameter("'retime' must be the last stage", param_hint="'--stages'")
     return value
 
 
@@ -55,13 +60,9 @@ def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[s
         with open_text(config_path) as stream:
             config = read_config(stream, source_name(config_path))
     names = parse_stage_list(stages) if stages else None
-    if "retime" in overrides and "method" in overrides["retime"]:
-        # --retime METHOD adds the time-parameterization stage at the end.
-        if names is None:
-            names = list((config or {}).get("stages", DEFAULT_STAGES))
-        if "retime" not in names:
-            names = [*names, "retime"]
-    return build_pipeline(config, stages=names, overrides=overrides)
+    # --retime METHOD adds the time-parameterization stage at the end.
+    append = "retime" if "method" in overrides.get("retime", {}) else None
+    return build_pipeline(config, stages=names, overrides=overrides, append=append)
 
 
 def run_constrained(pipeline, trajectory, resolved, trajectory_path: str,

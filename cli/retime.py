@@ -14,7 +14,7 @@ from laptraj.retime import METHODS
 
 from .common import check_not_same, command_errors, open_text, source_name
 from .edit import write_result
-from .stageopts import FloatList
+from .stageopts import FloatList, param_callback
 
 
 @click.command()
@@ -25,12 +25,16 @@ from .stageopts import FloatList
               help="quintic: fifth-order polynomials between samples, at rest at both ends; "
                    "toppra: time-optimal under --vmax and --amax.")
 @click.option("--duration", type=float, metavar="SECONDS",
+              callback=param_callback("retime", "duration"),
               help="quintic: total duration (default: the time column's, or the shortest "
                    "that respects --vmax/--amax). Needed without a time column or limits.")
 @click.option("--dt", type=float, default=0.01, show_default=True, metavar="SECONDS",
+              callback=param_callback("retime", "dt"),
               help="Output sampling period.")
-@click.option("--vmax", type=FloatList(), help="Velocity limit: one value, or one per axis.")
-@click.option("--amax", type=FloatList(), help="Acceleration limit: one value, or one per axis.")
+@click.option("--vmax", type=FloatList(), callback=param_callback("retime", "vmax"),
+              help="Velocity limit: one value, or one per axis.")
+@click.option("--amax", type=FloatList(), callback=param_callback("retime", "amax"),
+              help="Acceleration limit: one value, or one per axis.")
 @click.option("--at-knots", is_flag=True, help="Write one row per input sample instead of "
                                                "every --dt.")
 @click.option("--format", "fmt", type=click.Choice(FORMATS),

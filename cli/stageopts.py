@@ -57,6 +57,11 @@ def _option(stage_name: str, p: Param) -> Callable[[Callable[..., Any]], Callabl
                         help=help_text + default, callback=_validator(p))
 
 
+def param_callback(stage: str, name: str) -> Callable[[Any, Any, Any], Any]:
+    """A click callback checking a value as the stage's parameter ``name`` would."""
+    return _validator(STAGES[stage].param(name))
+
+
 def _validator(p: Param) -> Callable[[Any, Any, Any], Any]:
     """A click callback applying the parameter's own checks (bad values exit 2)."""
 

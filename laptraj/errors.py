@@ -19,3 +19,15 @@ class ConstraintError(InputError):
 
 class SolverError(LaptrajError, RuntimeError):
     """A numerical method that could not produce a trustworthy result."""
+
+
+class LaptrajWarning(UserWarning):
+    """Base class of the warnings laptraj issues (the CLI prints these on stderr)."""
+
+
+class LaptrajRuntimeWarning(LaptrajWarning, RuntimeWarning):
+    """A computation that went ahead with a caveat (a measure left out, ...)."""
+
+
+class ConvergenceWarning(LaptrajRuntimeWarning):
+    """An iterative solver stopped at its iteration limit; its best iterate is used."""

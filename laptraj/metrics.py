@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.errors import InputError
+from laptraj.errors import InputError, LaptrajRuntimeWarning
 
 #: Default cost guard of :func:`discrete_frechet` in :func:`compute_metrics`:
 #: the dynamic program visits ``n * m`` cells, about 70 ns each (25e6 cells,
@@ -344,7 +344,7 @@ def compute_metrics(
         out["frechet"] = discrete_frechet(result, reference)
     else:
         warnings.warn(f"frechet left out: {n} x {n} samples exceed {frechet_max_cells} cells",
-                      RuntimeWarning, stacklevel=2)
+                      LaptrajRuntimeWarning, stacklevel=2)
     shift = np.linalg.norm(result - reference, axis=1)
     out["max_displacement_index"] = int(np.argmax(shift))
     out["max_displacement"] = float(shift[out["max_displacement_index"]])

@@ -20,7 +20,7 @@ import numpy as np
 
 from laptraj.constraints import Resolved
 from laptraj.errors import ConstraintError, InputError
-from laptraj.io.yamlfile import line_of, load_yaml
+from laptraj.io.yamlfile import Located, line_of, load_yaml
 from laptraj.stages import DEFAULT_STAGES, STAGES, EditState, Stage
 from laptraj.trajectory import Trajectory
 
@@ -52,9 +52,10 @@ def read_config(stream: IO[str], source: str) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise InputError(f"{source}: expected a mapping with 'stages' and stage parameters")
-    data = dict(data)
-    data["__source__"] = source
-    return data
+    copy = Located(data)
+    copy.line = getattr(data, "line", 0)
+    copy["__source__"] = source
+    return copy
 
 
 def parse_stage_list(text: str) -> list[str]:
@@ -67,6 +68,7 @@ def build_pipeline(
     *,
     stages: Sequence[str] | None = None,
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    append: str | None = None,
 ) -> Pipeline:
     """Validate a configuration and turn it into a :class:`Pipeline`.
 
@@ -78,23 +80,59 @@ def build_pipeline(
         Stage names; override the config's ``stages``.
     overrides : mapping, optional
         ``{stage: {param: value}}`` from the command line; win over the config.
+    append : str, optional
+        A stage to add at the end when the list does not have it (``--retime``).
     """
+    line = getattr(config, "line", 0)
     config = dict(config or {})
     source = config.pop("__source__", "pipeline")
+    where = f"{source}:{line}" if line else source
     for key in config:
         if key != "stages" and key not in STAGES:
             raise InputError(
-                f"{line_of(config, source)}: unknown key {key!r} "
+                f"{where}: unknown key {key!r} "
                 f"(expected 'stages' or a stage name: {', '.join(sorted(STAGES))})"
             )
-    if stages is None:
-        raw = config.get("stages", list(DEFAULT_STAGES))
-        if isinstance(raw, str):
-            raw = parse_stage_list(raw)
-        if not isinstance(raw, list) or not all(isinstance(s, str) for s in raw):
-            raise InputError(f"{line_of(config, source)}: 'stages' must be a list of names")
-        stages = raw
-    names = list(stages)
+    names = list(stages) if stages is not None else _config_stages(config, where)
+    if append is not None and append not in names:
+        names.append(append)
+    _check_stage_list(names, source)
+    overrides = overrides or {}
+    for name in overrides:
+        if name not in STAGES:
+            raise InputError(f"unknown stage {name!r} (expected one of "
+                             f"{', '.join(sorted(STAGES))})")
+    # Every section is checked, also for stages this pipeline does not run.
+    sections = {name: _section(STAGES[name], config.get(name), where, source)
+                for name in STAGES if name in config}
+    steps = []
+    for name in names:
+        stage = STAGES[name]
+        params = {**stage.defaults(), **sections.get(name, {})}
+        for key, value in overrides.get(name, {}).items():
+            if key not in params:
+                valid = ", ".join(p.name for p in stage.params) or "none"
+                raise InputError(f"unknown parameter {name}.{key} (valid: {valid})")
+            params[key] = stage.param(key).validate(value, f"{name}.{key}")
+        steps.append((stage, params))
+    for name, section in overrides.items():
+        if name not in names and section:
+            flags = ", ".join(sorted(section))
+            raise InputError(f"options for stage {name!r} ({flags}) were given, but the "
+                             f"pipeline does not run it (stages: {','.join(names)})")
+    return Pipeline(tuple(steps))
+
+
+def _config_stages(config: Mapping[str, Any], where: str) -> list[str]:
+    raw = config.get("stages", list(DEFAULT_STAGES))
+    if isinstance(raw, str):
+        raw = parse_stage_list(raw)
+    if not isinstance(raw, list) or not all(isinstance(s, str) for s in raw):
+        raise InputError(f"{where}: 'stages' must be a list of stage names")
+    return list(raw)
+
+
+def _check_stage_list(names: Sequence[str], source: str) -> None:
     if not names:
         raise InputError(f"{source}: the pipeline has no stages")
     for name in names:
@@ -106,31 +144,23 @@ def build_pipeline(
             raise InputError(f"{source}: stage {name!r} is listed more than once")
     if "retime" in names and names[-1] != "retime":
         raise InputError(f"{source}: 'retime' must be the last stage")
-    overrides = overrides or {}
-    steps = []
-    for name in names:
-        stage = STAGES[name]
-        params = stage.defaults()
-        section = config.get(name) or {}
-        if not isinstance(section, dict):
-            raise InputError(f"{line_of(config, source)}: '{name}' must map parameter names "
-                             "to values")
-        for key, value in list(section.items()) + list(overrides.get(name, {}).items()):
-            if key not in params:
-                valid = ", ".join(p.name for p in stage.params) or "none"
-                raise InputError(
-                    f"{line_of(section, source)}: unknown parameter {name}.{key} "
-                    f"(valid: {valid})"
-                )
-            params[key] = stage.param(key).validate(value, f"{line_of(section, source)}: "
-                                                           f"{name}.{key}")
-        steps.append((stage, params))
-    for name, section in overrides.items():
-        if name not in names and section:
-            flags = ", ".join(sorted(section))
-            raise InputError(f"options for stage {name!r} ({flags}) were given, but the "
-                             f"pipeline does not run it (stages: {','.join(names)})")
-    return Pipeline(tuple(steps))
+
+
+def _section(stage: Stage, section: Any, where: str, source: str) -> dict[str, Any]:
+    """The validated parameters one config section sets."""
+    if section is None:
+        return {}
+    if not isinstance(section, dict):
+        raise InputError(f"{where}: '{stage.name}' must map parameter names to values")
+    at = line_of(section, source)
+    out = {}
+    valid = {p.name for p in stage.params}
+    for key, value in section.items():
+        if key not in valid:
+            names = ", ".join(p.name for p in stage.params) or "none"
+            raise InputError(f"{at}: unknown parameter {stage.name}.{key} (valid: {names})")
+        out[key] = stage.param(key).validate(value, f"{at}: {stage.name}.{key}")
+    return out
 
 
 def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved) -> EditState:
@@ -182,18 +212,29 @@ def edit(
         ``.points`` is the result; ``.reference`` the aligned reference.
     """
     points = np.asarray(points, dtype=float)
-    n = len(points)
-    idx = np.asarray(indices, dtype=np.intp).ravel()
-    idx = np.where(idx < 0, idx + n, idx)
-    if idx.size and (idx.min() < 0 or idx.max() >= n):
+    if points.ndim != 2 or len(points) < 2:
+        raise InputError(f"Expected points with shape (n, d), n >= 2, got shape {points.shape}")
+    n, d = points.shape
+    idx = np.asarray(indices).ravel()
+    if idx.size and not np.issubdtype(idx.dtype, np.integer):
+        raise InputError(f"constraint indices must be integers, got dtype {idx.dtype}")
+    idx = idx.astype(np.intp)
+    if idx.size and (idx.min() < -n or idx.max() >= n):
         raise ConstraintError(f"constraint index out of range for {n} samples")
-    tg = np.asarray(targets, dtype=float).reshape(len(idx), -1)
-    w = np.ones(len(idx)) if weights is None else np.asarray(weights, dtype=float)
-    order = np.argsort(idx, kind="stable")
+    idx = np.where(idx < 0, idx + n, idx)
     if len(np.unique(idx)) != len(idx):
         raise ConstraintError("constraint indices must be unique")
+    tg = np.asarray(targets, dtype=float)
+    if tg.shape != (len(idx), d):
+        raise InputError(f"Expected targets with shape ({len(idx)}, {d}), got shape {tg.shape}")
+    if not np.all(np.isfinite(tg)):
+        raise InputError("targets contain non-finite values")
+    w = np.ones(len(idx)) if weights is None else np.asarray(weights, dtype=float).ravel()
+    if w.shape != idx.shape:
+        raise InputError(f"Expected {len(idx)} constraint weights, got {w.size}")
+    order = np.argsort(idx, kind="stable")
     resolved = Resolved(idx[order], tg[order], w[order], np.ones(len(idx), dtype=bool))
-    columns = tuple(f"x{j}" for j in range(points.shape[1]))
+    columns = tuple(f"x{j}" for j in range(d))
     trajectory = Trajectory(columns, points, None if times is None else np.asarray(times, float))
     trajectory.validate("points")
     pipeline = build_pipeline(stages=stages, overrides=params)

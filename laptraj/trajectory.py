@@ -98,6 +98,9 @@ class Trajectory:
         if not np.all(np.isfinite(self.points)):
             raise InputError(f"{source}: non-finite coordinate values")
         if self.times is not None:
+            if np.shape(self.times) != (self.n,):
+                raise InputError(f"{source}: expected {self.n} times, got shape "
+                                 f"{np.shape(self.times)}")
             if not np.all(np.isfinite(self.times)):
                 raise InputError(f"{source}: non-finite time values")
             bad = np.flatnonzero(np.diff(self.times) <= 0)

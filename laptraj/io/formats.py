@@ -24,6 +24,9 @@ from laptraj.io.yamlfile import line_of, load_yaml
 from laptraj.trajectory import TIME_COLUMNS, Trajectory
 
 FORMATS = ("csv", "yaml")
+
+# Headers may be long (many columns); the csv module's default limit is 131072.
+csv.field_size_limit(2**31 - 1)
 _EXTENSIONS = {".csv": "csv", ".yaml": "yaml", ".yml": "yaml"}
 
 
@@ -160,9 +163,8 @@ def _parse_slow(body: list[str], columns: list[str], source: str, first_line: in
 def _read_yaml(text: str, source: str) -> Trajectory:
     data = load_yaml(text, source)
     if not isinstance(data, dict):
-        raise InputError(
-            f"{source}: expected a mapping with 'columns' and 'points', got {type(data).__name__}"
-        )
+        kind = "a list" if isinstance(data, list) else type(data).__name__
+        raise InputError(f"{source}: expected a mapping with 'columns' and 'points', got {kind}")
     unknown = sorted(set(data) - {"columns", "points", "t", "time"})
     if unknown:
         raise InputError(f"{line_of(data, source)}: unknown key {unknown[0]!r} "
@@ -240,7 +242,9 @@ def write_table(stream: IO[str], columns: Sequence[str], table: np.ndarray, fmt:
     if fmt == "yaml":
         _write_yaml(stream, list(columns), table, number, times_key)
         return
-    stream.write(",".join(columns) + "\n")
+    header = io.StringIO()
+    csv.writer(header, lineterminator="\n").writerow(columns)
+    stream.write(header.getvalue())
     formats = [repr if c == times_key else number for c in columns]
     for row in table.tolist():
         stream.write(",".join([f(v) for f, v in zip(formats, row, strict=True)]) + "\n")
@@ -279,7 +283,10 @@ def _write_yaml(stream, columns, table, number, times_key) -> None:
 def _yaml_name(name: str) -> str:
     import json
 
-    return name if name.replace("_", "").isalnum() and not name[0].isdigit() else json.dumps(name)
+    import yaml
+
+    plain = name.replace("_", "").isalnum() and not name[0].isdigit()
+    return name if plain and yaml.safe_load(name) == name else json.dumps(name)
 
 
 def write_trajectory(stream: IO[str], trajectory: Trajectory, fmt: str = "csv",

@@ -69,6 +69,8 @@ def load_yaml(stream: IO[str] | str, source: str) -> Any:
         return yaml.load(stream, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
     except InputError as exc:
         raise InputError(f"{source}: {exc}".replace(f"{source}: line ", f"{source}:")) from None
+    except RecursionError:
+        raise InputError(f"{source}: the YAML is nested too deeply") from None
     except yaml.constructor.ConstructorError as exc:
         mark = exc.problem_mark
         where = f"{source}:{mark.line + 1}" if mark else source

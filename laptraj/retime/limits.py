@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.errors import InputError, SolverError
+from laptraj.errors import InputError, LaptrajWarning, SolverError
 
 #: A limit counts as exceeded when a peak is more than this fraction above it.
 TOLERANCE = 0.01
@@ -33,7 +33,7 @@ DUPLICATE_FRACTION = 1e-12
 Evaluator = Callable[[np.ndarray, tuple[int, ...]], tuple[np.ndarray, ...]]
 
 
-class LimitRepairWarning(UserWarning):
+class LimitRepairWarning(LaptrajWarning):
     """A trajectory exceeded a limit by more than 1% and was repaired.
 
     The repair is a toppra run on a finer grid where it exceeded, or a

@@ -9,9 +9,10 @@ Degenerate correspondence sets never produce NaN:
 
 - one point, or all source (or all target) points coinciding: translation
   only (``c = 1``, ``R = I``);
-- two points, or collinear points (any d >= 3): the rotation about the line
-  is undetermined, so the smallest rotation that turns the source line onto
-  the target line is used;
+- two points, or collinear points (any d >= 3), or in general points that
+  span fewer than d - 1 directions: the rotation is undetermined off their
+  span, and there the rotation closest to the identity is used (for a line,
+  the smallest rotation that turns the source line onto the target line);
 - ``scale=False`` / ``rotation=False`` fix ``c = 1`` / ``R = I``.
 """
 
@@ -82,11 +83,16 @@ def similarity_from_correspondences(
             f"Expected sources and targets with the same shape (k, d), k >= 1, "
             f"got {src.shape} and {dst.shape}"
         )
+    if not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
+        raise InputError("alignment points and targets must be finite")
     k, d = src.shape
     mean_s, mean_d = src.mean(axis=0), dst.mean(axis=0)  # eq 5
     cs, cd = src - mean_s, dst - mean_d  # eq 6
-    var_s = np.einsum("ij,ij->", cs, cs) / k  # eq 8
-    var_d = np.einsum("ij,ij->", cd, cd) / k
+    with np.errstate(over="ignore", invalid="ignore"):
+        var_s = np.einsum("ij,ij->", cs, cs) / k  # eq 8
+        var_d = np.einsum("ij,ij->", cd, cd) / k
+    if not (np.isfinite(var_s) and np.isfinite(var_d)):
+        raise InputError("the alignment overflowed: coordinates are too large")
     span = max(np.abs(src).max(), np.abs(dst).max(), 1.0)
     if var_s <= (RANK_TOLERANCE * span) ** 2 or var_d <= (RANK_TOLERANCE * span) ** 2:
         return Similarity(1.0, np.eye(d), mean_d - mean_s)
@@ -100,31 +106,48 @@ def similarity_from_correspondences(
     c = trace / var_s if scale else 1.0  # eq 10
     if not np.isfinite(c) or c <= 0:
         c = 1.0
-    return Similarity(float(c), R, mean_d - c * R @ mean_s)  # eq 11
+    transform = Similarity(float(c), R, mean_d - c * R @ mean_s)  # eq 11
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(transform.translation))):
+        raise InputError("the alignment overflowed: coordinates are too large")
+    return transform
 
 
 def _rotation_from_covariance(Q: np.ndarray) -> tuple[np.ndarray, float]:
-    """Rotation maximising ``tr(R^T Q)``, and that maximum (eqs 9 and 12)."""
+    """Rotation maximising ``tr(R^T Q)``, and that maximum (eqs 9 and 12).
+
+    When the correspondences span fewer than ``d - 1`` directions (collinear
+    points in 3-D, a plane in 4-D, ...), the rotation is only determined on
+    their span; on the rest of the space the rotation closest to the
+    identity is used, so directions the constraints say nothing about are
+    turned as little as possible.
+    """
     d = Q.shape[0]
-    U, S, Vt = np.linalg.svd(Q)
-    rank = int(np.sum(RANK_TOLERANCE * S[0] < S)) if S[0] > 0 else 0
-    if d >= 3 and rank == 1:
-        # Collinear correspondences: the rotation about the line is free;
-        # take the smallest rotation turning the source line onto the target.
-        R = minimal_rotation(Vt[0], U[:, 0])
-        return R, float(S[0])
-    sign = np.ones(d)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:  # eq 12
-        sign[-1] = -1.0
-    R = (U * sign) @ Vt
-    return R, float(np.dot(S, sign))
+    U, sv, Vt = np.linalg.svd(Q)
+    rank = int(np.sum(sv > sv[0] * RANK_TOLERANCE)) if sv[0] > 0 else 0
+    if rank >= d - 1:
+        sign = np.ones(d)
+        if np.linalg.det(U) * np.linalg.det(Vt) < 0:  # eq 12
+            sign[-1] = -1.0
+        return (U * sign) @ Vt, float(np.dot(sv, sign))
+    V = Vt.T
+    Ur, Uc, Vr, Vc = U[:, :rank], U[:, rank:], V[:, :rank], V[:, rank:]
+    # W: the orthogonal map between the complements closest to the identity,
+    # with the determinant that makes R a proper rotation.
+    A, _, Bt = np.linalg.svd(Uc.T @ Vc)
+    fix = np.ones(d - rank)
+    if np.linalg.det(U) * np.linalg.det(V) * np.linalg.det(A) * np.linalg.det(Bt) < 0:
+        fix[-1] = -1.0
+    W = (A * fix) @ Bt
+    return Ur @ Vr.T + Uc @ W @ Vc.T, float(sv[:rank].sum())
 
 
 def minimal_rotation(u, v) -> np.ndarray:
     """The rotation by the smallest angle that turns direction ``u`` onto ``v``.
 
-    It acts only in the plane spanned by ``u`` and ``v``. For opposite
-    directions, a half turn in a plane containing ``u`` is returned.
+    It acts only in the plane spanned by ``u`` and ``v``, as the product of
+    two reflections (exactly orthogonal even for nearly opposite
+    directions). For exactly opposite directions, a half turn in a plane
+    containing ``u`` is returned.
 
     Parameters
     ----------
@@ -140,10 +163,11 @@ def minimal_rotation(u, v) -> np.ndarray:
     u = u / np.linalg.norm(u)
     v = v / np.linalg.norm(v)
     d = len(u)
-    c = float(np.dot(u, v))
-    if c > -1.0 + 1e-12:
-        w = u + v
-        return np.eye(d) - np.outer(w, w) / (1.0 + c) + 2.0 * np.outer(v, u)
+    m = u + v
+    norm = np.linalg.norm(m)
+    if norm > 1e-300:
+        m /= norm
+        return (np.eye(d) - 2.0 * np.outer(m, m)) @ (np.eye(d) - 2.0 * np.outer(u, u))
     # Opposite directions: rotate by pi in the plane of u and the axis least aligned with it.
     e = np.zeros(d)
     e[int(np.argmin(np.abs(u)))] = 1.0
@@ -174,9 +198,11 @@ def align(points, indices, targets, *, scale: bool = True, rotation: bool = True
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or len(points) == 0:
         raise InputError(f"Expected points with shape (n, d), got shape {points.shape}")
-    indices = np.asarray(indices, dtype=np.intp).ravel()
+    indices = np.asarray(indices).ravel()
     if indices.size == 0:
         raise ConstraintError("align needs at least one constrained sample, got none")
+    if not np.issubdtype(indices.dtype, np.integer):
+        raise InputError(f"alignment indices must be integers, got dtype {indices.dtype}")
     n = len(points)
     if indices.min() < -n or indices.max() >= n:
         raise ConstraintError(f"alignment index out of range for {n} samples")

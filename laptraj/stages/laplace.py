@@ -176,6 +176,11 @@ def laplace(
     positive = np.all(np.isfinite(constraint_weights)) and np.all(constraint_weights > 0)
     if not hard and not positive:
         raise InputError("constraint weights must be positive finite numbers")
+    if not hard:
+        penalties = omega * constraint_weights
+        if penalties.min() < 1e-100 or penalties.max() > 1e100:
+            raise InputError("soft constraint weights (omega times weight) must lie between "
+                             f"1e-100 and 1e100, got {penalties.min():g} to {penalties.max():g}")
 
     order = np.argsort(indices)
     indices, targets, constraint_weights = indices[order], targets[order], constraint_weights[order]
@@ -228,7 +233,7 @@ def _row_mask(n: int, ends: str) -> np.ndarray:
     return rows
 
 
-def _alpha(n: int, indices: np.ndarray, ends: str) -> float:
+def _alpha(n: int, indices: np.ndarray) -> float:
     """Estimate of the smallest singular value of the constrained Laplacian.
 
     A stretch of g samples between two anchors behaves like a discrete
@@ -248,7 +253,7 @@ def _solve_hard(a, b, indices, shifts, ends):
     if fixed.all():
         return shifts.copy()
     rows = _row_mask(n, ends)
-    alpha = _alpha(n, indices, ends)
+    alpha = _alpha(n, indices)
     free = ~fixed
     # Unknowns, sample by sample: s_j (scaled residual of row j) at 2j, x_j at
     # 2j + 1. The band is filled diagonal by diagonal; ab[kl + ku + i - j, j]
@@ -295,7 +300,7 @@ def _solve_hard(a, b, indices, shifts, ends):
 def _solve_soft(a, b, indices, shifts, penalties, ends):
     n, d = len(a), shifts.shape[1]
     rows = _row_mask(n, ends)
-    alpha = min(_alpha(n, indices, ends), float(np.min(penalties)))
+    alpha = min(_alpha(n, indices), float(np.min(penalties)))
     soft = np.zeros(n, dtype=np.intp)
     soft[indices] = 1
     # Unknowns, sample by sample: s_j, x_j and, at constrained samples, q_j.
@@ -321,13 +326,13 @@ def _solve_soft(a, b, indices, shifts, penalties, ends):
     # column c. The same system, scaled so that large weights tend smoothly to
     # a Lagrange multiplier for a hard constraint instead of swamping the
     # pivots (a weight of 1e9 stays accurate).
-    entries.append((sq, sq, alpha / penalties**2))
+    entries.append((sq, sq, alpha / penalties / penalties))
     entries.append((sq, sx[indices], np.ones(len(indices))))
     entries.append((sx[indices], sq, np.ones(len(indices))))
     rhs = np.zeros((N, d))
     rhs[sq] = shifts
     diag_s = np.where(rows, alpha, 1.0)[:, None]
-    q_diag = (alpha / penalties**2)[:, None]
+    q_diag = (alpha / penalties / penalties)[:, None]
 
     def matvec(v):
         s, x, q = v[sr], v[sx], v[sq]

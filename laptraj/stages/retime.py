@@ -67,6 +67,8 @@ STAGE = Stage(
             "floats",
             None,
             "velocity limit: one value for all axes or one per axis",
+            minimum=0.0,
+            exclusive_minimum=True,
             flag="--vmax",
         ),
         Param(
@@ -74,6 +76,8 @@ STAGE = Stage(
             "floats",
             None,
             "acceleration limit: one value for all axes or one per axis",
+            minimum=0.0,
+            exclusive_minimum=True,
             flag="--amax",
         ),
         Param(

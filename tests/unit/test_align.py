@@ -129,3 +129,24 @@ def test_bad_input_messages():
         align(np.zeros((3, 2)), [], np.zeros((0, 2)))
     with pytest.raises(InputError, match="same shape"):
         align(np.zeros((3, 2)), [0], np.zeros((1, 3)))
+
+
+def test_directions_the_constraints_do_not_span_are_left_alone_in_4d():
+    rng = np.random.default_rng(6)
+    points = rng.normal(size=(30, 4))
+    idx = np.arange(5)
+    points[idx] = np.column_stack([rng.normal(size=(5, 2)), np.zeros((5, 2))])
+    R = np.eye(4)
+    R[:2, :2] = [[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]]
+    aligned, transform = align(points, idx, points[idx] @ R.T)
+    np.testing.assert_allclose(transform.rotation, R, atol=1e-12)
+    np.testing.assert_allclose(aligned, points @ R.T, atol=1e-12)
+
+
+def test_minimal_rotation_stays_orthogonal_for_nearly_opposite_directions():
+    R = minimal_rotation([1.0, 0.0, 0.0], [-1.0, 3e-6, 0.0])
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-14)
+    # u + v loses digits to cancellation here, so the image is good to ~1e-11 only.
+    np.testing.assert_allclose(R @ [1.0, 0.0, 0.0], np.array([-1.0, 3e-6, 0.0]) / np.hypot(1, 3e-6),
+                               atol=1e-10)
+    np.testing.assert_allclose(R @ [0.0, 0.0, 1.0], [0.0, 0.0, 1.0], atol=1e-14)
