@@ -12,12 +12,12 @@ and, for hard constraints, the normal equations after eliminating the
 constraints (:func:`benchmarks.reference.naive_eliminated`). Figures: median
 time with spread, peak traced memory, the relative error
 ``max |P' - P'_ref| / max |P'_ref - P|`` against the exact reference, and
-the speed and error ratios of each peer to laptraj. References: hard rows
-use ``tests/oracles.py::piecewise_cubic_laplace``; soft rows use
-:func:`benchmarks.reference.piecewise_cubic_solve` (the same structural idea
-extended to soft constraints; cross-checked against the tests' oracle in
-hard mode in every run, and against a dense SVD solve at small n in the
-tests).
+the speed and error ratios of each peer to laptraj. Reference:
+``tests/oracles.py::piecewise_cubic_laplace`` (hard and soft constraints),
+cross-checked in every run against
+:func:`benchmarks.reference.piecewise_cubic_solve`, the same structural idea
+written independently (hard mode), and against a dense SVD solve at small n
+in the tests.
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ FULL_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 QUICK_SIZES = (1_000, 10_000, 100_000)
 
 #: Short names of the exact references in the table.
-REFERENCES = {"hard": "oracle", "soft": "pc-soft"}
+REFERENCES = {"hard": "oracle", "soft": "oracle"}
 
 COLUMNS = [
     Column("mode", "mode"),
@@ -62,10 +62,10 @@ COLUMNS = [
 ]
 
 
-def _hard_reference(points, indices, targets):
+def _oracle(points, indices, targets, **options):
     from tests.oracles import piecewise_cubic_laplace
 
-    return piecewise_cubic_laplace(points, indices, targets)
+    return piecewise_cubic_laplace(points, indices, targets, **options)
 
 
 def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: int = 3,
@@ -91,12 +91,11 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
     for n in sizes:
         points = ref.smooth_path(n)
         indices, targets = ref.three_constraints(points)
-        exact_hard = _hard_reference(points, indices, targets)
+        exact_hard = _oracle(points, indices, targets)
         # The two independent references must agree (hard mode).
         cross = ref.piecewise_cubic_solve(points, indices, targets, hard=True)
         reference_check.append({"n": n, "agreement": relative_error(cross, exact_hard, points)})
-        exact_soft = ref.piecewise_cubic_solve(points, indices, targets, hard=False,
-                                               omega=SOFT_OMEGA)
+        exact_soft = _oracle(points, indices, targets, hard=False, omega=SOFT_OMEGA)
         for mode, exact, ref_name in (
             ("hard", exact_hard, REFERENCES["hard"]),
             ("soft", exact_soft, REFERENCES["soft"]),
@@ -152,9 +151,9 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
         f"soft rows: omega = {SOFT_OMEGA:g}; 'naive eq14 NE' = [L; omega S] x = [Delta; omega C] "
         "through (A^T A) x = A^T b with scipy.sparse.linalg.spsolve (hard: omega = 1e9); "
         "'naive elim. NE' = constraints eliminated, then normal equations + spsolve.",
-        "reference: 'oracle' = tests/oracles.py piecewise_cubic_laplace (hard); 'pc-soft' = "
-        "benchmarks/reference.py piecewise_cubic_solve (the same piecewise-cubic idea with "
-        "soft constraints).",
+        "reference: 'oracle' = tests/oracles.py piecewise_cubic_laplace (hard and soft); "
+        "benchmarks/reference.py piecewise_cubic_solve, written independently, is the "
+        "cross-check above.",
         "rel. error = max |P' - P'_ref| / max |P'_ref - P| (relative to the edit's size); "
         "peak mem = tracemalloc peak (numpy buffers; SuperLU's private memory not counted).",
     ]
