@@ -15,23 +15,59 @@ with ``phi = atan2(|c_{i-1} ^ c_i|, c_{i-1} . c_i)`` (eq 17, computed without
 Methods of :func:`arap`:
 
 ``"relaxed"``
-    Minimizes eq 21 to convergence by Levenberg-Marquardt. The residuals are
-    ``theta_i`` and ``sqrt(mu) * sign(l) * (exp(|l|) - 1)`` with
-    ``l = log r_mod - log r_ref``: the same squares as eq 20, but smooth
-    (eq 20 itself has a ``|x|``-like kink at zero on which Gauss-Newton
-    stalls). Each residual touches three consecutive samples, so the
-    Gauss-Newton matrix is block pentadiagonal and every damped step is one
-    banded Cholesky solve: O(n d^3) per iteration. Near the minimum (2-D)
-    the second-order terms are added (Newton), which are just as banded.
-    In d >= 3 the descent is restricted to each sample's bending plane (the
-    paper's search space; Gauss-Newton only), see :func:`_relaxed_two_paths`.
+    Minimizes eq 21 to convergence by Levenberg-Marquardt, in any d. The
+    residuals are ``theta_i`` and ``sqrt(mu) * sign(l) * (exp(|l|) - 1)``
+    with ``l = log r_mod - log r_ref``: the same squares as eq 20, but
+    smooth (eq 20 itself has a ``|x|``-like kink at zero on which
+    Gauss-Newton stalls). Each residual touches three consecutive samples,
+    so the Gauss-Newton matrix is block pentadiagonal and every damped step
+    is one banded Cholesky solve: O(n d^3) per iteration. When Gauss-Newton
+    slows down (a nonzero-residual minimum) the second-order terms are
+    added (Newton), which are just as banded. See
+    :func:`_levenberg_marquardt`; d >= 3 below.
 ``"relaxed-fast"``
     The paper's approximation (search space restricted per sample, active
     samples only, a gradient threshold): see :func:`_relaxed_fast`.
 ``"svd"``
     The classic as-rigid-as-possible local/global iteration (Sorkine and
     Alexa) on the polyline: a rotation per sample fitted by SVD to the
-    reference edges around it, then a Laplacian solve for the positions.
+    reference edges around it, then a Laplacian solve for the positions. It
+    converges linearly and slowly; it stops when a round moves no sample by
+    more than ``SVD_STEP_TOLERANCE`` (2e-4) of the path length
+    (:func:`_svd_arap`).
+
+Trajectories whose samples (start and reference together) span fewer than
+d dimensions, such as a planar edit in 3-D, are solved by the relaxed
+methods in that subspace (:func:`_subspace`).
+
+d >= 3: torsion and the cone of eq 17
+-------------------------------------
+Eq 21 sees turning angles and length ratios only, not torsion (rotation of
+the rest of the curve about a segment), so in d >= 3 a curve can usually
+keep every angle and ratio of the reference and still meet the constraints
+by twisting: the minimum is 0, reached on a whole family of curves
+(measured: scipy's least_squares and this solver both reach 1e-24 - 1e-28
+on 3-D random walks, lifted LASA shapes and helices). Levenberg-Marquardt
+ends on the member its damped steps lead to from the start (on lifted
+LASA edits, within 7% of the extent of the start), and Gauss-Newton's
+quadratic convergence on such zero-residual problems ends at the rounding
+floor of the cost. J^T J is rank-deficient there (torsion is free), which
+the damping handles. What it does not handle is the cone of the unsigned
+angle: ``phi = |v|`` for the tangent vector ``v`` of ``c_i`` relative to
+``c_{i-1}``, so tilting a joint out of its bending plane by ``q`` raises
+the angle by ``q^2 / (2 phi)``, to which any linearization is blind; on
+densely sampled curves (milliradians per sample) Gauss-Newton's steps
+tilt by far more than ``phi`` and the cost explodes (measured on a
+1000-sample GShape edit lifted to 3-D: 0.028 to 19 in the first step), after
+which the damping grows until the descent crawls. The solver therefore adds a per-term curvature
+``K_i q_i^2`` for the tilt, ``K_i`` the secant of the cone along the last
+step (:func:`_cone_curvature`, between the Newton curvature and the
+tangent-plane majorizer): steps out of the plane are kept to what the cone
+allows while the rest of the step is free (the same first step: 0.028 to
+0.0013). Measured (the benchmark's edit, lifted): n = 1000 converges in 13
+iterations, n = 10^4 in 23. In 1-D the angles are 0 or pi
+and cannot change continuously: only the length ratios act, and the result
+keeps every reversal of the start.
 
 Local minima
 ------------
@@ -72,7 +108,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import lapack
 
-from laptraj.errors import ConstraintError, InputError, SolverError
+from laptraj.errors import ConstraintError, ConvergenceWarning, InputError, SolverError
 from laptraj.stages.base import EditState, Param, Stage
 
 METHODS = ("relaxed", "relaxed-fast", "svd")
@@ -81,12 +117,18 @@ METHODS = ("relaxed", "relaxed-fast", "svd")
 DEGENERATE_FRACTION = 1e-12
 
 #: Below this sine of the turning angle (d >= 3) the bending direction of the
-#: modified trajectory is numerically undefined and a fallback is used.
-COLLINEAR_SINE = 1e-8
+#: modified trajectory is taken as undefined and a fallback is used. The
+#: sine is computed from unit vectors to ~1e-16 absolute, so the direction is
+#: good to ~1e-4 rad here; the exact solver needs it on curves that are
+#: straight to 1e-9 rad (densely sampled LASA shapes lifted to 3-D).
+COLLINEAR_SINE = 1e-12
 
-#: relaxed: switch from Gauss-Newton to Newton steps (2-D) once an accepted
-#: step lowers the cost by less than this fraction.
+#: relaxed: switch from Gauss-Newton to Newton steps once an accepted step
+#: lowers the cost by less than this fraction (d <= 2), or NEWTON_PATIENCE
+#: accepted steps in a row do (d >= 3, where the first steps are often
+#: small while the cone curvature is large).
 NEWTON_SWITCH = 1e-2
+NEWTON_PATIENCE = 3
 
 #: relaxed, 2-D: tolerance of the signed-angle stepping stone.
 SIGNED_TOLERANCE = 1e-3
@@ -102,16 +144,29 @@ FAST_GRADIENT_THRESHOLD = 1e-12
 FAST_STEP_THRESHOLD = 1e-3
 
 #: relaxed: a run of this many accepted steps each lowering the cost by at
-#: most STALL_DECREASE (relative) counts as converged.
+#: most STALL_DECREASE (relative) and by more than STALL_RATIO times the step
+#: before (a crawl, not a fast linear convergence) counts as converged.
 STALL_DECREASE = 1e-6
 STALL_ITERATIONS = 5
+STALL_RATIO = 0.5
 
-#: relaxed: above this many samples, solve coarse to fine (2-D; d >= 3).
+#: relaxed: trajectories whose samples span fewer than d dimensions (singular
+#: values of the centered samples at most this fraction of the largest) are
+#: solved in their own affine subspace.
+FLAT_TOLERANCE = 1e-12
+
+#: relaxed: above this many samples, solve coarse to fine.
 MULTILEVEL_SIZE = 3000
-MULTILEVEL_SIZE_PLANES = 200
 COARSENING = 8
 
-_DAMPING0 = 1e-9  # initial damping, relative to the Gauss-Newton diagonal
+#: svd: converged when a round moves no sample by more than this fraction of
+#: the reference's path length.
+SVD_STEP_TOLERANCE = 2e-4
+
+_DAMPING0 = 1e-9  # initial damping, relative to the Gauss-Newton diagonal (2-D)
+_DAMPING0_CONE = 1e-6  # the same, d >= 3
+_CONE_INITIAL = 1.0  # the cone curvature K at the start (the majorizer)
+_CONE_DECAY = 0.5  # K falls by at most this factor per accepted step
 _SHRINK = 0.1  # strongest damping decrease after a very good step (Nielsen)
 _MAX_DAMPING = 1e20
 
@@ -119,7 +174,7 @@ _MAX_DAMPING = 1e20
 # ---------------------------------------------------------------- geometry
 
 
-def _as_points(points, name: str, min_dim: int = 2) -> np.ndarray:
+def _as_points(points, name: str, min_dim: int = 1) -> np.ndarray:
     array = np.asarray(points, dtype=float)
     if array.ndim != 2 or array.shape[1] < min_dim:
         raise InputError(
@@ -194,7 +249,7 @@ def segment_angles(points) -> np.ndarray:
     Parameters
     ----------
     points : array-like, shape (n, d)
-        A trajectory, d >= 2.
+        A trajectory, d >= 1 (in 1-D every angle is 0 or pi).
 
     Returns
     -------
@@ -216,7 +271,7 @@ def length_ratios(points) -> np.ndarray:
     Parameters
     ----------
     points : array-like, shape (n, d)
-        A trajectory, d >= 2.
+        A trajectory, d >= 1 (in 1-D every angle is 0 or pi).
 
     Returns
     -------
@@ -336,10 +391,11 @@ class _Linearization:
     ``r`` (2, m): the residuals. ``x`` and ``y`` (R, d, m): gradients of the
     residual rows with respect to ``a = c_{i-1}`` and ``b = c_i``; with
     respect to the samples ``(p_{i-1}, p_i, p_{i+1})`` they are
-    ``(-x, x - y, y)``. With second-order terms (2-D Newton) a third row
-    holds a PSD pseudo-residual (value 0), and ``haa``, ``hbb`` (d, d, m)
-    the rest of ``sum_k r_k grad^2 r_k``, acting on ``a`` and on ``b`` (in
-    2-D there is no ``a``-``b`` coupling).
+    ``(-x, x - y, y)``. With second-order terms (Newton) a third row holds
+    a PSD pseudo-residual (value 0), and ``haa``, ``hab``, ``hbb``
+    (d, d, m) the rest of ``sum_k r_k grad^2 r_k`` acting on ``a``, on
+    ``a`` and ``b`` together, and on ``b`` (``hab`` is None in 2-D, where
+    the angle separates into a function of ``a`` plus one of ``b``).
     """
 
     r: np.ndarray
@@ -347,9 +403,11 @@ class _Linearization:
     y: np.ndarray
     haa: np.ndarray | None = None
     hbb: np.ndarray | None = None
+    hab: np.ndarray | None = None
 
 
-def _linearize(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool = False):
+def _linearize(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool = False,
+               tilt: bool = True):
     ua, ub = edges.units[:, :-1], edges.units[:, 1:]
     la, lb = edges.lengths[:-1], edges.lengths[1:]
     theta, s, (cos, sin, side, dl, mag) = _residuals(ua, la, ub, lb, terms, sqrt_mu)
@@ -363,7 +421,6 @@ def _linearize(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool 
     # d s / d l = sqrt(mu) exp(|l|);  d l / d a = -ua / |a|,  d l / d b = ub / |b|.
     grow = np.exp(mag)
     k = np.where(terms.active, sqrt_mu * grow, 0.0)
-    second_order = second_order and len(ua) == 2  # Newton terms: 2-D only
     rows = 3 if second_order else 2
     d, m = ua.shape
     x = np.empty((rows, d, m))
@@ -386,22 +443,49 @@ def _linearize(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool 
     np.multiply(y[1], scale_q, out=y[2])
     haa = -kappa * _reflector(ua) / (la * la)
     hbb = kappa * _reflector(ub) / (lb * lb)
-    # 2-D only (the only caller): phi_s = angle(b) - angle(a) separates, so
-    # grad^2 phi_s = +S(ua)/|a|^2 on a and -S(ub)/|b|^2 on b with
-    # S(v) = rot(v) v^T + v rot(v)^T; theta = phi_ref - sigma phi_s with
-    # sigma = w . rot(ua).
-    sigma = ua[0] * w[1] - ua[1] * w[0]
-    coef = np.where(angle_ok, theta * sigma, 0.0)
-    haa -= coef * _sym_rot(ua) / (la * la)
-    hbb += coef * _sym_rot(ub) / (lb * lb)
-    return _Linearization(r, x, y, haa, hbb)
+    # The angle. In the bending plane (basis ua, w) phi = angle(b) - angle(a)
+    # separates: grad^2 phi = +S(ua)/|a|^2 on a and -S(ub)/|b|^2 on b with
+    # S(v) = rot(v) v^T + v rot(v)^T, rot turning ua into w (rot(ub) = cos w -
+    # sin ua), and theta grad^2 theta = -theta grad^2 phi. Out of the plane
+    # (projector Q, d >= 3) grad^2 phi is cot(phi)/|a|^2 Q on a, cot(phi)/|b|^2 Q
+    # on b and -Q/(|a||b| sin phi) between them: the cone of eq 17, unbounded
+    # as phi -> 0 or pi (see _cone_curvature).
+    # (Signed 2-D mode: w = rot(ua) and ``sine`` is signed; the same formulas.)
+    coef = np.where(angle_ok, theta, 0.0)
+    rot_b = cos * w - sine * ua
+    haa -= coef * _sym(ua, w) / (la * la)
+    hbb += coef * _sym(ub, rot_b) / (lb * lb)
+    hab = None
+    if d > 2:
+        # In tilts (x, y) = (da.n/|a|, db.n/|b|) out of the plane this is
+        # -theta/sin [[cos, -1], [-1, cos]]: theta tan(phi/2) on x = y and
+        # -theta cot(phi/2) on x = -y. Without ``tilt`` the mode of the nearer
+        # cone tip (unbounded: the second for phi < pi/2, the first above) is
+        # left out, for _cone_curvature.
+        out_of_plane = _complement(ua, w)
+        if tilt:
+            sin_safe = np.maximum(sin, np.finfo(float).tiny)
+            aa, ab = -coef * cos / sin_safe, coef / sin_safe
+        else:  # keep the mode of the far tip, whose curvature is bounded by |theta|
+            near = cos >= 0.0
+            half = 0.5 * coef * sin / (1.0 + np.abs(cos))
+            aa = np.where(near, half, -half)
+            ab = half
+        haa += (aa / (la * la)) * out_of_plane
+        hbb += (aa / (lb * lb)) * out_of_plane
+        hab = (ab / (la * lb)) * out_of_plane
+    return _Linearization(r, x, y, haa, hbb, hab)
 
 
-def _sym_rot(u: np.ndarray) -> np.ndarray:
-    """``S(u) = rot(u) u^T + u rot(u)^T`` for 2-D unit columns, shape (2, 2, m)."""
-    c, s = u[0], u[1]
-    off = c * c - s * s
-    return np.array(((-2 * c * s, off), (off, 2 * c * s)))
+def _sym(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v u^T + u v^T`` for columns (d, m), shape (d, d, m)."""
+    outer = u[:, None] * v[None]
+    return outer + np.swapaxes(outer, 0, 1)
+
+
+def _complement(ua: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Projectors ``I - ua ua^T - w w^T`` (d, d, m) onto the complement of the bending plane."""
+    return np.eye(len(ua))[:, :, None] - ua[:, None] * ua[None] - w[:, None] * w[None]
 
 
 def _reflector(u: np.ndarray) -> np.ndarray:
@@ -457,7 +541,7 @@ def angle_deviations(points, reference) -> np.ndarray:
     Parameters
     ----------
     points : array-like, shape (n, d)
-        The modified trajectory, d >= 2.
+        The modified trajectory, d >= 1.
     reference : array-like, shape (n, d)
         The reference trajectory.
 
@@ -476,7 +560,7 @@ def ratio_deviations(points, reference) -> np.ndarray:
     Parameters
     ----------
     points : array-like, shape (n, d)
-        The modified trajectory, d >= 2.
+        The modified trajectory, d >= 1.
     reference : array-like, shape (n, d)
         The reference trajectory.
 
@@ -494,7 +578,7 @@ def arap_cost(points, reference, mu: float = 0.1) -> float:
     Parameters
     ----------
     points : array-like, shape (n, d)
-        The modified trajectory, d >= 2.
+        The modified trajectory, d >= 1.
     reference : array-like, shape (n, d)
         The (aligned) reference trajectory.
     mu : float
@@ -511,7 +595,7 @@ def arap_cost(points, reference, mu: float = 0.1) -> float:
     Raises
     ------
     InputError
-        Shapes that differ, d < 2, non-finite values or a bad ``mu``.
+        Shapes that differ or are not (n, d), non-finite values or a bad ``mu``.
     """
     points, reference = _check_pair(points, reference)
     mu = _check_mu(mu)
@@ -614,15 +698,27 @@ def _outer_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _sample_gradients(lin: _Linearization):
     """Per-sample gradient blocks (R, 3, d, m) and curvature blocks in sample space.
 
-    The curvature ``haa`` on ``a = p_1 - p_0`` and ``hbb`` on ``b = p_2 - p_1``
-    becomes the upper (d, d, m) blocks ``M_jl`` of the term's three samples.
+    The curvature ``haa`` on ``a = p_1 - p_0``, ``hbb`` on ``b = p_2 - p_1``
+    and ``hab`` between them becomes the upper (d, d, m) blocks ``M_jl`` of
+    the term's three samples.
     """
     x, y = lin.x, lin.y
     g = np.stack((-x, x - y, y), axis=1)
     if lin.haa is None:
         return g, None
-    haa, hbb = lin.haa, lin.hbb
-    return g, {(0, 0): haa, (0, 1): -haa, (1, 1): haa + hbb, (1, 2): -hbb, (2, 2): hbb}
+    return g, _edge_to_sample_blocks(lin.haa, lin.hbb, lin.hab)
+
+
+def _edge_to_sample_blocks(haa, hbb, hab=None) -> dict:
+    """Blocks ``M_jl`` (j <= l) of the quadratic form on ``(a, b)`` in the samples."""
+    blocks = {(0, 0): haa, (0, 1): -haa, (1, 1): haa + hbb, (1, 2): -hbb, (2, 2): hbb}
+    if hab is not None:
+        hba = np.swapaxes(hab, 0, 1)
+        blocks[(0, 1)] = blocks[(0, 1)] + hab
+        blocks[(1, 1)] = blocks[(1, 1)] - hab - hba
+        blocks[(1, 2)] = blocks[(1, 2)] + hab
+        blocks[(0, 2)] = -hab
+    return blocks
 
 
 @dataclasses.dataclass
@@ -642,8 +738,8 @@ class _Damping:
     the others.
     """
 
-    def __init__(self, size: int, k: int):
-        self.value, self.growth = _DAMPING0, 2.0
+    def __init__(self, size: int, k: int, initial: float = _DAMPING0):
+        self.value, self.growth = initial, 2.0
         self.k = k
         self.scale = np.zeros(size // k)
         self.weights = np.zeros(size)
@@ -677,62 +773,217 @@ def _damped_step(band, grad, damping: _Damping, u: int):
 # -------------------------------------------------------- the exact solver
 
 
+@dataclasses.dataclass(frozen=True)
+class _Cone:
+    """What the cone curvature of the angle terms (d >= 3) needs, per term.
+
+    For a step ``(da, db)`` on ``a = c_{i-1}``, ``b = c_i``,
+    ``q = sqrt(weight) |plane (db / |b| - cos da / |a|)|`` is the angle by
+    which it tilts ``b`` against ``a`` out of their bending plane, seen from
+    the nearer tip of the cone (``phi = 0`` or ``pi``): the first-order
+    change of the tangent vector ``log_u(ub)`` perpendicular to itself,
+    ``u = ua`` or ``-ua``, whose length is the distance ``t`` to that tip;
+    ``weight = (t / sin phi)^2``.
+    """
+
+    weight: np.ndarray  # (m,), 0 for terms left out
+    plane: np.ndarray  # (d, d, m) projectors onto the complement of the bending plane
+    cos: np.ndarray  # (m,)
+    phi: np.ndarray  # (m,) modified turning angles
+    la: np.ndarray  # (m,)
+    lb: np.ndarray  # (m,)
+
+
+def _cone(edges: _Edges, terms: _Terms) -> _Cone:
+    ua, ub = edges.units[:, :-1], edges.units[:, 1:]
+    cos, sin, phi, side = _turning(ua, ub)
+    w = _bend_directions(ua, sin, side, terms)
+    ok = terms.active & ~edges.degenerate[:-1] & ~edges.degenerate[1:]
+    tip = np.minimum(phi, np.pi - phi)
+    ratio = np.where(sin > COLLINEAR_SINE, tip / np.maximum(sin, np.finfo(float).tiny), 1.0)
+    return _Cone(np.where(ok, ratio * ratio, 0.0), _complement(ua, w), cos, phi,
+                 edges.lengths[:-1], edges.lengths[1:])
+
+
+def _cone_blocks(cone: _Cone, curvature: np.ndarray) -> dict:
+    """Sample blocks of ``sum_i curvature_i q_i^2`` (see :class:`_Cone`)."""
+    k = curvature * cone.weight
+    scale_a = cone.cos / cone.la
+    inv_b = 1.0 / cone.lb
+    return _edge_to_sample_blocks(
+        (k * scale_a * scale_a) * cone.plane, (k * inv_b * inv_b) * cone.plane,
+        (-k * scale_a * inv_b) * cone.plane,
+    )
+
+
+def _cone_curvature(cone: _Cone, terms: _Terms, g: np.ndarray, move: np.ndarray) -> np.ndarray:
+    """Per-term curvature ``K`` in ``q`` that the cone of eq 17 shows along a step.
+
+    Near its tip the angle is ``t = sqrt(p^2 + q^2)`` (``t`` = phi, or pi -
+    phi near pi), with ``p`` the in-plane part after the step (linearized)
+    and ``q`` the tilt out of the plane (:class:`_Cone`), so the angle term
+    is ``(t_ref - sqrt(p^2 + q^2))^2``: a cone-tipped surface that no
+    linearization sees. Gauss-Newton counts the tilt as free, while it
+    changes the angle by about ``q^2 / (2 t)``, unbounded relative to the
+    term as ``t -> 0`` (densely sampled curves turn by milliradians per
+    sample). The quadratic ``p``-model plus ``K q^2`` is exact along the
+    step for ``K = 1 - 2 t_ref / (p + sqrt(p^2 + q^2))``; it lies between the
+    Newton curvature ``1 - t_ref / p`` (small ``q``) and 1 (large ``q``:
+    the tangent-plane majorizer ``|v - t_ref v / |v||^2`` of the term as a
+    function of the tangent vector ``v``). Returned clipped to [0, 1].
+    ``g`` (R, 3, d, m) are the sample gradients, ``move`` (d, n) the step.
+    """
+    m = len(cone.phi)
+    change = g[0, 0] * move[:, :m]
+    change += g[0, 1] * move[:, 1 : m + 1]
+    change += g[0, 2] * move[:, 2:]
+    after = cone.phi - np.sum(change, axis=0)  # theta = phi_ref - phi
+    near = cone.phi <= 0.5 * np.pi
+    p = np.abs(np.where(near, after, np.pi - after))
+    t_ref = np.where(near, terms.phi, np.pi - terms.phi)
+    tilt = (move[:, 2:] - move[:, 1:-1]) / cone.lb
+    tilt -= (cone.cos / cone.la) * (move[:, 1:-1] - move[:, :-2])
+    tilt = np.einsum("ijm,jm->im", cone.plane, tilt)
+    q2 = cone.weight * _dot(tilt, tilt)
+    curvature = 1.0 - 2.0 * t_ref / np.maximum(p + np.sqrt(p * p + q2), np.finfo(float).tiny)
+    return np.clip(curvature, 0.0, 1.0)
+
+
+def _rounding(edges: _Edges, terms: _Terms, sqrt_mu: float, magnitude: float):
+    """Rounding errors (variances) of the two residuals of every term, each (m,).
+
+    A coordinate of size ``magnitude`` is known to ``eps * magnitude``; the
+    angle of a term then moves by about that over its segment lengths, the
+    ratio residual by that times ``sqrt(mu) e^|l|``. A cost below the sum of
+    these cannot be told from zero (see :func:`_levenberg_marquardt`).
+    """
+    la, lb = edges.lengths[:-1], edges.lengths[1:]
+    error = np.finfo(float).eps * magnitude * (1.0 / la + 1.0 / lb)
+    error = np.where(terms.active, error * error, 0.0)
+    dl = np.minimum(np.abs(np.log(lb / la) - terms.dlog), 300.0)
+    return error, error * (sqrt_mu * sqrt_mu) * np.exp(2.0 * dl)
+
+
+def _cost_parts(columns: np.ndarray, terms: _Terms, sqrt_mu: float):
+    """Cost, the part of it that no continuous motion changes (d == 1), and the edges."""
+    edges = _edges(columns, terms.tol)
+    theta, s, _ = _residuals(
+        edges.units[:, :-1], edges.lengths[:-1], edges.units[:, 1:], edges.lengths[1:],
+        terms, sqrt_mu,
+    )
+    angles = float(np.dot(theta, theta))
+    fixed_part = angles if len(columns) == 1 else 0.0
+    return angles + float(np.dot(s, s)), fixed_part, edges
+
+
 def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, tolerance):
-    """Damped (Gauss-)Newton on eq 21, component-major points (d, n).
+    """Damped (Gauss-)Newton on eq 21, component-major points (d, n), any d.
 
-    Every iteration is one banded Cholesky solve. Gauss-Newton steps are
-    used while the cost falls fast; then (2-D) the second-order terms are
-    added, which turns the linear convergence of Gauss-Newton on this
-    nonzero-residual problem into a quadratic one. A step is taken only if
-    the true cost decreases, so the result is never worse than the start.
+    Every iteration is one banded Cholesky solve of ``(A + lambda D) step =
+    -J^T r`` with Moré's scaling ``D`` (:class:`_Damping`) and Nielsen's
+    update of ``lambda`` from the ratio of actual to predicted decrease. A
+    step is taken only if the true cost decreases, so the result is never
+    worse than the start. ``A`` is Gauss-Newton while the cost falls fast;
+    once an accepted step lowers it by less than ``NEWTON_SWITCH``
+    (relative) the second-order terms are added (Newton), which turns the
+    linear convergence of Gauss-Newton on a nonzero-residual problem into a
+    quadratic one. In d >= 3, ``A`` also holds the cone curvature of the
+    angle terms, ``sum K_i q_i^2`` (:func:`_cone_curvature`): ``K_i`` starts
+    at 1 (a majorizer), is set after every trial to the curvature the cone
+    showed along that step, and at most halves per accepted step, so it
+    fades as the steps shrink, and Gauss-Newton keeps its quadratic
+    convergence on the zero-residual problems of d >= 3 (module docstring).
 
-    Converged: an accepted step lowers the cost by at most ``tolerance``
-    (relative); or by at most ``STALL_DECREASE`` in ``STALL_ITERATIONS``
-    accepted steps in a row, the rounding-limited crawl of very long
-    stretches (condition ~ stretch length^4), where the remaining gain is
-    below what the solve can resolve; or no step can lower the cost.
+    Converged: the cost is at its rounding floor (:func:`_rounding`; the
+    usual end in d >= 3, where the minimum is mostly 0); a rejected step's
+    predicted decrease is below the rounding error of the cost; an
+    accepted step lowers the cost by at most ``tolerance`` (relative); or
+    ``STALL_ITERATIONS`` accepted steps in a row each lower it by at most
+    ``STALL_DECREASE`` without shrinking fast (the rounding-limited crawl of
+    very long stretches, condition ~ stretch length^4); or no step can
+    lower the cost. In 1-D the angles
+    (0 or pi) cannot change continuously: the tests see the length-ratio
+    part of the cost only.
     """
     d, n = start.shape
     points = start.copy()
-    cost, edges = _cost_and_edges(points, terms, sqrt_mu)
+    cost, fixed_part, edges = _cost_parts(points, terms, sqrt_mu)
     report = _Report(cost=cost)
-    if cost == 0.0:
+    magnitude = float(np.max(np.abs(start)))
+    floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
+    if cost - fixed_part <= floor:
         report.converged = True
         return points, report
-    damping = _Damping(system.size, system.k)
+    cone_on = d > 2
+    damping = _Damping(system.size, system.k, _DAMPING0 if d < 3 else _DAMPING0_CONE)
+    curvature = np.full(n - 2, _CONE_INITIAL)  # the cone curvature K (d >= 3)
+    patience = 1 if d < 3 else NEWTON_PATIENCE
     second_order = False
-    fresh = True
-    slow = 0
+    fresh = stale = True
+    slow = slow_gauss_newton = 0
+    last_decrease = math.inf
     while report.iterations < max_iterations:
         if fresh:
-            lin = _linearize(edges, terms, sqrt_mu, second_order)
-            g, curvature = _sample_gradients(lin)
-            band, grad, diag = system.assemble(g, lin.r, curvature)
+            lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on)
+            g, blocks = _sample_gradients(lin)
+            cone = _cone(edges, terms) if cone_on else None
+            fresh, stale = False, True
+        if stale:
+            if cone_on:
+                extra = _cone_blocks(cone, curvature)
+                if blocks is not None:
+                    extra = {key: blocks[key] + value if key in blocks else value
+                             for key, value in extra.items()}
+                band, grad, diag = system.assemble(g, lin.r, extra)
+            else:
+                band, grad, diag = system.assemble(g, lin.r, blocks)
             damping.rescale(diag)
-            fresh = False
+            stale = False
         report.iterations += 1
         step, predicted = _damped_step(band, grad, damping, system.u)
         if step is None:
-            damping.rejected()
+            if cone_on and second_order:  # indefinite: back to Gauss-Newton for now
+                second_order, fresh, slow_gauss_newton = False, True, 0
+            else:
+                damping.rejected()
             continue
-        trial = points + step.reshape(n, d).T
-        trial_cost, trial_edges = _cost_and_edges(trial, terms, sqrt_mu)
+        move = step.reshape(n, d).T
+        trial = points + move
+        trial_cost, trial_fixed, trial_edges = _cost_parts(trial, terms, sqrt_mu)
+        if cone_on:
+            shown = _cone_curvature(cone, terms, g, move)
         if trial_cost < cost:
             decrease = cost - trial_cost
             damping.accepted(decrease / predicted if predicted > 0 else 0.0)
-            points, cost, edges = trial, trial_cost, trial_edges
+            points, cost, fixed_part, edges = trial, trial_cost, trial_fixed, trial_edges
             fresh = True
-            relative = decrease / (cost + decrease)
-            slow = slow + 1 if relative <= STALL_DECREASE else 0
-            if relative <= tolerance or cost == 0.0 or slow >= STALL_ITERATIONS:
+            curvature = np.maximum(shown, _CONE_DECAY * curvature) if cone_on else curvature
+            variable = cost - fixed_part
+            if variable <= 100.0 * floor:  # near the floor: refresh it
+                floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
+            relative = decrease / (variable + decrease)
+            crawl = relative <= STALL_DECREASE and decrease > STALL_RATIO * last_decrease
+            slow = slow + 1 if crawl else 0
+            last_decrease = decrease
+            if variable <= floor or relative <= tolerance or slow >= STALL_ITERATIONS:
                 report.converged = True
                 break
-            if d == 2 and relative < NEWTON_SWITCH:  # Newton terms exist for 2-D only
+            slow_gauss_newton = slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
+            if slow_gauss_newton >= patience and not second_order:
                 second_order = True
         else:
-            if predicted <= 4.0 * np.finfo(float).eps * cost or damping.value > _MAX_DAMPING:
+            # The cost's rounding error: 2 sqrt(sum r^2 var(r)) + sum var(r).
+            angle_var, ratio_var = _rounding(edges, terms, sqrt_mu, magnitude)
+            floor = float(np.sum(angle_var + ratio_var))
+            r2 = lin.r * lin.r
+            noise = 2.0 * math.sqrt(float(r2[0] @ angle_var + r2[1] @ ratio_var))
+            noise += floor + 4.0 * np.finfo(float).eps * cost
+            if predicted <= noise or damping.value > _MAX_DAMPING:
                 report.converged = True  # nothing representable left to gain
                 break
+            if cone_on and np.any(shown > curvature):
+                curvature = np.maximum(shown, curvature)
+                stale = True
             damping.rejected()
     report.cost = cost
     return points, report
@@ -741,14 +992,11 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
 def _relaxed_exact(start, reference, free, sqrt_mu, max_iterations, tolerance):
     """The exact relaxed ARAP solver; ``start`` and the result are (n, d).
 
-    Long trajectories are solved coarse to fine (:func:`_relaxed_multilevel`),
-    others by :func:`_relaxed_two_paths`. In d >= 3 the descents have no
-    Newton terms and converge slowly on the smooth modes, so coarse to fine
-    starts much earlier (measured on a 1000-sample 3-D GShape edit after 100
-    iterations: 2.6e-5 coarse to fine, 4.4e-4 directly).
+    Long trajectories (more than ``MULTILEVEL_SIZE`` samples) are solved
+    coarse to fine (:func:`_relaxed_multilevel`), others by
+    :func:`_relaxed_two_paths`.
     """
-    limit = MULTILEVEL_SIZE if start.shape[1] == 2 else MULTILEVEL_SIZE_PLANES
-    if len(start) > limit and free.any():
+    if len(start) > MULTILEVEL_SIZE and free.any():
         return _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance)
     return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance)
 
@@ -795,12 +1043,8 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
 
 
 def _descend(start, reference, terms, free, sqrt_mu, max_iterations, tolerance):
-    """One descent on eq 21 from ``start`` (n, d): full space in 2-D, planes in d >= 3."""
+    """One descent on eq 21 from ``start`` (n, d), in the full space."""
     n, d = start.shape
-    if d > 2:
-        return _relaxed_fast(
-            start, reference, free, sqrt_mu, max_iterations, tolerance, paper_rules=False
-        )
     system = _NormalEquations(n, d, free)
     result, report = _levenberg_marquardt(
         _columns(start), terms, system, sqrt_mu, max_iterations, tolerance
@@ -814,21 +1058,12 @@ def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, toleranc
     2-D: descends (a) directly from the start and (b) first on the smooth
     signed-angle version of eq 21 (to ``SIGNED_TOLERANCE``) and then on
     eq 21 itself, and returns the better of the two local minima (see
-    "Local minima" in the module docstring).
+    "Local minima" in the module docstring). Other d: one descent (in
+    d >= 3 a turn can change continuously through the third dimension, so
+    there are no mirror branches to choose between).
 
-    d >= 3: the descent restricted to each sample's bending plane (the
-    paper's search space, restriction 1 of :func:`_relaxed_fast`, without
-    its active-set and threshold rules), Gauss-Newton, to convergence. In
-    the full space Gauss-Newton sees no curvature out of the bending plane
-    (eq 17's cone: the angle changes only to second order there), so its
-    steps explode (measured: the first step on a 3-D GShape edit took the
-    cost from 0.08 to 7e3) and Levenberg-Marquardt then crawls; Newton in
-    the full space crawls as well. Measured on that edit: 7.0e-4 with the
-    paper's rules, 4.4e-4 restricted, 2.6e-5 restricted coarse to fine,
-    each after 100 iterations.
-
-    Either way every descent only takes cost-lowering steps, so the result
-    is never worse than the start.
+    Every descent only takes cost-lowering steps, so the result is never
+    worse than the start.
     """
     n, d = start.shape
     terms = _reference_terms(reference)
@@ -836,13 +1071,9 @@ def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, toleranc
     if not free.any():
         cost = _cost_and_edges(columns, terms, sqrt_mu)[0]
         return start.copy(), _Report(converged=True, cost=cost)
-    if d > 2:
-        return _relaxed_fast(
-            start, reference, free, sqrt_mu, max_iterations, tolerance, paper_rules=False
-        )
     system = _NormalEquations(n, d, free)
     best, report = _levenberg_marquardt(columns, terms, system, sqrt_mu, max_iterations, tolerance)
-    if report.cost > 0.0:
+    if d == 2 and report.cost > 0.0:
         signed = _reference_terms(reference, signed=True)
         guess, guess_report = _levenberg_marquardt(
             columns, signed, system, sqrt_mu, max_iterations, max(tolerance, SIGNED_TOLERANCE)
@@ -917,8 +1148,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     Gauss-Newton iterations and, for d >= 3, 2 unknowns per sample. The cost
     gap to ``"relaxed"`` is reported by the tests and the benchmark.
 
-    With ``paper_rules=False`` only restriction 1 applies: the exact
-    solver's stepping stone in d >= 3.
+    With ``paper_rules=False`` only restriction 1 applies.
     """
     n, d = start.shape
     terms = _reference_terms(reference)
@@ -1075,13 +1305,18 @@ def _svd_arap(start, reference, fixed_idx, max_iterations, tolerance) -> tuple:
     sample (:func:`_fit_rotations`); global step: the banded (here
     tridiagonal, solved in closed form) Laplacian system for the positions
     with the fixed samples held (:func:`_svd_global`). The energy never
-    increases; converged when a round lowers it by at most ``tolerance``
-    (relative). Long chains converge slowly: on 1000-sample LASA edits the
-    energy still falls after 10^4 rounds.
+    increases. The iteration converges linearly and slowly: on 1000-sample
+    LASA edits the energy still falls after 3000 rounds, by less than 1e-4
+    (relative) per round, so a test on the energy alone would never end.
+    Converged: a round moves no sample by more than ``SVD_STEP_TOLERANCE``
+    of the reference's path length, or lowers the energy by at most
+    ``tolerance`` (relative). On the 210 LASA demos with a compressing
+    edit the first happens after 17 rounds (median), 75 at most.
     """
     points = start.copy()
     fixed_pos = start[fixed_idx]
     e = np.diff(reference, axis=0)
+    length = float(np.sum(np.sqrt(np.sum(e * e, axis=1))))
     rotations = _fit_rotations(e, np.diff(points, axis=0))
     energy = _svd_energy(points, reference, rotations)
     report = _Report(converged=energy == 0.0)
@@ -1093,14 +1328,43 @@ def _svd_arap(start, reference, fixed_idx, max_iterations, tolerance) -> tuple:
         if new_energy > energy:  # only rounding can do this: no progress left
             report.converged = True
             break
+        shift = candidate - points
+        moved = math.sqrt(float(np.max(np.sum(shift * shift, axis=1))))
         points, rotations = candidate, candidate_rotations
-        report.converged = energy - new_energy <= tolerance * energy or new_energy == 0.0
+        report.converged = (
+            energy - new_energy <= tolerance * energy
+            or new_energy == 0.0
+            or moved <= SVD_STEP_TOLERANCE * length
+        )
         energy = new_energy
     report.cost = energy
     return points, report
 
 
 # ----------------------------------------------------------------- entry
+
+
+def _subspace(points: np.ndarray, reference: np.ndarray):
+    """The affine subspace holding both trajectories, if smaller than the space.
+
+    Returns None, or ``(origin (d,), basis (d, r))`` with orthonormal
+    columns and ``r < d``: singular values of the centered samples at most
+    ``FLAT_TOLERANCE`` times the largest count as zero. Eq 21 only sees
+    the trajectories' own geometry, so a planar (or straight) edit in R^d
+    is solved in that plane (line), with the 2-D (1-D) solver; in the full
+    space its planar optimum would be a saddle from which rounding can
+    tip the descent out of the plane.
+    """
+    d = points.shape[1]
+    if d == 1:
+        return None
+    both = np.vstack((points, reference))
+    origin = both.mean(axis=0)
+    _, singular, vt = np.linalg.svd(both - origin, full_matrices=False)
+    rank = int(np.sum(singular > FLAT_TOLERANCE * singular[0])) if singular[0] > 0 else 0
+    if rank >= d:
+        return None
+    return origin, np.ascontiguousarray(vt[: max(rank, 1)].T)
 
 
 def _check_fixed(fixed, n: int) -> np.ndarray:
@@ -1147,7 +1411,9 @@ def arap(
     Parameters
     ----------
     points : array-like, shape (n, d)
-        The start, usually the Laplacian result (eq 14). d >= 2.
+        The start, usually the Laplacian result (eq 14). Any d >= 1; in 1-D
+        the angles (0 or pi) cannot change continuously and only the
+        length-ratio terms act.
     reference : array-like, shape (n, d)
         The aligned reference whose angles (eq 17) and length ratios
         (eq 18) are to be kept.
@@ -1166,8 +1432,12 @@ def arap(
         linear solves, accepted or not; ``"svd"``: local/global rounds).
     tolerance : float
         Convergence: relative decrease of the cost (``"svd"``: of its ARAP
-        energy) in one iteration, >= 0. ``"relaxed-fast"`` also stops when
-        no sample is left to update.
+        energy) in one iteration, >= 0. Each method has its other tests as
+        well: ``"relaxed"`` stops at the rounding floor of the cost (the
+        usual end in d >= 3, where the minimum is mostly 0) and when
+        progress stalls (:func:`_levenberg_marquardt`); ``"relaxed-fast"``
+        when no sample is left to update; ``"svd"`` when a round moves no
+        sample by more than ``SVD_STEP_TOLERANCE`` of the path length.
 
     Returns
     -------
@@ -1187,9 +1457,9 @@ def arap(
 
     Warns
     -----
-    RuntimeWarning
-        If ``max_iterations`` is reached before convergence; the best
-        iterate so far is returned.
+    ConvergenceWarning
+        (a ``RuntimeWarning``) If ``max_iterations`` is reached before
+        convergence; the best iterate so far is returned.
     """
     points, reference = _check_pair(points, reference)
     mu = _check_mu(mu)
@@ -1206,12 +1476,23 @@ def arap(
         result, report = _svd_arap(points, reference, fixed, max_iterations, tolerance)
     else:
         solver = _relaxed_exact if method == "relaxed" else _relaxed_fast
-        result, report = solver(points, reference, free, math.sqrt(mu), max_iterations, tolerance)
+        flat = _subspace(points, reference)
+        if flat is None:
+            result, report = solver(points, reference, free, math.sqrt(mu), max_iterations,
+                                    tolerance)
+        else:
+            origin, basis = flat
+            reduced, report = solver((points - origin) @ basis, (reference - origin) @ basis,
+                                     free, math.sqrt(mu), max_iterations, tolerance)
+            result = origin + reduced @ basis.T
+            result[fixed] = points[fixed]
+            if arap_cost(result, reference, mu) > arap_cost(points, reference, mu):
+                result = points.copy()  # rounding of the change of basis, nothing gained
     if not report.converged:
         warnings.warn(
             f"arap ({method}) did not converge in {max_iterations} iterations; "
             "returning the best iterate",
-            RuntimeWarning,
+            ConvergenceWarning,
             stacklevel=2,
         )
     if not np.all(np.isfinite(result)):

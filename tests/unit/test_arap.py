@@ -321,11 +321,11 @@ def test_duplicates_and_straight_stretches_in_any_dimension(d):
             assert cost <= arap_cost(start, reference)
 
 
-def test_exact_beats_scipy_least_squares_with_the_smooth_residual():
+def least_squares_cost(start, reference, fixed, tolerance=1e-12):
+    """Eq-21 cost scipy's least_squares (trf, banded pattern) reaches on the smooth residual."""
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
-    reference, start, fixed = lasa_problem("Sshape", step=5)  # n = 200
     n, d = reference.shape
     free = np.setdiff1d(np.arange(n), fixed)
     terms = module._reference_terms(reference)
@@ -347,9 +347,14 @@ def test_exact_beats_scipy_least_squares_with_the_smooth_residual():
             if column[sample] >= 0:
                 pattern[[t, n - 2 + t], column[sample] * d : column[sample] * d + d] = 1
     fitted = least_squares(residuals, start[free].ravel(), jac_sparsity=pattern, method="trf",
-                           ftol=1e-12, xtol=1e-12, gtol=1e-12)
+                           ftol=tolerance, xtol=tolerance, gtol=tolerance)
+    return 2 * fitted.cost  # least_squares reports half the sum of squares
+
+
+def test_exact_beats_scipy_least_squares_with_the_smooth_residual():
+    reference, start, fixed = lasa_problem("Sshape", step=5)  # n = 200
     ours = arap_cost(arap(start, reference, fixed), reference)
-    assert ours <= 2 * fitted.cost * (1 + 1e-9)  # least_squares reports half the sum of squares
+    assert ours <= least_squares_cost(start, reference, fixed) * (1 + 1e-9)
 
 
 def test_fast_method_cost_gap_to_exact():
@@ -424,6 +429,209 @@ def test_non_convergence_warns_and_returns_a_better_iterate():
             assert arap_cost(result, reference) < arap_cost(start, reference)
 
 
+# ------------------------------------------------------- d >= 3, d = 1, planar
+
+
+def lifted(reference, d=3, amplitude=0.3):
+    """A 2-D curve lifted to d dimensions: z = amplitude sin(arc length), then cos(0.7 s)."""
+    s = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(reference, axis=0), axis=1))))
+    extra = [amplitude * np.sin(s), amplitude * np.cos(0.7 * s)][: d - 2]
+    return np.column_stack((reference, *extra))
+
+
+def helix(n, d=3):
+    t = np.linspace(0.0, 6 * np.pi, n)
+    columns = [np.cos(t), np.sin(t), 0.3 * t, 0.2 * np.sin(2 * t)][:d]
+    return np.column_stack(columns)
+
+
+def random_walk_edit(n, d, seed=7):
+    """The random walk of the arap issue: start, sample 70 and end moved."""
+    points = np.cumsum(np.random.default_rng(seed).normal(size=(n, d)), axis=0)
+    targets = np.zeros((3, d))
+    targets[0, :3] = [1.0, 2.0, 3.0]
+    targets[1] = points[70]
+    targets[1, :3] += [0.5, -0.5, 0.25]
+    targets[2, :3] = [-4.0, 5.0, 6.0]
+    return points, targets
+
+
+def strict_arap(*args, **kwargs):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return arap(*args, **kwargs)
+
+
+def test_default_pipeline_converges_on_a_3d_random_walk():
+    """The issue's example: it used to stop at 100 iterations with a warning (cost 0.053)."""
+    from laptraj.pipeline import edit
+
+    points, targets = random_walk_edit(150, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        state = edit(points, [0, 70, -1], targets, params={"laplace": {"weights": "scale"}})
+        start = edit(points, [0, 70, -1], targets, stages=("align", "laplace"),
+                     params={"laplace": {"weights": "scale"}}).points
+    assert np.array_equal(state.points[[0, 70, -1]], targets)
+    # Eq 21 does not see torsion: in 3-D its minimum is 0 (least_squares reaches 2e-27).
+    assert arap_cost(state.points, state.reference) < 1e-20 * arap_cost(start, state.reference)
+
+
+@pytest.mark.parametrize("case", ["walk-3", "walk-4", "lasa-3", "lasa-4", "helix-3", "helix-4"])
+@pytest.mark.parametrize("n", [150, 1000])
+def test_edits_in_3d_and_4d_converge_without_warning(case, n):
+    kind, d = case.split("-")
+    d = int(d)
+    if kind == "walk":
+        reference, targets = random_walk_edit(n, d, seed=7 + d)
+        fixed = np.array([0, 70, n - 1])
+        start = laplace(reference, fixed, targets)
+    else:
+        if kind == "lasa":
+            demo = lasa_demo("GShape", 0)[0]
+            index = np.linspace(0, len(demo) - 1, n)
+            reference = lifted(np.column_stack([np.interp(index, np.arange(len(demo)), c)
+                                                for c in demo.T]), d)
+        else:
+            reference = helix(n, d)
+        fixed, targets = compressing_edit(reference)
+        start = laplace(reference, fixed, targets)
+    result = strict_arap(start, reference, fixed)
+    assert np.array_equal(result[fixed], start[fixed])
+    # Measured: 1e-22 - 1e-29, the rounding floor (from 1e-3 - 180 at the start).
+    assert arap_cost(result, reference) < 1e-15 * arap_cost(start, reference)
+
+
+@pytest.mark.parametrize("case", ["walk-80-3", "walk-80-4", "short-6-3", "short-7-3",
+                                  "short-8-3", "short-6-4"])
+def test_3d_cost_is_not_above_least_squares(case):
+    """Problems scipy's least_squares solves to its tolerance in well under a second.
+
+    The random walks have a zero minimum (least_squares: 1e-20, ours: 1e-29); the short
+    walks (3 of 6 - 8 samples fixed) a nonzero one (0.0005 - 0.05), which both reach.
+    """
+    kind, n, d = case.split("-")
+    n, d = int(n), int(d)
+    if kind == "walk":
+        reference, targets = random_walk_edit(n, d)
+        fixed = np.array([0, 70, n - 1])
+    else:
+        rng = np.random.default_rng(4)
+        reference = np.cumsum(rng.normal(size=(n, d)), axis=0)
+        fixed = np.array([0, n // 2, n - 1])
+        targets = reference[fixed] + rng.normal(size=(3, d))
+    start = laplace(reference, fixed, targets)
+    ours = arap_cost(strict_arap(start, reference, fixed), reference)
+    assert ours <= least_squares_cost(start, reference, fixed) * (1 + 1e-9) + 1e-24
+
+
+@pytest.mark.parametrize("d", [3, 4])
+def test_newton_hessian_matches_finite_differences_in_any_dimension(d):
+    rng = np.random.default_rng(5 + d)
+    reference = np.cumsum(rng.normal(size=(8, d)), axis=0)
+    points = reference + 0.3 * rng.normal(size=(8, d))
+    terms = module._reference_terms(reference)
+    hessian, _ = assembled(points, terms, second_order=True)
+
+    def grad(x):
+        return 2 * assembled(x.reshape(8, d), terms)[1]
+
+    numeric = np.stack([(grad(points.ravel() + h) - grad(points.ravel() - h)) / 2e-6
+                        for h in 1e-6 * np.eye(8 * d)])
+    assert np.allclose(2 * hessian, numeric, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("tip", [0.0, np.pi])
+def test_cone_curvature_makes_the_model_exact_along_a_tilt(tip):
+    """Near-collinear joints: Gauss-Newton misses the tilt's effect, the cone term does not."""
+    angle = abs(tip - 1e-3)
+    reference = planar([abs(tip - 1.2e-3)], [1.0, 1.5], d=3, seed=1)
+    points = planar([angle], [1.0, 1.4], d=3, seed=1)
+    terms = module._reference_terms(reference)
+    edges = module._edges(points.T.copy(), terms.tol)
+    lin = module._linearize(edges, terms, math.sqrt(MU))
+    g, _ = module._sample_gradients(lin)
+    cone = module._cone(edges, terms)
+    normal = cone.plane[:, :, 0] @ np.random.default_rng(2).normal(size=3)
+    move = np.zeros((3, 3))
+    move[:, 2] = 4 * min(angle, np.pi - angle) * 1.4 * normal / np.linalg.norm(normal)
+    curvature = module._cone_curvature(cone, terms, g, move)
+    tilt = np.linalg.norm(move[:, 2]) / 1.4
+    linear = lin.r[0, 0] + np.sum(g[0, :, :, 0].T * move)
+    after = module._edges(points.T + move, terms.tol)
+    theta = module._residuals(after.units[:, :1], after.lengths[:1], after.units[:, 1:],
+                              after.lengths[1:], terms, 1.0)[0][0]
+    assert theta**2 - linear**2 > 10 * linear**2  # Gauss-Newton's model is far off
+    assert linear**2 + curvature[0] * tilt**2 == pytest.approx(theta**2, rel=1e-3)
+
+
+def test_one_dimensional_trajectories_keep_their_reversals_and_fit_the_ratios():
+    """In 1-D every angle is 0 or pi; only the length ratios can be fitted."""
+    rng = np.random.default_rng(11)
+    steps = rng.uniform(0.5, 1.5, 60) * np.where(np.arange(60) < 40, 1.0, -1.0)
+    reference = np.concatenate(([0.0], np.cumsum(steps)))[:, None]  # one reversal
+    assert np.array_equal(np.flatnonzero(segment_angles(reference)), [39])
+    assert segment_angles(reference)[39] == np.pi
+    assert np.allclose(length_ratios(reference), np.abs(steps[1:] / steps[:-1]))
+    fixed = np.array([0, 30, 60])
+    start = laplace(reference, fixed, reference[fixed] + [[0.0], [4.0], [-3.0]])
+    assert np.array_equal(segment_angles(start), segment_angles(reference))
+    before = arap_cost(start, reference)
+    for method in METHODS:
+        result = strict_arap(start, reference, fixed, method=method)
+        assert np.array_equal(result[fixed], start[fixed]) and np.all(np.isfinite(result))
+        assert np.array_equal(segment_angles(result), segment_angles(reference))
+        if method == "relaxed":
+            cost = arap_cost(result, reference)
+            assert cost < 2e-3 * before  # measured 9.8e-4 x
+            longer = arap(start, reference, fixed, max_iterations=2000, tolerance=0.0)
+            assert cost <= arap_cost(longer, reference) * (1 + 1e-9)
+    short = reference[:21]  # least_squares is slow in 1-D: a shorter one
+    fixed = np.array([0, 10, 20])
+    start = laplace(short, fixed, short[fixed] + [[0.0], [2.0], [-1.0]])
+    ours = arap_cost(strict_arap(start, short, fixed), short)
+    assert ours <= least_squares_cost(start, short, fixed) * (1 + 1e-9)
+
+
+def test_default_pipeline_runs_on_1d_trajectories():
+    from laptraj.pipeline import edit
+
+    x = np.cumsum(np.random.default_rng(1).uniform(0.5, 1.5, 50))[:, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        state = edit(x, [0, 25, -1], [[0.0], [x[25, 0] + 3.0], [x[-1, 0] - 5.0]])
+    assert state.points.shape == (50, 1) and np.all(np.isfinite(state.points))
+    assert arap_cost(state.points, state.reference) < arap_cost(
+        edit(x, [0, 25, -1], [[0.0], [x[25, 0] + 3.0], [x[-1, 0] - 5.0]],
+             stages=("align", "laplace")).points, state.reference)
+
+
+def test_planar_edit_in_3d_is_solved_in_its_plane():
+    reference, start, fixed = lasa_problem("Sshape", step=5)
+    basis, _ = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 2)))
+    embed = lambda p: p @ basis.T + [1.0, -2.0, 0.5]  # noqa: E731
+    flat = arap(start, reference, fixed)
+    result = strict_arap(embed(start), embed(reference), fixed)
+    offset = result - [1.0, -2.0, 0.5]
+    assert np.abs(offset - offset @ basis @ basis.T).max() < 1e-12  # stays in the plane
+    # The 2-D solve itself varies by ~1e-7 under a rotation of the axes (its tolerance).
+    assert np.allclose(result, embed(flat), rtol=0, atol=1e-5)
+    assert arap_cost(result, embed(reference)) == pytest.approx(arap_cost(flat, reference),
+                                                                rel=1e-9)
+
+
+@pytest.mark.parametrize("shape", ["GShape", "Worm", "JShape_2", "Sshape"])
+def test_svd_finishes_lasa_edits_without_warning(shape):
+    """Measured on the 210 LASA demos with this edit: 17 rounds (median), 75 at most."""
+    reference, start, fixed = lasa_problem(shape)
+    result = strict_arap(start, reference, fixed, method="svd")
+    _, report = module._svd_arap(start, reference, fixed, 100, 1e-10)
+    assert report.converged and report.iterations < 100
+    length = np.sum(np.linalg.norm(np.diff(reference, axis=0), axis=1))
+    again, _ = module._svd_arap(result, reference, fixed, 1, 0.0)  # one more round
+    assert np.max(np.linalg.norm(again - result, axis=1)) <= module.SVD_STEP_TOLERANCE * length
+
+
 # --------------------------------------------------------------- validation
 
 
@@ -432,8 +640,8 @@ def test_non_convergence_warns_and_returns_a_better_iterate():
     [
         ({"points": np.zeros((5, 2)), "reference": np.zeros((6, 2))}, InputError,
          r"Expected `reference` with the shape of `points` \(5, 2\), got shape \(6, 2\)"),
-        ({"points": np.zeros((5, 1)), "reference": np.zeros((5, 1))}, InputError,
-         r"Expected `points` with shape \(n, d\), d >= 2, got shape \(5, 1\)"),
+        ({"points": np.zeros(5), "reference": np.zeros(5)}, InputError,
+         r"Expected `points` with shape \(n, d\), d >= 1, got shape \(5,\)"),
         ({"points": np.full((5, 2), np.nan)}, InputError, r"`points` contains non-finite"),
         ({"fixed": [0, 5]}, ConstraintError,
          r"`fixed` index 5 is out of range: expected 0 <= index < 5"),
