@@ -168,6 +168,7 @@ _DAMPING0_CONE = 1e-6  # the same, d >= 3
 _CONE_INITIAL = 1.0  # the cone curvature K at the start (the majorizer)
 _CONE_DECAY = 0.5  # K falls by at most this factor per accepted step
 _SHRINK = 0.1  # strongest damping decrease after a very good step (Nielsen)
+_DAMPING_FLOOR = 1e-8  # d >= 3: lambda after a rejected or poor step is at least this
 _MAX_DAMPING = 1e20
 
 
@@ -734,12 +735,14 @@ class _Damping:
     ``D`` is the running maximum of the Gauss-Newton diagonal, taken per
     sample (the same for all k coordinates of a sample): invariant to
     rotations and to the segment lengths, and it damps the directions
-    Gauss-Newton cannot see (out of the bending plane, d >= 3) as much as
-    the others.
+    Gauss-Newton cannot see (torsion, d >= 3: J^T J is rank-deficient) as
+    much as the others. After a rejected or poor step ``lambda`` is at least
+    ``floor``.
     """
 
-    def __init__(self, size: int, k: int, initial: float = _DAMPING0):
+    def __init__(self, size: int, k: int, initial: float = _DAMPING0, floor: float = 0.0):
         self.value, self.growth = initial, 2.0
+        self.floor = floor
         self.k = k
         self.scale = np.zeros(size // k)
         self.weights = np.zeros(size)
@@ -751,10 +754,14 @@ class _Damping:
 
     def accepted(self, rho: float) -> None:
         self.value *= max(_SHRINK, 1.0 - (2.0 * rho - 1.0) ** 3)
+        if rho < 0.25:  # a poor step: not below the floor (see rejected)
+            self.value = max(self.value, self.floor)
         self.growth = 2.0
 
     def rejected(self) -> None:
-        self.value *= self.growth
+        # A run of good steps can leave lambda at 1e-50, where doubling it
+        # would take dozens of wasted solves to have any effect.
+        self.value = max(self.value * self.growth, self.floor)
         self.growth *= 2.0
 
 
@@ -915,7 +922,8 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
         report.converged = True
         return points, report
     cone_on = d > 2
-    damping = _Damping(system.size, system.k, _DAMPING0 if d < 3 else _DAMPING0_CONE)
+    damping = (_Damping(system.size, system.k) if d < 3
+               else _Damping(system.size, system.k, _DAMPING0_CONE, _DAMPING_FLOOR))
     curvature = np.full(n - 2, _CONE_INITIAL)  # the cone curvature K (d >= 3)
     patience = 1 if d < 3 else NEWTON_PATIENCE
     second_order = False
