@@ -31,7 +31,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from laptraj.errors import ConstraintError, InputError, SolverError
-from laptraj.stages.base import EditState, Param, Stage
+from laptraj.stages.base import EditState, Param, Stage, check_problem
 
 WEIGHTS = ("uniform", "scale")
 ENDS = ("keep", "free")
@@ -155,7 +155,7 @@ def laplace(
         No constraint, an index out of range, duplicate indices, or too few
         constraints to fix the solution.
     """
-    points, indices, targets = _check_problem(points, indices, targets)
+    points, indices, targets = check_problem(points, indices, targets, "laplace")
     n = len(points)
     if ends not in ENDS:
         raise InputError(f"`ends` must be one of {', '.join(ENDS)}, got {ends!r}")
@@ -196,34 +196,6 @@ def laplace(
     if not np.all(np.isfinite(result)):
         raise SolverError("the Laplacian solve produced non-finite values")
     return result
-
-
-def _check_problem(points, indices, targets):
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[0] < 2 or points.shape[1] < 1:
-        raise InputError(f"Expected points with shape (n, d), n >= 2, got shape {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise InputError("points contain non-finite values")
-    n, d = points.shape
-    indices = np.asarray(indices).ravel()
-    if indices.size == 0:
-        raise ConstraintError("laplace needs at least one constraint, got none")
-    if not np.issubdtype(indices.dtype, np.integer):
-        raise InputError(f"constraint indices must be integers, got dtype {indices.dtype}")
-    indices = indices.astype(np.intp)
-    if indices.min() < 0 or indices.max() >= n:
-        bad = indices[(indices < 0) | (indices >= n)][0]
-        raise ConstraintError(f"constraint index {bad} is out of range for {n} samples")
-    if len(np.unique(indices)) != len(indices):
-        raise ConstraintError("constraint indices must be unique")
-    targets = np.asarray(targets, dtype=float)
-    if targets.shape != (len(indices), d):
-        raise InputError(
-            f"Expected targets with shape ({len(indices)}, {d}), got shape {targets.shape}"
-        )
-    if not np.all(np.isfinite(targets)):
-        raise InputError("targets contain non-finite values")
-    return points, indices, targets
 
 
 def _row_mask(n: int, ends: str) -> np.ndarray:

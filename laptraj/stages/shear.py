@@ -18,8 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.errors import ConstraintError, InputError
-from laptraj.stages.base import EditState, Stage
+from laptraj.stages.base import EditState, Stage, check_problem
 
 
 def shear(points, indices, targets) -> np.ndarray:
@@ -49,7 +48,7 @@ def shear(points, indices, targets) -> np.ndarray:
     ConstraintError
         No constraint, an index out of range, or duplicate indices.
     """
-    points, indices, targets = _check(points, indices, targets)
+    points, indices, targets = check_problem(points, indices, targets, "shear", min_samples=1)
     order = np.argsort(indices)
     indices, targets = indices[order], targets[order]
     shifts = targets - points[indices]
@@ -74,34 +73,6 @@ def shear(points, indices, targets) -> np.ndarray:
         result[inside] += weight[:, None] * (shifts[piece + 1] - shifts[piece])
     result[indices] = targets
     return result
-
-
-def _check(points, indices, targets):
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[0] < 1 or points.shape[1] < 1:
-        raise InputError(f"Expected `points` with shape (n, d), got shape {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise InputError("`points` contains non-finite values")
-    n, d = points.shape
-    indices = np.asarray(indices).ravel()
-    if indices.size == 0:
-        raise ConstraintError("shear needs at least one constraint, got none")
-    if not np.issubdtype(indices.dtype, np.integer):
-        raise InputError(f"constraint indices must be integers, got dtype {indices.dtype}")
-    indices = indices.astype(np.intp)
-    bad = indices[(indices < 0) | (indices >= n)]
-    if bad.size:
-        raise ConstraintError(f"constraint index {int(bad[0])} is out of range for {n} samples")
-    if len(np.unique(indices)) != len(indices):
-        raise ConstraintError("constraint indices must be unique")
-    targets = np.asarray(targets, dtype=float)
-    if targets.shape != (len(indices), d):
-        raise InputError(
-            f"Expected targets with shape ({len(indices)}, {d}), got shape {targets.shape}"
-        )
-    if not np.all(np.isfinite(targets)):
-        raise InputError("targets contain non-finite values")
-    return points, indices, targets
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
