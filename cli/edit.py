@@ -82,8 +82,14 @@ def run_constrained(pipeline, trajectory, resolved, trajectory_path: str,
         raise ConstraintError(f"{where}: {exc}") from None
 
 
-def write_result(output: str | None, state, trajectory, fmt: str, precision: int | None) -> None:
-    """Write the edited (or timed) trajectory."""
+def write_result(output: str | None, state, trajectory, fmt: str | None, precision: int | None,
+                 input_fmt: str = "csv") -> None:
+    """Write the edited (or timed) trajectory.
+
+    ``fmt`` None means: from the output's extension, else the input's format.
+    """
+    if fmt is None:
+        fmt = format_from_name(output) if output not in ("-", None) else input_fmt
     if state.timed is not None:
         header, table = state.timed.columns(list(trajectory.coordinate_columns))
         emit(output, lambda s: write_table(s, header, table, fmt, precision, times_key="t"))
@@ -127,7 +133,4 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     pipeline = load_pipeline(config_path, stages, overrides)
     traj, resolved = load_inputs(trajectory, constraints_path, fmt)
     state = run_constrained(pipeline, traj, resolved, trajectory, constraints_path)
-    in_fmt = format_from_name(trajectory, fmt)
-    if out_fmt is None:
-        out_fmt = format_from_name(output) if output not in ("-", None) else in_fmt
-    write_result(output, state, traj, out_fmt, precision)
+    write_result(output, state, traj, out_fmt, precision, format_from_name(trajectory, fmt))

@@ -6,14 +6,13 @@ from typing import Any
 
 import click
 
-from laptraj.constraints import Resolved
 from laptraj.io import format_from_name
 from laptraj.io.formats import FORMATS
 from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.retime import METHODS
 
-from .common import check_not_same, command_errors, open_text, source_name
-from .edit import write_result
+from .common import check_not_same, command_errors
+from .edit import load_inputs, write_result
 from .stageopts import FloatList, param_callback
 
 
@@ -59,18 +58,12 @@ def retime(path: str, output: str, method: str, duration: float | None, dt: floa
 
         laptraj retime path.csv --method toppra --vmax 0.5 --amax 2 -o timed.csv
     """
-    from laptraj.io import read_trajectory
-
     check_not_same(output, path)
     params: dict[str, Any] = {"method": method, "dt": dt, "at_knots": at_knots}
     for key, value in (("duration", duration), ("vmax", vmax), ("amax", amax)):
         if value is not None:
             params[key] = value
     pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})
-    in_fmt = format_from_name(path, fmt)
-    with open_text(path) as stream:
-        trajectory = read_trajectory(stream, source_name(path), in_fmt)
-    state = run_pipeline(pipeline, trajectory, Resolved.none(trajectory.d))
-    if out_fmt is None:
-        out_fmt = format_from_name(output) if output not in ("-", None) else in_fmt
-    write_result(output, state, trajectory, out_fmt, precision)
+    trajectory, resolved = load_inputs(path, None, fmt)
+    state = run_pipeline(pipeline, trajectory, resolved)
+    write_result(output, state, trajectory, out_fmt, precision, format_from_name(path, fmt))

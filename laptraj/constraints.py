@@ -71,12 +71,6 @@ class Resolved:
     weights: np.ndarray
     align_mask: np.ndarray
 
-    @classmethod
-    def none(cls, d: int) -> Resolved:
-        """No constraints, for a ``d``-dimensional trajectory."""
-        return cls(np.zeros(0, dtype=np.intp), np.zeros((0, d)), np.zeros(0),
-                   np.zeros(0, dtype=bool))
-
 
 def empty(source: str = "no constraints") -> ConstraintSet:
     """A set without constraints."""

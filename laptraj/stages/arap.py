@@ -109,7 +109,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from laptraj.errors import ConstraintError, ConvergenceWarning, InputError, SolverError
-from laptraj.stages.base import EditState, Param, Stage
+from laptraj.stages.base import EditState, Param, Stage, check_fixed
 
 METHODS = ("relaxed", "relaxed-fast", "svd")
 
@@ -1375,20 +1375,6 @@ def _subspace(points: np.ndarray, reference: np.ndarray):
     return origin, np.ascontiguousarray(vt[: max(rank, 1)].T)
 
 
-def _check_fixed(fixed, n: int) -> np.ndarray:
-    index = np.asarray(fixed).ravel()
-    if index.size == 0:
-        return np.zeros(0, dtype=np.intp)
-    if not np.issubdtype(index.dtype, np.integer):
-        raise InputError(f"`fixed` must hold integer indices, got dtype {index.dtype}")
-    bad = index[(index < 0) | (index >= n)]
-    if bad.size:
-        raise ConstraintError(
-            f"`fixed` index {int(bad[0])} is out of range: expected 0 <= index < {n}"
-        )
-    return np.unique(index.astype(np.intp))
-
-
 def _check_options(method, max_iterations, tolerance) -> tuple[int, float]:
     if method not in METHODS:
         raise InputError(f"`method` must be one of {', '.join(METHODS)}, got {method!r}")
@@ -1473,7 +1459,7 @@ def arap(
     mu = _check_mu(mu)
     max_iterations, tolerance = _check_options(method, max_iterations, tolerance)
     n = len(points)
-    fixed = _check_fixed(fixed, n)
+    fixed = check_fixed(fixed, n)
     if method == "svd" and fixed.size == 0:
         raise ConstraintError("arap method 'svd' needs at least one fixed sample, got none")
     if n < 3:

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.errors import ConstraintError, InputError
-from laptraj.stages.base import EditState, Param, Stage
+from laptraj.errors import InputError
+from laptraj.stages.base import EditState, Param, Stage, check_fixed
 
 
 def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
@@ -54,7 +54,7 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
         raise InputError(f"`iterations` must be at least 0, got {iterations!r}")
     n = len(points)
     moving = np.ones(n, dtype=bool)
-    moving[_check_fixed(fixed, n)] = False
+    moving[check_fixed(fixed, n)] = False
     if n < 3:
         return points
     moving[0] = moving[-1] = False
@@ -63,20 +63,6 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
         centroids = 0.5 * (points[rows - 1] + points[rows + 1])
         points[rows] = centroids
     return points
-
-
-def _check_fixed(fixed, n: int) -> np.ndarray:
-    index = np.asarray(fixed).ravel()
-    if index.size == 0:
-        return np.zeros(0, dtype=np.intp)
-    if not np.issubdtype(index.dtype, np.integer):
-        raise InputError(f"`fixed` must hold integer indices, got dtype {index.dtype}")
-    bad = index[(index < 0) | (index >= n)]
-    if bad.size:
-        raise ConstraintError(
-            f"`fixed` index {int(bad[0])} is out of range: expected 0 <= index < {n}"
-        )
-    return index.astype(np.intp)
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
