@@ -185,7 +185,7 @@ def least_squares_solve(start, reference, fixed, mu=MU, **tolerances):
 
 def _peer_child(conn, n, tolerances):
     """Child process: build the problem, then one timed least_squares run per request."""
-    from laptraj.stages.arap import arap_cost
+    from laptraj.solvers.arap import arap_cost
 
     with contextlib.suppress(BrokenPipeError, EOFError):
         reference, start, fixed = problem(n)
@@ -245,7 +245,7 @@ def solve_with_report(start, reference, fixed, method: str):
     The iteration count is read from the solver's internal report (the
     public function returns only the points); None if that is not possible.
     """
-    from laptraj.stages import arap as module
+    from laptraj.solvers.arap import solve as module
 
     name = {"relaxed": "_relaxed_exact", "relaxed-fast": "_relaxed_fast",
             "svd": "_svd_arap"}[method]
@@ -271,7 +271,7 @@ def solve_with_report(start, reference, fixed, method: str):
 
 
 def _ours(n, reference, start, fixed, method, budget, min_repeats, cap) -> dict:
-    from laptraj.stages.arap import arap, arap_cost
+    from laptraj.solvers.arap import arap, arap_cost
 
     began = time.perf_counter()
     result, count, messages = solve_with_report(start, reference, fixed, method)
@@ -309,7 +309,7 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
     take more than ``cap`` seconds (a call slower than ``cap`` is timed once).
     """
     peer_sizes = sizes if peer_sizes is None else peer_sizes
-    from laptraj.stages.arap import arap_cost  # ImportError: section not available
+    from laptraj.solvers.arap import arap_cost  # ImportError: section not available
 
     started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)

@@ -12,8 +12,8 @@ from laptraj.errors import ConstraintError, InputError, LaptrajError, SolverErro
 from laptraj.io import read_trajectory, write_trajectory
 from laptraj.pipeline import build_pipeline, edit, run_pipeline
 from laptraj.retime import LimitRepairWarning, TimedTrajectory, retime
+from laptraj.solvers.arap import arap, arap_cost, length_ratios, segment_angles
 from laptraj.stages.align import Similarity, align, similarity_from_correspondences
-from laptraj.stages.arap import arap, arap_cost, length_ratios, segment_angles
 from laptraj.stages.laplace import differential_coordinates, laplace, laplacian_matrix
 from laptraj.stages.shear import shear
 from laptraj.stages.smooth import smooth

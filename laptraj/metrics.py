@@ -8,7 +8,7 @@ in :data:`METRIC_KEYS`; per-axis timing keys are added for timed
 trajectories.
 
 The shape measures are those of the seed paper's relaxed ARAP objective
-(eqs 19-21), computed by :mod:`laptraj.stages.arap` so that the metric and
+(eqs 19-21), computed by :mod:`laptraj.solvers.arap` so that the metric and
 the optimiser agree term by term; the Laplacian-coordinate deviation uses
 the path Laplacian of eq 3 (:mod:`laptraj.stages.laplace`). Hausdorff and
 discrete Frechet distances compare the two sample sequences as point sets
@@ -302,14 +302,14 @@ def compute_metrics(
         ``peak_acceleration_<axis>`` when ``times`` is given. Angle and
         length measures need ``d >= 2`` and ``n >= 3`` (else None); they
         are taken over the interior samples, with terms next to a duplicate
-        reference sample counting as 0 (as in :func:`~laptraj.stages.arap.arap_cost`).
+        reference sample counting as 0 (as in :func:`~laptraj.solvers.arap.arap_cost`).
 
     Raises
     ------
     InputError
         Shapes that do not match, non-finite values, bad indices or ``mu``.
     """
-    from laptraj.stages import arap as arap_module
+    from laptraj.solvers import arap as arap_module
     from laptraj.stages.laplace import laplacian_matrix
 
     reference = _points(reference, "reference")

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import check_fixed  # noqa: F401 (re-exported)
 from laptraj.errors import ConstraintError, InputError
 
 
@@ -206,18 +207,3 @@ def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
     if not np.all(np.isfinite(targets)):
         raise InputError("targets contain non-finite values")
     return points, indices, targets
-
-
-def check_fixed(fixed, n: int) -> np.ndarray:
-    """Held sample indices as a sorted unique int array; raise on bad values."""
-    index = np.asarray(fixed).ravel()
-    if index.size == 0:
-        return np.zeros(0, dtype=np.intp)
-    if not np.issubdtype(index.dtype, np.integer):
-        raise InputError(f"`fixed` must hold integer indices, got dtype {index.dtype}")
-    bad = index[(index < 0) | (index >= n)]
-    if bad.size:
-        raise ConstraintError(
-            f"`fixed` index {int(bad[0])} is out of range: expected 0 <= index < {n}"
-        )
-    return np.unique(index.astype(np.intp))

@@ -1,4 +1,5 @@
-"""Tests of laptraj.stages.arap: the relaxed ARAP objective (eqs 17-21) and its solvers."""
+"""Tests of laptraj.solvers.arap and the arap stage: the relaxed ARAP objective (eqs 17-21)
+and its solvers."""
 
 from __future__ import annotations
 
@@ -9,17 +10,22 @@ import numpy as np
 import pytest
 
 from laptraj.errors import ConstraintError, InputError
-from laptraj.stages import arap as module
-from laptraj.stages.arap import (
+from laptraj.solvers.arap import (
     METHODS,
-    STAGE,
     angle_deviations,
     arap,
     arap_cost,
+    geometry,
     length_ratios,
+    linearization,
+    lm,
+    normal,
+    objective,
     ratio_deviations,
     segment_angles,
+    svd,
 )
+from laptraj.stages.arap import STAGE
 from laptraj.stages.base import EditState
 from laptraj.stages.laplace import laplace
 from laptraj.stages.smooth import smooth
@@ -182,10 +188,10 @@ def numeric_gradient(cost, x, h=1e-6):
 
 def assembled(points, terms, second_order=False):
     n, d = points.shape
-    system = module._NormalEquations(n, d, np.ones(n, dtype=bool))
-    lin = module._linearize(module._edges(points.T.copy(), terms.tol), terms, math.sqrt(MU),
-                            second_order)
-    g, edge_blocks = module._sample_gradients(lin)
+    system = normal._NormalEquations(n, d, np.ones(n, dtype=bool))
+    edges = geometry._edges(points.T.copy(), terms.tol)
+    lin = linearization._linearize(edges, terms, math.sqrt(MU), second_order)
+    g, edge_blocks = linearization._sample_gradients(lin)
     band, grad, _ = system.assemble(g, lin.r, edge_blocks)
     full = np.zeros((n * d, n * d))
     u = system.u
@@ -200,11 +206,11 @@ def test_analytic_gradient_matches_finite_differences(d):
     rng = np.random.default_rng(4 + d)
     reference = np.cumsum(rng.normal(size=(10, d)), axis=0)
     points = reference + 0.3 * rng.normal(size=(10, d))
-    terms = module._reference_terms(reference)
+    terms = objective._reference_terms(reference)
     _, grad = assembled(points, terms)
 
     def cost(x):
-        return module._cost_and_edges(x.reshape(10, d).T.copy(), terms, math.sqrt(MU))[0]
+        return objective._cost_and_edges(x.reshape(10, d).T.copy(), terms, math.sqrt(MU))[0]
 
     assert np.allclose(2 * grad, numeric_gradient(cost, points.ravel()), rtol=1e-6, atol=1e-7)
 
@@ -215,7 +221,7 @@ def test_newton_hessian_2d_matches_finite_differences(signed):
     rng = np.random.default_rng(5 + d)
     reference = np.cumsum(rng.normal(size=(8, d)), axis=0)
     points = reference + 0.3 * rng.normal(size=(8, d))
-    terms = module._reference_terms(reference, signed=signed)
+    terms = objective._reference_terms(reference, signed=signed)
     hessian, _ = assembled(points, terms, second_order=True)
 
     def grad(x):
@@ -230,7 +236,7 @@ def test_collinear_segments_have_finite_one_sided_derivatives():
     for d in (2, 3):
         reference = planar(np.full(6, 0.2), np.ones(7), d)
         straight = planar(np.zeros(6), np.ones(7), d, seed=5)
-        terms = module._reference_terms(reference)
+        terms = objective._reference_terms(reference)
         _, grad = assembled(straight, terms)
         assert np.all(np.isfinite(grad)) and np.abs(grad).max() > 0
 
@@ -258,8 +264,8 @@ def test_svd_arap_energy_never_increases_and_fixed_samples_stay():
     energies = []
     for iterations in (1, 5, 25):
         result = quiet_arap(start, reference, fixed, method="svd", max_iterations=iterations)
-        rotations = module._fit_rotations(edges, np.diff(result, axis=0))
-        energies.append(module._svd_energy(result, reference, rotations))
+        rotations = svd._fit_rotations(edges, np.diff(result, axis=0))
+        energies.append(svd._svd_energy(result, reference, rotations))
         assert np.array_equal(result[fixed], start[fixed])
     assert energies[0] >= energies[1] >= energies[2]
 
@@ -328,13 +334,13 @@ def least_squares_cost(start, reference, fixed, tolerance=1e-12):
 
     n, d = reference.shape
     free = np.setdiff1d(np.arange(n), fixed)
-    terms = module._reference_terms(reference)
+    terms = objective._reference_terms(reference)
 
     def residuals(x):
         points = start.copy()
         points[free] = x.reshape(-1, d)
-        edges = module._edges(points.T.copy(), terms.tol)
-        theta, s, _ = module._residuals(edges.units[:, :-1], edges.lengths[:-1],
+        edges = geometry._edges(points.T.copy(), terms.tol)
+        theta, s, _ = objective._residuals(edges.units[:, :-1], edges.lengths[:-1],
                                         edges.units[:, 1:], edges.lengths[1:], terms,
                                         math.sqrt(MU))
         return np.concatenate((theta, s))
@@ -530,7 +536,7 @@ def test_newton_hessian_matches_finite_differences_in_any_dimension(d):
     rng = np.random.default_rng(5 + d)
     reference = np.cumsum(rng.normal(size=(8, d)), axis=0)
     points = reference + 0.3 * rng.normal(size=(8, d))
-    terms = module._reference_terms(reference)
+    terms = objective._reference_terms(reference)
     hessian, _ = assembled(points, terms, second_order=True)
 
     def grad(x):
@@ -547,19 +553,19 @@ def test_cone_curvature_makes_the_model_exact_along_a_tilt(tip):
     angle = abs(tip - 1e-3)
     reference = planar([abs(tip - 1.2e-3)], [1.0, 1.5], d=3, seed=1)
     points = planar([angle], [1.0, 1.4], d=3, seed=1)
-    terms = module._reference_terms(reference)
-    edges = module._edges(points.T.copy(), terms.tol)
-    lin = module._linearize(edges, terms, math.sqrt(MU))
-    g, _ = module._sample_gradients(lin)
-    cone = module._cone(edges, terms)
-    normal = cone.plane[:, :, 0] @ np.random.default_rng(2).normal(size=3)
+    terms = objective._reference_terms(reference)
+    edges = geometry._edges(points.T.copy(), terms.tol)
+    lin = linearization._linearize(edges, terms, math.sqrt(MU))
+    g, _ = linearization._sample_gradients(lin)
+    cone = lm._cone(edges, terms)
+    axis = cone.plane[:, :, 0] @ np.random.default_rng(2).normal(size=3)
     move = np.zeros((3, 3))
-    move[:, 2] = 4 * min(angle, np.pi - angle) * 1.4 * normal / np.linalg.norm(normal)
-    curvature = module._cone_curvature(cone, terms, g, move)
+    move[:, 2] = 4 * min(angle, np.pi - angle) * 1.4 * axis / np.linalg.norm(axis)
+    curvature = lm._cone_curvature(cone, terms, g, move)
     tilt = np.linalg.norm(move[:, 2]) / 1.4
     linear = lin.r[0, 0] + np.sum(g[0, :, :, 0].T * move)
-    after = module._edges(points.T + move, terms.tol)
-    theta = module._residuals(after.units[:, :1], after.lengths[:1], after.units[:, 1:],
+    after = geometry._edges(points.T + move, terms.tol)
+    theta = objective._residuals(after.units[:, :1], after.lengths[:1], after.units[:, 1:],
                               after.lengths[1:], terms, 1.0)[0][0]
     assert theta**2 - linear**2 > 10 * linear**2  # Gauss-Newton's model is far off
     assert linear**2 + curvature[0] * tilt**2 == pytest.approx(theta**2, rel=1e-3)
@@ -625,11 +631,11 @@ def test_svd_finishes_lasa_edits_without_warning(shape):
     """Measured on the 210 LASA demos with this edit: 17 rounds (median), 75 at most."""
     reference, start, fixed = lasa_problem(shape)
     result = strict_arap(start, reference, fixed, method="svd")
-    _, report = module._svd_arap(start, reference, fixed, 100, 1e-10)
+    _, report = svd._svd_arap(start, reference, fixed, 100, 1e-10)
     assert report.converged and report.iterations < 100
     length = np.sum(np.linalg.norm(np.diff(reference, axis=0), axis=1))
-    again, _ = module._svd_arap(result, reference, fixed, 1, 0.0)  # one more round
-    assert np.max(np.linalg.norm(again - result, axis=1)) <= module.SVD_STEP_TOLERANCE * length
+    again, _ = svd._svd_arap(result, reference, fixed, 1, 0.0)  # one more round
+    assert np.max(np.linalg.norm(again - result, axis=1)) <= svd.SVD_STEP_TOLERANCE * length
 
 
 # --------------------------------------------------------------- validation

@@ -1,0 +1,5 @@
+"""Numerical solvers on plain arrays, without pipeline state.
+
+``arap``: relaxed ARAP (eqs 17-21) and SVD ARAP; the pipeline stages in
+:mod:`laptraj.stages` are thin adapters over these.
+"""

@@ -1,0 +1,428 @@
+"""The exact relaxed ARAP solver (method ``"relaxed"``): Levenberg-Marquardt on eq 21.
+
+:func:`_levenberg_marquardt` is one damped (Gauss-)Newton descent, with the
+cone curvature of eq 17 in d >= 3 (:func:`_cone_curvature`);
+:func:`_relaxed_two_paths` descends twice in 2-D and keeps the better
+local minimum; :func:`_relaxed_multilevel` solves long trajectories coarse
+to fine; :func:`_relaxed_exact` chooses between them.
+
+d >= 3: torsion and the cone of eq 17
+-------------------------------------
+Eq 21 sees turning angles and length ratios only, not torsion (rotation of
+the rest of the curve about a segment), so in d >= 3 a curve can usually
+keep every angle and ratio of the reference and still meet the constraints
+by twisting: the minimum is 0, reached on a whole family of curves
+(measured: scipy's least_squares and this solver both reach 1e-24 - 1e-28
+on 3-D random walks, lifted LASA shapes and helices). Levenberg-Marquardt
+ends on the member its damped steps lead to from the start (on lifted
+LASA edits, within 7% of the extent of the start), and Gauss-Newton's
+quadratic convergence on such zero-residual problems ends at the rounding
+floor of the cost. J^T J is rank-deficient there (torsion is free), which
+the damping handles. What it does not handle is the cone of the unsigned
+angle: ``phi = |v|`` for the tangent vector ``v`` of ``c_i`` relative to
+``c_{i-1}``, so tilting a joint out of its bending plane by ``q`` raises
+the angle by ``q^2 / (2 phi)``, to which any linearization is blind; on
+densely sampled curves (milliradians per sample) Gauss-Newton's steps
+tilt by far more than ``phi`` and the cost explodes (measured on a
+1000-sample GShape edit lifted to 3-D: 0.028 to 19 in the first step), after
+which the damping grows until the descent crawls. The solver therefore adds a per-term curvature
+``K_i q_i^2`` for the tilt, ``K_i`` the secant of the cone along the last
+step (:func:`_cone_curvature`, between the Newton curvature and the
+tangent-plane majorizer): steps out of the plane are kept to what the cone
+allows while the rest of the step is free (the same first step: 0.028 to
+0.0013). Measured (the benchmark's edit, lifted): n = 1000 converges in 13
+iterations, n = 10^4 in 23. In 1-D the angles are 0 or pi
+and cannot change continuously: only the length ratios act, and the result
+keeps every reversal of the start.
+
+Local minima
+------------
+The angle of eq 17 is unsigned, so in 2-D a turn mirrored at the incoming
+segment costs nothing: wherever the needed angle change is comparable with
+the reference's own turn (densely sampled curves turn by a few milliradians
+per sample), each sample has two branches separated by a ridge at zero
+turn, and eq 21 has many local minima. On the 30 LASA shapes with a
+compressing edit, descents that differ only in their damping schedule end
+in minima up to 45x apart. The exact solver therefore descends twice in
+2-D (directly, and via the smooth signed-angle version of eq 21) and keeps
+the better result; it finds a local minimum, not a certified global one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from laptraj.solvers.arap.geometry import (
+    COLLINEAR_SINE,
+    _columns,
+    _complement,
+    _dot,
+    _Edges,
+    _edges,
+    _turning,
+)
+from laptraj.solvers.arap.linearization import (
+    _bend_directions,
+    _edge_to_sample_blocks,
+    _linearize,
+    _sample_gradients,
+)
+from laptraj.solvers.arap.normal import (
+    _MAX_DAMPING,
+    STALL_DECREASE,
+    STALL_ITERATIONS,
+    STALL_RATIO,
+    _damped_step,
+    _Damping,
+    _NormalEquations,
+)
+from laptraj.solvers.arap.objective import (
+    _cost_and_edges,
+    _reference_terms,
+    _Report,
+    _residuals,
+    _Terms,
+)
+
+#: relaxed: switch from Gauss-Newton to Newton steps once an accepted step
+#: lowers the cost by less than this fraction (d <= 2), or NEWTON_PATIENCE
+#: accepted steps in a row do (d >= 3, where the first steps are often
+#: small while the cone curvature is large).
+NEWTON_SWITCH = 1e-2
+
+NEWTON_PATIENCE = 3
+
+#: relaxed, 2-D: tolerance of the signed-angle stepping stone.
+SIGNED_TOLERANCE = 1e-3
+
+#: relaxed: above this many samples, solve coarse to fine.
+MULTILEVEL_SIZE = 3000
+
+COARSENING = 8
+
+_DAMPING0_CONE = 1e-6  # the same, d >= 3
+
+_CONE_INITIAL = 1.0  # the cone curvature K at the start (the majorizer)
+
+_CONE_DECAY = 0.5  # K falls by at most this factor per accepted step
+
+_DAMPING_FLOOR = 1e-8  # d >= 3: lambda after a rejected or poor step is at least this
+
+
+@dataclasses.dataclass(frozen=True)
+class _Cone:
+    """What the cone curvature of the angle terms (d >= 3) needs, per term.
+
+    For a step ``(da, db)`` on ``a = c_{i-1}``, ``b = c_i``,
+    ``q = sqrt(weight) |plane (db / |b| - cos da / |a|)|`` is the angle by
+    which it tilts ``b`` against ``a`` out of their bending plane, seen from
+    the nearer tip of the cone (``phi = 0`` or ``pi``): the first-order
+    change of the tangent vector ``log_u(ub)`` perpendicular to itself,
+    ``u = ua`` or ``-ua``, whose length is the distance ``t`` to that tip;
+    ``weight = (t / sin phi)^2``.
+    """
+
+    weight: np.ndarray  # (m,), 0 for terms left out
+    plane: np.ndarray  # (d, d, m) projectors onto the complement of the bending plane
+    cos: np.ndarray  # (m,)
+    phi: np.ndarray  # (m,) modified turning angles
+    la: np.ndarray  # (m,)
+    lb: np.ndarray  # (m,)
+
+
+def _cone(edges: _Edges, terms: _Terms) -> _Cone:
+    ua, ub = edges.units[:, :-1], edges.units[:, 1:]
+    cos, sin, phi, side = _turning(ua, ub)
+    w = _bend_directions(ua, sin, side, terms)
+    ok = terms.active & ~edges.degenerate[:-1] & ~edges.degenerate[1:]
+    tip = np.minimum(phi, np.pi - phi)
+    ratio = np.where(sin > COLLINEAR_SINE, tip / np.maximum(sin, np.finfo(float).tiny), 1.0)
+    return _Cone(np.where(ok, ratio * ratio, 0.0), _complement(ua, w), cos, phi,
+                 edges.lengths[:-1], edges.lengths[1:])
+
+
+def _cone_blocks(cone: _Cone, curvature: np.ndarray) -> dict:
+    """Sample blocks of ``sum_i curvature_i q_i^2`` (see :class:`_Cone`)."""
+    k = curvature * cone.weight
+    scale_a = cone.cos / cone.la
+    inv_b = 1.0 / cone.lb
+    return _edge_to_sample_blocks(
+        (k * scale_a * scale_a) * cone.plane, (k * inv_b * inv_b) * cone.plane,
+        (-k * scale_a * inv_b) * cone.plane,
+    )
+
+
+def _cone_curvature(cone: _Cone, terms: _Terms, g: np.ndarray, move: np.ndarray) -> np.ndarray:
+    """Per-term curvature ``K`` in ``q`` that the cone of eq 17 shows along a step.
+
+    Near its tip the angle is ``t = sqrt(p^2 + q^2)`` (``t`` = phi, or pi -
+    phi near pi), with ``p`` the in-plane part after the step (linearized)
+    and ``q`` the tilt out of the plane (:class:`_Cone`), so the angle term
+    is ``(t_ref - sqrt(p^2 + q^2))^2``: a cone-tipped surface that no
+    linearization sees. Gauss-Newton counts the tilt as free, while it
+    changes the angle by about ``q^2 / (2 t)``, unbounded relative to the
+    term as ``t -> 0`` (densely sampled curves turn by milliradians per
+    sample). The quadratic ``p``-model plus ``K q^2`` is exact along the
+    step for ``K = 1 - 2 t_ref / (p + sqrt(p^2 + q^2))``; it lies between the
+    Newton curvature ``1 - t_ref / p`` (small ``q``) and 1 (large ``q``:
+    the tangent-plane majorizer ``|v - t_ref v / |v||^2`` of the term as a
+    function of the tangent vector ``v``). Returned clipped to [0, 1].
+    ``g`` (R, 3, d, m) are the sample gradients, ``move`` (d, n) the step.
+    """
+    m = len(cone.phi)
+    change = g[0, 0] * move[:, :m]
+    change += g[0, 1] * move[:, 1 : m + 1]
+    change += g[0, 2] * move[:, 2:]
+    after = cone.phi - np.sum(change, axis=0)  # theta = phi_ref - phi
+    near = cone.phi <= 0.5 * np.pi
+    p = np.abs(np.where(near, after, np.pi - after))
+    t_ref = np.where(near, terms.phi, np.pi - terms.phi)
+    tilt = (move[:, 2:] - move[:, 1:-1]) / cone.lb
+    tilt -= (cone.cos / cone.la) * (move[:, 1:-1] - move[:, :-2])
+    tilt = np.einsum("ijm,jm->im", cone.plane, tilt)
+    q2 = cone.weight * _dot(tilt, tilt)
+    curvature = 1.0 - 2.0 * t_ref / np.maximum(p + np.sqrt(p * p + q2), np.finfo(float).tiny)
+    return np.clip(curvature, 0.0, 1.0)
+
+
+def _rounding(edges: _Edges, terms: _Terms, sqrt_mu: float, magnitude: float):
+    """Rounding errors (variances) of the two residuals of every term, each (m,).
+
+    A coordinate of size ``magnitude`` is known to ``eps * magnitude``; the
+    angle of a term then moves by about that over its segment lengths, the
+    ratio residual by that times ``sqrt(mu) e^|l|``. A cost below the sum of
+    these cannot be told from zero (see :func:`_levenberg_marquardt`).
+    """
+    la, lb = edges.lengths[:-1], edges.lengths[1:]
+    error = np.finfo(float).eps * magnitude * (1.0 / la + 1.0 / lb)
+    error = np.where(terms.active, error * error, 0.0)
+    dl = np.minimum(np.abs(np.log(lb / la) - terms.dlog), 300.0)
+    return error, error * (sqrt_mu * sqrt_mu) * np.exp(2.0 * dl)
+
+
+def _cost_parts(columns: np.ndarray, terms: _Terms, sqrt_mu: float):
+    """Cost, the part of it that no continuous motion changes (d == 1), and the edges."""
+    edges = _edges(columns, terms.tol)
+    theta, s, _ = _residuals(
+        edges.units[:, :-1], edges.lengths[:-1], edges.units[:, 1:], edges.lengths[1:],
+        terms, sqrt_mu,
+    )
+    angles = float(np.dot(theta, theta))
+    fixed_part = angles if len(columns) == 1 else 0.0
+    return angles + float(np.dot(s, s)), fixed_part, edges
+
+
+def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, tolerance):
+    """Damped (Gauss-)Newton on eq 21, component-major points (d, n), any d.
+
+    Every iteration is one banded Cholesky solve of ``(A + lambda D) step =
+    -J^T r`` with Moré's scaling ``D`` (:class:`_Damping`) and Nielsen's
+    update of ``lambda`` from the ratio of actual to predicted decrease. A
+    step is taken only if the true cost decreases, so the result is never
+    worse than the start. ``A`` is Gauss-Newton while the cost falls fast;
+    once an accepted step lowers it by less than ``NEWTON_SWITCH``
+    (relative) the second-order terms are added (Newton), which turns the
+    linear convergence of Gauss-Newton on a nonzero-residual problem into a
+    quadratic one. In d >= 3, ``A`` also holds the cone curvature of the
+    angle terms, ``sum K_i q_i^2`` (:func:`_cone_curvature`): ``K_i`` starts
+    at 1 (a majorizer), is set after every trial to the curvature the cone
+    showed along that step, and at most halves per accepted step, so it
+    fades as the steps shrink, and Gauss-Newton keeps its quadratic
+    convergence on the zero-residual problems of d >= 3 (module docstring).
+
+    Converged: the cost is at its rounding floor (:func:`_rounding`; the
+    usual end in d >= 3, where the minimum is mostly 0); a rejected step's
+    predicted decrease is below the rounding error of the cost; an
+    accepted step lowers the cost by at most ``tolerance`` (relative); or
+    ``STALL_ITERATIONS`` accepted steps in a row each lower it by at most
+    ``STALL_DECREASE`` without shrinking fast (the rounding-limited crawl of
+    very long stretches, condition ~ stretch length^4); or no step can
+    lower the cost. In 1-D the angles
+    (0 or pi) cannot change continuously: the tests see the length-ratio
+    part of the cost only.
+    """
+    d, n = start.shape
+    points = start.copy()
+    cost, fixed_part, edges = _cost_parts(points, terms, sqrt_mu)
+    report = _Report(cost=cost)
+    magnitude = float(np.max(np.abs(start)))
+    floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
+    if cost - fixed_part <= floor:
+        report.converged = True
+        return points, report
+    cone_on = d > 2
+    damping = (_Damping(system.size, system.k) if d < 3
+               else _Damping(system.size, system.k, _DAMPING0_CONE, _DAMPING_FLOOR))
+    curvature = np.full(n - 2, _CONE_INITIAL)  # the cone curvature K (d >= 3)
+    patience = 1 if d < 3 else NEWTON_PATIENCE
+    second_order = False
+    fresh = stale = True
+    slow = slow_gauss_newton = 0
+    last_decrease = math.inf
+    while report.iterations < max_iterations:
+        if fresh:
+            lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on)
+            g, blocks = _sample_gradients(lin)
+            cone = _cone(edges, terms) if cone_on else None
+            fresh, stale = False, True
+        if stale:
+            if cone_on:
+                extra = _cone_blocks(cone, curvature)
+                if blocks is not None:
+                    extra = {key: blocks[key] + value if key in blocks else value
+                             for key, value in extra.items()}
+                band, grad, diag = system.assemble(g, lin.r, extra)
+            else:
+                band, grad, diag = system.assemble(g, lin.r, blocks)
+            damping.rescale(diag)
+            stale = False
+        report.iterations += 1
+        step, predicted = _damped_step(band, grad, damping, system.u)
+        if step is None:
+            if cone_on and second_order:  # indefinite: back to Gauss-Newton for now
+                second_order, fresh, slow_gauss_newton = False, True, 0
+            else:
+                damping.rejected()
+            continue
+        move = step.reshape(n, d).T
+        trial = points + move
+        trial_cost, trial_fixed, trial_edges = _cost_parts(trial, terms, sqrt_mu)
+        if cone_on:
+            shown = _cone_curvature(cone, terms, g, move)
+        if trial_cost < cost:
+            decrease = cost - trial_cost
+            damping.accepted(decrease / predicted if predicted > 0 else 0.0)
+            points, cost, fixed_part, edges = trial, trial_cost, trial_fixed, trial_edges
+            fresh = True
+            curvature = np.maximum(shown, _CONE_DECAY * curvature) if cone_on else curvature
+            variable = cost - fixed_part
+            if variable <= 100.0 * floor:  # near the floor: refresh it
+                floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
+            relative = decrease / (variable + decrease)
+            crawl = relative <= STALL_DECREASE and decrease > STALL_RATIO * last_decrease
+            slow = slow + 1 if crawl else 0
+            last_decrease = decrease
+            if variable <= floor or relative <= tolerance or slow >= STALL_ITERATIONS:
+                report.converged = True
+                break
+            slow_gauss_newton = slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
+            if slow_gauss_newton >= patience and not second_order:
+                second_order = True
+        else:
+            # The cost's rounding error: 2 sqrt(sum r^2 var(r)) + sum var(r).
+            angle_var, ratio_var = _rounding(edges, terms, sqrt_mu, magnitude)
+            floor = float(np.sum(angle_var + ratio_var))
+            r2 = lin.r * lin.r
+            noise = 2.0 * math.sqrt(float(r2[0] @ angle_var + r2[1] @ ratio_var))
+            noise += floor + 4.0 * np.finfo(float).eps * cost
+            if predicted <= noise or damping.value > _MAX_DAMPING:
+                report.converged = True  # nothing representable left to gain
+                break
+            if cone_on and np.any(shown > curvature):
+                curvature = np.maximum(shown, curvature)
+                stale = True
+            damping.rejected()
+    report.cost = cost
+    return points, report
+
+
+def _relaxed_exact(start, reference, free, sqrt_mu, max_iterations, tolerance):
+    """The exact relaxed ARAP solver; ``start`` and the result are (n, d).
+
+    Long trajectories (more than ``MULTILEVEL_SIZE`` samples) are solved
+    coarse to fine (:func:`_relaxed_multilevel`), others by
+    :func:`_relaxed_two_paths`.
+    """
+    if len(start) > MULTILEVEL_SIZE and free.any():
+        return _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance)
+    return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance)
+
+
+def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance):
+    """Coarse to fine: solve on every ``COARSENING``-th sample, then refine.
+
+    Between two constrained samples the Gauss-Newton matrix behaves like a
+    discrete fourth derivative, so its condition number grows like
+    ``(samples per stretch)^4``: at n = 1e5 the slow, smooth modes of a
+    damped step are lost to rounding and Levenberg-Marquardt crawls. The
+    coarse problem (constrained samples and endpoints always kept) finds
+    those modes accurately; its displacement, interpolated by a cubic
+    spline in the sample index, starts the descent on the full problem,
+    which then only has to fix the well-conditioned detail. The result is
+    never worse than ``start``.
+    """
+    from scipy.interpolate import CubicSpline
+
+    n, d = start.shape
+    keep = np.zeros(n, dtype=bool)
+    keep[::COARSENING] = True
+    keep[-1] = True
+    keep[~free] = True
+    coarse = np.flatnonzero(keep)
+    if 2 * len(coarse) > n:  # mostly constrained samples: coarsening would not shrink it
+        return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance)
+    coarse_result, coarse_report = _relaxed_exact(
+        start[coarse], reference[coarse], free[coarse], sqrt_mu, max_iterations, tolerance
+    )
+    shift = CubicSpline(coarse, coarse_result - start[coarse])(np.arange(n))
+    guess = start + shift
+    guess[~free] = start[~free]
+    terms = _reference_terms(reference)
+    result, report = _descend(guess, reference, terms, free, sqrt_mu, max_iterations, tolerance)
+    report.iterations += coarse_report.iterations
+    start_cost = _cost_and_edges(_columns(start), terms, sqrt_mu)[0]
+    if report.cost > start_cost:  # the coarse guess led astray: descend from the start
+        result, again = _descend(start, reference, terms, free, sqrt_mu, max_iterations,
+                                 tolerance)
+        again.iterations += report.iterations
+        report = again
+    return result, report
+
+
+def _descend(start, reference, terms, free, sqrt_mu, max_iterations, tolerance):
+    """One descent on eq 21 from ``start`` (n, d), in the full space."""
+    n, d = start.shape
+    system = _NormalEquations(n, d, free)
+    result, report = _levenberg_marquardt(
+        _columns(start), terms, system, sqrt_mu, max_iterations, tolerance
+    )
+    return result.T.copy(), report
+
+
+def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance):
+    """Relaxed ARAP at moderate n; ``start`` and the result are (n, d).
+
+    2-D: descends (a) directly from the start and (b) first on the smooth
+    signed-angle version of eq 21 (to ``SIGNED_TOLERANCE``) and then on
+    eq 21 itself, and returns the better of the two local minima (see
+    "Local minima" in the module docstring). Other d: one descent (in
+    d >= 3 a turn can change continuously through the third dimension, so
+    there are no mirror branches to choose between).
+
+    Every descent only takes cost-lowering steps, so the result is never
+    worse than the start.
+    """
+    n, d = start.shape
+    terms = _reference_terms(reference)
+    columns = _columns(start)
+    if not free.any():
+        cost = _cost_and_edges(columns, terms, sqrt_mu)[0]
+        return start.copy(), _Report(converged=True, cost=cost)
+    system = _NormalEquations(n, d, free)
+    best, report = _levenberg_marquardt(columns, terms, system, sqrt_mu, max_iterations, tolerance)
+    if d == 2 and report.cost > 0.0:
+        signed = _reference_terms(reference, signed=True)
+        guess, guess_report = _levenberg_marquardt(
+            columns, signed, system, sqrt_mu, max_iterations, max(tolerance, SIGNED_TOLERANCE)
+        )
+        other, other_report = _levenberg_marquardt(
+            guess, terms, system, sqrt_mu, max_iterations, tolerance
+        )
+        total = report.iterations + guess_report.iterations + other_report.iterations
+        if other_report.cost < report.cost:
+            best, report = other, other_report
+        report.iterations = total
+    return best.T.copy(), report

@@ -1,0 +1,172 @@
+"""Relaxed and SVD ARAP on arrays: :func:`arap`, the public entry point.
+
+Checks the input, holds the fixed samples, reduces trajectories that lie in
+a lower-dimensional affine subspace (:func:`_subspace`), and runs the
+chosen method: ``"relaxed"`` (:mod:`laptraj.solvers.arap.lm`),
+``"relaxed-fast"`` (:mod:`laptraj.solvers.arap.fast`) or ``"svd"``
+(:mod:`laptraj.solvers.arap.svd`). Eqs 17-21 of the seed paper; see the
+package docstring (:mod:`laptraj.solvers.arap`).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+
+from laptraj._validate import check_fixed
+from laptraj.errors import ConstraintError, ConvergenceWarning, InputError, SolverError
+from laptraj.solvers.arap.fast import _relaxed_fast
+from laptraj.solvers.arap.lm import _relaxed_exact
+from laptraj.solvers.arap.objective import _check_mu, _check_pair, arap_cost
+from laptraj.solvers.arap.svd import _svd_arap
+
+METHODS = ("relaxed", "relaxed-fast", "svd")
+
+#: relaxed: trajectories whose samples span fewer than d dimensions (singular
+#: values of the centered samples at most this fraction of the largest) are
+#: solved in their own affine subspace.
+FLAT_TOLERANCE = 1e-12
+
+
+def _subspace(points: np.ndarray, reference: np.ndarray):
+    """The affine subspace holding both trajectories, if smaller than the space.
+
+    Returns None, or ``(origin (d,), basis (d, r))`` with orthonormal
+    columns and ``r < d``: singular values of the centered samples at most
+    ``FLAT_TOLERANCE`` times the largest count as zero. Eq 21 only sees
+    the trajectories' own geometry, so a planar (or straight) edit in R^d
+    is solved in that plane (line), with the 2-D (1-D) solver; in the full
+    space its planar optimum would be a saddle from which rounding can
+    tip the descent out of the plane.
+    """
+    d = points.shape[1]
+    if d == 1:
+        return None
+    both = np.vstack((points, reference))
+    origin = both.mean(axis=0)
+    _, singular, vt = np.linalg.svd(both - origin, full_matrices=False)
+    rank = int(np.sum(singular > FLAT_TOLERANCE * singular[0])) if singular[0] > 0 else 0
+    if rank >= d:
+        return None
+    return origin, np.ascontiguousarray(vt[: max(rank, 1)].T)
+
+
+def _check_options(method, max_iterations, tolerance) -> tuple[int, float]:
+    if method not in METHODS:
+        raise InputError(f"`method` must be one of {', '.join(METHODS)}, got {method!r}")
+    if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)):
+        raise InputError(f"`max_iterations` must be a whole number, got {max_iterations!r}")
+    if max_iterations < 1:
+        raise InputError(f"`max_iterations` must be at least 1, got {max_iterations!r}")
+    if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float, np.number)):
+        raise InputError(f"`tolerance` must be a number, got {tolerance!r}")
+    tolerance = float(tolerance)
+    if not (math.isfinite(tolerance) and tolerance >= 0):
+        raise InputError(f"`tolerance` must be a finite number >= 0, got {tolerance!r}")
+    return int(max_iterations), tolerance
+
+
+def arap(
+    points,
+    reference,
+    fixed,
+    *,
+    method: str = "relaxed",
+    mu: float = 0.1,
+    max_iterations: int = 100,
+    tolerance: float = 1e-10,
+) -> np.ndarray:
+    """Restore the local shape of an edited trajectory (seed paper IV-C).
+
+    Parameters
+    ----------
+    points : array-like, shape (n, d)
+        The start, usually the Laplacian result (eq 14). Any d >= 1; in 1-D
+        the angles (0 or pi) cannot change continuously and only the
+        length-ratio terms act.
+    reference : array-like, shape (n, d)
+        The aligned reference whose angles (eq 17) and length ratios
+        (eq 18) are to be kept.
+    fixed : array-like of int, shape (k,)
+        Samples held exactly where ``points`` has them (the constraints).
+        ``method="svd"`` needs k >= 1.
+    method : {"relaxed", "relaxed-fast", "svd"}
+        ``"relaxed"``: minimize eq 21 to convergence (Levenberg-Marquardt,
+        banded; a local minimum, see the module docstring). ``"relaxed-fast"``:
+        the paper's approximation. ``"svd"``: classic SVD-based ARAP.
+    mu : float
+        Weight of the length-ratio terms in eq 21 (>= 0; the paper finds
+        0.01 - 1 works). Unused by ``"svd"``.
+    max_iterations : int
+        Iteration limit per descent, >= 1 (``"relaxed"``, ``"relaxed-fast"``:
+        linear solves, accepted or not; ``"svd"``: local/global rounds).
+    tolerance : float
+        Convergence: relative decrease of the cost (``"svd"``: of its ARAP
+        energy) in one iteration, >= 0. Each method has its other tests as
+        well: ``"relaxed"`` stops at the rounding floor of the cost (the
+        usual end in d >= 3, where the minimum is mostly 0) and when
+        progress stalls (:func:`_levenberg_marquardt`); ``"relaxed-fast"``
+        when no sample is left to update; ``"svd"`` when a round moves no
+        sample by more than ``SVD_STEP_TOLERANCE`` of the path length.
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+        The result. For the relaxed methods its eq-21 cost is never higher
+        than that of ``points``; for ``"svd"`` its ARAP energy is never
+        higher than after the first round.
+
+    Raises
+    ------
+    InputError
+        Bad shapes, non-finite values, unknown method, bad options.
+    ConstraintError
+        A fixed index out of range, or no fixed sample for ``"svd"``.
+    SolverError
+        If the result is not finite.
+
+    Warns
+    -----
+    ConvergenceWarning
+        (a ``RuntimeWarning``) If ``max_iterations`` is reached before
+        convergence; the best iterate so far is returned.
+    """
+    points, reference = _check_pair(points, reference)
+    mu = _check_mu(mu)
+    max_iterations, tolerance = _check_options(method, max_iterations, tolerance)
+    n = len(points)
+    fixed = check_fixed(fixed, n)
+    if method == "svd" and fixed.size == 0:
+        raise ConstraintError("arap method 'svd' needs at least one fixed sample, got none")
+    if n < 3:
+        return points.copy()
+    free = np.ones(n, dtype=bool)
+    free[fixed] = False
+    if method == "svd":
+        result, report = _svd_arap(points, reference, fixed, max_iterations, tolerance)
+    else:
+        solver = _relaxed_exact if method == "relaxed" else _relaxed_fast
+        flat = _subspace(points, reference)
+        if flat is None:
+            result, report = solver(points, reference, free, math.sqrt(mu), max_iterations,
+                                    tolerance)
+        else:
+            origin, basis = flat
+            reduced, report = solver((points - origin) @ basis, (reference - origin) @ basis,
+                                     free, math.sqrt(mu), max_iterations, tolerance)
+            result = origin + reduced @ basis.T
+            result[fixed] = points[fixed]
+            if arap_cost(result, reference, mu) > arap_cost(points, reference, mu):
+                result = points.copy()  # rounding of the change of basis, nothing gained
+    if not report.converged:
+        warnings.warn(
+            f"arap ({method}) did not converge in {max_iterations} iterations; "
+            "returning the best iterate",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    if not np.all(np.isfinite(result)):
+        raise SolverError(f"arap ({method}) produced non-finite values")
+    return result
