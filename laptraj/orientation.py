@@ -1,0 +1,339 @@
+"""Orientation editing: unit quaternions along a path.
+
+Quaternions are arrays of shape ``(..., 4)`` in the scalar-last order
+``(x, y, z, w)`` (the ROS and scipy convention); ``q`` and ``-q`` are the same
+rotation. Rotation vectors are ``(..., 3)`` arrays ``angle * axis``.
+
+The rotational objective
+------------------------
+For a reference orientation path ``R_0, ..., R_{n-1}`` and an edited path
+``R'_i``, let ``a_i = R_i^T R_{i+1}`` and ``a'_i = R'_i^T R'_{i+1}`` be the
+relative rotations between neighbours. The orientation edit minimises::
+
+    E(R') = sum_{i=0}^{n-2} ||log(a_i^T a'_i)||^2
+
+(the squared angle by which each recorded relative rotation changes), with
+``R'_c = T_c`` exactly at every orientation-constrained sample ``c``.
+
+Writing the edit as a world-frame (left) correction ``D_i = R'_i R_i^T``,
+``a_i^T a'_i = R_{i+1}^T (D_i^T D_{i+1}) R_{i+1}`` is a conjugate of
+``D_i^T D_{i+1}`` and has the same angle, so
+``E = sum_i dist(D_i, D_{i+1})^2`` with ``dist`` the geodesic (angle) distance
+on SO(3) and ``D_c = T_c R_c^T`` fixed. Between two consecutive constrained
+samples ``a < b`` (``m = b - a`` steps), the triangle inequality and
+Cauchy-Schwarz give ``sum d_k^2 >= (sum d_k)^2 / m >= dist(D_a, D_b)^2 / m``,
+with equality exactly when the ``D_i`` are equally spaced on a shortest
+geodesic from ``D_a`` to ``D_b``: spherical linear interpolation (SLERP) of
+the correction in the sample index. Before the first and after the last
+constraint the correction is constant (zero cost). So the global optimum of
+``E`` is known in closed form and costs O(n); when the two corrections at
+the ends of a stretch differ by exactly 180 degrees there are two shortest
+geodesics and either is an optimum.
+
+A body-frame correction ``R'_i = R_i exp(w_i)`` with ``w`` interpolated
+linearly is not the optimum: it conjugates the recorded increments, and on a
+50-degree goal rotation of a LASA shape lifted to 3-D it gives about 3.5x
+the optimal RMS change.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laptraj.errors import InputError
+
+#: Input quaternions whose norm differs from 1 by more than this are refused
+#: (unless normalisation is asked for).
+UNIT_TOLERANCE = 1e-6
+
+IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+# ------------------------------------------------------------ quaternion algebra
+
+
+def multiply(a, b) -> np.ndarray:
+    """Hamilton product ``a * b`` of scalar-last quaternions (broadcasting)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack(
+        (
+            # grouped so that q * conj(q) has an exactly zero vector part
+            (aw * bx + ax * bw) + (ay * bz - az * by),
+            (aw * by + ay * bw) + (az * bx - ax * bz),
+            (aw * bz + az * bw) + (ax * by - ay * bx),
+            aw * bw - ax * bx - ay * by - az * bz,
+        ),
+        axis=-1,
+    )
+
+
+def conjugate(q) -> np.ndarray:
+    """The inverse rotation of unit quaternions ``q``."""
+    out = np.array(q, dtype=float, copy=True)
+    out[..., :3] *= -1
+    return out
+
+
+def log(q) -> np.ndarray:
+    """Rotation vectors of unit quaternions, angles in ``[0, pi]``.
+
+    Uses ``angle = 2 atan2(|v|, |w|)``, accurate for small and large angles.
+    """
+    q = np.asarray(q, dtype=float)
+    v = q[..., :3] * np.where(q[..., 3:] < 0, -1.0, 1.0)
+    w = np.abs(q[..., 3])
+    s = np.sqrt(np.einsum("...i,...i->...", v, v))
+    angle = 2.0 * np.arctan2(s, w)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        factor = np.where(s > 0, angle / np.where(s > 0, s, 1.0), 2.0)
+    return v * factor[..., None]
+
+
+def exp(rotvec) -> np.ndarray:
+    """Unit quaternions of rotation vectors (``exp(0)`` is exactly the identity)."""
+    r = np.asarray(rotvec, dtype=float)
+    angle = np.sqrt(np.einsum("...i,...i->...", r, r))
+    # sin(angle / 2) / angle, without a division at zero
+    factor = 0.5 * np.sinc(angle / (2.0 * np.pi))
+    return np.concatenate((r * factor[..., None], np.cos(0.5 * angle)[..., None]), axis=-1)
+
+
+def angle_between(p, q) -> np.ndarray:
+    """Rotation angle of ``p^-1 q``, in ``[0, pi]`` (accurate near 0 and pi)."""
+    rel = multiply(conjugate(p), q)
+    s = np.sqrt(np.einsum("...i,...i->...", rel[..., :3], rel[..., :3]))
+    return 2.0 * np.arctan2(s, np.abs(rel[..., 3]))
+
+
+def make_continuous(q) -> np.ndarray:
+    """Flip signs so consecutive quaternions have non-negative dot products.
+
+    The first quaternion keeps its sign; the rotations are unchanged.
+    """
+    q = np.array(q, dtype=float, copy=True)
+    if len(q) < 2:
+        return q
+    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
+    flips = np.concatenate(([0], np.cumsum(dots < 0) % 2))
+    q[flips == 1] *= -1
+    return q
+
+
+def normalize(q, *, always: bool = False) -> np.ndarray:
+    """Divide quaternions by their norms.
+
+    Rows whose norm is within ``1e-15`` of 1 are returned bit for bit
+    unchanged (so normalising is idempotent) unless ``always`` is set.
+    """
+    q = np.asarray(q, dtype=float)
+    norms = np.sqrt(np.einsum("...i,...i->...", q, q))
+    if not always:
+        norms = np.where(np.abs(norms - 1.0) <= 1e-15, 1.0, norms)
+    return q / norms[..., None]
+
+
+def check_unit(q, source: str = "orientation", *, normalise: bool = False,
+               first_line: int | None = None) -> np.ndarray:
+    """Validate quaternions of shape ``(n, 4)``; return them unit and continuous.
+
+    Parameters
+    ----------
+    q : array-like, shape (n, 4)
+    source : str
+        Names the input in error messages.
+    normalise : bool
+        Accept quaternions of any non-zero norm and normalise them; otherwise
+        a norm off 1 by more than :data:`UNIT_TOLERANCE` is an error.
+    first_line : int, optional
+        File line of sample 0; errors then name the line of the bad sample.
+
+    Raises
+    ------
+    InputError
+        Wrong shape, non-finite values, a zero quaternion or (without
+        ``normalise``) one that is not unit.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise InputError(f"{source}: expected quaternions with shape (n, 4), got {q.shape}")
+
+    def where(i: int) -> str:
+        if first_line is None:
+            return f"{source}: sample {i}"
+        return f"{source}:{first_line + i}"
+
+    bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
+    if bad.size:
+        raise InputError(f"{where(int(bad[0]))}: non-finite quaternion value")
+    norms = np.sqrt(np.einsum("ij,ij->i", q, q))
+    if normalise:
+        bad = np.flatnonzero(norms < 1e-12)
+        if bad.size:
+            raise InputError(f"{where(int(bad[0]))}: quaternion of norm {norms[bad[0]]:.3g} "
+                             "has no direction")
+    else:
+        bad = np.flatnonzero(np.abs(norms - 1.0) > UNIT_TOLERANCE)
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(f"{where(i)}: quaternion has norm {norms[i]:.9g}, expected 1 "
+                             f"within {UNIT_TOLERANCE:g} (use --normalize to accept it)")
+    return make_continuous(normalize(q))
+
+
+# ------------------------------------------------------------ the edit
+
+
+def spread_corrections(param, indices, corrections) -> np.ndarray:
+    """Interpolate world-frame corrections along the path by SLERP.
+
+    Parameters
+    ----------
+    param : array-like, shape (n,)
+        Non-decreasing path parameter (sample index, or arc length).
+        Where two consecutive constrained samples have the same parameter,
+        the sample index is used on that stretch.
+    indices : array-like of int, shape (k,)
+        Sorted unique constrained samples, k >= 1.
+    corrections : array-like, shape (k, 4)
+        Unit quaternion correction at each constrained sample.
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+        ``D_i``: constant before the first and after the last constrained
+        sample, on the shortest geodesic between consecutive ones, spaced in
+        proportion to ``param``.
+    """
+    u = np.asarray(param, dtype=float)
+    idx = np.asarray(indices, dtype=np.intp)
+    c = make_continuous(normalize(corrections, always=True))
+    n, k = len(u), len(idx)
+    if k == 1:
+        return np.broadcast_to(c[0], (n, 4)).copy()
+    rel = log(multiply(conjugate(c[:-1]), c[1:]))  # (k - 1, 3)
+    seg = np.clip(np.searchsorted(idx, np.arange(n), side="right") - 1, 0, k - 2)
+    lo, hi = idx[seg], idx[seg + 1]
+    span = u[hi] - u[lo]
+    by_index = span <= 0
+    num = np.where(by_index, np.arange(n) - lo, u - u[lo])
+    den = np.where(by_index, hi - lo, span)
+    tau = np.clip(num / den, 0.0, 1.0)
+    return multiply(c[seg], exp(tau[:, None] * rel[seg]))
+
+
+def edit_orientations(reference, indices, targets, param=None) -> np.ndarray:
+    """Meet orientation constraints exactly, keeping neighbour relative rotations.
+
+    Returns the global minimiser of the rotational objective in the module
+    docstring (with ``param=None``), computed in closed form in O(n).
+
+    Parameters
+    ----------
+    reference : array-like, shape (n, 4)
+        Unit quaternions of the reference (scalar last).
+    indices : array-like of int, shape (k,)
+        Orientation-constrained samples (unique, ``0 <= i < n``). With k = 0
+        the reference is returned.
+    targets : array-like, shape (k, 4)
+        Unit quaternion each constrained sample must take.
+    param : array-like, shape (n,), optional
+        Spread the correction in proportion to this parameter instead of the
+        sample index (``shear`` uses arc length); the result is then no
+        longer the minimiser of the objective.
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+        Unit, sign-continuous quaternions; equal to ``targets`` (up to sign)
+        at the constrained samples, and bit for bit equal to ``reference``
+        wherever the correction is the identity (in particular everywhere
+        when every target equals its reference orientation).
+    """
+    q = normalize(reference)
+    idx = np.asarray(indices, dtype=np.intp).ravel()
+    t = np.asarray(targets, dtype=float).reshape(len(idx), 4)
+    n = len(q)
+    if idx.size == 0:
+        return make_continuous(q)
+    if idx.min() < 0 or idx.max() >= n or len(np.unique(idx)) != len(idx):
+        raise InputError(f"orientation constraint indices must be unique in 0..{n - 1}")
+    order = np.argsort(idx)
+    idx, t = idx[order], normalize(t[order])
+    u = np.arange(n, dtype=float) if param is None else np.asarray(param, dtype=float)
+    corrections = multiply(t, conjugate(q[idx]))
+    result = multiply(spread_corrections(u, idx, corrections), q)
+    result[idx] = t * np.where(np.einsum("ij,ij->i", t, result[idx]) < 0, -1.0, 1.0)[:, None]
+    result = make_continuous(normalize(result))
+    if np.dot(result[0], q[0]) < 0:  # keep the reference's sign where nothing changed
+        result = -result
+    return result
+
+
+def relative_rotations(q) -> np.ndarray:
+    """``a_i = R_i^T R_{i+1}`` as quaternions, shape ``(n - 1, 4)``."""
+    q = np.asarray(q, dtype=float)
+    return multiply(conjugate(q[:-1]), q[1:])
+
+
+def shape_deviation(reference, result) -> np.ndarray:
+    """Angle of ``a_i^T a'_i`` for every neighbour pair, shape ``(n - 1,)`` (rad).
+
+    Blind to a rotation of the whole trajectory (from either side).
+    """
+    return angle_between(relative_rotations(reference), relative_rotations(result))
+
+
+def objective(reference, result) -> float:
+    """The rotational objective ``sum_i ||log(a_i^T a'_i)||^2``."""
+    return float(np.sum(shape_deviation(reference, result) ** 2))
+
+
+def objective_gradient(reference, result) -> np.ndarray:
+    """Gradient of :func:`objective` under world-frame perturbations.
+
+    Returns ``g`` of shape ``(n, 3)`` with
+    ``objective(R'_i -> exp(e_i) R'_i) = objective + g_i . e_i + O(|e|^2)``.
+    With ``D_i = R'_i R_i^T`` the gradient is
+    ``g_j = 2 (log(D_j D_{j-1}^T) - log(D_{j+1} D_j^T))`` (missing terms are
+    zero at the ends); it vanishes at free samples of a stationary point.
+    """
+    q = np.asarray(reference, dtype=float)
+    p = np.asarray(result, dtype=float)
+    d = multiply(p, conjugate(q))
+    step = log(multiply(d[1:], conjugate(d[:-1])))  # log(D_{i+1} D_i^T), (n - 1, 3)
+    g = np.zeros((len(q), 3))
+    g[1:] += 2.0 * step
+    g[:-1] -= 2.0 * step
+    return g
+
+
+def average_rotation(corrections) -> np.ndarray:
+    """The rotation ``Q`` maximising ``sum_j (q_j . Q)^2``, as a quaternion.
+
+    For unit quaternions this is the chordal L2 mean: it minimises
+    ``sum_j ||Q - C_j||_F^2`` over rotation matrices (sign-invariant).
+    """
+    c = np.asarray(corrections, dtype=float).reshape(-1, 4)
+    _, vectors = np.linalg.eigh(c.T @ c)
+    mean = vectors[:, -1]
+    return mean if mean[3] >= 0 else -mean
+
+
+def matrix_to_quaternion(rotation) -> np.ndarray:
+    """Quaternion of a rotation of positions: 3x3 as is, 2x2 about the z axis.
+
+    Returns None for other dimensions (the rotation cannot act on a 3-D
+    orientation).
+    """
+    rotation = np.asarray(rotation, dtype=float)
+    if rotation.shape == (2, 2):
+        half = 0.5 * np.arctan2(rotation[1, 0], rotation[0, 0])
+        return np.array([0.0, 0.0, np.sin(half), np.cos(half)])
+    if rotation.shape == (3, 3):
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_matrix(rotation).as_quat()
+    return None
