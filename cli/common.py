@@ -14,6 +14,7 @@ from typing import IO, Any
 import click
 
 from laptraj.errors import InputError, LaptrajError, LaptrajWarning
+from laptraj.report import warning_text
 
 STDIO = "-"
 
@@ -40,7 +41,7 @@ def reported_errors() -> Iterator[None]:
             # other libraries' deprecations are not the user's business.
             for w in caught:
                 if issubclass(w.category, LaptrajWarning):
-                    click.echo(f"Warning: {' '.join(str(w.message).split())}", err=True)
+                    click.echo(f"Warning: {warning_text(w.message)}", err=True)
 
 
 def command_errors(func: Callable[..., Any]) -> Callable[..., Any]:
@@ -123,3 +124,39 @@ def emit(output: str | None, write: Callable[[IO[str]], None]) -> None:
     if not os.path.isdir(folder):
         raise InputError(f"{output}: the folder {folder} does not exist")
     write_atomic(output, write)
+
+
+def report_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """Add ``--report FILE`` and ``-v/--verbose`` (see :func:`emit_reports`)."""
+    func = click.option("-v", "--verbose", is_flag=True,
+                        help="Print one line per stage on stderr: its time and figures.")(func)
+    return click.option("--report", "report_path", metavar="FILE",
+                        help="Write what every stage did (figures, time, warnings) as JSON "
+                             "to FILE ('-': stderr); nothing is written on error.")(func)
+
+
+def check_report_path(report_path: str | None, *inputs: str | None) -> None:
+    """Refuse a report path that is an input, a folder, or in a missing folder."""
+    if report_path in (None, STDIO):
+        return
+    check_not_same(report_path, *inputs)
+    folder = os.path.dirname(os.path.abspath(report_path))
+    if not os.path.isdir(folder):
+        raise InputError(f"{report_path}: the folder {folder} does not exist")
+
+
+def emit_reports(report_path: str | None, verbose: bool, reports, **extra: Any) -> None:
+    """Print one summary line per stage (``verbose``) and write the JSON report."""
+    from laptraj.io import write_atomic
+    from laptraj.report import reports_json
+
+    if verbose:
+        for report in reports:
+            click.echo(report.summary(), err=True)
+    if report_path is None:
+        return
+    text = reports_json(reports, **extra)
+    if report_path == STDIO:
+        click.echo(text, err=True, nl=False)
+    else:
+        write_atomic(report_path, lambda stream: stream.write(text))

@@ -13,7 +13,16 @@ from laptraj.io.formats import FORMATS
 from laptraj.pipeline import build_pipeline, parse_stage_list, read_config, run_pipeline
 from laptraj.stages import DEFAULT_STAGES, STAGES
 
-from .common import check_not_same, command_errors, emit, open_text, source_name
+from .common import (
+    check_not_same,
+    check_report_path,
+    command_errors,
+    emit,
+    emit_reports,
+    open_text,
+    report_options,
+    source_name,
+)
 from .stageopts import stage_options, stage_overrides
 
 
@@ -115,11 +124,12 @@ def write_result(output: str | None, state, trajectory, fmt: str | None, precisi
               help="Output format (default: from the output's extension, else the input's).")
 @click.option("--precision", type=click.IntRange(1, 17), metavar="P",
               help="Write numbers with P significant digits (default: shortest exact form).")
+@report_options
 @stage_options
 @command_errors
 def edit(trajectory: str, constraints_path: str | None, output: str, config_path: str | None,
          stages: str | None, fmt: str | None, out_fmt: str | None, precision: int | None,
-         **kwargs: Any) -> None:
+         report_path: str | None, verbose: bool, **kwargs: Any) -> None:
     """Move constrained samples of TRAJECTORY and keep the rest of its shape.
 
     TRAJECTORY is a CSV or YAML file ('-' for stdin). The constraints file
@@ -130,7 +140,11 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     """
     overrides = stage_overrides(kwargs)
     check_not_same(output, trajectory, constraints_path, config_path)
+    check_report_path(report_path, trajectory, constraints_path, config_path, output)
     pipeline = load_pipeline(config_path, stages, overrides)
     traj, resolved = load_inputs(trajectory, constraints_path, fmt)
     state = run_constrained(pipeline, traj, resolved, trajectory, constraints_path)
     write_result(output, state, traj, out_fmt, precision, format_from_name(trajectory, fmt))
+    emit_reports(report_path, verbose, state.reports, input=source_name(trajectory),
+                 constraints=constraints_path and source_name(constraints_path),
+                 output=source_name(output))

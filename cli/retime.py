@@ -11,7 +11,14 @@ from laptraj.io.formats import FORMATS
 from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.retime import METHODS
 
-from .common import check_not_same, command_errors
+from .common import (
+    check_not_same,
+    check_report_path,
+    command_errors,
+    emit_reports,
+    report_options,
+    source_name,
+)
 from .edit import load_inputs, write_result
 from .stageopts import FloatList, param_callback
 
@@ -42,10 +49,12 @@ from .stageopts import FloatList, param_callback
               help="Output format (default: from the output's extension, else the input's).")
 @click.option("--precision", type=click.IntRange(1, 17), metavar="P",
               help="Write numbers with P significant digits (default: shortest exact form).")
+@report_options
 @command_errors
 def retime(path: str, output: str, method: str, duration: float | None, dt: float,
            vmax: list[float] | None, amax: list[float] | None, at_knots: bool,
-           fmt: str | None, out_fmt: str | None, precision: int | None) -> None:
+           fmt: str | None, out_fmt: str | None, precision: int | None,
+           report_path: str | None, verbose: bool) -> None:
     """Time-parameterize the path in PATH so a robot can execute it.
 
     Writes columns t, the coordinates, then v_<name> (velocity) and
@@ -59,6 +68,7 @@ def retime(path: str, output: str, method: str, duration: float | None, dt: floa
         laptraj retime path.csv --method toppra --vmax 0.5 --amax 2 -o timed.csv
     """
     check_not_same(output, path)
+    check_report_path(report_path, path, output)
     params: dict[str, Any] = {"method": method, "dt": dt, "at_knots": at_knots}
     for key, value in (("duration", duration), ("vmax", vmax), ("amax", amax)):
         if value is not None:
@@ -67,3 +77,5 @@ def retime(path: str, output: str, method: str, duration: float | None, dt: floa
     trajectory, resolved = load_inputs(path, None, fmt)
     state = run_pipeline(pipeline, trajectory, resolved)
     write_result(output, state, trajectory, out_fmt, precision, format_from_name(path, fmt))
+    emit_reports(report_path, verbose, state.reports, input=source_name(path),
+                 output=source_name(output))

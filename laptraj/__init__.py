@@ -10,7 +10,8 @@ parameterization (:func:`retime`), and the stages registered in :data:`laptraj.s
 from laptraj.constraints import read_constraints, resolve
 from laptraj.errors import ConstraintError, InputError, LaptrajError, SolverError
 from laptraj.io import read_trajectory, write_trajectory
-from laptraj.pipeline import build_pipeline, edit, run_pipeline
+from laptraj.pipeline import EditResult, build_pipeline, edit, run_pipeline
+from laptraj.report import StageReport
 from laptraj.retime import LimitRepairWarning, TimedTrajectory, retime
 from laptraj.solvers.arap import arap, arap_cost, length_ratios, segment_angles
 from laptraj.stages.align import Similarity, align, similarity_from_correspondences
@@ -23,11 +24,13 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ConstraintError",
+    "EditResult",
     "InputError",
     "LaptrajError",
     "LimitRepairWarning",
     "Similarity",
     "SolverError",
+    "StageReport",
     "TimedTrajectory",
     "Trajectory",
     "align",

@@ -13,6 +13,7 @@ the wrong type are errors. Command-line flags override the file.
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
@@ -21,6 +22,7 @@ import numpy as np
 from laptraj.constraints import Resolved
 from laptraj.errors import ConstraintError, InputError
 from laptraj.io.yamlfile import Located, line_of, load_yaml
+from laptraj.report import StageReport, laptraj_warnings, recorded_warnings
 from laptraj.stages import DEFAULT_STAGES, STAGES, EditState, Stage
 from laptraj.trajectory import Trajectory
 
@@ -164,7 +166,11 @@ def _section(stage: Stage, section: Any, where: str, source: str) -> dict[str, A
 
 
 def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved) -> EditState:
-    """Run every stage in order on a trajectory and its resolved constraints."""
+    """Run every stage in order on a trajectory and its resolved constraints.
+
+    The returned state's ``reports`` hold one :class:`~laptraj.report.StageReport`
+    per stage.
+    """
     state = EditState.start(
         trajectory.points,
         resolved.indices,
@@ -176,8 +182,55 @@ def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved)
     for stage, params in pipeline.steps:
         if stage.needs_constraints and len(state.indices) == 0:
             raise ConstraintError(f"stage {stage.name!r} needs at least one constraint, got none")
-        state = stage.run(state, params)
+        state = run_stage(stage, params, state)
     return state
+
+
+def run_stage(stage: Stage, params: Mapping[str, Any], state: EditState) -> EditState:
+    """Run one stage, timing it and adding its report to ``state.reports``.
+
+    The warnings it issues are recorded in the report and issued again.
+    """
+    start = time.perf_counter()
+    with recorded_warnings() as caught:
+        out = stage.run(state.replace(figures={}), params)
+    seconds = time.perf_counter() - start
+    report = StageReport(stage.name, seconds, out.figures, laptraj_warnings(caught))
+    return out.replace(figures={}, reports=(*state.reports, report))
+
+
+@dataclasses.dataclass(frozen=True)
+class EditResult:
+    """The result of :func:`edit`.
+
+    Attributes
+    ----------
+    points : ndarray, shape (n, d)
+        The edited trajectory.
+    reference : ndarray, shape (n, d)
+        The reference the shape-preserving stages compared against: the
+        input, aligned when ``align`` ran.
+    reports : tuple of StageReport
+        One report per stage, in order (see :mod:`laptraj.report`).
+    original : ndarray, shape (n, d)
+        The input trajectory.
+    timed : TimedTrajectory or None
+        The time-parameterized result, when the pipeline ends with ``retime``.
+    """
+
+    points: np.ndarray
+    reference: np.ndarray
+    reports: tuple[StageReport, ...]
+    original: np.ndarray
+    timed: Any = None
+
+    def report(self, stage: str) -> StageReport:
+        """The report of the stage called ``stage``."""
+        for r in self.reports:
+            if r.stage == stage:
+                return r
+        raise KeyError(f"no stage {stage!r} ran (stages: "
+                       f"{', '.join(r.stage for r in self.reports)})")
 
 
 def edit(
@@ -189,7 +242,7 @@ def edit(
     params: Mapping[str, Mapping[str, Any]] | None = None,
     weights=None,
     times=None,
-) -> EditState:
+) -> EditResult:
     """Run a pipeline on arrays: the library form of ``laptraj edit``.
 
     Parameters
@@ -208,8 +261,9 @@ def edit(
 
     Returns
     -------
-    EditState
-        ``.points`` is the result; ``.reference`` the aligned reference.
+    EditResult
+        ``.points`` is the result, ``.reference`` the aligned reference,
+        ``.reports`` one :class:`~laptraj.report.StageReport` per stage.
     """
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or len(points) < 2:
@@ -238,4 +292,5 @@ def edit(
     trajectory = Trajectory(columns, points, None if times is None else np.asarray(times, float))
     trajectory.validate("points")
     pipeline = build_pipeline(stages=stages, overrides=params)
-    return run_pipeline(pipeline, trajectory, resolved)
+    state = run_pipeline(pipeline, trajectory, resolved)
+    return EditResult(state.points, state.reference, state.reports, state.original, state.timed)

@@ -52,5 +52,6 @@ def test_the_readme_library_example_runs(monkeypatch):
     monkeypatch.chdir(ROOT)
     namespace: dict = {}
     exec(compile(code, "README.md", "exec"), namespace)  # noqa: S102 - our own README
-    assert namespace["state"].points.shape == (1000, 2)
+    assert namespace["result"].points.shape == (1000, 2)
+    assert [r.stage for r in namespace["result"].reports] == ["align", "laplace", "arap"]
     assert namespace["timed"].duration == pytest.approx(3.0)

@@ -57,6 +57,50 @@ class Similarity:
         """The identity transform in ``d`` dimensions."""
         return cls(1.0, np.eye(d), np.zeros(d))
 
+    def figures(self) -> dict[str, Any]:
+        """The transform as report figures.
+
+        ``scale``; ``rotation_deg``: in 2-D the signed counter-clockwise
+        angle, in higher dimensions the largest angle of
+        ``rotation_angles_deg`` (the ``d // 2`` angles by which the rotation
+        turns its invariant planes, largest first); ``rotation`` (the matrix)
+        and ``translation``.
+        """
+        d = len(self.translation)
+        angles = np.degrees(rotation_angles(self.rotation))
+        if d == 2:
+            signed = float(np.degrees(np.arctan2(self.rotation[1, 0], self.rotation[0, 0])))
+        else:
+            signed = float(angles[0]) if angles.size else 0.0
+        return {
+            "scale": self.scale,
+            "rotation_deg": signed,
+            "rotation_angles_deg": angles,
+            "rotation": self.rotation,
+            "translation": self.translation,
+        }
+
+
+def rotation_angles(rotation) -> np.ndarray:
+    """The angles (radians, largest first) by which a rotation turns its planes.
+
+    A proper rotation of ``R^d`` turns ``d // 2`` mutually orthogonal planes
+    by angles in ``[0, pi]``; its eigenvalues are ``exp(+-i angle)`` (and 1 in
+    odd dimensions). Rotations are normal matrices, so the eigenvalues are
+    accurate to rounding.
+
+    Parameters
+    ----------
+    rotation : array-like, shape (d, d)
+
+    Returns
+    -------
+    ndarray, shape (d // 2,)
+    """
+    rotation = np.asarray(rotation, dtype=float)
+    angles = np.sort(np.abs(np.angle(np.linalg.eigvals(rotation))))[::-1]
+    return angles[0::2][: len(rotation) // 2].copy()
+
 
 def similarity_from_correspondences(
     sources, targets, *, scale: bool = True, rotation: bool = True
@@ -215,15 +259,22 @@ def align(points, indices, targets, *, scale: bool = True, rotation: bool = True
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     mask = state.align_mask
     if not mask.any():
-        return state
-    aligned, _ = align(
+        return state.replace(figures={"constraints": 0})
+    aligned, transform = align(
         state.reference,
         state.indices[mask],
         state.targets[mask],
         scale=params["scale"],
         rotation=params["rotation"],
     )
-    return state.replace(points=aligned, reference=aligned)
+    misfit = np.linalg.norm(aligned[state.indices[mask]] - state.targets[mask], axis=1)
+    figures = {
+        "constraints": int(mask.sum()),
+        **transform.figures(),
+        "fit_residual_rms": float(np.sqrt(np.mean(misfit**2))),
+        "fit_residual_max": float(misfit.max()),
+    }
+    return state.replace(points=aligned, reference=aligned, figures=figures)
 
 
 STAGE = Stage(

@@ -17,6 +17,7 @@ import numpy as np
 
 from laptraj._validate import check_fixed  # noqa: F401 (re-exported)
 from laptraj.errors import ConstraintError, InputError
+from laptraj.report import StageReport
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +46,12 @@ class EditState:
     timed : object or None
         Set by a time-parameterization stage: the timed trajectory to write
         instead of ``points``.
+    figures : mapping
+        The figures of the stage now running: a stage returns
+        ``state.replace(points=..., figures={...})`` and the pipeline moves
+        them into that stage's report (see :mod:`laptraj.report`).
+    reports : tuple of StageReport
+        One report per stage run so far, in order.
     """
 
     points: np.ndarray
@@ -56,6 +63,8 @@ class EditState:
     align_mask: np.ndarray
     times: np.ndarray | None = None
     timed: Any = None
+    figures: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    reports: tuple[StageReport, ...] = ()
 
     def replace(self, **changes: Any) -> EditState:
         """Return a copy with some fields replaced."""

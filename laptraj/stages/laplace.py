@@ -370,7 +370,38 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
         ends=params["ends"],
         constraint_weights=state.weights,
     )
-    return state.replace(points=points)
+    return state.replace(points=points, figures=solve_figures(state, points, params))
+
+
+def solve_figures(state: EditState, points: np.ndarray, params: Mapping[str, Any]) -> dict:
+    """The laplace stage's report figures, measured on its result.
+
+    ``objective`` is eq 14's value, ``||L P' - Delta||^2`` over the kept rows
+    plus, with soft constraints, ``sum (omega w_c)^2 ||p'_c - c||^2``;
+    ``constraint_error`` the largest distance of a constrained sample from
+    its target.
+    """
+    reference, hard = state.reference, params["hard"]
+    a, b = laplacian_coefficients(reference, params["weights"])
+    move = points - reference
+    lx = move.copy()
+    lx[1:] -= a[1:, None] * move[:-1]
+    lx[:-1] -= b[:-1, None] * move[1:]
+    rows = _row_mask(len(points), params["ends"])
+    miss = np.linalg.norm(points[state.indices] - state.targets, axis=1)
+    objective = float(np.sum(lx[rows] ** 2))
+    if not hard:
+        objective += float(np.sum((params["omega"] * state.weights * miss) ** 2))
+    unknowns = 2 * len(points) + (0 if hard else len(state.indices))
+    return {
+        "solver": "augmented banded LU",
+        "constraints": "hard" if hard else "soft",
+        "unknowns": unknowns,
+        "refinement": unknowns >= REFINE_FROM,
+        "objective": objective,
+        "constraint_error": float(miss.max()),
+        "largest_move": float(np.linalg.norm(move, axis=1).max()),
+    }
 
 
 STAGE = Stage(

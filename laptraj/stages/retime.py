@@ -10,24 +10,45 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from laptraj.retime import METHODS, retime
+import numpy as np
+
+from laptraj.report import laptraj_warnings, recorded_warnings
+from laptraj.retime import METHODS, LimitRepairWarning, TimedTrajectory, retime
 from laptraj.stages.base import EditState, Param, Stage
 
 
 def run(state: EditState, params: Mapping[str, Any]) -> EditState:
     """Retime ``state.points`` (with ``state.times`` as knot times, if any)."""
     params = {**STAGE.defaults(), **params}
-    timed = retime(
-        state.points,
-        state.times,
-        method=params["method"],
-        duration=params["duration"],
-        dt=params["dt"],
-        vmax=params["vmax"],
-        amax=params["amax"],
-        at_knots=params["at_knots"],
-    )
-    return state.replace(timed=timed)
+    with recorded_warnings() as caught:
+        timed = retime(
+            state.points,
+            state.times,
+            method=params["method"],
+            duration=params["duration"],
+            dt=params["dt"],
+            vmax=params["vmax"],
+            amax=params["amax"],
+            at_knots=params["at_knots"],
+        )
+    figures = timing_figures(timed, params["vmax"], params["amax"])
+    figures["method"] = params["method"]
+    figures["repairs"] = list(laptraj_warnings(caught, LimitRepairWarning))
+    return state.replace(timed=timed, figures=figures)
+
+
+def timing_figures(timed: TimedTrajectory, vmax, amax) -> dict:
+    """Duration, samples, and peak velocity and acceleration per axis on the
+    output samples, with each peak's ratio to its limit (``None`` without one)."""
+    d = timed.positions.shape[1]
+    figures: dict = {"duration": timed.duration, "samples": len(timed.t)}
+    for name, values, limit in (("velocity", timed.velocities, vmax),
+                                ("acceleration", timed.accelerations, amax)):
+        peak = np.abs(values).max(axis=0)
+        figures[f"peak_{name}"] = peak
+        figures[f"{name}_limit"] = None if limit is None else np.broadcast_to(limit, d)
+        figures[f"{name}_ratio"] = None if limit is None else float(np.max(peak / limit))
+    return figures
 
 
 STAGE = Stage(

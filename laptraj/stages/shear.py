@@ -76,7 +76,9 @@ def shear(points, indices, targets) -> np.ndarray:
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
-    return state.replace(points=shear(state.reference, state.indices, state.targets))
+    points = shear(state.reference, state.indices, state.targets)
+    figures = {"largest_move": float(np.linalg.norm(points - state.reference, axis=1).max())}
+    return state.replace(points=points, figures=figures)
 
 
 STAGE = Stage(

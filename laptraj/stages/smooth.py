@@ -68,7 +68,10 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     start = np.array(state.points, dtype=float)
     start[state.indices] = state.targets
-    return state.replace(points=smooth(start, state.indices, params["iterations"]))
+    points = smooth(start, state.indices, params["iterations"])
+    figures = {"iterations": params["iterations"],
+               "largest_move": float(np.linalg.norm(points - state.reference, axis=1).max())}
+    return state.replace(points=points, figures=figures)
 
 
 STAGE = Stage(
