@@ -43,7 +43,8 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
     "retime": (
         "benchmarks.retime_bench",
         {},
-        {"sizes": (1_000,), "quintic_only_sizes": (100_000,), "budget": 0.5},
+        {"sizes": (1_000,), "quintic_only_sizes": (100_000,), "budget": 0.5,
+         "lasa_shapes": ("GShape", "NShape")},
     ),
     "cli": ("benchmarks.cli_bench", {}, {"repeats": 5}),
     "batch": ("benchmarks.batch_section", {}, {"files": 100, "repeats": 1}),

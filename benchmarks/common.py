@@ -304,6 +304,8 @@ def format_value(value: Any, kind: str) -> str:
         return f"{value:.2e}" if math.isfinite(value) else str(value)
     if kind == "ratio":
         return f"{value:.3g}x" if math.isfinite(value) else str(value)
+    if kind == "ratio4":
+        return f"{value:.4f}x" if math.isfinite(value) else str(value)
     if kind == "pct":
         return f"{value * 100:+.3g}%" if math.isfinite(value) else str(value)
     if kind == "int":

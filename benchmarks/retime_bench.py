@@ -9,15 +9,17 @@ toppra with ``vmax = VMAX`` and ``amax = AMAX`` on every axis; output every
 Beside ``laptraj.retime(..., method="toppra")``, the same toppra problem
 built directly in the benchmark: ``SplineInterpolator`` over the cumulative
 arc length of the samples, the same per-axis velocity and acceleration
-constraints, the gridpoints laptraj starts from (every sample, each interval
-split in two, at least 1000 points), ``ParametrizeConstAccel``, and
-``compute_trajectory()``; then, as a second figure, that trajectory sampled
-every ``DT`` s (positions, velocities, accelerations) through toppra's own
-evaluation. "Overhead" is laptraj's time minus the direct call's, relative
-to the direct call. laptraj also checks the sampled output against the
-limits and re-solves (finer grid, or a uniform time stretch) when it
-exceeds them by more than 1%: the table shows how many toppra solves it
-made and how far the direct call's output exceeds the acceleration limit.
+constraints, ``ParametrizeConstAccel``, and ``compute_trajectory()``, on
+two grids: the same gridpoints laptraj solves on (every sample, each
+interval split in at least two, more where the spline's third derivative
+is large), and an even split (every sample, each interval split in two, at
+least 1000 points: laptraj's grid before 2026-12-15); then, as another
+figure, the first trajectory sampled every ``DT`` s (positions, velocities,
+accelerations) through toppra's own evaluation. "Overhead" is laptraj's
+time minus the same-grid direct call's, relative to it. laptraj also checks
+the sampled output against the limits and re-solves (finer grid, or a
+uniform time stretch) when it exceeds them by more than 1%: the table shows
+how many toppra solves it made and how far each output exceeds the limits.
 """
 
 from __future__ import annotations
@@ -45,9 +47,10 @@ COLUMNS = [
     Column("method", "method"),
     Column("time", "time median [min, max] xreps", "timing"),
     Column("rows", "out rows", "int"),
-    Column("duration", "duration s", "float"),
+    Column("duration", "duration s (LASA: ratio)", "float"),
     Column("toppra_solves", "toppra solves", "int"),
-    Column("peak_accel", "max|a|/amax dense", "float"),
+    Column("peak_vel", "max|v|/vmax dense", "ratio4"),
+    Column("peak_accel", "max|a|/amax dense", "ratio4"),
     Column("overhead", "overhead vs direct", "pct"),
 ]
 
@@ -64,16 +67,32 @@ def path(n: int) -> np.ndarray:
     return SCALE * resampled
 
 
-def direct_toppra(points: np.ndarray):
-    """The same toppra problem, built and solved directly; returns toppra's trajectory."""
+def even_grid(points: np.ndarray) -> np.ndarray:
+    """Every sample's arc length, each interval split in two (at least 1000 points)."""
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]
+    per = max(2, -(-999 // (len(s) - 1)))
+    return np.r_[(s[:-1, None] + np.diff(s)[:, None] * (np.arange(per) / per)).ravel(), s[-1]]
+
+
+def laptraj_grid(points: np.ndarray) -> np.ndarray:
+    """The gridpoints of laptraj's first toppra solve, in arc length (untimed)."""
+    from laptraj.retime import toppra_
+
+    vmax, amax = np.full(points.shape[1], VMAX), np.full(points.shape[1], AMAX)
+    lengths = toppra_.arc_lengths(points)
+    problem = toppra_._Problem.scaled(points, lengths, vmax, amax)
+    stages = toppra_.stages_per_interval(problem.spline.cspl, problem.vlim, problem.alim)
+    return toppra_.gridpoints(problem.path_params, stages) * problem.length
+
+
+def direct_toppra(points: np.ndarray, grid: np.ndarray):
+    """The same toppra problem on ``grid``, built and solved directly; toppra's trajectory."""
     import toppra
     import toppra.algorithm
     import toppra.constraint
 
     d = points.shape[1]
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]
-    per = max(2, -(-999 // (len(s) - 1)))
-    grid = np.r_[(s[:-1, None] + np.diff(s)[:, None] * (np.arange(per) / per)).ravel(), s[-1]]
     vlim = np.tile([-VMAX, VMAX], (d, 1))
     alim = np.tile([-AMAX, AMAX], (d, 1))
     instance = toppra.algorithm.TOPPRA(
@@ -94,18 +113,20 @@ def _sample_direct(trajectory):
     return times, trajectory(times), trajectory(times, 1), trajectory(times, 2)
 
 
-def _dense_peak_ours(retime, points, duration: float) -> float:
-    """max |a| / amax of laptraj's toppra motion sampled at DENSE points (untimed)."""
+def _dense_peaks_ours(retime, points, duration: float) -> tuple[float, float]:
+    """max |v| / vmax and max |a| / amax of laptraj's toppra output at DENSE points (untimed)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         dense = retime(points, method="toppra", vmax=VMAX, amax=AMAX, dt=duration / DENSE)
-    return float(np.max(np.abs(dense.accelerations))) / AMAX
+    return (float(np.max(np.abs(dense.velocities))) / VMAX,
+            float(np.max(np.abs(dense.accelerations))) / AMAX)
 
 
-def _dense_peak_direct(trajectory) -> float:
-    """max |a| / amax of the direct toppra trajectory sampled at DENSE points."""
+def _dense_peaks_direct(trajectory) -> tuple[float, float]:
+    """max |v| / vmax and max |a| / amax of a direct toppra trajectory at DENSE points."""
     times = np.linspace(0.0, trajectory.duration, DENSE + 1)
-    return float(np.max(np.abs(trajectory(times, 2)))) / AMAX
+    return (float(np.max(np.abs(trajectory(times, 1)))) / VMAX,
+            float(np.max(np.abs(trajectory(times, 2)))) / AMAX)
 
 
 def _count_solves(fn) -> int | None:
@@ -130,7 +151,7 @@ def _count_solves(fn) -> int | None:
 
 def run(sizes: Sequence[int] = FULL_SIZES, *,
         quintic_only_sizes: Sequence[int] = QUINTIC_ONLY_SIZES, budget: float = 2.0,
-        min_repeats: int = 3) -> Section:
+        min_repeats: int = 3, lasa_shapes: Sequence[str] | None = None) -> Section:
     """Run the section (see the module docstring)."""
     import toppra  # noqa: F401 - imported once here, outside every timing
 
@@ -163,56 +184,109 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
                 "rows": len(result.t),
                 "duration": result.duration,
                 "toppra_solves": _count_solves(ours) if method == "toppra" else None,
-                "peak_accel": _dense_peak_ours(retime, points, result.duration)
-                if method == "toppra" else None,
+                "peak_vel": None,
+                "peak_accel": None,
                 "overhead": None,
                 "warnings": [str(w.message) for w in caught],
             }
             section.rows.append(row)
-            if method != "toppra":
-                continue
-            trajectory = direct_toppra(points)
-            direct = time_call(lambda p=points: direct_toppra(p), budget=budget,
-                               min_repeats=min_repeats, warmup=False)
-            sampled = _sample_direct(trajectory)
-            sample_time = time_call(lambda t=trajectory: _sample_direct(t), budget=budget / 2,
-                                    min_repeats=min_repeats)
-            row["overhead"] = ratio(timing.median - direct.median, direct.median)
-            section.rows.append({
-                "n": n,
-                "method": "direct toppra solve",
-                "time": direct.as_dict(),
-                "rows": None,
-                "duration": float(trajectory.duration),
-                "toppra_solves": 1,
-                "peak_accel": _dense_peak_direct(trajectory),
-                "overhead": None,
-            })
-            section.rows.append({
-                "n": n,
-                "method": "direct toppra sampling",
-                "time": sample_time.as_dict(),
-                "rows": len(sampled[0]),
-                "duration": None,
-                "toppra_solves": 0,
-                "peak_accel": None,
-                "overhead": None,
-            })
+            if method == "toppra":
+                row["peak_vel"], row["peak_accel"] = _dense_peaks_ours(retime, points,
+                                                                       result.duration)
+                section.rows += _direct_rows(n, points, row, timing, budget, min_repeats)
+    demo_rows, demo_warnings = _lasa_demo_rows(retime, lasa_shapes)
+    section.rows += demo_rows
+    repair_warnings += demo_warnings
     _targets(section)
     section.notes += [
         f"Path: LASA demo resampled to n, scaled by {SCALE:g}; quintic over {DURATION:g} s; "
         f"toppra vmax {VMAX:g}, amax {AMAX:g} per axis; output every {DT:g} s.",
-        "direct toppra solve = SplineInterpolator over arc length + the same constraints and "
-        "starting gridpoints + ParametrizeConstAccel + compute_trajectory(); direct toppra "
-        "sampling = evaluating that trajectory every dt (positions, velocities, accelerations).",
-        "overhead vs direct = (t_laptraj - t_direct_solve) / t_direct_solve; laptraj's time "
-        "includes its limit checks, any re-solves (toppra solves column) and sampling.",
-        f"max|a|/amax dense: the largest acceleration over {DENSE} evenly spaced times "
+        "direct toppra solve = SplineInterpolator over arc length + the same constraints + "
+        "ParametrizeConstAccel + compute_trajectory(), on laptraj's gridpoints (same grid) or "
+        "on every sample with each interval split in two (even grid, laptraj's grid before "
+        "2026-12-15); direct toppra sampling = evaluating the same-grid trajectory every dt "
+        "(positions, velocities, accelerations).",
+        "overhead vs direct = (t_laptraj - t_direct_same_grid) / t_direct_same_grid; laptraj's "
+        "time includes its limit checks, any re-solves (toppra solves column) and sampling.",
+        f"max|v|/vmax, max|a|/amax dense: the largest over {DENSE} evenly spaced times "
         "(laptraj: the same call with a small dt; direct: toppra's own evaluation).",
+        "LASA demos rows: every shape's demo 0 as recorded (1000 samples) scaled by "
+        f"{SCALE:g}; worst case over the demos of each column (duration: the largest ratio "
+        "of laptraj's duration to the even-grid direct call's), time = the sum.",
         f"limit-repair warnings raised by laptraj during the untimed calls: {repair_warnings}",
     ]
     section.seconds = time.perf_counter() - started
     return section
+
+
+def _direct_rows(n, points, row, timing, budget, min_repeats) -> list[dict]:
+    """The direct toppra calls beside laptraj's toppra row (whose overhead it fills)."""
+    grids = {"same grid": laptraj_grid(points), "even grid": even_grid(points)}
+    rows = []
+    for label, grid in grids.items():
+        trajectory = direct_toppra(points, grid)
+        direct = time_call(lambda p=points, g=grid: direct_toppra(p, g), budget=budget,
+                           min_repeats=min_repeats, warmup=False)
+        if label == "same grid":
+            row["overhead"] = ratio(timing.median - direct.median, direct.median)
+            same = trajectory
+        peak_vel, peak_accel = _dense_peaks_direct(trajectory)
+        rows.append({
+            "n": n, "method": f"direct toppra solve, {label} ({len(grid)} points)",
+            "time": direct.as_dict(), "rows": None, "duration": float(trajectory.duration),
+            "toppra_solves": 1, "peak_vel": peak_vel, "peak_accel": peak_accel,
+            "overhead": None,
+        })
+    sampled = _sample_direct(same)
+    sample_time = time_call(lambda t=same: _sample_direct(t), budget=budget / 2,
+                            min_repeats=min_repeats)
+    rows.append({
+        "n": n, "method": "direct toppra sampling", "time": sample_time.as_dict(),
+        "rows": len(sampled[0]), "duration": None, "toppra_solves": 0, "peak_vel": None,
+        "peak_accel": None, "overhead": None,
+    })
+    return rows
+
+
+def _lasa_demo_rows(retime, shapes: Sequence[str] | None) -> tuple[list[dict], int]:
+    """laptraj toppra against the even-grid direct call on LASA demos (worst cases)."""
+    from tests.lasa import lasa_demo, lasa_folder
+
+    if shapes is None:
+        shapes = sorted(p.stem for p in lasa_folder().glob("*.mat"))
+    ours = {"time": 0.0, "solves": 0, "v": 0.0, "a": 0.0, "duration": 0.0}
+    theirs = {"time": 0.0, "v": 0.0, "a": 0.0}
+    warned = 0
+    for shape in shapes:
+        points = SCALE * lasa_demo(shape, 0)[0]
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            tic = time.perf_counter()
+            result = retime(points, method="toppra", vmax=VMAX, amax=AMAX, dt=DT)
+            ours["time"] += time.perf_counter() - tic
+        warned += len(caught)
+        ours["solves"] += _count_solves(
+            lambda p=points: retime(p, method="toppra", vmax=VMAX, amax=AMAX, dt=DT))
+        tic = time.perf_counter()
+        trajectory = direct_toppra(points, even_grid(points))
+        theirs["time"] += time.perf_counter() - tic
+        for store, peaks in ((ours, _dense_peaks_ours(retime, points, result.duration)),
+                             (theirs, _dense_peaks_direct(trajectory))):
+            store["v"], store["a"] = max(store["v"], peaks[0]), max(store["a"], peaks[1])
+        ours["duration"] = max(ours["duration"], result.duration / float(trajectory.duration))
+    label = f"LASA demos ({len(shapes)} shapes)"
+    rows = [
+        {"n": 1000, "method": f"{label}: laptraj toppra",
+         "time": {"median": ours["time"], "min": ours["time"], "max": ours["time"], "repeats": 1},
+         "rows": None, "duration": ours["duration"], "toppra_solves": ours["solves"],
+         "peak_vel": ours["v"], "peak_accel": ours["a"], "overhead": None},
+        {"n": 1000, "method": f"{label}: direct toppra, even grid",
+         "time": {"median": theirs["time"], "min": theirs["time"], "max": theirs["time"],
+                  "repeats": 1},
+         "rows": None, "duration": 1.0, "toppra_solves": len(shapes),
+         "peak_vel": theirs["v"], "peak_accel": theirs["a"], "overhead": None},
+    ]
+    return rows, warned
 
 
 def _find(section, n, method):
@@ -224,8 +298,20 @@ def _find(section, n, method):
 
 def _targets(section: Section) -> None:
     row = _find(section, 1_000, "laptraj toppra")
-    section.targets.append(check("toppra n=1000 overhead over a direct toppra call",
-                                 row and row["overhead"], 0.10, kind="pct"))
+    section.targets.append(check("toppra n=1000 overhead over a same-grid direct toppra call",
+                                 row and row["overhead"], 0.15, kind="pct"))
+    section.targets.append(check("toppra n=1000 max|v|/vmax on the sampled output",
+                                 row and row["peak_vel"], 1.01, kind="ratio4"))
+    section.targets.append(check("toppra n=1000 max|a|/amax on the sampled output",
+                                 row and row["peak_accel"], 1.01, kind="ratio4"))
+    for row in section.rows:
+        if row["method"].endswith("laptraj toppra") and row["method"].startswith("LASA"):
+            section.targets.append(check("toppra LASA demos: worst max|v|/vmax",
+                                         row["peak_vel"], 1.01, kind="ratio4"))
+            section.targets.append(check("toppra LASA demos: worst max|a|/amax",
+                                         row["peak_accel"], 1.01, kind="ratio4"))
+            section.targets.append(check("toppra LASA demos: worst duration / even-grid direct",
+                                         row["duration"], 1.02, kind="ratio4"))
     row = _find(section, 100_000, "laptraj quintic")
     section.targets.append(check("quintic n=1e5 time", row and row["time"]["median"], 0.5,
                                  kind="time"))

@@ -159,16 +159,21 @@ def test_arap_section_tiny():
 
 def test_retime_section_tiny():
     section = retime_bench.run(sizes=(200,), quintic_only_sizes=(300,), budget=0.0,
-                               min_repeats=1)
+                               min_repeats=1, lasa_shapes=("NShape",))
     _serializable(section)
-    by = {(r["n"], r["method"]): r for r in section.rows}
+    by = {(r["n"], r["method"].split(" (")[0]): r for r in section.rows}
     assert set(by) == {(200, "laptraj quintic"), (200, "laptraj toppra"),
-                       (200, "direct toppra solve"), (200, "direct toppra sampling"),
-                       (300, "laptraj quintic")}
-    ours, direct = by[(200, "laptraj toppra")], by[(200, "direct toppra solve")]
+                       (200, "direct toppra solve, same grid"),
+                       (200, "direct toppra solve, even grid"), (200, "direct toppra sampling"),
+                       (300, "laptraj quintic"), (1000, "LASA demos"),
+                       }
+    ours, direct = by[(200, "laptraj toppra")], by[(200, "direct toppra solve, same grid")]
     assert ours["toppra_solves"] >= 1 and ours["overhead"] is not None
     assert ours["duration"] == pytest.approx(direct["duration"], rel=0.05)
-    assert ours["peak_accel"] <= 1.01
+    assert ours["peak_accel"] <= 1.01 and ours["peak_vel"] <= 1.01
+    demos = [r for r in section.rows if r["method"].startswith("LASA demos")]
+    assert [r["toppra_solves"] for r in demos] == [1, 1]
+    assert demos[0]["peak_accel"] <= 1.01 and demos[1]["peak_accel"] > 1.01
     assert by[(300, "laptraj quintic")]["duration"] == pytest.approx(retime_bench.DURATION)
 
 

@@ -9,17 +9,22 @@ returns it with the constant-acceleration parametrizer.
 Two choices keep toppra's output within its limits and its numbers sane:
 
 * Gridpoints (where toppra enforces the constraints) include every sample's
-  path parameter, with each interval between samples split in
-  ``GRID_PER_INTERVAL`` (more on short paths, at least ``MIN_GRIDPOINTS``).
+  path parameter, each interval between samples split in at least
+  ``GRID_PER_INTERVAL`` (more on short paths, at least ``MIN_GRIDPOINTS``),
+  and in more where the spline bends fast (:func:`stages_per_interval`).
   The cubic's second derivative, which drives the acceleration, is linear
   between samples and so peaks *at* samples: toppra's default grid misses
   those peaks. Measured on five LASA demos (1000 samples, metres, vmax 0.5,
   amax 2): default grid, acceleration up to 72x the limit; 2000 or 4000
-  uniform gridpoints, up to 3.1x and 2.7x; this grid, at most 1.006x.
-  Between gridpoints the acceleration can still bulge (measured: 1.08x and
-  1.47x on LASA Leaf_1 and NShape, mid-stage): where the solution exceeds a
-  limit by more than 1%, those stages are split and toppra runs again, which
-  costs less duration than stretching the whole motion in time.
+  uniform gridpoints, up to 3.1x and 2.7x; samples and midpoints, at most
+  1.006x at the gridpoints but up to 1.46x *between* them (LASA NShape,
+  mid-stage). Inside a stage the acceleration is a quadratic in the path
+  parameter whose curvature is set by the spline's third derivative, so
+  gridpoints are added from it before solving: on 60 LASA demos (demos 0
+  and 3 of every shape) one solve then stays within 1.0034x, with 0-7% more
+  gridpoints and durations 0-0.3% shorter. Where a solution still exceeds a
+  limit by more than 1%, those stages are split and toppra runs again,
+  which costs less duration than stretching the whole motion.
 * The problem is solved in units where the path length is 1 and the
   binding limit is about 1, since toppra's solver uses absolute tolerances
   (an ``amax`` of 1e-12 m/s^2 otherwise fails).
@@ -33,6 +38,7 @@ import logging
 import math
 import warnings
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +56,10 @@ from laptraj.retime.limits import (
 GRID_PER_INTERVAL = 2
 #: Gridpoints over the whole path (at least).
 MIN_GRIDPOINTS = 1000
+#: Acceleration allowed to bulge between gridpoints (fraction of the limit) by the grid rule.
+BULGE_FRACTION = 0.005
+#: Most gridpoints per sample interval the grid rule places.
+MAX_GRID_PER_INTERVAL = 64
 #: Grid refinements where the solution exceeds a limit between gridpoints (at most).
 MAX_REFINEMENTS = 3
 #: Each refined stage is split in this many.
@@ -74,27 +84,80 @@ _DEFAULT_ADVICE = (
 )
 
 
-def gridpoints(path_params: np.ndarray) -> np.ndarray:
+def gridpoints(path_params: np.ndarray, stages: np.ndarray | None = None) -> np.ndarray:
     """toppra gridpoints: every sample's path parameter, each interval split evenly.
 
     Parameters
     ----------
     path_params : ndarray, shape (k,)
         Strictly increasing path parameters of the samples.
+    stages : ndarray of int, shape (k - 1,), optional
+        Stages per sample interval, e.g. from :func:`stages_per_interval`
+        (raised to the default below where smaller).
 
     Returns
     -------
-    ndarray, shape ((k - 1) * m + 1,)
-        With ``m = max(GRID_PER_INTERVAL, ceil((MIN_GRIDPOINTS - 1) / (k - 1)))``
-        stages per sample interval: sample ``i`` is gridpoint ``i * m``.
+    ndarray, shape (sum(stages) + 1,)
+        By default ``m = max(GRID_PER_INTERVAL, ceil((MIN_GRIDPOINTS - 1) /
+        (k - 1)))`` stages per sample interval; every sample is a gridpoint.
     """
-    per_interval = max(GRID_PER_INTERVAL, -(-(MIN_GRIDPOINTS - 1) // (len(path_params) - 1)))
-    fractions = np.arange(per_interval) / per_interval
-    inner = path_params[:-1, None] + np.diff(path_params)[:, None] * fractions
-    return np.r_[inner.ravel(), path_params[-1]]
+    widths = np.diff(path_params)
+    base = max(GRID_PER_INTERVAL, -(-(MIN_GRIDPOINTS - 1) // len(widths)))
+    counts = np.full(len(widths), base) if stages is None else np.maximum(stages, base)
+    first = np.cumsum(counts) - counts
+    offsets = np.arange(counts.sum()) - np.repeat(first, counts)
+    inner = np.repeat(path_params[:-1], counts) + np.repeat(widths / counts, counts) * offsets
+    return np.r_[inner, path_params[-1]]
 
 
-def toppra_motion(points: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> Motion:
+def stages_per_interval(spline, vlim: np.ndarray, alim: np.ndarray) -> np.ndarray:
+    """Stages per sample interval that keep the acceleration's bulge below ``BULGE_FRACTION``.
+
+    Inside a toppra stage of width ``h`` the path acceleration ``u`` is
+    constant and ``x = sd**2`` is linear (``x' = 2 u``), so on a cubic
+    spline ``a_j = q_j'' x + q_j' u`` has ``a_j'' = 5 q_j''' u``: between
+    two gridpoints where toppra enforces ``|a_j| <= alim_j`` it rises at
+    most ``h**2 |a_j''| / 8`` above them. ``|u|`` is bounded before solving
+    by ``sum_j |q_j'| alim_j`` (with the arc length as parameter ``u`` is
+    about the tangential acceleration) and by each axis's own limit,
+    ``(alim_j + |q_j''| x_max) / |q_j'|``, with ``x_max`` from the velocity
+    limits.
+
+    Parameters
+    ----------
+    spline : scipy.interpolate.CubicSpline
+        The path in solver units (toppra's ``SplineInterpolator.cspl``).
+    vlim, alim : ndarray, shape (d,)
+        Limits in solver units.
+
+    Returns
+    -------
+    ndarray of int, shape (k - 1,)
+        Between 1 and ``MAX_GRID_PER_INTERVAL``.
+    """
+    coeffs = spline.c.reshape(4, spline.c.shape[1], -1)  # (4, k - 1, d), also for one axis
+    widths = np.diff(spline.x)[:, None]
+    end_slopes = coeffs[2] + widths * (2 * coeffs[1] + 3 * widths * coeffs[0])
+    slopes = np.maximum(np.abs(coeffs[2]), np.abs(end_slopes))
+    bends = np.maximum(np.abs(2 * coeffs[1]), np.abs(2 * coeffs[1] + 6 * widths * coeffs[0]))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_max = np.min(vlim**2 / slopes**2, axis=1, keepdims=True)
+        own_limits = np.min((alim + bends * x_max) / slopes, axis=1)
+        u_max = np.minimum((slopes * alim).sum(axis=1), own_limits)
+        rates = np.max(np.abs(6 * coeffs[0]) / alim, axis=1)
+        counts = widths[:, 0] * np.sqrt(0.625 * rates * u_max / BULGE_FRACTION)
+    counts = np.nan_to_num(counts, nan=1.0, posinf=MAX_GRID_PER_INTERVAL)
+    return np.clip(np.ceil(counts), 1, MAX_GRID_PER_INTERVAL).astype(int)
+
+
+def toppra_motion(
+    points: np.ndarray,
+    vmax: np.ndarray,
+    amax: np.ndarray,
+    *,
+    start_speed: float = 0.0,
+    end_speed: float = 0.0,
+) -> Motion:
     """The time-optimal motion along the samples under per-axis limits.
 
     Where the solution exceeds a limit by more than 1% between gridpoints,
@@ -108,22 +171,29 @@ def toppra_motion(points: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> Mot
         duplicates are merged.
     vmax, amax : ndarray, shape (d,)
         Validated positive limits.
+    start_speed, end_speed : float
+        Speed along the path (arc length per second) at the first and the
+        last sample; 0 (the default) starts and ends at rest. toppra's
+        ``sd_start`` and ``sd_end``.
 
     Returns
     -------
     Motion
-        Starting at time 0 at rest (zero velocity; the acceleration at the
-        ends is whatever is fastest).
+        Starting at time 0 at the given speed (the acceleration at the ends
+        is whatever is fastest).
 
     Raises
     ------
     SolverError
-        When toppra fails; the message names its return code.
+        When toppra fails (the message names its return code), e.g. when a
+        start or end speed cannot be reached under the limits.
     """
     samples = points[distinct_samples(points)]
     lengths = arc_lengths(samples)
-    problem = _Problem.scaled(samples, lengths, vmax, amax)
-    grid = gridpoints(problem.path_params)
+    problem = _Problem.scaled(samples, lengths, vmax, amax, (start_speed, end_speed))
+    grid = gridpoints(
+        problem.path_params, stages_per_interval(problem.spline.cspl, problem.vlim, problem.alim)
+    )
     for refinement in range(MAX_REFINEMENTS + 1):
         motion = problem.solve(grid)
         vpeaks, apeaks = motion.segment_peaks()
@@ -167,31 +237,44 @@ def refined_grid(grid: np.ndarray, stages: np.ndarray) -> np.ndarray:
 class _Problem:
     """The toppra problem in solver units (path length 1, binding limit about 1)."""
 
-    waypoints: np.ndarray  # (k, d), (samples - origin) / length
+    spline: Any  # toppra.SplineInterpolator through the waypoints
     path_params: np.ndarray  # (k,), arc length / length
     vlim: np.ndarray  # (d,)
     alim: np.ndarray  # (d,)
+    speeds: tuple[float, float]  # path velocity at both ends, solver units
     origin: np.ndarray  # (d,)
     length: float  # metres (or the samples' unit) per solver unit
     time_unit: float  # seconds per solver unit
 
     @classmethod
-    def scaled(cls, samples, lengths, vmax, amax) -> _Problem:
+    def scaled(cls, samples, lengths, vmax, amax, end_speeds=(0.0, 0.0)) -> _Problem:
         length = float(lengths[-1])
         time_unit, vlim, alim = _solver_units(length, vmax, amax)
+        path_params = lengths / length
         return cls(
-            (samples - samples[0]) / length,
-            lengths / length,
+            _spline(path_params, (samples - samples[0]) / length),
+            path_params,
             vlim,
             alim,
+            tuple(float(speed) * time_unit / length for speed in end_speeds),
             samples[0],
             length,
             time_unit,
         )
 
+    def constraints(self) -> list:
+        """toppra's constraints on the path, in solver units."""
+        import toppra.constraint
+
+        return [
+            toppra.constraint.JointVelocityConstraint(np.c_[-self.vlim, self.vlim]),
+            toppra.constraint.JointAccelerationConstraint(np.c_[-self.alim, self.alim]),
+        ]
+
     def solve(self, grid: np.ndarray) -> Motion:
         """Run toppra on ``grid``; the resulting motion in physical units."""
-        path, speeds = _parametrize(self.waypoints, self.path_params, grid, self.vlim, self.alim)
+        path = self.spline
+        speeds = _parametrize(path, self.constraints(), grid, self.speeds)
         stage_times = _stage_times(grid, speeds)
         knots = stage_times[np.searchsorted(grid, self.path_params)]
         return Motion(
@@ -240,30 +323,30 @@ def _quiet_toppra() -> Iterator[None]:
         logger.setLevel(level)
 
 
-def _parametrize(
-    waypoints: np.ndarray,
-    path_params: np.ndarray,
-    grid: np.ndarray,
-    vlim: np.ndarray,
-    alim: np.ndarray,
-):
-    """Run toppra; return its path and the path velocity at the gridpoints, shape (N,)."""
+def _spline(path_params: np.ndarray, waypoints: np.ndarray):
+    """toppra's cubic-spline path through the waypoints."""
     # toppra costs ~1 s to import (scipy.interpolate, matplotlib): only retiming pays it.
     import toppra
-    import toppra.algorithm
-    import toppra.constraint
 
     with _quiet_toppra():
         try:
-            path = toppra.SplineInterpolator(path_params, waypoints)
-            constraints = [
-                toppra.constraint.JointVelocityConstraint(np.c_[-vlim, vlim]),
-                toppra.constraint.JointAccelerationConstraint(np.c_[-alim, alim]),
-            ]
+            return toppra.SplineInterpolator(path_params, waypoints)
+        except Exception as err:  # toppra reports bad input with asserts and ValueErrors
+            raise SolverError(
+                f"toppra raised {type(err).__name__} ({err}); {_DEFAULT_ADVICE}"
+            ) from err
+
+
+def _parametrize(path, constraints: list, grid: np.ndarray, end_speeds: tuple[float, float]):
+    """Run toppra; return the path velocity at the gridpoints, shape (N,)."""
+    import toppra.algorithm
+
+    with _quiet_toppra():
+        try:
             instance = toppra.algorithm.TOPPRA(
                 constraints, path, gridpoints=grid, parametrizer="ParametrizeConstAccel"
             )
-            trajectory = instance.compute_trajectory()
+            trajectory = instance.compute_trajectory(*end_speeds)
         except Exception as err:  # toppra reports bad input with asserts and ValueErrors
             raise SolverError(
                 f"toppra raised {type(err).__name__} ({err}); {_DEFAULT_ADVICE}"
@@ -272,9 +355,11 @@ def _parametrize(
     speeds = instance.problem_data.sd_vec
     if trajectory is None or speeds is None:
         advice = _ADVICE.get(code.name, _DEFAULT_ADVICE)
+        if any(end_speeds):
+            advice = "the start or end speed may be out of reach under these limits; " + advice
         reason = str(code.value).split(": ", 1)[-1]
         raise SolverError(f"toppra failed with return code {code.name} ({reason}): {advice}")
-    return path, np.asarray(speeds, dtype=float)
+    return np.asarray(speeds, dtype=float)
 
 
 def _stage_times(grid: np.ndarray, speeds: np.ndarray) -> np.ndarray:

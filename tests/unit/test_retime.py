@@ -356,9 +356,58 @@ def test_toppra_stage_peaks_match_the_generic_search():
         np.testing.assert_allclose(ours.max(axis=0), theirs.max(axis=0), rtol=2e-3)
 
 
-def test_toppra_refines_its_grid_where_it_exceeds_a_limit():
-    # On LASA NShape toppra's solution bulges to 1.46 amax between gridpoints
-    # near the end; a uniform stretch would cost 20% of the duration.
+@pytest.mark.parametrize("shape", ["NShape", "PShape", "GShape", "JShape_2", "WShape"])
+def test_toppra_one_solve_within_the_limits(shape):
+    # These demos bulge to 1.12-1.47 amax between the uniform grid's points;
+    # the grid placed from the spline's third derivative needs no second solve.
+    points = lasa(shape)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", LimitRepairWarning)
+        timed = dense(points, method="toppra", vmax=0.5, amax=2.0)
+    vratio, aratio = peak_ratio(timed, 0.5, 2.0)
+    assert vratio <= TOL and aratio <= TOL
+    assert timed.duration <= direct_toppra_duration(points, 0.5, 2.0) * 1.0001
+
+
+def test_toppra_bulge_between_gridpoints_follows_the_third_derivative():
+    # Inside a stage, a_j'' = 5 q_j''' u (the grid rule's premise): check by
+    # finite differences of the acceleration over the path parameter.
+    from laptraj.retime import toppra_
+
+    points = lasa("NShape")
+    problem = toppra_._Problem.scaled(
+        points, arc_lengths(points), np.array([0.5, 0.5]), np.array([2.0, 2.0])
+    )
+    grid = toppra_.gridpoints(problem.path_params)
+    speeds = toppra_._parametrize(problem.spline, problem.constraints(), grid, (0.0, 0.0))
+    u = 0.5 * np.diff(speeds**2) / np.diff(grid)
+    cspl = problem.spline.cspl
+    stages = np.arange(100, len(grid) - 101, 97)
+    h = 1e-3 * np.diff(grid)[stages]
+    mid = 0.5 * (grid[stages] + grid[stages + 1])
+    x = speeds[stages, None] ** 2 + 2 * u[stages, None] * (mid - grid[stages])[:, None]
+
+    def accel(s, dx):
+        return cspl(s, 2) * (x + dx[:, None]) + cspl(s, 1) * u[stages, None]
+
+    second = (
+        accel(mid + h, 2 * u[stages] * h)
+        - 2 * accel(mid, 0 * h)
+        + accel(mid - h, -2 * u[stages] * h)
+    ) / h[:, None] ** 2
+    expected = 5 * cspl(mid, 3) * u[stages, None]
+    np.testing.assert_allclose(second, expected, rtol=1e-4, atol=1e-6 * np.abs(expected).max())
+
+
+def test_toppra_refines_its_grid_where_it_exceeds_a_limit(monkeypatch):
+    # With an evenly split grid, toppra's solution on LASA NShape bulges to
+    # 1.46 amax between gridpoints near the end; the repair re-solves on a
+    # grid refined there (a uniform stretch would cost 20% of the duration).
+    from laptraj.retime import toppra_
+
+    monkeypatch.setattr(
+        toppra_, "stages_per_interval", lambda spline, *_: np.ones(len(spline.x) - 1, dtype=int)
+    )
     points = lasa("NShape")
     with pytest.warns(LimitRepairWarning, match=r"exceeded `amax` by .*finer grid there"):
         timed = dense(points, method="toppra", vmax=0.5, amax=2.0)
