@@ -118,7 +118,7 @@ def make_continuous(q) -> np.ndarray:
         return q
     dots = np.einsum("ij,ij->i", q[1:], q[:-1])
     flips = np.concatenate(([0], np.cumsum(dots < 0) % 2))
-    q[flips == 1] *= -1
+    q[flips == 1] = 0.0 - q[flips == 1]  # no negative zeros in the output
     return q
 
 
@@ -136,7 +136,7 @@ def normalize(q, *, always: bool = False) -> np.ndarray:
 
 
 def check_unit(q, source: str = "orientation", *, normalise: bool = False,
-               first_line: int | None = None) -> np.ndarray:
+               row_source=None) -> np.ndarray:
     """Validate quaternions of shape ``(n, 4)``; return them unit and continuous.
 
     Parameters
@@ -147,8 +147,9 @@ def check_unit(q, source: str = "orientation", *, normalise: bool = False,
     normalise : bool
         Accept quaternions of any non-zero norm and normalise them; otherwise
         a norm off 1 by more than :data:`UNIT_TOLERANCE` is an error.
-    first_line : int, optional
-        File line of sample 0; errors then name the line of the bad sample.
+    row_source : callable, optional
+        ``row_source(i)`` names the file line of sample ``i`` (``"file:12"``);
+        by default errors name ``"source: sample i"``.
 
     Raises
     ------
@@ -161,9 +162,7 @@ def check_unit(q, source: str = "orientation", *, normalise: bool = False,
         raise InputError(f"{source}: expected quaternions with shape (n, 4), got {q.shape}")
 
     def where(i: int) -> str:
-        if first_line is None:
-            return f"{source}: sample {i}"
-        return f"{source}:{first_line + i}"
+        return f"{source}: sample {i}" if row_source is None else row_source(i)
 
     bad = np.flatnonzero(~np.all(np.isfinite(q), axis=1))
     if bad.size:

@@ -1,4 +1,11 @@
-"""The trajectory value: sampled points, column names and an optional time column."""
+"""The trajectory value: sampled points, column names, an optional time column
+and an optional orientation.
+
+Channel layout: the time column is ``t`` or ``time``; an orientation is a unit
+quaternion in four columns, found by the names ``qx, qy, qz, qw`` (scalar
+last, any column order in the file) or named explicitly (``--orientation``);
+every other column is a position coordinate.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +16,55 @@ import numpy as np
 from laptraj.errors import InputError
 
 TIME_COLUMNS = ("t", "time")
+
+#: The default orientation columns, in the order x, y, z, w (scalar last).
+ORIENTATION_COLUMNS = ("qx", "qy", "qz", "qw")
+
+
+def orientation_layout(columns, orientation=None, source: str = "input"):
+    """The four orientation columns of a file, in the order x, y, z, w.
+
+    Parameters
+    ----------
+    columns : sequence of str
+        All column names of the file.
+    orientation : str, sequence of str or False, optional
+        None: the columns ``qx, qy, qz, qw`` if the file has them. A string
+        ``"a,b,c,d"`` or four names: those columns, listed x, y, z, w (scalar
+        last), or w, x, y, z (scalar first) when the first name ends in ``w``
+        (``quat_w,quat_x,quat_y,quat_z``). False: no orientation.
+
+    Returns
+    -------
+    tuple of 4 str, or None
+    """
+    columns = tuple(columns)
+    if orientation is False:
+        return None
+    if orientation is None:
+        present = [c for c in ORIENTATION_COLUMNS if c in columns]
+        if not present:
+            return None
+        if len(present) < 4:
+            missing = [c for c in ORIENTATION_COLUMNS if c not in columns]
+            raise InputError(
+                f"{source}: has orientation column(s) {', '.join(present)} but not "
+                f"{', '.join(missing)}: an orientation needs all four of qx, qy, qz, qw "
+                "(or name the columns with --orientation)"
+            )
+        return ORIENTATION_COLUMNS
+    names = orientation.split(",") if isinstance(orientation, str) else list(orientation)
+    names = [str(c).strip() for c in names]
+    if len(names) != 4 or len(set(names)) != 4 or not all(names):
+        raise InputError(f"orientation columns: expected four different column names, "
+                         f"got {','.join(names)!r}")
+    for name in names:
+        if name not in columns or name in TIME_COLUMNS:
+            raise InputError(f"{source}: orientation column {name!r} is not among the "
+                             f"columns ({', '.join(columns)})")
+    if names[0].lower().endswith("w"):
+        names = names[1:] + names[:1]
+    return tuple(names)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,11 +79,17 @@ class Trajectory:
         The coordinate columns, in file order.
     times : ndarray, shape (n,) or None
         The time column, if the file has one (``t`` or ``time``).
+    orientation : ndarray, shape (n, 4) or None
+        Unit quaternions, scalar last ``(x, y, z, w)``, sign-continuous.
+    orientation_columns : tuple of 4 str or None
+        The file columns holding the x, y, z and w components.
     """
 
     columns: tuple[str, ...]
     points: np.ndarray
     times: np.ndarray | None = None
+    orientation: np.ndarray | None = None
+    orientation_columns: tuple[str, ...] | None = None
 
     @property
     def time_column(self) -> str | None:
@@ -39,9 +101,9 @@ class Trajectory:
 
     @property
     def coordinate_columns(self) -> tuple[str, ...]:
-        """Names of the coordinate columns, in file order."""
-        time = self.time_column
-        return tuple(c for c in self.columns if c != time)
+        """Names of the position coordinate columns, in file order."""
+        skip = {self.time_column, *(self.orientation_columns or ())}
+        return tuple(c for c in self.columns if c not in skip)
 
     @property
     def n(self) -> int:
@@ -54,35 +116,56 @@ class Trajectory:
         return self.points.shape[1]
 
     def with_points(self, points: np.ndarray) -> Trajectory:
-        """The same columns and times with new coordinates."""
+        """The same columns, times and orientation with new coordinates."""
         return dataclasses.replace(self, points=np.asarray(points, dtype=float))
+
+    def with_orientation(self, orientation) -> Trajectory:
+        """The same trajectory with new quaternions (needs orientation columns)."""
+        if self.orientation_columns is None:
+            raise InputError("the trajectory has no orientation columns")
+        return dataclasses.replace(self, orientation=np.asarray(orientation, dtype=float))
 
     def table(self) -> np.ndarray:
         """All columns as one ``(n, len(columns))`` array, in file order."""
         time = self.time_column
-        if time is None:
+        if time is None and self.orientation_columns is None:
             return self.points
         out = np.empty((self.n, len(self.columns)))
-        j = self.columns.index(time)
-        out[:, j] = self.times
-        out[:, [i for i in range(len(self.columns)) if i != j]] = self.points
+        if time is not None:
+            out[:, self.columns.index(time)] = self.times
+        if self.orientation_columns is not None:
+            for k, name in enumerate(self.orientation_columns):
+                out[:, self.columns.index(name)] = self.orientation[:, k]
+        out[:, [self.columns.index(c) for c in self.coordinate_columns]] = self.points
         return out
 
     @classmethod
-    def from_table(cls, columns, table, source: str = "input") -> Trajectory:
-        """Split a table into time and coordinates and validate it."""
+    def from_table(cls, columns, table, source: str = "input", *, orientation=None,
+                   normalize: bool = False, row_source=None) -> Trajectory:
+        """Split a table into time, orientation and coordinates and validate it.
+
+        ``orientation`` chooses the orientation columns (see
+        :func:`orientation_layout`); ``normalize`` accepts quaternions that
+        are not unit and normalises them; ``row_source(i)`` names the file
+        line of sample ``i`` in error messages.
+        """
         columns = tuple(columns)
         table = np.asarray(table, dtype=float)
         time_names = [c for c in columns if c in TIME_COLUMNS]
         if len(time_names) > 1:
             raise InputError(f"{source}: more than one time column ({', '.join(time_names)})")
-        if time_names:
-            j = columns.index(time_names[0])
-            times = table[:, j].copy()
-            points = np.delete(table, j, axis=1)
-        else:
-            times, points = None, table
-        trajectory = cls(columns, np.ascontiguousarray(points), times)
+        layout = orientation_layout(columns, orientation, source)
+        quaternions = None
+        if layout is not None:
+            from laptraj.orientation import check_unit
+
+            raw = table[:, [columns.index(c) for c in layout]]
+            quaternions = check_unit(raw, source, normalise=normalize, row_source=row_source)
+        times = table[:, columns.index(time_names[0])].copy() if time_names else None
+        skip = {*time_names, *(layout or ())}
+        keep = [j for j, c in enumerate(columns) if c not in skip]
+        points = table if len(keep) == len(columns) else table[:, keep]
+        trajectory = cls(columns, np.ascontiguousarray(points), times, quaternions, layout)
         trajectory.validate(source)
         return trajectory
 
@@ -92,6 +175,9 @@ class Trajectory:
             seen = [c for c in self.columns if self.columns.count(c) > 1][0]
             raise InputError(f"{source}: column {seen!r} appears more than once")
         if self.points.ndim != 2 or self.points.shape[1] < 1:
+            if self.orientation_columns is not None:
+                raise InputError(f"{source}: no position columns besides the orientation "
+                                 f"({', '.join(self.orientation_columns)})")
             raise InputError(f"{source}: no coordinate columns")
         if self.n < 2:
             raise InputError(f"{source}: expected at least 2 samples, got {self.n}")
@@ -110,3 +196,17 @@ class Trajectory:
                     f"{source}: time must increase strictly, but sample {i} has "
                     f"t = {float(self.times[i])!r} after t = {float(self.times[i - 1])!r}"
                 )
+        if self.orientation is not None or self.orientation_columns is not None:
+            self._validate_orientation(source)
+
+    def _validate_orientation(self, source: str) -> None:
+        q = self.orientation
+        if self.orientation_columns is None or len(self.orientation_columns) != 4:
+            raise InputError(f"{source}: an orientation needs its four column names")
+        if np.shape(q) != (self.n, 4):
+            raise InputError(f"{source}: expected {self.n} quaternions, got shape {np.shape(q)}")
+        if not np.all(np.isfinite(q)):
+            raise InputError(f"{source}: non-finite quaternion values")
+        norms = np.linalg.norm(q, axis=1)
+        if np.max(np.abs(norms - 1.0)) > 1e-6:
+            raise InputError(f"{source}: quaternions are not unit")

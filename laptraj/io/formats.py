@@ -40,7 +40,7 @@ def format_from_name(name: str, given: str | None = None) -> str:
     return _EXTENSIONS.get(ext, "csv")
 
 
-def read_trajectory(stream: IO[str], source: str, fmt: str = "csv") -> Trajectory:
+def read_trajectory(stream: IO[str], source: str, fmt: str = "csv", **layout) -> Trajectory:
     """Read a trajectory from a text stream.
 
     Parameters
@@ -49,6 +49,8 @@ def read_trajectory(stream: IO[str], source: str, fmt: str = "csv") -> Trajector
     source : str
         Name used in error messages (a path, or ``<stdin>``).
     fmt : {"csv", "yaml"}
+    **layout
+        ``orientation`` and ``normalize``, passed to :meth:`Trajectory.from_table`.
     """
     text = stream.read()
     if text.startswith("\ufeff"):
@@ -56,14 +58,14 @@ def read_trajectory(stream: IO[str], source: str, fmt: str = "csv") -> Trajector
     if not text.strip():
         raise InputError(f"{source}: the file is empty")
     if fmt == "yaml":
-        return _read_yaml(text, source)
-    return _read_csv(text, source)
+        return _read_yaml(text, source, **layout)
+    return _read_csv(text, source, **layout)
 
 
 # ------------------------------------------------------------------- CSV
 
 
-def _read_csv(text: str, source: str) -> Trajectory:
+def _read_csv(text: str, source: str, **layout) -> Trajectory:
     lines = text.splitlines()
     header_at = next(
         (i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")),
@@ -80,7 +82,13 @@ def _read_csv(text: str, source: str) -> Trajectory:
     if table is None:
         table = _parse_slow(body, columns, source, header_at + 2)
     _check_time_order(columns, table, body, source, header_at + 2)
-    return Trajectory.from_table(columns, table, source)
+
+    def row_source(i: int) -> str:
+        rows = (header_at + 2 + k for k, line in enumerate(body)
+                if line.strip() and not line.lstrip().startswith("#"))
+        return f"{source}:{next(r for k, r in enumerate(rows) if k == i)}"
+
+    return Trajectory.from_table(columns, table, source, row_source=row_source, **layout)
 
 
 def _check_time_order(columns, table, body, source, first_line) -> None:
@@ -160,7 +168,7 @@ def _parse_slow(body: list[str], columns: list[str], source: str, first_line: in
 # ------------------------------------------------------------------ YAML
 
 
-def _read_yaml(text: str, source: str) -> Trajectory:
+def _read_yaml(text: str, source: str, **layout) -> Trajectory:
     data = load_yaml(text, source)
     if not isinstance(data, dict):
         kind = "a list" if isinstance(data, list) else type(data).__name__
@@ -199,7 +207,12 @@ def _read_yaml(text: str, source: str) -> Trajectory:
                          for i, v in enumerate(times)])
         table = np.column_stack([tcol, table])
         names = [times_key, *columns]
-    return Trajectory.from_table(names, table, source)
+
+    def row_source(i: int) -> str:
+        row = points[i]
+        return line_of(row, source) if getattr(row, "line", 0) else f"{source}: points[{i}]"
+
+    return Trajectory.from_table(names, table, source, row_source=row_source, **layout)
 
 
 def _number(value, where: str) -> float:
@@ -230,22 +243,24 @@ def number_formatter(precision: int | None):
 
 
 def write_table(stream: IO[str], columns: Sequence[str], table: np.ndarray, fmt: str = "csv",
-                precision: int | None = None, times_key: str | None = None) -> None:
+                precision: int | None = None, times_key: str | None = None,
+                exact: Sequence[str] = ()) -> None:
     """Write a table of floats with a header, as CSV or YAML.
 
     ``times_key`` names the time column: it is always written exactly (never
     rounded by ``precision``), and in YAML it goes under its own key instead
-    of inside ``points``.
+    of inside ``points``. The ``exact`` columns (quaternions, which must stay
+    unit) are never rounded either.
     """
     number = number_formatter(precision)
     table = np.asarray(table, dtype=float)
     if fmt == "yaml":
-        _write_yaml(stream, list(columns), table, number, times_key)
+        _write_yaml(stream, list(columns), table, number, times_key, exact)
         return
     header = io.StringIO()
     csv.writer(header, lineterminator="\n").writerow(columns)
     stream.write(header.getvalue())
-    formats = [repr if c == times_key else number for c in columns]
+    formats = [repr if c == times_key or c in exact else number for c in columns]
     for row in table.tolist():
         stream.write(",".join([f(v) for f, v in zip(formats, row, strict=True)]) + "\n")
 
@@ -263,21 +278,22 @@ def _yaml_number(number):
     return fmt
 
 
-def _write_yaml(stream, columns, table, number, times_key) -> None:
+def _write_yaml(stream, columns, table, number, times_key, exact=()) -> None:
     number = _yaml_number(number)
+    exact_number = _yaml_number(repr)
     if times_key is not None and times_key in columns:
         j = columns.index(times_key)
         times = table[:, j]
         table = np.delete(table, j, axis=1)
         columns = [c for c in columns if c != times_key]
         stream.write(f"columns: [{', '.join(_yaml_name(c) for c in columns)}]\n")
-        exact = _yaml_number(repr)
-        stream.write(f"{times_key}: [{', '.join(map(exact, times.tolist()))}]\n")
+        stream.write(f"{times_key}: [{', '.join(map(exact_number, times.tolist()))}]\n")
     else:
         stream.write(f"columns: [{', '.join(_yaml_name(c) for c in columns)}]\n")
     stream.write("points:\n")
+    formats = [exact_number if c in exact else number for c in columns]
     for row in table.tolist():
-        stream.write(f"- [{', '.join(map(number, row))}]\n")
+        stream.write(f"- [{', '.join(f(v) for f, v in zip(formats, row, strict=True))}]\n")
 
 
 def _yaml_name(name: str) -> str:
@@ -293,4 +309,4 @@ def write_trajectory(stream: IO[str], trajectory: Trajectory, fmt: str = "csv",
                      precision: int | None = None) -> None:
     """Write a trajectory with its original column names and order."""
     write_table(stream, trajectory.columns, trajectory.table(), fmt, precision,
-                times_key=trajectory.time_column)
+                times_key=trajectory.time_column, exact=trajectory.orientation_columns or ())

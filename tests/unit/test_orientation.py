@@ -214,7 +214,7 @@ def test_check_unit_errors():
     q = np.tile(ori.IDENTITY, (3, 1))
     q[1, 3] = 1.01
     with pytest.raises(InputError, match=r"traj.csv:5: quaternion has norm 1.01.*--normalize"):
-        ori.check_unit(q, "traj.csv", first_line=4)
+        ori.check_unit(q, "traj.csv", row_source=lambda i: f"traj.csv:{i + 4}")
     fixed = ori.check_unit(q, "traj.csv", normalise=True)
     assert np.array_equal(fixed[1], ori.IDENTITY)
     q[1] = np.nan
