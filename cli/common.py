@@ -160,3 +160,22 @@ def emit_reports(report_path: str | None, verbose: bool, reports, **extra: Any) 
         click.echo(text, err=True, nl=False)
     else:
         write_atomic(report_path, lambda stream: stream.write(text))
+
+
+def orientation_option(value: str | None):
+    """``--orientation``: None (find qx,qy,qz,qw), ``none`` (no orientation) or COLS."""
+    if value is None:
+        return None
+    return False if value.strip().lower() == "none" else value
+
+
+def pose_options(func: Callable[..., Any]) -> Callable[..., Any]:
+    """The ``--orientation`` and ``--normalize`` options of commands reading poses."""
+    func = click.option(
+        "--normalize", is_flag=True,
+        help="Accept quaternions that are not unit (within 1e-6) and normalise them.")(func)
+    return click.option(
+        "--orientation", metavar="COLS",
+        help="The four quaternion columns, x,y,z,w (scalar last) or w,x,y,z when the "
+             "first name ends in 'w' (e.g. quat_w,quat_x,quat_y,quat_z); default: "
+             "qx,qy,qz,qw if present; 'none': every column is a position.")(func)

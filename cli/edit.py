@@ -10,7 +10,13 @@ from laptraj.constraints import empty, read_constraints, resolve
 from laptraj.errors import ConstraintError
 from laptraj.io import format_from_name, read_trajectory, write_table, write_trajectory
 from laptraj.io.formats import FORMATS
-from laptraj.pipeline import build_pipeline, parse_stage_list, read_config, run_pipeline
+from laptraj.pipeline import (
+    build_pipeline,
+    parse_stage_list,
+    read_config,
+    result_trajectory,
+    run_pipeline,
+)
 from laptraj.stages import DEFAULT_STAGES, STAGES
 
 from .common import (
@@ -20,17 +26,26 @@ from .common import (
     emit,
     emit_reports,
     open_text,
+    orientation_option,
+    pose_options,
     report_options,
     source_name,
 )
 from .stageopts import stage_options, stage_overrides
 
 
-def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | None):
-    """Read a trajectory and its constraints (resolved against it)."""
+def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | None,
+                orientation: str | None = None, normalize: bool = False):
+    """Read a trajectory and its constraints (resolved against it).
+
+    ``orientation`` and ``normalize`` are the ``--orientation`` and
+    ``--normalize`` options (see :func:`cli.common.pose_options`).
+    """
     tfmt = format_from_name(trajectory_path, fmt)
+    layout = orientation_option(orientation)
     with open_text(trajectory_path) as stream:
-        trajectory = read_trajectory(stream, source_name(trajectory_path), tfmt)
+        trajectory = read_trajectory(stream, source_name(trajectory_path), tfmt,
+                                     orientation=layout, normalize=normalize)
     if constraints_path is None:
         cset = empty()
     else:
@@ -103,7 +118,7 @@ def write_result(output: str | None, state, trajectory, fmt: str | None, precisi
         header, table = state.timed.columns(list(trajectory.coordinate_columns))
         emit(output, lambda s: write_table(s, header, table, fmt, precision, times_key="t"))
     else:
-        result = trajectory.with_points(state.points)
+        result = result_trajectory(state, trajectory)
         emit(output, lambda s: write_trajectory(s, result, fmt, precision))
 
 
@@ -124,12 +139,14 @@ def write_result(output: str | None, state, trajectory, fmt: str | None, precisi
               help="Output format (default: from the output's extension, else the input's).")
 @click.option("--precision", type=click.IntRange(1, 17), metavar="P",
               help="Write numbers with P significant digits (default: shortest exact form).")
+@pose_options
 @report_options
 @stage_options
 @command_errors
 def edit(trajectory: str, constraints_path: str | None, output: str, config_path: str | None,
          stages: str | None, fmt: str | None, out_fmt: str | None, precision: int | None,
-         report_path: str | None, verbose: bool, **kwargs: Any) -> None:
+         orientation: str | None, normalize: bool, report_path: str | None, verbose: bool,
+         **kwargs: Any) -> None:
     """Move constrained samples of TRAJECTORY and keep the rest of its shape.
 
     TRAJECTORY is a CSV or YAML file ('-' for stdin). The constraints file
@@ -142,7 +159,7 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     check_not_same(output, trajectory, constraints_path, config_path)
     check_report_path(report_path, trajectory, constraints_path, config_path, output)
     pipeline = load_pipeline(config_path, stages, overrides)
-    traj, resolved = load_inputs(trajectory, constraints_path, fmt)
+    traj, resolved = load_inputs(trajectory, constraints_path, fmt, orientation, normalize)
     state = run_constrained(pipeline, traj, resolved, trajectory, constraints_path)
     write_result(output, state, traj, out_fmt, precision, format_from_name(trajectory, fmt))
     emit_reports(report_path, verbose, state.reports, input=source_name(trajectory),

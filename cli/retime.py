@@ -16,6 +16,7 @@ from .common import (
     check_report_path,
     command_errors,
     emit_reports,
+    pose_options,
     report_options,
     source_name,
 )
@@ -49,11 +50,13 @@ from .stageopts import FloatList, param_callback
               help="Output format (default: from the output's extension, else the input's).")
 @click.option("--precision", type=click.IntRange(1, 17), metavar="P",
               help="Write numbers with P significant digits (default: shortest exact form).")
+@pose_options
 @report_options
 @command_errors
 def retime(path: str, output: str, method: str, duration: float | None, dt: float,
            vmax: list[float] | None, amax: list[float] | None, at_knots: bool,
            fmt: str | None, out_fmt: str | None, precision: int | None,
+           orientation: str | None, normalize: bool,
            report_path: str | None, verbose: bool) -> None:
     """Time-parameterize the path in PATH so a robot can execute it.
 
@@ -74,7 +77,7 @@ def retime(path: str, output: str, method: str, duration: float | None, dt: floa
         if value is not None:
             params[key] = value
     pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})
-    trajectory, resolved = load_inputs(path, None, fmt)
+    trajectory, resolved = load_inputs(path, None, fmt, orientation, normalize)
     state = run_pipeline(pipeline, trajectory, resolved)
     write_result(output, state, trajectory, out_fmt, precision, format_from_name(path, fmt))
     emit_reports(report_path, verbose, state.reports, input=source_name(path),

@@ -57,7 +57,7 @@ from laptraj.io import (
     write_table,
     write_trajectory,
 )
-from laptraj.pipeline import Pipeline, build_pipeline, run_pipeline
+from laptraj.pipeline import Pipeline, build_pipeline, result_trajectory, run_pipeline
 
 #: File name endings of trajectory files.
 TRAJECTORY_SUFFIXES: tuple[str, ...] = (".csv", ".yaml", ".yml")
@@ -466,7 +466,7 @@ def _render(state, trajectory, fmt: str, precision: int | None) -> str:
         header, table = state.timed.columns(list(trajectory.coordinate_columns))
         write_table(buffer, header, table, fmt, precision, times_key="t")
     else:
-        write_trajectory(buffer, trajectory.with_points(state.points), fmt, precision)
+        write_trajectory(buffer, result_trajectory(state, trajectory), fmt, precision)
     return buffer.getvalue()
 
 

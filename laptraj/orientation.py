@@ -38,6 +38,8 @@ the optimal RMS change.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from laptraj.errors import InputError
@@ -336,3 +338,67 @@ def matrix_to_quaternion(rotation) -> np.ndarray:
 
         return Rotation.from_matrix(rotation).as_quat()
     return None
+
+
+# ------------------------------------------------------------ pipeline state
+
+
+@dataclasses.dataclass(frozen=True)
+class OrientationState:
+    """The orientation part of an edit, carried by ``EditState.orientation``.
+
+    Attributes
+    ----------
+    current : ndarray, shape (n, 4)
+        The orientations so far (unit quaternions, scalar last).
+    reference : ndarray, shape (n, 4)
+        The reference the orientation edit keeps the relative rotations of:
+        the input, rotated by ``align`` once it has run.
+    original : ndarray, shape (n, 4)
+        The input orientations, never changed.
+    indices : ndarray of int, shape (k,)
+        Orientation-constrained samples, sorted and unique.
+    targets : ndarray, shape (k, 4)
+        The orientation each of them must take.
+    """
+
+    current: np.ndarray
+    reference: np.ndarray
+    original: np.ndarray
+    indices: np.ndarray
+    targets: np.ndarray
+
+    @classmethod
+    def start(cls, orientation, indices=(), targets=()) -> OrientationState:
+        """The state of an input orientation path and its constraints."""
+        q = np.asarray(orientation, dtype=float)
+        idx = np.asarray(indices, dtype=np.intp).ravel()
+        t = np.asarray(targets, dtype=float).reshape(len(idx), 4)
+        order = np.argsort(idx, kind="stable")
+        return cls(q, q, q, idx[order], t[order])
+
+    def replace(self, **changes) -> OrientationState:
+        """A copy with some fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+
+def align_state(state: OrientationState, rotation=None) -> tuple[OrientationState, float]:
+    """Rotate every orientation (reference and current) from the left.
+
+    ``rotation`` is the similarity rotation of the positions (2x2: about z,
+    3x3); other dimensions leave the orientations as they are. Without a
+    rotation and with orientation constraints, the rotation ``Q`` minimising
+    ``sum_c ||Q R_c - T_c||_F^2`` is used (orientations aligned alone).
+    Returns the new state and the rotation angle (rad).
+    """
+    if rotation is not None:
+        q = matrix_to_quaternion(rotation)
+    elif len(state.indices):
+        q = average_rotation(multiply(state.targets, conjugate(state.reference[state.indices])))
+    else:
+        q = None
+    if q is None:
+        return state, 0.0
+    angle = float(angle_between(IDENTITY, q))
+    reference = make_continuous(multiply(q, state.reference))
+    return state.replace(reference=reference, current=reference), angle

@@ -179,11 +179,28 @@ def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved)
         resolved.align_mask,
         trajectory.times,
     )
+    if trajectory.orientation is not None:
+        from laptraj.orientation import OrientationState
+
+        state = state.replace(orientation=OrientationState.start(
+            trajectory.orientation,
+            getattr(resolved, "orientation_indices", ()),
+            getattr(resolved, "orientation_targets", ()),
+        ))
     for stage, params in pipeline.steps:
         if stage.needs_constraints and len(state.indices) == 0:
             raise ConstraintError(f"stage {stage.name!r} needs at least one constraint, got none")
         state = run_stage(stage, params, state)
     return state
+
+
+def result_trajectory(state: EditState, trajectory: Trajectory) -> Trajectory:
+    """The edited trajectory: ``trajectory``'s columns with the state's points
+    (and orientations, for a pose trajectory)."""
+    result = trajectory.with_points(state.points)
+    if state.orientation is not None:
+        result = result.with_orientation(state.orientation.current)
+    return result
 
 
 def run_stage(stage: Stage, params: Mapping[str, Any], state: EditState) -> EditState:

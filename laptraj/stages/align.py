@@ -259,6 +259,9 @@ def align(points, indices, targets, *, scale: bool = True, rotation: bool = True
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     mask = state.align_mask
     if not mask.any():
+        if state.orientation is not None and len(state.orientation.indices) and \
+                params["rotation"]:
+            return _align_orientations(state, None, {"constraints": 0})
         return state.replace(figures={"constraints": 0})
     aligned, transform = align(
         state.reference,
@@ -274,7 +277,19 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
         "fit_residual_rms": float(np.sqrt(np.mean(misfit**2))),
         "fit_residual_max": float(misfit.max()),
     }
-    return state.replace(points=aligned, reference=aligned, figures=figures)
+    state = state.replace(points=aligned, reference=aligned)
+    if state.orientation is not None:
+        return _align_orientations(state, transform.rotation, figures)
+    return state.replace(figures=figures)
+
+
+def _align_orientations(state: EditState, rotation, figures) -> EditState:
+    """Rotate a pose trajectory's orientations with its positions (or alone)."""
+    from laptraj.orientation import align_state
+
+    orientation, angle = align_state(state.orientation, rotation)
+    figures = {**figures, "orientation_rotation": angle}
+    return state.replace(orientation=orientation, figures=figures)
 
 
 STAGE = Stage(
@@ -286,5 +301,6 @@ STAGE = Stage(
         Param("rotation", bool, True, "estimate a rotation (--no-rotation: R = I)",
               flag="--rotation/--no-rotation"),
     ),
-    help="Similarity alignment (scale, rotation, translation) of the reference by SVD.",
+    help="Similarity alignment (scale, rotation, translation) of the reference by SVD; "
+    "the orientations of a pose trajectory turn with it.",
 )

@@ -46,6 +46,9 @@ class EditState:
     timed : object or None
         Set by a time-parameterization stage: the timed trajectory to write
         instead of ``points``.
+    orientation : OrientationState or None
+        The orientations of a pose trajectory and their constraints
+        (:class:`laptraj.orientation.OrientationState`); None without any.
     figures : mapping
         The figures of the stage now running: a stage returns
         ``state.replace(points=..., figures={...})`` and the pipeline moves
@@ -65,6 +68,7 @@ class EditState:
     timed: Any = None
     figures: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     reports: tuple[StageReport, ...] = ()
+    orientation: Any = None
 
     def replace(self, **changes: Any) -> EditState:
         """Return a copy with some fields replaced."""

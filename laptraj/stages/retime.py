@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj.errors import InputError
 from laptraj.report import laptraj_warnings, recorded_warnings
 from laptraj.retime import METHODS, LimitRepairWarning, TimedTrajectory, retime
 from laptraj.stages.base import EditState, Param, Stage
@@ -20,6 +21,9 @@ from laptraj.stages.base import EditState, Param, Stage
 def run(state: EditState, params: Mapping[str, Any]) -> EditState:
     """Retime ``state.points`` (with ``state.times`` as knot times, if any)."""
     params = {**STAGE.defaults(), **params}
+    if state.orientation is not None:
+        raise InputError("retime does not yet time pose trajectories (orientation columns "
+                         "found); retime the positions alone with --orientation none")
     with recorded_warnings() as caught:
         timed = retime(
             state.points,
