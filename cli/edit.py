@@ -12,6 +12,7 @@ from laptraj.io import format_from_name, read_trajectory, write_table, write_tra
 from laptraj.io.formats import FORMATS
 from laptraj.pipeline import (
     build_pipeline,
+    check_supported,
     parse_stage_list,
     read_config,
     result_trajectory,
@@ -93,12 +94,13 @@ def run_constrained(pipeline, trajectory, resolved, trajectory_path: str,
                     constraints_path: str | None):
     """Run the pipeline; constraint errors name the constraints file."""
     needs = [stage.name for stage, _ in pipeline.steps if stage.needs_constraints]
-    if needs and len(resolved.indices) == 0:
+    if needs and resolved.count == 0:
         if constraints_path is None:
             raise ConstraintError(f"{source_name(trajectory_path)}: no constraints given; "
                                   f"stage {needs[0]!r} needs some (-c FILE)")
         raise ConstraintError(f"{source_name(constraints_path)}: no constraints; "
                               f"stage {needs[0]!r} needs at least one")
+    check_supported(pipeline, resolved)
     try:
         return run_pipeline(pipeline, trajectory, resolved)
     except ConstraintError as exc:

@@ -178,6 +178,7 @@ def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved)
         resolved.weights,
         resolved.align_mask,
         trajectory.times,
+        resolved,
     )
     if trajectory.orientation is not None:
         from laptraj.orientation import OrientationState
@@ -187,8 +188,9 @@ def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved)
             getattr(resolved, "orientation_indices", ()),
             getattr(resolved, "orientation_targets", ()),
         ))
+    check_supported(pipeline, resolved)
     for stage, params in pipeline.steps:
-        if stage.needs_constraints and len(state.indices) == 0:
+        if stage.needs_constraints and resolved.count == 0:
             raise ConstraintError(f"stage {stage.name!r} needs at least one constraint, got none")
         state = run_stage(stage, params, state)
     return state
@@ -248,6 +250,28 @@ class EditResult:
                 return r
         raise KeyError(f"no stage {stage!r} ran (stages: "
                        f"{', '.join(r.stage for r in self.reports)})")
+
+
+def check_supported(pipeline: Pipeline, resolved: Resolved) -> None:
+    """Raise ConstraintError when a stage does not honour a kind of constraint present."""
+    for stage, _ in pipeline.steps:
+        missing = sorted(resolved.kinds - stage.supports)
+        if missing:
+            where = _first_where(resolved, missing[0])
+            raise ConstraintError(
+                f"{where}stage {stage.name!r} does not support {missing[0]} constraints "
+                f"(it supports: {', '.join(sorted(stage.supports))}); leave it out of the "
+                "stages or drop those constraints")
+
+
+def _first_where(resolved: Resolved, kind: str) -> str:
+    """``file:line: entry: `` of the first constraint of ``kind``, if known."""
+    blocks = {"ball": resolved.balls, "region": resolved.regions,
+              "direction": resolved.directions, "obstacle": resolved.obstacles,
+              "bounds": (resolved.bounds,) if resolved.bounds is not None else ()}
+    for block in blocks.get(kind, ()):
+        return f"{block.where}: "
+    return ""
 
 
 def edit(

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj.constraints.system import CANONICAL_KINDS
 from laptraj.errors import ConstraintError, InputError
 from laptraj.stages.base import EditState, Param, Stage
 
@@ -257,22 +258,26 @@ def align(points, indices, targets, *, scale: bool = True, rotation: bool = True
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
-    mask = state.align_mask
-    if not mask.any():
+    if state.system is not None and state.system.balls:
+        # Equality targets and the centres of tolerance balls.
+        indices, targets, _ = state.system.align_targets()
+    else:
+        indices, targets = state.indices[state.align_mask], state.targets[state.align_mask]
+    if not len(indices):
         if state.orientation is not None and len(state.orientation.indices) and \
                 params["rotation"]:
             return _align_orientations(state, None, {"constraints": 0})
         return state.replace(figures={"constraints": 0})
     aligned, transform = align(
         state.reference,
-        state.indices[mask],
-        state.targets[mask],
+        indices,
+        targets,
         scale=params["scale"],
         rotation=params["rotation"],
     )
-    misfit = np.linalg.norm(aligned[state.indices[mask]] - state.targets[mask], axis=1)
+    misfit = np.linalg.norm(aligned[indices] - targets, axis=1)
     figures = {
-        "constraints": int(mask.sum()),
+        "constraints": len(indices),
         **transform.figures(),
         "fit_residual_rms": float(np.sqrt(np.mean(misfit**2))),
         "fit_residual_max": float(misfit.max()),
@@ -303,4 +308,7 @@ STAGE = Stage(
     ),
     help="Similarity alignment (scale, rotation, translation) of the reference by SVD; "
     "the orientations of a pose trajectory turn with it.",
+    # Fits the equality targets and the centres of tolerance balls; the other
+    # kinds do not move the reference.
+    supports=CANONICAL_KINDS,
 )

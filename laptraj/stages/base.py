@@ -69,6 +69,9 @@ class EditState:
     figures: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     reports: tuple[StageReport, ...] = ()
     orientation: Any = None
+    #: The whole resolved constraint system (:class:`laptraj.constraints.System`),
+    #: with the kinds beyond equality rows; None when built from arrays alone.
+    system: Any = None
 
     def replace(self, **changes: Any) -> EditState:
         """Return a copy with some fields replaced."""
@@ -83,6 +86,7 @@ class EditState:
         weights: np.ndarray | None = None,
         align_mask: np.ndarray | None = None,
         times: np.ndarray | None = None,
+        system: Any = None,
     ) -> EditState:
         """Build the state a pipeline starts from."""
         points = np.asarray(points, dtype=float)
@@ -101,6 +105,7 @@ class EditState:
             weights=np.asarray(weights, dtype=float),
             align_mask=np.asarray(align_mask, dtype=bool),
             times=times,
+            system=system,
         )
 
 
@@ -175,6 +180,9 @@ class Stage:
     params: tuple[Param, ...]
     help: str
     needs_constraints: bool = True
+    #: The constraint kinds (names in ``System.kinds``) this stage honours;
+    #: the pipeline refuses the others with an error naming stage and kind.
+    supports: frozenset[str] = frozenset({"position"})
 
     def defaults(self) -> dict[str, Any]:
         """The default value of every parameter."""

@@ -116,4 +116,7 @@ STAGE = Stage(
     help="Time-parameterize the path (quintic spline or time-optimal toppra); "
     "writes t, the coordinates, v_<name> and a_<name> columns.",
     needs_constraints=False,
+    # Timing moves nothing off the path; obstacles and loops need a check of
+    # the timed motion (not made yet), so they are refused.
+    supports=frozenset({"position", "ball", "region", "direction", "bounds"}),
 )

@@ -1,0 +1,85 @@
+"""Checked reading of the numbers, vectors and boxes of a constraints file.
+
+Every function raises :class:`InputError` with ``where`` (``file:line:
+entry: key``) in front of the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from laptraj.errors import InputError
+
+ALIASES = {"start": 0, "end": -1, "first": 0, "last": -1}
+
+
+def index(value: Any, where: str) -> int:
+    """A sample number (negative counts from the end; start/end/first/last)."""
+    if isinstance(value, str) and value in ALIASES:
+        return ALIASES[value]
+    if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, float) and value.is_integer():
+            return int(value)
+        raise InputError(f"{where}: expected a whole sample number (or start/end), got {value!r}")
+    return value
+
+
+def number(value: Any, where: str) -> float:
+    """A finite number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{where}: expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{where}: expected a finite number, got {value!r}")
+    return value
+
+
+def nonnegative(value: Any, where: str) -> float:
+    """A finite number >= 0."""
+    out = number(value, where)
+    if out < 0:
+        raise InputError(f"{where}: must be at least 0, got {out!r}")
+    return out
+
+
+def vector(value: Any, where: str) -> tuple[float, ...]:
+    """A non-empty list of finite numbers."""
+    if not isinstance(value, list) or not value:
+        raise InputError(f"{where}: expected a list of coordinates, got {value!r}")
+    return tuple(number(v, f"{where}[{j}]") for j, v in enumerate(value))
+
+
+def mapping(value: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]:
+    """A mapping with exactly ``keys``."""
+    if not isinstance(value, dict):
+        raise InputError(f"{where}: expected a mapping with {', '.join(keys)}, got {value!r}")
+    unknown = sorted(set(value) - set(keys))
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r} (expected {', '.join(keys)})")
+    missing = [k for k in keys if k not in value]
+    if missing:
+        raise InputError(f"{where}: missing {missing[0]!r} (expected {', '.join(keys)})")
+    return value
+
+
+def box(value: Any, where: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """``{min: [...], max: [...]}`` with equal lengths and min <= max."""
+    value = mapping(value, ("min", "max"), where)
+    lo = vector(value["min"], f"{where}: min")
+    hi = vector(value["max"], f"{where}: max")
+    if len(lo) != len(hi):
+        raise InputError(f"{where}: min has {len(lo)} coordinates but max has {len(hi)}")
+    for j, (a, b) in enumerate(zip(lo, hi, strict=True)):
+        if a > b:
+            raise InputError(f"{where}: min[{j}] = {a!r} is greater than max[{j}] = {b!r}")
+    return lo, hi
+
+
+def check_dimension(length: int, d: int, where: str, columns: tuple[str, ...]) -> None:
+    """Raise ConstraintError when a vector's length is not the trajectory's dimension."""
+    from laptraj.errors import ConstraintError
+
+    if length != d:
+        raise ConstraintError(f"{where}: has {length} coordinates, the trajectory has {d} "
+                              f"({', '.join(columns)})")
