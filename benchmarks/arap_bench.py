@@ -240,34 +240,13 @@ def run_peer(n: int, tolerances: dict, repeats: int, timeout: float) -> dict:
 
 
 def solve_with_report(start, reference, fixed, method: str):
-    """``laptraj.arap`` once, untimed; returns the result, its iteration count, and warnings.
+    """``laptraj.arap`` once, untimed; returns the result, its iteration count, and warnings."""
+    from laptraj.solvers.arap import arap
 
-    The iteration count is read from the solver's internal report (the
-    public function returns only the points); None if that is not possible.
-    """
-    from laptraj.solvers.arap import solve as module
-
-    name = {"relaxed": "_relaxed_exact", "relaxed-fast": "_relaxed_fast",
-            "svd": "_svd_arap"}[method]
-    original = getattr(module, name, None)
-    reports = []
-
-    def spy(*args, **kwargs):
-        result = original(*args, **kwargs)
-        reports.append(result[1])
-        return result
-
-    if original is not None:
-        setattr(module, name, spy)
-    try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            result = module.arap(start, reference, fixed, method=method, mu=MU)
-    finally:
-        if original is not None:
-            setattr(module, name, original)
-    count = getattr(reports[-1], "iterations", None) if reports else None
-    return result, None if count is None else int(count), [str(w.message) for w in caught]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result, report = arap(start, reference, fixed, method=method, mu=MU, full_output=True)
+    return result, report.iterations, [str(w.message) for w in caught]
 
 
 def _ours(n, reference, start, fixed, method, budget, min_repeats, cap) -> dict:

@@ -13,7 +13,7 @@ from laptraj.io import read_trajectory, write_trajectory
 from laptraj.pipeline import EditResult, build_pipeline, edit, run_pipeline
 from laptraj.report import StageReport
 from laptraj.retime import LimitRepairWarning, TimedTrajectory, retime
-from laptraj.solvers.arap import arap, arap_cost, length_ratios, segment_angles
+from laptraj.solvers.arap import ArapReport, arap, arap_cost, length_ratios, segment_angles
 from laptraj.stages.align import Similarity, align, similarity_from_correspondences
 from laptraj.stages.laplace import differential_coordinates, laplace, laplacian_matrix
 from laptraj.stages.shear import shear
@@ -23,6 +23,7 @@ from laptraj.trajectory import Trajectory
 __version__ = "0.1.0"
 
 __all__ = [
+    "ArapReport",
     "ConstraintError",
     "EditResult",
     "InputError",

@@ -19,7 +19,7 @@ from laptraj.stages.base import EditState, Param, Stage
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     start = np.array(state.points, dtype=float)
     start[state.indices] = state.targets
-    points = arap(
+    points, report = arap(
         start,
         state.reference,
         state.indices,
@@ -27,8 +27,9 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
         mu=params["mu"],
         max_iterations=params["max_iterations"],
         tolerance=params["tolerance"],
+        full_output=True,
     )
-    return state.replace(points=points)
+    return state.replace(points=points, figures={**report.figures(), "mu": params["mu"]})
 
 
 STAGE = Stage(

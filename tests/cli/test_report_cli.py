@@ -96,3 +96,19 @@ def test_a_repaired_retime_warns_with_the_same_text_in_the_report(inputs):
     assert stage["figures"]["velocity_ratio"] <= 1.01
     table = np.loadtxt(inputs / "timed.csv", delimiter=",", skiprows=1)
     assert stage["figures"]["duration"] == pytest.approx(table[-1, 0] - table[0, 0])
+
+
+def test_the_arap_iteration_limit_warns_with_the_same_text_in_the_report(inputs):
+    result = run(["edit", "t.csv", "-c", "m.yaml", "-o", "out.csv", "--arap-iterations", "1",
+                  "--report", "r.json", "-v"], inputs)
+    assert result.exit_code == 0, result.output
+    lines = result.stderr.splitlines()
+    warned = [line.removeprefix("Warning: ") for line in lines if line.startswith("Warning: ")]
+    assert warned == ["arap (relaxed) did not converge in 1 iterations; returning the best "
+                      "iterate"]
+    arap_line = next(line for line in lines if line.startswith("arap: "))
+    assert "converged=false" in arap_line and "stop=iteration limit" in arap_line
+    assert "1 warning(s)" in arap_line
+    stage = strict_loads((inputs / "r.json").read_text())["stages"][2]
+    assert stage["warnings"] == warned
+    assert stage["figures"]["converged"] is False

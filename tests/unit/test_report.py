@@ -226,3 +226,87 @@ def test_every_stage_report_of_an_edit_is_strict_json():
                   params={"retime": {"duration": 3.0}})
     data = strict_loads(reports_json(result.reports))
     assert [s["stage"] for s in data["stages"]] == ["align", "laplace", "arap", "retime"]
+
+
+# ---------------------------------------------------------------- arap
+
+
+def arap_problem(d=2, n=60, seed=0):
+    reference = curve(n, d, seed)
+    fixed = np.array([0, n // 2, n - 1])
+    start = laptraj.laplace(reference, fixed, reference[fixed] + np.eye(d)[0] * [[0.0], [1.5],
+                                                                               [-2.0]])
+    return start, reference, fixed
+
+
+def finite_difference_gradient(points, reference, free, mu, h=1e-6):
+    grad = np.zeros_like(points)
+    for i in np.flatnonzero(free):
+        for j in range(points.shape[1]):
+            plus, minus = points.copy(), points.copy()
+            plus[i, j] += h
+            minus[i, j] -= h
+            grad[i, j] = (laptraj.arap_cost(plus, reference, mu)
+                          - laptraj.arap_cost(minus, reference, mu)) / (2 * h)
+    return grad
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_arap_cost_gradient_matches_finite_differences(d):
+    from laptraj.solvers.arap import cost_gradient
+
+    start, reference, fixed = arap_problem(d, n=25)
+    free = np.ones(len(start), dtype=bool)
+    free[fixed] = False
+    grad = cost_gradient(start, reference, free, 0.3)
+    expected = finite_difference_gradient(start, reference, free, 0.3)
+    assert np.abs(expected).max() > 1e-3
+    np.testing.assert_allclose(grad, expected, atol=1e-7 * np.abs(expected).max())
+    assert np.all(grad[fixed] == 0.0)
+
+
+@pytest.mark.parametrize("method", ["relaxed", "relaxed-fast", "svd"])
+def test_arap_full_output_reports_costs_convergence_and_gradient(method):
+    start, reference, fixed = arap_problem()
+    result, report = laptraj.arap(start, reference, fixed, method=method, full_output=True)
+    np.testing.assert_array_equal(result, laptraj.arap(start, reference, fixed, method=method))
+    assert isinstance(report, laptraj.ArapReport) and report.method == method
+    assert report.cost_start == laptraj.arap_cost(start, reference, 0.1)
+    assert report.cost_end == laptraj.arap_cost(result, reference, 0.1)
+    assert report.converged is True and report.stop != "iteration limit"
+    assert report.iterations >= 1
+    if method == "svd":
+        assert report.gradient_norm is None
+        return
+    assert report.cost_end < report.cost_start
+    free = np.ones(len(start), dtype=bool)
+    free[fixed] = False
+    at_start = np.linalg.norm(finite_difference_gradient(start, reference, free, 0.1))
+    at_end = np.linalg.norm(finite_difference_gradient(result, reference, free, 0.1))
+    assert report.gradient_norm == pytest.approx(at_end, rel=1e-3, abs=1e-8 * at_start)
+    if method == "relaxed":  # the exact solver ends at a stationary point (local optimality)
+        assert report.gradient_norm < 1e-5 * at_start
+
+
+def test_arap_stage_reports_the_iteration_limit_with_the_warning_text():
+    start, reference, fixed = arap_problem()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = edit(reference, fixed, start[fixed], stages=["laplace", "arap"],
+                      params={"arap": {"max_iterations": 1}})
+    report = result.report("arap")
+    texts = [" ".join(str(w.message).split()) for w in caught]
+    assert texts == ["arap (relaxed) did not converge in 1 iterations; returning the best "
+                     "iterate"]
+    assert report.warnings == tuple(texts)
+    assert report.figures["converged"] is False
+    assert report.figures["stop"] == "iteration limit"
+    assert report.figures["mu"] == 0.1 and report.figures["method"] == "relaxed"
+    assert report.figures["cost_end"] <= report.figures["cost_start"]
+
+
+def test_arap_on_two_samples_reports_nothing_to_do():
+    points = np.array([[0.0, 0.0], [1.0, 1.0]])
+    _, report = laptraj.arap(points, points, [0], full_output=True)
+    assert (report.iterations, report.converged, report.stop) == (0, True, "fewer than 3 samples")
+    assert report.gradient_norm == 0.0

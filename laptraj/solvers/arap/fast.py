@@ -104,6 +104,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     report = _Report(cost=cost)
     if cost == 0.0 or not free.any():
         report.converged = True
+        report.stop = "cost is 0" if cost == 0.0 else "no free sample"
         return start.copy(), report
     active = free.copy()
     damping = _Damping(system.size, system.k)
@@ -126,7 +127,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             if paper_rules:
                 updated &= active & (score > FAST_GRADIENT_THRESHOLD**2 * score.max())
             if not updated.any():
-                report.converged = True
+                report.converged, report.stop = True, "no sample left to update"
                 break
             system.set_free(updated)
             band, grad, diag = system.assemble(g, lin.r)
@@ -156,10 +157,13 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             slow = slow + 1 if relative <= STALL_DECREASE else 0
             if relative <= tolerance or slow >= STALL_ITERATIONS:
                 report.converged = True
+                report.stop = ("relative decrease at most the tolerance"
+                               if relative <= tolerance else "progress stalled")
                 break
         else:
             if predicted <= 4.0 * np.finfo(float).eps * cost or damping.value > _MAX_DAMPING:
                 report.converged = True
+                report.stop = "no step lowers the cost beyond rounding"
                 break
             damping.rejected()
     report.cost = cost

@@ -251,7 +251,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     magnitude = float(np.max(np.abs(start)))
     floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
     if cost - fixed_part <= floor:
-        report.converged = True
+        report.converged, report.stop = True, "cost at its rounding floor"
         return points, report
     cone_on = d > 2
     damping = (_Damping(system.size, system.k) if d < 3
@@ -307,6 +307,9 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             last_decrease = decrease
             if variable <= floor or relative <= tolerance or slow >= STALL_ITERATIONS:
                 report.converged = True
+                report.stop = ("cost at its rounding floor" if variable <= floor else
+                               "relative decrease at most the tolerance"
+                               if relative <= tolerance else "progress stalled")
                 break
             slow_gauss_newton = slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
             if slow_gauss_newton >= patience and not second_order:
@@ -320,6 +323,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             noise += floor + 4.0 * np.finfo(float).eps * cost
             if predicted <= noise or damping.value > _MAX_DAMPING:
                 report.converged = True  # nothing representable left to gain
+                report.stop = "no step lowers the cost beyond rounding"
                 break
             if cone_on and np.any(shown > curvature):
                 curvature = np.maximum(shown, curvature)
@@ -410,7 +414,7 @@ def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, toleranc
     columns = _columns(start)
     if not free.any():
         cost = _cost_and_edges(columns, terms, sqrt_mu)[0]
-        return start.copy(), _Report(converged=True, cost=cost)
+        return start.copy(), _Report(converged=True, cost=cost, stop="no free sample")
     system = _NormalEquations(n, d, free)
     best, report = _levenberg_marquardt(columns, terms, system, sqrt_mu, max_iterations, tolerance)
     if d == 2 and report.cost > 0.0:

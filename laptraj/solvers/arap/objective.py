@@ -201,6 +201,9 @@ def arap_cost(points, reference, mu: float = 0.1) -> float:
 
 @dataclasses.dataclass
 class _Report:
+    """A descent's iterations, convergence, final cost and why it stopped."""
+
     iterations: int = 0
     converged: bool = False
     cost: float = 0.0
+    stop: str = "iteration limit"

@@ -10,16 +10,28 @@ package docstring (:mod:`laptraj.solvers.arap`).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 
 from laptraj._validate import check_fixed
 from laptraj.errors import ConstraintError, ConvergenceWarning, InputError, SolverError
 from laptraj.solvers.arap.fast import _relaxed_fast
+from laptraj.solvers.arap.geometry import _columns
+from laptraj.solvers.arap.linearization import _linearize, _sample_gradients
 from laptraj.solvers.arap.lm import _relaxed_exact
-from laptraj.solvers.arap.objective import _check_mu, _check_pair, arap_cost
+from laptraj.solvers.arap.normal import _NormalEquations
+from laptraj.solvers.arap.objective import (
+    _check_mu,
+    _check_pair,
+    _cost_and_edges,
+    _reference_terms,
+    _Report,
+    arap_cost,
+)
 from laptraj.solvers.arap.svd import _svd_arap
 
 METHODS = ("relaxed", "relaxed-fast", "svd")
@@ -53,6 +65,66 @@ def _subspace(points: np.ndarray, reference: np.ndarray):
     return origin, np.ascontiguousarray(vt[: max(rank, 1)].T)
 
 
+@dataclasses.dataclass(frozen=True)
+class ArapReport:
+    """What one :func:`arap` call did (``full_output=True``).
+
+    Attributes
+    ----------
+    method : str
+    iterations : int
+        Linear solves (relaxed methods, accepted or not, summed over all
+        descents) or local/global rounds (``"svd"``).
+    cost_start, cost_end : float
+        The eq-21 cost (with the call's ``mu``) of ``points`` and of the
+        result, for every method (``"svd"`` minimises its own energy).
+    converged : bool
+        False when the iteration limit ended the descent.
+    stop : str
+        Why it stopped: ``"iteration limit"``, ``"relative decrease at most
+        the tolerance"``, ``"cost at its rounding floor"``, ``"progress
+        stalled"``, ``"no step lowers the cost beyond rounding"``, ``"no
+        sample left to update"`` (``relaxed-fast``), ``"largest move below
+        the step tolerance"`` (``svd``), ...
+    gradient_norm : float or None
+        Euclidean norm of the gradient of the eq-21 cost with respect to the
+        free samples, at the result (``None`` for ``"svd"``, which does not
+        minimise eq 21). The angle terms are not differentiable where a
+        turning angle is 0 or pi in d >= 3; there a one-sided derivative is
+        used.
+    """
+
+    method: str
+    iterations: int
+    cost_start: float
+    cost_end: float
+    converged: bool
+    stop: str
+    gradient_norm: float | None
+
+    def figures(self) -> dict[str, Any]:
+        """The report as plain data (the arap stage's report figures)."""
+        return dataclasses.asdict(self)
+
+
+def cost_gradient(points, reference, free, mu: float) -> np.ndarray:
+    """Gradient of the eq-21 cost with respect to the samples, shape (n, d).
+
+    Rows of samples that are not ``free`` (bool, shape (n,)) are 0.
+    """
+    points, reference = _check_pair(points, reference)
+    n, d = points.shape
+    if n < 3:
+        return np.zeros_like(points)
+    sqrt_mu = math.sqrt(_check_mu(mu))
+    terms = _reference_terms(reference)
+    _, edges = _cost_and_edges(_columns(points), terms, sqrt_mu)
+    lin = _linearize(edges, terms, sqrt_mu)
+    g, _ = _sample_gradients(lin)
+    _, grad, _ = _NormalEquations(n, d, np.asarray(free, dtype=bool)).assemble(g, lin.r)
+    return 2.0 * grad.reshape(n, d)
+
+
 def _check_options(method, max_iterations, tolerance) -> tuple[int, float]:
     if method not in METHODS:
         raise InputError(f"`method` must be one of {', '.join(METHODS)}, got {method!r}")
@@ -77,7 +149,8 @@ def arap(
     mu: float = 0.1,
     max_iterations: int = 100,
     tolerance: float = 1e-10,
-) -> np.ndarray:
+    full_output: bool = False,
+) -> Any:
     """Restore the local shape of an edited trajectory (seed paper IV-C).
 
     Parameters
@@ -110,6 +183,9 @@ def arap(
         progress stalls (:func:`_levenberg_marquardt`); ``"relaxed-fast"``
         when no sample is left to update; ``"svd"`` when a round moves no
         sample by more than ``SVD_STEP_TOLERANCE`` of the path length.
+    full_output : bool
+        Also return an :class:`ArapReport` (iterations, cost at start and
+        end, converged, why it stopped, gradient norm).
 
     Returns
     -------
@@ -117,6 +193,8 @@ def arap(
         The result. For the relaxed methods its eq-21 cost is never higher
         than that of ``points``; for ``"svd"`` its ARAP energy is never
         higher than after the first round.
+    ArapReport
+        Only with ``full_output=True``: ``(result, report)``.
 
     Raises
     ------
@@ -140,11 +218,11 @@ def arap(
     fixed = check_fixed(fixed, n)
     if method == "svd" and fixed.size == 0:
         raise ConstraintError("arap method 'svd' needs at least one fixed sample, got none")
-    if n < 3:
-        return points.copy()
     free = np.ones(n, dtype=bool)
     free[fixed] = False
-    if method == "svd":
+    if n < 3:
+        result, report = points.copy(), _Report(converged=True, stop="fewer than 3 samples")
+    elif method == "svd":
         result, report = _svd_arap(points, reference, fixed, max_iterations, tolerance)
     else:
         solver = _relaxed_exact if method == "relaxed" else _relaxed_fast
@@ -169,4 +247,10 @@ def arap(
         )
     if not np.all(np.isfinite(result)):
         raise SolverError(f"arap ({method}) produced non-finite values")
-    return result
+    if not full_output:
+        return result
+    gradient = None if method == "svd" else float(
+        np.linalg.norm(cost_gradient(result, reference, free, mu)))
+    return result, ArapReport(method, int(report.iterations), arap_cost(points, reference, mu),
+                              arap_cost(result, reference, mu), bool(report.converged),
+                              report.stop, gradient)

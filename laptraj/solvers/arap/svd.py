@@ -110,22 +110,28 @@ def _svd_arap(start, reference, fixed_idx, max_iterations, tolerance) -> tuple:
     rotations = _fit_rotations(e, np.diff(points, axis=0))
     energy = _svd_energy(points, reference, rotations)
     report = _Report(converged=energy == 0.0)
+    if report.converged:
+        report.stop = "energy is 0"
     while report.iterations < max_iterations and not report.converged:
         report.iterations += 1
         candidate = _svd_global(reference, rotations, fixed_idx, fixed_pos)
         candidate_rotations = _fit_rotations(e, np.diff(candidate, axis=0))
         new_energy = _svd_energy(candidate, reference, candidate_rotations)
         if new_energy > energy:  # only rounding can do this: no progress left
-            report.converged = True
+            report.converged, report.stop = True, "energy rose by rounding"
             break
         shift = candidate - points
         moved = math.sqrt(float(np.max(np.sum(shift * shift, axis=1))))
         points, rotations = candidate, candidate_rotations
-        report.converged = (
-            energy - new_energy <= tolerance * energy
-            or new_energy == 0.0
-            or moved <= SVD_STEP_TOLERANCE * length
-        )
+        report.converged = True
+        if energy - new_energy <= tolerance * energy:
+            report.stop = "relative decrease at most the tolerance"
+        elif new_energy == 0.0:
+            report.stop = "energy is 0"
+        elif moved <= SVD_STEP_TOLERANCE * length:
+            report.stop = "largest move below the step tolerance"
+        else:
+            report.converged = False
         energy = new_energy
     report.cost = energy
     return points, report
