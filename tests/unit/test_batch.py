@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from laptraj import batch
+from laptraj.batch import executors
 from laptraj.errors import InputError
 from laptraj.io import read_trajectory, write_trajectory
 from laptraj.pipeline import build_pipeline
@@ -171,7 +172,7 @@ def _explode(jobs, config, options):
 
 
 def test_run_jobs_turns_a_dead_chunk_into_failures(tmp_path: Path, monkeypatch) -> None:
-    monkeypatch.setattr(batch, "process_chunk", _explode)
+    monkeypatch.setattr(executors, "process_chunk", _explode)
     jobs = [batch.Job(f"{k}.csv", "", "", None, f"{k}.csv", None, "") for k in range(5)]
     seen = []
     results = batch.run_jobs(jobs, {}, {}, batch.InlineExecutor(), chunk_size=2,

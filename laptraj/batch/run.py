@@ -1,0 +1,124 @@
+"""A whole batch: :func:`run_batch` chains planning and execution; the summary JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
+
+from laptraj.batch.executors import open_executor, run_jobs
+from laptraj.batch.planning import plan
+from laptraj.batch.records import STATUSES, BatchReport, FileResult
+from laptraj.batch.work import _load_constraints, _put
+from laptraj.io import (
+    write_atomic,
+)
+from laptraj.pipeline import Pipeline, build_pipeline
+
+
+def run_batch(
+    input_dir: str,
+    output_dir: str,
+    config: Pipeline | Mapping[str, Any] | None = None,
+    *,
+    shared_constraints: str | None = None,
+    recursive: bool = False,
+    overwrite: bool = False,
+    precision: int | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    exclude: Iterable[str] = (),
+    chunk_size: int | None = None,
+    on_start: Callable[[int], None] | None = None,
+    on_results: Callable[[list[FileResult]], None] | None = None,
+) -> BatchReport:
+    """Process every trajectory file of a folder with one pipeline.
+
+    Parameters
+    ----------
+    input_dir, output_dir : str
+        Outputs keep their relative paths (and formats) under ``output_dir``,
+        which is created if needed.
+    config : Pipeline or dict, optional
+        The pipeline (default ``align,laplace,arap``); validated here, once.
+    shared_constraints : str, optional
+        Constraints for files without their own ``<stem>.constraints.*``
+        (offsets and negative indices make one file fit many trajectories).
+    recursive, overwrite : bool
+    precision : int, optional
+        Significant digits of written numbers (default: exact).
+    workers : int, optional
+        Local worker processes (default: the number of CPUs).
+    scheduler : str, optional
+        Dask scheduler address; replaces the local workers.
+    exclude : iterable of str
+        Files to leave out of discovery (the pipeline file).
+    chunk_size : int, optional
+    on_start : callable, optional
+        Called with the number of discovered files before work starts.
+    on_results : callable, optional
+        Called with each batch of finished results (skipped files first).
+
+    Returns
+    -------
+    BatchReport
+
+    Raises
+    ------
+    InputError
+        Bad folders, pipeline or shared constraints, or no files: nothing
+        was done. Problems with single files are in the report instead.
+    """
+    start = time.perf_counter()
+    pipeline = config if isinstance(config, Pipeline) else build_pipeline(config)
+    plain = pipeline.describe()
+    if shared_constraints is not None:
+        _load_constraints(shared_constraints, shared_constraints)  # fail early, once
+    the_plan = plan(
+        input_dir, output_dir,
+        shared_constraints=shared_constraints,
+        recursive=recursive,
+        overwrite=overwrite,
+        exclude=exclude,
+        needs_constraints=any(stage.needs_constraints for stage, _ in pipeline.steps),
+    )
+    if on_start is not None:
+        on_start(len(the_plan.paths))
+    if on_results is not None and the_plan.decided:
+        on_results(list(the_plan.decided))
+    ran: list[FileResult] = []
+    used = 0
+    if the_plan.jobs:
+        options = {"precision": precision, "overwrite": overwrite}
+        with open_executor(workers, scheduler) as (executor, used):
+            os.makedirs(output_dir, exist_ok=True)
+            ran = run_jobs(the_plan.jobs, plain, options, executor, workers=used,
+                           chunk_size=chunk_size, on_results=on_results)
+    by_path = {r.path: r for r in (*the_plan.decided, *ran)}
+    results = tuple(by_path[p] for p in the_plan.paths)
+    return BatchReport(results, time.perf_counter() - start, used)
+
+
+def summary(report: BatchReport, **about: Any) -> dict[str, Any]:
+    """The report as plain, JSON-ready data.
+
+    Keys: the ``about`` items (e.g. ``input``, ``output``, ``pipeline``,
+    ``scheduler``), ``workers``, ``totals`` (``files``, ``done``,
+    ``skipped``, ``failed``, ``seconds``: wall time) and ``files``: one
+    record per file with ``path``, ``status``, ``reason``, ``seconds`` and
+    ``constraint_error`` (see :class:`FileResult`).
+    """
+    totals: dict[str, Any] = {"files": len(report.results)}
+    totals.update({status: report.count(status) for status in STATUSES})
+    totals["seconds"] = report.seconds
+    return {**about, "workers": report.workers, "totals": totals,
+            "files": [r.record() for r in report.results]}
+
+
+def write_summary(path: str, data: Mapping[str, Any]) -> None:
+    """Write :func:`summary` data as strict JSON (no NaN), atomically."""
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    write_atomic(path, lambda stream: _put(stream, text))

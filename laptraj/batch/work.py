@@ -1,0 +1,224 @@
+"""The per-file work of a batch, run in the workers.
+
+:func:`process_chunk` (the unit of work sent to a worker: a module-level
+function of plain arguments) builds the pipeline once per process and runs
+:func:`process_file`'s work on each file: read, resolve the constraints,
+run the pipeline, write the result atomically. A bad file never raises: its
+failure is in its :class:`~laptraj.batch.FileResult`.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from typing import IO, Any
+
+import numpy as np
+
+from laptraj.batch.paths import output_path
+from laptraj.batch.planning import _exists_reason
+from laptraj.batch.records import DONE, FAILED, SKIPPED, FileResult, Job, _one_line
+from laptraj.constraints import ConstraintSet, empty, read_constraints, resolve
+from laptraj.errors import InputError, LaptrajError
+from laptraj.io import (
+    format_from_name,
+    read_trajectory,
+    write_atomic,
+    write_table,
+    write_trajectory,
+)
+from laptraj.pipeline import Pipeline, build_pipeline, result_trajectory, run_pipeline
+
+_PIPELINES: dict[str, Pipeline] = {}
+
+
+def pipeline_for(config: Mapping[str, Any]) -> Pipeline:
+    """The pipeline of a plain config dict, built once per process and config."""
+    key = json.dumps(config, sort_keys=True, default=str)
+    pipeline = _PIPELINES.get(key)
+    if pipeline is None:
+        pipeline = _PIPELINES[key] = build_pipeline(config)
+    return pipeline
+
+
+def _read_text(path: str, name: str) -> str:
+    try:
+        with open(path, encoding="utf-8-sig", newline="") as stream:
+            return stream.read()
+    except UnicodeDecodeError:
+        raise InputError(f"{name}: not UTF-8 text") from None
+    except IsADirectoryError:
+        raise InputError(f"{name}: is a folder, expected a file") from None
+
+
+def _load_constraints(path: str, name: str) -> ConstraintSet:
+    fmt = "csv" if path.lower().endswith(".csv") else "yaml"
+    return read_constraints(io.StringIO(_read_text(path, name)), name, fmt)
+
+
+def _render(state, trajectory, fmt: str, precision: int | None) -> str:
+    buffer = io.StringIO()
+    if state.timed is not None:
+        header, table = state.timed.columns(list(trajectory.coordinate_columns))
+        write_table(buffer, header, table, fmt, precision, times_key="t")
+    else:
+        write_trajectory(buffer, result_trajectory(state, trajectory), fmt, precision)
+    return buffer.getvalue()
+
+
+def _constraint_error(state) -> float | None:
+    if len(state.indices) == 0:
+        return None
+    gap = np.linalg.norm(state.points[state.indices] - state.targets, axis=1)
+    value = float(gap.max())
+    return value if math.isfinite(value) else None
+
+
+def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
+             cache: dict[str, ConstraintSet]) -> FileResult:
+    start = time.perf_counter()
+    marks = [start]
+    try:
+        if not options.get("overwrite", False) and os.path.lexists(job.output):
+            return FileResult(job.path, SKIPPED, _exists_reason(job.output))
+        fmt = format_from_name(job.source)
+        trajectory = read_trajectory(io.StringIO(_read_text(job.source, job.source_name)),
+                                     job.source_name, fmt)
+        if job.constraints is None:
+            cset = empty()
+        elif job.constraints in cache:
+            cset = cache[job.constraints]
+        else:
+            cset = cache[job.constraints] = _load_constraints(
+                job.constraints, job.constraints_name or job.constraints)
+        resolved = resolve(cset, trajectory)
+        marks.append(time.perf_counter())
+        state = run_pipeline(pipeline, trajectory, resolved)
+        marks.append(time.perf_counter())
+        text = _render(state, trajectory, fmt, options.get("precision"))
+        out = _safe_output(job)
+        folder = os.path.dirname(out)
+        if not os.path.isdir(folder):
+            os.makedirs(folder, exist_ok=True)
+            _safe_output(job)  # again, now that the folders exist
+        write_atomic(out, lambda stream: _put(stream, text))
+        marks.append(time.perf_counter())
+    except LaptrajError as exc:
+        return _failed(job, exc, start)
+    except OSError as exc:
+        names = {job.source: job.source_name, job.constraints: job.constraints_name}
+        name = getattr(exc, "filename", None) or job.source
+        name = names.get(name) or name
+        return _failed(job, f"cannot access {name}: {exc.strerror or exc}", start)
+    except Exception as exc:  # one bad file never stops the others
+        return _failed(job, f"unexpected {type(exc).__name__}: {_one_line(exc)}", start)
+    read, compute, write = np.diff(marks)
+    return FileResult(job.path, DONE, None, marks[-1] - start, _constraint_error(state),
+                      float(read), float(compute), float(write))
+
+
+def _put(stream: IO[str], text: str) -> None:
+    stream.write(text)
+
+
+def _safe_output(job: Job) -> str:
+    if not job.output_root:
+        return job.output
+    rel = os.path.relpath(job.output, job.output_root).replace(os.sep, "/")
+    return output_path(job.output_root, rel)
+
+
+def _failed(job: Job, exc: BaseException | str, start: float) -> FileResult:
+    reason = exc if isinstance(exc, str) else _one_line(exc)
+    if not reason.startswith(job.source_name):
+        reason = f"{job.source_name}: {reason}"
+    return FileResult(job.path, FAILED, reason, time.perf_counter() - start)
+
+
+def process_file(
+    source: str,
+    output: str,
+    constraints: str | None = None,
+    config: Mapping[str, Any] | None = None,
+    *,
+    output_root: str | None = None,
+    precision: int | None = None,
+    overwrite: bool = False,
+    source_name: str | None = None,
+    constraints_name: str | None = None,
+    path: str | None = None,
+) -> FileResult:
+    """Read one trajectory, run the pipeline, write the result atomically.
+
+    Parameters
+    ----------
+    source : str
+        Input trajectory (CSV or YAML, by extension).
+    output : str
+        Output file; its extension is expected to match the input's format.
+    constraints : str, optional
+        Constraints file (YAML, or CSV by extension); None for none.
+    config : dict, optional
+        Plain pipeline config (``{"stages": [...], "<stage>": {...}}``, as
+        :meth:`Pipeline.describe` returns); default ``align,laplace,arap``.
+    output_root : str, optional
+        When given, ``output`` must lie inside this folder.
+    precision : int, optional
+        Significant digits of the written numbers (default: exact).
+    overwrite : bool
+        Replace an existing output (else the file is skipped).
+    source_name, constraints_name : str, optional
+        How messages name the files (default: the paths).
+    path : str, optional
+        The record's name (default: ``source``).
+
+    Returns
+    -------
+    FileResult
+        Never raises for a bad file: the failure is in the record.
+    """
+    job = Job(
+        path=path or source,
+        source=os.path.abspath(source),
+        output=os.path.abspath(output),
+        constraints=os.path.abspath(constraints) if constraints else None,
+        source_name=source_name or source,
+        constraints_name=constraints_name or constraints,
+        output_root=os.path.abspath(output_root) if output_root else "",
+    )
+    try:
+        pipeline = pipeline_for(dict(config or {}))
+    except LaptrajError as exc:
+        return _failed(job, exc, time.perf_counter())
+    return _run_job(job, pipeline, {"precision": precision, "overwrite": overwrite}, {})
+
+
+def process_chunk(jobs: Sequence[Job | tuple], config: Mapping[str, Any],
+                  options: Mapping[str, Any]) -> list[FileResult]:
+    """Process several files with one pipeline (the unit of work sent to a worker).
+
+    Parameters
+    ----------
+    jobs : sequence of Job (or tuples of its fields)
+    config : dict
+        Plain pipeline config; the pipeline is built once per process.
+    options : dict
+        ``precision`` (int or None) and ``overwrite`` (bool). A constraints
+        file shared by several jobs of the chunk is read once.
+
+    Returns
+    -------
+    list of FileResult
+        One per job, in order.
+    """
+    todo = [j if isinstance(j, Job) else Job(*j) for j in jobs]
+    try:
+        pipeline = pipeline_for(config)
+    except LaptrajError as exc:
+        return [_failed(j, exc, time.perf_counter()) for j in todo]
+    cache: dict[str, ConstraintSet] = {}
+    return [_run_job(j, pipeline, options, cache) for j in todo]
