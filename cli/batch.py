@@ -17,11 +17,10 @@ from laptraj.batch import (
     write_summary,
 )
 from laptraj.errors import InputError
-from laptraj.stages import DEFAULT_STAGES, STAGES
 
 from .common import check_not_same, command_errors, fail
 from .edit import load_pipeline
-from .stageopts import stage_options, stage_overrides
+from .stageopts import stage_options, stage_overrides, stages_option
 
 #: Exit status when some files failed and others were processed.
 SOME_FAILED = 3
@@ -68,9 +67,7 @@ def _report(report: BatchReport, quiet: bool) -> None:
               help="Pipeline file (YAML): stages and their parameters.")
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",
               help="Shared constraints for files without their own <stem>.constraints.yaml.")
-@click.option("--stages", metavar="LIST",
-              help=f"Comma-separated stages to run, in order (default: "
-                   f"{','.join(DEFAULT_STAGES)}; available: {', '.join(sorted(STAGES))}).")
+@stages_option
 @click.option("--workers", type=click.IntRange(min=1), metavar="N",
               help="Local worker processes (default: the number of CPUs).")
 @click.option("--scheduler", metavar="ADDRESS",

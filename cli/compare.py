@@ -2,50 +2,20 @@
 
 from __future__ import annotations
 
-import dataclasses
-import importlib
 import os
-import time
-from collections.abc import Mapping
 from typing import IO, Any
 
 import click
-import numpy as np
 
+from laptraj.compare import METHODS, run_methods, stage_params
 from laptraj.errors import InputError
 from laptraj.io import write_atomic, write_trajectory
 from laptraj.metrics import METRIC_KEYS, compute_metrics
-from laptraj.pipeline import build_pipeline, run_pipeline
-from laptraj.stages import STAGES, EditState, Stage
+from laptraj.stages import STAGES
 
 from .common import check_not_same, command_errors, source_name
 from .edit import load_inputs
 from .metrics import format_value, read_config_file
-
-
-@dataclasses.dataclass(frozen=True)
-class Method:
-    """A compared method: a stage, what it starts from, and fixed parameters."""
-
-    stage: str
-    start: str  # "aligned" or "laplace"
-    params: Mapping[str, Any]
-    description: str
-
-
-METHODS: dict[str, Method] = {
-    "laplace": Method("laplace", "aligned", {}, "Laplacian editing (eqs 13-15)"),
-    "arap": Method("arap", "laplace", {"method": "relaxed"},
-                   "relaxed ARAP (eq 21, solved exactly) after laplace"),
-    "arap-fast": Method("arap", "laplace", {"method": "relaxed-fast"},
-                        "relaxed fast ARAP (the paper's approximation) after laplace"),
-    "svd-arap": Method("arap", "laplace", {"method": "svd"},
-                       "SVD-based ARAP (local/global) after laplace"),
-    "smooth": Method("smooth", "laplace", {},
-                     "Laplacian smoothing (eq 24) after laplace"),
-    "shear": Method("shear", "aligned", {},
-                    "piecewise shearing of the aligned reference"),
-}
 
 #: Rows of report.md where the smallest value is the best one (set in bold).
 _LOWER_IS_BETTER = {
@@ -55,89 +25,6 @@ _LOWER_IS_BETTER = {
 }
 _NOT_IN_REPORT = {"samples", "constraints", "mu", "max_displacement_index", "derivatives",
                   "reference_path_length"}
-
-
-@dataclasses.dataclass(frozen=True)
-class Run:
-    """One method's result and run times (seconds)."""
-
-    name: str
-    points: np.ndarray
-    stage_time: float
-    total_time: float
-
-
-def find_stage(name: str) -> Stage:
-    """A stage from the registry, else from its module ``laptraj.stages.<name>``."""
-    if name in STAGES:
-        return STAGES[name]
-    try:
-        module = importlib.import_module(f"laptraj.stages.{name}")
-    except ModuleNotFoundError:
-        raise InputError(f"stage {name!r} is not available in this installation") from None
-    return module.STAGE
-
-
-def stage_params(stage: Stage, config: Mapping[str, Any] | None,
-                 overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """The stage's parameters: defaults, the pipeline file's section, then ``overrides``."""
-    if stage.name in STAGES:
-        pipeline = build_pipeline(config, stages=[stage.name],
-                                  overrides={stage.name: dict(overrides)})
-        return dict(pipeline.steps[0][1])
-    params = stage.defaults()
-    section = (config or {}).get(stage.name) or {}
-    for key, value in [*section.items(), *overrides.items()]:
-        if key not in params:
-            raise InputError(f"unknown parameter {stage.name}.{key}")
-        params[key] = stage.param(key).validate(value, f"{stage.name}.{key}")
-    return params
-
-
-def _timed(stage: Stage, state: EditState, params: Mapping[str, Any]) -> tuple[EditState, float]:
-    begin = time.perf_counter()
-    out = stage.run(state, params)
-    return out, time.perf_counter() - begin
-
-
-def run_methods(trajectory, resolved, config, names, mu: float | None):
-    """Align once, run laplace once, then every method from its start.
-
-    Returns
-    -------
-    aligned : EditState
-        The state after ``align`` (``.reference`` is the aligned reference).
-    runs : list of Run
-    mu : float
-        The mu used (``--mu``, else the pipeline file's ``arap.mu``, else 0.1).
-    """
-    stages = {METHODS[n].stage for n in names} | {"laplace", "arap"}
-    found = {s: find_stage(s) for s in sorted(stages)}
-    if mu is None:
-        mu = stage_params(found["arap"], config, {})["mu"]
-    params = {}
-    for name in names:
-        method = METHODS[name]
-        overrides = dict(method.params)
-        if method.stage == "arap":
-            overrides["mu"] = mu
-        params[name] = stage_params(found[method.stage], config, overrides)
-    begin = time.perf_counter()
-    aligned = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved)
-    align_time = time.perf_counter() - begin
-    laplace_params = stage_params(found["laplace"], config, {})
-    laplaced, laplace_time = _timed(found["laplace"], aligned, laplace_params)
-    starts = {"aligned": (aligned, align_time), "laplace": (laplaced, align_time + laplace_time)}
-    runs = []
-    for name in names:
-        method = METHODS[name]
-        if name == "laplace":
-            runs.append(Run(name, laplaced.points, laplace_time, align_time + laplace_time))
-            continue
-        start, before = starts[method.start]
-        state, seconds = _timed(found[method.stage], start, params[name])
-        runs.append(Run(name, state.points, seconds, before + seconds))
-    return aligned, runs, float(mu)
 
 
 def parse_methods(text: str) -> list[str]:
@@ -273,7 +160,7 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     config = read_config_file(config_path)
     traj, resolved = load_inputs(trajectory, constraints_path, None)
     aligned, runs, mu = run_methods(traj, resolved, config, names, mu)
-    weights = stage_params(find_stage("laplace"), config, {})["weights"]
+    weights = stage_params(STAGES["laplace"], config, {})["weights"]
     table = [compute_metrics(aligned.reference, run.points, resolved.indices, resolved.targets,
                              mu=mu, times=traj.times, axes=traj.coordinate_columns,
                              laplacian_weights=weights) for run in runs]

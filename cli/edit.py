@@ -18,7 +18,6 @@ from laptraj.pipeline import (
     result_trajectory,
     run_pipeline,
 )
-from laptraj.stages import DEFAULT_STAGES, STAGES
 
 from .common import (
     check_not_same,
@@ -32,7 +31,7 @@ from .common import (
     report_options,
     source_name,
 )
-from .stageopts import stage_options, stage_overrides
+from .stageopts import stage_options, stage_overrides, stages_option
 
 
 def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | None,
@@ -54,28 +53,6 @@ def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | N
         with open_text(constraints_path) as stream:
             cset = read_constraints(stream, source_name(constraints_path), cfmt)
     return trajectory, resolve(cset, trajectory)
-
-
-def check_stages(value: str | None) -> str | None:
-    """Validate ``--stages`` as a usage error (exit 2)."""
-    if value is None:
-        return None
-    names = parse_stage_list(value)
-    if not names:
-        raise click.BadParameter("expected stage names separated by commas",
-                                 param_hint="'--stages'")
-    for name in names:
-        if name not in STAGES:
-            raise click.BadParameter(
-                f"unknown stage {name!r} (available: {', '.join(sorted(STAGES))})",
-                param_hint="'--stages'",
-            )
-        if names.count(name) > 1:
-            raise click.BadParameter(f"stage {name!r} is listed more than once",
-                                     param_hint="'--stages'")
-    if "retime" in names and names[-1] != "retime":
-        raise click.BadParameter("'retime' must be the last stage", param_hint="'--stages'")
-    return value
 
 
 def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[str, Any]):
@@ -132,9 +109,7 @@ def write_result(output: str | None, state, trajectory, fmt: str | None, precisi
               help="Output file; '-' writes to stdout.")
 @click.option("--config", "config_path", metavar="FILE",
               help="Pipeline file (YAML): stages and their parameters.")
-@click.option("--stages", metavar="LIST", callback=lambda ctx, param, value: check_stages(value),
-              help=f"Comma-separated stages to run, in order (default: "
-                   f"{','.join(DEFAULT_STAGES)}; available: {', '.join(sorted(STAGES))}).")
+@stages_option
 @click.option("--format", "fmt", type=click.Choice(FORMATS),
               help="Input format (default: from the extension; CSV for stdin).")
 @click.option("--output-format", "out_fmt", type=click.Choice(FORMATS),

@@ -13,7 +13,8 @@ from typing import Any
 import click
 
 from laptraj.errors import InputError
-from laptraj.stages import STAGES, Param
+from laptraj.pipeline import parse_stage_list
+from laptraj.stages import DEFAULT_STAGES, STAGES, Param
 
 
 def _dest(stage: str, param: str) -> str:
@@ -96,3 +97,33 @@ def stage_overrides(kwargs: dict[str, Any]) -> dict[str, dict[str, Any]]:
         _, stage, param = key.split("__", 2)
         out.setdefault(stage, {})[param] = value
     return out
+
+
+def check_stages(value: str | None) -> str | None:
+    """Validate ``--stages`` as a usage error (exit 2)."""
+    if value is None:
+        return None
+    names = parse_stage_list(value)
+    if not names:
+        raise click.BadParameter("expected stage names separated by commas",
+                                 param_hint="'--stages'")
+    for name in names:
+        if name not in STAGES:
+            raise click.BadParameter(
+                f"unknown stage {name!r} (available: {', '.join(sorted(STAGES))})",
+                param_hint="'--stages'",
+            )
+        if names.count(name) > 1:
+            raise click.BadParameter(f"stage {name!r} is listed more than once",
+                                     param_hint="'--stages'")
+    if "retime" in names and names[-1] != "retime":
+        raise click.BadParameter("'retime' must be the last stage", param_hint="'--stages'")
+    return value
+
+
+def stages_option(func: Callable[..., Any]) -> Callable[..., Any]:
+    """The ``--stages LIST`` option; a bad list is a usage error (exit 2, :func:`check_stages`)."""
+    return click.option(
+        "--stages", metavar="LIST", callback=lambda ctx, param, value: check_stages(value),
+        help=f"Comma-separated stages to run, in order (default: {','.join(DEFAULT_STAGES)}; "
+             f"available: {', '.join(sorted(STAGES))}).")(func)

@@ -365,3 +365,16 @@ def test_dask_cluster_gives_the_same_bytes(demos: Path, tmp_path: Path) -> None:
         return [(f["path"], f["status"], f["reason"]) for f in summary["files"]]
 
     assert outcome(dask_summary) == outcome(local_summary)
+
+
+@pytest.mark.parametrize("stages", ["warp", "align,align", "laplace,retime,arap", ","])
+def test_bad_stage_list_is_the_same_usage_error_as_in_edit(tmp_path: Path, stages: str) -> None:
+    (tmp_path / "in").mkdir()
+    write_demo(tmp_path / "in" / "a.csv", "GShape", every=10)
+    batch = invoke("batch", "in", "-o", "out", "--stages", stages, cwd=tmp_path)
+    edit = invoke("edit", "in/a.csv", "--stages", stages, cwd=tmp_path)
+    assert batch.exit_code == edit.exit_code == 2
+    message = edit.stderr.strip().splitlines()[-1]
+    assert message.startswith("Error: Invalid value for '--stages'")
+    assert batch.stderr.strip().splitlines()[-1] == message
+    assert not (tmp_path / "out").exists()
