@@ -43,11 +43,20 @@ def load_reference(reference_path: str, constraints_path: str | None,
         The aligned reference (the reference itself without constraints or
         with ``align=False``).
     """
+    trajectory, resolved, aligned, _ = load_aligned(reference_path, constraints_path, config,
+                                                    align)
+    return trajectory, resolved, aligned
+
+
+def load_aligned(reference_path: str, constraints_path: str | None,
+                 config: dict[str, Any] | None, align: bool):
+    """:func:`load_reference`, plus the aligned reference orientations (or None)."""
     trajectory, resolved = load_inputs(reference_path, constraints_path, None)
-    if not align or len(resolved.indices) == 0:
-        return trajectory, resolved, trajectory.points
+    if not align or resolved.count == 0:
+        return trajectory, resolved, trajectory.points, trajectory.orientation
     state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved)
-    return trajectory, resolved, state.reference
+    orientation = None if state.orientation is None else state.orientation.reference
+    return trajectory, resolved, state.reference, orientation
 
 
 def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
@@ -66,6 +75,19 @@ def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
         trajectory.coordinate_columns, trajectory.points, reference.coordinate_columns,
         source_name(path))
     return points, trajectory.times, velocities, accelerations
+
+
+def pose_metrics(path: str, reference_q, resolved) -> dict[str, Any]:
+    """Orientation measures of a pose result against the aligned reference orientations."""
+    from laptraj.orientation import orientation_constraints, orientation_metrics
+
+    with open_text(path) as stream:
+        result = read_trajectory(stream, source_name(path), format_from_name(path))
+    if result.orientation is None:
+        raise InputError(f"{source_name(path)}: the reference has orientation columns, "
+                         "the result has none (qx, qy, qz, qw)")
+    return orientation_metrics(reference_q, result.orientation,
+                               *orientation_constraints(resolved))
 
 
 def laplacian_weights(config: dict[str, Any] | None) -> str:
@@ -133,7 +155,8 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
     Keys: """
     check_not_same(output, reference, result, constraints_path, config_path)
     config = read_config_file(config_path)
-    trajectory, resolved, aligned = load_reference(reference, constraints_path, config, align)
+    trajectory, resolved, aligned, aligned_q = load_aligned(reference, constraints_path, config,
+                                                            align)
     points, times, velocities, accelerations = read_result(result, trajectory)
     if len(points) != len(aligned):
         raise InputError(
@@ -144,9 +167,14 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
         aligned, points, resolved.indices, resolved.targets, mu=mu, times=times,
         velocities=velocities, accelerations=accelerations,
         axes=trajectory.coordinate_columns, laplacian_weights=laplacian_weights(config))
+    if aligned_q is not None:
+        values.update(pose_metrics(result, aligned_q, resolved))
     writer = write_metrics_json if out_format == "json" else write_metrics_table
     emit(output, lambda stream: writer(stream, values))
 
 
 metrics.help = (metrics.help or "") + _KEYS_HELP + "; for a result with a t column also " \
-    "duration, derivatives, peak_velocity_<axis> and peak_acceleration_<axis>."
+    "duration, derivatives, peak_velocity_<axis> and peak_acceleration_<axis>; for pose " \
+    "trajectories (qx, qy, qz, qw columns) also orientation_constraints, " \
+    "orientation_constraint_error_max, orientation_shape_deviation_rms, " \
+    "orientation_shape_deviation_max and max_rotation (radians)."

@@ -402,3 +402,93 @@ def align_state(state: OrientationState, rotation=None) -> tuple[OrientationStat
     angle = float(angle_between(IDENTITY, q))
     reference = make_continuous(multiply(q, state.reference))
     return state.replace(reference=reference, current=reference), angle
+
+
+def state_figures(state: OrientationState, current=None) -> dict:
+    """Report figures of an orientation edit (radians).
+
+    ``orientation_constraint_error``: largest angle between a constrained
+    sample and its target; ``orientation_shape_deviation_rms`` / ``_max``:
+    the angle of ``a_i^T a'_i`` against the (aligned) reference;
+    ``orientation_objective``: the rotational objective.
+    """
+    current = state.current if current is None else current
+    dev = shape_deviation(state.reference, current)
+    figures = {
+        "orientation_constraints": int(len(state.indices)),
+        "orientation_shape_deviation_rms": float(np.sqrt(np.mean(dev**2))),
+        "orientation_shape_deviation_max": float(dev.max()),
+        "orientation_objective": float(np.sum(dev**2)),
+    }
+    if len(state.indices):
+        gap = angle_between(current[state.indices], state.targets)
+        figures["orientation_constraint_error"] = float(gap.max())
+    return figures
+
+
+def edit_stage_state(edit_state, param=None):
+    """The orientation step of ``laplace`` (``param=None``) and ``shear`` (arc length).
+
+    Takes and returns an :class:`~laptraj.stages.base.EditState`; a state
+    without orientations is returned as it is.
+    """
+    o = edit_state.orientation
+    if o is None:
+        return edit_state
+    current = edit_orientations(o.reference, o.indices, o.targets, param)
+    figures = {**edit_state.figures, **state_figures(o, current)}
+    return edit_state.replace(orientation=o.replace(current=current), figures=figures)
+
+
+#: The keys of :func:`orientation_metrics` (``laptraj metrics`` on pose trajectories).
+ORIENTATION_METRIC_KEYS: dict[str, str] = {
+    "orientation_constraints": "number of orientation-constrained samples",
+    "orientation_constraint_error_max": "largest angle between a constrained sample's "
+                                        "orientation and its target, radians",
+    "orientation_shape_deviation_rms": "RMS over neighbour pairs of the angle of a_i^T a'_i "
+                                       "(a_i = R_i^T R_{i+1}), radians",
+    "orientation_shape_deviation_max": "largest angle of a_i^T a'_i, radians",
+    "max_rotation": "largest angle between a sample's orientation and its reference, radians",
+}
+
+
+def orientation_metrics(reference, result, indices=(), targets=()) -> dict:
+    """How far the orientations of ``result`` are from ``reference`` (radians).
+
+    Parameters
+    ----------
+    reference, result : array-like, shape (n, 4)
+        Unit quaternions (scalar last), the reference aligned as the edit did.
+    indices : array-like of int, shape (k,)
+    targets : array-like, shape (k, 4)
+
+    Returns
+    -------
+    dict
+        The keys of :data:`ORIENTATION_METRIC_KEYS` (None where not defined).
+    """
+    reference = np.asarray(reference, dtype=float)
+    result = np.asarray(result, dtype=float)
+    if reference.shape != result.shape or reference.ndim != 2 or reference.shape[1] != 4:
+        raise InputError(f"the result has orientations of shape {result.shape}, the "
+                         f"reference {reference.shape}")
+    idx = np.asarray(indices, dtype=np.intp).ravel()
+    dev = shape_deviation(reference, result)
+    out: dict = dict.fromkeys(ORIENTATION_METRIC_KEYS)
+    out["orientation_constraints"] = int(idx.size)
+    if idx.size:
+        t = np.asarray(targets, dtype=float).reshape(idx.size, 4)
+        out["orientation_constraint_error_max"] = float(angle_between(result[idx], t).max())
+    out["orientation_shape_deviation_rms"] = float(np.sqrt(np.mean(dev**2)))
+    out["orientation_shape_deviation_max"] = float(dev.max())
+    out["max_rotation"] = float(angle_between(reference, result).max())
+    return out
+
+
+def orientation_constraints(system) -> tuple[np.ndarray, np.ndarray]:
+    """Sorted orientation-constrained samples ``(k,)`` and targets ``(k, 4)`` of a
+    resolved constraint system (``System.extra["orientation"]``)."""
+    entries = sorted(getattr(system, "extra", {}).get("orientation", ()), key=lambda e: e[0])
+    indices = np.array([e[0] for e in entries], dtype=np.intp)
+    targets = np.array([e[1] for e in entries], dtype=float).reshape(len(entries), 4)
+    return indices, targets

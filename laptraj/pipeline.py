@@ -181,17 +181,20 @@ def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved)
         resolved,
     )
     if trajectory.orientation is not None:
-        from laptraj.orientation import OrientationState
+        from laptraj.orientation import OrientationState, orientation_constraints
 
         state = state.replace(orientation=OrientationState.start(
-            trajectory.orientation,
-            getattr(resolved, "orientation_indices", ()),
-            getattr(resolved, "orientation_targets", ()),
-        ))
+            trajectory.orientation, *orientation_constraints(resolved)))
     check_supported(pipeline, resolved)
+    only_orientation = resolved.kinds == {"orientation"}
     for stage, params in pipeline.steps:
         if stage.needs_constraints and resolved.count == 0:
             raise ConstraintError(f"stage {stage.name!r} needs at least one constraint, got none")
+        if only_orientation and stage.needs_constraints and not stage.edits_orientation:
+            # Only orientation constraints: a positional stage would keep the positions.
+            report = StageReport(stage.name, 0.0, {"skipped": "no positional constraints"})
+            state = state.replace(reports=(*state.reports, report))
+            continue
         state = run_stage(stage, params, state)
     return state
 

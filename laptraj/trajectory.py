@@ -36,15 +36,19 @@ def orientation_layout(columns, orientation=None, source: str = "input"):
 
     Returns
     -------
-    tuple of 4 str, or None
+    names : tuple of 4 str, or None
+        The columns of the x, y, z and w components.
+    scalar_first : bool
+        The order the columns were given in (the file's convention, used to
+        read orientations in constraint files).
     """
     columns = tuple(columns)
     if orientation is False:
-        return None
+        return None, False
     if orientation is None:
         present = [c for c in ORIENTATION_COLUMNS if c in columns]
         if not present:
-            return None
+            return None, False
         if len(present) < 4:
             missing = [c for c in ORIENTATION_COLUMNS if c not in columns]
             raise InputError(
@@ -52,7 +56,7 @@ def orientation_layout(columns, orientation=None, source: str = "input"):
                 f"{', '.join(missing)}: an orientation needs all four of qx, qy, qz, qw "
                 "(or name the columns with --orientation)"
             )
-        return ORIENTATION_COLUMNS
+        return ORIENTATION_COLUMNS, False
     names = orientation.split(",") if isinstance(orientation, str) else list(orientation)
     names = [str(c).strip() for c in names]
     if len(names) != 4 or len(set(names)) != 4 or not all(names):
@@ -63,8 +67,8 @@ def orientation_layout(columns, orientation=None, source: str = "input"):
             raise InputError(f"{source}: orientation column {name!r} is not among the "
                              f"columns ({', '.join(columns)})")
     if names[0].lower().endswith("w"):
-        names = names[1:] + names[:1]
-    return tuple(names)
+        return tuple(names[1:] + names[:1]), True
+    return tuple(names), False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,6 +87,9 @@ class Trajectory:
         Unit quaternions, scalar last ``(x, y, z, w)``, sign-continuous.
     orientation_columns : tuple of 4 str or None
         The file columns holding the x, y, z and w components.
+    orientation_scalar_first : bool
+        The file's quaternion convention: w, x, y, z (True) or x, y, z, w.
+        Orientations in constraint files are read in this convention.
     """
 
     columns: tuple[str, ...]
@@ -90,6 +97,7 @@ class Trajectory:
     times: np.ndarray | None = None
     orientation: np.ndarray | None = None
     orientation_columns: tuple[str, ...] | None = None
+    orientation_scalar_first: bool = False
 
     @property
     def time_column(self) -> str | None:
@@ -154,7 +162,7 @@ class Trajectory:
         time_names = [c for c in columns if c in TIME_COLUMNS]
         if len(time_names) > 1:
             raise InputError(f"{source}: more than one time column ({', '.join(time_names)})")
-        layout = orientation_layout(columns, orientation, source)
+        layout, scalar_first = orientation_layout(columns, orientation, source)
         quaternions = None
         if layout is not None:
             from laptraj.orientation import check_unit
@@ -165,7 +173,8 @@ class Trajectory:
         skip = {*time_names, *(layout or ())}
         keep = [j for j, c in enumerate(columns) if c not in skip]
         points = table if len(keep) == len(columns) else table[:, keep]
-        trajectory = cls(columns, np.ascontiguousarray(points), times, quaternions, layout)
+        trajectory = cls(columns, np.ascontiguousarray(points), times, quaternions, layout,
+                         scalar_first)
         trajectory.validate(source)
         return trajectory
 

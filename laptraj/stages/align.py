@@ -307,8 +307,10 @@ STAGE = Stage(
               flag="--rotation/--no-rotation"),
     ),
     help="Similarity alignment (scale, rotation, translation) of the reference by SVD; "
-    "the orientations of a pose trajectory turn with it.",
+    "the orientations of a pose trajectory turn with it (with orientation constraints "
+    "only, the orientations are aligned alone).",
     # Fits the equality targets and the centres of tolerance balls; the other
     # kinds do not move the reference.
-    supports=CANONICAL_KINDS,
+    supports=CANONICAL_KINDS | {"orientation"},
+    edits_orientation=True,
 )

@@ -46,5 +46,7 @@ STAGE = Stage(
         Param("tolerance", float, 1e-10, "relative cost decrease that counts as converged",
               minimum=0, flag=None),
     ),
-    help="Relaxed ARAP (eqs 17-23): restore angles and length ratios of the reference.",
+    help="Relaxed ARAP (eqs 17-23): restore angles and length ratios of the reference; "
+    "acts on positions (orientations stay as laplace made them).",
+    supports=frozenset({"position", "orientation"}),
 )

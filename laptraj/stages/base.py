@@ -183,6 +183,10 @@ class Stage:
     #: The constraint kinds (names in ``System.kinds``) this stage honours;
     #: the pipeline refuses the others with an error naming stage and kind.
     supports: frozenset[str] = frozenset({"position"})
+    #: Acts on the orientations of a pose trajectory (align, laplace, shear); the
+    #: other stages act on positions only, and are skipped when every
+    #: constraint is an orientation constraint (the positions keep the reference).
+    edits_orientation: bool = False
 
     def defaults(self) -> dict[str, Any]:
         """The default value of every parameter."""

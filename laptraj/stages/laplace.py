@@ -360,6 +360,10 @@ def _factor_and_solve(ab, kl, ku, rhs, matvec):
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
+    from laptraj.orientation import edit_stage_state
+
+    if len(state.indices) == 0:  # orientation constraints only: positions keep the reference
+        return edit_stage_state(state.replace(points=state.reference))
     points = laplace(
         state.reference,
         state.indices,
@@ -370,7 +374,8 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
         ends=params["ends"],
         constraint_weights=state.weights,
     )
-    return state.replace(points=points, figures=solve_figures(state, points, params))
+    state = state.replace(points=points, figures=solve_figures(state, points, params))
+    return edit_stage_state(state)
 
 
 def solve_figures(state: EditState, points: np.ndarray, params: Mapping[str, Any]) -> dict:
@@ -417,5 +422,9 @@ STAGE = Stage(
         Param("ends", str, "keep", "keep the endpoint rows of eq 3, or drop them (free)",
               choices=ENDS, flag="--ends"),
     ),
-    help="Laplacian editing: keep differential coordinates, meet positional constraints.",
+    help="Laplacian editing: keep differential coordinates, meet positional constraints; "
+    "orientations keep their neighbour relative rotations and meet orientation "
+    "constraints exactly.",
+    edits_orientation=True,
+    supports=frozenset({"position", "orientation"}),
 )

@@ -118,5 +118,5 @@ STAGE = Stage(
     needs_constraints=False,
     # Timing moves nothing off the path; obstacles and loops need a check of
     # the timed motion (not made yet), so they are refused.
-    supports=frozenset({"position", "ball", "region", "direction", "bounds"}),
+    supports=frozenset({"position", "ball", "region", "direction", "bounds", "orientation"}),
 )

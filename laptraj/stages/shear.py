@@ -76,14 +76,28 @@ def shear(points, indices, targets) -> np.ndarray:
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
-    points = shear(state.reference, state.indices, state.targets)
+    from laptraj.orientation import edit_stage_state
+
+    if len(state.indices):
+        points = shear(state.reference, state.indices, state.targets)
+    else:  # orientation constraints only: positions keep the reference
+        points = state.reference
     figures = {"largest_move": float(np.linalg.norm(points - state.reference, axis=1).max())}
-    return state.replace(points=points, figures=figures)
+    state = state.replace(points=points, figures=figures)
+    if state.orientation is None:
+        return state
+    arc = np.zeros(len(points))
+    np.cumsum(np.linalg.norm(np.diff(state.reference, axis=0), axis=1), out=arc[1:])
+    # the orientation correction is interpolated by SLERP in arc length
+    return edit_stage_state(state, param=arc)
 
 
 STAGE = Stage(
     name="shear",
     run=_run,
     params=(),
-    help="Piecewise shearing baseline (Fig. 5); replaces laplace: use align,shear.",
+    help="Piecewise shearing baseline (Fig. 5); replaces laplace: use align,shear. "
+    "Orientation corrections are interpolated by SLERP in arc length.",
+    edits_orientation=True,
+    supports=frozenset({"position", "orientation"}),
 )

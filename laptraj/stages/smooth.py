@@ -81,5 +81,7 @@ STAGE = Stage(
         Param("iterations", int, 1, "Laplacian smoothing iterations (eq 24)", minimum=0,
               flag="--smooth-iterations"),
     ),
-    help="Laplacian smoothing baseline (eq 24): constrained samples and endpoints held.",
+    help="Laplacian smoothing baseline (eq 24): constrained samples and endpoints held; "
+    "acts on positions (orientations stay as laplace made them).",
+    supports=frozenset({"position", "orientation"}),
 )

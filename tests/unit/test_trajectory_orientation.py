@@ -45,7 +45,9 @@ def test_explicit_columns_scalar_first():
     # without the option the four columns are positions
     assert read(text).d == 6
     # scalar last when the first name does not end in w
-    assert orientation_layout(("a", "b", "c", "d", "x"), "a,b,c,d") == ("a", "b", "c", "d")
+    assert orientation_layout(("a", "b", "c", "d", "x"), "a,b,c,d") == (("a", "b", "c", "d"),
+                                                                        False)
+    assert traj.orientation_scalar_first
 
 
 def test_yaml_orientation_round_trip():

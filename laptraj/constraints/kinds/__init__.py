@@ -23,7 +23,15 @@ To add a kind:
 
 from __future__ import annotations
 
-from laptraj.constraints.kinds import bounds, closed, direction, obstacles, position, region
+from laptraj.constraints.kinds import (
+    bounds,
+    closed,
+    direction,
+    obstacles,
+    orientation,
+    position,
+    region,
+)
 from laptraj.constraints.kinds.base import Context, Kind
 
 KINDS: dict[str, Kind] = {
@@ -35,6 +43,7 @@ KINDS: dict[str, Kind] = {
         bounds.KIND,
         obstacles.KIND,
         closed.KIND,
+        orientation.KIND,
     )
 }
 
