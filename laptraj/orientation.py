@@ -31,9 +31,9 @@ the ends of a stretch differ by exactly 180 degrees there are two shortest
 geodesics and either is an optimum.
 
 A body-frame correction ``R'_i = R_i exp(w_i)`` with ``w`` interpolated
-linearly is not the optimum: it conjugates the recorded increments, and on a
-50-degree goal rotation of a LASA shape lifted to 3-D it gives about 3.5x
-the optimal RMS change.
+linearly is not the optimum: it conjugates the recorded increments (on the
+50-degree goal rotation of ``samples/pose.csv`` it gives 1.15e-3 rad RMS
+against the optimal 8.74e-4).
 """
 
 from __future__ import annotations
