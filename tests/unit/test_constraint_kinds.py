@@ -79,7 +79,8 @@ def test_obstacle_distance_and_support():
 
 
 def test_registry_names_every_kind():
-    assert set(KINDS) == {"position", "region", "direction", "bounds", "obstacle", "closed"}
+    assert set(KINDS) == {"position", "region", "direction", "bounds", "obstacle", "closed",
+                          "orientation"}
 
 
 @pytest.mark.parametrize(
