@@ -196,6 +196,7 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
                 section.rows += _direct_rows(n, points, row, timing, budget, min_repeats)
     demo_rows, demo_warnings = _lasa_demo_rows(retime, lasa_shapes)
     section.rows += demo_rows
+    section.rows += boundary_rows(lasa_shapes)
     repair_warnings += demo_warnings
     _targets(section)
     section.notes += [
@@ -213,6 +214,11 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
         "LASA demos rows: every shape's demo 0 as recorded (1000 samples) scaled by "
         f"{SCALE:g}; worst case over the demos of each column (duration: the largest ratio "
         "of laptraj's duration to the even-grid direct call's), time = the sum.",
+        "boundary rows: every shape's demo 0 with its time column, quintic under the same "
+        f"limits, output every {DT / 20:g} s; worst case over the demos (duration: the largest "
+        "ratio to the recorded boundary's duration; time = the sum); the last row: the median "
+        "ratio of the duration of a quintic at rest at the recorded knot times (its end spike "
+        "fitted to amax) to --boundary rest's.",
         f"limit-repair warnings raised by laptraj during the untimed calls: {repair_warnings}",
     ]
     section.seconds = time.perf_counter() - started
@@ -312,6 +318,72 @@ def _targets(section: Section) -> None:
                                          row["peak_accel"], 1.01, kind="ratio4"))
             section.targets.append(check("toppra LASA demos: worst duration / even-grid direct",
                                          row["duration"], 1.02, kind="ratio4"))
+        if row["method"].endswith("--boundary rest"):
+            section.targets.append(check("quintic --boundary rest, LASA: worst max|a|/amax",
+                                         row["peak_accel"], 1.01, kind="ratio4"))
+        if row["method"].endswith("--boundary recorded"):
+            section.targets.append(check("quintic --boundary recorded, LASA: worst max|a|/amax",
+                                         row["peak_accel"], 1.01, kind="ratio4"))
     row = _find(section, 100_000, "laptraj quintic")
     section.targets.append(check("quintic n=1e5 time", row and row["time"]["median"], 0.5,
                                  kind="time"))
+
+
+def _old_rest_duration(points, times) -> float:
+    """Duration of a quintic at rest at the recorded knot times, fitted to the limits
+    (laptraj's ``rest`` before 2026-12-15)."""
+    from laptraj.retime import limits
+    from laptraj.retime.quintic import quintic_spline
+
+    spline = quintic_spline(times, points)
+    motion = limits.Motion(
+        evaluate=lambda at, orders: tuple(spline(at, order) for order in orders),
+        nominal_breaks=times, nominal_knots=times, smooth_breaks=True,
+    )
+    lim = np.full(points.shape[1], VMAX), np.full(points.shape[1], AMAX)
+    return limits.fit_to_limits(motion, *lim).duration
+
+
+def boundary_rows(shapes: Sequence[str] | None = None) -> list[dict]:
+    """quintic rest and recorded on LASA demos with their time columns (worst cases)."""
+    from laptraj.retime import retime
+    from tests.lasa import lasa_demo, lasa_folder
+
+    if shapes is None:
+        shapes = sorted(p.stem for p in lasa_folder().glob("*.mat"))
+    worst = {"rest": [0.0, 0.0, 0.0, 0.0], "recorded": [0.0, 0.0, 0.0, 0.0]}
+    old = []
+    for shape in shapes:
+        points, times = lasa_demo(shape, 0)
+        points = SCALE * points
+        recorded_duration = None
+        for boundary in ("recorded", "rest"):
+            tic = time.perf_counter()
+            timed = retime(points, times, vmax=VMAX, amax=AMAX, dt=DT / 20, boundary=boundary)
+            seconds = time.perf_counter() - tic
+            peak_v = float(np.abs(timed.velocities).max()) / VMAX
+            peak_a = float(np.abs(timed.accelerations).max()) / AMAX
+            if boundary == "recorded":
+                recorded_duration = timed.duration
+            ratio_to_recorded = timed.duration / recorded_duration
+            store = worst[boundary]
+            store[0] += seconds
+            store[1] = max(store[1], peak_v)
+            store[2] = max(store[2], peak_a)
+            store[3] = max(store[3], ratio_to_recorded)
+        old.append(_old_rest_duration(points, times) / timed.duration)
+    rows = []
+    for boundary, (seconds, peak_v, peak_a, ratio_to_recorded) in worst.items():
+        rows.append({
+            "n": 1000, "method": f"LASA demos ({len(shapes)} shapes, time column): quintic "
+                                 f"--boundary {boundary}",
+            "time": {"median": seconds, "min": seconds, "max": seconds, "repeats": 1},
+            "rows": None, "duration": ratio_to_recorded, "toppra_solves": None,
+            "peak_vel": peak_v, "peak_accel": peak_a, "overhead": None,
+        })
+    rows.append({
+        "n": 1000, "method": "  same, at rest at the recorded knot times (before 2026-12-15)",
+        "time": None, "rows": None, "duration": float(np.median(old)), "toppra_solves": None,
+        "peak_vel": None, "peak_accel": None, "overhead": None,
+    })
+    return rows

@@ -9,7 +9,7 @@ import click
 from laptraj.io import format_from_name
 from laptraj.io.formats import FORMATS
 from laptraj.pipeline import build_pipeline, run_pipeline
-from laptraj.retime import METHODS
+from laptraj.retime import BOUNDARIES, METHODS
 
 from .common import (
     check_not_same,
@@ -29,8 +29,13 @@ from .stageopts import FloatList, param_callback
 @click.option("-o", "--output", metavar="FILE", default="-", show_default=True,
               help="Output file; '-' writes to stdout.")
 @click.option("--method", type=click.Choice(METHODS), default="quintic", show_default=True,
-              help="quintic: fifth-order polynomials between samples, at rest at both ends; "
+              help="quintic: fifth-order polynomials between samples; "
                    "toppra: time-optimal under --vmax and --amax.")
+@click.option("--boundary", type=click.Choice(BOUNDARIES), default="rest", show_default=True,
+              help="rest: start and end at rest, ramping from and to rest where the "
+                   "recording moves at its ends; recorded: keep the recording's velocities "
+                   "at both ends (from the time column, or, for quintic without one, from "
+                   "evenly spaced sample times).")
 @click.option("--duration", type=float, metavar="SECONDS",
               callback=param_callback("retime", "duration"),
               help="quintic: total duration (default: the time column's, or the shortest "
@@ -53,8 +58,8 @@ from .stageopts import FloatList, param_callback
 @pose_options
 @report_options
 @command_errors
-def retime(path: str, output: str, method: str, duration: float | None, dt: float,
-           vmax: list[float] | None, amax: list[float] | None, at_knots: bool,
+def retime(path: str, output: str, method: str, boundary: str, duration: float | None,
+           dt: float, vmax: list[float] | None, amax: list[float] | None, at_knots: bool,
            fmt: str | None, out_fmt: str | None, precision: int | None,
            orientation: str | None, normalize: bool,
            report_path: str | None, verbose: bool) -> None:
@@ -69,10 +74,13 @@ def retime(path: str, output: str, method: str, duration: float | None, dt: floa
         laptraj retime path.csv --method quintic --duration 4 --dt 0.01 -o timed.csv
 
         laptraj retime path.csv --method toppra --vmax 0.5 --amax 2 -o timed.csv
+
+        laptraj retime demo.csv --boundary recorded --vmax 0.5 --amax 2 -o timed.csv
     """
     check_not_same(output, path)
     check_report_path(report_path, path, output)
-    params: dict[str, Any] = {"method": method, "dt": dt, "at_knots": at_knots}
+    params: dict[str, Any] = {"method": method, "dt": dt, "at_knots": at_knots,
+                              "boundary": boundary}
     for key, value in (("duration", duration), ("vmax", vmax), ("amax", amax)):
         if value is not None:
             params[key] = value

@@ -166,14 +166,18 @@ def test_retime_section_tiny():
                        (200, "direct toppra solve, same grid"),
                        (200, "direct toppra solve, even grid"), (200, "direct toppra sampling"),
                        (300, "laptraj quintic"), (1000, "LASA demos"),
-                       }
+                       (1000, "  same, at rest at the recorded knot times")}
     ours, direct = by[(200, "laptraj toppra")], by[(200, "direct toppra solve, same grid")]
     assert ours["toppra_solves"] >= 1 and ours["overhead"] is not None
     assert ours["duration"] == pytest.approx(direct["duration"], rel=0.05)
     assert ours["peak_accel"] <= 1.01 and ours["peak_vel"] <= 1.01
     demos = [r for r in section.rows if r["method"].startswith("LASA demos")]
-    assert [r["toppra_solves"] for r in demos] == [1, 1]
+    assert [r["toppra_solves"] for r in demos[:2]] == [1, 1]
     assert demos[0]["peak_accel"] <= 1.01 and demos[1]["peak_accel"] > 1.01
+    rest, recorded = demos[2:4]
+    assert rest["method"].endswith("rest") and recorded["method"].endswith("recorded")
+    assert rest["peak_accel"] <= 1.01 and recorded["peak_accel"] <= 1.01
+    assert section.rows[-1]["duration"] > 2.0  # the spike stretched the old rest timing
     assert by[(300, "laptraj quintic")]["duration"] == pytest.approx(retime_bench.DURATION)
 
 

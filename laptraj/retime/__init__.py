@@ -5,12 +5,16 @@ Two methods:
 ``quintic``
     The quintic spline through the samples (fifth-order polynomials between
     adjacent samples, seed paper section V), C2 (in fact C4) at every
-    sample, at rest (zero velocity and acceleration) at both ends; see
-    :mod:`laptraj.retime.quintic`.
+    sample; see :mod:`laptraj.retime.quintic`.
 ``toppra``
     The time-optimal motion along a cubic-spline path through the samples
     under per-axis velocity and acceleration limits, computed by toppra;
     see :mod:`laptraj.retime.toppra_`.
+
+Both start and end at rest (``boundary="rest"``, ramping from and to rest
+where the recording moves at its ends) or with the recording's own
+velocities there (``boundary="recorded"``); see
+:mod:`laptraj.retime.boundary`.
 
 The output is sampled every ``dt`` seconds, or at the samples themselves
 (``at_knots``), and always checked against the limits it was given: a
@@ -29,6 +33,7 @@ import numpy as np
 
 from laptraj.errors import InputError
 from laptraj.retime import limits
+from laptraj.retime.boundary import BOUNDARIES, EndState, recorded_states
 from laptraj.retime.limits import LimitRepairWarning, Motion
 from laptraj.retime.quintic import quintic_motion
 
@@ -113,6 +118,7 @@ def retime(
     vmax=None,
     amax=None,
     at_knots: bool = False,
+    boundary: str = "rest",
 ) -> TimedTrajectory:
     """Time-parameterize a path.
 
@@ -145,12 +151,22 @@ def retime(
         Sample the output at the samples' times instead of every ``dt``
         (consecutive duplicate samples give one row when the knot times do
         not come from a time column).
+    boundary : {"rest", "recorded"}
+        ``rest``: zero velocity and acceleration at both ends; with a time
+        column, each end where the recording still moves gets a
+        minimum-jerk ramp to rest (the duration grows by half the ramp)
+        that adds at most half the recording's peak acceleration, instead
+        of a stop within one sample interval. ``recorded``: the recording's
+        velocity (and, for ``quintic``, acceleration) at both ends, from the
+        time column or, without one (``quintic`` only), from evenly spaced
+        sample times; a uniform stretch to the limits or to ``duration``
+        scales them with the rest of the motion.
 
     Returns
     -------
     TimedTrajectory
-        ``quintic``: zero velocity and acceleration at both ends.
-        ``toppra``: zero velocity at both ends, starting at time 0.
+        ``quintic``: starting at ``times[0]`` (or 0). ``toppra``: starting
+        at time 0, at the end speeds the boundary gives (along the path).
 
     Raises
     ------
@@ -168,10 +184,12 @@ def retime(
     """
     points, times = _validated_path(points, times)
     method, duration, dt = _validated_settings(method, duration, dt, at_knots)
+    if boundary not in BOUNDARIES:
+        raise InputError(f"unknown boundary {boundary!r}; expected one of: {', '.join(BOUNDARIES)}")
     dof = points.shape[1]
     vmax = limits.parse_limits(vmax, dof, "vmax")
     amax = limits.parse_limits(amax, dof, "amax")
-    motion = _motion(points, times, method, duration, vmax, amax)
+    motion = _motion(points, times, method, duration, vmax, amax, boundary)
     return _sample_within_limits(motion, dt, at_knots, vmax, amax, method)
 
 
@@ -237,7 +255,7 @@ def _check_dt(dt: float, duration: float) -> None:
         )
 
 
-def _motion(points, times, method, duration, vmax, amax) -> Motion:
+def _motion(points, times, method, duration, vmax, amax, boundary) -> Motion:
     """Build the continuous motion and fit it to the limits."""
     has_limits = vmax is not None or amax is not None
     if method == "toppra":
@@ -245,17 +263,38 @@ def _motion(points, times, method, duration, vmax, amax) -> Motion:
             raise InputError("the toppra method needs both `vmax` and `amax`")
         from laptraj.retime.toppra_ import toppra_motion
 
-        return limits.repair(toppra_motion(points, vmax, amax), vmax, amax, "toppra")
+        speeds = _recorded_speeds(points, times, vmax) if boundary == "recorded" else (0, 0)
+        motion = toppra_motion(points, vmax, amax, start_speed=speeds[0], end_speed=speeds[1])
+        return limits.repair(motion, vmax, amax, "toppra")
     if duration is None and times is None and not has_limits:
         raise InputError(
             "the quintic method needs a `duration`, a time column, or `vmax`/`amax` limits"
         )
-    motion = quintic_motion(points, times, duration)
+    motion = quintic_motion(points, times, duration, boundary)
     if not has_limits:
         return motion
     if duration is None:
         return limits.fit_to_limits(motion, vmax, amax)
     return limits.repair(motion, vmax, amax, "quintic")
+
+
+def _recorded_speeds(points, times, vmax) -> tuple[float, float]:
+    """The recording's speeds at both ends, checked against ``vmax``."""
+    if times is None:
+        raise InputError(
+            "`boundary: recorded` with the toppra method needs a time column "
+            "(the recording's speeds at its ends)"
+        )
+    states = recorded_states(times, points)
+    for label, state in zip(("starts", "ends"), states, strict=True):
+        over = np.abs(state.velocity) / vmax
+        if over.max() > 1 + limits.TOLERANCE:
+            axis = int(np.argmax(over))
+            raise InputError(
+                f"the recording {label} at {abs(state.velocity[axis]):.6g} on axis {axis}, "
+                f"above `vmax` ({vmax[axis]:g}): toppra cannot keep it; use `boundary: rest`"
+            )
+    return tuple(float(np.linalg.norm(state.velocity)) for state in states)
 
 
 def _sample_times(motion: Motion, dt: float, at_knots: bool) -> np.ndarray:
@@ -298,4 +337,4 @@ def _sample_within_limits(motion, dt, at_knots, vmax, amax, label) -> TimedTraje
     return timed
 
 
-__all__ = ["METHODS", "LimitRepairWarning", "TimedTrajectory", "retime"]
+__all__ = ["BOUNDARIES", "METHODS", "EndState", "LimitRepairWarning", "TimedTrajectory", "retime"]

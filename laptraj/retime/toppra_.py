@@ -172,9 +172,9 @@ def toppra_motion(
     vmax, amax : ndarray, shape (d,)
         Validated positive limits.
     start_speed, end_speed : float
-        Speed along the path (arc length per second) at the first and the
-        last sample; 0 (the default) starts and ends at rest. toppra's
-        ``sd_start`` and ``sd_end``.
+        Speed ``|v|`` (length per second) at the first and the last sample,
+        along the path; 0 (the default) starts and ends at rest. They set
+        toppra's ``sd_start`` and ``sd_end``.
 
     Returns
     -------
@@ -251,16 +251,14 @@ class _Problem:
         length = float(lengths[-1])
         time_unit, vlim, alim = _solver_units(length, vmax, amax)
         path_params = lengths / length
-        return cls(
-            _spline(path_params, (samples - samples[0]) / length),
-            path_params,
-            vlim,
-            alim,
-            tuple(float(speed) * time_unit / length for speed in end_speeds),
-            samples[0],
-            length,
-            time_unit,
+        spline = _spline(path_params, (samples - samples[0]) / length)
+        # |v| = |q'(s)| sd (length / time_unit), and |q'| is only about 1 at the ends.
+        slopes = np.linalg.norm(_column(spline(path_params[[0, -1]], 1)), axis=1)
+        speeds = tuple(
+            float(speed) * time_unit / length / float(slope)
+            for speed, slope in zip(end_speeds, slopes, strict=True)
         )
+        return cls(spline, path_params, vlim, alim, speeds, samples[0], length, time_unit)
 
     def constraints(self) -> list:
         """toppra's constraints on the path, in solver units."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from laptraj.errors import InputError
 from laptraj.report import laptraj_warnings, recorded_warnings
-from laptraj.retime import METHODS, LimitRepairWarning, TimedTrajectory, retime
+from laptraj.retime import BOUNDARIES, METHODS, LimitRepairWarning, TimedTrajectory, retime
 from laptraj.stages.base import EditState, Param, Stage
 
 
@@ -34,6 +34,7 @@ def run(state: EditState, params: Mapping[str, Any]) -> EditState:
             vmax=params["vmax"],
             amax=params["amax"],
             at_knots=params["at_knots"],
+            boundary=params["boundary"],
         )
     figures = timing_figures(timed, params["vmax"], params["amax"])
     figures["method"] = params["method"]
@@ -111,6 +112,15 @@ STAGE = Stage(
             False,
             "sample the output at the input samples instead of every --dt",
             flag="--at-knots",
+        ),
+        Param(
+            "boundary",
+            str,
+            "rest",
+            "how the motion starts and ends: at rest (ramping from and to rest where "
+            "the recording moves), or with the recording's own velocities",
+            choices=BOUNDARIES,
+            flag="--boundary",
         ),
     ),
     help="Time-parameterize the path (quintic spline or time-optimal toppra); "

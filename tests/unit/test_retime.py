@@ -124,7 +124,7 @@ def test_requested_duration_within_limits_is_kept():
 def test_time_column_is_scaled_uniformly_to_the_limits():
     points, times = lasa_demo("JShape", 0)
     points = points * 0.01
-    timed = retime(points, times, vmax=0.5, amax=2.0, at_knots=True)
+    timed = retime(points, times, vmax=0.5, amax=2.0, at_knots=True, boundary="recorded")
     factor = timed.duration / (times[-1] - times[0])
     np.testing.assert_allclose(timed.t, times[0] + (times - times[0]) * factor, rtol=1e-12)
 
@@ -231,7 +231,7 @@ def test_quintic_starts_and_ends_at_rest(times):
 
 def test_quintic_interpolates_samples_at_time_column():
     points, times = lasa_demo("Sshape", 0)
-    timed = retime(points, times, at_knots=True)
+    timed = retime(points, times, at_knots=True, boundary="recorded")
     np.testing.assert_array_equal(timed.t, times)
     np.testing.assert_allclose(timed.positions, points, rtol=0, atol=1e-9)
 
@@ -254,7 +254,7 @@ def test_minimum_jerk_inverse():
 
 def test_time_column_rescaled_to_duration():
     points, times = lasa_demo("Angle", 0)
-    timed = retime(points, times + 7.0, duration=2.0, at_knots=True)
+    timed = retime(points, times + 7.0, duration=2.0, at_knots=True, boundary="recorded")
     np.testing.assert_allclose(timed.t, 7.0 + (times - times[0]) * 2.0 / times[-1], rtol=1e-12)
     assert timed.t[-1] == 9.0
 
@@ -572,6 +572,7 @@ def test_stage_parameters():
         "vmax": "--vmax",
         "amax": "--amax",
         "at_knots": "--at-knots",
+        "boundary": "--boundary",
     }
     assert STAGE.defaults() == {
         "method": "quintic",
@@ -580,6 +581,7 @@ def test_stage_parameters():
         "vmax": None,
         "amax": None,
         "at_knots": False,
+        "boundary": "rest",
     }
     assert not STAGE.needs_constraints
     assert STAGE.param("vmax").validate([0.5, 0.3], "vmax") == (0.5, 0.3)
@@ -588,3 +590,213 @@ def test_stage_parameters():
         STAGE.param("dt").validate(0.0, "dt")
     with pytest.raises(InputError, match="expected one of quintic, toppra"):
         STAGE.param("method").validate("spline", "method")
+    with pytest.raises(InputError, match="expected one of rest, recorded"):
+        STAGE.param("boundary").validate("free", "boundary")
+
+
+# --- boundary: rest and recorded --------------------------------------------------------------
+
+
+def lasa_timed(shape: str) -> tuple[np.ndarray, np.ndarray]:
+    """A LASA demo in metres with its time column (it ends while moving)."""
+    points, times = lasa_demo(shape, 0)
+    return points * 0.01, times
+
+
+def one_sided_fd(timed: TimedTrajectory, end: int) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity and acceleration at an end of the output: the cubic through its 4 end rows."""
+    rows = [0, 1, 2, 3] if end == 0 else [-1, -2, -3, -4]
+    offsets = timed.t[rows] - timed.t[rows[0]]
+    coeffs = np.polynomial.polynomial.polyfit(offsets, timed.positions[rows], 3)
+    return coeffs[1], 2 * coeffs[2]
+
+
+@pytest.mark.parametrize("shape", ["GShape", "NShape", "Angle"])
+def test_rest_ramps_instead_of_a_spike(shape):
+    # Stopping within the last sample interval peaked at 30-150 m/s^2 and
+    # fitting that to amax stretched the whole motion 4-10x (GShape: 18.0 s).
+    points, times = lasa_timed(shape)
+    timed = retime(points, times, vmax=0.5, amax=2.0, dt=2e-4)
+    vratio, aratio = peak_ratio(timed, 0.5, 2.0)
+    assert vratio <= TOL and aratio <= TOL
+    recorded = retime(points, times, vmax=0.5, amax=2.0, dt=2e-4, boundary="recorded")
+    # The ramps cost little against keeping the recording's moving ends.
+    assert timed.duration < 1.05 * recorded.duration
+    for end in (0, -1):
+        assert np.abs(timed.velocities[end]).max() < 1e-9 * np.abs(timed.velocities).max()
+        assert np.abs(timed.accelerations[end]).max() < 1e-8 * np.abs(timed.accelerations).max()
+        velocity, acceleration = one_sided_fd(timed, end)  # the rest is real, not a jump
+        assert np.abs(velocity).max() < 1e-4 * np.abs(timed.velocities).max()
+        assert np.abs(acceleration).max() < 1e-2 * np.abs(timed.accelerations).max()
+
+
+def test_rest_ramp_adds_no_new_peak_acceleration():
+    # The ramp at the moving end (0.14 s on Sshape) adds at most half the
+    # recording's peak acceleration there, which stays below the peak.
+    points, times = lasa_timed("Sshape")
+    timed = retime(points, times, dt=1e-4)
+    recorded = retime(points, times, dt=1e-4, boundary="recorded")
+    peak = np.linalg.norm(recorded.accelerations, axis=1).max()
+    assert np.linalg.norm(timed.accelerations, axis=1).max() <= 1.001 * peak
+    last = timed.t > timed.t[-1] - 0.14
+    assert np.linalg.norm(timed.accelerations[last], axis=1).max() < peak
+    # Away from the ends the recorded timing is kept, shifted by half the first ramp.
+    knots = retime(points, times, at_knots=True).t
+    middle = slice(100, 900)
+    np.testing.assert_allclose(np.diff(knots[middle]), np.diff(times[middle]), rtol=1e-12)
+    assert knots[-1] - knots[0] > times[-1] - times[0]
+
+
+def test_ramped_knots_inverse_of_the_warp():
+    from laptraj.retime.boundary import _blend_integral, ramped_knots
+
+    t = np.linspace(0.0, 1.0, 201)
+    points = np.c_[t, 0.05 * np.sin(40 * t)]  # moving at both ends
+    knots = ramped_knots(t, points)
+    assert knots[0] == 0.0 and np.all(np.diff(knots) > 0)
+    first = 2 * (knots[150] - t[150])  # the middle is shifted by half the first ramp
+    inside = knots < first
+    np.testing.assert_allclose(
+        first * _blend_integral(knots[inside] / first), t[inside], atol=1e-14
+    )
+
+
+@pytest.mark.parametrize("limits", [{}, {"vmax": 0.5, "amax": 2.0}])
+def test_recorded_keeps_the_time_columns_end_velocities(limits):
+    points, times = lasa_timed("JShape_2")  # starts and ends moving
+    timed = retime(points, times, dt=1e-4, boundary="recorded", **limits)
+    scale = (times[-1] - times[0]) / timed.duration  # a stretch to the limits scales them
+    for end, rows in ((0, slice(0, 3)), (-1, slice(-3, None))):
+        p, t = points[rows], times[rows]
+        # second-order differences of the recording at its ends
+        h = t[1] - t[0]
+        sign = 1 if end == 0 else -1
+        q = p if end == 0 else p[::-1]
+        fd = sign * (-3 * q[0] + 4 * q[1] - q[2]) / (2 * h)
+        np.testing.assert_allclose(
+            timed.velocities[end], fd * scale, rtol=0, atol=5e-3 * np.abs(fd).max()
+        )
+        velocity, _ = one_sided_fd(timed, end)  # the output's own samples agree
+        np.testing.assert_allclose(
+            velocity, timed.velocities[end], rtol=0, atol=1e-4 * np.abs(timed.velocities[end]).max()
+        )
+    assert np.abs(timed.velocities[-1]).max() > 0.05 * scale
+    if limits:
+        vratio, aratio = peak_ratio(timed, 0.5, 2.0)
+        assert vratio <= TOL and aratio <= TOL
+
+
+def test_recorded_without_time_column_uses_even_sample_times():
+    points = helix(300)
+    timed = retime(points, duration=3.0, boundary="recorded", at_knots=True)
+    np.testing.assert_allclose(timed.t, np.linspace(0.0, 3.0, 300), rtol=0, atol=1e-12)
+    # helix(): s = 4 pi u**1.5 at u = t / 3, so at the end ds/dt = 2 pi and
+    # the velocity is (-0.3 sin s, 0.2 cos s, 0.05) * 2 pi at s = 4 pi.
+    np.testing.assert_allclose(
+        timed.velocities[-1], [0.0, 0.4 * np.pi, 0.1 * np.pi], rtol=0, atol=1e-3
+    )
+    fast = retime(points, boundary="recorded", vmax=0.5, amax=2.0, dt=1e-3)
+    vratio, aratio = peak_ratio(fast, 0.5, 2.0)
+    assert max(vratio, aratio) == pytest.approx(1.0, abs=0.01)  # fitted to the binding limit
+
+
+def test_end_states_fit_of_a_cubic_is_exact():
+    from laptraj.retime.boundary import recorded_states
+
+    t = np.array([0.0, 0.3, 0.5, 1.1, 1.7, 2.0, 2.2])
+    points = np.c_[1 + 2 * t - t**2 + 0.5 * t**3, 3 * t**2]
+    start, end = recorded_states(t, points)
+    np.testing.assert_allclose(start.velocity, [2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(start.acceleration, [-2.0, 6.0], atol=1e-12)
+    np.testing.assert_allclose(end.velocity, [2 - 2 * 2.2 + 1.5 * 2.2**2, 6 * 2.2], rtol=1e-12)
+    np.testing.assert_allclose(end.acceleration, [-2 + 3 * 2.2, 6.0], rtol=1e-12)
+
+
+def test_quintic_splice_from_a_state_is_continuous():
+    # Replanning: time the rest of a path starting from the state the
+    # recorded motion is in at sample k; position, velocity and acceleration
+    # must not jump at the junction.
+    from laptraj.retime.boundary import EndState
+
+    points, times = lasa_timed("Sshape")
+    whole = quintic_spline(times, points, *recorded_states_of(times, points))
+    k = 400
+    state = EndState(whole(times[k], 1), whole(times[k], 2))
+    rest = quintic_spline(
+        times[k:], points[k:] + [0.01, -0.02] * np.linspace(0, 1, 600)[:, None], start=state
+    )
+    for order in range(3):
+        before, after = whole(times[k], order), rest(times[k], order)
+        scale = np.abs(whole(times, order)).max()
+        assert np.abs(before - after).max() < 1e-9 * scale
+    # and by finite differences across the junction of the spliced motion
+    # (truncation O(h * jerk), rounding O(eps / h**2))
+    h = 1e-6
+
+    def spliced(t):
+        return np.where(t[:, None] < times[k], whole(t), rest(t))
+
+    grid = times[k] + h * np.arange(-3, 4)
+    p = spliced(grid)
+    v_left = (p[3] - p[2]) / h
+    v_right = (p[4] - p[3]) / h
+    assert np.abs(v_left - v_right).max() < 1e-3 * np.abs(state.velocity).max()
+    a_mid = (p[4] - 2 * p[3] + p[2]) / h**2
+    np.testing.assert_allclose(
+        a_mid, state.acceleration, rtol=0, atol=1e-3 * np.abs(whole(times, 2)).max()
+    )
+
+
+def recorded_states_of(times, points):
+    from laptraj.retime.boundary import recorded_states
+
+    return recorded_states(times, points)
+
+
+def test_toppra_recorded_starts_and_ends_at_the_recorded_speeds():
+    points, times = lasa_timed("JShape_2")
+    from laptraj.retime.boundary import recorded_states
+
+    start, end = recorded_states(times, points)
+    timed = retime(
+        points,
+        times,
+        method="toppra",
+        vmax=0.5,
+        amax=2.0,
+        dt=1e-3,
+        boundary="recorded",
+        at_knots=True,
+    )
+    for state, row in ((start, 0), (end, -1)):
+        assert np.linalg.norm(timed.velocities[row]) == pytest.approx(
+            np.linalg.norm(state.velocity), rel=1e-3
+        )
+    dense_timed = retime(
+        points, times, method="toppra", vmax=0.5, amax=2.0, dt=5e-4, boundary="recorded"
+    )
+    vratio, aratio = peak_ratio(dense_timed, 0.5, 2.0)
+    assert vratio <= TOL and aratio <= TOL
+    rest = retime(points, method="toppra", vmax=0.5, amax=2.0)
+    assert dense_timed.duration < rest.duration  # no stop and start: faster
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"boundary": "free", "duration": 1.0}, r"unknown boundary 'free'; expected one of: rest"),
+        (
+            {"boundary": "recorded", "method": "toppra", "vmax": 1.0, "amax": 1.0},
+            r"`boundary: recorded` with the toppra method needs a time column",
+        ),
+    ],
+)
+def test_boundary_errors(kwargs, message):
+    with pytest.raises(InputError, match=message):
+        retime(figure_eight(50), **kwargs)
+
+
+def test_toppra_recorded_speed_above_vmax_is_an_error():
+    points, times = lasa_timed("JShape_2")
+    with pytest.raises(InputError, match=r"the recording starts at .* on axis \d, above `vmax`"):
+        retime(points, times, method="toppra", vmax=0.01, amax=2.0, boundary="recorded")
