@@ -3,24 +3,12 @@
 from __future__ import annotations
 
 import io
-import os
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-from laptraj_cli.main import cli
-
 from laptraj.retime import retime
 from tests.cli.test_edit_errors import MOVES, TIMED
-
-
-def run(args, folder):
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        return CliRunner().invoke(cli, args)
-    finally:
-        os.chdir(old)
+from tests.cli.test_report_cli import run
 
 
 def table(text: str) -> tuple[list[str], np.ndarray]:
