@@ -6,6 +6,7 @@ import io
 
 import numpy as np
 import pytest
+
 from laptraj.retime import retime
 from tests.cli.test_edit_errors import MOVES, TIMED
 from tests.cli.test_report_cli import run
