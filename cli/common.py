@@ -110,20 +110,14 @@ def check_not_same(output: str | None, *inputs: str | None) -> None:
                              "choose another output path")
 
 
-def emit(output: str | None, write: Callable[[IO[str]], None]) -> None:
-    """Write a result to ``output`` atomically, or to stdout for ``-``/None."""
-    from laptraj.io import write_atomic
+def emit(output: str | None, write: Callable[[IO[Any]], None], *, binary: bool = False) -> None:
+    """Write a result whole to ``output`` (see :mod:`laptraj.io.atomic`), or stdout for ``-``."""
+    from laptraj.io.atomic import write_atomic, write_stdout
 
     if not output or output == STDIO:
-        buffer = io.StringIO()
-        write(buffer)
-        sys.stdout.write(buffer.getvalue())
-        sys.stdout.flush()
-        return
-    folder = os.path.dirname(os.path.abspath(output))
-    if not os.path.isdir(folder):
-        raise InputError(f"{output}: the folder {folder} does not exist")
-    write_atomic(output, write)
+        write_stdout(write, binary=binary)
+    else:
+        write_atomic(output, write, binary=binary)
 
 
 def report_options(func: Callable[..., Any]) -> Callable[..., Any]:

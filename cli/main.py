@@ -7,7 +7,11 @@ for the imports of ``plot`` (matplotlib), ``retime`` (toppra) or ``batch``
 
 from __future__ import annotations
 
+import contextlib
 import importlib
+import os
+import signal
+import sys
 
 import click
 
@@ -55,8 +59,68 @@ def cli() -> None:
     """
 
 
-def main() -> None:  # pragma: no cover - console entry point
-    cli()
+def _terminate(signum: int, frame: object) -> None:
+    """SIGTERM/SIGHUP: unwind like SIGINT, so temporary files are removed."""
+    from laptraj.io.atomic import cleanup_temporaries
+
+    signal.signal(signum, signal.SIG_DFL)
+    cleanup_temporaries()
+    raise SystemExit(128 + signum)
+
+
+def install_signal_handlers() -> None:
+    """Make SIGTERM and SIGHUP unwind like SIGINT (temporary files are removed)."""
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), _terminate)
+
+
+def _fill_closed_descriptors() -> None:
+    """Put /dev/null on a closed stdin/stdout/stderr.
+
+    Otherwise the next file opened would become descriptor 1 and receive what
+    is meant for stdout. ``sys.stdout`` stays None, so data output is refused.
+    """
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+
+
+def _stdout_failed(exc: OSError) -> int:
+    """Report a full or broken stdout as one Error: line; quiet the exit-time flush."""
+    with contextlib.suppress(OSError, AttributeError, ValueError):
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, sys.stdout.fileno())
+        os.close(null)
+    with contextlib.suppress(OSError, AttributeError):
+        sys.stdout.flush()
+    with contextlib.suppress(OSError, AttributeError):
+        print(f"Error: <stdout>: cannot write: {exc.strerror or exc}",
+              file=sys.stderr)
+    return 1
+
+
+def main() -> None:  # pragma: no cover - console entry point (tested via subprocess)
+    _fill_closed_descriptors()
+    install_signal_handlers()
+    code: int | str | None = 0
+    try:
+        cli.main(prog_name="laptraj")
+    except SystemExit as exc:
+        code = exc.code
+    except OSError as exc:  # click's own output (help, version) to a full stdout
+        code = _stdout_failed(exc)
+    try:
+        if sys.stdout is not None:
+            sys.stdout.flush()
+    except OSError as exc:
+        code = code or _stdout_failed(exc)
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -31,3 +31,7 @@ class LaptrajRuntimeWarning(LaptrajWarning, RuntimeWarning):
 
 class ConvergenceWarning(LaptrajRuntimeWarning):
     """An iterative solver stopped at its iteration limit; its best iterate is used."""
+
+
+class OutputError(LaptrajError, OSError):
+    """An output that cannot be written (missing folder, full disk, closed stdout)."""

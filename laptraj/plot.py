@@ -170,21 +170,13 @@ def save_figure(figure, path: str) -> None:
     from laptraj.io import write_atomic
 
     fmt = figure_format(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise InputError(f"{path}: the folder {folder} does not exist")
     buffer = io.BytesIO()
     # Fixed metadata and SVG ids make the files reproducible.
     metadata = {"svg": {"Date": None}, "pdf": {"CreationDate": None}}.get(fmt)
     with rc_context({"svg.hashsalt": "laptraj"}):
         figure.savefig(buffer, format=fmt, dpi=100, metadata=metadata)
     data = buffer.getvalue()
-
-    def write(stream) -> None:
-        stream.flush()
-        stream.buffer.write(data)  # binary formats go to the text stream's byte buffer
-
-    write_atomic(path, write)
+    write_atomic(path, lambda stream: stream.write(data), binary=True)
 
 
 # ------------------------------------------------------------- drawing

@@ -1,38 +1,289 @@
-"""Atomic file writing: a temporary file in the target folder, then a rename."""
+"""Writing outputs whole: atomic replace for regular files, straight through otherwise.
+
+What a path names decides how it is written:
+
+- a regular file, or a name that does not exist yet: the data goes to a
+  temporary file in the same folder, which is renamed over the target only
+  after the last byte was written; readers see the old file or the whole new
+  one, never a mix. On any error (or SIGINT/SIGTERM in the command line) the
+  temporary file is removed and the target is left untouched.
+- a symbolic link: it is followed to its final target, and that target is
+  replaced atomically as above; the link itself stays a link.
+- anything else (a character device such as ``/dev/null`` or ``/dev/full``, a
+  FIFO, a socket, or a name for an open descriptor such as ``/dev/stdout``,
+  ``/dev/fd/N`` or ``/proc/self/fd/N``): it is opened and written straight
+  through, never replaced. Writes cannot be atomic there; a write error (for
+  example ENOSPC from ``/dev/full``) is an :class:`~laptraj.errors.OutputError`.
+
+Every error names the path as the caller gave it, never a temporary name.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import io
 import os
-import tempfile
-from collections.abc import Callable
-from typing import IO
+import re
+import secrets
+import stat
+import sys
+from collections.abc import Callable, Iterator
+from typing import IO, Any, Literal, overload
+
+from laptraj.errors import OutputError
 
 # The process umask, read once: os.umask can only be read by setting it, which
 # is not safe while other threads create files.
 _UMASK = os.umask(0o022)
 os.umask(_UMASK)
 
+#: Temporary files are named ``.<target>.<pid>.<random>.tmp``; the process id lets
+#: :func:`remove_stale_temporaries` tell a crashed writer's leftovers from a live one's.
+_TEMP = re.compile(r"^\..*\.(?P<pid>[0-9]+)\.[0-9a-f]{8}\.tmp$", re.DOTALL)
+_TEMP_EXTRA = len(".") + len(".4294967295.01234567.tmp")
 
-def write_atomic(path: str | os.PathLike, write: Callable[[IO[str]], None]) -> None:
-    """Write a text file so that readers see either the old file or the whole new one.
+# Temporary files of writes in progress, removed by cleanup_temporaries().
+_LIVE: set[str] = set()
 
-    ``write`` receives an open text stream. If it raises, the temporary file
-    is removed and the target is left untouched.
+
+_DESCRIPTOR = re.compile(r"^/(?:dev/(?P<std>stdin|stdout|stderr)|dev/fd/(?P<fd>[0-9]+)|"
+                         r"proc/(?P<pid>[^/]+)/fd/(?P<pfd>[0-9]+))$")
+
+
+def _descriptor(path: str) -> tuple[bool, int | None]:
+    """Whether ``path`` (or a link on its way) names an open descriptor, and which of ours.
+
+    ``/dev/stdout`` is ``(True, 1)``; ``/proc/<other pid>/fd/3`` is ``(True, None)``.
+    """
+    for _ in range(40):
+        absolute = os.path.abspath(path)
+        match = _DESCRIPTOR.match(absolute)
+        if match:
+            if match["std"]:
+                return True, ("stdin", "stdout", "stderr").index(match["std"])
+            if match["fd"]:
+                return True, int(match["fd"])
+            own = match["pid"] in ("self", "thread-self", str(os.getpid()))
+            return True, int(match["pfd"]) if own else None
+        if not os.path.islink(absolute):
+            break
+        path = os.path.join(os.path.dirname(absolute), os.readlink(absolute))
+    return False, None
+
+
+def _straight_through(path: str) -> bool:
+    """Whether ``path`` must be written in place rather than replaced."""
+    if _descriptor(path)[0]:
+        return True
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        return False
+    return not stat.S_ISREG(mode) and not stat.S_ISDIR(mode)
+
+
+def _name_max(folder: str) -> int:
+    try:
+        return os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        return 255
+
+
+def _temporary_name(folder: str, base: str) -> str:
+    """A hidden temporary name next to ``base`` that is itself a valid name.
+
+    The target's name is shortened in the temporary name when the whole would
+    exceed the file system's name limit, so any valid output name can be written.
+    """
+    raw = os.fsencode(base)
+    room = max(1, _name_max(folder) - _TEMP_EXTRA)
+    stem = os.fsdecode(raw[:room])
+    return f".{stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+
+
+def _message(exc: OSError) -> str:
+    return exc.strerror or str(exc)
+
+
+@contextlib.contextmanager
+def _reported(path: str, doing: str) -> Iterator[None]:
+    """Turn an OSError into an OutputError naming the user's ``path``."""
+    try:
+        yield
+    except OutputError:
+        raise
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot {doing}: {_message(exc)}") from None
+
+
+def _wrap(raw: IO[bytes], binary: bool) -> IO[Any]:
+    if binary:
+        return raw
+    return io.TextIOWrapper(raw, encoding="utf-8", newline="")  # type: ignore[arg-type]
+
+
+@overload
+def write_atomic(path: str | os.PathLike, write: Callable[[IO[str]], None], *,
+                 binary: Literal[False] = ...) -> None: ...
+@overload
+def write_atomic(path: str | os.PathLike, write: Callable[[IO[bytes]], None], *,
+                 binary: Literal[True]) -> None: ...
+def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], None], *,
+                 binary: bool = False) -> None:
+    """Write ``path`` whole: atomically for regular files, straight through for devices.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output as the user named it (see the module docstring for devices,
+        FIFOs and symbolic links).
+    write : callable
+        Receives an open stream: UTF-8 text (``newline=""``) by default, bytes
+        with ``binary=True``. If it raises, the target is left untouched (for a
+        regular file) and the exception propagates.
+    binary : bool
+        Give ``write`` a binary stream.
+
+    Raises
+    ------
+    OutputError
+        The output cannot be created or written (missing folder, a folder in
+        its place, no space left, ...); the message names ``path``.
     """
     path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
+    if not path or path.endswith(os.sep) or os.path.isdir(path):
+        raise OutputError(f"{path}: names a folder; give a file name for the output")
+    if _straight_through(path):
+        _write_through(path, write, binary)
+        return
+    target = os.path.realpath(path)  # a symbolic link: replace what it points to
+    folder = os.path.dirname(target)
+    if not os.path.isdir(folder):
+        raise OutputError(f"{path}: the folder {os.path.dirname(os.path.abspath(path))} "
+                          "does not exist")
+    with _reported(path, "write"):
+        tmp = os.path.join(folder, _temporary_name(folder, os.path.basename(target)))
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    _LIVE.add(tmp)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as stream:
+        with _wrap(os.fdopen(fd, "wb"), binary) as stream, _reported(path, "write"):
             write(stream)
-        if os.path.exists(path):
-            os.chmod(tmp, os.stat(path).st_mode & 0o7777)
-        else:
-            os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
+            stream.flush()
+        with _reported(path, "write"):
+            try:
+                mode = os.stat(target).st_mode & 0o7777
+            except FileNotFoundError:
+                mode = 0o666 & ~_UMASK
+            os.chmod(tmp, mode)
+            os.replace(tmp, target)
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+    finally:
+        _LIVE.discard(tmp)
+
+
+def _render(write: Callable[[IO[Any]], None], binary: bool) -> bytes:
+    """Run ``write`` into memory, so a failing writer leaves no partial output."""
+    buffer = io.BytesIO()
+    stream = _wrap(buffer, binary)
+    write(stream)
+    stream.flush()
+    data = buffer.getvalue()
+    if not binary:
+        stream.detach()
+    return data
+
+
+def _write_through(path: str, write: Callable[[IO[Any]], None], binary: bool) -> None:
+    """Write a device, FIFO or descriptor name in place (no temporary, no rename).
+
+    The output is rendered first, so nothing reaches the device if ``write`` fails.
+    """
+    data = _render(write, binary)
+    fd = _descriptor(path)[1]
+    with _reported(path, "open for writing"):
+        if fd is not None:
+            # Our own descriptor (/dev/stdout): write to it as it is open, so
+            # `>> log` appends and nothing truncates what the shell opened.
+            if fd == 1 and sys.stdout is not None:
+                sys.stdout.flush()
+            fd = os.dup(fd)
+        else:
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+    try:
+        with _reported(path, "write"):
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+    finally:
+        with _reported(path, "write"):
+            os.close(fd)
+
+
+def write_stdout(write: Callable[[IO[Any]], None], *, binary: bool = False) -> None:
+    """Write an output to standard output whole, reporting a closed or full stdout.
+
+    The output is rendered first, so nothing is written if ``write`` fails.
+    """
+    data = _render(write, binary)
+    stdout = sys.stdout
+    if stdout is None:
+        raise OutputError("<stdout>: standard output is closed; give an output file with -o")
+    with _reported("<stdout>", "write"):
+        buffer = getattr(stdout, "buffer", None)
+        if buffer is None:
+            stdout.write(data.decode("utf-8"))
+        else:
+            stdout.flush()
+            buffer.write(data)
+            buffer.flush()
+        stdout.flush()
+
+
+def cleanup_temporaries() -> None:
+    """Remove the temporary files of writes still in progress (for a signal handler)."""
+    for tmp in list(_LIVE):
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        _LIVE.discard(tmp)
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except (OverflowError, OSError):
+        return False
+    return True
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
+    """Remove temporaries left in ``folder`` by writers that no longer run.
+
+    Only names of this module's pattern (``.<name>.<pid>.<random>.tmp``) whose
+    process is gone are removed (a killed run, ``kill -9``); a live writer's are
+    kept. Returns the removed paths.
+    """
+    folder = os.fspath(folder)
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed
+    for name in names:
+        match = _TEMP.match(name)
+        if match and not _alive(int(match["pid"])):
+            path = os.path.join(folder, name)
+            with contextlib.suppress(OSError):
+                if stat.S_ISREG(os.lstat(path).st_mode):
+                    os.unlink(path)
+                    removed.append(path)
+    return removed
+
