@@ -8,8 +8,7 @@ import click
 
 from laptraj.constraints import empty, read_constraints, resolve
 from laptraj.errors import ConstraintError
-from laptraj.io import format_from_name, read_trajectory, write_table, write_trajectory
-from laptraj.io.formats import FORMATS
+from laptraj.io.registry import Loaded, Output
 from laptraj.pipeline import (
     build_pipeline,
     check_supported,
@@ -23,7 +22,6 @@ from .common import (
     check_not_same,
     check_report_path,
     command_errors,
-    emit,
     emit_reports,
     open_text,
     orientation_option,
@@ -31,6 +29,7 @@ from .common import (
     report_options,
     source_name,
 )
+from .ioopts import input_format_options, read_input, write_output
 from .stageopts import stage_options, stage_overrides, stages_option
 
 
@@ -41,18 +40,29 @@ def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | N
     ``orientation`` and ``normalize`` are the ``--orientation`` and
     ``--normalize`` options (see :func:`cli.common.pose_options`).
     """
-    tfmt = format_from_name(trajectory_path, fmt)
-    layout = orientation_option(orientation)
-    with open_text(trajectory_path) as stream:
-        trajectory = read_trajectory(stream, source_name(trajectory_path), tfmt,
-                                     orientation=layout, normalize=normalize)
+    loaded, resolved = load_loaded(trajectory_path, constraints_path, fmt,
+                                   orientation=orientation, normalize=normalize)
+    return loaded.trajectory, resolved
+
+
+def load_loaded(trajectory_path: str, constraints_path: str | None, fmt: str | None,
+                topic: str | None = None, columns: tuple[str, ...] | None = None,
+                orientation: str | None = None, normalize: bool = False):
+    """Read a trajectory (any registered format) and its constraints (resolved against it).
+
+    Returns the :class:`~laptraj.io.registry.Loaded` trajectory (with its
+    format and what writing it back needs) and the resolved constraints.
+    """
+    loaded = read_input(trajectory_path, fmt, topic, columns,
+                        orientation=orientation_option(orientation), normalize=normalize)
+    trajectory = loaded.trajectory
     if constraints_path is None:
         cset = empty()
     else:
         cfmt = "csv" if constraints_path.lower().endswith(".csv") else "yaml"
         with open_text(constraints_path) as stream:
             cset = read_constraints(stream, source_name(constraints_path), cfmt)
-    return trajectory, resolve(cset, trajectory)
+    return loaded, resolve(cset, trajectory)
 
 
 def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[str, Any]):
@@ -85,20 +95,21 @@ def run_constrained(pipeline, trajectory, resolved, trajectory_path: str,
         raise ConstraintError(f"{where}: {exc}") from None
 
 
-def write_result(output: str | None, state, trajectory, fmt: str | None, precision: int | None,
-                 input_fmt: str = "csv") -> None:
+def result_output(state, loaded: Loaded) -> Output:
+    """What to write: the timed trajectory if the pipeline retimed, else the edited one."""
+    trajectory = loaded.trajectory
+    if state.timed is not None:
+        return Output.of_timed(state.timed, trajectory.coordinate_columns, loaded.context)
+    return Output.of_trajectory(result_trajectory(state, trajectory), loaded.context)
+
+
+def write_result(output: str | None, state, loaded: Loaded, fmt: str | None,
+                 precision: int | None) -> None:
     """Write the edited (or timed) trajectory.
 
     ``fmt`` None means: from the output's extension, else the input's format.
     """
-    if fmt is None:
-        fmt = format_from_name(output) if output not in ("-", None) else input_fmt
-    if state.timed is not None:
-        header, table = state.timed.columns(list(trajectory.coordinate_columns))
-        emit(output, lambda s: write_table(s, header, table, fmt, precision, times_key="t"))
-    else:
-        result = result_trajectory(state, trajectory)
-        emit(output, lambda s: write_trajectory(s, result, fmt, precision))
+    write_output(output, result_output(state, loaded), fmt, loaded.format, precision)
 
 
 @click.command()
@@ -110,10 +121,7 @@ def write_result(output: str | None, state, trajectory, fmt: str | None, precisi
 @click.option("--config", "config_path", metavar="FILE",
               help="Pipeline file (YAML): stages and their parameters.")
 @stages_option
-@click.option("--format", "fmt", type=click.Choice(FORMATS),
-              help="Input format (default: from the extension; CSV for stdin).")
-@click.option("--output-format", "out_fmt", type=click.Choice(FORMATS),
-              help="Output format (default: from the output's extension, else the input's).")
+@input_format_options
 @click.option("--precision", type=click.IntRange(1, 17), metavar="P",
               help="Write numbers with P significant digits (default: shortest exact form).")
 @pose_options
@@ -121,12 +129,12 @@ def write_result(output: str | None, state, trajectory, fmt: str | None, precisi
 @stage_options
 @command_errors
 def edit(trajectory: str, constraints_path: str | None, output: str, config_path: str | None,
-         stages: str | None, fmt: str | None, out_fmt: str | None, precision: int | None,
-         orientation: str | None, normalize: bool, report_path: str | None, verbose: bool,
-         **kwargs: Any) -> None:
+         stages: str | None, fmt: str | None, out_fmt: str | None, topic: str | None,
+         columns: tuple[str, ...] | None, precision: int | None, orientation: str | None,
+         normalize: bool, report_path: str | None, verbose: bool, **kwargs: Any) -> None:
     """Move constrained samples of TRAJECTORY and keep the rest of its shape.
 
-    TRAJECTORY is a CSV or YAML file ('-' for stdin). The constraints file
+    TRAJECTORY is a file in any format listed under --format ('-' for stdin). The constraints file
     says which samples go where; the stages (default align,laplace,arap) do the
     edit. Example:
 
@@ -136,9 +144,10 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     check_not_same(output, trajectory, constraints_path, config_path)
     check_report_path(report_path, trajectory, constraints_path, config_path, output)
     pipeline = load_pipeline(config_path, stages, overrides)
-    traj, resolved = load_inputs(trajectory, constraints_path, fmt, orientation, normalize)
-    state = run_constrained(pipeline, traj, resolved, trajectory, constraints_path)
-    write_result(output, state, traj, out_fmt, precision, format_from_name(trajectory, fmt))
+    loaded, resolved = load_loaded(trajectory, constraints_path, fmt, topic, columns,
+                                   orientation, normalize)
+    state = run_constrained(pipeline, loaded.trajectory, resolved, trajectory, constraints_path)
+    write_result(output, state, loaded, out_fmt, precision)
     emit_reports(report_path, verbose, state.reports, input=source_name(trajectory),
                  constraints=constraints_path and source_name(constraints_path),
                  output=source_name(output))

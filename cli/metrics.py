@@ -9,12 +9,12 @@ import click
 import numpy as np
 
 from laptraj.errors import InputError
-from laptraj.io import format_from_name, read_trajectory
 from laptraj.metrics import METRIC_KEYS, compute_metrics, split_timed_columns
 from laptraj.pipeline import build_pipeline, read_config, run_pipeline
 
 from .common import check_not_same, command_errors, emit, open_text, source_name
 from .edit import load_inputs
+from .ioopts import read_input
 
 
 def read_config_file(config_path: str | None) -> dict[str, Any] | None:
@@ -69,8 +69,7 @@ def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
     velocities, accelerations : ndarray, shape (m, d), or None
         From ``v_*`` / ``a_*`` columns, when present.
     """
-    with open_text(path) as stream:
-        trajectory = read_trajectory(stream, source_name(path), format_from_name(path))
+    trajectory = read_input(path, None).trajectory
     points, velocities, accelerations = split_timed_columns(
         trajectory.coordinate_columns, trajectory.points, reference.coordinate_columns,
         source_name(path))
@@ -81,8 +80,7 @@ def pose_metrics(path: str, reference_q, resolved) -> dict[str, Any]:
     """Orientation measures of a pose result against the aligned reference orientations."""
     from laptraj.orientation import orientation_constraints, orientation_metrics
 
-    with open_text(path) as stream:
-        result = read_trajectory(stream, source_name(path), format_from_name(path))
+    result = read_input(path, None).trajectory
     if result.orientation is None:
         raise InputError(f"{source_name(path)}: the reference has orientation columns, "
                          "the result has none (qx, qy, qz, qw)")

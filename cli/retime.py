@@ -6,8 +6,6 @@ from typing import Any
 
 import click
 
-from laptraj.io import format_from_name
-from laptraj.io.formats import FORMATS
 from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.retime import BOUNDARIES, METHODS
 
@@ -20,7 +18,8 @@ from .common import (
     report_options,
     source_name,
 )
-from .edit import load_inputs, write_result
+from .edit import load_loaded, write_result
+from .ioopts import input_format_options
 from .stageopts import FloatList, param_callback
 
 
@@ -49,10 +48,7 @@ from .stageopts import FloatList, param_callback
               help="Acceleration limit: one value, or one per axis.")
 @click.option("--at-knots", is_flag=True, help="Write one row per input sample instead of "
                                                "every --dt.")
-@click.option("--format", "fmt", type=click.Choice(FORMATS),
-              help="Input format (default: from the extension; CSV for stdin).")
-@click.option("--output-format", "out_fmt", type=click.Choice(FORMATS),
-              help="Output format (default: from the output's extension, else the input's).")
+@input_format_options
 @click.option("--precision", type=click.IntRange(1, 17), metavar="P",
               help="Write numbers with P significant digits (default: shortest exact form).")
 @pose_options
@@ -60,7 +56,8 @@ from .stageopts import FloatList, param_callback
 @command_errors
 def retime(path: str, output: str, method: str, boundary: str, duration: float | None,
            dt: float, vmax: list[float] | None, amax: list[float] | None, at_knots: bool,
-           fmt: str | None, out_fmt: str | None, precision: int | None,
+           fmt: str | None, out_fmt: str | None, topic: str | None,
+           columns: tuple[str, ...] | None, precision: int | None,
            orientation: str | None, normalize: bool,
            report_path: str | None, verbose: bool) -> None:
     """Time-parameterize the path in PATH so a robot can execute it.
@@ -85,8 +82,8 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
         if value is not None:
             params[key] = value
     pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})
-    trajectory, resolved = load_inputs(path, None, fmt, orientation, normalize)
-    state = run_pipeline(pipeline, trajectory, resolved)
-    write_result(output, state, trajectory, out_fmt, precision, format_from_name(path, fmt))
+    loaded, resolved = load_loaded(path, None, fmt, topic, columns, orientation, normalize)
+    state = run_pipeline(pipeline, loaded.trajectory, resolved)
+    write_result(output, state, loaded, out_fmt, precision)
     emit_reports(report_path, verbose, state.reports, input=source_name(path),
                  output=source_name(output))

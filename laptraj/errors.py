@@ -35,3 +35,7 @@ class ConvergenceWarning(LaptrajRuntimeWarning):
 
 class OutputError(LaptrajError, OSError):
     """An output that cannot be written (missing folder, full disk, closed stdout)."""
+
+
+class MissingDependencyError(LaptrajError, ImportError):
+    """An optional package a feature needs is not installed (the message says what to install)."""

@@ -14,9 +14,10 @@ from collections.abc import Iterable
 from laptraj.batch.paths import _check_input_link, check_folders, output_path
 from laptraj.batch.records import FAILED, SKIPPED, FileResult, Job, Plan, _one_line
 from laptraj.errors import InputError
+from laptraj.io import registry
 
 #: File name endings of trajectory files.
-TRAJECTORY_SUFFIXES: tuple[str, ...] = (".csv", ".yaml", ".yml")
+TRAJECTORY_SUFFIXES: tuple[str, ...] = registry.suffixes()
 #: Endings of a constraints file beside a trajectory (two present is an error).
 CONSTRAINT_SUFFIXES: tuple[str, ...] = (".constraints.yaml", ".constraints.yml",
                                         ".constraints.csv")

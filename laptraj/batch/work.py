@@ -24,13 +24,8 @@ from laptraj.batch.planning import _exists_reason
 from laptraj.batch.records import DONE, FAILED, SKIPPED, FileResult, Job, _one_line
 from laptraj.constraints import ConstraintSet, empty, read_constraints, resolve
 from laptraj.errors import InputError, LaptrajError
-from laptraj.io import (
-    format_from_name,
-    read_trajectory,
-    write_atomic,
-    write_table,
-    write_trajectory,
-)
+from laptraj.io import registry, write_atomic
+from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.pipeline import Pipeline, build_pipeline, result_trajectory, run_pipeline
 
 _PIPELINES: dict[str, Pipeline] = {}
@@ -60,13 +55,14 @@ def _load_constraints(path: str, name: str) -> ConstraintSet:
     return read_constraints(io.StringIO(_read_text(path, name)), name, fmt)
 
 
-def _render(state, trajectory, fmt: str, precision: int | None) -> str:
-    buffer = io.StringIO()
+def _render(state, loaded: Loaded, precision: int | None) -> bytes:
+    trajectory = loaded.trajectory
     if state.timed is not None:
-        header, table = state.timed.columns(list(trajectory.coordinate_columns))
-        write_table(buffer, header, table, fmt, precision, times_key="t")
+        output = Output.of_timed(state.timed, trajectory.coordinate_columns, loaded.context)
     else:
-        write_trajectory(buffer, result_trajectory(state, trajectory), fmt, precision)
+        output = Output.of_trajectory(result_trajectory(state, trajectory), loaded.context)
+    buffer = io.BytesIO()
+    registry.get(loaded.format).write(buffer, output, precision)
     return buffer.getvalue()
 
 
@@ -85,9 +81,12 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
     try:
         if not options.get("overwrite", False) and os.path.lexists(job.output):
             return FileResult(job.path, SKIPPED, _exists_reason(job.output))
-        fmt = format_from_name(job.source)
-        trajectory = read_trajectory(io.StringIO(_read_text(job.source, job.source_name)),
-                                     job.source_name, fmt)
+        if os.path.isdir(job.source):
+            raise InputError(f"{job.source_name}: is a folder, expected a file")
+        with open(job.source, "rb") as stream:
+            loaded = registry.load(stream, job.source_name,
+                                   options=ReadOptions(path=job.source))
+        trajectory = loaded.trajectory
         if job.constraints is None:
             cset = empty()
         elif job.constraints in cache:
@@ -99,13 +98,13 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
         marks.append(time.perf_counter())
         state = run_pipeline(pipeline, trajectory, resolved)
         marks.append(time.perf_counter())
-        text = _render(state, trajectory, fmt, options.get("precision"))
+        data = _render(state, loaded, options.get("precision"))
         out = _safe_output(job)
         folder = os.path.dirname(out)
         if not os.path.isdir(folder):
             os.makedirs(folder, exist_ok=True)
             _safe_output(job)  # again, now that the folders exist
-        write_atomic(out, lambda stream: _put(stream, text))
+        write_atomic(out, lambda stream: stream.write(data), binary=True)
         marks.append(time.perf_counter())
     except LaptrajError as exc:
         return _failed(job, exc, start)

@@ -1,0 +1,156 @@
+"""Numbers as text: one canonical form, whichever code path writes it.
+
+The canonical form of a float is Python's ``repr``: the shortest string that
+reads back to the same float, positional for decimal exponents from -4 to 15
+(``0.0``, ``0.0001``, ``1234.5``), scientific otherwise (``1e-05``,
+``1e+16``). Large tables are formatted in C: with pyarrow when it is
+installed (its shortest digits are the same; the cells where its layout
+differs from ``repr``, such as ``0`` for ``0.0`` or ``0.00001`` for
+``1e-05``, are re-formatted by ``repr``), else by ``str`` of row lists.
+The bytes never depend on the path: the tests compare both.
+
+A fixed number of significant digits (``precision``) uses ``format(x, ".Pg")``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+from collections.abc import Callable, Sequence
+from typing import IO
+
+import numpy as np
+
+from laptraj.errors import InputError
+
+#: Tables with at least this many cells are formatted with pyarrow when present.
+ARROW_CELLS = 200_000
+#: Rows formatted per chunk (bounds the memory of the pure-Python path).
+CHUNK_ROWS = 65_536
+
+#: The numbers a text cell may hold: decimal, optional exponent (what ``float``
+#: reads, without its underscores or Unicode digits).
+NUMBER = re.compile(r"[-+]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?"
+                    r"|(?i:inf|infinity|nan))")
+
+
+def parse_number(cell: str) -> float | None:
+    """The float of a text cell (surrounding blanks allowed), or None if it is not a number.
+
+    ``1_000`` and non-ASCII digits are not numbers here, although Python's
+    ``float`` reads them; ``inf`` and ``nan`` are (the caller refuses them as
+    not finite).
+    """
+    text = cell.strip(" \t\r\n")
+    if NUMBER.fullmatch(text) is None:
+        return None
+    return float(text)
+
+
+def number_formatter(precision: int | None) -> Callable[[float], str]:
+    """A function turning a float into its deterministic text form."""
+    if precision is None:
+        return repr
+    if precision < 1:
+        raise InputError(f"precision must be at least 1, got {precision}")
+    spec = f".{precision}g"
+
+    def fmt(value: float) -> str:
+        text = format(value, spec)
+        return "0" if text == "-0" else text
+
+    return fmt
+
+
+def arrow_available() -> bool:
+    """Whether pyarrow can be imported (without importing it)."""
+    try:
+        return importlib.util.find_spec("pyarrow") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def write_rows(stream: IO[bytes], table: np.ndarray, exact: Sequence[bool],
+               precision: int | None, sep: str = ",", use_arrow: bool | None = None) -> None:
+    """Write every row of ``table``, cells joined by ``sep``, one line each, as ASCII bytes.
+
+    Parameters
+    ----------
+    stream : binary stream
+    table : ndarray, shape (n, k)
+    exact : sequence of bool, length k
+        Columns always written in the shortest exact form (a time column),
+        whatever ``precision`` says.
+    precision : int or None
+        Significant digits of the other columns; None: shortest exact form.
+    use_arrow : bool or None
+        Force (True) or refuse (False) the pyarrow path; None: pyarrow for
+        large tables when it is installed. The bytes are the same either way.
+    """
+    table = np.asarray(table, dtype=float)
+    n, k = table.shape
+    if n == 0:
+        return
+    if precision is None or all(exact):
+        if use_arrow is None:
+            use_arrow = n * k >= ARROW_CELLS and arrow_available()
+        if use_arrow:
+            _arrow_rows(stream, table, sep)
+            return
+        for i in range(0, n, CHUNK_ROWS):
+            stream.write(_repr_rows(table[i:i + CHUNK_ROWS], sep).encode("ascii"))
+        return
+    number = number_formatter(precision)
+    formats = [repr if e else number for e in exact]
+    for i in range(0, n, CHUNK_ROWS):
+        stream.write("".join(sep.join([f(v) for f, v in zip(formats, row, strict=True)]) + "\n"
+                             for row in table[i:i + CHUNK_ROWS].tolist()).encode("ascii"))
+
+
+def _repr_rows(chunk: np.ndarray, sep: str) -> str:
+    # str() of a list of float lists formats every float by repr in C:
+    # "[[a, b], [c, d]]" -> "a,b\nc,d\n".
+    text = str(chunk.tolist())[2:-2]
+    return text.replace("], [", "\n").replace(", ", sep) + "\n"
+
+
+def arrow_strings(values: np.ndarray):
+    """A pyarrow string array of the canonical forms of ``values`` (shape (n,)).
+
+    pyarrow's shortest digits are ``repr``'s; its layout differs where it
+    writes whole numbers without ``.0``, exponents without padding
+    (``1e-7``), or switches between positional and scientific form at other
+    exponents. Exactly those cells are re-formatted by ``repr``.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    values = np.ascontiguousarray(values, dtype=float)
+    strings = pc.cast(pa.array(values, type=pa.float64()), pa.string())
+    scientific = pc.match_substring(strings, "e").to_numpy(zero_copy_only=False)
+    dotted = pc.match_substring(strings, ".").to_numpy(zero_copy_only=False)
+    short_exponent = pc.match_substring_regex(strings, "e[-+]?[0-9]$").to_numpy(
+        zero_copy_only=False)
+    magnitude = np.abs(values)
+    positional = (magnitude >= 1e-4) & (magnitude < 1e16)  # repr's choice
+    mask = np.where(scientific, positional | short_exponent, ~positional | ~dotted)
+    where = np.flatnonzero(mask)
+    if where.size:
+        fixed = pa.array([repr(v) for v in values[where].tolist()], type=pa.string())
+        strings = pc.replace_with_mask(strings, pa.array(mask), fixed)
+    return strings
+
+
+def _arrow_rows(stream: IO[bytes], table: np.ndarray, sep: str) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    import pyarrow as pa
+    import pyarrow.csv as pcsv
+
+    columns = [table[:, j] for j in range(table.shape[1])]
+    with ThreadPoolExecutor(max_workers=2) as pool:  # pyarrow releases the GIL
+        strings = list(pool.map(arrow_strings, columns))
+    names = [f"c{j}" for j in range(len(strings))]
+    pcsv.write_csv(pa.table(strings, names=names), stream,
+                   pcsv.WriteOptions(include_header=False, quoting_style="none",
+                                     delimiter=sep))
