@@ -10,8 +10,9 @@ import click
 from laptraj.compare import METHODS, run_methods, stage_params
 from laptraj.errors import InputError
 from laptraj.io import write_atomic, write_trajectory
-from laptraj.metrics import METRIC_KEYS, compute_metrics
+from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
 from laptraj.stages import STAGES
+from laptraj.stages.align import Similarity
 
 from .common import check_not_same, command_errors, source_name
 from .edit import load_inputs
@@ -24,7 +25,17 @@ _LOWER_IS_BETTER = {
     "laplacian_deviation_max", "hausdorff", "frechet", "max_displacement",
 }
 _NOT_IN_REPORT = {"samples", "constraints", "mu", "max_displacement_index", "derivatives",
-                  "reference_path_length"}
+                  "reference_path_length", "comparison"}
+
+#: Values this close (relative) are ties in report.md's "best" (bold) marking.
+TIE_RELATIVE = 1e-9
+#: Distance-like values below this fraction of the reference's path length
+#: (dimensionless ones below this itself) are rounding, and tie with each other.
+TIE_FLOOR = 1e-12
+
+#: Rows measured in lengths (their rounding floor scales with the path length).
+_LENGTHS = {"constraint_error_max", "constraint_error_rms", "laplacian_deviation_rms",
+            "laplacian_deviation_max", "hausdorff", "frechet", "max_displacement"}
 
 
 def parse_methods(text: str) -> list[str]:
@@ -59,12 +70,35 @@ def _ms(seconds: float) -> float:
     return float(f"{1000 * seconds:.3g}")
 
 
-def _row(label: str, values: list[Any], best: bool) -> str:
+def best_marks(values: list[Any], floor: float = 0.0) -> list[bool]:
+    """Which values are the best (smallest) by more than rounding.
+
+    Values tie with the smallest when they are within ``TIE_RELATIVE`` of it
+    (relative), print the same, or are both at most ``floor`` in size. All
+    tied values are marked, or none when every number ties (no method is
+    better).
+    """
+    numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    if len(numbers) < 2:
+        return [False] * len(values)
+    low = min(numbers)
+
+    def ties(v: Any) -> bool:
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            return False
+        return (abs(v - low) <= TIE_RELATIVE * max(abs(v), abs(low))
+                or format_value(v) == format_value(low)
+                or max(abs(v), abs(low)) <= floor)
+
+    marks = [ties(v) for v in values]
+    return [False] * len(values) if sum(marks) == len(numbers) else marks
+
+
+def _row(label: str, values: list[Any], best: bool, floor: float = 0.0) -> str:
     cells = [format_value(v) for v in values]
-    numbers = [v for v in values if isinstance(v, (int, float))]
-    if best and len(numbers) > 1 and len(set(numbers)) > 1:
-        low = min(numbers)
-        cells = [f"**{c}**" if v == low else c for c, v in zip(cells, values, strict=True)]
+    if best:
+        cells = [f"**{c}**" if mark else c
+                 for c, mark in zip(cells, best_marks(values, floor), strict=True)]
     return f"| {label} | " + " | ".join(cells) + " |\n"
 
 
@@ -80,35 +114,54 @@ def _starts(names: list[str]) -> str:
     return "; ".join(parts).capitalize() + "."
 
 
+def _alignment(transform, axes) -> str:
+    """One sentence on what ``align`` did to the input."""
+    figures = transform.figures()
+    shift = ", ".join(f"{a} {format_value(float(v))}"
+                      for a, v in zip(axes, figures["translation"], strict=True))
+    turn = (f"rotated it by {figures['rotation_deg']:.4g} degrees" if len(axes) == 2
+            else "rotated it by " + ", ".join(f"{v:.4g}" for v in figures["rotation_angles_deg"])
+            + " degrees (its planes' angles)" if len(axes) > 2 else "did not rotate it")
+    return (f"The alignment scaled the input by {figures['scale']:.6g}, {turn} and translated "
+            f"it by ({shift}).")
+
+
 def write_report(stream: IO[str], *, input_name: str, constraints_name: str, trajectory,
-                 resolved, runs, table, mu: float) -> None:
+                 resolved, runs, table, mu: float, transform) -> None:
     """The Markdown report: inputs, the figure, metrics side by side, definitions."""
     names = [r.name for r in runs]
+    length = table[0]["reference_path_length"]
     stream.write(f"# laptraj compare: {input_name}\n\n")
     stream.write(
         f"Input `{input_name}` ({trajectory.n} samples, {trajectory.d} coordinates: "
         f"{', '.join(trajectory.coordinate_columns)}), constraints `{constraints_name}` "
         f"({len(resolved.indices)} constrained samples). {_starts(names)} "
+        f"{_alignment(transform, trajectory.coordinate_columns)} "
         "Distances are to the aligned reference "
-        f"(path length {table[0]['reference_path_length']:.6g}); mu = {mu:g}. Best values are in "
-        "bold.\n\n")
-    stream.write("![overlay of the aligned reference and the results](overlay.png)\n\n")
+        f"(path length {length:.6g}), except `original_displacement_*`, which are to the "
+        f"input as recorded; mu = {mu:g}. Best values are in bold, only where they are better "
+        f"by more than rounding (within {TIE_RELATIVE:g} relative, or both below "
+        f"{TIE_FLOOR:g} of the path length, is a tie).\n\n")
+    stream.write("![overlay of the input, the aligned reference and the results]"
+                 "(overlay.png)\n\n")
     stream.write("| metric | " + " | ".join(names) + " |\n")
     stream.write("|---|" + "---:|" * len(names) + "\n")
     stream.write(_row("run time, ms (this method's stage)",
                       [_ms(r.stage_time) for r in runs], True))
     stream.write(_row("run time, ms (align to result)", [_ms(r.total_time) for r in runs], True))
     shown = [k for k in table[0]
-             if k not in _NOT_IN_REPORT and any(values[k] is not None for values in table)]
+             if k not in _NOT_IN_REPORT and not k.startswith("alignment_")
+             and any(values[k] is not None for values in table)]
     for key in shown:
+        floor = TIE_FLOOR * length if key in _LENGTHS else TIE_FLOOR
         stream.write(_row(f"`{key}`", [values[key] for values in table],
-                          key in _LOWER_IS_BETTER))
+                          key in _LOWER_IS_BETTER, floor))
     stream.write("\n## Methods\n\n")
     for run in runs:
         stream.write(f"- `{run.name}`: {METHODS[run.name].description}; "
                      f"result in `{run.name}.csv`.\n")
     stream.write("\n## Metrics\n\n")
-    for key, meaning in METRIC_KEYS.items():
+    for key, meaning in {**METRIC_KEYS, **ORIGINAL_KEYS}.items():
         if key in shown:
             stream.write(f"- `{key}`: {meaning}.\n")
     if any(k.startswith("peak_") for k in shown):
@@ -161,14 +214,16 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     traj, resolved = load_inputs(trajectory, constraints_path, None)
     aligned, runs, mu = run_methods(traj, resolved, config, names, mu)
     weights = stage_params(STAGES["laplace"], config, {})["weights"]
+    transform = Similarity.from_figures(aligned.reports[-1].figures, traj.d)
     table = [compute_metrics(aligned.reference, run.points, resolved.indices, resolved.targets,
                              mu=mu, times=traj.times, axes=traj.coordinate_columns,
-                             laplacian_weights=weights) for run in runs]
+                             laplacian_weights=weights, original=traj.points,
+                             alignment=transform) for run in runs]
     input_name = source_name(trajectory)
     figure = plot_trajectories(
         aligned.reference, [r.points for r in runs], resolved.indices, resolved.targets,
         labels=names, reference_label="reference (aligned)", axes=traj.coordinate_columns,
-        title=f"{os.path.basename(input_name)}: {', '.join(names)}")
+        title=f"{os.path.basename(input_name)}: {', '.join(names)}", original=traj.points)
 
     os.makedirs(folder, exist_ok=True)
     for run in runs:
@@ -177,5 +232,6 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     write_atomic(outputs["metrics.csv"], lambda s: write_metrics_csv(s, runs, table))
     write_atomic(outputs["report.md"], lambda s: write_report(
         s, input_name=input_name, constraints_name=source_name(constraints_path),
-        trajectory=traj, resolved=resolved, runs=runs, table=table, mu=mu))
+        trajectory=traj, resolved=resolved, runs=runs, table=table, mu=mu,
+        transform=transform))
     save_figure(figure, outputs["overlay.png"])

@@ -9,8 +9,9 @@ import click
 import numpy as np
 
 from laptraj.errors import InputError
-from laptraj.metrics import METRIC_KEYS, compute_metrics, split_timed_columns
+from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics, split_timed_columns
 from laptraj.pipeline import build_pipeline, read_config, run_pipeline
+from laptraj.stages.align import Similarity
 
 from .common import check_not_same, command_errors, emit, open_text, source_name
 from .edit import load_inputs
@@ -43,20 +44,23 @@ def load_reference(reference_path: str, constraints_path: str | None,
         The aligned reference (the reference itself without constraints or
         with ``align=False``).
     """
-    trajectory, resolved, aligned, _ = load_aligned(reference_path, constraints_path, config,
-                                                    align)
+    trajectory, resolved, aligned, _, _ = load_aligned(reference_path, constraints_path, config,
+                                                       align)
     return trajectory, resolved, aligned
 
 
 def load_aligned(reference_path: str, constraints_path: str | None,
                  config: dict[str, Any] | None, align: bool):
-    """:func:`load_reference`, plus the aligned reference orientations (or None)."""
+    """:func:`load_reference`, plus the aligned reference orientations (or None) and the
+    alignment (a :class:`Similarity`, the identity when there was none)."""
     trajectory, resolved = load_inputs(reference_path, constraints_path, None)
     if not align or resolved.count == 0:
-        return trajectory, resolved, trajectory.points, trajectory.orientation
+        return (trajectory, resolved, trajectory.points, trajectory.orientation,
+                Similarity.identity(trajectory.d))
     state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved)
     orientation = None if state.orientation is None else state.orientation.reference
-    return trajectory, resolved, state.reference, orientation
+    transform = Similarity.from_figures(state.reports[-1].figures, trajectory.d)
+    return trajectory, resolved, state.reference, orientation, transform
 
 
 def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
@@ -142,37 +146,39 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
     """Measure how far RESULT is from REFERENCE, sample by sample.
 
     REFERENCE is the unedited input and RESULT the edited trajectory (same
-    number of samples and coordinates; extra v_* and a_* columns of a timed
-    result are used for the peak velocity and acceleration). The reference
-    is aligned exactly as 'laptraj edit' aligns it: the align stage with
-    the same constraints (and the --config file's align parameters), so
-    distances are measured to the aligned reference. Example:
+    coordinates; extra v_* and a_* columns of a timed result are used for
+    the peak velocity and acceleration). The reference is aligned exactly
+    as 'laptraj edit' aligns it: the align stage with the same constraints
+    (and the --config file's align parameters), so distances are measured
+    to the aligned reference; the original_* keys measure against REFERENCE
+    as recorded, and the alignment_* keys give the alignment itself. A
+    result with another number of samples (a retimed output) is resampled
+    by arc length onto the reference's samples, as the 'comparison' key
+    says. Example:
 
         laptraj metrics demo.csv edited.csv -c moves.yaml --format json
 
     Keys: """
     check_not_same(output, reference, result, constraints_path, config_path)
     config = read_config_file(config_path)
-    trajectory, resolved, aligned, aligned_q = load_aligned(reference, constraints_path, config,
-                                                            align)
+    trajectory, resolved, aligned, aligned_q, transform = load_aligned(
+        reference, constraints_path, config, align)
     points, times, velocities, accelerations = read_result(result, trajectory)
-    if len(points) != len(aligned):
-        raise InputError(
-            f"{source_name(result)}: has {len(points)} samples, the reference "
-            f"{source_name(reference)} has {len(aligned)}; metrics compare sample by sample "
-            "(a retimed result needs the input's samples: retime with --at-knots)")
     values = compute_metrics(
         aligned, points, resolved.indices, resolved.targets, mu=mu, times=times,
         velocities=velocities, accelerations=accelerations,
-        axes=trajectory.coordinate_columns, laplacian_weights=laplacian_weights(config))
+        axes=trajectory.coordinate_columns, laplacian_weights=laplacian_weights(config),
+        original=trajectory.points, alignment=transform, resample=True)
     if aligned_q is not None:
         values.update(pose_metrics(result, aligned_q, resolved))
     writer = write_metrics_json if out_format == "json" else write_metrics_table
     emit(output, lambda stream: writer(stream, values))
 
 
-metrics.help = (metrics.help or "") + _KEYS_HELP + "; for a result with a t column also " \
-    "duration, derivatives, peak_velocity_<axis> and peak_acceleration_<axis>; for pose " \
-    "trajectories (qx, qy, qz, qw columns) also orientation_constraints, " \
-    "orientation_constraint_error_max, orientation_shape_deviation_rms, " \
-    "orientation_shape_deviation_max and max_rotation (radians)."
+metrics.help = (metrics.help or "") + _KEYS_HELP + ", " + \
+    ", ".join(k.replace("{axis}", "<axis>") for k in ORIGINAL_KEYS) + \
+    "; for a result with a t column also duration, derivatives, peak_velocity_<axis> and " \
+    "peak_acceleration_<axis>; for pose trajectories (qx, qy, qz, qw columns) also " \
+    "orientation_constraints, orientation_constraint_error_max, " \
+    "orientation_shape_deviation_rms, orientation_shape_deviation_max and max_rotation " \
+    "(radians)."

@@ -44,7 +44,8 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
     """Draw REFERENCE and one or more results overlaid, with the constraint targets.
 
     The reference is drawn aligned as 'laptraj edit' aligns it (the align
-    stage with the same constraints); targets are black dots. Two
+    stage with the same constraints), with the input as recorded as a thin
+    dashed line; targets are black dots. Two
     coordinates give one panel, three give the xy, xz and yz projections.
     Example:
 
@@ -71,5 +72,6 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         axes=trajectory.coordinate_columns,
         title=title if title is not None else f"{names} vs {result_label(reference)}",
         profile=profile, reference_times=trajectory.times, timings=timings,
-        vmax=vmax, amax=amax)
+        vmax=vmax, amax=amax,
+        original=trajectory.points if align and len(resolved.indices) else None)
     save_figure(figure, output)

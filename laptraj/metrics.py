@@ -35,7 +35,8 @@ FRECHET_MAX_CELLS = 25_000_000
 METRIC_KEYS: dict[str, str] = {
     "samples": "number of samples n",
     "constraints": "number of constrained samples k",
-    "constraint_error_max": "largest distance of a constrained sample from its target",
+    "constraint_error_max": "largest distance of a constrained sample from its target (after "
+                            "resampling: of a target from the result's polyline)",
     "constraint_error_rms": "root mean square distance of the constrained samples from "
                             "their targets",
     "angle_deviation_rms": "RMS of the turning-angle differences theta_i (eq 19), radians",
@@ -54,9 +55,23 @@ METRIC_KEYS: dict[str, str] = {
     "frechet": "discrete Frechet distance between the two sample sequences",
     "max_displacement": "largest distance |p'_i - p_i| of a sample from its reference",
     "max_displacement_index": "the sample where max_displacement occurs",
+    "comparison": "how result samples were matched to reference samples: 'sample by sample', "
+                  "or by arc-length resampling when the sample counts differ",
     "duration": "t[-1] - t[0] of the result, seconds (timed results only)",
     "derivatives": "where velocities and accelerations come from: 'columns' (v_*, a_* "
                    "columns) or 'finite-differences' (of the t column)",
+}
+
+#: Keys added when the original input (before ``align``) is given; ``{axis}`` is
+#: the coordinate's name.
+ORIGINAL_KEYS: dict[str, str] = {
+    "original_displacement_max": "largest distance |p'_i - q_i| of a sample from the same "
+                                 "sample of the original input q (before align)",
+    "original_displacement_rms": "RMS over samples of |p'_i - q_i|",
+    "alignment_scale": "scale factor of the alignment (1: none)",
+    "alignment_rotation_deg": "rotation of the alignment, degrees (2-D: signed, "
+                              "counter-clockwise; else the largest angle of its planes)",
+    "alignment_translation_{axis}": "translation of the alignment along the axis",
 }
 
 #: Per-axis keys of timed results; ``{axis}`` is the coordinate's name.
@@ -149,6 +164,43 @@ def path_length(points) -> float:
     """Length of the polyline through the samples, shape ``(n, d)`` in."""
     points = np.asarray(points, dtype=float)
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
+def resample_by_arc_length(points, fractions) -> np.ndarray:
+    """Points at given fractions of a polyline's arc length.
+
+    Parameters
+    ----------
+    points : array-like, shape (m, d)
+        The polyline, m >= 2.
+    fractions : array-like, shape (n,)
+        Values in [0, 1]: 0 is the first sample, 1 the last.
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+        Linear interpolation between the samples that bracket each fraction;
+        a polyline of zero length gives its first sample everywhere.
+    """
+    points = np.asarray(points, dtype=float)
+    fractions = np.clip(np.asarray(fractions, dtype=float), 0.0, 1.0)
+    arc = arc_fractions(points)
+    if arc[-1] == 0.0:
+        return np.repeat(points[:1], len(fractions), axis=0)
+    # Where arc repeats (duplicate samples) take the last of the duplicates.
+    upper = np.clip(np.searchsorted(arc, fractions, side="left"), 1, len(points) - 1)
+    lower = upper - 1
+    span = arc[upper] - arc[lower]
+    weight = np.where(span > 0, (fractions - arc[lower]) / np.where(span > 0, span, 1.0), 1.0)
+    return points[lower] + weight[:, None] * (points[upper] - points[lower])
+
+
+def arc_fractions(points) -> np.ndarray:
+    """Cumulative arc length of each sample over the total, shape (n,) (zeros if 0)."""
+    points = np.asarray(points, dtype=float)
+    arc = np.zeros(len(points))
+    np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1), out=arc[1:])
+    return arc / arc[-1] if arc[-1] > 0 else arc
 
 
 def _pair_of_sets(p, q) -> tuple[np.ndarray, np.ndarray]:
@@ -267,6 +319,9 @@ def compute_metrics(
     axes: Sequence[str] | None = None,
     laplacian_weights: str = "uniform",
     frechet_max_cells: int | None = FRECHET_MAX_CELLS,
+    original=None,
+    alignment=None,
+    resample: bool = False,
 ) -> dict[str, Any]:
     """Every measure of how far ``result`` is from ``reference``.
 
@@ -293,12 +348,26 @@ def compute_metrics(
         Weights of the path Laplacian (eq 3) built from the reference.
     frechet_max_cells : int or None
         ``frechet`` is ``None`` (with a warning) when ``n * n`` exceeds this.
+    original : array-like, shape (n, d), optional
+        The original input (before ``align``): adds ``original_displacement_*``.
+    alignment : Similarity, optional
+        The transform ``align`` applied: adds ``alignment_*`` (an identity
+        transform when the reference was not aligned).
+    resample : bool
+        A result with another number of samples (``(m, d)``, a retimed
+        output) is resampled by arc length onto the reference's samples:
+        sample ``i`` of the reference, at fraction ``s_i`` of its arc length,
+        is matched with the point at fraction ``s_i`` of the result's
+        (``comparison`` says so). Constraint errors are then the distances
+        of the targets from the result's polyline, and timing keys use the
+        result as given. Without it, different sample counts are an error.
 
     Returns
     -------
     dict
         Keys of :data:`METRIC_KEYS` (values float, int, str or None, never
-        NaN or inf), plus ``peak_velocity_<axis>`` and
+        NaN or inf), then those of :data:`ORIGINAL_KEYS` for ``original`` and
+        ``alignment``, plus ``peak_velocity_<axis>`` and
         ``peak_acceleration_<axis>`` when ``times`` is given. Angle and
         length measures need ``d >= 2`` and ``n >= 3`` (else None); they
         are taken over the interior samples, with terms next to a duplicate
@@ -313,7 +382,12 @@ def compute_metrics(
     from laptraj.stages.laplace import laplacian_matrix
 
     reference = _points(reference, "reference")
-    result = _points(result, "result")
+    result = timed_result = _points(result, "result")
+    comparison = "sample by sample"
+    if resample and result.shape[1] == reference.shape[1] and len(result) != len(reference):
+        comparison = (f"arc-length resampling of the result's {len(result)} samples onto the "
+                      f"reference's {len(reference)}")
+        result = resample_by_arc_length(result, arc_fractions(reference))
     if result.shape != reference.shape:
         raise InputError(f"the result has {len(result)} samples of {result.shape[1]} "
                          f"coordinates, the reference {len(reference)} of {reference.shape[1]}; "
@@ -321,7 +395,9 @@ def compute_metrics(
     n, d = reference.shape
     out: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
     out["samples"] = n
-    out.update(_constraint_errors(result, indices, targets))
+    out["comparison"] = comparison
+    out.update(_constraint_errors(result, indices, targets,
+                                  None if timed_result is result else timed_result))
 
     if d >= 2 and n >= 3:
         theta = arap_module.angle_deviations(result, reference)
@@ -349,9 +425,31 @@ def compute_metrics(
     out["max_displacement_index"] = int(np.argmax(shift))
     out["max_displacement"] = float(shift[out["max_displacement_index"]])
 
+    axes = [f"x{j}" for j in range(d)] if axes is None else list(axes)
+    if len(axes) != d:
+        raise InputError(f"Expected {d} axis names, got {len(axes)}")
+    if original is not None:
+        out.update(_from_original(result, original, alignment, axes))
     if times is not None:
-        out.update(_timing(result, times, velocities, accelerations, axes))
+        out.update(_timing(timed_result, times, velocities, accelerations, axes))
     return _strict(out)
+
+
+def _from_original(result: np.ndarray, original, alignment, axes) -> dict[str, Any]:
+    """How far the result moved from the recording, and the alignment itself."""
+    original = _points(original, "original")
+    if original.shape != result.shape:
+        raise InputError(f"Expected `original` with shape {result.shape}, got {original.shape}")
+    shift = np.linalg.norm(result - original, axis=1)
+    rms, largest = _rms_max(shift)
+    out: dict[str, Any] = {"original_displacement_max": largest, "original_displacement_rms": rms}
+    if alignment is not None:
+        figures = alignment.figures()
+        out["alignment_scale"] = figures["scale"]
+        out["alignment_rotation_deg"] = figures["rotation_deg"]
+        for name, value in zip(axes, figures["translation"], strict=True):
+            out[f"alignment_translation_{name}"] = float(value)
+    return out
 
 
 def _points(value, name: str) -> np.ndarray:
@@ -363,7 +461,7 @@ def _points(value, name: str) -> np.ndarray:
     return points
 
 
-def _constraint_errors(result: np.ndarray, indices, targets) -> dict[str, Any]:
+def _constraint_errors(result: np.ndarray, indices, targets, path=None) -> dict[str, Any]:
     n, d = result.shape
     idx = np.asarray(indices, dtype=np.intp).ravel()
     out: dict[str, Any] = {"constraints": int(idx.size)}
@@ -374,9 +472,24 @@ def _constraint_errors(result: np.ndarray, indices, targets) -> dict[str, Any]:
     tg = np.asarray(targets, dtype=float)
     if tg.shape != (idx.size, d):
         raise InputError(f"Expected `targets` with shape ({idx.size}, {d}), got {tg.shape}")
-    error = np.linalg.norm(result[idx] - tg, axis=1)
+    if path is None:
+        error = np.linalg.norm(result[idx] - tg, axis=1)
+    else:
+        error = np.array([distance_to_polyline(path, target) for target in tg])
     out["constraint_error_rms"], out["constraint_error_max"] = _rms_max(error)
     return out
+
+
+def distance_to_polyline(points, point) -> float:
+    """Distance from ``point`` (d,) to the nearest point of the polyline ``points`` (m, d)."""
+    points = np.asarray(points, dtype=float)
+    start, step = points[:-1], np.diff(points, axis=0)
+    if not len(step):
+        return float(np.linalg.norm(points[0] - point))
+    length2 = np.einsum("ij,ij->i", step, step)
+    along = np.einsum("ij,ij->i", point - start, step) / np.where(length2 > 0, length2, 1.0)
+    nearest = start + np.clip(along, 0.0, 1.0)[:, None] * step
+    return float(np.min(np.linalg.norm(nearest - point, axis=1)))
 
 
 def _timing(result, times, velocities, accelerations, axes) -> dict[str, Any]:

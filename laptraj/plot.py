@@ -38,6 +38,7 @@ FIGURE_FORMATS = ("png", "svg", "pdf")
 MAX_DRAWN_POINTS = 20_000
 
 _REFERENCE_STYLE = {"color": "0.6", "linewidth": 3.0, "zorder": 1}
+_ORIGINAL_STYLE = {"color": "0.25", "linewidth": 1.0, "linestyle": (0, (4, 2)), "zorder": 1.5}
 _PANEL_INCHES = 4.6
 #: Line styles cycled over the results, so that coinciding curves stay visible.
 _LINESTYLES = ("-", "--", "-.", ":")
@@ -75,6 +76,8 @@ def plot_trajectories(
     timings: Sequence[Any] | None = None,
     vmax=None,
     amax=None,
+    original=None,
+    original_label: str = "input (before align)",
 ):
     """Draw a reference and results overlaid, with the constraint targets.
 
@@ -102,6 +105,10 @@ def plot_trajectories(
         ``(m_r, d)``; None for an untimed result. Required with ``profile``.
     vmax, amax : float or array-like of shape (d,), optional
         Limits drawn as dashed lines (``+-`` limit) in the profile panels.
+    original : array-like, shape (n, d), optional
+        The input before alignment, drawn as a thin dark dashed line (so a
+        large move by ``align`` shows).
+    original_label : str
 
     Returns
     -------
@@ -125,6 +132,11 @@ def plot_trajectories(
     labels = [f"result {i + 1}" for i in range(len(results))] if labels is None else list(labels)
     if len(labels) != len(results):
         raise InputError(f"Expected {len(results)} labels, got {len(labels)}")
+    if original is not None:
+        original = np.asarray(original, dtype=float)
+        if original.ndim != 2 or original.shape[1] != d:
+            raise InputError(f"Expected `original` with {d} coordinates, got shape "
+                             f"{original.shape}")
     idx = np.asarray(indices, dtype=np.intp).ravel() % len(reference)
     tg = None if targets is None or idx.size == 0 else np.asarray(targets, float)
     if tg is not None and tg.shape != (idx.size, d):
@@ -149,6 +161,10 @@ def plot_trajectories(
         # A single path panel spans the row above the profile panels.
         cell = grid[0, :] if len(pairs) == 1 else grid[k // ncols, k % ncols]
         ax = figure.add_subplot(cell)
+        if original is not None:
+            rows = _thin(len(original), idx)
+            ax.plot(_coords(original, a, rows), original[rows, b], label=original_label,
+                    **_ORIGINAL_STYLE)
         _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label)
         ax.set_xlabel("sample" if a is None else axes[a])
         ax.set_ylabel(axes[b])
@@ -159,7 +175,8 @@ def plot_trajectories(
         _draw_profiles(figure, grid, path_rows, profile_cols, profiles, colors, labels,
                        reference_label, axes, vmax, amax)
     if title:
-        figure.suptitle(title)
+        # Wrapped at the figure's edges, so a long title is never cut off.
+        figure.suptitle(title, wrap=True)
     return figure
 
 

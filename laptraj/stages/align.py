@@ -58,6 +58,14 @@ class Similarity:
         """The identity transform in ``d`` dimensions."""
         return cls(1.0, np.eye(d), np.zeros(d))
 
+    @classmethod
+    def from_figures(cls, figures: Mapping[str, Any], d: int) -> Similarity:
+        """The transform an ``align`` stage report describes (identity if none ran)."""
+        if "rotation" not in figures:
+            return cls.identity(d)
+        return cls(float(figures["scale"]), np.array(figures["rotation"], dtype=float),
+                   np.array(figures["translation"], dtype=float))
+
     def figures(self) -> dict[str, Any]:
         """The transform as report figures.
 

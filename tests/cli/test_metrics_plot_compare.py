@@ -123,14 +123,25 @@ def test_metrics_uses_velocity_columns_of_a_timed_result(jshape, tmp_path):
     assert m["peak_velocity_y"] == 2.5 and m["peak_acceleration_x"] == 4.0
 
 
-def test_metrics_mismatched_sample_counts(jshape, tmp_path):
+def test_metrics_resamples_a_retimed_result_by_arc_length(jshape, tmp_path):
     ref, moves, edited, _ = jshape
-    short = tmp_path / "short.csv"
-    short.write_text("\n".join(edited.read_text().splitlines()[:501]) + "\n")
-    out = tmp_path / "never.json"
-    result = run("metrics", ref, short, "-c", moves, "-o", out)
-    one_error_line(result, "short.csv: has 500 samples", "has 1000")
-    assert not out.exists()
+    timed = tmp_path / "timed.csv"
+    assert run("retime", edited, "--duration", "3", "--dt", "0.002", "-o", timed).exit_code == 0
+    rows = len(timed.read_text().splitlines()) - 1
+    assert rows == 1501
+    m = strict_json(run("metrics", ref, timed, "-c", moves, "--format", "json").stdout)
+    same = strict_json(run("metrics", ref, edited, "-c", moves, "--format", "json").stdout)
+    assert same["comparison"] == "sample by sample"
+    assert m["comparison"] == ("arc-length resampling of the result's 1501 samples onto the "
+                               "reference's 1000")
+    assert m["samples"] == 1000 and m["duration"] == pytest.approx(3.0)
+    # The timed path runs through the edited samples: the targets lie on it, and its
+    # length and its distance from the reference as point sets are those of the edit.
+    assert m["constraint_error_max"] < 1e-5 * m["reference_path_length"]
+    assert m["path_length"] == pytest.approx(same["path_length"], rel=1e-4)
+    assert m["hausdorff"] == pytest.approx(same["hausdorff"], rel=1e-3)
+    table = run("metrics", ref, timed, "-c", moves).stdout
+    assert "arc-length resampling of the result's 1501 samples" in table
 
 
 def test_metrics_missing_file_and_wrong_columns(jshape, tmp_path):

@@ -258,3 +258,79 @@ def test_split_timed_columns():
 
 def test_path_length():
     assert path_length([[0, 0], [3, 4], [3, 5]]) == pytest.approx(6.0)
+
+
+# --------------------------------------------------- resampling, the original input
+
+
+def test_resample_by_arc_length_on_an_unevenly_sampled_line():
+    from laptraj.metrics import resample_by_arc_length
+
+    # Samples at 0, 1, 1 (a duplicate), 4 and 10 along a line of direction (3, 4) / 5.
+    along = np.array([0.0, 1.0, 1.0, 4.0, 10.0])
+    line = along[:, None] * np.array([0.6, 0.8])
+    fractions = np.array([0.0, 0.05, 0.1, 0.25, 0.7, 1.0])
+    np.testing.assert_allclose(resample_by_arc_length(line, fractions),
+                               (10.0 * fractions)[:, None] * [0.6, 0.8], atol=1e-14)
+    still = np.zeros((4, 2))
+    np.testing.assert_array_equal(resample_by_arc_length(still, [0.0, 0.5]), np.zeros((2, 2)))
+
+
+def test_resampled_metrics_of_a_denser_copy_of_the_same_curve():
+    from laptraj.metrics import resample_by_arc_length
+
+    reference = wave(200)
+    dense = resample_by_arc_length(reference, np.linspace(0.0, 1.0, 1777))
+    with pytest.raises(InputError, match="compare sample by sample"):
+        compute_metrics(reference, dense)
+    m = compute_metrics(reference, dense, [0, 100], reference[[0, 100]], resample=True)
+    assert m["comparison"] == ("arc-length resampling of the result's 1777 samples onto the "
+                               "reference's 200")
+    assert m["samples"] == 200
+    # The dense copy lies on the reference polyline and cuts only its corners; the
+    # constraint error is the distance of the targets from the dense polyline.
+    from laptraj.metrics import distance_to_polyline
+
+    assert m["constraint_error_max"] == max(distance_to_polyline(dense, reference[i])
+                                            for i in (0, 100))
+    assert m["constraint_error_max"] < 1e-6 * path_length(reference)
+    assert m["path_length"] == pytest.approx(path_length(reference), rel=1e-4)
+    assert m["max_displacement"] < 1e-3 * path_length(reference)
+    assert compute_metrics(reference, reference)["comparison"] == "sample by sample"
+
+
+def test_distance_to_polyline_against_brute_force():
+    from laptraj.metrics import distance_to_polyline
+
+    rng = np.random.default_rng(5)
+    path = np.cumsum(rng.normal(size=(30, 3)), axis=0)
+    point = rng.normal(size=3) * 3
+    ts = np.linspace(0.0, 1.0, 20001)
+    dense = np.concatenate([a + ts[:, None] * (b - a) for a, b in zip(path[:-1], path[1:],
+                                                                     strict=True)])
+    brute = np.linalg.norm(dense - point, axis=1).min()
+    assert distance_to_polyline(path, point) == pytest.approx(brute, rel=1e-6)
+    assert distance_to_polyline(path[:1], point) == pytest.approx(np.linalg.norm(path[0] - point))
+
+
+def test_original_keys_against_a_known_similarity():
+    from laptraj.metrics import ORIGINAL_KEYS
+    from laptraj.stages.align import Similarity
+
+    original = wave(50, 3)
+    transform = Similarity(0.7, rotation(0.5, 3), np.array([1.0, -2.0, 0.5]))
+    aligned = transform.apply(original)
+    m = compute_metrics(aligned, aligned, original=original, alignment=transform,
+                        axes=["x", "y", "z"])
+    shift = np.linalg.norm(aligned - original, axis=1)
+    assert m["original_displacement_max"] == pytest.approx(shift.max())
+    assert m["original_displacement_rms"] == pytest.approx(math.sqrt(np.mean(shift**2)))
+    assert m["alignment_scale"] == 0.7
+    assert m["alignment_rotation_deg"] == pytest.approx(math.degrees(0.5))
+    assert [m[f"alignment_translation_{a}"] for a in "xyz"] == [1.0, -2.0, 0.5]
+    keys = [k.replace("{axis}", a) for k in ORIGINAL_KEYS for a in
+            (("x", "y", "z") if "{axis}" in k else ("",))]
+    assert list(m)[len(METRIC_KEYS):] == keys
+    json.dumps(m, allow_nan=False)
+    with pytest.raises(InputError, match="`original` with shape"):
+        compute_metrics(aligned, aligned, original=original[:-1])
