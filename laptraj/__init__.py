@@ -15,7 +15,12 @@ from laptraj.report import StageReport
 from laptraj.retime import LimitRepairWarning, TimedTrajectory, retime
 from laptraj.solvers.arap import ArapReport, arap, arap_cost, length_ratios, segment_angles
 from laptraj.stages.align import Similarity, align, similarity_from_correspondences
-from laptraj.stages.laplace import differential_coordinates, laplace, laplacian_matrix
+from laptraj.stages.laplace import (
+    LaplaceSystem,
+    differential_coordinates,
+    laplace,
+    laplacian_matrix,
+)
 from laptraj.stages.shear import shear
 from laptraj.stages.smooth import smooth
 from laptraj.trajectory import Trajectory
@@ -27,6 +32,7 @@ __all__ = [
     "ConstraintError",
     "EditResult",
     "InputError",
+    "LaplaceSystem",
     "LaptrajError",
     "LimitRepairWarning",
     "Similarity",

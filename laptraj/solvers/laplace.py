@@ -1,0 +1,592 @@
+"""Laplacian editing (eq 14) solved through the structure of its optimum.
+
+With uniform weights, the optimality conditions of ``min ||L D||^2`` (``D`` the
+displacement ``P' - P``) say that the residual ``r = L D`` is harmonic at every
+free sample: written as ``rho`` (``rho_i = r_i`` on interior rows, twice the
+residual on a kept endpoint row, zero on a dropped one) it is linear in the
+sample index on every stretch between consecutive constrained samples
+("knots") and constant before the first and after the last one. ``D`` then
+solves ``-(1/2) (D_{i-1} - 2 D_i + D_{i+1}) = rho_i`` on each stretch: a cubic
+in the index (a quadratic before the first and after the last knot with
+``ends: keep``, a straight line with ``ends: free``). Everything is fixed by the
+values ``rho_a`` and ``V_a = D`` at the k knots:
+
+* hard constraints: ``V`` are the shifts; the knot rows of ``L D = r`` give a
+  symmetric, strictly diagonally dominant tridiagonal system ``T rho = -B V``
+  (the moment equations of a cubic spline);
+* soft rows ``omega w_a (p'_a - c_a)``: the knot columns of ``L^T r + w^2 (V -
+  shift) = 0`` add ``B rho - 2 w^2 (V - shift) = 0``, a 2k-unknown banded
+  system (bandwidth 3), equilibrated and solved by LU with partial pivoting
+  plus one step of iterative refinement.
+
+Evaluating the cubics is O(n) in blocks (a ``(m, 4) @ (4, d)`` product per
+block, added to the reference in place): the solve costs about as much as
+reading the reference and writing the result. Only numpy is needed for up to
+:data:`DENSE_KNOTS` knots; larger knot systems use ``scipy.linalg.solve_banded``.
+
+:class:`LaplaceSystem` is the factor-once, solve-many interface for any
+weights: it chooses this closed form (uniform weights, n >= 3) or the banded
+augmented solve (:mod:`laptraj.solvers.banded`) and reuses everything that does
+not depend on the targets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laptraj.errors import ConstraintError, InputError, SolverError
+from laptraj.solvers.banded import REFINE_FROM, BandedLaplace, row_mask
+
+WEIGHTS = ("uniform", "scale")
+ENDS = ("keep", "free")
+METHODS = ("auto", "closed", "banded")
+
+#: Knot systems of at most this many knots are solved densely with numpy.
+DENSE_KNOTS = 64
+#: Samples per block when evaluating the cubics (the block stays in cache).
+BLOCK = 8192
+#: :class:`LaplaceSystem` keeps the (n, k) response matrix when n * k is at most
+#: this and k at most ``RESPONSE_KNOTS``.
+RESPONSE_LIMIT = 1_000_000
+RESPONSE_KNOTS = 32
+#: Largest scaled residual of the soft knot system accepted after refinement;
+#: above it the banded solve is used instead.
+SOFT_RESIDUAL_LIMIT = 1e-12
+#: Soft rows much weaker than the Laplacian rows leave the knot system's
+#: translation mode determined only by the tiny ``w^2`` terms, and the closed
+#: form loses accuracy (measured: 1e-6 at ``w^2 g^3 = 5e-13``, 4e-15 at 5e-3,
+#: ``g`` the longest stretch). Below this value of ``min(w)^2 * g^3`` the banded
+#: solve is used.
+SOFT_STIFFNESS_LIMIT = 1e-3
+
+#: Segments shorter than this fraction of the path length count as this long
+#: when computing scale-dependent weights 1/l (duplicate samples have l = 0).
+MIN_SEGMENT_FRACTION = 1e-9
+
+
+def laplacian_coefficients(
+    points: np.ndarray, weights: str = "uniform"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Off-diagonal coefficients of the path Laplacian (eq 3).
+
+    Row ``i`` of ``L`` is ``p_i - a_i p_{i-1} - b_i p_{i+1}``, with
+    ``a_i + b_i = 1`` for interior samples. The endpoint rows have a single
+    neighbour: ``a_0 = 0, b_0 = 1`` and ``a_{n-1} = 1, b_{n-1} = 0``.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, d)
+        The reference trajectory (only used for ``weights="scale"``).
+    weights : {"uniform", "scale"}
+        Uniform umbrella weights ``w_ij = 1`` or scale-dependent weights
+        ``w_ij = 1 / l_ij``.
+
+    Returns
+    -------
+    a, b : ndarray, shape (n,)
+        Weight of the previous and of the next sample in each row.
+    """
+    n = len(points)
+    if weights not in WEIGHTS:
+        raise InputError(f"`weights` must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+    a = np.full(n, 0.5)
+    if weights == "scale" and n > 2:
+        lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        total = lengths.sum()
+        if total > 0:
+            lengths = np.maximum(lengths, MIN_SEGMENT_FRACTION * total)
+            # w_prev / (w_prev + w_next) with w = 1/l is l_next / (l_prev + l_next).
+            a[1:-1] = lengths[1:] / (lengths[:-1] + lengths[1:])
+    a[0], a[-1] = 0.0, 1.0
+    return a, 1.0 - a
+
+
+# ------------------------------------------------------------ closed form
+
+
+def _alpha(g):
+    """Coefficient of rho at the knot in the one-sided difference into a stretch of gap g."""
+    return (g - 1.0) * (2.0 * g - 1.0) / (3.0 * g)
+
+
+def _beta(g):
+    """Coefficient of rho at the far knot in the same difference."""
+    return (g - 1.0) * (g + 1.0) / (3.0 * g)
+
+
+class _Fallback(Exception):
+    """The closed form's knot system is not accurate enough: use the banded solve."""
+
+
+class ClosedForm:
+    """The uniform-weight optimum from its knot values (see the module docstring).
+
+    Parameters
+    ----------
+    n : int
+        Number of samples, n >= 3.
+    knots : ndarray of int, shape (k,)
+        Sorted unique constrained samples (k >= 2 with ``ends="free"``).
+    penalties : ndarray, shape (k,), optional
+        Soft weights ``omega * w_a``; ``None`` for hard constraints.
+    ends : {"keep", "free"}
+    """
+
+    def __init__(self, n: int, knots: np.ndarray, penalties=None, ends: str = "keep"):
+        self.n, self.knots, self.penalties, self.ends = n, knots, penalties, ends
+        k = len(knots)
+        self.k = k
+        s = knots.astype(float)
+        g = np.diff(s)
+        self.gaps = g
+        self.head, self.tail = float(knots[0]), float(n - 1 - knots[-1])
+        free = ends == "free"
+        # Knot rows of L D = r, scaled to be symmetric: 2 rho + dl + dr = 0 at an
+        # interior sample, rho / 2 + d = 0 at a path end (one side only).
+        interior = (knots > 0) & (knots < n - 1)
+        tdiag = np.where(interior, 2.0, 0.5)
+        tdiag[1:] += _alpha(g)
+        tdiag[:-1] += _alpha(g)
+        if not free:
+            if self.head > 0:
+                tdiag[0] += 2.0 * self.head - 1.5
+            if self.tail > 0:
+                tdiag[-1] += 2.0 * self.tail - 1.5
+        toff = _beta(g)
+        bdiag = np.zeros(k)
+        bdiag[1:] -= 1.0 / g
+        bdiag[:-1] -= 1.0 / g
+        self.bdiag, self.boff = bdiag, 1.0 / g
+        self.forced = np.zeros(k, dtype=bool)
+        if free:
+            # No endpoint row, or a free slope beyond the outer knots: rho = 0 there.
+            self.forced[[0, -1]] = True
+        self.soft = penalties is not None
+        if self.soft:
+            longest = max(float(g.max(initial=1.0)), self.head, self.tail, 1.0)
+            if float(np.min(penalties)) ** 2 * longest**3 < SOFT_STIFFNESS_LIMIT:
+                raise _Fallback
+            self._build_soft(tdiag, toff)
+        else:
+            self._build_hard(tdiag, toff)
+
+    # ------------------------------------------------------------- assembly
+
+    def _build_hard(self, tdiag, toff):
+        k = self.k
+        upper, lower = np.zeros(k), np.zeros(k)  # upper[j]: T[j-1, j]; lower[j]: T[j+1, j]
+        upper[1:], lower[:-1] = toff, toff
+        f = self.forced
+        tdiag = tdiag.copy()
+        tdiag[f] = 1.0
+        # Forced rows: rho_a = 0 alone.
+        upper[1:][f[:-1]] = 0.0
+        lower[:-1][f[1:]] = 0.0
+        self.bands = np.vstack([upper, tdiag, lower])
+        self.lower = self.upper = 1
+        self.size = k
+        self._prepare()
+
+    def _build_soft(self, tdiag, toff):
+        k, f = self.k, self.forced
+        w2 = self.penalties**2
+        N = 2 * k
+        # Unknowns interleaved: rho_a at 2a, x_a = V_a - shift_a at 2a + 1.
+        # band[u + i - j, j] holds A[i, j], u = l = 3.
+        band = np.zeros((7, N))
+        u = 3
+
+        def put(rows, cols, values):
+            band[u + rows - cols, cols] = values
+
+        a = np.arange(k)
+        rr = 2 * a  # row equations
+        td = np.where(f, 1.0, tdiag)
+        put(rr, rr, td)
+        live = ~f
+        put(rr[live], rr[live] + 1, self.bdiag[live])
+        nxt = a[:-1][live[:-1]]
+        put(2 * nxt, 2 * nxt + 2, toff[nxt])  # rho_{a+1}
+        put(2 * nxt, 2 * nxt + 3, self.boff[nxt])  # x_{a+1}
+        prv = a[1:][live[1:]]
+        put(2 * prv, 2 * prv - 2, toff[prv - 1])  # rho_{a-1}
+        put(2 * prv, 2 * prv - 1, self.boff[prv - 1])  # x_{a-1}
+        # Column equations B rho - 2 w^2 x = 0 (equilibrated below).
+        cr = 2 * a + 1
+        put(cr, cr - 1, self.bdiag)
+        put(cr, cr, -2.0 * w2)
+        put(cr[:-1], cr[:-1] + 1, self.boff)  # rho_{a+1}
+        put(cr[1:], cr[1:] - 3, self.boff)  # rho_{a-1}
+        # Two-sided equilibration (columns, then rows) so that partial
+        # pivoting sees entries of comparable size.
+        dense_index = np.arange(N)
+        col = np.abs(band).max(axis=0)
+        col[col == 0] = 1.0
+        band /= col
+        rowmax = np.zeros(N)
+        for o in range(7):
+            rows = dense_index + (o - u)
+            ok = (rows >= 0) & (rows < N)
+            np.maximum.at(rowmax, rows[ok], np.abs(band[o, ok]))
+        rowmax[rowmax == 0] = 1.0
+        for o in range(7):
+            rows = dense_index + (o - u)
+            ok = (rows >= 0) & (rows < N)
+            band[o, ok] /= rowmax[rows[ok]]
+        self.colscale, self.rowscale = col, rowmax
+        self.bands = band
+        self.lower = self.upper = 3
+        self.size = N
+        self._prepare()
+
+    def _prepare(self):
+        size, u = self.size, self.upper
+        width = self.lower + u + 1
+        limit = (2 if self.soft else 1) * DENSE_KNOTS
+        if size <= limit:
+            dense = np.zeros((size, size))
+            for o in range(width):
+                cols = np.arange(size)
+                rows = cols + o - u
+                ok = (rows >= 0) & (rows < size)
+                dense[rows[ok], cols[ok]] = self.bands[o, ok]
+            self.dense = dense
+            self.inverse = np.linalg.inv(dense)
+        else:
+            self.dense = None
+
+    def _matvec(self, x):
+        size, u = self.size, self.upper
+        width = self.lower + u + 1
+        out = np.zeros_like(x)
+        for o in range(width):
+            off = o - u  # row = col + off
+            lo, hi = max(0, -off), min(size, size - off)
+            if hi <= lo:
+                continue
+            out[lo + off:hi + off] += self.bands[o, lo:hi, None] * x[lo:hi]
+        return out
+
+    def _solve_small(self, rhs):
+        if self.dense is not None:
+            return self.inverse @ rhs
+        from scipy.linalg import solve_banded
+
+        return solve_banded((self.lower, self.upper), self.bands, rhs, check_finite=False)
+
+    # ---------------------------------------------------------------- solve
+
+    def knot_values(self, shifts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``rho`` and ``V`` at the knots, each (k, d), for shifts (k, d)."""
+        bv = self.bdiag[:, None] * shifts
+        bv[1:] += self.boff[:, None] * shifts[:-1]
+        bv[:-1] += self.boff[:, None] * shifts[1:]
+        bv[self.forced] = 0.0
+        if not self.soft:
+            return self._solve_small(-bv), shifts
+        rhs = np.zeros((self.size, shifts.shape[1]))
+        rhs[0::2] = -bv
+        rhs /= self.rowscale[:, None]
+        y = self._solve_small(rhs)
+        residual = rhs - self._matvec(y)
+        y += self._solve_small(residual)
+        scale = np.abs(rhs).max() + np.abs(self._matvec(np.abs(y))).max()
+        if np.abs(rhs - self._matvec(y)).max() > SOFT_RESIDUAL_LIMIT * max(scale, 1e-300):
+            raise _Fallback
+        y /= self.colscale[:, None]
+        return y[0::2], shifts + y[1::2]
+
+    def coefficients(self, rho, values):
+        """Per-stretch cubics: origins, signed lengths and coefficients (S, 4, d)."""
+        k, g = self.k, self.gaps
+        d = values.shape[1]
+        knots = self.knots.astype(float)
+        starts, origins, lengths, coefs = [], [], [], []
+        if self.head > 0:
+            c = np.zeros((1, 4, d))
+            c[0, 0] = values[0]
+            h = self.head
+            if self.ends == "free":
+                dr = (values[1] - values[0]) / g[0] + rho[1] * _beta(g[0])
+                c[0, 1] = -h * dr
+            else:
+                c[0, 1] = rho[0] * (2.0 * h * h - 0.5 * h)
+                c[0, 2] = -rho[0] * h * h
+            starts.append([0.0])
+            origins.append([knots[0]])
+            lengths.append([-h])
+            coefs.append(c)
+        if k > 1:
+            c = np.zeros((k - 1, 4, d))
+            g2 = (g * g)[:, None]
+            r0, r1 = rho[:-1], rho[1:]
+            c[:, 0] = values[:-1]
+            c[:, 1] = values[1:] - values[:-1] + g2 / 3.0 * (2.0 * r0 + r1)
+            c[:, 2] = -g2 * r0
+            c[:, 3] = g2 / 3.0 * (r0 - r1)
+            starts.append(knots[:-1])
+            origins.append(knots[:-1])
+            lengths.append(g)
+            coefs.append(c)
+        c = np.zeros((1, 4, d))
+        c[0, 0] = values[-1]
+        t = self.tail
+        if t > 0:
+            if self.ends == "free":
+                dl = (values[-2] - values[-1]) / g[-1] + rho[-2] * _beta(g[-1])
+                c[0, 1] = -t * dl
+            else:
+                c[0, 1] = rho[-1] * (2.0 * t * t - 0.5 * t)
+                c[0, 2] = -rho[-1] * t * t
+        starts.append([knots[-1]])
+        origins.append([knots[-1]])
+        lengths.append([max(t, 1.0)])
+        coefs.append(c)
+        return (np.concatenate(starts), np.concatenate(origins), np.concatenate(lengths),
+                np.concatenate(coefs))
+
+    def displacement(self, shifts: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
+        """``base + D`` (or ``D`` alone) for shifts (k, d) in knot order."""
+        rho, values = self.knot_values(shifts)
+        starts, origins, lengths, coefs = self.coefficients(rho, values)
+        return evaluate(self.n, starts.astype(np.intp), origins, lengths, coefs, base)
+
+
+def evaluate(n, starts, origins, lengths, coefs, base=None):
+    """``base + sum_p c_p u^p`` per stretch, ``u = (i - origin) / length``.
+
+    Stretch ``j`` covers samples ``starts[j] <= i < starts[j + 1]`` (the last
+    one to ``n``). Works in blocks of :data:`BLOCK` samples; a block inside one
+    stretch is one small matrix product, others gather per sample.
+    """
+    d = coefs.shape[2]
+    out = np.empty((n, d))
+    basis = np.empty((4, BLOCK))  # rows 1, u, u^2, u^3 (contiguous rows)
+    basis[0] = 1.0
+    flat = coefs.reshape(len(coefs), 4 * d)
+    for lo in range(0, n, BLOCK):
+        hi = min(lo + BLOCK, n)
+        m = hi - lo
+        first = int(np.searchsorted(starts, lo, side="right")) - 1
+        last = int(np.searchsorted(starts, hi - 1, side="right")) - 1
+        u = basis[1, :m]
+        u[:] = np.arange(lo, hi, dtype=float)
+        block = out[lo:hi]
+        if first == last:
+            u -= origins[first]
+            u /= lengths[first]
+            np.multiply(u, u, out=basis[2, :m])
+            np.multiply(basis[2, :m], u, out=basis[3, :m])
+            np.dot(basis[:, :m].T, coefs[first], out=block)
+        else:
+            seg = np.searchsorted(starts, np.arange(lo, hi), side="right") - 1
+            u -= origins[seg]
+            u /= lengths[seg]
+            c = flat[seg].reshape(m, 4, d)
+            uu = u[:, None]
+            np.multiply(c[:, 3], uu, out=block)
+            block += c[:, 2]
+            block *= uu
+            block += c[:, 1]
+            block *= uu
+            block += c[:, 0]
+        if base is not None:
+            block += base[lo:hi]
+    return out
+
+
+# ------------------------------------------------------- factor once, solve many
+
+
+class LaplaceSystem:
+    """Eq 14 for one reference and one constrained sample set: set up once, solve many.
+
+    Everything that does not depend on the targets (the Laplacian, the knot
+    system or the banded factorisation, and for small problems the ``(n, k)``
+    response of the displacement to each constraint) is computed here;
+    :meth:`solve` only forms the right-hand side.
+
+    Parameters
+    ----------
+    points : array-like, shape (n, d)
+        The (aligned) reference trajectory ``P``, n >= 2.
+    indices : array-like of int, shape (k,)
+        Constrained sample indices (unique, ``0 <= i < n``), k >= 1, in the
+        order of the targets given to :meth:`solve`.
+    hard, omega, weights, ends, constraint_weights
+        As for :func:`laptraj.laplace`.
+    method : {"auto", "closed", "banded"}
+        ``"auto"`` (default) uses the closed form for uniform weights and
+        n >= 3 and the banded augmented solve otherwise (or when the closed
+        form's soft knot system is not accurate enough); ``"closed"`` refuses
+        problems it cannot take; ``"banded"`` always uses the banded solve.
+    refine_from : int
+        Banded systems of at least this many unknowns get one step of
+        iterative refinement (default :data:`laptraj.solvers.banded.REFINE_FROM`).
+    response : bool
+        Precompute the ``(n, k)`` response of the closed form to each
+        constraint when it is small (n * k <= :data:`RESPONSE_LIMIT`, k <=
+        :data:`RESPONSE_KNOTS`), so that a solve is one ``(n, k) @ (k, d)``
+        product (default); ``False`` for a single solve.
+
+    Attributes
+    ----------
+    path : str
+        The solver used: ``"closed form"``, ``"banded"`` or
+        ``"banded + refinement"``.
+    """
+
+    def __init__(self, points, indices, *, hard: bool = True, omega: float = 1.0,
+                 weights: str = "uniform", ends: str = "keep", constraint_weights=None,
+                 method: str = "auto", refine_from: int = REFINE_FROM,
+                 response: bool = True, _checked: bool = False):
+        if not _checked:
+            from laptraj.stages.base import check_problem
+
+            pts = np.asarray(points, dtype=float)
+            dummy = np.zeros((np.asarray(indices).size, pts.shape[1] if pts.ndim == 2 else 1))
+            points, indices, _ = check_problem(pts, indices, dummy, "laplace")
+        n = len(points)
+        if ends not in ENDS:
+            raise InputError(f"`ends` must be one of {', '.join(ENDS)}, got {ends!r}")
+        if method not in METHODS:
+            raise InputError(f"`method` must be one of {', '.join(METHODS)}, got {method!r}")
+        if ends == "free" and len(indices) < 2 and n > 2:
+            raise ConstraintError(
+                "laplace with ends 'free' needs at least 2 constraints "
+                f"(got {len(indices)}): one leaves the slope of the trajectory undetermined"
+            )
+        penalties = _penalties(hard, omega, constraint_weights, len(indices))
+        self.weights = weights
+        self._coefficients = None
+        self.order = np.argsort(indices)
+        self.indices = indices
+        self.knots = indices[self.order]
+        self.points = points
+        self.hard = hard
+        self.rows = row_mask(n, ends)
+        self.ends = ends
+        self.refine_from = refine_from
+        self.penalties = None if penalties is None else penalties[self.order]
+        self._closed = None
+        self._banded = None
+        self.response = None
+        can_close = weights == "uniform" and n >= 3
+        if method == "closed" and not can_close:
+            raise InputError("the closed form needs uniform weights and n >= 3")
+        if method != "banded" and can_close:
+            try:
+                self._closed = ClosedForm(n, self.knots, self.penalties, ends)
+                k = len(indices)
+                if response and k <= RESPONSE_KNOTS and n * k <= RESPONSE_LIMIT:
+                    self.response = self._closed.displacement(np.eye(k))
+            except _Fallback:
+                if method == "closed":
+                    raise SolverError("the closed form's knot system is too ill-conditioned "
+                                      "for these soft weights") from None
+                self._closed = None
+        if self._closed is None:
+            self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties, ends,
+                                         refine_from=refine_from)
+        self.path = ("closed form" if self._closed is not None else
+                     "banded + refinement" if self._banded.refined else "banded")
+
+    @property
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Laplacian coefficients ``a, b`` (see :func:`laplacian_coefficients`)."""
+        if self._coefficients is None:
+            self._coefficients = laplacian_coefficients(self.points, self.weights)
+        return self._coefficients
+
+    def displacement(self, shifts) -> np.ndarray:
+        """The displacement ``D = P' - P`` (n, d) for shifts ``targets - P[indices]``.
+
+        The coefficients do not depend on the reference beyond its Laplacian,
+        which a similarity transform leaves unchanged: the same system serves
+        every aligned copy of the reference.
+        """
+        shifts = np.asarray(shifts, dtype=float)[self.order]
+        if self.response is not None:
+            return self.response @ shifts
+        if self._closed is not None:
+            try:
+                return self._closed.displacement(shifts)
+            except _Fallback:
+                pass
+        return self._banded_solve(shifts)
+
+    def _banded_solve(self, shifts):
+        if self._banded is None:
+            self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties,
+                                         self.ends, refine_from=self.refine_from)
+            self.path = "banded + refinement" if self._banded.refined else "banded"
+        return self._banded.solve(shifts)
+
+    def solve(self, targets) -> np.ndarray:
+        """The edited trajectory ``P'`` (n, d) for targets (k, d) in the order of ``indices``."""
+        targets = _check_targets(targets, self.points.shape[1], len(self.indices))
+        points = self.points
+        shifts = targets - points[self.indices]
+        if self.response is not None:
+            result = points + self.response @ shifts[self.order]
+        elif self._closed is not None:
+            try:
+                result = self._closed.displacement(shifts[self.order], base=points)
+            except _Fallback:
+                result = points + self._banded_solve(shifts[self.order])
+        else:
+            result = points + self._banded_solve(shifts[self.order])
+        if self.hard:
+            result[self.indices] = targets
+        # A sum is one pass without a temporary; it can overflow only for huge
+        # finite values, which the element check then clears.
+        if not np.isfinite(np.add.reduce(result, axis=None)) and not np.isfinite(result).all():
+            raise SolverError("the Laplacian solve produced non-finite values")
+        return result
+
+    def objective(self, result, targets) -> float:
+        """Eq 14's objective at ``result`` (n, d) for ``targets`` (k, d).
+
+        ``||L P' - Delta||^2`` over the rows in use, plus for soft constraints
+        ``sum_c (omega w_c)^2 |p'_c - c|^2``.
+        """
+        displacement = np.asarray(result, dtype=float) - self.points
+        lx = displacement.copy()
+        a, b = self.coefficients
+        lx[1:] -= a[1:, None] * displacement[:-1]
+        lx[:-1] -= b[:-1, None] * displacement[1:]
+        value = float(np.sum(lx[self.rows] ** 2))
+        if self.penalties is not None:
+            miss = np.asarray(result, dtype=float)[self.knots] - np.asarray(targets)[self.order]
+            value += float(np.sum((self.penalties[:, None] * miss) ** 2))
+        return value
+
+
+def _penalties(hard, omega, constraint_weights, k):
+    """Soft-row weights ``omega * w_c`` (None for hard constraints), checked."""
+    if not hard and not (np.isfinite(omega) and omega > 0):
+        raise InputError(f"`omega` must be a positive finite number, got {omega!r}")
+    if constraint_weights is None:
+        constraint_weights = np.ones(k)
+    constraint_weights = np.asarray(constraint_weights, dtype=float).ravel()
+    if constraint_weights.shape != (k,):
+        raise InputError(f"Expected {k} constraint weights, got {constraint_weights.size}")
+    if hard:
+        return None
+    positive = np.all(np.isfinite(constraint_weights)) and np.all(constraint_weights > 0)
+    if not positive:
+        raise InputError("constraint weights must be positive finite numbers")
+    penalties = omega * constraint_weights
+    if penalties.min() < 1e-100 or penalties.max() > 1e100:
+        raise InputError("soft constraint weights (omega times weight) must lie between "
+                         f"1e-100 and 1e100, got {penalties.min():g} to {penalties.max():g}")
+    return penalties
+
+
+def _check_targets(targets, d, k):
+    targets = np.asarray(targets, dtype=float)
+    if targets.shape != (k, d):
+        raise InputError(f"Expected targets with shape ({k}, {d}), got shape {targets.shape}")
+    if not np.all(np.isfinite(targets)):
+        raise InputError("targets contain non-finite values")
+    return targets

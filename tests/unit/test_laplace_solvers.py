@@ -1,0 +1,274 @@
+"""The Laplacian solvers: closed form, banded augmented solve, LaplaceSystem.
+
+Checked against the exact rational reference of ``tests/exact.py`` (its own
+parametrisation, exact arithmetic) and against each other.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from laptraj import InputError, LaplaceSystem, SolverError, laplace
+from laptraj.solvers.banded import REFINE_FROM
+from laptraj.solvers.laplace import DENSE_KNOTS, ClosedForm
+from tests.exact import exact_laplace
+from tests.oracles import dense_laplace
+
+
+def random_walk(n, d, seed):
+    return np.cumsum(np.random.default_rng(seed).normal(size=(n, d)), axis=0)
+
+
+def relative(result, exact, points):
+    """max |P' - P'_exact| relative to the edit's size max |P'_exact - P|."""
+    return np.abs(result - exact).max() / max(np.abs(exact - points).max(), 1e-300)
+
+
+@st.composite
+def problems(draw):
+    n = draw(st.integers(3, 40))
+    d = draw(st.integers(1, 3))
+    ends = draw(st.sampled_from(["keep", "free"]))
+    # Constraint sets with neighbours, ends and singletons: a random subset
+    # plus optional extras.
+    pool = draw(st.sets(st.integers(0, n - 1), min_size=1, max_size=n))
+    if draw(st.booleans()):
+        pool |= {0, n - 1}
+    first = min(pool)
+    if draw(st.booleans()) and first + 1 < n:
+        pool.add(first + 1)  # two samples 1 apart
+    if ends == "free" and len(pool) < 2:
+        pool.add(n - 1 if first != n - 1 else 0)
+    indices = np.array(sorted(pool))
+    rng = np.random.default_rng(draw(st.integers(0, 2**16)))
+    rng.shuffle(indices)
+    hard = draw(st.booleans())
+    omega = draw(st.sampled_from([0.3, 1.0, 10.0, 1e4, 1e9]))
+    weights = rng.uniform(0.5, 2.0, size=len(indices))
+    points = rng.normal(size=(n, d)).cumsum(axis=0)
+    targets = points[indices] + rng.normal(size=(len(indices), d))
+    return points, indices, targets, dict(hard=hard, omega=omega, ends=ends,
+                                          constraint_weights=weights)
+
+
+@settings(max_examples=60, deadline=None)
+@given(problems())
+def test_closed_form_and_banded_match_the_exact_optimum(problem):
+    points, indices, targets, options = problem
+    _, exact = exact_laplace(points, indices, targets, **options)
+    closed = LaplaceSystem(points, indices, **options, method="closed")
+    assert closed.path == "closed form"
+    banded = LaplaceSystem(points, indices, **options, method="banded")
+    assert banded.path == "banded"
+    assert relative(closed.solve(targets), exact, points) < 1e-12
+    assert relative(banded.solve(targets), exact, points) < 1e-10
+    # The one-shot function takes the closed form too.
+    assert relative(laplace(points, indices, targets, **options), exact, points) < 1e-12
+
+
+@pytest.mark.parametrize("ends", ["keep", "free"])
+@pytest.mark.parametrize("hard", [True, False])
+@pytest.mark.parametrize("case", ["neighbours", "both ends", "single", "dense block"])
+def test_hard_cases_at_larger_n(case, hard, ends):
+    n = 3000
+    points = random_walk(n, 3, 4) * 0.05
+    indices = {
+        "neighbours": [10, 11, 1500, 1501, 2990],
+        "both ends": [0, 1, n - 2, n - 1],
+        "single": [1234],
+        "dense block": list(range(700, 720)) + [2500],
+    }[case]
+    if ends == "free" and len(indices) < 2:
+        indices = [1234, 2000]
+    indices = np.array(indices)
+    rng = np.random.default_rng(len(indices))
+    targets = points[indices] + rng.uniform(-2, 2, size=(len(indices), 3))
+    options = dict(hard=hard, omega=50.0, ends=ends)
+    samples = np.unique(np.concatenate([np.arange(0, n, 7), indices, np.clip(indices + 1, 0, n - 1),
+                                        np.clip(indices - 1, 0, n - 1), [n - 1]]))
+    _, exact = exact_laplace(points, indices, targets, samples=samples, **options)
+    system = LaplaceSystem(points, indices, **options)
+    assert system.path == "closed form"
+    result = system.solve(targets)
+    scale = np.abs(exact - points[samples]).max()
+    assert np.abs(result[samples] - exact).max() / scale < 1e-12
+    banded = LaplaceSystem(points, indices, **options, method="banded").solve(targets)
+    assert relative(result, banded, points) < 1e-9
+
+
+@pytest.mark.parametrize("ends", ["keep", "free"])
+@pytest.mark.parametrize("hard", [True, False])
+def test_half_the_samples_constrained(hard, ends):
+    # k = n / 2 knots (every other sample): the knot system is as large as
+    # the banded one; above DENSE_KNOTS it is solved banded.
+    n = 2 * (DENSE_KNOTS + 6)
+    points = random_walk(n, 2, 8)
+    indices = np.arange(0, n, 2)
+    targets = points[indices] + np.random.default_rng(1).normal(size=(len(indices), 2))
+    options = dict(hard=hard, omega=3.0, ends=ends)
+    if hard:
+        _, exact = exact_laplace(points, indices, targets, **options)
+    else:  # the exact soft reference costs seconds at this k; dense SVD is accurate here
+        exact = dense_laplace(points, indices, targets, **options)
+    result = LaplaceSystem(points, indices, **options, method="closed").solve(targets)
+    assert relative(result, exact, points) < (1e-12 if hard else 1e-11)
+
+
+def test_soft_rows_tend_to_hard_ones_and_match_dense_weights():
+    points = random_walk(200, 2, 3)
+    indices = np.array([0, 60, 61, 199])
+    targets = points[indices] + [[1.0, 0.0], [0.0, 2.0], [1.0, 1.0], [-1.0, 0.5]]
+    hard = laplace(points, indices, targets)
+    gaps = [np.abs(laplace(points, indices, targets, hard=False, omega=w) - hard).max()
+            for w in (1.0, 1e2, 1e4, 1e6)]
+    assert all(b < 1e-3 * a for a, b in zip(gaps, gaps[1:], strict=False))
+    w = np.array([1.0, 5.0, 0.2, 2.0])
+    ours = laplace(points, indices, targets, hard=False, omega=2.0, constraint_weights=w)
+    ref = dense_laplace(points, indices, targets, hard=False, omega=2.0, weights=w)
+    assert relative(ours, ref, points) < 1e-12
+
+
+@pytest.mark.parametrize("omega", [1e-99, 1e-8, 1e99])
+def test_extreme_soft_weights_stay_exact(omega):
+    # Very weak soft rows would make the closed form's knot system lose its
+    # translation mode: the banded solve takes over.
+    points = random_walk(50, 2, 1)
+    indices = np.array([0, 1, 16, 23, 49])
+    targets = points[indices] + np.random.default_rng(2).normal(size=(5, 2))
+    for ends in ("keep", "free"):
+        _, exact = exact_laplace(points, indices, targets, hard=False, omega=omega, ends=ends)
+        system = LaplaceSystem(points, indices, hard=False, omega=omega, ends=ends)
+        assert system.path == ("closed form" if omega > 1 else "banded")
+        assert relative(system.solve(targets), exact, points) < 1e-12
+    with pytest.raises(SolverError, match="too ill-conditioned"):
+        if omega < 1:
+            LaplaceSystem(points, indices, hard=False, omega=omega, method="closed")
+        else:
+            raise SolverError("too ill-conditioned (not expected to be refused)")
+
+
+@pytest.mark.parametrize("hard", [True, False])
+def test_refinement_step_keeps_or_improves_accuracy(hard):
+    # Refinement starts at REFINE_FROM unknowns (n = 200,000); forced at small n.
+    assert REFINE_FROM == 400_000
+    n = 6000
+    points = random_walk(n, 3, 5) * 0.01
+    indices = np.array([0, 2500, n - 1])
+    targets = points[indices] + [[1.0, 2.0, 3.0], [-2.0, 1.0, 0.5], [3.0, 3.0, -1.0]]
+    options = dict(hard=hard, omega=30.0)
+    _, exact = exact_laplace(points, indices, targets, **options)
+    plain = LaplaceSystem(points, indices, **options, method="banded")
+    refined = LaplaceSystem(points, indices, **options, method="banded", refine_from=0)
+    assert (plain.path, refined.path) == ("banded", "banded + refinement")
+    e_plain = relative(plain.solve(targets), exact, points)
+    e_refined = relative(refined.solve(targets), exact, points)
+    assert e_refined < 1e-13
+    assert e_refined <= e_plain
+
+
+@pytest.mark.parametrize("hard", [True, False])
+@pytest.mark.parametrize("ends", ["keep", "free"])
+def test_refinement_with_scale_weights_matches_dense(hard, ends):
+    points = random_walk(300, 2, 6)
+    points[100] = points[101]  # a duplicate sample
+    indices = np.array([0, 40, 41, 299])
+    targets = points[indices] + np.random.default_rng(4).normal(size=(4, 2))
+    w = np.array([1.0, 2.0, 0.5, 1.0])
+    options = dict(hard=hard, omega=5.0, ends=ends, weights="scale", constraint_weights=w)
+    from laptraj import laplacian_matrix
+
+    ref = dense_laplace(points, indices, targets, hard=hard, omega=5.0, ends=ends, weights=w,
+                        laplacian=laplacian_matrix(points, "scale").toarray())
+    refined = LaplaceSystem(points, indices, **options, refine_from=0)
+    assert refined.path == "banded + refinement"
+    assert relative(refined.solve(targets), ref, points) < 1e-10
+    assert relative(LaplaceSystem(points, indices, **options).solve(targets), ref, points) < 1e-10
+
+
+def test_solve_many_matches_one_shot_calls():
+    points = random_walk(1000, 2, 9)
+    indices = np.array([999, 0, 500])  # any order
+    rng = np.random.default_rng(3)
+    for options in (dict(), dict(hard=False, omega=7.0), dict(ends="free"),
+                    dict(weights="scale"), dict(weights="scale", hard=False)):
+        system = LaplaceSystem(points, indices, **options)
+        structured = LaplaceSystem(points, indices, **options, response=False)
+        for _ in range(3):
+            targets = points[indices] + rng.normal(size=(3, 2))
+            once = laplace(points, indices, targets, **options)
+            many = system.solve(targets)
+            np.testing.assert_allclose(many, once, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(structured.solve(targets), once, rtol=0, atol=1e-12)
+            if options.get("hard", True):
+                np.testing.assert_array_equal(many[indices], targets)
+        expected = "closed form" if options.get("weights") != "scale" else "banded"
+        assert system.path == expected
+    assert system.response is None and LaplaceSystem(points, indices).response.shape == (1000, 3)
+
+
+def test_displacement_is_the_same_for_an_aligned_copy():
+    # The system depends on the reference only through its Laplacian, which a
+    # similarity leaves unchanged: displacement() serves aligned copies.
+    points = random_walk(400, 2, 2)
+    indices = np.array([0, 200, 399])
+    shifts = np.random.default_rng(0).normal(size=(3, 2))
+    c, s = np.cos(0.7), np.sin(0.7)
+    moved = 1.7 * points @ np.array([[c, -s], [s, c]]) + [3.0, -1.0]
+    for weights in ("uniform", "scale"):
+        a = LaplaceSystem(points, indices, weights=weights).displacement(shifts)
+        b = laplace(moved, indices, moved[indices] + shifts, weights=weights) - moved
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
+
+
+def test_objective_matches_a_dense_evaluation():
+    points = random_walk(60, 2, 1)
+    indices = np.array([0, 30, 59])
+    targets = points[indices] + 1.0
+    w = np.array([1.0, 2.0, 3.0])
+    for hard, ends in ((True, "keep"), (False, "keep"), (False, "free")):
+        system = LaplaceSystem(points, indices, hard=hard, omega=4.0, ends=ends,
+                               constraint_weights=w)
+        result = system.solve(targets)
+        L = np.eye(60) - 0.5 * (np.eye(60, k=1) + np.eye(60, k=-1))
+        L[0, 1] = L[-1, -2] = -1.0
+        rows = slice(None) if ends == "keep" else slice(1, -1)
+        expected = np.sum((L @ (result - points))[rows] ** 2)
+        if not hard:
+            expected += np.sum(((4.0 * w)[:, None] * (result[indices] - targets)) ** 2)
+        assert system.objective(result, targets) == pytest.approx(expected, rel=1e-12)
+
+
+def test_bad_options_and_targets():
+    points = random_walk(20, 2, 0)
+    with pytest.raises(InputError, match="closed form needs uniform weights"):
+        LaplaceSystem(points, [0, 19], weights="scale", method="closed")
+    with pytest.raises(InputError, match="`method` must be one of"):
+        LaplaceSystem(points, [0, 19], method="qr")
+    system = LaplaceSystem(points, [0, 19])
+    with pytest.raises(InputError, match=r"Expected targets with shape \(2, 2\)"):
+        system.solve(np.zeros((3, 2)))
+    with pytest.raises(InputError, match="targets contain non-finite values"):
+        system.solve([[0.0, 0.0], [np.nan, 1.0]])
+
+
+def test_two_samples_use_the_banded_solve():
+    points = np.array([[0.0], [1.0]])
+    system = LaplaceSystem(points, [1])
+    assert system.path == "banded"
+    np.testing.assert_allclose(system.solve([[3.0]]), [[2.0], [3.0]])
+
+
+def test_closed_form_knot_system_is_diagonally_dominant():
+    # The hard knot system (moment equations) is symmetric and strictly
+    # diagonally dominant for any gaps: no pivoting needed, well conditioned.
+    knots = np.array([0, 1, 2, 50, 51, 4000, 9999])
+    system = ClosedForm(10_000, knots)
+    T = system.dense
+    assert np.allclose(T, T.T)
+    off = np.abs(T).sum(axis=1) - np.abs(np.diag(T))
+    assert np.all(np.abs(np.diag(T)) > 1.5 * off)
+    scale = 1.0 / np.sqrt(np.diag(T))
+    assert np.linalg.cond(scale[:, None] * T * scale) < 3.0
