@@ -98,6 +98,7 @@ class BandedLaplace:
         self.trivial = penalties is None and len(indices) == n
         if self.trivial:
             self.refined = False
+            self.size = 0
             return
         if penalties is None:
             self._build_hard()

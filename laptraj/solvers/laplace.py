@@ -434,6 +434,9 @@ class LaplaceSystem:
     path : str
         The solver used: ``"closed form"``, ``"banded"`` or
         ``"banded + refinement"``.
+    unknowns : int
+        Size of the system it solves (k or 2k knot unknowns for the closed
+        form, 2n or 2n + k for the banded solve).
     """
 
     def __init__(self, points, indices, *, hard: bool = True, omega: float = 1.0,
@@ -488,8 +491,14 @@ class LaplaceSystem:
         if self._closed is None:
             self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties, ends,
                                          refine_from=refine_from)
-        self.path = ("closed form" if self._closed is not None else
-                     "banded + refinement" if self._banded.refined else "banded")
+        self._describe()
+
+    def _describe(self):
+        if self._closed is not None:
+            self.path, self.unknowns = "closed form", self._closed.size
+        else:
+            self.path = "banded + refinement" if self._banded.refined else "banded"
+            self.unknowns = self._banded.size
 
     @property
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
@@ -519,7 +528,9 @@ class LaplaceSystem:
         if self._banded is None:
             self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties,
                                          self.ends, refine_from=self.refine_from)
-            self.path = "banded + refinement" if self._banded.refined else "banded"
+            self._closed = None
+            self.response = None
+            self._describe()
         return self._banded.solve(shifts)
 
     def solve(self, targets) -> np.ndarray:

@@ -130,46 +130,40 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
 
     if len(state.indices) == 0:  # orientation constraints only: positions keep the reference
         return edit_stage_state(state.replace(points=state.reference))
-    points = laplace(
+    system = LaplaceSystem(
         state.reference,
         state.indices,
-        state.targets,
         hard=params["hard"],
         omega=params["omega"],
         weights=params["weights"],
         ends=params["ends"],
         constraint_weights=state.weights,
+        refine_from=REFINE_FROM,
+        response=False,
     )
-    state = state.replace(points=points, figures=solve_figures(state, points, params))
+    points = system.solve(state.targets)
+    state = state.replace(points=points, figures=solve_figures(state, points, system))
     return edit_stage_state(state)
 
 
-def solve_figures(state: EditState, points: np.ndarray, params: Mapping[str, Any]) -> dict:
+def solve_figures(state: EditState, points: np.ndarray, system: LaplaceSystem) -> dict:
     """The laplace stage's report figures, measured on its result.
 
+    ``solver`` is the path taken (``closed form``, ``banded`` or ``banded +
+    refinement``) and ``unknowns`` the size of the system it solved;
     ``objective`` is eq 14's value, ``||L P' - Delta||^2`` over the kept rows
     plus, with soft constraints, ``sum (omega w_c)^2 ||p'_c - c||^2``;
     ``constraint_error`` the largest distance of a constrained sample from
     its target.
     """
-    reference, hard = state.reference, params["hard"]
-    a, b = laplacian_coefficients(reference, params["weights"])
-    move = points - reference
-    lx = move.copy()
-    lx[1:] -= a[1:, None] * move[:-1]
-    lx[:-1] -= b[:-1, None] * move[1:]
-    rows = _row_mask(len(points), params["ends"])
+    move = points - state.reference
     miss = np.linalg.norm(points[state.indices] - state.targets, axis=1)
-    objective = float(np.sum(lx[rows] ** 2))
-    if not hard:
-        objective += float(np.sum((params["omega"] * state.weights * miss) ** 2))
-    unknowns = 2 * len(points) + (0 if hard else len(state.indices))
     return {
-        "solver": "augmented banded LU",
-        "constraints": "hard" if hard else "soft",
-        "unknowns": unknowns,
-        "refinement": unknowns >= REFINE_FROM,
-        "objective": objective,
+        "solver": system.path,
+        "constraints": "hard" if system.hard else "soft",
+        "unknowns": system.unknowns,
+        "refinement": system.path == "banded + refinement",
+        "objective": system.objective(points, state.targets),
         "constraint_error": float(miss.max()),
         "largest_move": float(np.linalg.norm(move, axis=1).max()),
     }

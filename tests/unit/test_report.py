@@ -123,8 +123,11 @@ def test_laplace_figures_recomputed_directly(weights):
     assert figures["objective"] == pytest.approx(expected, rel=1e-10)
     assert figures["constraint_error"] == 0.0
     assert figures["constraints"] == "hard"
-    assert figures["solver"] == "augmented banded LU"
-    assert figures["unknowns"] == 160 and figures["refinement"] is False
+    # Uniform weights: the closed form's k-unknown knot system; scale weights:
+    # the banded augmented system of 2n unknowns.
+    assert figures["solver"] == ("closed form" if weights == "uniform" else "banded")
+    assert figures["unknowns"] == (3 if weights == "uniform" else 160)
+    assert figures["refinement"] is False
     moves = np.linalg.norm(result.points - points, axis=1)
     assert figures["largest_move"] == pytest.approx(moves.max())
 
@@ -142,7 +145,7 @@ def test_laplace_soft_figures_include_the_weighted_misses():
     assert figures["constraint_error"] == pytest.approx(misses.max(), rel=1e-12)
     assert figures["objective"] == pytest.approx(
         objective(points, result.points, idx, targets, omega=0.05, w=w), rel=1e-10)
-    assert figures["constraints"] == "soft" and figures["unknowns"] == 163
+    assert figures["constraints"] == "soft" and figures["unknowns"] == 6  # 2k knot unknowns
 
 
 def test_laplace_figures_with_free_ends_leave_out_the_end_rows():
@@ -158,8 +161,9 @@ def test_laplace_figures_with_free_ends_leave_out_the_end_rows():
 def test_laplace_reports_refinement_when_it_runs(monkeypatch):
     monkeypatch.setattr(laplace_module, "REFINE_FROM", 100)
     points = curve()
-    figures = edit(points, [0, 79], points[[0, 79]] + 1.0, stages=["laplace"]).reports[0].figures
-    assert figures["refinement"] is True
+    figures = edit(points, [0, 79], points[[0, 79]] + 1.0, stages=["laplace"],
+                   params={"laplace": {"weights": "scale"}}).reports[0].figures
+    assert figures["refinement"] is True and figures["solver"] == "banded + refinement"
 
 
 def test_smooth_and_shear_report_their_largest_move():
