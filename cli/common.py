@@ -17,11 +17,16 @@ from laptraj.errors import InputError, LaptrajError, LaptrajWarning
 from laptraj.report import warning_text
 
 STDIO = "-"
+#: Longest Error: line printed.
+MESSAGE_LIMIT = 600
 
 
 def fail(message: str) -> click.ClickException:
     """A one-line ``Error: ...`` with exit status 1."""
-    return click.ClickException(" ".join(str(message).split("\n")))
+    text = " ".join(str(message).split("\n"))
+    if len(text) > MESSAGE_LIMIT:  # a last guard; values are cut by laptraj.errors.excerpt
+        text = text[:MESSAGE_LIMIT - 20] + " ... " + text[-15:]
+    return click.ClickException(text)
 
 
 @contextlib.contextmanager

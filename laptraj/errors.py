@@ -39,3 +39,22 @@ class OutputError(LaptrajError, OSError):
 
 class MissingDependencyError(LaptrajError, ImportError):
     """An optional package a feature needs is not installed (the message says what to install)."""
+
+
+def excerpt(value: object, limit: int = 60) -> str:
+    """A short ``repr`` of a user's value for an error message.
+
+    Long strings, lists and mappings are cut (``...``), so a huge or deeply
+    repeated value never makes a huge message; numpy scalars show as numbers.
+    """
+    import reprlib
+
+    if hasattr(value, "item") and type(value).__module__ == "numpy":
+        value = value.item()  # type: ignore[attr-defined]
+    short = reprlib.Repr()
+    short.maxstring = short.maxother = limit
+    short.maxlist = short.maxtuple = short.maxset = 8
+    short.maxdict = 4
+    short.maxlevel = 3
+    text = short.repr(value)
+    return text if len(text) <= limit + 20 else text[:limit] + "..."

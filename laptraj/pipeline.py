@@ -56,7 +56,7 @@ def read_config(stream: IO[str], source: str) -> dict[str, Any]:
         raise InputError(f"{source}: expected a mapping with 'stages' and stage parameters")
     copy = Located(data)
     copy.line = getattr(data, "line", 0)
-    copy["__source__"] = source
+    copy.source = source  # an attribute, so no key of the file can stand for it
     return copy
 
 
@@ -86,8 +86,8 @@ def build_pipeline(
         A stage to add at the end when the list does not have it (``--retime``).
     """
     line = getattr(config, "line", 0)
+    source = getattr(config, "source", None) or "pipeline"
     config = dict(config or {})
-    source = config.pop("__source__", "pipeline")
     where = f"{source}:{line}" if line else source
     for key in config:
         if key != "stages" and key not in STAGES:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from laptraj.errors import InputError
+from laptraj.errors import InputError, excerpt
 
 ALIASES = {"start": 0, "end": -1, "first": 0, "last": -1}
 
@@ -21,17 +21,18 @@ def index(value: Any, where: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         if isinstance(value, float) and value.is_integer():
             return int(value)
-        raise InputError(f"{where}: expected a whole sample number (or start/end), got {value!r}")
+        raise InputError(f"{where}: expected a whole sample number (or start/end), "
+                         f"got {excerpt(value)}")
     return value
 
 
 def number(value: Any, where: str) -> float:
     """A finite number."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{where}: expected a number, got {value!r}")
+        raise InputError(f"{where}: expected a number, got {excerpt(value)}")
     value = float(value)
     if not math.isfinite(value):
-        raise InputError(f"{where}: expected a finite number, got {value!r}")
+        raise InputError(f"{where}: expected a finite number, got {excerpt(value)}")
     return value
 
 
@@ -46,14 +47,15 @@ def nonnegative(value: Any, where: str) -> float:
 def vector(value: Any, where: str) -> tuple[float, ...]:
     """A non-empty list of finite numbers."""
     if not isinstance(value, list) or not value:
-        raise InputError(f"{where}: expected a list of coordinates, got {value!r}")
+        raise InputError(f"{where}: expected a list of coordinates, got {excerpt(value)}")
     return tuple(number(v, f"{where}[{j}]") for j, v in enumerate(value))
 
 
 def mapping(value: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]:
     """A mapping with exactly ``keys``."""
     if not isinstance(value, dict):
-        raise InputError(f"{where}: expected a mapping with {', '.join(keys)}, got {value!r}")
+        raise InputError(f"{where}: expected a mapping with {', '.join(keys)}, "
+                         f"got {excerpt(value)}")
     unknown = sorted(set(value) - set(keys))
     if unknown:
         raise InputError(f"{where}: unknown key {unknown[0]!r} (expected {', '.join(keys)})")

@@ -1,7 +1,11 @@
 """Safe YAML loading that remembers where each mapping and list started.
 
-Only PyYAML's safe loader is used; tags that construct Python objects are
-refused. Mappings come back as :class:`Located` dicts and lists as
+Only PyYAML's safe loader is used (libyaml's when present, with the same
+rules); tags that construct Python objects are refused, and so are repeated
+keys, keys that are lists or mappings, recursive aliases and aliases that
+repeat more than :data:`ALIAS_LIMIT` values. Numbers are YAML 1.2's, decimal
+only: ``010``, ``1:30``, ``1_000`` and ``0x10`` stay text.
+Mappings come back as :class:`Located` dicts and lists as
 :class:`LocatedList`, carrying the 1-based line they start on, so error
 messages can point at the line of a bad constraint.
 """
@@ -13,13 +17,14 @@ from typing import IO, Any
 
 import yaml
 
-from laptraj.errors import InputError
+from laptraj.errors import InputError, excerpt
 
 
 class Located(dict):
-    """A YAML mapping with the line it starts on."""
+    """A YAML mapping with the line it starts on (and, for whole files, their name)."""
 
     line: int = 0
+    source: str | None = None
 
 
 class LocatedList(list):
@@ -28,45 +33,148 @@ class LocatedList(list):
     line: int = 0
 
 
-class _Loader(yaml.SafeLoader):
-    pass
+#: Aliases may repeat at most this many values in all (a "billion laughs"
+#: file of a few hundred bytes would otherwise expand to gigabytes).
+ALIAS_LIMIT = 100_000
+
+# YAML 1.2 core-schema numbers, decimal only. YAML 1.1's octal (010),
+# sexagesimal (1:30), underscores (1_000), hex and binary are left as text,
+# so they are an error wherever a number belongs, never a guessed number.
+_INT = re.compile(r"^[-+]?(?:0|[1-9][0-9]*)$")
+_FLOAT = re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+\.[0-9]*)(?:[eE][-+]?[0-9]+)?"
+                    r"|[-+]?[0-9]+[eE][-+]?[0-9]+"
+                    r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
+_INT_TAG = "tag:yaml.org,2002:int"
+_FLOAT_TAG = "tag:yaml.org,2002:float"
 
 
-def _mapping(loader: _Loader, node: yaml.MappingNode) -> Located:
+def _where(node: yaml.Node) -> str:
+    return f"line {node.start_mark.line + 1}"
+
+
+def _mapping(loader: yaml.constructor.SafeConstructor, node: yaml.MappingNode) -> Located:
     seen: set = set()
     for key_node, _ in node.value:
         key = loader.construct_object(key_node, deep=True)
+        try:
+            hash(key)
+        except TypeError:
+            raise InputError(f"{_where(key_node)}: a key must be a plain value, not a "
+                             f"{'list' if isinstance(key, list) else 'mapping'} "
+                             f"({excerpt(key)})") from None
         if key in seen:
-            raise InputError(
-                f"line {key_node.start_mark.line + 1}: duplicate key {key!r} (each key may appear "
-                "once in a mapping)"
-            )
+            raise InputError(f"{_where(key_node)}: duplicate key {excerpt(key)} (each key may "
+                             "appear once in a mapping)")
         seen.add(key)
     out = Located(loader.construct_mapping(node, deep=True))
     out.line = node.start_mark.line + 1
     return out
 
 
-def _sequence(loader: _Loader, node: yaml.SequenceNode) -> LocatedList:
+def _sequence(loader: yaml.constructor.SafeConstructor, node: yaml.SequenceNode) -> LocatedList:
     out = LocatedList(loader.construct_sequence(node, deep=True))
     out.line = node.start_mark.line + 1
     return out
 
 
-# YAML 1.2 floats: PyYAML (YAML 1.1) reads 1e3 and 1.0e3 as text.
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$"),
-    list("-+0123456789."),
-)
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
-
-
-def load_yaml(stream: IO[str] | str, source: str) -> Any:
-    """Parse one YAML document safely; raise InputError naming ``source`` and the line."""
+def _int(loader: yaml.constructor.SafeConstructor, node: yaml.ScalarNode) -> int:
+    text = loader.construct_scalar(node)
+    if not _INT.match(text):  # an explicit !!int tag on something else
+        raise InputError(f"{_where(node)}: {excerpt(text)} is not a decimal integer")
     try:
-        return yaml.load(stream, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+        return int(text)
+    except ValueError:  # more digits than Python converts
+        raise InputError(f"{_where(node)}: the integer {excerpt(text)} is too long") from None
+
+
+def _float(loader: yaml.constructor.SafeConstructor, node: yaml.ScalarNode) -> float:
+    text = loader.construct_scalar(node)
+    if _INT.match(text):
+        return float(int(text)) if len(text) < 400 else float(text)
+    if not _FLOAT.match(text):
+        raise InputError(f"{_where(node)}: {excerpt(text)} is not a YAML 1.2 number")
+    return float(text.replace(".inf", "inf").replace(".Inf", "inf").replace(".INF", "inf")
+                 .replace(".nan", "nan").replace(".NaN", "nan").replace(".NAN", "nan"))
+
+
+def _check_aliases(root: yaml.Node) -> None:
+    """Refuse aliases that refer to their own container or repeat too many values.
+
+    ``size`` is the number of values a node stands for with aliases expanded;
+    each further use of an already seen node adds its size to ``repeated``.
+    Iterative, so deep nesting costs no Python recursion.
+    """
+    size: dict[int, int] = {}
+    open_nodes: set[int] = set()
+    repeated = 0
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, done = stack.pop()
+        key = id(node)
+        if done:
+            open_nodes.discard(key)
+            size[key] = 1 + sum(size[id(c)] for c in _children(node))
+            continue
+        if key in size or key in open_nodes:
+            if key in open_nodes:
+                raise InputError(f"{_where(node)}: an alias refers to the value that "
+                                 "contains it (recursive data is not accepted)")
+            repeated += size[key]
+            if repeated > ALIAS_LIMIT:
+                raise InputError(f"{_where(node)}: aliases repeat this value past "
+                                 f"{ALIAS_LIMIT} values in all; write the data out instead")
+            continue
+        if isinstance(node, yaml.ScalarNode):
+            size[key] = 1
+            continue
+        open_nodes.add(key)
+        stack.append((node, True))
+        # Children already counted within this node are uses of an alias too.
+        stack.extend((child, False) for child in reversed(_children(node)))
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
+
+
+def _loader(base: type) -> type:
+    """``base`` (PyYAML's safe loader, pure Python or libyaml) with laptraj's rules."""
+
+    class Loader(base):  # type: ignore[misc, valid-type]
+        def get_single_data(self) -> Any:
+            node = self.get_single_node()
+            if node is None:
+                return None
+            _check_aliases(node)
+            return self.construct_document(node)
+
+    # Number resolution from scratch: drop YAML 1.1's int/float patterns.
+    Loader.yaml_implicit_resolvers = {
+        first: [(tag, rx) for tag, rx in entries if tag not in (_INT_TAG, _FLOAT_TAG)]
+        for first, entries in base.yaml_implicit_resolvers.items()
+    }
+    Loader.add_implicit_resolver(_INT_TAG, _INT, list("-+0123456789"))
+    Loader.add_implicit_resolver(_FLOAT_TAG, _FLOAT, list("-+0123456789."))
+    Loader.add_constructor(_INT_TAG, _int)
+    Loader.add_constructor(_FLOAT_TAG, _float)
+    Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
+    Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
+    return Loader
+
+
+#: The pure-Python loader: the reference, and the one whose messages are reported.
+PY_LOADER = _loader(yaml.SafeLoader)
+#: libyaml's parser with the same resolver and constructors, when PyYAML has it.
+C_LOADER = _loader(yaml.CSafeLoader) if getattr(yaml, "__with_libyaml__", False) else None
+
+
+def _load(text: str, source: str, loader: type) -> Any:
+    try:
+        return yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader subclass
     except InputError as exc:
         raise InputError(f"{source}: {exc}".replace(f"{source}: line ", f"{source}:")) from None
     except RecursionError:
@@ -80,6 +188,24 @@ def load_yaml(stream: IO[str] | str, source: str) -> Any:
         where = f"{source}:{mark.line + 1}" if mark else source
         problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         raise InputError(f"{where}: not valid YAML: {problem}") from None
+
+
+def load_yaml(stream: IO[str] | str, source: str, *, loader: type | None = None) -> Any:
+    """Parse one YAML document safely; raise InputError naming ``source`` and the line.
+
+    libyaml's parser is used when present (several times faster); on any error
+    the document is parsed again with the pure-Python one, so messages do not
+    depend on whether libyaml is installed. ``loader`` forces one (tests).
+    """
+    text = stream if isinstance(stream, str) else stream.read()
+    if loader is not None:
+        return _load(text, source, loader)
+    if C_LOADER is not None:
+        try:
+            return _load(text, source, C_LOADER)
+        except InputError:
+            pass
+    return _load(text, source, PY_LOADER)
 
 
 def line_of(value: Any, source: str) -> str:

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from laptraj._validate import check_fixed  # noqa: F401 (re-exported)
-from laptraj.errors import ConstraintError, InputError
+from laptraj.errors import ConstraintError, InputError, excerpt
 from laptraj.report import StageReport
 
 
@@ -135,14 +135,14 @@ class Param:
         kind = self.kind
         if kind is bool:
             if not isinstance(value, bool):
-                raise InputError(f"{where}: expected true or false, got {value!r}")
+                raise InputError(f"{where}: expected true or false, got {excerpt(value)}")
             return value
         if kind is str:
             if not isinstance(value, str):
-                raise InputError(f"{where}: expected a string, got {value!r}")
+                raise InputError(f"{where}: expected a string, got {excerpt(value)}")
             if self.choices and value not in self.choices:
                 raise InputError(
-                    f"{where}: expected one of {', '.join(self.choices)}, got {value!r}"
+                    f"{where}: expected one of {', '.join(self.choices)}, got {excerpt(value)}"
                 )
             return value
         if kind == "floats":
@@ -154,20 +154,20 @@ class Param:
 
     def _number(self, value: Any, kind: type, where: str) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"{where}: expected a number, got {value!r}")
+            raise InputError(f"{where}: expected a number, got {excerpt(value)}")
         if kind is int:
             if isinstance(value, float) and not value.is_integer():
-                raise InputError(f"{where}: expected a whole number, got {value!r}")
+                raise InputError(f"{where}: expected a whole number, got {excerpt(value)}")
             value = int(value)
         else:
             value = float(value)
             if not math.isfinite(value):
-                raise InputError(f"{where}: expected a finite number, got {value!r}")
+                raise InputError(f"{where}: expected a finite number, got {excerpt(value)}")
         if self.minimum is not None:
             low = self.minimum
             if value < low or (self.exclusive_minimum and value == low):
                 relation = "greater than" if self.exclusive_minimum else "at least"
-                raise InputError(f"{where}: must be {relation} {low:g}, got {value!r}")
+                raise InputError(f"{where}: must be {relation} {low:g}, got {excerpt(value)}")
         return value
 
 

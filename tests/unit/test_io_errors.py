@@ -52,7 +52,7 @@ def test_yaml_trajectory_with_both_t_and_time_is_refused():
         read("columns: [x]\nt: [0, 1]\ntime: [5, 6]\npoints: [[0], [1]]\n", "yaml", "demo.yaml")
 
 
-@pytest.mark.parametrize("text", ["1.0e+3", "1.0E+3", "1.5e-3", "1_000.0"])
+@pytest.mark.parametrize("text", ["1.0e+3", "1.0E+3", "1.5e-3", "1000", "-.5", "7."])
 def test_yaml_numbers_that_are_numbers(text):
     data = read(f"columns: [x]\npoints: [[0], [{text}]]\n", "yaml")
     assert np.isfinite(data.points).all()
