@@ -44,17 +44,36 @@ class MissingDependencyError(LaptrajError, ImportError):
 def excerpt(value: object, limit: int = 60) -> str:
     """A short ``repr`` of a user's value for an error message.
 
-    Long strings, lists and mappings are cut (``...``), so a huge or deeply
-    repeated value never makes a huge message; numpy scalars show as numbers.
+    Long strings, lists and mappings are cut (``...``) without building their
+    whole repr, so a huge or deeply repeated value never makes a huge message;
+    numpy scalars show as numbers.
     """
-    import reprlib
+    return _Excerpt(limit).repr(value)
 
-    if hasattr(value, "item") and type(value).__module__ == "numpy":
-        value = value.item()  # type: ignore[attr-defined]
-    short = reprlib.Repr()
-    short.maxstring = short.maxother = limit
-    short.maxlist = short.maxtuple = short.maxset = 8
-    short.maxdict = 4
-    short.maxlevel = 3
-    text = short.repr(value)
-    return text if len(text) <= limit + 20 else text[:limit] + "..."
+
+class _Excerpt:
+    """``reprlib.Repr`` that also cuts dict and list subclasses (YAML's located values)."""
+
+    def __init__(self, limit: int) -> None:
+        import reprlib
+
+        class Short(reprlib.Repr):
+            def repr1(self, x: object, level: int) -> str:
+                if hasattr(x, "item") and type(x).__module__ == "numpy":
+                    x = x.item()  # type: ignore[attr-defined]
+                for kind, method in ((dict, self.repr_dict), (list, self.repr_list),
+                                     (tuple, self.repr_tuple), (str, self.repr_str)):
+                    if isinstance(x, kind) and type(x) is not kind:
+                        return method(x, level)  # type: ignore[arg-type]
+                return super().repr1(x, level)
+
+        self.short = Short()
+        self.short.maxstring = self.short.maxother = limit
+        self.short.maxlist = self.short.maxtuple = self.short.maxset = 8
+        self.short.maxdict = 4
+        self.short.maxlevel = 3
+        self.limit = limit
+
+    def repr(self, value: object) -> str:
+        text = self.short.repr(value)
+        return text if len(text) <= self.limit + 20 else text[:self.limit] + "..."

@@ -103,6 +103,10 @@ def test_excerpt_is_short_for_huge_and_deep_values():
     import numpy as np
 
     assert excerpt(np.float64(1.5)) == "1.5"
+    from laptraj.io.yamlfile import Located, LocatedList
+
+    assert len(excerpt(Located({f"k{i}": i for i in range(10**5)}))) <= 90
+    assert excerpt(LocatedList(range(10**5))).endswith("...]")
 
 
 # ------------------------------------------------------ both loaders, one answer
@@ -235,7 +239,7 @@ def test_a_pipeline_error_still_names_its_file(tmp_path):
 def test_a_huge_written_out_value_is_quoted_as_a_short_excerpt(tmp_path):
     huge = "{" + ", ".join(f"k{i}: {i}" for i in range(50_000)) + "}"
     c = f"constraints:\n  - index: 0\n    position: {huge}\n"
-    message = edit_case({"c.yaml": c}, ["traj.csv", "-c", "c.yaml"], "c.yaml:3",
+    message = edit_case({"c.yaml": c}, ["traj.csv", "-c", "c.yaml"], "c.yaml:2",
                         "expected a list of coordinates", tmp_path=tmp_path)
     assert "k0" in message and "k49999" not in message
 
