@@ -17,6 +17,7 @@ from laptraj.stages.align import Similarity
 from .common import check_not_same, command_errors, source_name
 from .edit import load_inputs
 from .metrics import format_value, read_config_file
+from .stageopts import param_callback
 
 #: Rows of report.md where the smallest value is the best one (set in bold).
 _LOWER_IS_BETTER = {
@@ -180,7 +181,7 @@ def write_report(stream: IO[str], *, input_name: str, constraints_name: str, tra
                    "(created if missing).")
 @click.option("--methods", default=",".join(METHODS), show_default=True, metavar="LIST",
               help=f"Comma-separated methods to run, in order ({', '.join(METHODS)}).")
-@click.option("--mu", type=click.FloatRange(min=0),
+@click.option("--mu", type=float, callback=param_callback("arap", "mu"),
               help="mu of the relaxed ARAP methods and of arap_cost (default: the config's "
                    "arap.mu, else 0.1).")
 @click.option("--config", "config_path", metavar="FILE",

@@ -16,6 +16,7 @@ from laptraj.stages.align import Similarity
 from .common import check_not_same, command_errors, emit, open_text, source_name
 from .edit import load_inputs
 from .ioopts import read_input
+from .stageopts import param_callback
 
 
 def read_config_file(config_path: str | None) -> dict[str, Any] | None:
@@ -128,7 +129,8 @@ _KEYS_HELP = ", ".join(k for k in METRIC_KEYS if k not in ("duration", "derivati
 @click.argument("result", metavar="RESULT")
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",
               help="The constraints file the edit used (YAML, or CSV with an 'index' column).")
-@click.option("--mu", type=click.FloatRange(min=0), default=0.1, show_default=True,
+@click.option("--mu", type=float, default=0.1, show_default=True,
+              callback=param_callback("arap", "mu"),
               help="Weight of the length terms in the relaxed-ARAP cost (eq 21).")
 @click.option("--format", "out_format", type=click.Choice(["table", "json"]), default="table",
               show_default=True, help="Output: an aligned table or strict JSON.")

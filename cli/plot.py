@@ -10,7 +10,7 @@ from laptraj.plot import figure_format, plot_trajectories, save_figure
 
 from .common import check_not_same, command_errors
 from .metrics import load_reference, read_config_file, read_result
-from .stageopts import FloatList
+from .stageopts import FloatList, param_callback
 
 
 def result_label(path: str) -> str:
@@ -27,9 +27,11 @@ def result_label(path: str) -> str:
               help="Figure file; the format comes from the extension (.png, .svg, .pdf).")
 @click.option("--profile", is_flag=True,
               help="Add velocity and acceleration over time (for inputs with a t column).")
-@click.option("--vmax", type=FloatList(), help="Velocity limit to draw with --profile: one "
+@click.option("--vmax", type=FloatList(), callback=param_callback("retime", "vmax"),
+              help="Velocity limit to draw with --profile: one "
               "value for all axes or one per axis.")
-@click.option("--amax", type=FloatList(), help="Acceleration limit to draw with --profile.")
+@click.option("--amax", type=FloatList(), callback=param_callback("retime", "amax"),
+              help="Acceleration limit to draw with --profile.")
 @click.option("--title", help="Figure title (default: the file names).")
 @click.option("--label", "labels", multiple=True, metavar="TEXT",
               help="Legend entry of a result, once per result in order (default: file names).")

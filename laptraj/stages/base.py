@@ -127,6 +127,9 @@ class Param:
     minimum: float | None = None
     exclusive_minimum: bool = False
     flag: str | None = None
+    #: Largest accepted value (iteration counts are bounded so that bounded
+    #: input takes bounded time; weights so the solvers can represent them).
+    maximum: float | None = None
 
     def validate(self, value: Any, where: str) -> Any:
         """Check one value (from YAML or the command line) and normalize it."""
@@ -168,6 +171,8 @@ class Param:
             if value < low or (self.exclusive_minimum and value == low):
                 relation = "greater than" if self.exclusive_minimum else "at least"
                 raise InputError(f"{where}: must be {relation} {low:g}, got {excerpt(value)}")
+        if self.maximum is not None and value > self.maximum:
+            raise InputError(f"{where}: must be at most {self.maximum:g}, got {excerpt(value)}")
         return value
 
 

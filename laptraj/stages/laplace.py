@@ -175,8 +175,8 @@ STAGE = Stage(
     params=(
         Param("hard", bool, True, "meet constraints exactly (--soft: weighted rows, eq 14)",
               flag="--hard/--soft"),
-        Param("omega", float, 1.0, "weight of soft constraints", minimum=0,
-              exclusive_minimum=True, flag="--omega"),
+        Param("omega", float, 1.0, "weight of soft constraints (at most 1e100)", minimum=0,
+              exclusive_minimum=True, maximum=1e100, flag="--omega"),
         Param("weights", str, "uniform", "umbrella weights: uniform 1 or scale 1/l_ij",
               choices=WEIGHTS, flag="--weights"),
         Param("ends", str, "keep", "keep the endpoint rows of eq 3, or drop them (free)",

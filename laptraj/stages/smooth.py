@@ -78,8 +78,8 @@ STAGE = Stage(
     name="smooth",
     run=_run,
     params=(
-        Param("iterations", int, 1, "Laplacian smoothing iterations (eq 24)", minimum=0,
-              flag="--smooth-iterations"),
+        Param("iterations", int, 1, "Laplacian smoothing iterations (eq 24), at most 100000",
+              minimum=0, maximum=100_000, flag="--smooth-iterations"),
     ),
     help="Laplacian smoothing baseline (eq 24): constrained samples and endpoints held; "
     "acts on positions (orientations stay as laplace made them).",
