@@ -92,6 +92,8 @@ def run_constrained(pipeline, trajectory, resolved, trajectory_path: str,
         return run_pipeline(pipeline, trajectory, resolved)
     except ConstraintError as exc:
         where = source_name(constraints_path) if constraints_path else "constraints"
+        if str(exc).startswith(f"{where}:"):
+            raise
         raise ConstraintError(f"{where}: {exc}") from None
 
 

@@ -20,6 +20,7 @@ from typing import IO, Any
 import numpy as np
 
 from laptraj.constraints import Resolved
+from laptraj.constraints.check import check_result
 from laptraj.errors import ConstraintError, InputError
 from laptraj.io.yamlfile import Located, line_of, load_yaml
 from laptraj.report import StageReport, laptraj_warnings, recorded_warnings
@@ -196,6 +197,9 @@ def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved)
             state = state.replace(reports=(*state.reports, report))
             continue
         state = run_stage(stage, params, state)
+    if pipeline.steps:
+        # Every guarantee is checked on the final result, before anything is written.
+        check_result(resolved, state.points, pipeline.steps[-1][0].name)
     return state
 
 

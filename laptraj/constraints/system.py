@@ -36,6 +36,8 @@ OBSTACLE = "obstacle"
 CLOSED = "closed"
 #: Every kind of the canonical form.
 CANONICAL_KINDS = frozenset({POSITION, BALL, REGION, DIRECTION, BOUNDS, OBSTACLE, CLOSED})
+#: The kinds beyond exact position targets that the convex/obstacle solvers handle.
+GEOMETRIC_KINDS = CANONICAL_KINDS - {POSITION}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,9 +173,9 @@ class System:
     @property
     def count(self) -> int:
         """Number of constraints of any kind (0: none)."""
-        return len(self.kinds - {CLOSED}) and (
-            len(self.indices) + len(self.balls) + len(self.regions) + len(self.directions)
-            + (self.bounds is not None) + len(self.obstacles) + len(self.extra))
+        return (len(self.indices) + len(self.balls) + len(self.regions) + len(self.directions)
+                + (self.bounds is not None) + len(self.obstacles) + len(self.extra)
+                + self.closed)
 
     def align_targets(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Samples, targets and weights ``align`` fits: equality targets (those in

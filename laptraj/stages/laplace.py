@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj.constraints.system import CANONICAL_KINDS, GEOMETRIC_KINDS
 from laptraj.solvers.banded import REFINE_FROM
 from laptraj.solvers.laplace import (
     ENDS,
@@ -128,6 +129,14 @@ def laplace(
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     from laptraj.orientation import edit_stage_state
 
+    kinds = state.system.kinds if state.system is not None else frozenset()
+    if kinds & GEOMETRIC_KINDS:
+        from laptraj.solvers.constrained import laplace_constrained
+
+        points, figures = laplace_constrained(
+            state.reference, state.system, hard=params["hard"], omega=params["omega"],
+            weights=params["weights"], ends=params["ends"])
+        return edit_stage_state(state.replace(points=points, figures=figures))
     if len(state.indices) == 0:  # orientation constraints only: positions keep the reference
         return edit_stage_state(state.replace(points=state.reference))
     system = LaplaceSystem(
@@ -186,5 +195,5 @@ STAGE = Stage(
     "orientations keep their neighbour relative rotations and meet orientation "
     "constraints exactly.",
     edits_orientation=True,
-    supports=frozenset({"position", "orientation"}),
+    supports=CANONICAL_KINDS | {"orientation"},
 )

@@ -1,0 +1,102 @@
+"""Checking a result against every constraint of a system.
+
+The tolerances are the guarantees laptraj makes: tolerance balls, regions
+and bounds to 1e-9 of their size, directions to 1e-9 rad, and a clearance of
+at least ``clearance`` minus 1e-9 of the obstacle's size for every sample and
+every segment between consecutive samples. Equality rows are the stages'
+own business (exact for hard constraints; soft ones are not met exactly).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from laptraj.errors import ConstraintError
+
+#: Relative slack of every check.
+RELATIVE = 1e-9
+
+
+@dataclasses.dataclass(frozen=True)
+class Violation:
+    """The worst miss of one kind: ``amount`` beyond the allowed, at ``sample``."""
+
+    kind: str
+    amount: float
+    sample: int
+    where: str
+    what: str
+    #: How much of ``amount`` the guarantee allows.
+    slack: float = 0.0
+
+
+def worst(system, points: np.ndarray) -> dict[str, Violation]:
+    """The largest violation of each kind present (amount <= 0: met), by kind."""
+    points = np.asarray(points, dtype=float)
+    n = len(points)
+    out: dict[str, Violation] = {}
+
+    def keep(v: Violation) -> None:
+        if v.kind not in out or v.amount - v.slack > out[v.kind].amount - out[v.kind].slack:
+            out[v.kind] = v
+
+    for ball in system.balls:
+        miss = float(np.linalg.norm(points[ball.index] - ball.center)) - ball.radius
+        keep(Violation("ball", miss, ball.index, ball.where,
+                       f"is {miss:.3g} outside its tolerance {ball.radius:g}",
+                       RELATIVE * ball.radius))
+    boxes = [("region", r, np.array([r.index])) for r in system.regions]
+    if system.bounds is not None:
+        boxes.append(("bounds", system.bounds, np.arange(n)))
+    for kind, box, idx in boxes:
+        p = points[idx]
+        miss = np.maximum(box.lo - p, p - box.hi).max(axis=1)
+        k = int(np.argmax(miss))
+        size = float(np.max(box.hi - box.lo))
+        size = size if size > 0 else max(float(np.max(np.abs(box.hi))), 1.0)
+        keep(Violation(kind, float(miss[k]), int(idx[k]), box.where,
+                       f"is {float(miss[k]):.3g} outside the {kind}", RELATIVE * size))
+    for dr in system.directions:
+        w = points[(dr.index + 1) % n] - points[dr.index]
+        norm = float(np.linalg.norm(w))
+        along = float(w @ dr.unit)
+        across = float(np.linalg.norm(w - along * dr.unit))
+        angle = 0.0 if norm == 0 else float(np.arctan2(across, along))
+        keep(Violation("direction", angle, dr.index, dr.where,
+                       f"leaves at {angle:.3g} rad from its direction", RELATIVE))
+    if system.obstacles and n:
+        from laptraj.solvers.obstacles import segment_distances
+
+        for ob in system.obstacles:
+            if n == 1:
+                dist, k = ob.distance(points), 0
+                dist = float(dist[0])
+            else:
+                d_all = segment_distances(points, ob, system.closed)[0]
+                k = int(np.argmin(d_all))
+                dist = float(d_all[k])
+            miss = system.clearance - dist
+            keep(Violation("obstacle", miss, k, ob.where,
+                           f"segment {k}-{(k + 1) % n} comes within {dist:.6g} of it "
+                           f"(clearance {system.clearance:g}, short by {miss:.3g})",
+                           RELATIVE * max(system.clearance, _size(ob))))
+    return out
+
+
+def _size(ob) -> float:
+    return ob.radius if ob.shape == "sphere" else 0.5 * float(np.linalg.norm(ob.hi - ob.lo))
+
+
+def check_result(system, points: np.ndarray, stage: str | None = None) -> None:
+    """Raise ConstraintError naming the constraint, the sample and the amount."""
+    from laptraj.constraints.system import GEOMETRIC_KINDS
+
+    if system is None or not system.kinds & GEOMETRIC_KINDS:
+        return
+    for v in worst(system, points).values():
+        if v.amount > v.slack:
+            by = f" after stage {stage!r}" if stage else ""
+            raise ConstraintError(f"{v.where}: sample {v.sample} {v.what}{by}; "
+                                  "nothing was written")

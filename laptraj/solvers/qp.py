@@ -1,0 +1,328 @@
+"""The Laplacian objective under convex constraints, through Clarabel.
+
+Minimises ``||L (P' - P)||^2`` (over the kept rows; plus soft rows
+``sum (omega w_c)^2 ||p'_c - c||^2``) subject to exact equality rows,
+tolerance balls ``||p'_i - c|| <= r`` (second-order cones), regions and
+bounds (boxes), directions (``p'_{i+1} - p'_i = t u, t >= 0``) and any
+half-spaces ``n . p'_i >= h`` (the linearised obstacles of
+:mod:`laptraj.solvers.obstacles`).
+
+The problem is scaled as measured in the project's numerics notes: the
+unknowns are displacements divided by a characteristic length ``s`` (so they
+are of order one instead of the coordinates' size), the samples held exactly
+are eliminated, and the objective is normalised by its natural size
+``s^2 / g^3`` (a displacement spread over ``g`` samples). Every matrix is
+sparse and banded in the sample order (``L^T L`` spans five samples, every
+constraint row one or two), so Clarabel's sparse LDL^T factorisation costs
+O(n) time and memory per iteration; nothing ``n x n`` is ever dense.
+
+Clarabel is an optional dependency (``pip install 'laptraj[constraints]'``),
+imported only when a convex constraint is present.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from laptraj.errors import ConstraintError, InputError, SolverError
+
+INSTALL = "pip install 'laptraj[constraints]'  (or: pip install clarabel)"
+
+#: Clarabel's tolerances: the optimum is checked against an independent
+#: elimination to 1e-7 relative in objective (tests/unit/test_qp.py).
+TOLERANCE = 1e-10
+#: (objective normalisation, residual scaling) as powers of n, tried in turn.
+SCALINGS = ((3.0, 1.5), (3.0, 1.0), (3.0, 0.5), (2.0, 1.0))
+
+
+def clarabel():
+    """The clarabel module, or one clear error naming the install command."""
+    try:
+        import clarabel as module
+    except ImportError:
+        raise InputError(
+            "convex constraints (tolerance, region, direction, bounds, obstacles) need the "
+            f"Clarabel solver: {INSTALL}") from None
+    return module
+
+
+@dataclasses.dataclass
+class Problem:
+    """A convex Laplacian problem on one trajectory.
+
+    ``a``/``b``: the Laplacian row coefficients (row ``i`` is
+    ``p_i - a_i p_{i-1} - b_i p_{i+1}``, wrapped when ``closed``); ``rows``
+    the rows kept in the objective.
+    """
+
+    reference: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    rows: np.ndarray
+    closed: bool = False
+    fixed: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.intp))
+    fixed_targets: np.ndarray | None = None
+    soft: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.intp))
+    soft_targets: np.ndarray | None = None
+    soft_penalties: np.ndarray | None = None
+    balls: tuple = ()
+    regions: tuple = ()
+    directions: tuple = ()
+    bounds: object = None
+
+
+@dataclasses.dataclass
+class Halfspaces:
+    """Rows ``normals[k] . ((1 - t[k]) p[index[k]] + t[k] p[other[k]]) >= offsets[k]``.
+
+    A row on one sample has ``t = 0``; on a segment, ``t`` places the point
+    of the segment the row constrains.
+    """
+
+    index: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    other: np.ndarray | None = None
+    t: np.ndarray | None = None
+
+    def points(self, P: np.ndarray) -> np.ndarray:
+        """The constrained point of every row for the samples ``P``."""
+        if self.other is None:
+            return P[self.index]
+        return (1 - self.t)[:, None] * P[self.index] + self.t[:, None] * P[self.other]
+
+
+def laplacian_operator(a, b, rows, closed: bool):
+    """The (kept rows of the) path or cycle Laplacian as a sparse CSR matrix."""
+    import scipy.sparse as sp
+
+    n = len(a)
+    i = np.arange(n)
+    prev, nxt = i - 1, i + 1
+    if closed:
+        prev, nxt = prev % n, nxt % n
+        keep_p = keep_n = np.ones(n, dtype=bool)
+    else:
+        keep_p, keep_n = prev >= 0, nxt < n
+    r = np.concatenate([i, i[keep_p], i[keep_n]])
+    c = np.concatenate([i, prev[keep_p], nxt[keep_n]])
+    v = np.concatenate([np.ones(n), -a[keep_p], -b[keep_n]])
+    L = sp.csr_matrix((v, (r, c)), shape=(n, n))
+    return L[np.flatnonzero(rows)]
+
+
+def objective(problem: Problem, points: np.ndarray) -> float:
+    """The objective's value at ``points`` (unscaled)."""
+    L = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+    move = points - problem.reference
+    value = float(np.sum((L @ move) ** 2))
+    if len(problem.soft):
+        miss = points[problem.soft] - problem.soft_targets
+        value += float(np.sum((problem.soft_penalties[:, None] * miss) ** 2))
+    return value
+
+
+def solve(problem: Problem, halfspaces: Halfspaces | None = None) -> tuple[np.ndarray, dict]:
+    """The exact optimum (to Clarabel's tolerance) and a few solver figures.
+
+    The interior-point method occasionally stalls short of its tolerance on
+    nearly degenerate sets of half-spaces; the solve is then repeated with
+    another scaling of the residual unknowns (``SCALINGS``), and a result
+    that met only Clarabel's reduced tolerances is used when no scaling
+    reaches the full ones (the figures say so).
+    """
+    almost = None
+    failed = ""
+    for attempt, (norm_power, residual_power) in enumerate(SCALINGS):
+        points, info = _solve(problem, halfspaces, norm_power, residual_power)
+        info["attempts"] = attempt + 1
+        if info["status"] == "Solved":
+            return points, info
+        if info["status"] == "AlmostSolved" and almost is None:
+            almost = points, info
+        failed = f"{info['status']} after {info['iterations']} iterations"
+    if almost is not None:
+        return almost
+    raise SolverError(f"the convex solver stopped without an optimum ({failed}, with "
+                      f"{len(SCALINGS)} scalings)")
+
+
+def _solve(problem, halfspaces, norm_power, residual_power):
+    import scipy.sparse as sp
+
+    cl = clarabel()
+    P = problem.reference
+    n, d = P.shape
+    N = n * d
+    scale = _length_scale(problem, halfspaces)
+    # Objective: ||L (s y)||^2 with residual unknowns r = c L y (one per kept
+    # row and coordinate): minimise ||r||^2 subject to r - c L y = 0. This
+    # keeps the solver's KKT systems as well conditioned as L itself, not
+    # L^T L (whose condition number grows like n^4).
+    g = float(max(n, 2))
+    c_r = g**residual_power
+    L = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+    LI = sp.kron(L, sp.identity(d), format="csr")
+    R = LI.shape[0]
+    w_r = g**norm_power / c_r**2
+    q = np.zeros(N)
+    qdiag = np.zeros(N)
+    if len(problem.soft):
+        # (omega w)^2 ||P_c + s y_c - t_c||^2, scaled like the rest.
+        w2 = np.repeat(problem.soft_penalties**2, d) * g**norm_power
+        cols = (problem.soft[:, None] * d + np.arange(d)).ravel()
+        qdiag[cols] = 2.0 * w2
+        miss = (P[problem.soft] - problem.soft_targets).ravel() / scale
+        q[cols] += 2.0 * w2 * miss
+
+    zero_A, zero_b, nn_A, nn_b, soc_A, soc_b, soc_dims = [], [], [], [], [], [], []
+
+    def rows_of(entries, m):
+        r, c, v = (np.concatenate(x) if x else np.zeros(0) for x in zip(*entries, strict=True))
+        return sp.csr_matrix((v, (r.astype(np.intp), c.astype(np.intp))), shape=(m, N))
+
+    # Directions: B^T (w) = 0 (d - 1 rows) and u . w >= 0, w = p_{i+1} - p_i.
+    if problem.directions:
+        zr, nr = [], []
+        zb, nb = [], []
+        for dr in problem.directions:
+            i = dr.index
+            j = (i + 1) % n
+            u = dr.unit
+            basis = _complement(u)
+            dp = (P[j] - P[i]) / scale
+            ci, cj = i * d + np.arange(d), j * d + np.arange(d)
+            for m in range(basis.shape[1]):
+                row = len(zb)
+                zr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
+                           np.concatenate([basis[:, m], -basis[:, m]])))
+                zb.append(-basis[:, m] @ dp)
+            row = len(nb)
+            nr.append((np.full(2 * d, row), np.concatenate([cj, ci]), np.concatenate([-u, u])))
+            nb.append(u @ dp)
+        if zb:
+            zero_A.append(rows_of(zr, len(zb)))
+            zero_b.append(np.array(zb))
+        nn_A.append(rows_of(nr, len(nb)))
+        nn_b.append(np.array(nb))
+    # Boxes: y <= (hi - P)/s, -y <= (P - lo)/s, for regions and the bounds.
+    boxes = [(np.array([r.index]), r.lo, r.hi) for r in problem.regions]
+    if problem.bounds is not None:
+        boxes.append((np.arange(n), problem.bounds.lo, problem.bounds.hi))
+    for idx, lo, hi in boxes:
+        cols = (idx[:, None] * d + np.arange(d)).ravel()
+        m = len(cols)
+        eye = sp.csr_matrix((np.ones(m), (np.arange(m), cols)), shape=(m, N))
+        nn_A += [eye, -eye]
+        nn_b += [((hi - P[idx]) / scale).ravel(), ((P[idx] - lo) / scale).ravel()]
+    # Half-spaces: -n . y_i <= (n . P_i - h) / s.
+    if halfspaces is not None and len(halfspaces.index):
+        m = len(halfspaces.index)
+        cols = (halfspaces.index[:, None] * d + np.arange(d)).ravel()
+        rows_m = np.repeat(np.arange(m), d)
+        if halfspaces.other is None:
+            A = sp.csr_matrix((-halfspaces.normals.ravel(), (rows_m, cols)), shape=(m, N))
+        else:
+            cols2 = (halfspaces.other[:, None] * d + np.arange(d)).ravel()
+            w0 = -(halfspaces.normals * (1 - halfspaces.t)[:, None]).ravel()
+            w1 = -(halfspaces.normals * halfspaces.t[:, None]).ravel()
+            A = sp.csr_matrix((np.concatenate([w0, w1]), (np.concatenate([rows_m, rows_m]),
+                                                         np.concatenate([cols, cols2]))),
+                              shape=(m, N))
+        nn_A.append(A)
+        nn_b.append((np.einsum("ij,ij->i", halfspaces.normals, halfspaces.points(P))
+                     - halfspaces.offsets) / scale)
+    # Balls: (r/s, (P_i - c)/s + y_i) in the second-order cone.
+    for ball in problem.balls:
+        cols = ball.index * d + np.arange(d)
+        soc_A.append(sp.csr_matrix((-np.ones(d), (np.arange(1, d + 1), cols)), shape=(d + 1, N)))
+        soc_b.append(np.concatenate([[ball.radius / scale], (P[ball.index] - ball.center) / scale]))
+        soc_dims.append(d + 1)
+
+    # Eliminate the samples held exactly.
+    fixed_cols = (problem.fixed[:, None] * d + np.arange(d)).ravel()
+    free = np.ones(N, dtype=bool)
+    free[fixed_cols] = False
+    y_fixed = np.zeros(N)
+    if len(problem.fixed):
+        y_fixed[fixed_cols] = ((problem.fixed_targets - P[problem.fixed]) / scale).ravel()
+    nfree = int(free.sum())
+    # Unknowns: [y_free, r]; the residual rows come first among the zero cone.
+    Qf = sp.diags(np.concatenate([qdiag[free], np.full(R, 2.0 * w_r)]), format="csc")
+    qf = np.concatenate([q[free] + qdiag[free] * 0.0, np.zeros(R)])
+    if len(problem.soft):
+        qf[:nfree] += (qdiag * y_fixed)[free]
+    blocks = [(sp.hstack([-c_r * LI[:, free], sp.identity(R)], format="csc"),
+               c_r * (LI[:, ~free] @ y_fixed[~free]))]
+    cones = [cl.ZeroConeT(R)]
+    zero_r = sp.csc_matrix((0, R))
+
+    def pad(A):
+        return sp.hstack([A, sp.csc_matrix((A.shape[0], R))], format="csc")
+
+    for A_list, b_list, cone in ((zero_A, zero_b, "zero"), (nn_A, nn_b, "nn")):
+        if A_list:
+            A = sp.vstack(A_list, format="csc")
+            bvec = np.concatenate(b_list) - A[:, ~free] @ y_fixed[~free]
+            blocks.append((pad(A[:, free]), bvec))
+            cones.append(cl.ZeroConeT(A.shape[0]) if cone == "zero"
+                         else cl.NonnegativeConeT(A.shape[0]))
+    for A, bvec, dim in zip(soc_A, soc_b, soc_dims, strict=True):
+        A = A.tocsc()
+        blocks.append((pad(A[:, free]), bvec - A[:, ~free] @ y_fixed[~free]))
+        cones.append(cl.SecondOrderConeT(dim))
+    del zero_r
+    A_all = sp.vstack([blk[0] for blk in blocks], format="csc")
+    b_all = np.concatenate([blk[1] for blk in blocks])
+    settings = cl.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = TOLERANCE
+    settings.tol_feas = settings.tol_ktratio = TOLERANCE
+    settings.max_iter = 200
+    solver = cl.DefaultSolver(sp.triu(Qf, format="csc"), qf, A_all, b_all, cones, settings)
+    solution = solver.solve()
+    status = str(solution.status)
+    if "Infeasible" in status:
+        raise ConstraintError("the constraints cannot all be met at once (the convex solver "
+                              f"proved them infeasible: {status})")
+    if status not in ("Solved", "AlmostSolved"):
+        return None, {"status": status, "iterations": int(solution.iterations)}
+    y = y_fixed.copy()
+    y[free] = np.asarray(solution.x)[:nfree]
+    points = P + scale * y.reshape(n, d)
+    if len(problem.fixed):
+        points[problem.fixed] = problem.fixed_targets
+    info = {"iterations": int(solution.iterations), "status": status,
+            "rows": int(A_all.shape[0]), "unknowns": nfree}
+    return points, info
+
+
+def _complement(u: np.ndarray) -> np.ndarray:
+    """An orthonormal basis ``(d, d-1)`` of the directions perpendicular to ``u``."""
+    d = len(u)
+    if d == 1:
+        return np.zeros((1, 0))
+    q, _ = np.linalg.qr(np.column_stack([u, np.eye(d)]))
+    return q[:, 1:d]
+
+
+def _length_scale(problem: Problem, halfspaces: Halfspaces | None) -> float:
+    """A characteristic displacement: how far the constraints move samples."""
+    P = problem.reference
+    extent = float(np.max(np.ptp(P, axis=0))) if len(P) > 1 else 1.0
+    sizes = [1e-6 * max(extent, 1e-300)]
+    if len(problem.fixed):
+        sizes.append(float(np.abs(problem.fixed_targets - P[problem.fixed]).max()))
+    if len(problem.soft):
+        sizes.append(float(np.abs(problem.soft_targets - P[problem.soft]).max()))
+    for ball in problem.balls:
+        sizes.append(float(np.abs(ball.center - P[ball.index]).max()))
+    for r in problem.regions:
+        sizes.append(float(np.maximum(np.maximum(r.lo - P[r.index], P[r.index] - r.hi), 0).max()))
+    if halfspaces is not None and len(halfspaces.index):
+        gap = halfspaces.offsets - np.einsum("ij,ij->i", halfspaces.normals,
+                                             halfspaces.points(P))
+        sizes.append(float(np.max(gap, initial=0.0)))
+    return max(sizes)
