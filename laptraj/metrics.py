@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -295,7 +295,7 @@ def derivatives(points, times, velocities=None, accelerations=None):
         if given is not None and np.shape(given) != points.shape:
             raise InputError(f"Expected `{name}` with shape {points.shape}, "
                              f"got {np.shape(given)}")
-    order = 2 if len(points) >= 3 else 1
+    order: Literal[1, 2] = 2 if len(points) >= 3 else 1
     v = (np.gradient(points, times, axis=0, edge_order=order) if velocities is None
          else np.asarray(velocities, dtype=float))
     a = (np.gradient(v, times, axis=0, edge_order=order) if accelerations is None

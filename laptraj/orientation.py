@@ -323,7 +323,7 @@ def average_rotation(corrections) -> np.ndarray:
     return mean if mean[3] >= 0 else -mean
 
 
-def matrix_to_quaternion(rotation) -> np.ndarray:
+def matrix_to_quaternion(rotation) -> np.ndarray | None:
     """Quaternion of a rotation of positions: 3x3 as is, 2x2 about the z axis.
 
     Returns None for other dimensions (the rotation cannot act on a 3-D

@@ -273,7 +273,7 @@ def check_supported(pipeline: Pipeline, resolved: Resolved) -> None:
 
 def _first_where(resolved: Resolved, kind: str) -> str:
     """``file:line: entry: `` of the first constraint of ``kind``, if known."""
-    blocks = {"ball": resolved.balls, "region": resolved.regions,
+    blocks: dict[str, Sequence[Any]] = {"ball": resolved.balls, "region": resolved.regions,
               "direction": resolved.directions, "obstacle": resolved.obstacles,
               "bounds": (resolved.bounds,) if resolved.bounds is not None else ()}
     for block in blocks.get(kind, ()):

@@ -252,7 +252,7 @@ def _profiles(results, timings, reference, reference_times):
     """(t, v, a) for the reference then each result, or None where untimed."""
     from laptraj.metrics import derivatives
 
-    out = [None]
+    out: list[tuple | None] = [None]
     if reference_times is not None:
         t = np.asarray(reference_times, dtype=float)
         out[0] = (t, *derivatives(reference, t))

@@ -141,7 +141,7 @@ class Trajectory:
         out = np.empty((self.n, len(self.columns)))
         if time is not None:
             out[:, self.columns.index(time)] = self.times
-        if self.orientation_columns is not None:
+        if self.orientation_columns is not None and self.orientation is not None:
             for k, name in enumerate(self.orientation_columns):
                 out[:, self.columns.index(name)] = self.orientation[:, k]
         out[:, [self.columns.index(c) for c in self.coordinate_columns]] = self.points
@@ -212,8 +212,9 @@ class Trajectory:
         q = self.orientation
         if self.orientation_columns is None or len(self.orientation_columns) != 4:
             raise InputError(f"{source}: an orientation needs its four column names")
-        if np.shape(q) != (self.n, 4):
-            raise InputError(f"{source}: expected {self.n} quaternions, got shape {np.shape(q)}")
+        shape = () if q is None else np.shape(q)
+        if q is None or shape != (self.n, 4):
+            raise InputError(f"{source}: expected {self.n} quaternions, got shape {shape}")
         if not np.all(np.isfinite(q)):
             raise InputError(f"{source}: non-finite quaternion values")
         norms = np.linalg.norm(q, axis=1)

@@ -21,7 +21,7 @@ def test_readme_starts_with_the_two_commands_and_ci_runs_the_second():
     assert len(blocks) >= 2
     setup_and_run, setup_and_test = blocks[0].strip(), blocks[1].strip()
     assert "pip install ." in setup_and_run and "laptraj edit samples/" in setup_and_run
-    assert 'pip install ".[test]"' in setup_and_test and "pytest" in setup_and_test
+    assert 'pip install -e ".[test]"' in setup_and_test and "pytest" in setup_and_test
     assert setup_and_test in (ROOT / ".ci" / "run").read_text()
 
 
@@ -55,3 +55,54 @@ def test_the_readme_library_example_runs(monkeypatch):
     assert namespace["result"].points.shape == (1000, 2)
     assert [r.stage for r in namespace["result"].reports] == ["align", "laplace", "arap"]
     assert namespace["timed"].duration == pytest.approx(3.0)
+
+
+def test_tests_import_the_working_tree():
+    import laptraj_cli
+
+    import laptraj
+
+    assert Path(laptraj.__file__).resolve() == ROOT / "laptraj" / "__init__.py"
+    assert Path(laptraj_cli.__file__).resolve() == ROOT / "cli" / "__init__.py", (
+        "laptraj_cli is not the working tree's cli/: install with pip install -e \".[test]\"")
+
+
+def test_importing_laptraj_loads_no_command_line_code():
+    code = "import sys, laptraj; print(sorted(m for m in sys.modules if m.split('.')[0] in " \
+           "('click', 'laptraj_cli', 'matplotlib', 'toppra', 'distributed')))"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            cwd=ROOT, check=True)
+    assert result.stdout.strip() == "[]"
+
+
+def _packages(folder: Path) -> set[str]:
+    return {str(p.parent.relative_to(folder)).replace("/", ".")
+            for p in folder.rglob("__init__.py") if "__pycache__" not in p.parts}
+
+
+def test_the_wheel_holds_every_package(tmp_path):
+    import zipfile
+
+    source = tmp_path / "source"
+    for name in ("laptraj", "cli"):
+        shutil.copytree(ROOT / name, source / name,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    for name in ("pyproject.toml", "setup.py", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
+                    "--no-index", "-q", "-w", str(tmp_path / "dist"), str(source)],
+                   check=True, capture_output=True, text=True)
+    (wheel,) = (tmp_path / "dist").glob("laptraj-*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    held = {name.rsplit("/", 1)[0].replace("/", ".") for name in names
+            if name.endswith("/__init__.py")}
+    expected = _packages(ROOT) - {"tests", "tests.cli", "tests.unit", "benchmarks"}
+    expected = {"laptraj_cli" + name[3:] if name.startswith("cli") else name for name in expected}
+    assert held == expected
+    assert "laptraj/py.typed" in names
+
+
+def test_mypy_is_clean():
+    result = subprocess.run([sys.executable, "-m", "mypy", "--no-error-summary"],
+                            capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 0, result.stdout + result.stderr

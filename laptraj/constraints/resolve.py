@@ -26,7 +26,9 @@ def resolve(constraints: ConstraintSet, trajectory: Trajectory) -> System:
     for c in constraints.constraints:
         ctx.constraint, ctx.sample = c, _sample(c, trajectory)
         if not c.parts and (c.position is not None or c.offset is not None):
-            KINDS["position"].compile(None, ctx)  # built in code, without parts
+            compile_position = KINDS["position"].compile
+            assert compile_position is not None  # the position kind always compiles
+            compile_position(None, ctx)  # built in code, without parts
         for name, part in c.parts.items():
             compile_ = KINDS[name].compile
             if compile_ is not None:

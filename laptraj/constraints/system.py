@@ -106,6 +106,7 @@ class Obstacle:
         if self.shape == "sphere":
             corner = np.where(np.abs(lo - self.center) > np.abs(hi - self.center), lo, hi)
         else:
+            assert self.lo is not None and self.hi is not None  # a box has both
             mid = 0.5 * (self.lo + self.hi)
             corner = np.where(np.abs(lo - mid) > np.abs(hi - mid), lo, hi)
         return float(self.distance(corner[None])[0])
@@ -149,7 +150,7 @@ class System:
     clearance: float = 0.0
     closed: bool = False
     extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    kinds: frozenset[str] = dataclasses.field(default=None)  # type: ignore[assignment]
+    kinds: frozenset[str] = dataclasses.field(default=None)  # type: ignore[arg-type]
 
     def __post_init__(self) -> None:
         if self.kinds is None:

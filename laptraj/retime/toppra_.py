@@ -254,11 +254,11 @@ class _Problem:
         spline = _spline(path_params, (samples - samples[0]) / length)
         # |v| = |q'(s)| sd (length / time_unit), and |q'| is only about 1 at the ends.
         slopes = np.linalg.norm(_column(spline(path_params[[0, -1]], 1)), axis=1)
-        speeds = tuple(
+        start, end = (
             float(speed) * time_unit / length / float(slope)
             for speed, slope in zip(end_speeds, slopes, strict=True)
         )
-        return cls(spline, path_params, vlim, alim, speeds, samples[0], length, time_unit)
+        return cls(spline, path_params, vlim, alim, (start, end), samples[0], length, time_unit)
 
     def constraints(self) -> list:
         """toppra's constraints on the path, in solver units."""

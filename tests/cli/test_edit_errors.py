@@ -561,7 +561,7 @@ def test_object_tags_are_refused_and_never_run(where, tmp_path):
 def test_no_constraints_at_all_is_explained(tmp_path):
     populate(tmp_path, {})
     outcome = run_inprocess(["traj.csv", "-o", "out.csv"], tmp_path)
-    message = check_failure(outcome, outcome.code if outcome.code in (1, 2) else 1)
+    message = check_failure(outcome, 1)  # the inputs' problem, not a usage error
     # The user has to learn that constraints are missing and how to give them.
     assert "constraint" in message
     assert any(s in message for s in ("-c", "--constraints", "traj.csv")), message
@@ -587,12 +587,10 @@ def test_csv_constraints_are_matched_by_column_name(tmp_path):
     """``index,y,x`` gives y then x: the targets must not be swapped."""
     populate(tmp_path, {"c.csv": "index,y,x\n0,1.0,0.0\n-1,2.0,9.0\n"})
     outcome = run_inprocess(["traj.csv", "-c", "c.csv"], tmp_path)
-    if outcome.code == 0:
-        header, rows = parse_csv(outcome.stdout)
-        assert header == ["x", "y"]
-        assert rows[0] == [0.0, 1.0] and rows[-1] == [9.0, 2.0]
-    else:
-        check_failure(outcome, 1, ["c.csv"])
+    assert outcome.code == 0, outcome.stderr
+    header, rows = parse_csv(outcome.stdout)
+    assert header == ["x", "y"]
+    assert rows[0] == [0.0, 1.0] and rows[-1] == [9.0, 2.0]
 
 
 # ----------------------------------------------------------------- stdin
@@ -636,7 +634,7 @@ def test_stdin_empty(tmp_path):
 def test_stdin_for_two_inputs_is_refused(tmp_path):
     populate(tmp_path, {})
     outcome = run_subprocess(["-", "-c", "-"], tmp_path, stdin=TRAJ.encode())
-    message = check_failure(outcome, outcome.code if outcome.code in (1, 2) else 1)
+    message = check_failure(outcome, 2)  # a usage error
     # Refused up front, not discovered by reading one stream for both files.
     assert "stdin" in message or "'-'" in message, message
     assert "column" not in message and "empty" not in message, message

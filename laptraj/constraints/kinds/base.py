@@ -6,7 +6,7 @@ See :mod:`laptraj.constraints.kinds` for how to add one.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -69,6 +69,6 @@ class Kind:
     entry_keys: tuple[str, ...] = ()
     top_keys: tuple[str, ...] = ()
     places: bool = False
-    read: Callable[[Mapping[str, Any], str], Any] | None = None
+    read: Callable[[dict[str, Any], str], Any] | None = None
     compile: Callable[[Any, Context], None] | None = None
     check: Callable[[System, Context], None] | None = None

@@ -139,7 +139,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.rejected()
             continue
         move = step.reshape(n, k).T
-        if reduce:
+        if basis is not None:
             move = np.einsum("dkn,kn->dn", basis, move)
         trial = points + move
         trial_cost, trial_edges = _cost_and_edges(trial, terms, sqrt_mu)

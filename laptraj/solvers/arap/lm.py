@@ -269,7 +269,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             cone = _cone(edges, terms) if cone_on else None
             fresh, stale = False, True
         if stale:
-            if cone_on:
+            if cone is not None:
                 extra = _cone_blocks(cone, curvature)
                 if blocks is not None:
                     extra = {key: blocks[key] + value if key in blocks else value
@@ -290,7 +290,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
         move = step.reshape(n, d).T
         trial = points + move
         trial_cost, trial_fixed, trial_edges = _cost_parts(trial, terms, sqrt_mu)
-        if cone_on:
+        if cone is not None:
             shown = _cone_curvature(cone, terms, g, move)
         if trial_cost < cost:
             decrease = cost - trial_cost
