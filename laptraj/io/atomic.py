@@ -123,12 +123,12 @@ def _wrap(raw: IO[bytes], binary: bool) -> IO[Any]:
 
 
 @overload
-def write_atomic(path: str | os.PathLike, write: Callable[[IO[str]], None], *,
+def write_atomic(path: str | os.PathLike, write: Callable[[IO[str]], object], *,
                  binary: Literal[False] = ...) -> None: ...
 @overload
-def write_atomic(path: str | os.PathLike, write: Callable[[IO[bytes]], None], *,
+def write_atomic(path: str | os.PathLike, write: Callable[[IO[bytes]], object], *,
                  binary: Literal[True]) -> None: ...
-def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], None], *,
+def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], object], *,
                  binary: bool = False) -> None:
     """Write ``path`` whole: atomically for regular files, straight through for devices.
 
@@ -184,7 +184,7 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], None], *,
         _LIVE.discard(tmp)
 
 
-def _render(write: Callable[[IO[Any]], None], binary: bool) -> bytes:
+def _render(write: Callable[[IO[Any]], object], binary: bool) -> bytes:
     """Run ``write`` into memory, so a failing writer leaves no partial output."""
     buffer = io.BytesIO()
     stream = _wrap(buffer, binary)
@@ -192,11 +192,11 @@ def _render(write: Callable[[IO[Any]], None], binary: bool) -> bytes:
     stream.flush()
     data = buffer.getvalue()
     if not binary:
-        stream.detach()
+        stream.detach()  # type: ignore[attr-defined]  # a TextIOWrapper
     return data
 
 
-def _write_through(path: str, write: Callable[[IO[Any]], None], binary: bool) -> None:
+def _write_through(path: str, write: Callable[[IO[Any]], object], binary: bool) -> None:
     """Write a device, FIFO or descriptor name in place (no temporary, no rename).
 
     The output is rendered first, so nothing reaches the device if ``write`` fails.
@@ -222,7 +222,7 @@ def _write_through(path: str, write: Callable[[IO[Any]], None], binary: bool) ->
             os.close(fd)
 
 
-def write_stdout(write: Callable[[IO[Any]], None], *, binary: bool = False) -> None:
+def write_stdout(write: Callable[[IO[Any]], object], *, binary: bool = False) -> None:
     """Write an output to standard output whole, reporting a closed or full stdout.
 
     The output is rendered first, so nothing is written if ``write`` fails.
@@ -272,7 +272,7 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
     kept. Returns the removed paths.
     """
     folder = os.fspath(folder)
-    removed = []
+    removed: list[str] = []
     try:
         names = os.listdir(folder)
     except OSError:

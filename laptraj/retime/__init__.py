@@ -294,7 +294,8 @@ def _recorded_speeds(points, times, vmax) -> tuple[float, float]:
                 f"the recording {label} at {abs(state.velocity[axis]):.6g} on axis {axis}, "
                 f"above `vmax` ({vmax[axis]:g}): toppra cannot keep it; use `boundary: rest`"
             )
-    return tuple(float(np.linalg.norm(state.velocity)) for state in states)
+    start, end = (float(np.linalg.norm(state.velocity)) for state in states)
+    return start, end
 
 
 def _sample_times(motion: Motion, dt: float, at_knots: bool) -> np.ndarray:
