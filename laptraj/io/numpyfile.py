@@ -116,7 +116,7 @@ def _from_archive(archive, source: str, options: ReadOptions) -> Loaded:
             columns = [time_keys[0], *columns]
         trajectory = Trajectory.from_table(columns, table, source, **options.layout)
         return Loaded(trajectory, "npz", _LAYOUT_POINTS)
-    arrays = []
+    arrays: list[np.ndarray] = []
     for key in keys:
         array = archive[key]
         if array.ndim != 1:

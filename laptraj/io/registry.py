@@ -383,7 +383,7 @@ def write(stream: IO[bytes] | IO[str], output: Output, fmt: str,
         chosen.write(buffer, output, precision)
         stream.write(buffer.getvalue().decode("utf-8"))
         return
-    chosen.write(stream, output, precision)
+    chosen.write(stream, output, precision)  # type: ignore[arg-type]  # not a text stream
 
 
 # ------------------------------------------------------------- content tests
@@ -402,7 +402,7 @@ _ROS_KEYS = {"joint_names", "points", "joint_trajectory", "header",
 
 def _yaml_keys(head: bytes) -> list[str]:
     text = _text_start(head)
-    keys = []
+    keys: list[str] = []
     for line in text.splitlines():
         if not line.strip() or line.lstrip().startswith("#"):
             continue
