@@ -38,7 +38,8 @@ FIGURE_FORMATS = ("png", "svg", "pdf")
 MAX_DRAWN_POINTS = 20_000
 
 _REFERENCE_STYLE = {"color": "0.6", "linewidth": 3.0, "zorder": 1}
-_ORIGINAL_STYLE = {"color": "0.25", "linewidth": 1.0, "linestyle": (0, (4, 2)), "zorder": 1.5}
+_ORIGINAL_STYLE: dict[str, Any] = {"color": "0.25", "linewidth": 1.0, "linestyle": (0, (4, 2)),
+                                   "zorder": 1.5}
 _PANEL_INCHES = 4.6
 #: Line styles cycled over the results, so that coinciding curves stay visible.
 _LINESTYLES = ("-", "--", "-.", ":")
@@ -162,8 +163,8 @@ def plot_trajectories(
         cell = grid[0, :] if len(pairs) == 1 else grid[k // ncols, k % ncols]
         ax = figure.add_subplot(cell)
         if original is not None:
-            rows = _thin(len(original), idx)
-            ax.plot(_coords(original, a, rows), original[rows, b], label=original_label,
+            shown = _thin(len(original), idx)
+            ax.plot(_coords(original, a, shown), original[shown, b], label=original_label,
                     **_ORIGINAL_STYLE)
         _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label)
         ax.set_xlabel("sample" if a is None else axes[a])
