@@ -32,6 +32,8 @@ not depend on the targets.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from laptraj.errors import ConstraintError, InputError, SolverError
@@ -250,7 +252,7 @@ class ClosedForm:
                 rows = cols + o - u
                 ok = (rows >= 0) & (rows < size)
                 dense[rows[ok], cols[ok]] = self.bands[o, ok]
-            self.dense = dense
+            self.dense: np.ndarray | None = dense
             self.inverse = np.linalg.inv(dense)
         else:
             self.dense = None
@@ -301,7 +303,10 @@ class ClosedForm:
         k, g = self.k, self.gaps
         d = values.shape[1]
         knots = self.knots.astype(float)
-        starts, origins, lengths, coefs = [], [], [], []
+        starts: list[Any] = []
+        origins: list[Any] = []
+        lengths: list[Any] = []
+        coefs: list[Any] = []
         if self.head > 0:
             c = np.zeros((1, 4, d))
             c[0, 0] = values[0]
@@ -461,7 +466,7 @@ class LaplaceSystem:
             )
         penalties = _penalties(hard, omega, constraint_weights, len(indices))
         self.weights = weights
-        self._coefficients = None
+        self._coefficients: tuple[np.ndarray, np.ndarray] | None = None
         self.order = np.argsort(indices)
         self.indices = indices
         self.knots = indices[self.order]
@@ -471,8 +476,8 @@ class LaplaceSystem:
         self.ends = ends
         self.refine_from = refine_from
         self.penalties = None if penalties is None else penalties[self.order]
-        self._closed = None
-        self._banded = None
+        self._closed: ClosedForm | None = None
+        self._banded: BandedLaplace | None = None
         self.response = None
         can_close = weights == "uniform" and n >= 3
         if method == "closed" and not can_close:
@@ -497,6 +502,7 @@ class LaplaceSystem:
         if self._closed is not None:
             self.path, self.unknowns = "closed form", self._closed.size
         else:
+            assert self._banded is not None
             self.path = "banded + refinement" if self._banded.refined else "banded"
             self.unknowns = self._banded.size
 
