@@ -141,7 +141,7 @@ def _children(node: yaml.Node) -> list[yaml.Node]:
     return []
 
 
-def _loader(base: type) -> type:
+def _loader(base: Any) -> type:
     """``base`` (PyYAML's safe loader, pure Python or libyaml) with laptraj's rules."""
 
     class Loader(base):  # type: ignore[misc, valid-type]
