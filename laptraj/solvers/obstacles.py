@@ -237,7 +237,7 @@ def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, close
     best = None
     active = [np.zeros(0, np.intp) for _ in obstacles]
     previous = None
-    history = []
+    history: list[float] = []
     for iteration in range(1, max_iterations + 1):
         step = 0.0 if previous is None else float(np.abs(points - previous).max())
         for k, ob in enumerate(obstacles):

@@ -23,6 +23,7 @@ imported only when a convex constraint is present.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
@@ -89,7 +90,7 @@ class Halfspaces:
 
     def points(self, P: np.ndarray) -> np.ndarray:
         """The constrained point of every row for the samples ``P``."""
-        if self.other is None:
+        if self.other is None or self.t is None:
             return P[self.index]
         return (1 - self.t)[:, None] * P[self.index] + self.t[:, None] * P[self.other]
 
@@ -118,7 +119,7 @@ def objective(problem: Problem, points: np.ndarray) -> float:
     L = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
     move = points - problem.reference
     value = float(np.sum((L @ move) ** 2))
-    if len(problem.soft):
+    if len(problem.soft) and problem.soft_penalties is not None:
         miss = points[problem.soft] - problem.soft_targets
         value += float(np.sum((problem.soft_penalties[:, None] * miss) ** 2))
     return value
@@ -185,8 +186,10 @@ def _solve(problem, halfspaces, norm_power, residual_power):
 
     # Directions: B^T (w) = 0 (d - 1 rows) and u . w >= 0, w = p_{i+1} - p_i.
     if problem.directions:
-        zr, nr = [], []
-        zb, nb = [], []
+        zr: list[Any] = []
+        nr: list[Any] = []
+        zb: list[Any] = []
+        nb: list[Any] = []
         for dr in problem.directions:
             i = dr.index
             j = (i + 1) % n
