@@ -47,6 +47,8 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
          "lasa_shapes": ("GShape", "NShape")},
     ),
     "cli": ("benchmarks.cli_bench", {}, {"repeats": 5}),
+    "constraints": ("benchmarks.constraints_bench", {},
+                    {"budget": 0.3, "big": 3_000, "process_repeats": 2}),
     "batch": ("benchmarks.batch_section", {}, {"files": 100, "repeats": 1}),
 }
 

@@ -224,7 +224,8 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     figure = plot_trajectories(
         aligned.reference, [r.points for r in runs], resolved.indices, resolved.targets,
         labels=names, reference_label="reference (aligned)", axes=traj.coordinate_columns,
-        title=f"{os.path.basename(input_name)}: {', '.join(names)}", original=traj.points)
+        title=f"{os.path.basename(input_name)}: {', '.join(names)}", original=traj.points,
+        system=resolved)
 
     os.makedirs(folder, exist_ok=True)
     for run in runs:

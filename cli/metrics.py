@@ -8,6 +8,8 @@ from typing import IO, Any
 import click
 import numpy as np
 
+from laptraj.constraints.check import constraint_metrics
+from laptraj.constraints.system import GEOMETRIC_KINDS
 from laptraj.errors import InputError
 from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics, split_timed_columns
 from laptraj.pipeline import build_pipeline, read_config, run_pipeline
@@ -58,7 +60,8 @@ def load_aligned(reference_path: str, constraints_path: str | None,
     if not align or resolved.count == 0:
         return (trajectory, resolved, trajectory.points, trajectory.orientation,
                 Similarity.identity(trajectory.d))
-    state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved)
+    state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved,
+                         check=False)
     orientation = None if state.orientation is None else state.orientation.reference
     transform = Similarity.from_figures(state.reports[-1].figures, trajectory.d)
     return trajectory, resolved, state.reference, orientation, transform
@@ -173,6 +176,8 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
         original=trajectory.points, alignment=transform, resample=True)
     if aligned_q is not None:
         values.update(pose_metrics(result, aligned_q, resolved))
+    if resolved.kinds & GEOMETRIC_KINDS:
+        values.update(constraint_metrics(resolved, points, len(points) == trajectory.n))
     writer = write_metrics_json if out_format == "json" else write_metrics_table
     emit(output, lambda stream: writer(stream, values))
 
@@ -183,4 +188,5 @@ metrics.help = (metrics.help or "") + _KEYS_HELP + ", " + \
     "peak_acceleration_<axis>; for pose trajectories (qx, qy, qz, qw columns) also " \
     "orientation_constraints, orientation_constraint_error_max, " \
     "orientation_shape_deviation_rms, orientation_shape_deviation_max and max_rotation " \
-    "(radians)."
+    "(radians); with tolerance, region, direction, bounds or obstacle constraints also " \
+    "clearance_min and violation_<kind> (0 when met)."

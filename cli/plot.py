@@ -75,5 +75,6 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         title=title if title is not None else f"{names} vs {result_label(reference)}",
         profile=profile, reference_times=trajectory.times, timings=timings,
         vmax=vmax, amax=amax,
-        original=trajectory.points if align and len(resolved.indices) else None)
+        original=trajectory.points if align and len(resolved.indices) else None,
+        system=resolved)
     save_figure(figure, output)

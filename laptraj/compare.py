@@ -92,7 +92,8 @@ def run_methods(trajectory, resolved, config, names, mu: float | None):
             overrides["mu"] = mu
         params[name] = stage_params(found[method.stage], config, overrides)
     begin = time.perf_counter()
-    aligned = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved)
+    aligned = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved,
+                         check=False)
     align_time = time.perf_counter() - begin
     laplace_params = stage_params(found["laplace"], config, {})
     laplaced, laplace_time = _timed(found["laplace"], aligned, laplace_params)

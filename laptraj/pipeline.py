@@ -166,11 +166,15 @@ def _section(stage: Stage, section: Any, where: str, source: str) -> dict[str, A
     return out
 
 
-def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved) -> EditState:
+def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
+                 check: bool = True) -> EditState:
     """Run every stage in order on a trajectory and its resolved constraints.
 
     The returned state's ``reports`` hold one :class:`~laptraj.report.StageReport`
-    per stage.
+    per stage. With ``check`` (the default) the final points are checked
+    against every constraint (:func:`laptraj.constraints.check.check_result`);
+    ``check=False`` is for internal runs whose result is not the edit (the
+    alignment ``metrics`` and ``compare`` measure against).
     """
     state = EditState.start(
         trajectory.points,
@@ -197,7 +201,7 @@ def run_pipeline(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved)
             state = state.replace(reports=(*state.reports, report))
             continue
         state = run_stage(stage, params, state)
-    if pipeline.steps:
+    if check and pipeline.steps:
         # Every guarantee is checked on the final result, before anything is written.
         check_result(resolved, state.points, pipeline.steps[-1][0].name)
     return state

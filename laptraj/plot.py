@@ -79,6 +79,7 @@ def plot_trajectories(
     amax=None,
     original=None,
     original_label: str = "input (before align)",
+    system=None,
 ):
     """Draw a reference and results overlaid, with the constraint targets.
 
@@ -110,6 +111,10 @@ def plot_trajectories(
         The input before alignment, drawn as a thin dark dashed line (so a
         large move by ``align`` shows).
     original_label : str
+    system : laptraj.constraints.System, optional
+        Draw its obstacles (red), tolerance balls (blue circles), regions
+        (green boxes) and bounds (dashed box) in the spatial panels (3-D:
+        their projections).
 
     Returns
     -------
@@ -167,6 +172,8 @@ def plot_trajectories(
             ax.plot(_coords(original, a, shown), original[shown, b], label=original_label,
                     **_ORIGINAL_STYLE)
         _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label)
+        if system is not None and a is not None:
+            _draw_constraints(ax, system, a, b)
         ax.set_xlabel("sample" if a is None else axes[a])
         ax.set_ylabel(axes[b])
         first = first or ax
@@ -198,6 +205,35 @@ def save_figure(figure, path: str) -> None:
 
 
 # ------------------------------------------------------------- drawing
+
+
+def _draw_constraints(ax, system, a: int, b: int) -> None:
+    """Obstacles, tolerance balls, regions and bounds projected on the (a, b) plane."""
+    from matplotlib.patches import Circle, Rectangle
+
+    def box(lo, hi, **style):
+        return Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b], **style)
+
+    first = True
+    for ob in system.obstacles:
+        style = {"facecolor": (0.85, 0.2, 0.2, 0.35), "edgecolor": (0.6, 0.0, 0.0),
+                 "linewidth": 1.0, "zorder": 1, "label": "obstacles" if first else None}
+        patch = (Circle((ob.center[a], ob.center[b]), ob.radius, **style)
+                 if ob.shape == "sphere" else box(ob.lo, ob.hi, **style))
+        ax.add_patch(patch)
+        first = False
+    for k, ball in enumerate(system.balls):
+        ax.add_patch(Circle((ball.center[a], ball.center[b]), ball.radius, fill=False,
+                            edgecolor="tab:blue", linewidth=1.0, zorder=3,
+                            label="tolerances" if k == 0 else None))
+    for k, region in enumerate(system.regions):
+        ax.add_patch(box(region.lo, region.hi, facecolor=(0.2, 0.7, 0.3, 0.25),
+                         edgecolor="tab:green", linewidth=1.0, zorder=1,
+                         label="regions" if k == 0 else None))
+    if system.bounds is not None:
+        ax.add_patch(box(system.bounds.lo, system.bounds.hi, fill=False, edgecolor="0.3",
+                         linestyle="--", linewidth=1.0, zorder=1, label="bounds"))
+    ax.autoscale_view()
 
 
 def _panels(d: int) -> list[tuple[int | None, int]]:

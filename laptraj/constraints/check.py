@@ -100,3 +100,36 @@ def check_result(system, points: np.ndarray, stage: str | None = None) -> None:
             by = f" after stage {stage!r}" if stage else ""
             raise ConstraintError(f"{v.where}: sample {v.sample} {v.what}{by}; "
                                   "nothing was written")
+
+
+#: The keys :func:`constraint_metrics` may add to ``laptraj metrics``.
+METRIC_KEYS = {
+    "clearance_min": "smallest distance of a sample or segment to an obstacle",
+    "violation_ball": "largest distance of a sample outside its tolerance ball (0: none)",
+    "violation_region": "largest distance of a sample outside its region (0: none)",
+    "violation_bounds": "largest distance of a sample outside the bounds (0: none)",
+    "violation_direction": "largest angle (rad) between a direction and the path there",
+    "violation_obstacle": "largest shortfall of the clearance (0: none)",
+}
+
+
+def constraint_metrics(system, points: np.ndarray, same_samples: bool = True) -> dict:
+    """Smallest clearance and the largest violation of each kind present.
+
+    With ``same_samples`` False (a result with another sample count, such as
+    a retimed output) only the path-wide kinds (obstacles, bounds) are
+    measured; the per-sample ones need the samples they name.
+    """
+    from laptraj.solvers.obstacles import clearances
+
+    points = np.asarray(points, dtype=float)
+    if not same_samples:
+        import dataclasses
+
+        system = dataclasses.replace(system, balls=(), regions=(), directions=())
+    out: dict = {}
+    if system.obstacles:
+        out["clearance_min"] = float(clearances(points, system.obstacles, system.closed).min())
+    for kind, v in sorted(worst(system, points).items()):
+        out[f"violation_{kind}"] = max(float(v.amount), 0.0)
+    return out

@@ -279,3 +279,41 @@ def test_closed_reference_without_constraints_is_returned_unchanged():
     system = resolve(read_constraints(io.StringIO("closed: true\n"), "c.yaml"), traj)
     state = run_pipeline(build_pipeline(stages=["laplace"]), traj, system)
     np.testing.assert_array_equal(state.points, P)
+
+
+def test_metrics_report_clearance_and_violations():
+    from pathlib import Path
+
+    from click.testing import CliRunner
+    from laptraj_cli.main import cli
+
+    case = Path(__file__).resolve().parent.parent / "golden" / "edit_obstacles"
+    runner = CliRunner()
+    rows = {}
+    for result in ("expected.csv", "path.csv"):
+        out = runner.invoke(cli, ["metrics", str(case / "path.csv"), str(case / result), "-c",
+                                  str(case / "moves.yaml"), "--format", "json"])
+        assert out.exit_code == 0, out.stderr
+        import json
+
+        rows[result] = json.loads(out.stdout)
+    assert rows["expected.csv"]["clearance_min"] == pytest.approx(0.1, abs=1e-9)
+    assert rows["expected.csv"]["violation_obstacle"] == 0.0
+    # the unedited path runs through the disc: negative clearance, a positive shortfall
+    assert rows["path.csv"]["clearance_min"] < 0
+    assert rows["path.csv"]["violation_obstacle"] == pytest.approx(
+        0.1 - rows["path.csv"]["clearance_min"])
+
+
+def test_plot_draws_obstacles_balls_regions_and_bounds():
+    pytest.importorskip("matplotlib")
+    from laptraj.plot import plot_trajectories
+
+    P = wave()
+    system = system_of(CONVEX + "obstacles:\n- sphere: {center: [5, 0], radius: 0.5}\n"
+                       "- box: {min: [12, -3], max: [13, -2]}\n", P)
+    figure = plot_trajectories(P, [P], system.indices, system.targets, system=system)
+    (ax,) = figure.axes
+    labels = {p.get_label() for p in ax.patches}
+    assert {"obstacles", "tolerances", "regions", "bounds"} <= labels
+    assert len(ax.patches) == 2 + 1 + 1 + 1

@@ -1,0 +1,220 @@
+"""The ``constraints`` section: tolerance balls, regions and obstacles.
+
+Input: LASA ``Angle`` demo 0 (1000 samples, 2-D). The edit: the start held,
+the goal moved by (1, 2) within a tolerance of 0.5, a disc (radius 2) and a
+box (2 x 2) centred on recorded samples 300 and 650, so the recorded path
+runs through both, clearance 0.1.
+
+* in-process, ``align,laplace`` (``arap`` does not take these constraints
+  yet): n = 1000; n = 1e4 (the demo resampled); a 3-D lift (z = 4 sin) with
+  three spheres across the path;
+* whole process: ``laptraj edit`` with the obstacles and the tolerance
+  against the same command with the exact goal and no obstacles (the
+  equality-only path, which does not import the convex solver);
+* peer: the convex problem of one obstacle linearisation (the tolerance
+  ball, a region and the half-spaces of both obstacles at the convex
+  optimum) written in cvxpy the way the ELTE code writes its problems
+  (dense Laplacian, ``cp.sum_squares``), solved by cvxpy's Clarabel,
+  against laptraj's sparse, scaled formulation: objective agreement and
+  speed.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from benchmarks.common import Column, Section, Timing, check, ratio, time_call
+
+NAME = "constraints"
+TITLE = "constraints: tolerance ball + obstacles across a LASA demo (align,laplace)"
+SHAPE, DEMO = "Angle", 0
+
+COLUMNS = [
+    Column("case", "case"),
+    Column("n", "n", "int"),
+    Column("time", "time median [min, max] xreps", "timing"),
+    Column("scp_iterations", "SCP iterations", "int"),
+    Column("qp_iterations", "IPM iterations", "int"),
+    Column("clearance", "smallest clearance", "float"),
+    Column("note", "note"),
+]
+
+
+def _demo(n: int = 1000, d: int = 2) -> np.ndarray:
+    from tests.lasa import lasa_demo
+
+    points, _ = lasa_demo(SHAPE, DEMO)
+    if n != len(points):
+        s = np.linspace(0, len(points) - 1, n)
+        points = np.column_stack([np.interp(s, np.arange(len(points)), points[:, j])
+                                  for j in range(points.shape[1])])
+    if d == 3:
+        z = 4.0 * np.sin(np.linspace(0, np.pi, n))
+        points = np.column_stack([points, z])
+    return points
+
+
+def _constraints(points: np.ndarray, obstacles: bool = True, tolerance: bool = True) -> str:
+    n, d = points.shape
+    goal = points[-1].copy()
+    goal[:2] += [1.0, 2.0]
+    lines = ["constraints:",
+             f"  - {{index: 0, position: {points[0].tolist()!r}}}",
+             f"  - {{index: -1, position: {goal.tolist()!r}"
+             + (", tolerance: 0.5}" if tolerance else "}")]
+    if not obstacles:
+        return "\n".join(lines) + "\n"
+    lines.append("obstacles:")
+    if d == 2:
+        c1, c2 = points[3 * n // 10], points[65 * n // 100]
+        lines.append(f"  - sphere: {{center: {c1.tolist()!r}, radius: 2.0}}")
+        lines.append(f"  - box: {{min: {(c2 - 1).tolist()!r}, max: {(c2 + 1).tolist()!r}}}")
+    else:
+        for k in (25, 50, 75):
+            lines.append(f"  - sphere: {{center: {points[k * n // 100].tolist()!r}, radius: 2.0}}")
+    lines.append("clearance: 0.1")
+    return "\n".join(lines) + "\n"
+
+
+def _problem(points: np.ndarray, text: str):
+    from laptraj import Trajectory, read_constraints, resolve
+
+    traj = Trajectory(tuple("xyz"[: points.shape[1]]), points, None)
+    return traj, resolve(read_constraints(io.StringIO(text), "bench.yaml"), traj)
+
+
+def _in_process(section: Section, case: str, points: np.ndarray, budget: float) -> dict:
+    from laptraj.pipeline import build_pipeline, run_pipeline
+    from laptraj.solvers.obstacles import clearances
+
+    traj, system = _problem(points, _constraints(points))
+    pipeline = build_pipeline(stages=["align", "laplace"])
+    state = run_pipeline(pipeline, traj, system)
+    figures = state.reports[-1].figures
+    timing = time_call(lambda: run_pipeline(pipeline, traj, system), budget=budget,
+                       min_repeats=3, cap=30.0)
+    row = {"case": case, "n": len(points), "time": timing.as_dict(),
+           "scp_iterations": figures.get("scp_iterations"),
+           "qp_iterations": figures.get("qp_iterations"),
+           "clearance": float(clearances(state.points, system.obstacles).min()),
+           "note": "converged" if figures.get("scp_converged") else "iteration limit"}
+    section.rows.append(row)
+    return row
+
+
+def _whole_process(section: Section, repeats: int) -> float | None:
+    points = _demo()
+    script = os.path.join(os.path.dirname(sys.executable), "laptraj")
+    laptraj = [script] if os.access(script, os.X_OK) else [sys.executable, "-m",
+                                                            "laptraj_cli.main"]
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    with tempfile.TemporaryDirectory(prefix="laptraj-bench-constraints-") as work:
+        path = os.path.join(work, "demo.csv")
+        with open(path, "w") as f:
+            f.write("x,y\n" + "".join(f"{x!r},{y!r}\n" for x, y in points.tolist()))
+        files = {}
+        for label, text in (("with", _constraints(points)),
+                            ("without", _constraints(points, obstacles=False, tolerance=False))):
+            files[label] = os.path.join(work, f"{label}.yaml")
+            with open(files[label], "w") as f:
+                f.write(text)
+        argv = {label: [*laptraj, "edit", path, "-c", file, "--stages", "align,laplace", "-o",
+                        os.path.join(work, f"{label}.csv")] for label, file in files.items()}
+        samples: dict[str, list[float]] = {label: [] for label in argv}
+        for rep in range(repeats + 1):
+            for label, args in argv.items():
+                began = time.perf_counter()
+                done = subprocess.run(args, env=env, capture_output=True, text=True, check=False)
+                if done.returncode != 0:
+                    raise RuntimeError(f"{' '.join(args)}: {done.stderr.strip()}")
+                if rep:
+                    samples[label].append(time.perf_counter() - began)
+    timings = {label: Timing.of(v) for label, v in samples.items()}
+    for label in ("without", "with"):
+        section.rows.append({"case": f"laptraj edit (process), {label} obstacles + tolerance",
+                             "n": len(points), "time": timings[label].as_dict(),
+                             "note": "equality-only path" if label == "without" else ""})
+    return ratio(timings["with"].median, timings["without"].median)
+
+
+def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
+    try:
+        import cvxpy as cp
+    except ImportError:
+        section.notes.append("peer: cvxpy is not installed (bench extra)")
+        return None, None
+    from laptraj.constraints.system import Box
+    from laptraj.solvers import qp
+    from laptraj.solvers.constrained import coefficients
+    from laptraj.solvers.obstacles import linearise, segment_distances
+
+    points = _demo()
+    traj, system = _problem(points, _constraints(points))
+    n, d = points.shape
+    region = Box(n // 2, points[n // 2] + [0.5, 0.5], points[n // 2] + [1.5, 1.5], "region")
+    a, b = coefficients(points, "uniform", False)
+    problem = qp.Problem(points, a, b, np.ones(n, dtype=bool), fixed=system.indices,
+                         fixed_targets=system.targets, balls=system.balls, regions=(region,))
+    start, _ = qp.solve(problem)
+    active = [np.flatnonzero(segment_distances(start, ob)[0] < 2.5) for ob in system.obstacles]
+    halfspaces = linearise(start, system.obstacles, system.clearance, active)
+    ours, _ = qp.solve(problem, halfspaces)
+    ours_value = qp.objective(problem, ours)
+    t_ours = time_call(lambda: qp.solve(problem, halfspaces), budget=budget, min_repeats=3)
+
+    L = qp.laplacian_operator(a, b, np.ones(n, dtype=bool), False).toarray()
+    delta = L @ points
+
+    def peer():
+        X = cp.Variable((n, d))
+        cons = [X[i] == t for i, t in zip(system.indices, system.targets, strict=True)]
+        cons += [cp.norm(X[ball.index] - ball.center) <= ball.radius for ball in system.balls]
+        cons += [X[region.index] >= region.lo, X[region.index] <= region.hi]
+        h = halfspaces
+        cons += [cp.sum(cp.multiply(h.normals, (1 - h.t)[:, None] * X[h.index]
+                                    + h.t[:, None] * X[h.other]), axis=1) >= h.offsets]
+        prob = cp.Problem(cp.Minimize(cp.sum_squares(L @ X - delta)), cons)
+        prob.solve(solver="CLARABEL")
+        return prob.value
+
+    peer_value = peer()
+    t_peer = time_call(peer, budget=budget, min_repeats=1, cap=60.0)
+    agreement = abs(peer_value - ours_value) / abs(ours_value)
+    section.rows.append({"case": "one linearisation (convex QP): laptraj", "n": n,
+                         "time": t_ours.as_dict(), "note": f"objective {ours_value:.10g}"})
+    section.rows.append({"case": "same problem in cvxpy (dense L, ELTE style)", "n": n,
+                         "time": t_peer.as_dict(),
+                         "note": f"objective {peer_value:.10g} (rel. diff {agreement:.1e})"})
+    return agreement, ratio(t_peer.median, t_ours.median)
+
+
+def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
+        peer: bool = True) -> Section:
+    """Run the section."""
+    started = time.perf_counter()
+    section = Section(NAME, TITLE, columns=COLUMNS)
+    r1000 = _in_process(section, "LASA Angle, disc + box + tolerance (2-D)", _demo(), budget)
+    rbig = _in_process(section, "the same, resampled", _demo(big), budget)
+    r3d = _in_process(section, "3-D lift, 3 spheres + tolerance", _demo(1000, 3), budget)
+    process = _whole_process(section, process_repeats)
+    agreement, speedup = _peer(section, budget) if peer else (None, None)
+    section.targets += [
+        check("n = 1000, 2-D, align,laplace", r1000["time"]["median"], 0.05, kind="time"),
+        check(f"n = {big}, 2-D", rbig["time"]["median"], 1.0, kind="time"),
+        check("n = 1000, 3-D, 3 spheres", r3d["time"]["median"], 0.1, kind="time"),
+        check("process with / without obstacles", process, 1.5, kind="ratio"),
+        check("peer objective agreement (relative)", agreement, 1e-6, op="<=", kind="sci"),
+        check("speed-up over the cvxpy peer", speedup, 20.0, op=">=", kind="ratio"),
+    ]
+    section.notes.append("the issue's default pipeline align,laplace,arap is not measured: "
+                         "arap does not take tolerance/obstacle constraints yet")
+    section.seconds = time.perf_counter() - started
+    return section
