@@ -57,6 +57,10 @@ def _report(report: BatchReport, quiet: bool) -> None:
                    err=True)
     for result in report.failures:
         click.echo(f"failed: {result.reason}", err=True)
+    for result in report.results:
+        line = result.not_converged()
+        if line is not None:
+            click.echo(f"not converged: {line}", err=True)
 
 
 @click.command()

@@ -91,6 +91,10 @@ class StageReport:
         object.__setattr__(self, "figures", types.MappingProxyType(plain(dict(self.figures))))
         object.__setattr__(self, "warnings", tuple(warning_text(w) for w in self.warnings))
 
+    def __reduce__(self):
+        # The read-only figures view does not pickle; a dict copy does (processes, Dask).
+        return (StageReport, (self.stage, self.seconds, dict(self.figures), self.warnings))
+
     def as_dict(self) -> dict[str, Any]:
         """The report as plain data (the form ``--report`` writes)."""
         return {
@@ -115,6 +119,12 @@ def _short(value: Any) -> str:
     if value is None:
         return "-"
     return str(value).lower() if isinstance(value, bool) else str(value)
+
+
+def converged(reports: Sequence[StageReport]) -> bool | None:
+    """Whether every stage that reports convergence converged (None: none does)."""
+    flags = [r.figures["converged"] for r in reports if "converged" in r.figures]
+    return all(flags) if flags else None
 
 
 def reports_json(reports: Sequence[StageReport], **extra: Any) -> str:

@@ -12,6 +12,8 @@ import dataclasses
 import math
 from typing import Any
 
+from laptraj.report import StageReport, converged
+
 DONE, SKIPPED, FAILED = "done", "skipped", "failed"
 STATUSES: tuple[str, ...] = (DONE, SKIPPED, FAILED)
 
@@ -68,6 +70,8 @@ class FileResult:
     read_seconds, compute_seconds, write_seconds : float
         ``seconds`` split into reading the inputs, running the pipeline and
         formatting and writing the output.
+    stages : tuple of StageReport
+        What each stage did (figures, time, warnings) for a file that was done.
     """
 
     path: str
@@ -78,6 +82,20 @@ class FileResult:
     read_seconds: float = 0.0
     compute_seconds: float = 0.0
     write_seconds: float = 0.0
+    stages: tuple[StageReport, ...] = ()
+
+    @property
+    def converged(self) -> bool | None:
+        """Whether every iterative stage converged (None: none ran, or not done)."""
+        return converged(self.stages)
+
+    def not_converged(self) -> str | None:
+        """One line naming the stages that did not converge and why (None if all did)."""
+        if self.converged is not False:
+            return None
+        stopped = [f"{r.stage}: {r.figures.get('stop', 'not converged')}" for r in self.stages
+                   if r.figures.get("converged") is False]
+        return f"{self.path} ({'; '.join(stopped)})"
 
     def record(self) -> dict[str, Any]:
         """The JSON record of the file (see :func:`summary`)."""
@@ -88,6 +106,8 @@ class FileResult:
             "reason": self.reason,
             "seconds": self.seconds,
             "constraint_error": error if error is not None and math.isfinite(error) else None,
+            "converged": self.converged,
+            "stages": [r.as_dict() for r in self.stages],
         }
 
 

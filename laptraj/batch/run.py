@@ -107,12 +107,14 @@ def summary(report: BatchReport, **about: Any) -> dict[str, Any]:
 
     Keys: the ``about`` items (e.g. ``input``, ``output``, ``pipeline``,
     ``scheduler``), ``workers``, ``totals`` (``files``, ``done``,
-    ``skipped``, ``failed``, ``seconds``: wall time) and ``files``: one
-    record per file with ``path``, ``status``, ``reason``, ``seconds`` and
-    ``constraint_error`` (see :class:`FileResult`).
+    ``skipped``, ``failed``, ``not_converged``: done files whose iterative
+    stages did not all converge, ``seconds``: wall time) and ``files``: one
+    record per file with ``path``, ``status``, ``reason``, ``seconds``,
+    ``constraint_error``, ``converged`` and ``stages`` (see :class:`FileResult`).
     """
     totals: dict[str, Any] = {"files": len(report.results)}
     totals.update({status: report.count(status) for status in STATUSES})
+    totals["not_converged"] = sum(1 for r in report.results if r.converged is False)
     totals["seconds"] = report.seconds
     return {**about, "workers": report.workers, "totals": totals,
             "files": [r.record() for r in report.results]}

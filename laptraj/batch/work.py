@@ -117,7 +117,7 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
         return _failed(job, f"unexpected {type(exc).__name__}: {_one_line(exc)}", start)
     read, compute, write = np.diff(marks)
     return FileResult(job.path, DONE, None, marks[-1] - start, _constraint_error(state),
-                      float(read), float(compute), float(write))
+                      float(read), float(compute), float(write), state.reports)
 
 
 def _put(stream: IO[str], text: str) -> None:

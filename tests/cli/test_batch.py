@@ -139,7 +139,11 @@ def test_a_broken_file_does_not_stop_the_others(demos: Path, tmp_path: Path) -> 
     files = {f["path"]: f for f in summary["files"]}
     assert list(files) == ["angle.yaml", "broken.csv", "jshape.csv", "lonely.csv"]
     assert set(files["jshape.csv"]) == {"path", "status", "reason", "seconds",
-                                        "constraint_error"}
+                                        "constraint_error", "converged", "stages"}
+    assert files["jshape.csv"]["converged"] is True
+    assert [s["stage"] for s in files["jshape.csv"]["stages"]] == list(DEFAULT_STAGES)
+    assert files["broken.csv"]["converged"] is None and files["broken.csv"]["stages"] == []
+    assert summary["totals"]["not_converged"] == 0
     for name in ("angle.yaml", "jshape.csv"):
         assert files[name]["status"] == "done" and files[name]["reason"] is None
         assert 0 <= files[name]["constraint_error"] < 1e-9  # hard constraints
@@ -378,3 +382,25 @@ def test_bad_stage_list_is_the_same_usage_error_as_in_edit(tmp_path: Path, stage
     assert message.startswith("Error: Invalid value for '--stages'")
     assert batch.stderr.strip().splitlines()[-1] == message
     assert not (tmp_path / "out").exists()
+
+
+def test_summary_says_which_files_did_not_converge(demos: Path, tmp_path: Path) -> None:
+    (demos / "broken.csv").unlink()
+    write_demo(demos / "sshape.csv", "Sshape")
+    (demos / "sshape.constraints.yaml").write_text(OWN, encoding="utf-8")
+    # Two workers: the stage reports travel back from the worker processes.
+    result = run("batch", "demos", "-o", "out", "--summary", "summary.json", "--workers", "2",
+                 "--arap-iterations", "1", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    lines = result.stderr.splitlines()
+    for name in ("angle.yaml", "jshape.csv", "sshape.csv"):
+        assert f"not converged: {name} (arap: iteration limit)" in lines
+    summary = load_summary(tmp_path / "summary.json")
+    assert summary["totals"]["not_converged"] == 3
+    for record in summary["files"]:
+        assert record["converged"] is False
+        arap = record["stages"][-1]
+        assert arap["stage"] == "arap" and arap["seconds"] > 0
+        assert arap["figures"]["converged"] is False and arap["figures"]["iterations"] >= 1
+        assert arap["warnings"] == ["arap (relaxed) did not converge in 1 iterations; "
+                                    "returning the best iterate"]

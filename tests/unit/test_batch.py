@@ -16,6 +16,7 @@ from laptraj.batch import executors
 from laptraj.errors import InputError
 from laptraj.io import read_trajectory, write_trajectory
 from laptraj.pipeline import build_pipeline
+from laptraj.stages import DEFAULT_STAGES
 from laptraj.trajectory import Trajectory
 
 MOVES = "constraints:\n  - index: 0\n    offset: [1.0, 0.0]\n  - index: -1\n" \
@@ -198,7 +199,12 @@ def test_run_batch_local_pool_matches_inline(tmp_path: Path) -> None:
             (tmp_path / "two" / f"d{k}.csv").read_bytes()
     data = batch.summary(two, input="in")
     assert data["totals"] == {"files": 6, "done": 6, "skipped": 0, "failed": 0,
-                              "seconds": two.seconds}
+                              "not_converged": 0, "seconds": two.seconds}
+    # Stage reports come back from the worker processes intact.
+    for a, b in zip(one.results, two.results, strict=True):
+        assert [r.stage for r in b.stages] == [r.stage for r in a.stages] == list(DEFAULT_STAGES)
+        assert dict(b.stages[-1].figures) == dict(a.stages[-1].figures)
+        assert b.converged is True
     batch.write_summary(str(tmp_path / "s.json"), data)
     assert json.loads((tmp_path / "s.json").read_text())["files"][0]["path"] == "d0.csv"
 

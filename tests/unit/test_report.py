@@ -314,3 +314,15 @@ def test_arap_on_two_samples_reports_nothing_to_do():
     _, report = laptraj.arap(points, points, [0], full_output=True)
     assert (report.iterations, report.converged, report.stop) == (0, True, "fewer than 3 samples")
     assert report.gradient_norm == 0.0
+
+
+def test_stage_reports_pickle_for_worker_processes():
+    import pickle
+
+    report = StageReport("arap", 0.25, {"converged": False, "cost": [1.0, 2.0]}, ("w",))
+    again = pickle.loads(pickle.dumps(report))
+    assert again == report and dict(again.figures) == {"converged": False, "cost": [1.0, 2.0]}
+    from laptraj.report import converged
+    assert converged([report]) is False
+    assert converged([StageReport("align", 0.1, {"scale": 1.0})]) is None
+    assert converged([again.__class__("arap", 0.1, {"converged": True})]) is True
