@@ -49,6 +49,11 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
     "cli": ("benchmarks.cli_bench", {}, {"repeats": 5}),
     "constraints": ("benchmarks.constraints_bench", {},
                     {"budget": 0.3, "big": 3_000, "process_repeats": 2}),
+    "orientation": (
+        "benchmarks.orientation_bench",
+        {},
+        {"shapes": ("Sshape",), "speed_sizes": (1_000, 100_000), "budget": 0.3},
+    ),
     "batch": ("benchmarks.batch_section", {}, {"files": 100, "repeats": 1}),
 }
 

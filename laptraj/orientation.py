@@ -54,22 +54,40 @@ IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 # ------------------------------------------------------------ quaternion algebra
 
 
+def _components(q) -> np.ndarray:
+    """``q`` as a component-major array ``(4, ...)`` (contiguous rows for speed)."""
+    q = np.asarray(q, dtype=float)
+    return np.ascontiguousarray(np.moveaxis(q, -1, 0))
+
+
+def _stacked(out: np.ndarray) -> np.ndarray:
+    """A component-major ``(k, ...)`` array as ``(..., k)``.
+
+    The result is a view: its rows are strided, its columns contiguous, which
+    is the layout the component-wise kernels read fastest.
+    """
+    return np.moveaxis(out, 0, -1)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Sum over the last axis of ``a * b``, component by component."""
+    out = a[..., 0] * b[..., 0]
+    for j in range(1, a.shape[-1]):
+        out += a[..., j] * b[..., j]
+    return out
+
+
 def multiply(a, b) -> np.ndarray:
     """Hamilton product ``a * b`` of scalar-last quaternions (broadcasting)."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        (
-            # grouped so that q * conj(q) has an exactly zero vector part
-            (aw * bx + ax * bw) + (ay * bz - az * by),
-            (aw * by + ay * bw) + (az * bx - ax * bz),
-            (aw * bz + az * bw) + (ax * by - ay * bx),
-            aw * bw - ax * bx - ay * by - az * bz,
-        ),
-        axis=-1,
-    )
+    ax, ay, az, aw = _components(a)
+    bx, by, bz, bw = _components(b)
+    # grouped so that q * conj(q) has an exactly zero vector part
+    return _stacked(np.stack(np.broadcast_arrays(
+        (aw * bx + ax * bw) + (ay * bz - az * by),
+        (aw * by + ay * bw) + (az * bx - ax * bz),
+        (aw * bz + az * bw) + (ax * by - ay * bx),
+        (aw * bw - ax * bx) - (ay * by + az * bz),
+    )))
 
 
 def conjugate(q) -> np.ndarray:
@@ -84,30 +102,28 @@ def log(q) -> np.ndarray:
 
     Uses ``angle = 2 atan2(|v|, |w|)``, accurate for small and large angles.
     """
-    q = np.asarray(q, dtype=float)
-    v = q[..., :3] * np.where(q[..., 3:] < 0, -1.0, 1.0)
-    w = np.abs(q[..., 3])
-    s = np.sqrt(np.einsum("...i,...i->...", v, v))
-    angle = 2.0 * np.arctan2(s, w)
+    x, y, z, w = _components(q)
+    sign = np.where(w < 0, -1.0, 1.0)
+    s = np.sqrt(x * x + y * y + z * z)
+    angle = 2.0 * np.arctan2(s, np.abs(w))
     with np.errstate(invalid="ignore", divide="ignore"):
-        factor = np.where(s > 0, angle / np.where(s > 0, s, 1.0), 2.0)
-    return v * factor[..., None]
+        factor = sign * np.where(s > 0, angle / np.where(s > 0, s, 1.0), 2.0)
+    return _stacked(np.stack((x * factor, y * factor, z * factor)))
 
 
 def exp(rotvec) -> np.ndarray:
     """Unit quaternions of rotation vectors (``exp(0)`` is exactly the identity)."""
-    r = np.asarray(rotvec, dtype=float)
-    angle = np.sqrt(np.einsum("...i,...i->...", r, r))
+    x, y, z = _components(rotvec)
+    angle = np.sqrt(x * x + y * y + z * z)
     # sin(angle / 2) / angle, without a division at zero
     factor = 0.5 * np.sinc(angle / (2.0 * np.pi))
-    return np.concatenate((r * factor[..., None], np.cos(0.5 * angle)[..., None]), axis=-1)
+    return _stacked(np.stack((x * factor, y * factor, z * factor, np.cos(0.5 * angle))))
 
 
 def angle_between(p, q) -> np.ndarray:
     """Rotation angle of ``p^-1 q``, in ``[0, pi]`` (accurate near 0 and pi)."""
-    rel = multiply(conjugate(p), q)
-    s = np.sqrt(np.einsum("...i,...i->...", rel[..., :3], rel[..., :3]))
-    return 2.0 * np.arctan2(s, np.abs(rel[..., 3]))
+    x, y, z, w = _components(multiply(conjugate(p), q))
+    return 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), np.abs(w))
 
 
 def make_continuous(q) -> np.ndarray:
@@ -115,12 +131,12 @@ def make_continuous(q) -> np.ndarray:
 
     The first quaternion keeps its sign; the rotations are unchanged.
     """
-    q = np.array(q, dtype=float, copy=True)
+    q = np.array(q, dtype=float, copy=True, order="C")
     if len(q) < 2:
         return q
-    dots = np.einsum("ij,ij->i", q[1:], q[:-1])
-    flips = np.concatenate(([0], np.cumsum(dots < 0) % 2))
-    q[flips == 1] = 0.0 - q[flips == 1]  # no negative zeros in the output
+    flips = np.concatenate(([False], np.cumsum(_dot(q[1:], q[:-1]) < 0) % 2 == 1))
+    if flips.any():
+        q[flips] = 0.0 - q[flips]  # no negative zeros in the output
     return q
 
 
@@ -131,7 +147,7 @@ def normalize(q, *, always: bool = False) -> np.ndarray:
     unchanged (so normalising is idempotent) unless ``always`` is set.
     """
     q = np.asarray(q, dtype=float)
-    norms = np.sqrt(np.einsum("...i,...i->...", q, q))
+    norms = np.sqrt(_dot(q, q))
     if not always:
         norms = np.where(np.abs(norms - 1.0) <= 1e-15, 1.0, norms)
     return q / norms[..., None]
@@ -208,21 +224,52 @@ def spread_corrections(param, indices, corrections) -> np.ndarray:
         sample, on the shortest geodesic between consecutive ones, spaced in
         proportion to ``param``.
     """
+    return _stacked(np.stack(_spread(param, indices, corrections)))
+
+
+def _mul(a, b, conj_a: bool = False):
+    """Hamilton product ``a * b`` (or ``conj(a) * b``) of component tuples."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    if conj_a:  # grouped so that conj(q) * q has an exactly zero vector part
+        return ((aw * bx - ax * bw) - (ay * bz - az * by),
+                (aw * by - ay * bw) - (az * bx - ax * bz),
+                (aw * bz - az * bw) - (ax * by - ay * bx),
+                (aw * bw + ax * bx) + (ay * by + az * bz))
+    return ((aw * bx + ax * bw) + (ay * bz - az * by),
+            (aw * by + ay * bw) + (az * bx - ax * bz),
+            (aw * bz + az * bw) + (ax * by - ay * bx),
+            (aw * bw - ax * bx) - (ay * by + az * bz))
+
+
+def _spread(param, indices, corrections):
+    """:func:`spread_corrections` as a tuple of 4 component arrays of shape (n,)."""
     u = np.asarray(param, dtype=float)
     idx = np.asarray(indices, dtype=np.intp)
     c = make_continuous(normalize(corrections, always=True))
     n, k = len(u), len(idx)
     if k == 1:
-        return np.broadcast_to(c[0], (n, 4)).copy()
+        return tuple(np.full(n, v) for v in c[0])
     rel = log(multiply(conjugate(c[:-1]), c[1:]))  # (k - 1, 3)
-    seg = np.clip(np.searchsorted(idx, np.arange(n), side="right") - 1, 0, k - 2)
-    lo, hi = idx[seg], idx[seg + 1]
+    angle = np.sqrt(np.sum(rel**2, axis=1))
+    axis = rel / np.where(angle > 0, angle, 1.0)[:, None]
+    if k == 2:  # one stretch: no gathers
+        seg = np.zeros(n, dtype=np.intp)
+        lo, hi = idx[0], idx[1]
+    else:
+        seg = np.clip(np.searchsorted(idx, np.arange(n), side="right") - 1, 0, k - 2)
+        lo, hi = idx[seg], idx[seg + 1]
     span = u[hi] - u[lo]
-    by_index = span <= 0
-    num = np.where(by_index, np.arange(n) - lo, u - u[lo])
-    den = np.where(by_index, hi - lo, span)
-    tau = np.clip(num / den, 0.0, 1.0)
-    return multiply(c[seg], exp(tau[:, None] * rel[seg]))
+    if param is None or np.all(span > 0):
+        tau = np.clip((u - u[lo]) / span, 0.0, 1.0)
+    else:
+        by_index = span <= 0
+        num = np.where(by_index, np.arange(n) - lo, u - u[lo])
+        tau = np.clip(num / np.where(by_index, hi - lo, span), 0.0, 1.0)
+    half = (0.5 * angle[seg]) * tau
+    sin = np.sin(half)
+    step = (axis[seg, 0] * sin, axis[seg, 1] * sin, axis[seg, 2] * sin, np.cos(half))
+    return _mul(tuple(c[seg, j] for j in range(4)), step)
 
 
 def edit_orientations(reference, indices, targets, param=None) -> np.ndarray:
@@ -265,18 +312,21 @@ def edit_orientations(reference, indices, targets, param=None) -> np.ndarray:
     idx, t = idx[order], normalize(t[order])
     u = np.arange(n, dtype=float) if param is None else np.asarray(param, dtype=float)
     corrections = multiply(t, conjugate(q[idx]))
-    result = multiply(spread_corrections(u, idx, corrections), q)
-    result[idx] = t * np.where(np.einsum("ij,ij->i", t, result[idx]) < 0, -1.0, 1.0)[:, None]
+    components = _components(q)
+    result = np.empty((n, 4))
+    for j, values in enumerate(_mul(_spread(u, idx, corrections), tuple(components))):
+        result[:, j] = values
+    result[idx] = t * np.where(_dot(t, result[idx]) < 0, -1.0, 1.0)[:, None]
     result = make_continuous(normalize(result))
     if np.dot(result[0], q[0]) < 0:  # keep the reference's sign where nothing changed
-        result = -result
+        result = 0.0 - result
     return result
 
 
 def relative_rotations(q) -> np.ndarray:
     """``a_i = R_i^T R_{i+1}`` as quaternions, shape ``(n - 1, 4)``."""
-    q = np.asarray(q, dtype=float)
-    return multiply(conjugate(q[:-1]), q[1:])
+    c = _components(q)
+    return _stacked(np.stack(_mul(tuple(c[:, :-1]), tuple(c[:, 1:]), conj_a=True)))
 
 
 def shape_deviation(reference, result) -> np.ndarray:
@@ -284,7 +334,11 @@ def shape_deviation(reference, result) -> np.ndarray:
 
     Blind to a rotation of the whole trajectory (from either side).
     """
-    return angle_between(relative_rotations(reference), relative_rotations(result))
+    r, p = _components(reference), _components(result)
+    a = _mul(tuple(r[:, :-1]), tuple(r[:, 1:]), conj_a=True)
+    b = _mul(tuple(p[:, :-1]), tuple(p[:, 1:]), conj_a=True)
+    x, y, z, w = _mul(a, b, conj_a=True)
+    return 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), np.abs(w))
 
 
 def objective(reference, result) -> float:
