@@ -178,6 +178,7 @@ def big_case(n: int):
 def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 1.0) -> Section:
     """Run the section."""
     from laptraj.pipeline import run_pipeline
+    from laptraj.trajectory import Trajectory
 
     section = Section(NAME, TITLE, columns=COLUMNS)
     dmp_missing = _dmp_available()
@@ -216,8 +217,8 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
     for n in speed_sizes:
         points, q, start, goal = big_case(n)
         inputs = _pipeline_inputs(points, q, start, goal)
-        pos_inputs = _pipeline_inputs(points, q, start, goal)
-        plain = pos_inputs[1].__class__(("x", "y", "z"), points)
+        pipeline, _, system = inputs
+        plain = Trajectory(("x", "y", "z"), points)  # the same edit without orientations
         t0 = time.perf_counter()
         state = run_pipeline(*inputs)
         first = time.perf_counter() - t0
@@ -225,7 +226,7 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
         timing = time_call(lambda inputs=inputs: run_pipeline(*inputs),
                            budget=budget if small else 0.0, min_repeats=5 if small else 2,
                            warmup=False)
-        floor = time_call(lambda: run_pipeline(pos_inputs[0], plain, pos_inputs[2]),
+        floor = time_call(lambda p=pipeline, t=plain, c=system: run_pipeline(p, t, c),
                           budget=budget if small else 0.0, min_repeats=5 if small else 2,
                           warmup=False)
         memory = peak_memory(lambda inputs=inputs: run_pipeline(*inputs)) if n >= 100_000 \

@@ -16,6 +16,7 @@ from laptraj.pipeline import (
     read_config,
     result_trajectory,
     run_pipeline,
+    timed_output,
 )
 
 from .common import (
@@ -101,7 +102,7 @@ def result_output(state, loaded: Loaded) -> Output:
     """What to write: the timed trajectory if the pipeline retimed, else the edited one."""
     trajectory = loaded.trajectory
     if state.timed is not None:
-        return Output.of_timed(state.timed, trajectory.coordinate_columns, loaded.context)
+        return timed_output(state, trajectory, loaded.context)
     return Output.of_trajectory(result_trajectory(state, trajectory), loaded.context)
 
 

@@ -77,23 +77,47 @@ def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
     velocities, accelerations : ndarray, shape (m, d), or None
         From ``v_*`` / ``a_*`` columns, when present.
     """
+    from laptraj.pose_timing import ANGULAR_COLUMNS
+
     trajectory = read_input(path, None).trajectory
+    columns, table = trajectory.coordinate_columns, trajectory.points
+    if reference.orientation is not None:  # a timed pose result's angular rate columns
+        keep = [j for j, c in enumerate(columns) if c not in ANGULAR_COLUMNS]
+        columns, table = tuple(columns[j] for j in keep), table[:, keep]
     points, velocities, accelerations = split_timed_columns(
-        trajectory.coordinate_columns, trajectory.points, reference.coordinate_columns,
-        source_name(path))
+        columns, table, reference.coordinate_columns, source_name(path))
     return points, trajectory.times, velocities, accelerations
 
 
 def pose_metrics(path: str, reference_q, resolved) -> dict[str, Any]:
     """Orientation measures of a pose result against the aligned reference orientations."""
-    from laptraj.orientation import orientation_constraints, orientation_metrics
+    from laptraj.orientation import (
+        conjugate,
+        log,
+        multiply,
+        orientation_constraints,
+        orientation_metrics,
+    )
 
     result = read_input(path, None).trajectory
     if result.orientation is None:
         raise InputError(f"{source_name(path)}: the reference has orientation columns, "
                          "the result has none (qx, qy, qz, qw)")
-    return orientation_metrics(reference_q, result.orientation,
-                               *orientation_constraints(resolved))
+    from laptraj.pose_timing import ANGULAR_COLUMNS
+
+    values = orientation_metrics(reference_q, result.orientation,
+                                 *orientation_constraints(resolved))
+    if result.times is not None:
+        columns = result.coordinate_columns
+        if all(c in columns for c in ANGULAR_COLUMNS[:3]):
+            w = result.points[:, [columns.index(c) for c in ANGULAR_COLUMNS[:3]]]
+            values["derivatives_angular"] = "columns"
+        else:  # finite differences of the quaternions
+            q, t = result.orientation, result.times
+            w = log(multiply(q[1:], conjugate(q[:-1]))) / np.diff(t)[:, None]
+            values["derivatives_angular"] = "finite-differences"
+        values["peak_angular_velocity"] = float(np.linalg.norm(w, axis=1).max())
+    return values
 
 
 def laplacian_weights(config: dict[str, Any] | None) -> str:
@@ -188,5 +212,7 @@ metrics.help = (metrics.help or "") + _KEYS_HELP + ", " + \
     "peak_acceleration_<axis>; for pose trajectories (qx, qy, qz, qw columns) also " \
     "orientation_constraints, orientation_constraint_error_max, " \
     "orientation_shape_deviation_rms, orientation_shape_deviation_max and max_rotation " \
-    "(radians); with tolerance, region, direction, bounds or obstacle constraints also " \
-    "clearance_min and violation_<kind> (0 when met)."
+    "(radians), and for timed pose results peak_angular_velocity (rad/s, from the wx, wy, " \
+    "wz columns or finite differences) and derivatives_angular; with tolerance, region, " \
+    "direction, bounds or obstacle constraints also clearance_min and violation_<kind> " \
+    "(0 when met)."

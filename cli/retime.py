@@ -46,6 +46,12 @@ from .stageopts import FloatList, param_callback
               help="Velocity limit: one value, or one per axis.")
 @click.option("--amax", type=FloatList(), callback=param_callback("retime", "amax"),
               help="Acceleration limit: one value, or one per axis.")
+@click.option("--wmax", type=float, metavar="RAD_S", callback=param_callback("retime", "wmax"),
+              help="Pose trajectories: limit on the angular velocity norm |omega| (rad/s).")
+@click.option("--alphamax", type=float, metavar="RAD_S2",
+              callback=param_callback("retime", "alphamax"),
+              help="Pose trajectories: limit on the angular acceleration norm |alpha| "
+                   "(rad/s^2).")
 @click.option("--at-knots", is_flag=True, help="Write one row per input sample instead of "
                                                "every --dt.")
 @input_format_options
@@ -55,7 +61,8 @@ from .stageopts import FloatList, param_callback
 @report_options
 @command_errors
 def retime(path: str, output: str, method: str, boundary: str, duration: float | None,
-           dt: float, vmax: list[float] | None, amax: list[float] | None, at_knots: bool,
+           dt: float, vmax: list[float] | None, amax: list[float] | None, wmax: float | None,
+           alphamax: float | None, at_knots: bool,
            fmt: str | None, out_fmt: str | None, topic: str | None,
            columns: tuple[str, ...] | None, precision: int | None,
            orientation: str | None, normalize: bool,
@@ -78,7 +85,8 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
     check_report_path(report_path, path, output)
     params: dict[str, Any] = {"method": method, "dt": dt, "at_knots": at_knots,
                               "boundary": boundary}
-    for key, value in (("duration", duration), ("vmax", vmax), ("amax", amax)):
+    for key, value in (("duration", duration), ("vmax", vmax), ("amax", amax),
+                       ("wmax", wmax), ("alphamax", alphamax)):
         if value is not None:
             params[key] = value
     pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})

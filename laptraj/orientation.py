@@ -32,7 +32,7 @@ geodesics and either is an optimum.
 
 A body-frame correction ``R'_i = R_i exp(w_i)`` with ``w`` interpolated
 linearly is not the optimum: it conjugates the recorded increments (on the
-50-degree goal rotation of ``samples/pose.csv`` it gives 1.15e-3 rad RMS
+50-degree goal rotation of ``samples/pose.csv`` it gives 2.05e-3 rad RMS
 against the optimal 8.74e-4).
 """
 

@@ -216,6 +216,22 @@ def result_trajectory(state: EditState, trajectory: Trajectory) -> Trajectory:
     return result
 
 
+def timed_output(state: EditState, trajectory: Trajectory, context: Any = None):
+    """What to write for a timed result (a :class:`laptraj.io.registry.Output`):
+    ``t``, positions, then for a pose trajectory the quaternion columns, ``v_*``,
+    ``a_*`` and the angular rate columns."""
+    from laptraj.io.registry import Output
+
+    names = list(trajectory.coordinate_columns)
+    if state.orientation is None:
+        return Output.of_timed(state.timed, names, context)
+    header, table = state.timed.columns(names, trajectory.orientation_columns,
+                                        trajectory.orientation_scalar_first)
+    return Output(header, table, "t", names, np.asarray(state.timed.velocities),
+                  np.asarray(state.timed.accelerations), context,
+                  exact=tuple(trajectory.orientation_columns))
+
+
 def run_stage(stage: Stage, params: Mapping[str, Any], state: EditState) -> EditState:
     """Run one stage, timing it and adding its report to ``state.reports``.
 

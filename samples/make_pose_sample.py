@@ -7,11 +7,13 @@ No real pose recording can be shipped, so the pose sample is synthetic:
   0.4 m across, in metres), offset to ``x + 0.4`` and lifted to 3-D with a
   height ``z = 0.3 + 0.05 sin(pi s)`` (``s`` the normalised arc length);
 - orientation: a tool frame following the path: tool x along the path
-  tangent, tool z as close to straight down as the tangent allows, tool y
-  completing a right-handed frame;
+  tangent (the chord over 2% of the path length around the sample), tool z
+  as close to straight down as the tangent allows, tool y completing a
+  right-handed frame;
 - a recorded-like wobble on top, in the tool frame: roll about the tangent
   ``0.05 sin(6 pi s)`` rad plus seeded noise (standard deviation 0.02 rad,
-  smoothed over about 15 samples) on all three axes;
+  smoothed over about 1.5% of the path length) on all three axes, both
+  functions of the position along the path ``s``;
 - the time column of the LASA demonstration.
 
 Run from the repository root: ``python samples/make_pose_sample.py``
@@ -37,9 +39,20 @@ def lasa_demo(shape: str = "Sshape", demo: int = 0) -> tuple[np.ndarray, np.ndar
     return record["pos"].T.astype(float), record["t"].ravel().astype(float)
 
 
-def tangent_frames(points: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(n, 3, 3)``: columns tool x (tangent), y, z (down-most)."""
-    tangent = np.gradient(points, axis=0)
+def tangent_frames(points: np.ndarray, window: float = 0.02) -> np.ndarray:
+    """Rotation matrices ``(n, 3, 3)``: columns tool x (tangent), y, z (down-most).
+
+    The tangent is the chord over ``window`` of the path length centred on
+    each sample (clamped at the ends), so the frame does not swing with the
+    tiny steps where the demonstration slows down.
+    """
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))]
+    half = 0.5 * window * arc[-1]
+
+    def at(s):
+        return np.column_stack([np.interp(s, arc, points[:, j]) for j in range(3)])
+
+    tangent = at(np.clip(arc + half, 0, arc[-1])) - at(np.clip(arc - half, 0, arc[-1]))
     tangent /= np.linalg.norm(tangent, axis=1, keepdims=True)
     down = np.array([0.0, 0.0, -1.0])
     z = down - (tangent @ down)[:, None] * tangent
@@ -64,8 +77,12 @@ def lift(pos_mm: np.ndarray, wobble: bool = True, seed: int = 0):
     frames = Rotation.from_matrix(tangent_frames(points))
     if wobble:
         rng = np.random.default_rng(seed)
-        noise = gaussian_filter1d(rng.normal(scale=0.02, size=(len(s), 3)), 15, axis=0)
+        # the wobble is a function of the position along the path (smoothed over
+        # about 1.5% of its length), so the tool turns only where it moves
+        grid = np.linspace(0.0, 1.0, 1000)
+        noise = gaussian_filter1d(rng.normal(scale=0.02, size=(len(grid), 3)), 15, axis=0)
         noise *= 0.02 / noise.std()
+        noise = np.column_stack([np.interp(s, grid, noise[:, j]) for j in range(3)])
         noise[:, 0] += 0.05 * np.sin(6 * np.pi * s)
         frames = frames * Rotation.from_rotvec(noise)
     q = frames.as_quat()

@@ -26,7 +26,13 @@ from laptraj.constraints import ConstraintSet, empty, read_constraints, resolve
 from laptraj.errors import InputError, LaptrajError
 from laptraj.io import registry, write_atomic
 from laptraj.io.registry import Loaded, Output, ReadOptions
-from laptraj.pipeline import Pipeline, build_pipeline, result_trajectory, run_pipeline
+from laptraj.pipeline import (
+    Pipeline,
+    build_pipeline,
+    result_trajectory,
+    run_pipeline,
+    timed_output,
+)
 
 _PIPELINES: dict[str, Pipeline] = {}
 
@@ -58,7 +64,7 @@ def _load_constraints(path: str, name: str) -> ConstraintSet:
 def _render(state, loaded: Loaded, precision: int | None) -> bytes:
     trajectory = loaded.trajectory
     if state.timed is not None:
-        output = Output.of_timed(state.timed, trajectory.coordinate_columns, loaded.context)
+        output = timed_output(state, trajectory, loaded.context)
     else:
         output = Output.of_trajectory(result_trajectory(state, trajectory), loaded.context)
     buffer = io.BytesIO()

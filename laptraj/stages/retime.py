@@ -21,22 +21,25 @@ from laptraj.stages.base import EditState, Param, Stage
 def run(state: EditState, params: Mapping[str, Any]) -> EditState:
     """Retime ``state.points`` (with ``state.times`` as knot times, if any)."""
     params = {**STAGE.defaults(), **params}
-    if state.orientation is not None:
-        raise InputError("retime does not yet time pose trajectories (orientation columns "
-                         "found); retime the positions alone with --orientation none")
+    settings = {key: params[key] for key in ("method", "duration", "dt", "vmax", "amax",
+                                             "at_knots", "boundary")}
+    if state.orientation is None and (params["wmax"] is not None
+                                      or params["alphamax"] is not None):
+        raise InputError("--wmax/--alphamax limit the orientation, but the trajectory has "
+                         "no orientation columns")
     with recorded_warnings() as caught:
-        timed = retime(
-            state.points,
-            state.times,
-            method=params["method"],
-            duration=params["duration"],
-            dt=params["dt"],
-            vmax=params["vmax"],
-            amax=params["amax"],
-            at_knots=params["at_knots"],
-            boundary=params["boundary"],
-        )
+        if state.orientation is None:
+            timed = retime(state.points, state.times, **settings)
+        else:
+            from laptraj.pose_timing import retime_pose
+
+            timed = retime_pose(state.points, state.orientation.current, state.times,
+                                **settings, wmax=params["wmax"], alphamax=params["alphamax"])
     figures = timing_figures(timed, params["vmax"], params["amax"])
+    if state.orientation is not None:
+        from laptraj.pose_timing import angular_figures
+
+        figures.update(angular_figures(timed, params["wmax"], params["alphamax"]))
     figures["method"] = params["method"]
     figures["repairs"] = list(laptraj_warnings(caught, LimitRepairWarning))
     return state.replace(timed=timed, figures=figures)
@@ -105,6 +108,24 @@ STAGE = Stage(
             minimum=0.0,
             exclusive_minimum=True,
             flag="--amax",
+        ),
+        Param(
+            "wmax",
+            float,
+            None,
+            "pose trajectories: limit on the angular velocity |omega|, rad/s",
+            minimum=0.0,
+            exclusive_minimum=True,
+            flag="--wmax",
+        ),
+        Param(
+            "alphamax",
+            float,
+            None,
+            "pose trajectories: limit on the angular acceleration |alpha|, rad/s^2",
+            minimum=0.0,
+            exclusive_minimum=True,
+            flag="--alphamax",
         ),
         Param(
             "at_knots",

@@ -52,3 +52,42 @@ def test_normalize_flag_and_output(tmp_path):
     # orientation: keep holds the recorded (normalised, sign-fixed) orientation exactly
     np.testing.assert_array_equal(q[-1], [0, 0, 0.8, 0.6])
     assert ori.angle_between(q[0], ori.IDENTITY) == 0
+
+
+def test_retime_pose_then_metrics(tmp_path):
+    import json
+
+    s = np.linspace(0, 2, 20)
+    q = ori.exp(np.column_stack((0 * s, 0.2 * np.sin(s), s)))
+    rows = [",".join(repr(float(v)) for v in (np.cos(a), np.sin(a), 0.1 * a, *qi))
+            for a, qi in zip(s, q, strict=True)]
+    (tmp_path / "pose.csv").write_text("\n".join([HEADER, *rows]) + "\n")
+    runner = CliRunner()
+    timed = tmp_path / "timed.csv"
+    report = tmp_path / "report.json"
+    result = runner.invoke(cli, ["retime", str(tmp_path / "pose.csv"), "--method", "toppra",
+                                 "--vmax", "1", "--amax", "2", "--wmax", "0.5", "--at-knots",
+                                 "-o", str(timed), "--report", str(report)])
+    assert result.exit_code == 0, result.stderr
+    header = timed.read_text().splitlines()[0].split(",")
+    assert header[:8] == ["t", "x", "y", "z", "qx", "qy", "qz", "qw"]
+    assert header[-6:] == ["wx", "wy", "wz", "alphax", "alphay", "alphaz"]
+    figures = json.loads(report.read_text())["stages"][-1]["figures"]
+    assert figures["peak_angular_velocity"] <= 0.5 * 1.01
+    result = runner.invoke(cli, ["metrics", str(tmp_path / "pose.csv"), str(timed),
+                                 "--format", "json"])
+    assert result.exit_code == 0, result.stderr
+    metrics = json.loads(result.stdout)
+    assert metrics["derivatives_angular"] == "columns"
+    assert metrics["peak_angular_velocity"] == pytest.approx(figures["peak_angular_velocity"],
+                                                             rel=1e-12)
+    assert metrics["orientation_shape_deviation_max"] < 1e-12
+
+
+def test_angular_limits_need_orientation(tmp_path):
+    (tmp_path / "p.csv").write_text("x,y\n0,0\n1,1\n2,0\n")
+    result = CliRunner().invoke(cli, ["retime", str(tmp_path / "p.csv"), "--duration", "1",
+                                      "--wmax", "1"])
+    assert result.exit_code == 1
+    assert "Error: --wmax/--alphamax limit the orientation, but the trajectory has no " \
+        "orientation columns" in result.stderr
