@@ -573,6 +573,8 @@ def test_stage_parameters():
         "amax": "--amax",
         "at_knots": "--at-knots",
         "boundary": "--boundary",
+        "wmax": "--wmax",
+        "alphamax": "--alphamax",
     }
     assert STAGE.defaults() == {
         "method": "quintic",
@@ -582,6 +584,8 @@ def test_stage_parameters():
         "amax": None,
         "at_knots": False,
         "boundary": "rest",
+        "wmax": None,
+        "alphamax": None,
     }
     assert not STAGE.needs_constraints
     assert STAGE.param("vmax").validate([0.5, 0.3], "vmax") == (0.5, 0.3)
