@@ -229,7 +229,7 @@ def timed_output(state: EditState, trajectory: Trajectory, context: Any = None):
                                         trajectory.orientation_scalar_first)
     return Output(header, table, "t", names, np.asarray(state.timed.velocities),
                   np.asarray(state.timed.accelerations), context,
-                  exact=tuple(trajectory.orientation_columns))
+                  exact=tuple(trajectory.orientation_columns or ()))
 
 
 def run_stage(stage: Stage, params: Mapping[str, Any], state: EditState) -> EditState:

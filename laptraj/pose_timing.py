@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -50,7 +51,7 @@ class TimedPose:
         World-frame angular velocity (rad/s) and acceleration (rad/s^2).
     """
 
-    timed: object
+    timed: Any
     orientations: np.ndarray
     angular_velocities: np.ndarray
     angular_accelerations: np.ndarray

@@ -27,6 +27,7 @@ def run(state: EditState, params: Mapping[str, Any]) -> EditState:
                                       or params["alphamax"] is not None):
         raise InputError("--wmax/--alphamax limit the orientation, but the trajectory has "
                          "no orientation columns")
+    timed: Any
     with recorded_warnings() as caught:
         if state.orientation is None:
             timed = retime(state.points, state.times, **settings)
