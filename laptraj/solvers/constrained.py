@@ -117,8 +117,9 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
         if not found["scp_converged"]:
             warnings.warn(
                 f"laplace: the obstacle iteration stopped after {found['scp_iterations']} "
-                f"iterations (last relative change {found['scp_objective_change']:.2g}); its "
-                "last iterate, clear of every obstacle, is used", ConvergenceWarning,
+                f"iterations without meeting its convergence test (last relative change "
+                f"{found['scp_objective_change']:.2g}); its best path clear of every obstacle "
+                "is used", ConvergenceWarning,
                 stacklevel=2)
     else:
         points, info = qp.solve(problem)

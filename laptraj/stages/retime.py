@@ -41,9 +41,34 @@ def run(state: EditState, params: Mapping[str, Any]) -> EditState:
         from laptraj.pose_timing import angular_figures
 
         figures.update(angular_figures(timed, params["wmax"], params["alphamax"]))
+    system = state.system
+    if system is not None and (system.obstacles or system.bounds is not None):
+        figures.update(_check_timed(system, timed.positions))
     figures["method"] = params["method"]
     figures["repairs"] = list(laptraj_warnings(caught, LimitRepairWarning))
     return state.replace(timed=timed, figures=figures)
+
+
+def _check_timed(system, positions) -> dict:
+    """The timed samples (and segments between them) against obstacles and bounds.
+
+    A spline between the path's samples can cut a corner into an obstacle;
+    the timed motion is refused rather than written.
+    """
+    import dataclasses
+
+    from laptraj.constraints.check import constraint_metrics, worst
+    from laptraj.errors import ConstraintError
+
+    path_wide = dataclasses.replace(system, balls=(), regions=(), directions=())
+    for v in worst(path_wide, positions).values():
+        if v.amount > v.slack:
+            what = v.what.replace("segment", "between timed samples") if v.kind == "obstacle" \
+                else f"at timed sample {v.sample} {v.what}"
+            raise ConstraintError(
+                f"{v.where}: the timed motion {what}: the spline between the path's samples "
+                "cuts into it; nothing was written (a denser path or a larger clearance helps)")
+    return constraint_metrics(path_wide, positions)
 
 
 def timing_figures(timed: TimedTrajectory, vmax, amax) -> dict:
@@ -148,7 +173,9 @@ STAGE = Stage(
     help="Time-parameterize the path (quintic spline or time-optimal toppra); "
     "writes t, the coordinates, v_<name> and a_<name> columns.",
     needs_constraints=False,
-    # Timing moves nothing off the path; obstacles and loops need a check of
-    # the timed motion (not made yet), so they are refused.
-    supports=frozenset({"position", "ball", "region", "direction", "bounds", "orientation"}),
+    # Timing moves nothing off the path's samples; a closed path needs a
+    # periodic timing (not made yet), so it is refused.
+    # The timed motion is checked against obstacles and bounds (_check_timed).
+    supports=frozenset({"position", "ball", "region", "direction", "bounds", "obstacle",
+                        "orientation"}),
 )

@@ -317,3 +317,22 @@ def test_plot_draws_obstacles_balls_regions_and_bounds():
     labels = {p.get_label() for p in ax.patches}
     assert {"obstacles", "tolerances", "regions", "bounds"} <= labels
     assert len(ax.patches) == 2 + 1 + 1 + 1
+
+
+def test_retime_refuses_a_timed_motion_that_cuts_into_an_obstacle(tmp_path):
+    from pathlib import Path
+
+    from click.testing import CliRunner
+    from laptraj_cli.main import cli
+
+    case = Path(__file__).resolve().parent.parent / "golden" / "edit_obstacles"
+    out = tmp_path / "timed.csv"
+    args = ["edit", str(case / "path.csv"), "-c", str(case / "moves.yaml"), "--stages",
+            "align,laplace,retime", "--duration", "3", "-o", str(out)]
+    result = CliRunner().invoke(cli, args)
+    # the edited path keeps 0.1 at its samples and segments; the quintic between them
+    # bulges 0.0016 into the clearance of the disc
+    assert result.exit_code == 1
+    assert "moves.yaml:5: obstacles[0]: the timed motion between timed samples" in result.stderr
+    assert "short by 0.0016" in result.stderr
+    assert not out.exists()
