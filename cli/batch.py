@@ -19,7 +19,7 @@ from laptraj.batch import (
 from laptraj.errors import InputError
 
 from .common import check_not_same, command_errors, fail
-from .edit import load_pipeline
+from .ioopts import load_pipeline
 from .stageopts import stage_options, stage_overrides, stages_option
 
 #: Exit status when some files failed and others were processed.

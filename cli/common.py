@@ -178,3 +178,12 @@ def pose_options(func: Callable[..., Any]) -> Callable[..., Any]:
         help="The four quaternion columns, x,y,z,w (scalar last) or w,x,y,z when the "
              "first name ends in 'w' (e.g. quat_w,quat_x,quat_y,quat_z); default: "
              "qx,qy,qz,qw if present; 'none': every column is a position.")(func)
+
+
+def format_value(value: Any) -> str:
+    """A metric value for a human-readable table."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)

@@ -14,9 +14,8 @@ from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
 from laptraj.stages import STAGES
 from laptraj.stages.align import Similarity
 
-from .common import check_not_same, command_errors, source_name
-from .edit import load_inputs
-from .metrics import format_value, read_config_file
+from .common import check_not_same, command_errors, format_value, source_name
+from .ioopts import load_inputs, read_config_file
 from .stageopts import param_callback
 
 #: Rows of report.md where the smallest value is the best one (set in bold).

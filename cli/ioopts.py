@@ -1,21 +1,28 @@
-"""Trajectory input and output options shared by the commands, and reading/writing them."""
+"""Input and output options shared by the commands, and reading and writing through them.
+
+The command-line side of :mod:`laptraj.job`: paths (``-`` is stdin or
+stdout), the options' values, and messages that name the files.
+"""
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import os
 import sys
-from collections.abc import Callable, Iterator
-from typing import IO, Any
+from collections.abc import Callable
+from typing import Any
 
 import click
+import numpy as np
 
+from laptraj import job
+from laptraj.constraints import Resolved, empty, resolve
 from laptraj.errors import InputError
 from laptraj.io import registry
 from laptraj.io.registry import Loaded, Output, ReadOptions
+from laptraj.pipeline import build_pipeline, read_config, run_pipeline
+from laptraj.stages.align import Similarity
 
-from .common import STDIO, emit, source_name
+from .common import STDIO, emit, open_text, orientation_option, source_name
 
 
 def _format_list() -> str:
@@ -55,30 +62,15 @@ def input_format_options(func: Callable[..., Any]) -> Callable[..., Any]:
     return func
 
 
-@contextlib.contextmanager
-def open_input(path: str) -> Iterator[IO[bytes]]:
-    """Open a trajectory input as a binary stream; ``-`` is stdin."""
-    if path == STDIO:
-        yield sys.stdin.buffer
-        return
-    if os.path.isdir(path):
-        raise InputError(f"{path}: is a folder, expected a file")
-    with open(path, "rb") as stream:
-        yield stream
-
-
 def read_input(path: str, fmt: str | None, topic: str | None = None,
                columns: tuple[str, ...] | None = None, orientation: Any = None,
                normalize: bool = False) -> Loaded:
     """Read a trajectory file in any registered format (detected unless ``fmt`` is given)."""
     options = ReadOptions(path=None if path == STDIO else path, topic=topic, columns=columns,
                           orientation=orientation, normalize=normalize)
-    source = source_name(path)
-    folder = registry.folder_format(path) if path != STDIO else None
-    if folder is not None and fmt in (None, folder.name):
-        return folder.read(None, source, options)  # type: ignore[arg-type]
-    with open_input(path) as stream:
-        return registry.load(stream, source, fmt, options)
+    if path != STDIO:
+        return job.read_trajectory_file(path, path, fmt, options)
+    return registry.load(sys.stdin.buffer, source_name(path), fmt, options)
 
 
 def write_output(output: str | None, result: Output, fmt: str | None, input_format: str,
@@ -91,3 +83,115 @@ def write_output(output: str | None, result: Output, fmt: str | None, input_form
         raise InputError(f"the {chosen.name} format is binary: give an output file (-o FILE)")
     chosen.load_module()
     emit(output, lambda stream: chosen.write(stream, result, precision), binary=True)
+
+
+def read_config_file(config_path: str | None) -> dict[str, Any] | None:
+    """The pipeline file's contents (stages and their parameters), or None."""
+    if config_path is None:
+        return None
+    with open_text(config_path) as stream:
+        return read_config(stream, source_name(config_path))
+
+
+def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[str, Any]):
+    """Build the pipeline from a config file, a stage list and flag overrides."""
+    return job.build(read_config_file(config_path), stages, overrides)
+
+
+def load_loaded(trajectory_path: str, constraints_path: str | None, fmt: str | None,
+                topic: str | None = None, columns: tuple[str, ...] | None = None,
+                orientation: str | None = None,
+                normalize: bool = False) -> tuple[Loaded, Resolved]:
+    """Read a trajectory (any registered format) and its constraints (resolved against it).
+
+    Returns the :class:`~laptraj.io.registry.Loaded` trajectory (with its
+    format and what writing it back needs) and the resolved constraints.
+    ``orientation`` and ``normalize`` are the ``--orientation`` and
+    ``--normalize`` options (see :func:`cli.common.pose_options`).
+    """
+    loaded = read_input(trajectory_path, fmt, topic, columns,
+                        orientation=orientation_option(orientation), normalize=normalize)
+    if constraints_path is None:
+        cset = empty()
+    else:
+        with open_text(constraints_path) as stream:
+            cset = job.read_constraints_file(stream, source_name(constraints_path))
+    return loaded, resolve(cset, loaded.trajectory)
+
+
+def load_inputs(trajectory_path: str, constraints_path: str | None, fmt: str | None,
+                orientation: str | None = None, normalize: bool = False):
+    """:func:`load_loaded`, returning the trajectory itself and the resolved constraints."""
+    loaded, resolved = load_loaded(trajectory_path, constraints_path, fmt,
+                                   orientation=orientation, normalize=normalize)
+    return loaded.trajectory, resolved
+
+
+def write_result(output: str | None, state, loaded: Loaded, fmt: str | None,
+                 precision: int | None) -> None:
+    """Write the edited (or timed) trajectory (:func:`laptraj.job.result_output`).
+
+    ``fmt`` None means: from the output's extension, else the input's format.
+    """
+    write_output(output, job.result_output(state, loaded), fmt, loaded.format, precision)
+
+
+def load_reference(reference_path: str, constraints_path: str | None,
+                   config: dict[str, Any] | None, align: bool):
+    """Read the unedited reference and its constraints, and align it as ``edit`` does.
+
+    The ``align`` stage runs with the same constraints (and the ``align``
+    parameters of the pipeline file, if one is given), so the measures
+    compare the result with the reference the edit started from.
+
+    Returns
+    -------
+    trajectory : Trajectory
+        The reference as read.
+    resolved : Resolved
+        The constraints, resolved against it.
+    aligned : ndarray, shape (n, d)
+        The aligned reference (the reference itself without constraints or
+        with ``align=False``).
+    """
+    trajectory, resolved, aligned, _, _ = load_aligned(reference_path, constraints_path, config,
+                                                       align)
+    return trajectory, resolved, aligned
+
+
+def load_aligned(reference_path: str, constraints_path: str | None,
+                 config: dict[str, Any] | None, align: bool):
+    """:func:`load_reference`, plus the aligned reference orientations (or None) and the
+    alignment (a :class:`Similarity`, the identity when there was none)."""
+    trajectory, resolved = load_inputs(reference_path, constraints_path, None)
+    if not align or resolved.count == 0:
+        return (trajectory, resolved, trajectory.points, trajectory.orientation,
+                Similarity.identity(trajectory.d))
+    state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved,
+                         check=False)
+    orientation = None if state.orientation is None else state.orientation.reference
+    transform = Similarity.from_figures(state.reports[-1].figures, trajectory.d)
+    return trajectory, resolved, state.reference, orientation, transform
+
+
+def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
+    """Read an edited (possibly timed) trajectory with the reference's coordinates.
+
+    Returns
+    -------
+    points : ndarray, shape (m, d)
+    times : ndarray, shape (m,), or None
+    velocities, accelerations : ndarray, shape (m, d), or None
+        From ``v_*`` / ``a_*`` columns, when present.
+    """
+    from laptraj.metrics import split_timed_columns
+    from laptraj.pose_timing import ANGULAR_COLUMNS
+
+    trajectory = read_input(path, None).trajectory
+    columns, table = trajectory.coordinate_columns, trajectory.points
+    if reference.orientation is not None:  # a timed pose result's angular rate columns
+        keep = [j for j, c in enumerate(columns) if c not in ANGULAR_COLUMNS]
+        columns, table = tuple(columns[j] for j in keep), table[:, keep]
+    points, velocities, accelerations = split_timed_columns(
+        columns, table, reference.coordinate_columns, source_name(path))
+    return points, trajectory.times, velocities, accelerations

@@ -11,82 +11,12 @@ import numpy as np
 from laptraj.constraints.check import constraint_metrics
 from laptraj.constraints.system import GEOMETRIC_KINDS
 from laptraj.errors import InputError
-from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics, split_timed_columns
-from laptraj.pipeline import build_pipeline, read_config, run_pipeline
-from laptraj.stages.align import Similarity
+from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
+from laptraj.pipeline import build_pipeline
 
-from .common import check_not_same, command_errors, emit, open_text, source_name
-from .edit import load_inputs
-from .ioopts import read_input
+from .common import check_not_same, command_errors, emit, format_value, source_name
+from .ioopts import load_aligned, read_config_file, read_input, read_result
 from .stageopts import param_callback
-
-
-def read_config_file(config_path: str | None) -> dict[str, Any] | None:
-    """The pipeline file's contents (stage parameters), or None."""
-    if config_path is None:
-        return None
-    with open_text(config_path) as stream:
-        return read_config(stream, source_name(config_path))
-
-
-def load_reference(reference_path: str, constraints_path: str | None,
-                   config: dict[str, Any] | None, align: bool):
-    """Read the unedited reference and its constraints, and align it as ``edit`` does.
-
-    The ``align`` stage runs with the same constraints (and the ``align``
-    parameters of the pipeline file, if one is given), so the measures
-    compare the result with the reference the edit started from.
-
-    Returns
-    -------
-    trajectory : Trajectory
-        The reference as read.
-    resolved : Resolved
-        The constraints, resolved against it.
-    aligned : ndarray, shape (n, d)
-        The aligned reference (the reference itself without constraints or
-        with ``align=False``).
-    """
-    trajectory, resolved, aligned, _, _ = load_aligned(reference_path, constraints_path, config,
-                                                       align)
-    return trajectory, resolved, aligned
-
-
-def load_aligned(reference_path: str, constraints_path: str | None,
-                 config: dict[str, Any] | None, align: bool):
-    """:func:`load_reference`, plus the aligned reference orientations (or None) and the
-    alignment (a :class:`Similarity`, the identity when there was none)."""
-    trajectory, resolved = load_inputs(reference_path, constraints_path, None)
-    if not align or resolved.count == 0:
-        return (trajectory, resolved, trajectory.points, trajectory.orientation,
-                Similarity.identity(trajectory.d))
-    state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved,
-                         check=False)
-    orientation = None if state.orientation is None else state.orientation.reference
-    transform = Similarity.from_figures(state.reports[-1].figures, trajectory.d)
-    return trajectory, resolved, state.reference, orientation, transform
-
-
-def read_result(path: str, reference) -> tuple[np.ndarray, Any, Any, Any]:
-    """Read an edited (possibly timed) trajectory with the reference's coordinates.
-
-    Returns
-    -------
-    points : ndarray, shape (m, d)
-    times : ndarray, shape (m,), or None
-    velocities, accelerations : ndarray, shape (m, d), or None
-        From ``v_*`` / ``a_*`` columns, when present.
-    """
-    from laptraj.pose_timing import ANGULAR_COLUMNS
-
-    trajectory = read_input(path, None).trajectory
-    columns, table = trajectory.coordinate_columns, trajectory.points
-    if reference.orientation is not None:  # a timed pose result's angular rate columns
-        keep = [j for j, c in enumerate(columns) if c not in ANGULAR_COLUMNS]
-        columns, table = tuple(columns[j] for j in keep), table[:, keep]
-    points, velocities, accelerations = split_timed_columns(
-        columns, table, reference.coordinate_columns, source_name(path))
-    return points, trajectory.times, velocities, accelerations
 
 
 def pose_metrics(path: str, reference_q, resolved) -> dict[str, Any]:
@@ -124,15 +54,6 @@ def laplacian_weights(config: dict[str, Any] | None) -> str:
     """The ``laplace.weights`` of a pipeline file (default ``uniform``)."""
     params = build_pipeline(config, stages=["laplace"]).steps[0][1]
     return params["weights"]
-
-
-def format_value(value: Any) -> str:
-    """A metric value for a human-readable table."""
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
 
 
 def write_metrics_table(stream: IO[str], metrics: dict[str, Any]) -> None:

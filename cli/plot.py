@@ -9,7 +9,7 @@ import click
 from laptraj.plot import figure_format, plot_trajectories, save_figure
 
 from .common import check_not_same, command_errors
-from .metrics import load_reference, read_config_file, read_result
+from .ioopts import load_reference, read_config_file, read_result
 from .stageopts import FloatList, param_callback
 
 

@@ -18,8 +18,7 @@ from .common import (
     report_options,
     source_name,
 )
-from .edit import load_loaded, write_result
-from .ioopts import input_format_options
+from .ioopts import input_format_options, load_loaded, write_result
 from .stageopts import FloatList, param_callback
 
 

@@ -22,17 +22,11 @@ import numpy as np
 from laptraj.batch.paths import output_path
 from laptraj.batch.planning import _exists_reason
 from laptraj.batch.records import DONE, FAILED, SKIPPED, FileResult, Job, _one_line
-from laptraj.constraints import ConstraintSet, empty, read_constraints, resolve
+from laptraj.constraints import ConstraintSet, empty, resolve
 from laptraj.errors import InputError, LaptrajError
-from laptraj.io import registry, write_atomic
-from laptraj.io.registry import Loaded, Output, ReadOptions
-from laptraj.pipeline import (
-    Pipeline,
-    build_pipeline,
-    result_trajectory,
-    run_pipeline,
-    timed_output,
-)
+from laptraj.io import write_atomic
+from laptraj.job import read_constraints_file, read_trajectory_file, render, run
+from laptraj.pipeline import Pipeline, build_pipeline
 
 _PIPELINES: dict[str, Pipeline] = {}
 
@@ -57,19 +51,7 @@ def _read_text(path: str, name: str) -> str:
 
 
 def _load_constraints(path: str, name: str) -> ConstraintSet:
-    fmt = "csv" if path.lower().endswith(".csv") else "yaml"
-    return read_constraints(io.StringIO(_read_text(path, name)), name, fmt)
-
-
-def _render(state, loaded: Loaded, precision: int | None) -> bytes:
-    trajectory = loaded.trajectory
-    if state.timed is not None:
-        output = timed_output(state, trajectory, loaded.context)
-    else:
-        output = Output.of_trajectory(result_trajectory(state, trajectory), loaded.context)
-    buffer = io.BytesIO()
-    registry.get(loaded.format).write(buffer, output, precision)
-    return buffer.getvalue()
+    return read_constraints_file(io.StringIO(_read_text(path, name)), name)
 
 
 def _constraint_error(state) -> float | None:
@@ -87,11 +69,7 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
     try:
         if not options.get("overwrite", False) and os.path.lexists(job.output):
             return FileResult(job.path, SKIPPED, _exists_reason(job.output))
-        if os.path.isdir(job.source):
-            raise InputError(f"{job.source_name}: is a folder, expected a file")
-        with open(job.source, "rb") as stream:
-            loaded = registry.load(stream, job.source_name,
-                                   options=ReadOptions(path=job.source))
+        loaded = read_trajectory_file(job.source, job.source_name)
         trajectory = loaded.trajectory
         if job.constraints is None:
             cset = empty()
@@ -102,9 +80,10 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
                 job.constraints, job.constraints_name or job.constraints)
         resolved = resolve(cset, trajectory)
         marks.append(time.perf_counter())
-        state = run_pipeline(pipeline, trajectory, resolved)
+        state = run(pipeline, trajectory, resolved, trajectory_name=job.source_name,
+                    constraints_name=job.constraints_name)
         marks.append(time.perf_counter())
-        data = _render(state, loaded, options.get("precision"))
+        data = render(state, loaded, options.get("precision"))
         out = _safe_output(job)
         folder = os.path.dirname(out)
         if not os.path.isdir(folder):

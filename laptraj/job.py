@@ -1,0 +1,121 @@
+"""One file through the pipeline: read, resolve, run, render.
+
+The path every command that edits one trajectory takes (``laptraj edit``,
+``laptraj retime``, each file of ``laptraj batch``, and the inputs of
+``compare`` and ``metrics``):
+
+1. :func:`read_trajectory_file` reads a trajectory in any registered format
+   (a bag folder included); :func:`read_constraints_file` reads constraints,
+   YAML or CSV by the file name (:func:`constraints_format`).
+2. :func:`laptraj.constraints.resolve` turns them into the canonical form.
+3. :func:`build` makes the pipeline from a config, a stage list and
+   overrides; :func:`run` checks that its stages get the constraints they
+   need and runs it, naming the constraints file in constraint errors.
+4. :func:`result_output` chooses what is written (the timed trajectory when
+   the pipeline retimed, else the edited one); :func:`render` encodes it.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+from collections.abc import Mapping, Sequence
+from typing import IO, Any
+
+from laptraj.constraints import ConstraintSet, Resolved, read_constraints
+from laptraj.errors import ConstraintError, InputError
+from laptraj.io import registry
+from laptraj.io.registry import Loaded, Output, ReadOptions
+from laptraj.pipeline import (
+    Pipeline,
+    build_pipeline,
+    check_supported,
+    parse_stage_list,
+    result_trajectory,
+    run_pipeline,
+    timed_output,
+)
+from laptraj.stages import EditState
+from laptraj.trajectory import Trajectory
+
+
+def constraints_format(name: str) -> str:
+    """``"csv"`` for a ``*.csv`` constraints file, else ``"yaml"``."""
+    return "csv" if name.lower().endswith(".csv") else "yaml"
+
+
+def read_constraints_file(stream: IO[str], name: str) -> ConstraintSet:
+    """Read a constraints file, YAML or CSV by its name (:func:`constraints_format`)."""
+    return read_constraints(stream, name, constraints_format(name))
+
+
+def read_trajectory_file(path: str, name: str, fmt: str | None = None,
+                         options: ReadOptions | None = None) -> Loaded:
+    """Read the trajectory file (or bag folder) ``path``; messages call it ``name``.
+
+    The format is ``fmt``, else detected from the content and the name.
+    """
+    options = options or ReadOptions(path=path)
+    folder = registry.folder_format(path)
+    if folder is not None and fmt in (None, folder.name):
+        return folder.read(None, name, options)  # type: ignore[arg-type]
+    if os.path.isdir(path):
+        raise InputError(f"{name}: is a folder, expected a file")
+    with open(path, "rb") as stream:
+        return registry.load(stream, name, fmt, options)
+
+
+def build(config: Mapping[str, Any] | None = None, stages: str | Sequence[str] | None = None,
+          overrides: Mapping[str, Mapping[str, Any]] | None = None) -> Pipeline:
+    """The pipeline of a config, a stage list (``"align,laplace"`` or names) and overrides.
+
+    A ``retime.method`` override without ``retime`` in the stages adds the
+    time-parameterization stage at the end (``laptraj edit --retime METHOD``).
+    """
+    overrides = dict(overrides or {})
+    names = parse_stage_list(stages) if isinstance(stages, str) else stages
+    append = "retime" if "method" in overrides.get("retime", {}) else None
+    return build_pipeline(config, stages=names or None, overrides=overrides, append=append)
+
+
+def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
+        trajectory_name: str, constraints_name: str | None = None) -> EditState:
+    """Run the pipeline on one trajectory; constraint errors name the constraints file.
+
+    Raises
+    ------
+    ConstraintError
+        A stage needs constraints and there are none, a stage does not
+        support a kind of constraint given, or a stage's constraint check
+        fails (the message starts with ``constraints_name``).
+    """
+    needs = [stage.name for stage, _ in pipeline.steps if stage.needs_constraints]
+    if needs and resolved.count == 0:
+        if constraints_name is None:
+            raise ConstraintError(f"{trajectory_name}: no constraints given; "
+                                  f"stage {needs[0]!r} needs some (-c FILE)")
+        raise ConstraintError(f"{constraints_name}: no constraints; "
+                              f"stage {needs[0]!r} needs at least one")
+    check_supported(pipeline, resolved)
+    try:
+        return run_pipeline(pipeline, trajectory, resolved)
+    except ConstraintError as exc:
+        where = constraints_name or "constraints"
+        if str(exc).startswith(f"{where}:"):
+            raise
+        raise ConstraintError(f"{where}: {exc}") from None
+
+
+def result_output(state: EditState, loaded: Loaded) -> Output:
+    """What to write: the timed trajectory if the pipeline retimed, else the edited one."""
+    trajectory = loaded.trajectory
+    if state.timed is not None:
+        return timed_output(state, trajectory, loaded.context)
+    return Output.of_trajectory(result_trajectory(state, trajectory), loaded.context)
+
+
+def render(state: EditState, loaded: Loaded, precision: int | None = None) -> bytes:
+    """The result of a run, encoded in the input's format (:func:`result_output`)."""
+    buffer = io.BytesIO()
+    registry.get(loaded.format).write(buffer, result_output(state, loaded), precision)
+    return buffer.getvalue()
