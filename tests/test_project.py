@@ -106,3 +106,19 @@ def test_mypy_is_clean():
     result = subprocess.run([sys.executable, "-m", "mypy", "--no-error-summary"],
                             capture_output=True, text=True, cwd=ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_how_it_works_names_modules_that_exist_and_every_package():
+    section = README.split("## How it works\n", 1)[1].split("\n## ", 1)[0]
+    named = set(re.findall(r"`(laptraj/[\w/]+(?:\.py)?/?)`", section))
+    assert named, "the section names the modules that hold each stage"
+    for path in named:
+        assert (ROOT / path).exists(), path
+    # Files named inside a package's bullet (`lm.py`) exist in some package of laptraj/.
+    files = {p.name for p in (ROOT / "laptraj").rglob("*.py")}
+    for name in re.findall(r"`(\w+\.py)`", section):
+        assert name in files, name
+    packages = {p.parent.relative_to(ROOT).as_posix() + "/"
+                for p in (ROOT / "laptraj").glob("*/__init__.py")}
+    missing = {p for p in packages if not any(n.startswith(p) for n in named)}
+    assert not missing, f"packages the section does not mention: {sorted(missing)}"
