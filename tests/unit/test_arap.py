@@ -673,3 +673,71 @@ def test_invalid_input_messages(kwargs, error, message):
 def test_cost_rejects_bad_mu():
     with pytest.raises(InputError, match=r"`mu` must be a number, got 'a'"):
         arap_cost(np.zeros((3, 2)), np.zeros((3, 2)), "a")
+
+
+@pytest.mark.parametrize("second_order", [False, True])
+def test_edge_assembly_matches_a_dense_normal_matrix(second_order):
+    # The banded system from the edge gradients against J^T J (+ curvature)
+    # built densely from the per-sample gradients, with fixed samples removed.
+    from laptraj.solvers.arap.linearization import _edge_to_sample_blocks
+
+    rng = np.random.default_rng(12)
+    n, d = 9, 2
+    reference = np.cumsum(rng.normal(size=(n, d)), axis=0)
+    points = reference + 0.3 * rng.normal(size=(n, d))
+    terms = objective._reference_terms(reference)
+    edges = geometry._edges(points.T.copy(), terms.tol)
+    lin = linearization._linearize(edges, terms, math.sqrt(MU), second_order)
+    g, _ = linearization._sample_gradients(lin)
+    blocks = None if lin.haa is None else _edge_to_sample_blocks(lin.haa, lin.hbb, lin.hab)
+    free = np.ones(n, dtype=bool)
+    free[[0, 4]] = False
+    system = normal._NormalEquations(n, d, free)
+    band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, blocks)
+    m = n - 2
+    jacobian = np.zeros((len(g), m, n * d))
+    hessian = np.zeros((n * d, n * d))
+    for t in range(m):
+        for j in range(3):
+            jacobian[:, t, (t + j) * d : (t + j + 1) * d] = g[:, j, :, t]
+        for (i, j), block in (blocks or {}).items():
+            rows, cols = slice((t + i) * d, (t + i + 1) * d), slice((t + j) * d, (t + j + 1) * d)
+            hessian[rows, cols] += block[:, :, t]
+            if i != j:
+                hessian[cols, rows] += block[:, :, t].T
+    gauss_newton = sum(jacobian[r].T @ jacobian[r] for r in range(len(g)))
+    expected = gauss_newton + hessian
+    expected_grad = sum(jacobian[r].T @ lin.r[r] for r in range(2))
+    fixed = np.flatnonzero(np.repeat(~free, d))
+    expected[fixed, :] = expected[:, fixed] = 0.0
+    expected[fixed, fixed] = 1.0
+    expected_grad[fixed] = 0.0
+    full = np.zeros_like(expected)
+    u = system.u
+    for k in range(u + 1):
+        idx = np.arange(k, n * d)
+        full[idx - k, idx] = full[idx, idx - k] = band[u - k, k:]
+    np.testing.assert_allclose(full, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+    np.testing.assert_allclose(grad, expected_grad, rtol=1e-12, atol=1e-14)
+    gn_diag = np.diagonal(gauss_newton).copy()
+    gn_diag[fixed] = 0.0
+    np.testing.assert_allclose(diag, gn_diag, rtol=1e-12, atol=1e-14)
+    # the generic assembly from per-sample gradients agrees
+    generic = normal._NormalEquations(n, d, free).assemble(g, lin.r, blocks)
+    for ours, theirs in zip((band, grad, diag), generic, strict=True):
+        np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-14)
+
+
+def test_one_blas_thread_sets_and_restores_openblas():
+    from pathlib import Path
+
+    from laptraj.solvers.blas_threads import _controls, one_blas_thread
+
+    maps = Path("/proc/self/maps")
+    loaded = maps.exists() and "openblas" in maps.read_text().lower()
+    controls = _controls()
+    assert bool(controls) == loaded  # every loaded OpenBLAS is found (Linux wheels)
+    before = [get() for get, _ in controls]
+    with one_blas_thread():
+        assert [get() for get, _ in controls] == [1] * len(controls)
+    assert [get() for get, _ in controls] == before

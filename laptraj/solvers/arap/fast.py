@@ -134,7 +134,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.rescale(diag)
             fresh = False
         report.iterations += 1
-        step, predicted = _damped_step(band, grad, damping, system.u)
+        step, predicted = _damped_step(band, grad, damping, system.u, system.work)
         if step is None:
             damping.rejected()
             continue

@@ -68,7 +68,6 @@ from laptraj.solvers.arap.linearization import (
     _bend_directions,
     _edge_to_sample_blocks,
     _linearize,
-    _sample_gradients,
 )
 from laptraj.solvers.arap.normal import (
     _MAX_DAMPING,
@@ -170,7 +169,8 @@ def _cone_curvature(cone: _Cone, terms: _Terms, g: np.ndarray, move: np.ndarray)
     Newton curvature ``1 - t_ref / p`` (small ``q``) and 1 (large ``q``:
     the tangent-plane majorizer ``|v - t_ref v / |v||^2`` of the term as a
     function of the tangent vector ``v``). Returned clipped to [0, 1].
-    ``g`` (R, 3, d, m) are the sample gradients, ``move`` (d, n) the step.
+    ``g`` (R, 3, d, m) are the sample gradients (row 0, the angle, is
+    used), ``move`` (d, n) the step.
     """
     m = len(cone.phi)
     change = g[0, 0] * move[:, :m]
@@ -239,7 +239,9 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     accepted step lowers the cost by at most ``tolerance`` (relative); or
     ``STALL_ITERATIONS`` accepted steps in a row each lower it by at most
     ``STALL_DECREASE`` without shrinking fast (the rounding-limited crawl of
-    very long stretches, condition ~ stretch length^4); or no step can
+    very long stretches, condition ~ stretch length^4), or one such step
+    shrinking geometrically so that the decrease still to come (the
+    geometric series' tail) is at most ``STALL_DECREASE``; or no step can
     lower the cost. In 1-D the angles
     (0 or pi) cannot change continuously: the tests see the length-ratio
     part of the cost only.
@@ -265,7 +267,8 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     while report.iterations < max_iterations:
         if fresh:
             lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on)
-            g, blocks = _sample_gradients(lin)
+            blocks = None if lin.haa is None else _edge_to_sample_blocks(lin.haa, lin.hbb,
+                                                                          lin.hab)
             cone = _cone(edges, terms) if cone_on else None
             fresh, stale = False, True
         if stale:
@@ -274,13 +277,13 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
                 if blocks is not None:
                     extra = {key: blocks[key] + value if key in blocks else value
                              for key, value in extra.items()}
-                band, grad, diag = system.assemble(g, lin.r, extra)
+                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, extra)
             else:
-                band, grad, diag = system.assemble(g, lin.r, blocks)
+                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, blocks)
             damping.rescale(diag)
             stale = False
         report.iterations += 1
-        step, predicted = _damped_step(band, grad, damping, system.u)
+        step, predicted = _damped_step(band, grad, damping, system.u, system.work)
         if step is None:
             if cone_on and second_order:  # indefinite: back to Gauss-Newton for now
                 second_order, fresh, slow_gauss_newton = False, True, 0
@@ -291,7 +294,8 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
         trial = points + move
         trial_cost, trial_fixed, trial_edges = _cost_parts(trial, terms, sqrt_mu)
         if cone is not None:
-            shown = _cone_curvature(cone, terms, g, move)
+            angle_rows = np.stack((-lin.x[:1], lin.x[:1] - lin.y[:1], lin.y[:1]), axis=1)
+            shown = _cone_curvature(cone, terms, angle_rows, move)
         if trial_cost < cost:
             decrease = cost - trial_cost
             damping.accepted(decrease / predicted if predicted > 0 else 0.0)
@@ -302,10 +306,14 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             if variable <= 100.0 * floor:  # near the floor: refresh it
                 floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
             relative = decrease / (variable + decrease)
-            crawl = relative <= STALL_DECREASE and decrease > STALL_RATIO * last_decrease
+            shrink = decrease / last_decrease
+            crawl = relative <= STALL_DECREASE and shrink > STALL_RATIO
             slow = slow + 1 if crawl else 0
             last_decrease = decrease
-            if variable <= floor or relative <= tolerance or slow >= STALL_ITERATIONS:
+            # A crawl shrinking geometrically by ``shrink`` has at most
+            # ``relative * shrink / (1 - shrink)`` left to gain.
+            tail = crawl and shrink < 1.0 and relative * shrink <= STALL_DECREASE * (1.0 - shrink)
+            if variable <= floor or relative <= tolerance or slow >= STALL_ITERATIONS or tail:
                 report.converged = True
                 report.stop = ("cost at its rounding floor" if variable <= floor else
                                "relative decrease at most the tolerance"

@@ -36,25 +36,41 @@ class _NormalEquations:
 
     Unknowns are ordered sample by sample (``p_0x, p_0y, p_1x, ...``). A term
     touches 3 samples, so the matrix is block pentadiagonal with (k, k)
-    blocks (k unknowns per sample), scalar upper bandwidth ``3k - 1``. The
-    blocks are accumulated with shifted slice additions on (k, k, n) arrays,
-    then copied into band storage; fixed samples get identity rows and
-    columns, which is the same as removing them.
+    blocks (k unknowns per sample), scalar upper bandwidth ``3k - 1``. Each
+    (k, k) block entry of sample offset 0, 1 or 2 is one strided row of the
+    band, into which every term's contribution is added as a shifted slice
+    (:meth:`_fill`); fixed samples get identity rows and columns, which is
+    the same as removing them. The band and the copy a damped solve
+    factorizes are allocated once and reused (at n = 1e6 they are 100 MB
+    each).
+
+    Extra terms of the objective (constraints) enter as more curvature
+    blocks ``{(j, l): (k, k, m)}`` between a term's samples ``t + j`` and
+    ``t + l`` and as more gradient, through the same :meth:`_fill`.
     """
 
     def __init__(self, n: int, k: int, free: np.ndarray):
         self.n, self.k = n, k
         self.u = 3 * k - 1
         self.size = n * k
+        self.band = np.zeros((self.u + 1, self.size))
+        self.work = np.empty_like(self.band)
         self.set_free(free)
 
     def set_free(self, free: np.ndarray) -> None:
         fixed = np.flatnonzero(~free)
         self.fixed = fixed
-        self.fixed_up1 = fixed[fixed >= 1] - 1
-        self.fixed_up2 = fixed[fixed >= 2] - 2
-        self.fixed_d1 = fixed[fixed < self.n - 1]
-        self.fixed_d2 = fixed[fixed < self.n - 2]
+        unknowns = (fixed[:, None] * self.k + np.arange(self.k)).ravel()
+        self.fixed_unknowns = unknowns
+        # Band entries (row u - dist, column j) of the fixed unknowns' rows:
+        # A[f, f + dist] sits at column f + dist.
+        rows, cols = [], []
+        for dist in range(1, self.u + 1):
+            inside = unknowns[unknowns + dist < self.size]
+            rows.append(np.full(len(inside), self.u - dist))
+            cols.append(inside + dist)
+        self.fixed_rows = np.concatenate(rows) if rows else np.zeros(0, dtype=int)
+        self.fixed_cols = np.concatenate(cols) if cols else np.zeros(0, dtype=int)
 
     def assemble(self, g: np.ndarray, r: np.ndarray, curvature: dict | None = None):
         """Band (3k, n k), gradient ``J^T r`` (n k,) and Gauss-Newton diagonal (n k,).
@@ -70,44 +86,76 @@ class _NormalEquations:
         curvature : dict, optional
             Second-order blocks ``{(j, l): (k, k, m)}`` (``j <= l``) of each
             term's samples ``t + j`` and ``t + l``.
+
+        Returns
+        -------
+        band : ndarray, shape (3k, n k)
+            The matrix in LAPACK upper band storage; the system's own
+            buffer, overwritten by the next call.
+        grad, diag : ndarray, shape (n k,)
         """
+        blocks = {(i, j): _outer_sum(g[:, i], g[:, j]) for i in range(3) for j in range(i, 3)}
+        local = g[0] * r[0] + g[1] * r[1]  # (3, k, m)
+        return self._fill(blocks, local, curvature)
+
+    def assemble_edges(self, x: np.ndarray, y: np.ndarray, r: np.ndarray,
+                       curvature: dict | None = None):
+        """:meth:`assemble` from the gradients on the edges ``a = p_1 - p_0``, ``b = p_2 - p_1``.
+
+        The sample gradients are ``(-x, x - y, y)``, so the six sample blocks
+        come from three outer sums (``X X^T``, ``X Y^T``, ``Y Y^T``), half
+        the work of :meth:`assemble`, with no (R, 3, k, m) array.
+
+        Parameters
+        ----------
+        x, y : ndarray, shape (R, k, m)
+            As :class:`~laptraj.solvers.arap.linearization._Linearization`.
+        r, curvature
+            As :meth:`assemble`.
+        """
+        xx, xy, yy = _outer_sum(x, x), _outer_sum(x, y), _outer_sum(y, y)
+        yx = np.swapaxes(xy, 0, 1)
+        blocks = {(0, 0): xx, (1, 1): xx - xy - yx + yy, (2, 2): yy,
+                  (0, 1): xy - xx, (1, 2): xy - yy, (0, 2): -xy}
+        ex = x[0] * r[0] + x[1] * r[1]
+        ey = y[0] * r[0] + y[1] * r[1]
+        return self._fill(blocks, (-ex, ex - ey, ey), curvature)
+
+    def _fill(self, blocks: dict, local, curvature: dict | None):
+        """Add the per-term blocks (j, l) and gradients (j) into the band and ``J^T r``."""
         n, k, u = self.n, self.k, self.u
         m = n - 2
-        d0 = np.zeros((k, k, n))
-        d1 = np.zeros((k, k, n - 1))
-        d0[:, :, :m] += _outer_sum(g[:, 0], g[:, 0])
-        d0[:, :, 1 : m + 1] += _outer_sum(g[:, 1], g[:, 1])
-        d0[:, :, 2:] += _outer_sum(g[:, 2], g[:, 2])
-        d1[:, :, :m] += _outer_sum(g[:, 0], g[:, 1])
-        d1[:, :, 1:] += _outer_sum(g[:, 1], g[:, 2])
-        d2 = _outer_sum(g[:, 0], g[:, 2])
-        diag = np.diagonal(d0).copy()  # (n, k), Gauss-Newton part only
-        if curvature is not None:
-            targets = {(0, 0): d0[:, :, :m], (1, 1): d0[:, :, 1 : m + 1], (2, 2): d0[:, :, 2:],
-                       (0, 1): d1[:, :, :m], (1, 2): d1[:, :, 1:], (0, 2): d2}
-            for key, block in curvature.items():
-                targets[key] += block
-        local = g[0] * r[0] + g[1] * r[1]  # (3, k, m)
-        grad = np.zeros((k, n))
-        grad[:, :m] += local[0]
-        grad[:, 1 : m + 1] += local[1]
-        grad[:, 2:] += local[2]
+        band = self.band
+        band.fill(0.0)
+        self._add(band, blocks)
+        diag = band[u].copy()  # the Gauss-Newton part only
+        if curvature:
+            self._add(band, curvature)
+        grad = np.zeros((n, k))
+        for j in range(3):
+            grad[j : j + m] += local[j].T
+        grad = grad.ravel()
         # Fixed samples: identity rows and columns, no gradient.
-        d0[:, :, self.fixed] = np.eye(k)[:, :, None]
-        d1[:, :, self.fixed_d1] = 0.0
-        d1[:, :, self.fixed_up1] = 0.0
-        d2[:, :, self.fixed_d2] = 0.0
-        d2[:, :, self.fixed_up2] = 0.0
-        grad[:, self.fixed] = 0.0
-        diag[self.fixed] = 0.0
-        band = np.zeros((u + 1, self.size))
-        for offset, block in enumerate((d0, d1, d2)):
+        band[:, self.fixed_unknowns] = 0.0
+        band[self.fixed_rows, self.fixed_cols] = 0.0
+        band[u, self.fixed_unknowns] = 1.0
+        grad[self.fixed_unknowns] = 0.0
+        diag[self.fixed_unknowns] = 0.0
+        return band, grad, diag
+
+    def _add(self, band: np.ndarray, blocks: dict) -> None:
+        """``band += `` blocks ``{(i, j): (k, k, m)}`` between samples ``t + i``, ``t + j``."""
+        k, u, m = self.k, self.u, self.n - 2
+        for (i, j), block in blocks.items():
+            offset = j - i
             for c1 in range(k):
                 for c2 in range(k):
-                    distance = offset * k + c2 - c1
-                    if distance >= 0:
-                        band[u - distance, offset * k + c2 :: k] = block[c1, c2]
-        return band, grad.T.ravel(), diag.ravel()
+                    dist = offset * k + c2 - c1
+                    if dist < 0:  # the lower triangle of a diagonal block
+                        continue
+                    # A[(t + i) k + c1, (t + j) k + c2] for t = 0 .. m - 1
+                    first = j * k + c2
+                    band[u - dist, first : first + m * k : k] += block[c1, c2]
 
 
 def _outer_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -154,9 +202,15 @@ class _Damping:
         self.growth *= 2.0
 
 
-def _damped_step(band, grad, damping: _Damping, u: int):
-    """Solve ``(A + lambda D) step = -grad``; None if not positive definite."""
-    damped = band.copy()
+def _damped_step(band, grad, damping: _Damping, u: int, work: np.ndarray | None = None):
+    """Solve ``(A + lambda D) step = -grad``; None if not positive definite.
+
+    ``work`` (the band's shape) receives the factorization; a new array
+    when omitted.
+    """
+    damped = band.copy() if work is None else work
+    if work is not None:
+        np.copyto(damped, band)
     damped[u] += damping.value * damping.weights
     _, solution, info = lapack.dpbsv(damped, -grad[:, None], overwrite_ab=1, overwrite_b=1)
     if info != 0 or not np.all(np.isfinite(solution)):

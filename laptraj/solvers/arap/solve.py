@@ -33,6 +33,7 @@ from laptraj.solvers.arap.objective import (
     arap_cost,
 )
 from laptraj.solvers.arap.svd import _svd_arap
+from laptraj.solvers.blas_threads import one_blas_thread
 
 METHODS = ("relaxed", "relaxed-fast", "svd")
 
@@ -123,6 +124,30 @@ def cost_gradient(points, reference, free, mu: float) -> np.ndarray:
     g, _ = _sample_gradients(lin)
     _, grad, _ = _NormalEquations(n, d, np.asarray(free, dtype=bool)).assemble(g, lin.r)
     return 2.0 * grad.reshape(n, d)
+
+
+def _solve(points, reference, fixed, free, method, mu, max_iterations, tolerance):
+    """The chosen method on checked input; ``(result, _Report)``."""
+    n = len(points)
+    if n < 3:
+        result, report = points.copy(), _Report(converged=True, stop="fewer than 3 samples")
+    elif method == "svd":
+        result, report = _svd_arap(points, reference, fixed, max_iterations, tolerance)
+    else:
+        solver = _relaxed_exact if method == "relaxed" else _relaxed_fast
+        flat = _subspace(points, reference)
+        if flat is None:
+            result, report = solver(points, reference, free, math.sqrt(mu), max_iterations,
+                                    tolerance)
+        else:
+            origin, basis = flat
+            reduced, report = solver((points - origin) @ basis, (reference - origin) @ basis,
+                                     free, math.sqrt(mu), max_iterations, tolerance)
+            result = origin + reduced @ basis.T
+            result[fixed] = points[fixed]
+            if arap_cost(result, reference, mu) > arap_cost(points, reference, mu):
+                result = points.copy()  # rounding of the change of basis, nothing gained
+    return result, report
 
 
 def _check_options(method, max_iterations, tolerance) -> tuple[int, float]:
@@ -220,24 +245,11 @@ def arap(
         raise ConstraintError("arap method 'svd' needs at least one fixed sample, got none")
     free = np.ones(n, dtype=bool)
     free[fixed] = False
-    if n < 3:
-        result, report = points.copy(), _Report(converged=True, stop="fewer than 3 samples")
-    elif method == "svd":
-        result, report = _svd_arap(points, reference, fixed, max_iterations, tolerance)
-    else:
-        solver = _relaxed_exact if method == "relaxed" else _relaxed_fast
-        flat = _subspace(points, reference)
-        if flat is None:
-            result, report = solver(points, reference, free, math.sqrt(mu), max_iterations,
-                                    tolerance)
-        else:
-            origin, basis = flat
-            reduced, report = solver((points - origin) @ basis, (reference - origin) @ basis,
-                                     free, math.sqrt(mu), max_iterations, tolerance)
-            result = origin + reduced @ basis.T
-            result[fixed] = points[fixed]
-            if arap_cost(result, reference, mu) > arap_cost(points, reference, mu):
-                result = points.copy()  # rounding of the change of basis, nothing gained
+    # Banded solves of bandwidth 3d - 1 and dot products: BLAS threads only
+    # cost (laptraj.solvers.blas_threads).
+    with one_blas_thread():
+        result, report = _solve(points, reference, fixed, free, method, mu, max_iterations,
+                                tolerance)
     if not report.converged:
         warnings.warn(
             f"arap ({method}) did not converge in {max_iterations} iterations; "
