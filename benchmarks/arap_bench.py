@@ -54,7 +54,7 @@ VIA_SHIFT = 0.1
 MU = 0.1
 CONVERGED = 1e-3  # relative cost gap to the best solver
 FULL_SIZES = (100, 1_000, 10_000)
-RELAXED_ONLY_SIZES = (100_000,)
+RELAXED_ONLY_SIZES = (100_000, 1_000_000)
 METHODS = ("relaxed", "relaxed-fast", "svd")
 PEERS = (("least_squares default", {}),
          ("least_squares tol=1e-15", {"ftol": 1e-15, "xtol": 1e-15, "gtol": 1e-15}))
@@ -71,6 +71,8 @@ COLUMNS = [
     Column("cost", "eq-21 cost", "sci"),
     Column("cost_gap", "cost/best - 1", "sci"),
     Column("converged", "converged", "bool"),
+    Column("cpu", "cpu (1st call)", "time"),
+    Column("memory", "peak memory", "bytes"),
     Column("time_ratio", "t/t_relaxed", "ratio"),
     Column("cost_ratio", "cost/cost_relaxed", "ratio"),
     Column("status", "status"),
@@ -249,12 +251,14 @@ def solve_with_report(start, reference, fixed, method: str):
     return result, report.iterations, [str(w.message) for w in caught]
 
 
-def _ours(n, reference, start, fixed, method, budget, min_repeats, cap) -> dict:
+def _ours(n, reference, start, fixed, method, budget, min_repeats, cap,
+          memory: bool = False) -> dict:
+    from benchmarks.common import peak_memory
     from laptraj.solvers.arap import arap, arap_cost
 
-    began = time.perf_counter()
+    began, cpu = time.perf_counter(), time.process_time()
     result, count, messages = solve_with_report(start, reference, fixed, method)
-    first = time.perf_counter() - began
+    first, cpu = time.perf_counter() - began, time.process_time() - cpu
     warned = any("did not converge" in m for m in messages)
 
     def solve():
@@ -274,6 +278,9 @@ def _ours(n, reference, start, fixed, method, budget, min_repeats, cap) -> dict:
         "iterations": count,
         "cost": arap_cost(result, reference, MU),
         "status": "hit max_iterations" if warned else "ok",
+        "cpu": cpu,
+        "memory": peak_memory(lambda: solve_with_report(start, reference, fixed, method))
+        if memory else None,
     }
 
 
@@ -296,7 +303,8 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
     for n in all_sizes:
         reference, start, fixed = problem(n)
         methods = METHODS if n in sizes else ("relaxed",)
-        rows = [_ours(n, reference, start, fixed, m, budget, min_repeats, cap) for m in methods]
+        rows = [_ours(n, reference, start, fixed, m, budget, min_repeats, cap,
+                      memory=n not in sizes) for m in methods]
         start_cost = arap_cost(start, reference, MU)
         rows.insert(0, {"n": n, "solver": "start (laplace)", "time": None, "iterations": None,
                         "cost": start_cost, "status": ""})
@@ -327,6 +335,9 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
         "same start; 'svd' minimizes the classic ARAP energy, not eq 21 (a baseline).",
         "iter.: relaxed = linear solves (accepted or rejected LM steps), relaxed-fast = sweeps, "
         "svd = local/global rounds; least_squares: residual evaluations (nfev).",
+        "cpu (1st call): process time of the first, untimed call (all threads; on a shared "
+        "machine closer to the unloaded wall time than the wall time is); peak memory: "
+        "tracemalloc's peak during one more call (sizes where only relaxed runs).",
     ]
     section.seconds = time.perf_counter() - started
     return section
@@ -356,11 +367,15 @@ def _find(section, n, solver):
 
 def _targets(section: Section) -> None:
     t = section.targets
-    for n, limit in ((1_000, 0.020), (10_000, 0.3), (100_000, 5.0)):
+    for n, limit in ((1_000, 0.020), (10_000, 0.3), (100_000, 1.0), (1_000_000, 15.0)):
         row = _find(section, n, "relaxed")
         t.append(check(f"relaxed n={size_label(n)} time", row and row["time"]["median"], limit,
                        kind="time"))
         t.append(check_flag(f"relaxed n={size_label(n)} converged", row and row["converged"]))
+    small, large = _find(section, 100_000, "relaxed"), _find(section, 1_000_000, "relaxed")
+    if small and large and small["memory"] and large["memory"]:
+        t.append(check("relaxed peak memory n=1e6 / n=1e5 (O(n): about 10)",
+                       large["memory"] / small["memory"], 11.0, kind="ratio"))
     relaxed = _find(section, 1_000, "relaxed")
     for label, _ in PEERS:
         peer = _find(section, 1_000, label)

@@ -155,6 +155,8 @@ def test_arap_section_tiny():
         assert relaxed["cost"] < start["cost"] and relaxed["converged"] is True
         assert relaxed["iterations"] >= 1
         assert min(r["cost_gap"] for r in section.rows if r["n"] == n) == 0.0
+        assert relaxed["cpu"] > 0
+    assert by[(60, "relaxed")]["memory"] is None and by[(80, "relaxed")]["memory"] > 0
 
 
 def test_retime_section_tiny():

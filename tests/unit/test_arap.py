@@ -722,10 +722,14 @@ def test_edge_assembly_matches_a_dense_normal_matrix(second_order):
     gn_diag = np.diagonal(gauss_newton).copy()
     gn_diag[fixed] = 0.0
     np.testing.assert_allclose(diag, gn_diag, rtol=1e-12, atol=1e-14)
-    # the generic assembly from per-sample gradients agrees
+    # the generic assembly from per-sample gradients agrees, and so do the
+    # 2-D Newton terms passed on the edges
     generic = normal._NormalEquations(n, d, free).assemble(g, lin.r, blocks)
-    for ours, theirs in zip((band, grad, diag), generic, strict=True):
+    on_edges = normal._NormalEquations(n, d, free).assemble_edges(
+        lin.x, lin.y, lin.r, None, None if lin.haa is None else (lin.haa, lin.hbb))
+    for ours, theirs, edge in zip((band, grad, diag), generic, on_edges, strict=True):
         np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(ours, edge, rtol=1e-12, atol=1e-14)
 
 
 def test_one_blas_thread_sets_and_restores_openblas():

@@ -267,8 +267,10 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     while report.iterations < max_iterations:
         if fresh:
             lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on)
-            blocks = None if lin.haa is None else _edge_to_sample_blocks(lin.haa, lin.hbb,
-                                                                          lin.hab)
+            # 2-D Newton terms act on the edges a and b only: added as such.
+            blocks = None if lin.haa is None or lin.hab is None else _edge_to_sample_blocks(
+                lin.haa, lin.hbb, lin.hab)
+            edge_blocks = None if lin.haa is None or lin.hab is not None else (lin.haa, lin.hbb)
             cone = _cone(edges, terms) if cone_on else None
             fresh, stale = False, True
         if stale:
@@ -277,9 +279,11 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
                 if blocks is not None:
                     extra = {key: blocks[key] + value if key in blocks else value
                              for key, value in extra.items()}
-                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, extra)
+                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, extra,
+                                                         edge_blocks)
             else:
-                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, blocks)
+                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, blocks,
+                                                         edge_blocks)
             damping.rescale(diag)
             stale = False
         report.iterations += 1

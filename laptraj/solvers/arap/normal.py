@@ -94,17 +94,20 @@ class _NormalEquations:
             buffer, overwritten by the next call.
         grad, diag : ndarray, shape (n k,)
         """
-        blocks = {(i, j): _outer_sum(g[:, i], g[:, j]) for i in range(3) for j in range(i, 3)}
+        blocks = [(i, j, _outer_sum(g[:, i], g[:, j]), 1.0) for i in range(3)
+                  for j in range(i, 3)]
         local = g[0] * r[0] + g[1] * r[1]  # (3, k, m)
-        return self._fill(blocks, local, curvature)
+        return self._fill(blocks, local, _signed(curvature))
 
     def assemble_edges(self, x: np.ndarray, y: np.ndarray, r: np.ndarray,
-                       curvature: dict | None = None):
+                       curvature: dict | None = None, edge_curvature: tuple | None = None):
         """:meth:`assemble` from the gradients on the edges ``a = p_1 - p_0``, ``b = p_2 - p_1``.
 
         The sample gradients are ``(-x, x - y, y)``, so the six sample blocks
-        come from three outer sums (``X X^T``, ``X Y^T``, ``Y Y^T``), half
-        the work of :meth:`assemble`, with no (R, 3, k, m) array.
+        are signed sums of three outer sums (``X X^T``, ``X Y^T``, ``Y Y^T``),
+        added into the band one by one: half the work of :meth:`assemble`
+        and no (R, 3, k, m) array or summed blocks (at n = 1e6 each block is
+        32 MB).
 
         Parameters
         ----------
@@ -112,25 +115,34 @@ class _NormalEquations:
             As :class:`~laptraj.solvers.arap.linearization._Linearization`.
         r, curvature
             As :meth:`assemble`.
+        edge_curvature : (haa, hbb), optional
+            Curvature blocks (k, k, m) on ``a`` and on ``b`` (2-D Newton
+            terms), added the same way (``a = p_1 - p_0``: ``+haa`` on
+            samples (0, 0) and (1, 1), ``-haa`` on (0, 1); likewise ``hbb``).
         """
         xx, xy, yy = _outer_sum(x, x), _outer_sum(x, y), _outer_sum(y, y)
         yx = np.swapaxes(xy, 0, 1)
-        blocks = {(0, 0): xx, (1, 1): xx - xy - yx + yy, (2, 2): yy,
-                  (0, 1): xy - xx, (1, 2): xy - yy, (0, 2): -xy}
+        blocks = [(0, 0, xx, 1.0), (1, 1, xx, 1.0), (1, 1, xy, -1.0), (1, 1, yx, -1.0),
+                  (1, 1, yy, 1.0), (2, 2, yy, 1.0), (0, 1, xy, 1.0), (0, 1, xx, -1.0),
+                  (1, 2, xy, 1.0), (1, 2, yy, -1.0), (0, 2, xy, -1.0)]
         ex = x[0] * r[0] + x[1] * r[1]
         ey = y[0] * r[0] + y[1] * r[1]
-        return self._fill(blocks, (-ex, ex - ey, ey), curvature)
+        extra = _signed(curvature)
+        if edge_curvature is not None:
+            haa, hbb = edge_curvature
+            extra += [(0, 0, haa, 1.0), (0, 1, haa, -1.0), (1, 1, haa, 1.0),
+                      (1, 1, hbb, 1.0), (1, 2, hbb, -1.0), (2, 2, hbb, 1.0)]
+        return self._fill(blocks, (-ex, ex - ey, ey), extra)
 
-    def _fill(self, blocks: dict, local, curvature: dict | None):
-        """Add the per-term blocks (j, l) and gradients (j) into the band and ``J^T r``."""
+    def _fill(self, blocks: list, local, curvature: list):
+        """Add the per-term blocks and gradients (one per sample of a term) into the band."""
         n, k, u = self.n, self.k, self.u
         m = n - 2
         band = self.band
         band.fill(0.0)
         self._add(band, blocks)
         diag = band[u].copy()  # the Gauss-Newton part only
-        if curvature:
-            self._add(band, curvature)
+        self._add(band, curvature)
         grad = np.zeros((n, k))
         for j in range(3):
             grad[j : j + m] += local[j].T
@@ -143,10 +155,13 @@ class _NormalEquations:
         diag[self.fixed_unknowns] = 0.0
         return band, grad, diag
 
-    def _add(self, band: np.ndarray, blocks: dict) -> None:
-        """``band += `` blocks ``{(i, j): (k, k, m)}`` between samples ``t + i``, ``t + j``."""
+    def _add(self, band: np.ndarray, blocks: list) -> None:
+        """``band += sign * block`` for each ``(i, j, block (k, k, m), sign)``.
+
+        ``block[:, :, t]`` couples samples ``t + i`` and ``t + j`` (``i <= j``).
+        """
         k, u, m = self.k, self.u, self.n - 2
-        for (i, j), block in blocks.items():
+        for i, j, block, sign in blocks:
             offset = j - i
             for c1 in range(k):
                 for c2 in range(k):
@@ -155,15 +170,21 @@ class _NormalEquations:
                         continue
                     # A[(t + i) k + c1, (t + j) k + c2] for t = 0 .. m - 1
                     first = j * k + c2
-                    band[u - dist, first : first + m * k : k] += block[c1, c2]
+                    row = band[u - dist, first : first + m * k : k]
+                    if sign > 0:
+                        row += block[c1, c2]
+                    else:
+                        row -= block[c1, c2]
+
+
+def _signed(curvature: dict | None) -> list:
+    """Curvature blocks ``{(i, j): block}`` as ``[(i, j, block, +1)]``."""
+    return [] if not curvature else [(i, j, block, 1.0) for (i, j), block in curvature.items()]
 
 
 def _outer_sum(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``sum_r a[r] b[r]^T`` column by column: (R, k, m) x (R, k, m) -> (k, k, m)."""
-    out = a[0, :, None] * b[0, None]
-    for row in range(1, len(a)):
-        out += a[row, :, None] * b[row, None]
-    return out
+    return np.einsum("rim,rjm->ijm", a, b)  # one output array, no (k, k, m) temporaries
 
 
 class _Damping:
