@@ -143,10 +143,10 @@ class _NormalEquations:
         self._add(band, blocks)
         diag = band[u].copy()  # the Gauss-Newton part only
         self._add(band, curvature)
-        grad = np.zeros((n, k))
+        per_sample = np.zeros((n, k))
         for j in range(3):
-            grad[j : j + m] += local[j].T
-        grad = grad.ravel()
+            per_sample[j : j + m] += local[j].T
+        grad = per_sample.ravel()
         # Fixed samples: identity rows and columns, no gradient.
         band[:, self.fixed_unknowns] = 0.0
         band[self.fixed_rows, self.fixed_cols] = 0.0
