@@ -19,6 +19,19 @@ from laptraj._validate import check_fixed  # noqa: F401 (re-exported)
 from laptraj.errors import ConstraintError, InputError, excerpt
 from laptraj.report import StageReport
 
+_ARRAY_FIELDS = ("points", "reference", "original", "indices", "targets", "weights",
+                 "align_mask", "times")
+
+
+def _frozen(value: Any) -> np.ndarray:
+    """``value`` as a read-only array: itself if already read-only, else a read-only copy."""
+    array = np.asarray(value)
+    base = array.base
+    if array.flags.writeable or isinstance(base, np.ndarray) and base.flags.writeable:
+        array = array.copy()
+        array.setflags(write=False)
+    return array
+
 
 @dataclasses.dataclass(frozen=True)
 class EditState:
@@ -72,6 +85,15 @@ class EditState:
     #: The whole resolved constraint system (:class:`laptraj.constraints.System`),
     #: with the kinds beyond equality rows; None when built from arrays alone.
     system: Any = None
+
+    def __post_init__(self) -> None:
+        # Read-only arrays, as TimedTrajectory's: a stage that wants to change
+        # one makes its own copy, so no stage can change another's input (at
+        # the start, points, reference and original are one array).
+        for name in _ARRAY_FIELDS:
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _frozen(value))
 
     def replace(self, **changes: Any) -> EditState:
         """Return a copy with some fields replaced."""

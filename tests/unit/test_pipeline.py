@@ -61,3 +61,19 @@ def test_similarity_copy_through_the_whole_pipeline():
     # Three samples suffice: align recovers the transform, laplace has nothing left to do.
     state = edit(points, [0, 100, -1], moved[[0, 100, -1]])
     np.testing.assert_allclose(state.points, moved, atol=1e-9)
+
+
+def test_edit_state_arrays_are_read_only_copies_of_the_caller_s():
+    from laptraj.stages.base import EditState
+
+    points = np.arange(12.0).reshape(6, 2)
+    state = EditState.start(points, [0, 5], [[1.0, 1.0], [2.0, 2.0]])
+    for name in ("points", "reference", "original", "indices", "targets", "weights",
+                 "align_mask"):
+        assert not getattr(state, name).flags.writeable, name
+    points[0] = 99.0  # the caller's array: the state keeps what it was given
+    assert state.points[0].tolist() == [0.0, 1.0]
+    with pytest.raises(ValueError, match="read-only"):
+        state.reference[1] = 0.0
+    moved = state.replace(points=state.points + 1.0)
+    assert not moved.points.flags.writeable and state.points[0].tolist() == [0.0, 1.0]
