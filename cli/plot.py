@@ -9,7 +9,7 @@ import click
 from laptraj.plot import figure_format, plot_trajectories, save_figure
 
 from .common import check_not_same, command_errors
-from .ioopts import load_reference, read_config_file, read_result
+from .ioopts import load_aligned, read_config_file, read_input, read_result
 from .stageopts import FloatList, param_callback
 
 
@@ -59,12 +59,15 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         raise click.BadParameter(f"got {len(labels)} labels for {len(results)} results",
                                  param_hint="'--label'")
     config = read_config_file(config_path)
-    trajectory, resolved, aligned = load_reference(reference, constraints_path, config, align)
-    drawn, timings = [], []
+    trajectory, resolved, aligned, aligned_q, _ = load_aligned(reference, constraints_path, config,
+                                                            align)
+    drawn, timings, poses = [], [], []
     for path in results:
         points, times, velocities, accelerations = read_result(path, trajectory)
         drawn.append(points)
         timings.append(None if times is None else (times, velocities, accelerations))
+        if aligned_q is not None:
+            poses.append(read_input(path, None).trajectory.orientation)
     names = ", ".join(result_label(p) for p in results)
     figure = plot_trajectories(
         aligned, drawn, resolved.indices, resolved.targets,
@@ -76,5 +79,6 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         profile=profile, reference_times=trajectory.times, timings=timings,
         vmax=vmax, amax=amax,
         original=trajectory.points if align and len(resolved.indices) else None,
-        system=resolved)
+        system=resolved,
+        orientations=None if aligned_q is None else (aligned_q, poses))
     save_figure(figure, output)

@@ -80,6 +80,7 @@ def plot_trajectories(
     original=None,
     original_label: str = "input (before align)",
     system=None,
+    orientations=None,
 ):
     """Draw a reference and results overlaid, with the constraint targets.
 
@@ -115,6 +116,10 @@ def plot_trajectories(
         Draw its obstacles (red), tolerance balls (blue circles), regions
         (green boxes) and bounds (dashed box) in the spatial panels (3-D:
         their projections).
+    orientations : (array-like, sequence of array-like or None), optional
+        Pose trajectories: the reference's unit quaternions ``(n, 4)`` (x, y,
+        z, w) and each result's (or None); drawn below the path as the three
+        rotation-vector components against the sample index.
 
     Returns
     -------
@@ -157,7 +162,7 @@ def plot_trajectories(
     path_rows = -(-len(pairs) // ncols)
     profile_cols = d if d <= 3 else 1
     ncols_all = max(ncols, profile_cols if profile else 1)
-    rows = path_rows + (2 if profile else 0)
+    rows = path_rows + (2 if profile else 0) + (1 if orientations is not None else 0)
     figure = Figure(figsize=(max(6.4, _PANEL_INCHES * ncols_all), 4.2 * rows + 0.6), dpi=100,
                     layout="constrained")
     grid = figure.add_gridspec(rows, ncols_all)
@@ -179,6 +184,10 @@ def plot_trajectories(
         first = first or ax
     if first is not None:
         first.legend(loc="best", fontsize="small", framealpha=0.85)
+    if orientations is not None:
+        _draw_orientations(figure, grid, path_rows, ncols_all, orientations, colors, labels,
+                           reference_label)
+        path_rows += 1
     if profile:
         _draw_profiles(figure, grid, path_rows, profile_cols, profiles, colors, labels,
                        reference_label, axes, vmax, amax)
@@ -205,6 +214,46 @@ def save_figure(figure, path: str) -> None:
 
 
 # ------------------------------------------------------------- drawing
+
+
+def rotation_vectors(quaternions) -> np.ndarray:
+    """Rotation vectors ``(n, 3)`` of a sign-continuous quaternion path, continuous
+    along it (angles in ``[0, 2 pi]``, so a path through a half turn does not jump)."""
+    q = np.asarray(quaternions, dtype=float)
+    v = q[:, :3]
+    s = np.linalg.norm(v, axis=1)
+    angle = 2.0 * np.arctan2(s, q[:, 3])
+    factor = np.where(s > 0, angle / np.where(s > 0, s, 1.0), 2.0)
+    return v * factor[:, None]
+
+
+def _draw_orientations(figure, grid, row, ncols, orientations, colors, labels, reference_label):
+    """One row of three panels: the rotation-vector components against the sample index."""
+    reference, results = orientations
+    reference_rv = rotation_vectors(reference)
+    result_rvs = [None if q is None else rotation_vectors(q) for q in results]
+    cells = [grid[row, j] for j in range(3)] if ncols >= 3 else \
+        [grid[row, :]] * 3
+    shared = ncols < 3
+    ax = None
+    for j, name in enumerate(("rx", "ry", "rz")):
+        if not shared or j == 0:
+            ax = figure.add_subplot(cells[j])
+        assert ax is not None
+        label = f"{reference_label}" if j == 0 or not shared else None
+        ax.plot(np.arange(len(reference_rv)), reference_rv[:, j], label=label,
+                **_REFERENCE_STYLE)
+        for k, rv in enumerate(result_rvs):
+            if rv is None:
+                continue
+            style = _LINESTYLES[(k + j) % len(_LINESTYLES)] if shared else \
+                _LINESTYLES[k % len(_LINESTYLES)]
+            ax.plot(np.arange(len(rv)), rv[:, j], color=colors[k], linestyle=style,
+                    linewidth=1.2, label=labels[k] if j == 0 or not shared else None)
+        ax.set_xlabel("sample")
+        ax.set_ylabel("rotation vector [rad]" if shared else f"{name} [rad]")
+    if shared and ax is not None:
+        ax.set_title("rotation vector rx, ry, rz", fontsize="small")
 
 
 def _draw_constraints(ax, system, a: int, b: int) -> None:

@@ -105,3 +105,19 @@ def test_orientation_metrics_known_values():
     assert m["orientation_shape_deviation_max"] == pytest.approx(0.05, rel=1e-10)
     assert m["max_rotation"] == pytest.approx(0.5, rel=1e-12)
     assert set(m) == set(ori.ORIENTATION_METRIC_KEYS)
+
+
+def test_plot_draws_rotation_vectors_below_the_path():
+    from laptraj.plot import plot_trajectories, rotation_vectors
+
+    traj = pose_helix(n=20)
+    out = ori.edit_orientations(traj.orientation, [19], [ori.IDENTITY])
+    figure = plot_trajectories(traj.points, [traj.points], orientations=(traj.orientation,
+                                                                         [out]))
+    assert len(figure.axes) == 6  # xy, xz, yz, then rx, ry, rz
+    assert [ax.get_ylabel() for ax in figure.axes[3:]] == ["rx [rad]", "ry [rad]", "rz [rad]"]
+    np.testing.assert_allclose(figure.axes[5].lines[1].get_ydata(), rotation_vectors(out)[:, 2])
+    # continuous through a half turn (angles up to 2 pi, no jump at pi)
+    turn = ori.exp(np.outer(np.linspace(0, 1.5 * np.pi, 50), [0, 0, 1]))
+    rv = rotation_vectors(ori.make_continuous(turn))
+    np.testing.assert_allclose(rv[:, 2], np.linspace(0, 1.5 * np.pi, 50), atol=1e-12)
