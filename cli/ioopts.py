@@ -23,6 +23,7 @@ from laptraj.pipeline import build_pipeline, read_config, run_pipeline
 from laptraj.stages.align import Similarity
 
 from .common import STDIO, emit, open_text, orientation_option, source_name
+from .stageopts import check_effective
 
 
 def _format_list() -> str:
@@ -94,8 +95,13 @@ def read_config_file(config_path: str | None) -> dict[str, Any] | None:
 
 
 def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[str, Any]):
-    """Build the pipeline from a config file, a stage list and flag overrides."""
-    return job.build(read_config_file(config_path), stages, overrides)
+    """Build the pipeline from a config file, a stage list and flag overrides.
+
+    A flag that has no effect in the pipeline's mode is a usage error.
+    """
+    pipeline = job.build(read_config_file(config_path), stages, overrides)
+    check_effective(pipeline, overrides)
+    return pipeline
 
 
 def load_loaded(trajectory_path: str, constraints_path: str | None, fmt: str | None,

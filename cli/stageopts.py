@@ -127,3 +127,22 @@ def stages_option(func: Callable[..., Any]) -> Callable[..., Any]:
         "--stages", metavar="LIST", callback=lambda ctx, param, value: check_stages(value),
         help=f"Comma-separated stages to run, in order (default: {','.join(DEFAULT_STAGES)}; "
              f"available: {', '.join(sorted(STAGES))}).")(func)
+
+
+def _setting(stage: str, p: Param, value: Any) -> str:
+    """How a user sets parameter ``p`` to ``value``: its flag, or the config key."""
+    if p.flag is None:
+        return f"{stage}.{p.name}: {value}"
+    if p.kind is bool:
+        on, _, off = p.flag.partition("/")
+        return on if value else off or f"{stage}.{p.name}: false"
+    return f"{p.flag} {value}"
+
+
+def check_effective(pipeline: Any, overrides: dict[str, dict[str, Any]]) -> None:
+    """A flag that has no effect in the chosen mode is a usage error naming what it needs."""
+    from laptraj.pipeline import inert_overrides
+
+    for stage, param, needed, values in inert_overrides(pipeline, overrides):
+        ways = " or ".join(_setting(stage.name, needed, v) for v in values)
+        raise click.UsageError(f"{param.flag} has no effect without {ways}")

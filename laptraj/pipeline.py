@@ -126,6 +126,27 @@ def build_pipeline(
     return Pipeline(tuple(steps))
 
 
+def inert_overrides(pipeline: Pipeline, overrides: Mapping[str, Mapping[str, Any]]):
+    """The overridden parameters that have no effect in the pipeline's chosen mode.
+
+    Returns
+    -------
+    list of (Stage, Param, Param, tuple)
+        The stage, the parameter given, the parameter it depends on (its
+        ``applies_when``) and the values of that parameter under which it acts.
+    """
+    out = []
+    for stage, params in pipeline.steps:
+        for key in overrides.get(stage.name, {}):
+            param = stage.param(key)
+            if param.applies_when is None:
+                continue
+            name, values = param.applies_when
+            if params[name] not in values:
+                out.append((stage, param, stage.param(name), values))
+    return out
+
+
 def _config_stages(config: Mapping[str, Any], where: str) -> list[str]:
     raw = config.get("stages", list(DEFAULT_STAGES))
     if isinstance(raw, str):

@@ -40,7 +40,7 @@ STAGE = Stage(
               "relaxed (exact eq 21), relaxed-fast (the paper's approximation) or svd",
               choices=METHODS, flag="--arap"),
         Param("mu", float, 0.1, "weight of the length-ratio terms of eq 21", minimum=0,
-              maximum=1e100, flag="--mu"),
+              maximum=1e100, flag="--mu", applies_when=("method", ("relaxed", "relaxed-fast"))),
         Param("max_iterations", int, 100, "iteration limit (warns when reached), at most 100000",
               minimum=1, maximum=100_000, flag="--arap-iterations"),
         Param("tolerance", float, 1e-10, "relative cost decrease that counts as converged",

@@ -138,7 +138,11 @@ class Param:
     ``kind`` is one of ``float``, ``int``, ``bool``, ``str`` or ``"floats"``
     (one number or a list of numbers, e.g. per-axis limits). ``flag`` is the
     command-line flag of ``laptraj edit`` that sets it (``None`` for none);
-    a boolean flag may be given as ``"--on/--off"``.
+    a boolean flag may be given as ``"--on/--off"``. ``applies_when`` is
+    ``(name, values)`` for a parameter that has an effect only when the
+    stage's parameter ``name`` is one of ``values`` (``omega`` only with
+    ``hard: false``); giving it on the command line otherwise is a usage
+    error (:func:`laptraj.pipeline.inert_overrides`).
     """
 
     name: str
@@ -152,6 +156,7 @@ class Param:
     #: Largest accepted value (iteration counts are bounded so that bounded
     #: input takes bounded time; weights so the solvers can represent them).
     maximum: float | None = None
+    applies_when: tuple[str, tuple[Any, ...]] | None = None
 
     def validate(self, value: Any, where: str) -> Any:
         """Check one value (from YAML or the command line) and normalize it."""

@@ -107,6 +107,7 @@ STAGE = Stage(
             minimum=0.0,
             exclusive_minimum=True,
             flag="--duration",
+            applies_when=("method", ("quintic",)),
         ),
         Param(
             "dt",
