@@ -55,6 +55,8 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
         {"shapes": ("Sshape",), "speed_sizes": (1_000, 100_000), "budget": 0.3},
     ),
     "batch": ("benchmarks.batch_section", {}, {"files": 100, "repeats": 1}),
+    "replan": ("benchmarks.replan_bench", {},
+               {"steps": 200, "arap_steps": 100, "pipe_steps": 100}),
 }
 
 DEFAULT_OUTPUT = Path(__file__).resolve().parent / "results.json"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import re
 from typing import Any
 
 import click
@@ -21,6 +23,28 @@ from .ioopts import input_format_options, load_loaded, load_pipeline, write_resu
 from .stageopts import stage_options, stage_overrides, stages_option
 
 
+def _hold_value(ctx: click.Context, param: click.Parameter, value: str | None):
+    """``--hold-until 420`` (a sample) or ``--hold-until 4.2`` (a time, seconds)."""
+    if value is None:
+        return None
+    text = value.strip()
+    if re.fullmatch(r"[+-]?[0-9]+", text):
+        return ("index", int(text), "--hold-until")
+    number = r"[+-]?([0-9]+\.[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?[0-9]+[eE][+-]?[0-9]+"
+    if re.fullmatch(number, text) and math.isfinite(float(text)):
+        return ("time", float(text), "--hold-until")
+    raise click.BadParameter(f"expected a sample index (420) or a time (4.2), got {value!r}")
+
+
+def hold_option(func):
+    """Add ``--hold-until INDEX|T``."""
+    return click.option(
+        "--hold-until", "hold", metavar="INDEX|T", callback=_hold_value,
+        help="Samples up to INDEX (a whole number) or up to time T (a number with a point, "
+             "seconds) were executed: keep them, and the two after, exactly as recorded "
+             "(see 'hold' in the constraints file).")(func)
+
+
 @click.command()
 @click.argument("trajectory", metavar="TRAJECTORY")
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",
@@ -34,13 +58,15 @@ from .stageopts import stage_options, stage_overrides, stages_option
 @click.option("--precision", type=click.IntRange(1, 17), metavar="P",
               help="Write numbers with P significant digits (default: shortest exact form).")
 @pose_options
+@hold_option
 @report_options
 @stage_options
 @command_errors
 def edit(trajectory: str, constraints_path: str | None, output: str, config_path: str | None,
          stages: str | None, fmt: str | None, out_fmt: str | None, topic: str | None,
          columns: tuple[str, ...] | None, precision: int | None, orientation: str | None,
-         normalize: bool, report_path: str | None, verbose: bool, **kwargs: Any) -> None:
+         normalize: bool, hold: tuple | None, report_path: str | None, verbose: bool,
+         **kwargs: Any) -> None:
     """Move constrained samples of TRAJECTORY and keep the rest of its shape.
 
     TRAJECTORY is a file in any format listed under --format ('-' for stdin). The constraints file
@@ -54,7 +80,7 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     check_report_path(report_path, trajectory, constraints_path, config_path, output)
     pipeline = load_pipeline(config_path, stages, overrides)
     loaded, resolved = load_loaded(trajectory, constraints_path, fmt, topic, columns,
-                                   orientation, normalize)
+                                   orientation, normalize, hold)
     constraints_name = source_name(constraints_path) if constraints_path else None
     state = job.run(pipeline, loaded.trajectory, resolved, trajectory_name=source_name(trajectory),
                     constraints_name=constraints_name)

@@ -106,8 +106,8 @@ def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[s
 
 def load_loaded(trajectory_path: str, constraints_path: str | None, fmt: str | None,
                 topic: str | None = None, columns: tuple[str, ...] | None = None,
-                orientation: str | None = None,
-                normalize: bool = False) -> tuple[Loaded, Resolved]:
+                orientation: str | None = None, normalize: bool = False,
+                hold: tuple | None = None) -> tuple[Loaded, Resolved]:
     """Read a trajectory (any registered format) and its constraints (resolved against it).
 
     Returns the :class:`~laptraj.io.registry.Loaded` trajectory (with its
@@ -122,6 +122,11 @@ def load_loaded(trajectory_path: str, constraints_path: str | None, fmt: str | N
     else:
         with open_text(constraints_path) as stream:
             cset = job.read_constraints_file(stream, source_name(constraints_path))
+    if hold is not None:  # --hold-until: the hold kind's part, as the file would give it
+        if "hold" in cset.parts:
+            raise InputError(f"{cset.parts['hold'][2]}: give the hold in the constraints "
+                             "file or as --hold-until, not both")
+        cset = dataclasses.replace(cset, parts={**cset.parts, "hold": hold})
     return loaded, resolve(cset, loaded.trajectory)
 
 

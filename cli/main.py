@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str, str]] = {
     "metrics": ("metrics", "metrics", "Measure an edit: constraint error, shape deviation."),
     "plot": ("plot", "plot", "Draw reference and results overlaid (png, svg, pdf)."),
     "compare": ("compare", "compare", "Run several methods on one input and report."),
+    "replan": ("replan", "replan", "Re-edit for target updates streamed as JSON lines."),
 }
 
 

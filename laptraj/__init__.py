@@ -8,6 +8,7 @@ parameterization (:func:`retime`), and the stages registered in :data:`laptraj.s
 """
 
 from laptraj.constraints import read_constraints, resolve
+from laptraj.editor import Editor
 from laptraj.errors import ConstraintError, InputError, LaptrajError, SolverError
 from laptraj.io import read_trajectory, write_trajectory
 from laptraj.pipeline import EditResult, build_pipeline, edit, run_pipeline
@@ -31,6 +32,7 @@ __all__ = [
     "ArapReport",
     "ConstraintError",
     "EditResult",
+    "Editor",
     "InputError",
     "LaplaceSystem",
     "LaptrajError",

@@ -266,6 +266,9 @@ def align(points, indices, targets, *, scale: bool = True, rotation: bool = True
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
+    if state.system is not None and "hold" in state.system.kinds:
+        # A similarity would move the executed samples, which stay as recorded.
+        return state.replace(figures={"skipped": "hold: the executed samples stay as recorded"})
     if state.system is not None and state.system.balls:
         # Equality targets and the centres of tolerance balls.
         indices, targets, _ = state.system.align_targets()
@@ -319,6 +322,6 @@ STAGE = Stage(
     "only, the orientations are aligned alone).",
     # Fits the equality targets and the centres of tolerance balls; the other
     # kinds do not move the reference.
-    supports=CANONICAL_KINDS | {"orientation"},
+    supports=CANONICAL_KINDS | {"orientation", "hold"},
     edits_orientation=True,
 )

@@ -48,5 +48,5 @@ STAGE = Stage(
     ),
     help="Relaxed ARAP (eqs 17-23): restore angles and length ratios of the reference; "
     "acts on positions (orientations stay as laplace made them).",
-    supports=frozenset({"position", "orientation"}),
+    supports=frozenset({"position", "orientation", "hold"}),
 )

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from laptraj.constraints.system import CANONICAL_KINDS, GEOMETRIC_KINDS
+from laptraj.errors import ConstraintError
 from laptraj.solvers.banded import REFINE_FROM
 from laptraj.solvers.laplace import (
     ENDS,
@@ -130,6 +131,8 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     from laptraj.orientation import edit_stage_state
 
     kinds = state.system.kinds if state.system is not None else frozenset()
+    if "hold" in kinds:
+        _check_hold(state, params)
     if kinds & GEOMETRIC_KINDS:
         from laptraj.solvers.constrained import laplace_constrained
 
@@ -153,6 +156,17 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     points = system.solve(state.targets)
     state = state.replace(points=points, figures=solve_figures(state, points, system))
     return edit_stage_state(state)
+
+
+def _check_hold(state: EditState, params: Mapping[str, Any]) -> None:
+    """A hold keeps its samples exactly: hard constraints, positions only."""
+    where = state.system.extra["hold"].where
+    if not params["hard"]:
+        raise ConstraintError(f"{where}: a hold keeps the executed samples exactly and needs "
+                              "hard constraints (leave out --soft / laplace.hard: false)")
+    if state.orientation is not None:
+        raise ConstraintError(f"{where}: a hold is not supported on a pose trajectory "
+                              "(orientation columns)")
 
 
 def solve_figures(state: EditState, points: np.ndarray, system: LaplaceSystem) -> dict:
@@ -196,5 +210,5 @@ STAGE = Stage(
     "orientations keep their neighbour relative rotations and meet orientation "
     "constraints exactly.",
     edits_orientation=True,
-    supports=CANONICAL_KINDS | {"orientation"},
+    supports=CANONICAL_KINDS | {"orientation", "hold"},
 )

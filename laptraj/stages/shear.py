@@ -99,5 +99,5 @@ STAGE = Stage(
     help="Piecewise shearing baseline (Fig. 5); replaces laplace: use align,shear. "
     "Orientation corrections are interpolated by SLERP in arc length.",
     edits_orientation=True,
-    supports=frozenset({"position", "orientation"}),
+    supports=frozenset({"position", "orientation", "hold"}),
 )

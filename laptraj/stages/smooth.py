@@ -83,5 +83,5 @@ STAGE = Stage(
     ),
     help="Laplacian smoothing baseline (eq 24): constrained samples and endpoints held; "
     "acts on positions (orientations stay as laplace made them).",
-    supports=frozenset({"position", "orientation"}),
+    supports=frozenset({"position", "orientation", "hold"}),
 )

@@ -27,6 +27,7 @@ from laptraj.constraints.kinds import (
     bounds,
     closed,
     direction,
+    hold,
     obstacles,
     orientation,
     position,
@@ -44,6 +45,7 @@ KINDS: dict[str, Kind] = {
         obstacles.KIND,
         closed.KIND,
         orientation.KIND,
+        hold.KIND,
     )
 }
 

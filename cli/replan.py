@@ -1,0 +1,124 @@
+"""``laptraj replan``: re-edit a trajectory for every target update read on stdin."""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+import click
+
+from laptraj.errors import ConstraintError, InputError, LaptrajError
+from laptraj.io.registry import Output
+
+from .common import command_errors, fail, source_name
+from .ioopts import load_loaded, load_pipeline, write_output
+from .stageopts import stage_options, stage_overrides, stages_option
+
+#: Constraint kinds a replanning session takes.
+REPLAN_KINDS = frozenset({"position", "hold"})
+
+
+@click.command()
+@click.argument("trajectory", metavar="TRAJECTORY")
+@click.option("-c", "--constraints", "constraints_path", metavar="FILE", required=True,
+              help="Constraints file: the constrained samples and their first targets "
+                   "(position constraints, and optionally a hold).")
+@click.option("-o", "--output", "output_dir", metavar="DIR",
+              help="Write each plan to DIR/plan-LINE.<format> (LINE: the update's line "
+                   "number, six digits) and print {\"line\", \"file\"} on stdout instead "
+                   "of the plan.")
+@click.option("--output-format", "out_fmt", metavar="NAME",
+              help="Format of the plan files with -o (default: the input's).")
+@click.option("--config", "config_path", metavar="FILE",
+              help="Pipeline file (YAML): stages and their parameters.")
+@stages_option
+@stage_options
+@command_errors
+def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_fmt: str | None,
+           config_path: str | None, stages: str | None, **kwargs: Any) -> None:
+    """Re-edit TRAJECTORY for every target update read from stdin, one JSON line each.
+
+    Set-up (reading, the pipeline, the Laplacian system) happens once; every
+    update reuses it, and ARAP starts from the previous plan. An update is a
+    JSON object such as
+
+        {"targets": {"-1": [0.4, 0.2]}, "hold_until": 420}
+
+    "targets" maps constrained samples (index as text; negative counts from
+    the end) to new positions, the others keep theirs; "hold_until" (or
+    "hold_until_time") is the last executed sample, kept as recorded from
+    then on (null lifts it). Each plan goes to stdout as one JSON line
+    {"line", "hold_until", "columns", "t" (with a time column), "points"}.
+    A malformed update gives one Error line on stderr naming its line
+    number and is skipped; the end of input ends the session (exit 0).
+    Stages: align, laplace and arap (default: all three).
+    """
+    from laptraj.replan import Session
+
+    pipeline = load_pipeline(config_path, stages, stage_overrides(kwargs))
+    loaded, resolved = load_loaded(trajectory, constraints_path, None)
+    cname = source_name(constraints_path)
+    extra = sorted(resolved.kinds - REPLAN_KINDS)
+    if extra:
+        raise ConstraintError(f"{cname}: replan takes position constraints and a hold, "
+                              f"not {extra[0]} constraints")
+    traj = loaded.trajectory
+    hold = resolved.extra.get("hold")
+    free = resolved.indices > hold.pinned if hold is not None else resolved.indices >= 0
+    if not free.any():
+        raise ConstraintError(f"{cname}: no constrained sample outside the hold to move")
+    if output_dir is not None and not os.path.isdir(output_dir):
+        raise InputError(f"{output_dir}: no such folder (create it first)")
+    try:
+        session = Session(traj.points, resolved.indices[free], resolved.targets[free],
+                          stages=pipeline.names,
+                          params={s.name: dict(p) for s, p in pipeline.steps},
+                          times=traj.times, hold_until=None if hold is None else hold.until)
+    except LaptrajError as exc:
+        raise fail(f"{cname}: {exc}") from None
+    _serve(session, traj, loaded, output_dir, out_fmt)
+
+
+def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -> None:
+    from laptraj.replan import parse_update, plan_line
+
+    columns = traj.coordinate_columns
+    for number, line in enumerate(_lines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            plan = session.update(parse_update(line))
+            if output_dir is None:
+                text = plan_line(number, plan, columns, session.hold, traj.times)
+            else:
+                path = _write_plan(output_dir, number, plan, traj, loaded, out_fmt)
+                text = f'{{"line":{number},"file":{_json_string(path)}}}'
+        except LaptrajError as exc:
+            click.echo(f"Error: <stdin>:{number}: {exc}", err=True)
+            continue
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+
+
+def _lines():
+    stream = sys.stdin.buffer
+    for raw in stream:
+        yield raw.decode("utf-8", errors="replace")
+
+
+def _write_plan(output_dir: str, number: int, plan, traj, loaded, out_fmt: str | None) -> str:
+    from laptraj.io import registry
+
+    fmt = registry.output_format(None, out_fmt, loaded.format)
+    suffix = fmt.suffixes[0] if fmt.suffixes else f".{fmt.name}"
+    path = os.path.join(output_dir, f"plan-{number:06d}{suffix}")
+    write_output(path, Output.of_trajectory(traj.with_points(plan), loaded.context),
+                 fmt.name, loaded.format, None)
+    return path
+
+
+def _json_string(text: str) -> str:
+    import json
+
+    return json.dumps(text)

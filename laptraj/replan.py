@@ -1,0 +1,191 @@
+"""A replanning session: target updates in, plans out, one JSON line each.
+
+The library side of ``laptraj replan``. A :class:`Session` holds one
+:class:`~laptraj.editor.Editor` per hold (an update may move the executed
+prefix on) and the current targets; :meth:`Session.update` takes one
+update, as parsed from a JSON line, and returns the new plan.
+
+An update is a JSON object with any of:
+
+- ``"targets"``: ``{"SAMPLE": [x, y, ...], ...}``: new positions for
+  constrained samples (keys are sample indices as text, negative counting
+  from the end, or ``start``/``end``); the other targets stay as they were;
+- ``"hold_until"``: the last executed sample (``null`` lifts the hold), or
+  ``"hold_until_time"``: the same as a time; a hold stays in effect until an
+  update changes it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from laptraj.constraints.values import ALIASES
+from laptraj.editor import Editor
+from laptraj.errors import ConstraintError, InputError
+
+#: Keys an update may have.
+UPDATE_KEYS = ("targets", "hold_until", "hold_until_time")
+
+
+class Session:
+    """The state of a replanning session.
+
+    Parameters
+    ----------
+    reference : ndarray, shape (n, d)
+    indices : array-like of int, shape (k,)
+        The constrained samples (from the constraints file), k >= 1.
+    targets : array-like, shape (k, d)
+        Their targets at the start.
+    stages, params, times :
+        As for :class:`~laptraj.editor.Editor`.
+    hold_until : int, optional
+        The hold at the start (from the constraints file).
+    """
+
+    def __init__(self, reference, indices, targets, *, stages: Sequence[str],
+                 params: Mapping[str, Mapping[str, Any]] | None = None, times=None,
+                 hold_until: int | None = None):
+        self.free = Editor(reference, indices, stages=stages, params=params, times=times)
+        self.n, self.d = self.free.reference.shape
+        self.targets = np.array(targets, dtype=float)
+        self._slot = {int(i): j for j, i in enumerate(self.free.indices)}
+        self.plan: np.ndarray | None = None
+        self.editor, self._mask = self.free, np.ones(len(self._slot), dtype=bool)
+        if hold_until is not None:
+            self.editor, self._mask = self._held(hold_until)
+
+    @property
+    def hold(self) -> int | None:
+        """The last executed sample (None: no hold)."""
+        return self.editor.hold
+
+    def update(self, update: Any) -> np.ndarray:
+        """Apply one update (a parsed JSON object) and return the new plan (n, d).
+
+        Raises InputError / ConstraintError naming the key at fault; the
+        session is unchanged then.
+        """
+        if not isinstance(update, dict):
+            raise InputError(f"expected a JSON object with {', '.join(UPDATE_KEYS)}, "
+                             f"got {type(update).__name__}")
+        unknown = sorted(set(update) - set(UPDATE_KEYS))
+        if unknown:
+            raise InputError(f"unknown key {unknown[0]!r} (expected {', '.join(UPDATE_KEYS)})")
+        targets = self._targets(update.get("targets", {}))
+        editor, mask = self._editor_for(update)
+        plan = editor.solve(targets[mask])
+        self.editor, self._mask, self.targets, self.plan = editor, mask, targets, plan
+        return plan
+
+    def _held(self, hold: int) -> tuple[Editor, np.ndarray]:
+        """An Editor keeping samples 0..hold of the current plan (the recording before
+        the first plan), with the alignment of the current plan frozen; constraints
+        on executed samples are done and drop out."""
+        from laptraj.constraints.kinds.hold import JUNCTION
+
+        base = self.free
+        pinned = min(hold + JUNCTION, self.n - 1)
+        mask = base.indices > pinned
+        if not mask.any():
+            raise ConstraintError(f"hold_until: {hold} leaves no constrained sample to move "
+                                  f"(the last is {int(base.indices.max())})")
+        stages = [s for s in base.stages if s != "align"]
+        editor = Editor(self.editor.last_reference, base.indices[mask], stages=stages,
+                        params={s: base.params[s] for s in stages}, times=base.times,
+                        hold_until=hold, executed=self.plan)
+        return editor, mask
+
+    def _targets(self, given: Any) -> np.ndarray:
+        if not isinstance(given, dict):
+            raise InputError(f"targets: expected an object {{\"SAMPLE\": [x, ...]}}, "
+                             f"got {type(given).__name__}")
+        targets = self.targets.copy()
+        for key, value in given.items():
+            sample = self._sample(key)
+            where = f"targets[{key!r}]"
+            if (not isinstance(value, list) or len(value) != self.d
+                    or not all(_is_number(v) for v in value)):
+                raise InputError(f"{where}: expected a list of {self.d} finite numbers")
+            targets[self._slot[sample]] = value
+        return targets
+
+    def _sample(self, key: str) -> int:
+        text = key.strip()
+        if text in ALIASES:
+            value = ALIASES[text]
+        else:
+            try:
+                value = int(text, 10)
+            except ValueError:
+                raise InputError(f"targets: {key!r} is not a sample index") from None
+        sample = value + self.n if value < 0 else value
+        if sample not in self._slot:
+            known = ", ".join(str(i) for i in sorted(self._slot))
+            raise ConstraintError(f"targets: sample {key} has no constraint to move "
+                                  f"(constrained samples: {known})")
+        return sample
+
+    def _editor_for(self, update: Mapping[str, Any]) -> tuple[Editor, np.ndarray]:
+        if "hold_until" in update and "hold_until_time" in update:
+            raise InputError("give hold_until or hold_until_time, not both")
+        if "hold_until" in update:
+            value = update["hold_until"]
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+                raise InputError(f"hold_until: expected a sample index or null, got {value!r}")
+            hold = value
+            if hold is not None:
+                from laptraj.constraints.kinds.hold import last_executed
+
+                hold = last_executed("index", hold, None, self.n, "hold_until")
+        elif "hold_until_time" in update:
+            value = update["hold_until_time"]
+            if not _is_number(value):
+                raise InputError(f"hold_until_time: expected a finite number, got {value!r}")
+            from laptraj.constraints.kinds.hold import last_executed
+
+            hold = last_executed("time", float(value), self.free.times, self.n,
+                                 "hold_until_time")
+        else:
+            return self.editor, self._mask
+        if hold == self.editor.hold:
+            return self.editor, self._mask
+        if hold is None:
+            return self.free, np.ones(len(self._slot), dtype=bool)
+        return self._held(hold)
+
+
+def _is_number(value: Any) -> bool:
+    return (not isinstance(value, bool) and isinstance(value, (int, float))
+            and math.isfinite(value))
+
+
+def parse_update(line: str) -> Any:
+    """One JSON line (NaN and Infinity, which are not JSON, are refused)."""
+    def refuse(token: str) -> Any:
+        raise InputError(f"{token} is not a JSON number")
+
+    try:
+        return json.loads(line, parse_constant=refuse)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not JSON: {exc.msg} at column {exc.colno}") from None
+    except RecursionError:
+        raise InputError("not JSON: nested too deeply") from None
+
+
+def plan_line(number: int, plan: np.ndarray, columns: Sequence[str],
+              hold: int | None, times: np.ndarray | None = None) -> str:
+    """A plan as one JSON line: ``{"line", "hold_until", "columns", ["t",] "points"}``.
+
+    Numbers are the shortest text that reads back to the same float.
+    """
+    record: dict[str, Any] = {"line": number, "hold_until": hold, "columns": list(columns)}
+    if times is not None:
+        record["t"] = times.tolist()
+    record["points"] = plan.tolist()
+    return json.dumps(record, allow_nan=False, separators=(",", ":"))

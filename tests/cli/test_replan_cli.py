@@ -1,0 +1,181 @@
+"""``laptraj replan`` sessions and ``hold`` / ``--hold-until`` in ``laptraj edit``."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from laptraj_cli.main import cli
+
+import laptraj
+from laptraj.editor import Editor
+
+
+def _write_inputs(tmp_path, n=40, hold=None):
+    s = np.linspace(0, 1, n)
+    p = np.column_stack([10 * s, 3 * np.sin(3 * s)])
+    t = np.linspace(0, 0.1 * (n - 1), n)
+    rows = zip(t.tolist(), p.tolist(), strict=True)
+    lines = ["t,x,y"] + [f"{a!r},{b!r},{c!r}" for a, (b, c) in rows]
+    (tmp_path / "ref.csv").write_text("\n".join(lines) + "\n")
+    spec = "constraints:\n  - index: 0\n    position: [0.0, 0.0]\n" \
+           "  - index: -1\n    position: [11.0, 1.0]\n"
+    if hold is not None:
+        spec += f"hold: {hold}\n"
+    (tmp_path / "spec.yaml").write_text(spec)
+    return p, t
+
+
+def _run(tmp_path, stdin, *args):
+    result = CliRunner().invoke(cli, ["replan", str(tmp_path / "ref.csv"), "-c",
+                                      str(tmp_path / "spec.yaml"), *args], input=stdin)
+    return result
+
+
+def test_session_with_good_and_malformed_updates(tmp_path):
+    p, t = _write_inputs(tmp_path)
+    stdin = "\n".join([
+        '{"targets": {"-1": [11.5, 1.0]}}',
+        'not json',
+        '{"targets": {"7": [1, 2]}}',
+        '{"targets": {"-1": [1, NaN]}}',
+        '',
+        '{"targets": {"end": [12.0, 0.5]}, "hold_until": 15}',
+        '{"targets": {"-1": [12.5, 0.5]}}',
+        '{"hold_until": null}',
+        '{"colour": 1}',
+    ]) + "\n"
+    result = _run(tmp_path, stdin, "--stages", "align,laplace")
+    assert result.exit_code == 0
+    records = [json.loads(line) for line in result.stdout.splitlines()]
+    assert [r["line"] for r in records] == [1, 6, 7, 8]
+    assert [r["hold_until"] for r in records] == [None, 15, 15, None]
+    errors = result.stderr.splitlines()
+    assert errors == [
+        "Error: <stdin>:2: not JSON: Expecting value at column 1",
+        "Error: <stdin>:3: targets: sample 7 has no constraint to move "
+        "(constrained samples: 0, 39)",
+        "Error: <stdin>:4: NaN is not a JSON number",
+        "Error: <stdin>:9: unknown key 'colour' (expected targets, hold_until, "
+        "hold_until_time)",
+    ]
+    plans = [np.array(r["points"]) for r in records]
+    assert records[0]["columns"] == ["x", "y"] and records[0]["t"] == t.tolist()
+    # Plan 1 equals a fresh edit; later plans keep the executed prefix of plan 1 bit for bit.
+    expected = laptraj.edit(p, [0, -1], [[0, 0], [11.5, 1.0]], stages=("align", "laplace"))
+    np.testing.assert_allclose(plans[0], expected.points, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(plans[1][:18], plans[0][:18])
+    np.testing.assert_array_equal(plans[2][:18], plans[0][:18])
+    np.testing.assert_array_equal(plans[2][-1], [12.5, 0.5])
+    # The hold lifted: a fresh edit for the latest targets again.
+    lifted = laptraj.edit(p, [0, -1], [[0, 0], [12.5, 0.5]], stages=("align", "laplace"))
+    np.testing.assert_allclose(plans[3], lifted.points, rtol=0, atol=1e-12)
+
+
+def test_plans_to_files(tmp_path):
+    _write_inputs(tmp_path)
+    out = tmp_path / "plans"
+    out.mkdir()
+    result = _run(tmp_path, '{"targets": {"-1": [11.5, 1.0]}}\n', "-o", str(out),
+                  "--stages", "align,laplace")
+    assert result.exit_code == 0, result.stderr
+    record = json.loads(result.stdout)
+    assert record == {"line": 1, "file": str(out / "plan-000001.csv")}
+    text = (out / "plan-000001.csv").read_text().splitlines()
+    assert text[0] == "t,x,y" and len(text) == 41
+
+
+def test_replan_refuses_what_it_cannot_take(tmp_path):
+    _write_inputs(tmp_path)
+    (tmp_path / "spec.yaml").write_text(
+        "constraints:\n  - index: -1\n    position: [11, 1]\n    tolerance: 0.1\n")
+    result = _run(tmp_path, "")
+    assert result.exit_code == 1
+    assert "replan takes position constraints and a hold, not ball constraints" in result.stderr
+    _write_inputs(tmp_path)
+    result = _run(tmp_path, "", "--stages", "align,shear")
+    assert result.exit_code == 1
+    assert "an Editor runs the stages align, laplace, arap; got 'shear'" in result.stderr
+
+
+def test_replan_through_a_pipe(tmp_path):
+    """A controller process drives the session through a real pipe."""
+    _write_inputs(tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "laptraj_cli.main", "replan", str(tmp_path / "ref.csv"),
+         "-c", str(tmp_path / "spec.yaml"), "--stages", "align,laplace"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "MPLBACKEND": "Agg"})
+    goals = []
+    for step in range(3):
+        goal = [11.0 + 0.1 * step, 1.0]
+        proc.stdin.write(json.dumps({"targets": {"-1": goal}}) + "\n")
+        proc.stdin.flush()
+        reply = json.loads(proc.stdout.readline())  # answered before the next update
+        goals.append(reply["points"][-1])
+    proc.stdin.close()
+    assert proc.wait(timeout=60) == 0
+    assert goals == [[11.0, 1.0], [11.1, 1.0], [11.2, 1.0]]
+
+
+# ------------------------------------------------------------- edit --hold-until
+
+
+def _edit(tmp_path, *args):
+    return CliRunner().invoke(cli, ["edit", str(tmp_path / "ref.csv"), *args])
+
+
+def _only_goal(tmp_path, extra=""):
+    (tmp_path / "goal.yaml").write_text(
+        "constraints:\n  - index: -1\n    position: [11.0, 1.5]\n" + extra)
+    return str(tmp_path / "goal.yaml")
+
+
+@pytest.mark.parametrize("flag, file_hold, k", [
+    (["--hold-until", "12"], "", 12),
+    (["--hold-until", "1.25"], "", 12),
+    ([], "hold: {until: 12}\n", 12),
+    ([], "hold: {until_time: 1.25}\n", 12),
+    ([], "hold: {until: -28}\n", 12),
+])
+def test_edit_hold_keeps_prefix(tmp_path, flag, file_hold, k):
+    p, t = _write_inputs(tmp_path)
+    goal = _only_goal(tmp_path, file_hold)
+    result = _edit(tmp_path, "-c", goal, *flag)
+    assert result.exit_code == 0, result.stderr
+    rows = np.array([[float(v) for v in line.split(",")]
+                     for line in result.stdout.splitlines()[1:]])
+    original = np.column_stack([t, p])
+    np.testing.assert_array_equal(rows[: k + 3], original[: k + 3])
+    assert np.abs(rows[k + 3:] - original[k + 3:]).max() > 0.01
+    editor = Editor(p, [-1], hold_until=k)
+    np.testing.assert_allclose(rows[:, 1:], editor.solve([[11.0, 1.5]]), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("args, extra, code, message", [
+    (["--hold-until", "x"], "", 2, "expected a sample index (420) or a time (4.2)"),
+    (["--hold-until", "40"], "", 1, "until 40 is out of range for 40 samples"),
+    (["--hold-until", "-0.5"], "", 1, "until_time -0.5 is before the first sample"),
+    (["--hold-until", "37"], "", 1, "moves sample 39, which the hold keeps as recorded"),
+    (["--hold-until", "5", "--soft"], "", 1, "needs hard constraints"),
+    (["--hold-until", "5"], "hold: {until: 3}\n", 1, "not both"),
+    ([], "hold: {until: 1, until_time: 2}\n", 1, "expected {until: INDEX} or {until_time: T}"),
+    ([], "hold: 5\n", 1, "expected {until: INDEX} or {until_time: T}"),
+    ([], "hold: {until: 2.5}\n", 1, "expected a whole sample number"),
+    (["--hold-until", "5", "--retime", "quintic", "--duration", "2"], "", 1,
+     "stage 'retime' does not support hold constraints"),
+])
+def test_edit_hold_errors(tmp_path, args, extra, code, message):
+    _write_inputs(tmp_path)
+    goal = _only_goal(tmp_path, extra)
+    out = tmp_path / "out.csv"
+    result = _edit(tmp_path, "-c", goal, "-o", str(out), *args)
+    assert result.exit_code == code
+    assert message in result.stderr
+    assert len(result.stderr.strip().splitlines()[-1:]) == 1
+    assert not out.exists()
