@@ -80,7 +80,7 @@ def test_obstacle_distance_and_support():
 
 def test_registry_names_every_kind():
     assert set(KINDS) == {"position", "region", "direction", "bounds", "obstacle", "closed",
-                          "orientation"}
+                          "orientation", "hold"}
 
 
 @pytest.mark.parametrize(
