@@ -13,16 +13,75 @@ import numpy as np
 from laptraj.errors import ConstraintError, InputError
 
 
-def check_fixed(fixed, n: int) -> np.ndarray:
-    """Held sample indices as a sorted unique int array; raise on bad values."""
-    index = np.asarray(fixed).ravel()
+def sample_indices(values, n: int, name: str) -> np.ndarray:
+    """Sample indices of an ``n``-sample trajectory as an int array; -1 is the last sample.
+
+    The one rule for every index the library takes: integers in ``-n .. n-1``,
+    negative ones counting from the end (as in constraint files).
+
+    Raises
+    ------
+    InputError
+        Indices that are not integers.
+    ConstraintError
+        An index outside ``-n .. n-1``.
+    """
+    index = np.asarray(values).ravel()
     if index.size == 0:
         return np.zeros(0, dtype=np.intp)
     if not np.issubdtype(index.dtype, np.integer):
-        raise InputError(f"`fixed` must hold integer indices, got dtype {index.dtype}")
-    bad = index[(index < 0) | (index >= n)]
+        raise InputError(f"{name} indices must be integers, got dtype {index.dtype}")
+    bad = index[(index < -n) | (index >= n)]
     if bad.size:
         raise ConstraintError(
-            f"`fixed` index {int(bad[0])} is out of range: expected 0 <= index < {n}"
+            f"{name} index {int(bad[0])} is out of range: expected {-n} <= index < {n}"
         )
-    return np.unique(index.astype(np.intp))
+    index = index.astype(np.intp)
+    return np.where(index < 0, index + n, index)
+
+
+def constraint_weights(values, k: int) -> np.ndarray:
+    """Per-constraint weights ``(k,)``: ones when None, else positive finite numbers."""
+    if values is None:
+        return np.ones(k)
+    weights = np.asarray(values, dtype=float).ravel()
+    if weights.shape != (k,):
+        raise InputError(f"Expected {k} constraint weights, got {weights.size}")
+    if not (np.all(np.isfinite(weights)) and np.all(weights > 0)):
+        raise InputError("constraint weights must be positive finite numbers")
+    return weights
+
+
+def check_fixed(fixed, n: int) -> np.ndarray:
+    """Held sample indices as a sorted unique int array (:func:`sample_indices`)."""
+    return np.unique(sample_indices(fixed, n, "`fixed`"))
+
+
+def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
+    """Validate ``points (n, d)``, unique integer ``indices (k,)`` and ``targets (k, d)``,
+    all finite and k >= 1; return them as arrays, negative indices counted from the end
+    (:func:`sample_indices`).
+
+    ``stage`` names the caller in the "needs at least one constraint" message.
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[0] < min_samples or points.shape[1] < 1:
+        raise InputError(f"Expected points with shape (n, d), n >= {min_samples}, "
+                         f"got shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise InputError("points contain non-finite values")
+    n, d = points.shape
+    indices = np.asarray(indices).ravel()
+    if indices.size == 0:
+        raise ConstraintError(f"{stage} needs at least one constraint, got none")
+    indices = sample_indices(indices, n, "constraint")
+    if len(np.unique(indices)) != len(indices):
+        raise ConstraintError("constraint indices must be unique")
+    targets = np.asarray(targets, dtype=float)
+    if targets.shape != (len(indices), d):
+        raise InputError(
+            f"Expected targets with shape ({len(indices)}, {d}), got shape {targets.shape}"
+        )
+    if not np.all(np.isfinite(targets)):
+        raise InputError("targets contain non-finite values")
+    return points, indices, targets

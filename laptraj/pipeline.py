@@ -19,6 +19,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from laptraj._validate import constraint_weights as check_constraint_weights
+from laptraj._validate import sample_indices
 from laptraj.constraints import Resolved
 from laptraj.constraints.check import check_result
 from laptraj.errors import ConstraintError, InputError
@@ -329,7 +331,7 @@ def edit(
     *,
     stages: Sequence[str] = DEFAULT_STAGES,
     params: Mapping[str, Mapping[str, Any]] | None = None,
-    weights=None,
+    constraint_weights=None,
     times=None,
 ) -> EditResult:
     """Run a pipeline on arrays: the library form of ``laptraj edit``.
@@ -344,8 +346,10 @@ def edit(
         Stage names, default ``("align", "laplace", "arap")``.
     params : mapping, optional
         ``{stage: {param: value}}``.
-    weights : array-like, shape (k,), optional
-        Per-constraint weights (soft constraints).
+    constraint_weights : array-like, shape (k,), optional
+        Per-constraint weights of soft constraints, positive finite (default
+        1); the Laplacian weighting scheme is ``params={"laplace": {"weights":
+        ...}}``.
     times : array-like, shape (n,), optional
 
     Returns
@@ -358,13 +362,7 @@ def edit(
     if points.ndim != 2 or len(points) < 2:
         raise InputError(f"Expected points with shape (n, d), n >= 2, got shape {points.shape}")
     n, d = points.shape
-    idx = np.asarray(indices).ravel()
-    if idx.size and not np.issubdtype(idx.dtype, np.integer):
-        raise InputError(f"constraint indices must be integers, got dtype {idx.dtype}")
-    idx = idx.astype(np.intp)
-    if idx.size and (idx.min() < -n or idx.max() >= n):
-        raise ConstraintError(f"constraint index out of range for {n} samples")
-    idx = np.where(idx < 0, idx + n, idx)
+    idx = sample_indices(indices, n, "constraint")
     if len(np.unique(idx)) != len(idx):
         raise ConstraintError("constraint indices must be unique")
     tg = np.asarray(targets, dtype=float)
@@ -372,9 +370,7 @@ def edit(
         raise InputError(f"Expected targets with shape ({len(idx)}, {d}), got shape {tg.shape}")
     if not np.all(np.isfinite(tg)):
         raise InputError("targets contain non-finite values")
-    w = np.ones(len(idx)) if weights is None else np.asarray(weights, dtype=float).ravel()
-    if w.shape != idx.shape:
-        raise InputError(f"Expected {len(idx)} constraint weights, got {w.size}")
+    w = check_constraint_weights(constraint_weights, len(idx))
     order = np.argsort(idx, kind="stable")
     resolved = Resolved(idx[order], tg[order], w[order], np.ones(len(idx), dtype=bool))
     columns = tuple(f"x{j}" for j in range(d))

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import constraint_weights as check_constraint_weights
 from laptraj.errors import ConstraintError, InputError, SolverError
 from laptraj.solvers.banded import REFINE_FROM, BandedLaplace, row_mask
 
@@ -583,17 +584,11 @@ def _penalties(hard, omega, constraint_weights, k):
     """Soft-row weights ``omega * w_c`` (None for hard constraints), checked."""
     if not hard and not (np.isfinite(omega) and omega > 0):
         raise InputError(f"`omega` must be a positive finite number, got {omega!r}")
-    if constraint_weights is None:
-        constraint_weights = np.ones(k)
-    constraint_weights = np.asarray(constraint_weights, dtype=float).ravel()
-    if constraint_weights.shape != (k,):
-        raise InputError(f"Expected {k} constraint weights, got {constraint_weights.size}")
-    if hard:
+    if hard:  # the weights act only on soft rows: their count is checked, not their values
+        if constraint_weights is not None and np.size(constraint_weights) != k:
+            raise InputError(f"Expected {k} constraint weights, got {np.size(constraint_weights)}")
         return None
-    positive = np.all(np.isfinite(constraint_weights)) and np.all(constraint_weights > 0)
-    if not positive:
-        raise InputError("constraint weights must be positive finite numbers")
-    penalties = omega * constraint_weights
+    penalties = omega * check_constraint_weights(constraint_weights, k)
     if penalties.min() < 1e-100 or penalties.max() > 1e100:
         raise InputError("soft constraint weights (omega times weight) must lie between "
                          f"1e-100 and 1e100, got {penalties.min():g} to {penalties.max():g}")

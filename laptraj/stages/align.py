@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import sample_indices
 from laptraj.constraints.system import CANONICAL_KINDS
 from laptraj.errors import ConstraintError, InputError
 from laptraj.stages.base import EditState, Param, Stage
@@ -254,11 +255,7 @@ def align(points, indices, targets, *, scale: bool = True, rotation: bool = True
     indices = np.asarray(indices).ravel()
     if indices.size == 0:
         raise ConstraintError("align needs at least one constrained sample, got none")
-    if not np.issubdtype(indices.dtype, np.integer):
-        raise InputError(f"alignment indices must be integers, got dtype {indices.dtype}")
-    n = len(points)
-    if indices.min() < -n or indices.max() >= n:
-        raise ConstraintError(f"alignment index out of range for {n} samples")
+    indices = sample_indices(indices, len(points), "alignment")
     transform = similarity_from_correspondences(
         points[indices], targets, scale=scale, rotation=rotation
     )

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from laptraj._validate import check_fixed  # noqa: F401 (re-exported)
-from laptraj.errors import ConstraintError, InputError, excerpt
+from laptraj._validate import check_fixed, check_problem  # noqa: F401 (re-exported)
+from laptraj.errors import InputError, excerpt
 from laptraj.report import StageReport
 
 _ARRAY_FIELDS = ("points", "reference", "original", "indices", "targets", "weights",
@@ -230,37 +230,3 @@ class Stage:
             if p.name == name:
                 return p
         raise KeyError(name)
-
-
-def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
-    """Validate ``points (n, d)``, unique in-range integer ``indices (k,)`` and
-    ``targets (k, d)``, all finite and k >= 1; return them as arrays.
-
-    ``stage`` names the caller in the "needs at least one constraint" message.
-    """
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[0] < min_samples or points.shape[1] < 1:
-        raise InputError(f"Expected points with shape (n, d), n >= {min_samples}, "
-                         f"got shape {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise InputError("points contain non-finite values")
-    n, d = points.shape
-    indices = np.asarray(indices).ravel()
-    if indices.size == 0:
-        raise ConstraintError(f"{stage} needs at least one constraint, got none")
-    if not np.issubdtype(indices.dtype, np.integer):
-        raise InputError(f"constraint indices must be integers, got dtype {indices.dtype}")
-    indices = indices.astype(np.intp)
-    if indices.min() < 0 or indices.max() >= n:
-        bad = indices[(indices < 0) | (indices >= n)][0]
-        raise ConstraintError(f"constraint index {bad} is out of range for {n} samples")
-    if len(np.unique(indices)) != len(indices):
-        raise ConstraintError("constraint indices must be unique")
-    targets = np.asarray(targets, dtype=float)
-    if targets.shape != (len(indices), d):
-        raise InputError(
-            f"Expected targets with shape ({len(indices)}, {d}), got shape {targets.shape}"
-        )
-    if not np.all(np.isfinite(targets)):
-        raise InputError("targets contain non-finite values")
-    return points, indices, targets

@@ -137,7 +137,7 @@ def test_laplace_soft_figures_include_the_weighted_misses():
     idx = np.array([0, 30, 79])
     targets = points[idx] + [[0.0, 0.0], [0.5, 2.0], [1.0, -1.0]]
     w = np.array([1.0, 2.0, 0.5])
-    result = edit(points, idx, targets, stages=["laplace"], weights=w,
+    result = edit(points, idx, targets, stages=["laplace"], constraint_weights=w,
                   params={"laplace": {"hard": False, "omega": 0.05}})
     figures = result.report("laplace").figures
     misses = np.linalg.norm(result.points[idx] - targets, axis=1)
