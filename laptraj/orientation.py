@@ -253,12 +253,19 @@ def _spread(param, indices, corrections):
     rel = log(multiply(conjugate(c[:-1]), c[1:]))  # (k - 1, 3)
     angle = np.sqrt(np.sum(rel**2, axis=1))
     axis = rel / np.where(angle > 0, angle, 1.0)[:, None]
-    if k == 2:  # one stretch: no gathers
-        seg = np.zeros(n, dtype=np.intp)
+    # c_j * exp(h u) = sin(h) (c_j * (u, 0)) + cos(h) c_j: per stretch two constant
+    # quaternions, so each sample costs 2 products per component (exact for h = 0)
+    turn = np.stack(_mul(tuple(c[:-1].T), (*axis.T, np.zeros(k - 1))), axis=1)
+    if k == 2:  # one stretch: constants instead of gathers
+        seg = None
         lo, hi = idx[0], idx[1]
+        half_angle, a_part, b_part = 0.5 * angle[0], turn[0], c[0]
     else:
         seg = np.clip(np.searchsorted(idx, np.arange(n), side="right") - 1, 0, k - 2)
         lo, hi = idx[seg], idx[seg + 1]
+        half_angle = 0.5 * angle[seg]
+        a_part = tuple(turn[seg, j] for j in range(4))
+        b_part = tuple(c[seg, j] for j in range(4))
     span = u[hi] - u[lo]
     if param is None or np.all(span > 0):
         tau = np.clip((u - u[lo]) / span, 0.0, 1.0)
@@ -266,10 +273,9 @@ def _spread(param, indices, corrections):
         by_index = span <= 0
         num = np.where(by_index, np.arange(n) - lo, u - u[lo])
         tau = np.clip(num / np.where(by_index, hi - lo, span), 0.0, 1.0)
-    half = (0.5 * angle[seg]) * tau
-    sin = np.sin(half)
-    step = (axis[seg, 0] * sin, axis[seg, 1] * sin, axis[seg, 2] * sin, np.cos(half))
-    return _mul(tuple(c[seg, j] for j in range(4)), step)
+    half = half_angle * tau
+    sin, cos = np.sin(half), np.cos(half)
+    return tuple(sin * a_part[j] + cos * b_part[j] for j in range(4))
 
 
 def edit_orientations(reference, indices, targets, param=None) -> np.ndarray:
