@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.common import Column, Section, check, peak_memory, ratio, time_call
+from benchmarks.common import Column, Section, check, peak_memory, ratio, time_group
 
 NAME = "orientation"
 TITLE = "orientation: pose edits (align,laplace) vs CartesianDMP, LASA shapes lifted to 3-D"
@@ -223,12 +223,13 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
         state = run_pipeline(*inputs)
         first = time.perf_counter() - t0
         small = n <= 10_000
-        timing = time_call(lambda inputs=inputs: run_pipeline(*inputs),
-                           budget=budget if small else 0.0, min_repeats=5 if small else 2,
-                           warmup=False)
-        floor = time_call(lambda p=pipeline, t=plain, c=system: run_pipeline(p, t, c),
-                          budget=budget if small else 0.0, min_repeats=5 if small else 2,
-                          warmup=False)
+        # interleaved repetitions: the same load on the pose edit and its floor
+        timings = time_group(
+            {"pose": lambda inputs=inputs: run_pipeline(*inputs),
+             "floor": lambda p=pipeline, t=plain, c=system: run_pipeline(p, t, c)},
+            budget=budget if small else 0.0, min_repeats=20 if small else 2,
+            max_repeats=500, warmup=False)
+        timing, floor = timings["pose"], timings["floor"]
         memory = peak_memory(lambda inputs=inputs: run_pipeline(*inputs)) if n >= 100_000 \
             else None
         dev = _measures(points, q, state.points, state.orientation.current, goal)
