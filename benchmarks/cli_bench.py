@@ -4,11 +4,14 @@ Input: the bundled ``samples/jshape.csv`` (a LASA demo, 1000 samples) and
 its constraints file. Commands, each a fresh process of this interpreter's
 environment, output to a file in a temporary folder:
 
-* ``python -c "import numpy, scipy.linalg, yaml, click"``: the imports the
-  job cannot avoid, the floor;
+* ``python -c "import numpy, yaml, click"``: the imports a job on numpy
+  alone cannot avoid, the floor of ``--stages align,laplace`` (target:
+  at most 1.25x);
 * ``laptraj edit ... --stages align,laplace``;
-* ``laptraj edit ... --stages align,laplace,arap`` (when the arap stage is
-  registered);
+* ``python -c "import numpy, scipy.linalg, yaml, click"``: the floor of
+  the default pipeline, which needs scipy for arap (target: at most 1.3x);
+* ``laptraj edit ... --stages align,laplace,arap`` (the default pipeline,
+  when the arap stage is registered);
 * ``python -c pass``: the bare interpreter, for scale.
 
 ``laptraj`` is the console script next to ``sys.executable`` when it
@@ -45,6 +48,7 @@ COLUMNS = [
     Column("command", "command"),
     Column("time", "wall time median [min, max] xreps", "timing"),
     Column("floor_ratio", "t/t_floor", "ratio"),
+    Column("floor", "floor"),
 ]
 
 
@@ -73,6 +77,16 @@ def _run(argv: list[str], cwd: str, env: dict[str, str]) -> float:
     return elapsed
 
 
+NUMPY_FLOOR = "import numpy, yaml, click"
+NUMPY_FLOOR_LABEL = f"floor: python -c '{NUMPY_FLOOR}'"
+SCIPY_FLOOR_LABEL = f"floor with scipy: python -c '{FLOOR}'"
+#: Command label -> (the floor it is compared with, the target ratio).
+TARGETS = {
+    "laptraj edit --stages align,laplace": (NUMPY_FLOOR_LABEL, 1.25),
+    "laptraj edit --stages align,laplace,arap": (SCIPY_FLOOR_LABEL, 1.3),
+}
+
+
 def commands(workdir: str) -> dict[str, list[str]]:
     """The measured commands, by label."""
     from laptraj.stages import STAGES
@@ -80,10 +94,10 @@ def commands(workdir: str) -> dict[str, list[str]]:
     laptraj = laptraj_command()
     edit = [*laptraj, "edit", str(SAMPLE), "-c", str(CONSTRAINTS)]
     out = {
-        "floor: python -c 'import numpy, scipy.linalg, yaml, click'":
-            [sys.executable, "-c", FLOOR],
+        NUMPY_FLOOR_LABEL: [sys.executable, "-c", NUMPY_FLOOR],
         "laptraj edit --stages align,laplace":
             [*edit, "--stages", "align,laplace", "-o", os.path.join(workdir, "a.csv")],
+        SCIPY_FLOOR_LABEL: [sys.executable, "-c", FLOOR],
     }
     if "arap" in STAGES:
         out["laptraj edit --stages align,laplace,arap"] = [
@@ -108,18 +122,22 @@ def run(*, repeats: int = 20) -> Section:
             for label, argv in argvs.items():
                 samples[label].append(_run(argv, workdir, env))
     timings = {label: Timing.of(values) for label, values in samples.items()}
-    floor_label = next(iter(timings))
-    floor = timings[floor_label].median
     for label, timing in timings.items():
+        floor_label = TARGETS.get(label, (NUMPY_FLOOR_LABEL, None))[0]
+        is_floor = label.startswith("floor")
         section.rows.append({
             "command": label,
             "argv": argvs[label],
             "time": timing.as_dict(),
-            "floor_ratio": None if label == floor_label else ratio(timing.median, floor),
+            "floor": None if is_floor else floor_label.split(": ", 1)[1],
+            "floor_ratio": None if is_floor else ratio(timing.median,
+                                                       timings[floor_label].median),
         })
-    row = section.rows[1]
-    section.targets.append(check("edit align,laplace / import floor", row["floor_ratio"], 1.3,
-                                 kind="ratio"))
+    for label, (floor_label, target) in TARGETS.items():
+        row = next((r for r in section.rows if r["command"] == label), None)
+        section.targets.append(check(f"{label.removeprefix('laptraj ')} / "
+                                     f"{floor_label.split(': ', 1)[1]}",
+                                     row and row["floor_ratio"], target, kind="ratio"))
     if "arap" not in STAGES:
         section.notes.append("align,laplace,arap: not available (no 'arap' stage registered)")
     section.notes.append(f"laptraj = {' '.join(laptraj_command())}; input "

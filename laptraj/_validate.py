@@ -13,6 +13,26 @@ import numpy as np
 from laptraj.errors import ConstraintError, InputError
 
 
+def has_duplicates(index: np.ndarray) -> bool:
+    """Whether a 1-D integer array repeats a value.
+
+    A sort instead of ``np.unique``, whose first call imports ``numpy.ma``
+    (tens of milliseconds of start-up for every ``laptraj edit``).
+    """
+    ordered = np.sort(index)
+    return bool(np.any(ordered[1:] == ordered[:-1]))
+
+
+def unique_sorted(index: np.ndarray) -> np.ndarray:
+    """The sorted distinct values of a 1-D array (``np.unique`` without numpy.ma)."""
+    ordered = np.sort(index)
+    if ordered.size == 0:
+        return ordered
+    keep = np.ones(ordered.size, dtype=bool)
+    keep[1:] = ordered[1:] != ordered[:-1]
+    return ordered[keep]
+
+
 def sample_indices(values, n: int, name: str) -> np.ndarray:
     """Sample indices of an ``n``-sample trajectory as an int array; -1 is the last sample.
 
@@ -54,7 +74,7 @@ def constraint_weights(values, k: int) -> np.ndarray:
 
 def check_fixed(fixed, n: int) -> np.ndarray:
     """Held sample indices as a sorted unique int array (:func:`sample_indices`)."""
-    return np.unique(sample_indices(fixed, n, "`fixed`"))
+    return unique_sorted(sample_indices(fixed, n, "`fixed`"))
 
 
 def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
@@ -75,7 +95,7 @@ def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
     if indices.size == 0:
         raise ConstraintError(f"{stage} needs at least one constraint, got none")
     indices = sample_indices(indices, n, "constraint")
-    if len(np.unique(indices)) != len(indices):
+    if has_duplicates(indices):
         raise ConstraintError("constraint indices must be unique")
     targets = np.asarray(targets, dtype=float)
     if targets.shape != (len(indices), d):

@@ -42,6 +42,7 @@ import dataclasses
 
 import numpy as np
 
+from laptraj._validate import has_duplicates
 from laptraj.errors import InputError
 
 #: Input quaternions whose norm differs from 1 by more than this are refused
@@ -312,7 +313,7 @@ def edit_orientations(reference, indices, targets, param=None) -> np.ndarray:
     n = len(q)
     if idx.size == 0:
         return make_continuous(q)
-    if idx.min() < 0 or idx.max() >= n or len(np.unique(idx)) != len(idx):
+    if idx.min() < 0 or idx.max() >= n or has_duplicates(idx):
         raise InputError(f"orientation constraint indices must be unique in 0..{n - 1}")
     order = np.argsort(idx)
     idx, t = idx[order], normalize(t[order])

@@ -20,7 +20,7 @@ from typing import IO, Any
 import numpy as np
 
 from laptraj._validate import constraint_weights as check_constraint_weights
-from laptraj._validate import sample_indices
+from laptraj._validate import has_duplicates, sample_indices
 from laptraj.constraints import Resolved
 from laptraj.constraints.check import check_result
 from laptraj.errors import ConstraintError, InputError
@@ -363,7 +363,7 @@ def edit(
         raise InputError(f"Expected points with shape (n, d), n >= 2, got shape {points.shape}")
     n, d = points.shape
     idx = sample_indices(indices, n, "constraint")
-    if len(np.unique(idx)) != len(idx):
+    if has_duplicates(idx):
         raise ConstraintError("constraint indices must be unique")
     tg = np.asarray(targets, dtype=float)
     if tg.shape != (len(idx), d):

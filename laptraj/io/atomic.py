@@ -24,7 +24,6 @@ import contextlib
 import io
 import os
 import re
-import secrets
 import stat
 import sys
 from collections.abc import Callable, Iterator
@@ -98,7 +97,7 @@ def _temporary_name(folder: str, base: str) -> str:
     raw = os.fsencode(base)
     room = max(1, _name_max(folder) - _TEMP_EXTRA)
     stem = os.fsdecode(raw[:room])
-    return f".{stem}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    return f".{stem}.{os.getpid()}.{os.urandom(4).hex()}.tmp"  # not secrets: it imports hmac
 
 
 def _message(exc: OSError) -> str:

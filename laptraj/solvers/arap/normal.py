@@ -13,7 +13,6 @@ O(n d^3). :class:`_Damping` holds ``lambda`` and the scaling ``D``
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lapack
 
 #: relaxed: a run of this many accepted steps each lowering the cost by at
 #: most STALL_DECREASE (relative) and by more than STALL_RATIO times the step
@@ -233,6 +232,8 @@ def _damped_step(band, grad, damping: _Damping, u: int, work: np.ndarray | None 
     if work is not None:
         np.copyto(damped, band)
     damped[u] += damping.value * damping.weights
+    from scipy.linalg import lapack  # imported here: only arap needs scipy
+
     _, solution, info = lapack.dpbsv(damped, -grad[:, None], overwrite_ab=1, overwrite_b=1)
     if info != 0 or not np.all(np.isfinite(solution)):
         return None, 0.0

@@ -1,0 +1,63 @@
+"""Start-up: align and uniform-weight laplace run on numpy alone.
+
+A shell pipeline calling ``laptraj edit`` once per file pays the imports
+every time, so the stages that need only numpy must not load scipy (or
+anything heavier). Checked in a fresh interpreter, which records the
+modules loaded by the whole command.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+HEAVY = ("scipy", "toppra", "matplotlib", "pyarrow", "dask", "clarabel", "rosbags", "numpy.ma")
+
+PROBE = """
+import json, sys
+from laptraj_cli.main import main
+sys.argv = ["laptraj", *{args!r}]
+try:
+    main()
+except SystemExit as exc:
+    code = exc.code or 0  # click exits with None on success
+else:
+    code = 0
+heavy = sorted(m for m in sys.modules if m.split(".")[0] in {heavy!r} or m in {heavy!r})
+sys.stderr.write(json.dumps({{"code": code, "heavy": heavy}}) + "\\n")
+"""
+
+
+def loaded(args, cwd) -> dict:
+    probe = PROBE.format(args=list(args), heavy=HEAVY)
+    done = subprocess.run([sys.executable, "-c", probe], cwd=cwd, capture_output=True,
+                          text=True, check=False, timeout=120)
+    return json.loads(done.stderr.strip().splitlines()[-1])
+
+
+def test_edit_align_laplace_loads_no_scipy(tmp_path):
+    out = tmp_path / "out.csv"
+    result = loaded(["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+                     str(ROOT / "samples" / "jshape.constraints.yaml"),
+                     "--stages", "align,laplace", "-o", str(out)], tmp_path)
+    assert result["code"] == 0
+    assert result["heavy"] == []
+    edited = np.loadtxt(out, delimiter=",", skiprows=1, comments="#")
+    assert edited.shape[0] == 1000 and np.all(np.isfinite(edited))
+
+
+def test_soft_and_free_ends_load_no_scipy_but_scale_weights_do(tmp_path):
+    base = ["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+            str(ROOT / "samples" / "jshape.constraints.yaml"), "--stages", "laplace"]
+    soft = loaded([*base, "--soft", "--omega", "10", "--ends", "free", "-o",
+                   str(tmp_path / "a.csv")], tmp_path)
+    assert soft["code"] == 0 and soft["heavy"] == []
+    # Scale-dependent weights take the banded solve (scipy's LAPACK): the
+    # probe sees the import, so it would also see one on the paths above.
+    scale = loaded([*base, "--weights", "scale", "-o", str(tmp_path / "b.csv")], tmp_path)
+    assert scale["code"] == 0 and "scipy.linalg" in scale["heavy"]
