@@ -6,18 +6,28 @@ n points), three constraints (start, middle, end moved by seeded offsets
 of size 1-2), uniform weights, endpoint rows kept; soft mode uses
 ``omega = SOFT_OMEGA``.
 
-Per n and mode: laptraj's :func:`laptraj.laplace`, the naive solve (eq 14
-through the normal equations, :func:`benchmarks.reference.naive_penalty`)
-and, for hard constraints, the normal equations after eliminating the
-constraints (:func:`benchmarks.reference.naive_eliminated`). Figures: median
-time with spread, peak traced memory, the relative error
-``max |P' - P'_ref| / max |P'_ref - P|`` against the exact reference, and
-the speed and error ratios of each peer to laptraj. Reference:
-``tests/oracles.py::piecewise_cubic_laplace`` (hard and soft constraints),
-cross-checked in every run against
-:func:`benchmarks.reference.piecewise_cubic_solve`, the same structural idea
-written independently (hard mode), and against a dense SVD solve at small n
-in the tests.
+Per n and mode: laptraj's :func:`laptraj.laplace` (the closed form for
+uniform weights), the banded augmented solve it used before for the same
+problem (``LaplaceSystem(..., method="banded")``, still the path for
+scale-dependent weights), the naive solve (eq 14 through the normal
+equations, :func:`benchmarks.reference.naive_penalty`) and, for hard
+constraints, the normal equations after eliminating the constraints
+(:func:`benchmarks.reference.naive_eliminated`). The floor row is one array
+pass over the same data, ``P + D`` (reference plus the exact displacement,
+allocating the result), timed in the same run. Figures: median time with
+spread, peak traced memory and its ratio to the output array, the relative
+error ``max |P' - P'_ref| / max |P'_ref - P|`` against the exact
+reference, and the speed and error ratios of each peer to laptraj.
+Reference: ``tests/exact.py`` (the optimum in exact rational arithmetic, at
+every 1/1000 of the samples and around each constraint), cross-checked in
+every run against ``tests/oracles.py::piecewise_cubic_laplace`` and
+:func:`benchmarks.reference.piecewise_cubic_solve` (hard mode), and against a
+dense SVD solve at small n in the tests.
+
+Scale-dependent weights (mode ``hard scale`` / ``soft scale``): the banded
+augmented solve on the same problem with ``weights="scale"``, time and
+memory (no exact reference exists for these weights; the banded code's
+accuracy is that of its uniform-weight rows).
 """
 
 from __future__ import annotations
@@ -25,6 +35,9 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 
+import numpy as np
+
+import laptraj
 from benchmarks import reference as ref
 from benchmarks.common import (
     Column,
@@ -47,7 +60,7 @@ FULL_SIZES = (1_000, 10_000, 100_000, 1_000_000)
 QUICK_SIZES = (1_000, 10_000, 100_000)
 
 #: Short names of the exact references in the table.
-REFERENCES = {"hard": "oracle", "soft": "oracle"}
+REFERENCES = {"hard": "exact", "soft": "exact"}
 
 COLUMNS = [
     Column("mode", "mode"),
@@ -56,16 +69,33 @@ COLUMNS = [
     Column("time", "time median [min, max] xreps", "timing"),
     Column("peak_memory", "peak mem", "bytes"),
     Column("rel_error", "rel. error", "sci"),
+    Column("memory_ratio", "mem/out", "ratio"),
+    Column("floor_ratio", "t/t_floor", "ratio"),
     Column("speed_ratio", "t/t_laptraj", "ratio"),
     Column("error_ratio", "err/err_laptraj", "ratio"),
     Column("reference", "reference"),
 ]
 
 
+#: Name of the array-pass floor row.
+FLOOR = "floor: P + D"
+
+
 def _oracle(points, indices, targets, **options):
     from tests.oracles import piecewise_cubic_laplace
 
     return piecewise_cubic_laplace(points, indices, targets, **options)
+
+
+def _exact(points, indices, targets, **options):
+    """The exact optimum at every 1/1000 of the samples and around each constraint."""
+    from tests.exact import exact_laplace
+
+    n = len(points)
+    near = np.concatenate([indices + o for o in (-2, -1, 0, 1, 2)])
+    samples = np.unique(np.concatenate([np.arange(0, n, max(1, n // 1000)),
+                                        near[(near >= 0) & (near < n)], [n - 1]]))
+    return exact_laplace(points, indices, targets, samples=samples, **options)
 
 
 def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: int = 3,
@@ -91,11 +121,18 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
     for n in sizes:
         points = ref.smooth_path(n)
         indices, targets = ref.three_constraints(points)
-        exact_hard = _oracle(points, indices, targets)
-        # The two independent references must agree (hard mode).
+        exact_oracle = _oracle(points, indices, targets)
+        # The three references must agree (hard mode).
         cross = ref.piecewise_cubic_solve(points, indices, targets, hard=True)
-        reference_check.append({"n": n, "agreement": relative_error(cross, exact_hard, points)})
-        exact_soft = _oracle(points, indices, targets, hard=False, omega=SOFT_OMEGA)
+        samples, exact_hard = _exact(points, indices, targets)
+        reference_check.append({
+            "n": n,
+            "agreement": relative_error(cross, exact_oracle, points),
+            "oracle_vs_exact": relative_error(exact_oracle[samples], exact_hard,
+                                              points[samples]),
+        })
+        del cross, exact_oracle
+        _, exact_soft = _exact(points, indices, targets, hard=False, omega=SOFT_OMEGA)
         for mode, exact, ref_name in (
             ("hard", exact_hard, REFERENCES["hard"]),
             ("soft", exact_soft, REFERENCES["soft"]),
@@ -105,31 +142,34 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
             errors = {}
             for method, solve in solvers.items():
                 result = solve()  # also the warm-up call
-                errors[method] = relative_error(result, exact, points)
+                errors[method] = relative_error(result[samples], exact, points[samples])
                 del result
+            # The floor: one array pass over the same data, P + D.
+            displacement = laptraj.laplace(points, indices, targets, hard=hard,
+                                           omega=SOFT_OMEGA) - points
+            solvers[FLOOR] = lambda p=points, dp=displacement: p + dp
             timings = time_group(solvers, budget=budget * len(solvers),
                                  min_repeats=min_repeats, warmup=False)
-            base = "laptraj"
             for method, solve in solvers.items():
-                timing = timings[method]
-                section.rows.append({
-                    "mode": mode,
-                    "n": n,
-                    "method": method,
-                    "time": timing.as_dict(),
-                    "peak_memory": peak_memory(solve) if memory else None,
-                    "rel_error": errors[method],
-                    "speed_ratio": None if method == base else ratio(
-                        timing.median, timings[base].median),
-                    "error_ratio": None if method == base else ratio(
-                        errors[method], errors[base]),
-                    "reference": ref_name,
-                })
-                medians.setdefault((mode, method), []).append(timing.median)
+                _add_row(section, mode, n, method, timings, errors, ref_name,
+                         peak_memory(solve) if memory else None, points.nbytes)
+                medians.setdefault((mode, method), []).append(timings[method].median)
+            del displacement, solvers
+        for mode in ("hard scale", "soft scale"):
+            hard = mode == "hard scale"
+
+            def scale(hard=hard, points=points, indices=indices, targets=targets):
+                return laptraj.laplace(points, indices, targets, hard=hard, omega=SOFT_OMEGA,
+                                       weights="scale")
+
+            timing = time_group({"laptraj": scale}, budget=budget, min_repeats=min_repeats)
+            _add_row(section, mode, n, "laptraj", timing, {"laptraj": None}, "none",
+                     peak_memory(scale) if memory else None, points.nbytes)
+            medians.setdefault((mode, "laptraj"), []).append(timing["laptraj"].median)
 
     exponents = {
         f"{mode} {method}": fit_exponent(list(sizes), times)
-        for (mode, method), times in medians.items()
+        for (mode, method), times in medians.items() if method != FLOOR
     }
     align = _align_laplace(align_repeats)
     section.summary = {
@@ -146,14 +186,24 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
         "align + laplace, n = 1000, d = 3, in-process: "
         f"{format_value(align['direct'], 'timing')}; through laptraj.edit (pipeline): "
         f"{format_value(align['pipeline'], 'timing')}",
-        "Two independent exact references agree (hard mode, max relative difference): "
-        + ", ".join(f"n={c['n']}: {c['agreement']:.1e}" for c in reference_check),
+        "Exact references agree (hard mode, max relative difference; oracle vs "
+        "piecewise_cubic_solve / oracle vs exact rationals): "
+        + ", ".join(f"n={c['n']}: {c['agreement']:.1e} / {c['oracle_vs_exact']:.1e}"
+                    for c in reference_check),
         f"soft rows: omega = {SOFT_OMEGA:g}; 'naive eq14 NE' = [L; omega S] x = [Delta; omega C] "
         "through (A^T A) x = A^T b with scipy.sparse.linalg.spsolve (hard: omega = 1e9); "
         "'naive elim. NE' = constraints eliminated, then normal equations + spsolve.",
-        "reference: 'oracle' = tests/oracles.py piecewise_cubic_laplace (hard and soft); "
-        "benchmarks/reference.py piecewise_cubic_solve, written independently, is the "
-        "cross-check above.",
+        "reference: 'exact' = tests/exact.py, the optimum in exact rational arithmetic "
+        "(hard and soft), at every 1/1000 of the samples and around each constraint; "
+        "tests/oracles.py piecewise_cubic_laplace and benchmarks/reference.py "
+        "piecewise_cubic_solve are the cross-checks above.",
+        f"'{FLOOR}' = one array pass over the same data (reference plus displacement, "
+        "allocating the result); t/t_floor = time over the floor's time in the same run; "
+        "mem/out = peak traced memory over the size of the output array.",
+        "'laptraj banded' = the banded augmented solve on the same problem (the uniform-"
+        "weight path before the closed form; the path for scale-dependent weights); "
+        "'hard scale'/'soft scale' = laptraj with weights='scale' (banded; no exact "
+        "reference for these weights).",
         "rel. error = max |P' - P'_ref| / max |P'_ref - P| (relative to the edit's size); "
         "peak mem = tracemalloc peak (numpy buffers; SuperLU's private memory not counted).",
     ]
@@ -163,11 +213,11 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
 
 def _solvers(points, indices, targets, hard: bool) -> dict:
     """The solvers compared in one mode: laptraj first, then the peers."""
-    import laptraj
-
     solvers = {
         "laptraj": lambda: laptraj.laplace(points, indices, targets, hard=hard,
                                            omega=SOFT_OMEGA),
+        "laptraj banded": lambda: laptraj.LaplaceSystem(
+            points, indices, hard=hard, omega=SOFT_OMEGA, method="banded").solve(targets),
     }
     if hard:
         solvers["naive eq14 NE w=1e9"] = lambda: ref.naive_penalty(
@@ -181,8 +231,6 @@ def _solvers(points, indices, targets, hard: bool) -> dict:
 
 def _align_laplace(repeats: int) -> dict:
     """align + laplace at n = 1000, d = 3: direct calls and the pipeline function."""
-    import laptraj
-
     points = ref.smooth_path(1000)
     indices, targets = ref.three_constraints(points)
 
@@ -202,6 +250,28 @@ def _align_laplace(repeats: int) -> dict:
     }
 
 
+def _add_row(section, mode, n, method, timings, errors, ref_name, memory, out_bytes):
+    timing, base = timings[method], timings.get("laptraj")
+    floor = timings.get(FLOOR)
+    error, base_error = errors.get(method), errors.get("laptraj")
+    section.rows.append({
+        "mode": mode,
+        "n": n,
+        "method": method,
+        "time": timing.as_dict(),
+        "peak_memory": memory,
+        "memory_ratio": None if memory is None else memory / out_bytes,
+        "floor_ratio": None if floor is None or method == FLOOR else ratio(
+            timing.median, floor.median),
+        "rel_error": error,
+        "speed_ratio": None if method in ("laptraj", FLOOR) else ratio(
+            timing.median, base.median),
+        "error_ratio": None if method in ("laptraj", FLOOR) or error is None else ratio(
+            error, base_error),
+        "reference": ref_name if method != FLOOR else None,
+    })
+
+
 def _row(section: Section, mode: str, n: int, method: str = "laptraj") -> dict | None:
     for row in section.rows:
         if (row["mode"], row["n"], row["method"]) == (mode, n, method):
@@ -211,13 +281,21 @@ def _row(section: Section, mode: str, n: int, method: str = "laptraj") -> dict |
 
 def _targets(section: Section, sizes, exponents, align) -> None:
     t = section.targets
+    limits = {"hard": 0.06, "soft": 0.08, "hard scale": 0.4, "soft scale": 0.4}
     for mode in ("hard", "soft"):
         big = _row(section, mode, 1_000_000)
-        mid = _row(section, mode, 100_000)
-        t.append(check(f"{mode} n=1e6 time", big and big["time"]["median"], 1.0, unit="s",
-                       kind="time"))
-        t.append(check(f"{mode} n=1e6 rel. error", big and big["rel_error"], 1e-3, kind="sci"))
-        t.append(check(f"{mode} n=1e5 rel. error", mid and mid["rel_error"], 1e-6, kind="sci"))
+        t.append(check(f"{mode} n=1e6 time", big and big["time"]["median"], limits[mode],
+                       unit="s", kind="time"))
+        t.append(check(f"{mode} n=1e6 time / array-pass floor", big and big["floor_ratio"],
+                       2.0, op="<=", kind="ratio"))
+        t.append(check(f"{mode} n=1e6 peak memory / output", big and big["memory_ratio"],
+                       3.0, kind="ratio"))
+        for n in sizes:
+            row = _row(section, mode, n)
+            t.append(check(f"{mode} n={size_label(n)} rel. error", row and row["rel_error"],
+                           1e-10, kind="sci"))
+        if 1_000_000 not in sizes:
+            t.append(check(f"{mode} n=1e6 rel. error", None, 1e-10, kind="sci"))
         exp_note = "" if max(sizes) >= 1_000_000 else f"fitted over n <= {max(sizes)}"
         t.append(check(f"{mode} scaling exponent", exponents.get(f"{mode} laptraj"), 1.15,
                        note=exp_note))
@@ -226,5 +304,11 @@ def _targets(section: Section, sizes, exponents, align) -> None:
             row = _row(section, mode, n, naive)
             t.append(check(f"{mode} n={size_label(n)} faster than naive (t_naive/t_laptraj)",
                            row and row["speed_ratio"], 1.0, op=">", kind="ratio"))
+    for mode in ("hard scale", "soft scale"):
+        big = _row(section, mode, 1_000_000)
+        t.append(check(f"{mode} weights n=1e6 time", big and big["time"]["median"],
+                       limits[mode], unit="s", kind="time"))
+        t.append(check(f"{mode} weights n=1e6 peak memory", big and big["peak_memory"],
+                       200e6, kind="bytes"))
     t.append(check("align+laplace n=1000 d=3 in-process", align["direct"]["median"], 1e-3,
                    unit="s", kind="time"))

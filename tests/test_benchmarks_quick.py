@@ -89,25 +89,39 @@ def test_timing_summary_and_interleaving():
 def test_laplace_section_tiny():
     section = laplace_bench.run(sizes=(200, 2_000), budget=0.0, min_repeats=1, align_repeats=2)
     data = _serializable(section)
-    assert [(r["mode"], r["method"]) for r in section.rows[:5]] == [
-        ("hard", "laptraj"), ("hard", "naive eq14 NE w=1e9"), ("hard", "naive elim. NE"),
-        ("soft", "laptraj"), ("soft", "naive eq14 NE")]
-    assert len(section.rows) == 10
+    floor = laplace_bench.FLOOR
+    assert [(r["mode"], r["method"]) for r in section.rows[:11]] == [
+        ("hard", "laptraj"), ("hard", "laptraj banded"), ("hard", "naive eq14 NE w=1e9"),
+        ("hard", "naive elim. NE"), ("hard", floor),
+        ("soft", "laptraj"), ("soft", "laptraj banded"), ("soft", "naive eq14 NE"),
+        ("soft", floor), ("hard scale", "laptraj"), ("soft scale", "laptraj")]
+    assert len(section.rows) == 22
     for row in section.rows:
         assert row["time"]["repeats"] >= 1 and row["peak_memory"] > 0
-        if row["method"] == "laptraj":
-            assert row["rel_error"] < 1e-9 and row["speed_ratio"] is None
+        assert row["memory_ratio"] == pytest.approx(row["peak_memory"] / (row["n"] * 3 * 8))
+        if row["method"] == floor or row["mode"].endswith("scale"):
+            # The floor has no error; scale weights have no exact reference.
+            assert row["rel_error"] is None and row["floor_ratio"] is None
+        elif row["method"] == "laptraj":
+            assert row["rel_error"] < 1e-12 and row["speed_ratio"] is None
+            assert row["floor_ratio"] > 0
         else:
             assert row["speed_ratio"] > 0 and row["error_ratio"] > 0
-    assert all(c["agreement"] < 1e-12 for c in section.summary["reference_agreement_hard"])
+    for check in section.summary["reference_agreement_hard"]:
+        assert check["agreement"] < 1e-12 and check["oracle_vs_exact"] < 1e-12
     assert set(section.summary["exponents"]) == {
-        "hard laptraj", "hard naive eq14 NE w=1e9", "hard naive elim. NE", "soft laptraj",
-        "soft naive eq14 NE"}
+        "hard laptraj", "hard laptraj banded", "hard naive eq14 NE w=1e9", "hard naive elim. NE",
+        "soft laptraj", "soft laptraj banded", "soft naive eq14 NE", "hard scale laptraj",
+        "soft scale laptraj"}
     labels = [t.label for t in section.targets]
     assert "hard n=1e6 time" in labels and "align+laplace n=1000 d=3 in-process" in labels
+    assert "hard n=1e6 time / array-pass floor" in labels
+    assert "soft scale weights n=1e6 peak memory" in labels
     # Sizes not run are "not measured", never a pass or a fail.
     big = next(t for t in section.targets if t.label == "hard n=1e6 rel. error")
     assert big.passed is None and big.value == "not measured"
+    small = next(t for t in section.targets if t.label == "hard n=200 rel. error")
+    assert small.passed is True
     assert data["name"] == "laplace"
 
 
