@@ -168,6 +168,12 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
     halfspaces = linearise(start, system.obstacles, system.clearance, active)
     ours, _ = qp.solve(problem, halfspaces)
     ours_value = qp.objective(problem, ours)
+    miss = max(
+        float(np.max(halfspaces.offsets - np.einsum("ij,ij->i", halfspaces.normals,
+                                                     halfspaces.points(ours)))),
+        float(np.linalg.norm(ours[system.balls[0].index] - system.balls[0].center)
+              - system.balls[0].radius),
+        float(np.max(np.maximum(region.lo - ours[region.index], ours[region.index] - region.hi))))
     t_ours = time_call(lambda: qp.solve(problem, halfspaces), budget=budget, min_repeats=3)
 
     L = qp.laplacian_operator(a, b, np.ones(n, dtype=bool), False).toarray()
@@ -179,17 +185,23 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
         cons += [cp.norm(X[ball.index] - ball.center) <= ball.radius for ball in system.balls]
         cons += [X[region.index] >= region.lo, X[region.index] <= region.hi]
         h = halfspaces
-        cons += [cp.sum(cp.multiply(h.normals, (1 - h.t)[:, None] * X[h.index]
-                                    + h.t[:, None] * X[h.other]), axis=1) >= h.offsets]
+        point = cp.multiply((1 - h.t)[:, None], X[h.index]) + cp.multiply(h.t[:, None],
+                                                                            X[h.other])
+        cons += [cp.sum(cp.multiply(h.normals, point), axis=1) >= h.offsets]
         prob = cp.Problem(cp.Minimize(cp.sum_squares(L @ X - delta)), cons)
-        prob.solve(solver="CLARABEL")
+        # Clarabel's default tolerances are absolute (1e-8) against an
+        # objective of about 1e-7 here: tightened, or the peer's optimum is off
+        # by percents.
+        prob.solve(solver="CLARABEL", tol_gap_abs=1e-14, tol_gap_rel=1e-12, tol_feas=1e-12,
+                   tol_ktratio=1e-10)
         return prob.value
 
     peer_value = peer()
     t_peer = time_call(peer, budget=budget, min_repeats=1, cap=60.0)
     agreement = abs(peer_value - ours_value) / abs(ours_value)
     section.rows.append({"case": "one linearisation (convex QP): laptraj", "n": n,
-                         "time": t_ours.as_dict(), "note": f"objective {ours_value:.10g}"})
+                         "time": t_ours.as_dict(),
+                         "note": f"objective {ours_value:.10g}, largest miss {miss:.1e}"})
     section.rows.append({"case": "same problem in cvxpy (dense L, ELTE style)", "n": n,
                          "time": t_peer.as_dict(),
                          "note": f"objective {peer_value:.10g} (rel. diff {agreement:.1e})"})
@@ -205,7 +217,12 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
     rbig = _in_process(section, "the same, resampled", _demo(big), budget)
     r3d = _in_process(section, "3-D lift, 3 spheres + tolerance", _demo(1000, 3), budget)
     process = _whole_process(section, process_repeats)
-    agreement, speedup = _peer(section, budget) if peer else (None, None)
+    agreement, speedup = None, None
+    if peer:
+        try:
+            agreement, speedup = _peer(section, budget)
+        except Exception as exc:  # a failing peer must not lose the rows above
+            section.notes.append(f"peer failed: {type(exc).__name__}: {exc}")
     section.targets += [
         check("n = 1000, 2-D, align,laplace", r1000["time"]["median"], 0.05, kind="time"),
         check(f"n = {big}, 2-D", rbig["time"]["median"], 1.0, kind="time"),
