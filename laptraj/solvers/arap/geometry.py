@@ -112,6 +112,14 @@ def _columns(points: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points.T)
 
 
+def _polyline_edges(points) -> _Edges | None:
+    """The edges of a checked (n, d) trajectory, or None when it has no interior sample."""
+    points = _as_points(points, "points")
+    if len(points) < 3:
+        return None
+    return _edges(_columns(points), _degenerate_length(points))
+
+
 def segment_angles(points) -> np.ndarray:
     """Turning angle at every interior sample (eq 17), in radians.
 
@@ -126,10 +134,9 @@ def segment_angles(points) -> np.ndarray:
         ``atan2(|c_{i-1} ^ c_i|, c_{i-1} . c_i)`` in ``[0, pi]``; NaN where
         one of the two segments is degenerate (see the module docstring).
     """
-    points = _as_points(points, "points")
-    if len(points) < 3:
+    edges = _polyline_edges(points)
+    if edges is None:
         return np.zeros(0)
-    edges = _edges(_columns(points), _degenerate_length(points))
     _, _, phi, _ = _turning(edges.units[:, :-1], edges.units[:, 1:])
     return np.where(edges.degenerate[:-1] | edges.degenerate[1:], np.nan, phi)
 
@@ -140,17 +147,16 @@ def length_ratios(points) -> np.ndarray:
     Parameters
     ----------
     points : array-like, shape (n, d)
-        A trajectory, d >= 1 (in 1-D every angle is 0 or pi).
+        A trajectory, any d >= 1.
 
     Returns
     -------
     ndarray, shape (max(n-2, 0),)
         NaN where one of the two segments is degenerate.
     """
-    points = _as_points(points, "points")
-    if len(points) < 3:
+    edges = _polyline_edges(points)
+    if edges is None:
         return np.zeros(0)
-    edges = _edges(_columns(points), _degenerate_length(points))
     ratios = edges.lengths[1:] / edges.lengths[:-1]
     return np.where(edges.degenerate[:-1] | edges.degenerate[1:], np.nan, ratios)
 

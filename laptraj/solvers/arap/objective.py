@@ -153,10 +153,8 @@ def ratio_deviations(points, reference) -> np.ndarray:
 
     Parameters
     ----------
-    points : array-like, shape (n, d)
-        The modified trajectory, d >= 1.
-    reference : array-like, shape (n, d)
-        The reference trajectory.
+    points, reference : array-like, shape (n, d)
+        The modified and the reference trajectory, d >= 1.
 
     Returns
     -------
