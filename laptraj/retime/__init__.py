@@ -119,6 +119,8 @@ def retime(
     amax=None,
     at_knots: bool = False,
     boundary: str = "rest",
+    hold_until: int | None = None,
+    recorded=None,
 ) -> TimedTrajectory:
     """Time-parameterize a path.
 
@@ -161,6 +163,14 @@ def retime(
         time column or, without one (``quintic`` only), from evenly spaced
         sample times; a uniform stretch to the limits or to ``duration``
         scales them with the rest of the motion.
+    hold_until : int, optional
+        Samples ``0..hold_until`` were executed at the times of the time
+        column (``quintic`` only, no ``duration``): they keep their times,
+        and the rest starts from the robot's velocity and acceleration there
+        (see :mod:`laptraj.retime.held`); limits slow down only the rest.
+    recorded : array-like, shape (n, d), optional
+        With ``hold_until``: the trajectory whose timing was executed
+        (default ``points``).
 
     Returns
     -------
@@ -189,8 +199,38 @@ def retime(
     dof = points.shape[1]
     vmax = limits.parse_limits(vmax, dof, "vmax")
     amax = limits.parse_limits(amax, dof, "amax")
+    if hold_until is not None:
+        return _retime_held(points, times, method, duration, dt, vmax, amax, at_knots,
+                            boundary, hold_until, recorded)
     motion = _motion(points, times, method, duration, vmax, amax, boundary)
     return _sample_within_limits(motion, dt, at_knots, vmax, amax, method)
+
+
+def _retime_held(points, times, method, duration, dt, vmax, amax, at_knots, boundary,
+                 hold, recorded) -> TimedTrajectory:
+    """Retime after an executed prefix (:mod:`laptraj.retime.held`)."""
+    from laptraj.retime.held import held_motion
+
+    if method != "quintic":
+        raise InputError("a hold is retimed by the quintic method only (toppra does not "
+                         "take the executed prefix yet)")
+    if duration is not None:
+        raise InputError("a hold keeps the executed samples' times: leave out `duration`")
+    recorded = points if recorded is None else np.asarray(recorded, dtype=float)
+    if recorded.shape != points.shape:
+        raise InputError(f"`recorded` must have the shape of `points` {points.shape}, "
+                         f"got {recorded.shape}")
+    motion = held_motion(points, times, int(hold), recorded, boundary, vmax, amax)
+    timed = _sample(motion, dt, at_knots)
+    if at_knots:  # the executed samples exactly as recorded
+        positions = np.array(timed.positions)
+        positions[: hold + 1] = points[: hold + 1]
+        timed = TimedTrajectory(timed.t, positions, timed.velocities, timed.accelerations)
+    after = timed.t > times[hold]
+    if (vmax is not None or amax is not None) and after.any():
+        limits.require_within(timed.velocities[after], timed.accelerations[after], vmax, amax,
+                              "quintic")
+    return timed
 
 
 def _validated_path(points, times) -> tuple[np.ndarray, np.ndarray | None]:

@@ -103,7 +103,7 @@ def _end_state(knots: np.ndarray, points: np.ndarray, end: int) -> EndState:
     return EndState(velocity, acceleration)
 
 
-def ramped_knots(knots: np.ndarray, points: np.ndarray) -> np.ndarray:
+def ramped_knots(knots: np.ndarray, points: np.ndarray, ramp_start: bool = True) -> np.ndarray:
     """Knot times with a minimum-jerk ramp from and to rest at each moving end.
 
     Parameters
@@ -111,6 +111,9 @@ def ramped_knots(knots: np.ndarray, points: np.ndarray) -> np.ndarray:
     knots : ndarray, shape (n,)
         The recording's strictly increasing sample times.
     points : ndarray, shape (n, d)
+    ramp_start : bool
+        Ramp the start too (default); ``False`` keeps the start as recorded
+        (a motion that continues from a moving state, after a hold).
 
     Returns
     -------
@@ -122,6 +125,8 @@ def ramped_knots(knots: np.ndarray, points: np.ndarray) -> np.ndarray:
     peak = _peak_acceleration(knots, points)
     span = float(knots[-1] - knots[0])
     ramps = np.array([_ramp_time(state.velocity, peak, span) for state in (start, end)])
+    if not ramp_start:
+        ramps[0] = 0.0
     if ramps.sum() > 2.0 * span:  # the ramps would overlap: share the recording
         ramps *= 2.0 * span / ramps.sum()
     recorded = knots - knots[0]

@@ -29,7 +29,13 @@ def run(state: EditState, params: Mapping[str, Any]) -> EditState:
                          "no orientation columns")
     timed: Any
     with recorded_warnings() as caught:
-        if state.orientation is None:
+        hold = state.system.extra.get("hold") if state.system is not None else None
+        if hold is not None:
+            if state.orientation is not None:
+                raise InputError("a hold is not supported on a pose trajectory")
+            timed = retime(state.points, state.times, **settings, hold_until=hold.until,
+                           recorded=state.original)
+        elif state.orientation is None:
             timed = retime(state.points, state.times, **settings)
         else:
             from laptraj.pose_timing import retime_pose
@@ -178,5 +184,5 @@ STAGE = Stage(
     # periodic timing (not made yet), so it is refused.
     # The timed motion is checked against obstacles and bounds (_check_timed).
     supports=frozenset({"position", "ball", "region", "direction", "bounds", "obstacle",
-                        "orientation"}),
+                        "orientation", "hold"}),
 )

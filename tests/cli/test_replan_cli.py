@@ -167,8 +167,8 @@ def test_edit_hold_keeps_prefix(tmp_path, flag, file_hold, k):
     ([], "hold: {until: 1, until_time: 2}\n", 1, "expected {until: INDEX} or {until_time: T}"),
     ([], "hold: 5\n", 1, "expected {until: INDEX} or {until_time: T}"),
     ([], "hold: {until: 2.5}\n", 1, "expected a whole sample number"),
-    (["--hold-until", "5", "--retime", "quintic", "--duration", "2"], "", 1,
-     "stage 'retime' does not support hold constraints"),
+    (["--hold-until", "5", "--retime", "toppra", "--vmax", "1", "--amax", "1"], "", 1,
+     "a hold is retimed by the quintic method only"),
 ])
 def test_edit_hold_errors(tmp_path, args, extra, code, message):
     _write_inputs(tmp_path)
@@ -179,3 +179,16 @@ def test_edit_hold_errors(tmp_path, args, extra, code, message):
     assert message in result.stderr
     assert len(result.stderr.strip().splitlines()[-1:]) == 1
     assert not out.exists()
+
+
+def test_edit_hold_with_retime_keeps_the_executed_times(tmp_path):
+    p, t = _write_inputs(tmp_path)
+    goal = _only_goal(tmp_path)
+    result = _edit(tmp_path, "-c", goal, "--hold-until", "12", "--retime", "quintic",
+                   "--at-knots")
+    assert result.exit_code == 0, result.stderr
+    lines = result.stdout.splitlines()
+    assert lines[0] == "t,x,y,v_x,v_y,a_x,a_y"
+    rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    np.testing.assert_array_equal(rows[:13, 0], t[:13])
+    np.testing.assert_array_equal(rows[:13, 1:3], p[:13])

@@ -1,0 +1,138 @@
+"""Timing a trajectory whose prefix has been executed (a hold, replanning).
+
+Samples ``0..k`` were executed at the times of the time column; the robot is
+at sample ``k`` at time ``t_k``, moving. The executed motion is the quintic
+spline through the recording at its times, with the recording's own end
+states (:func:`laptraj.retime.boundary.recorded_states`): its velocity and
+acceleration at ``t_k`` are the state the rest starts from. The rest is the
+quintic spline through the edited samples ``k..n-1`` at the recorded times
+``t_k..t_{n-1}``, starting from that state, and ending at rest (``rest``,
+the end ramped as :func:`~laptraj.retime.boundary.ramped_knots` ramps it) or
+with the recording's end state (``recorded``). The two splice at ``t_k``
+with continuous position, velocity and acceleration.
+
+With limits, the rest is slowed down from ``t_k`` (its knot times after
+``t_k`` stretched by the smallest factor, found by bisection, that brings its
+sampled peaks within the limits) while its start state stays the robot's:
+the executed part cannot change. A start state that itself exceeds a limit
+is an error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from laptraj.errors import InputError, SolverError
+from laptraj.retime import limits
+from laptraj.retime.boundary import EndState, ramped_knots, recorded_states
+from laptraj.retime.limits import Motion
+from laptraj.retime.quintic import quintic_spline
+
+#: Bisection steps on the stretch of the rest (relative width 2**-40 of the bracket).
+STRETCH_STEPS = 40
+#: Largest stretch tried before giving up.
+MAX_STRETCH = 1e6
+
+
+def held_motion(points: np.ndarray, times: np.ndarray, hold: int, recorded: np.ndarray,
+                boundary: str, vmax=None, amax=None) -> Motion:
+    """The spliced motion: the executed spline up to ``t_k``, the new rest after it.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, d)
+        The edited samples (``points[:k+1]`` are the executed ones).
+    times : ndarray, shape (n,)
+        The time column: the executed samples' times, and the rest's nominal ones.
+    hold : int
+        ``k``, the last executed sample, ``0 <= k <= n - 2``.
+    recorded : ndarray, shape (n, d)
+        The recording whose timing was executed.
+    boundary : {"rest", "recorded"}
+    vmax, amax : ndarray or None
+        Parsed limits for the rest.
+    """
+    n = len(points)
+    if times is None:
+        raise InputError("retiming with a hold needs the time column of the executed motion")
+    if not 0 <= hold <= n - 2:
+        raise InputError(f"a hold until sample {hold} leaves nothing to time "
+                         f"({n} samples)")
+    executed = quintic_spline(times, recorded, *recorded_states(times, recorded))
+    tk = float(times[hold])
+    start = EndState(executed(tk, 1), executed(tk, 2))
+    rest_points = points[hold:]
+    rest_times = _rest_knots(times[hold:], rest_points, boundary)
+    end = recorded_states(times, recorded)[1] if boundary == "recorded" else None
+    _check_start(start, vmax, amax)
+    stretch = _stretch_to_limits(rest_times, rest_points, start, end, vmax, amax)
+    knots = tk + (rest_times - tk) * stretch
+    rest = quintic_spline(knots, rest_points, start, None if end is None else end.scaled(stretch))
+
+    def evaluate(at: np.ndarray, orders: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+        at = np.asarray(at, dtype=float)
+        before = at <= tk
+        out = []
+        for order in orders:
+            values = rest(np.maximum(at, tk), order)
+            if before.any():
+                values[before] = executed(at[before], order)
+            out.append(values)
+        return tuple(out)
+
+    breaks = np.concatenate([times[:hold + 1], knots[1:]])
+    return Motion(evaluate=evaluate, nominal_breaks=breaks, nominal_knots=breaks.copy(),
+                  smooth_breaks=True)
+
+
+def _rest_knots(knots: np.ndarray, points: np.ndarray, boundary: str) -> np.ndarray:
+    """The rest's knot times: recorded, with the end ramped to rest for ``rest``."""
+    if boundary != "rest":
+        return np.array(knots, dtype=float)
+    ramped = ramped_knots(knots, points, ramp_start=False)
+    return ramped
+
+
+def _check_start(start: EndState, vmax, amax) -> None:
+    for name, value, limit in (("velocity", start.velocity, vmax),
+                               ("acceleration", start.acceleration, amax)):
+        if limit is None:
+            continue
+        over = np.abs(value) / limit
+        if over.max() > 1 + limits.TOLERANCE:
+            axis = int(np.argmax(over))
+            raise InputError(f"the robot's {name} at the last executed sample "
+                             f"({abs(value[axis]):.6g} on axis {axis}) is above its limit "
+                             f"({limit[axis]:g}): the rest cannot start from it")
+
+
+def _within(knots, points, start, end, vmax, amax, factor) -> bool:
+    tk = knots[0]
+    spline = quintic_spline(tk + (knots - tk) * factor, points, start,
+                            None if end is None else end.scaled(factor))
+    probe = np.linspace(tk, tk + (knots[-1] - tk) * factor, 16 * len(knots))
+    for order, limit in ((1, vmax), (2, amax)):
+        if limit is not None:
+            peak = np.abs(spline(probe, order)).max(axis=0)
+            if np.any(peak > limit * (1 + 0.5 * limits.TOLERANCE)):
+                return False
+    return True
+
+
+def _stretch_to_limits(knots, points, start, end, vmax, amax) -> float:
+    """Smallest stretch >= 1 of the rest after ``t_k`` within the limits (bisection)."""
+    if (vmax is None and amax is None) or _within(knots, points, start, end, vmax, amax, 1.0):
+        return 1.0
+    high = 2.0
+    while not _within(knots, points, start, end, vmax, amax, high):
+        high *= 2.0
+        if high > MAX_STRETCH:
+            raise SolverError("the rest after the hold cannot be slowed to the limits")
+    low = high / 2.0 if high > 2.0 else 1.0
+    for _ in range(STRETCH_STEPS):
+        mid = 0.5 * (low + high)
+        if _within(knots, points, start, end, vmax, amax, mid):
+            high = mid
+        else:
+            low = mid
+    return high
