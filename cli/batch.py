@@ -19,7 +19,7 @@ from laptraj.batch import (
 from laptraj.errors import InputError
 
 from .common import check_not_same, command_errors, fail
-from .ioopts import load_pipeline
+from .ioopts import load_pipeline, precision_option
 from .stageopts import stage_options, stage_overrides, stages_option
 
 #: Exit status when some files failed and others were processed.
@@ -83,8 +83,7 @@ def _report(report: BatchReport, quiet: bool) -> None:
               help="No progress bar and no counts line; failures are still listed.")
 @click.option("--summary", "summary_path", metavar="FILE",
               help="Write per-file status, reason, seconds and constraint error as JSON.")
-@click.option("--precision", type=click.IntRange(1, 17), metavar="P",
-              help="Write numbers with P significant digits (default: shortest exact form).")
+@precision_option
 @stage_options
 @click.pass_context
 @command_errors

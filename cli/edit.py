@@ -19,7 +19,7 @@ from .common import (
     report_options,
     source_name,
 )
-from .ioopts import input_format_options, load_loaded, load_pipeline, write_result
+from .ioopts import input_format_options, load_loaded, load_pipeline, precision_option, write_result
 from .stageopts import stage_options, stage_overrides, stages_option
 
 
@@ -55,8 +55,7 @@ def hold_option(func):
               help="Pipeline file (YAML): stages and their parameters.")
 @stages_option
 @input_format_options
-@click.option("--precision", type=click.IntRange(1, 17), metavar="P",
-              help="Write numbers with P significant digits (default: shortest exact form).")
+@precision_option
 @pose_options
 @hold_option
 @report_options

@@ -63,6 +63,13 @@ def input_format_options(func: Callable[..., Any]) -> Callable[..., Any]:
     return func
 
 
+def precision_option(func: Callable[..., Any]) -> Callable[..., Any]:
+    """``--precision P``: significant digits of the written numbers."""
+    return click.option(
+        "--precision", type=click.IntRange(1, 17), metavar="P",
+        help="Write numbers with P significant digits (default: shortest exact form).")(func)
+
+
 def read_input(path: str, fmt: str | None, topic: str | None = None,
                columns: tuple[str, ...] | None = None, orientation: Any = None,
                normalize: bool = False) -> Loaded:

@@ -18,7 +18,7 @@ from .common import (
     report_options,
     source_name,
 )
-from .ioopts import input_format_options, load_loaded, write_result
+from .ioopts import input_format_options, load_loaded, precision_option, write_result
 from .stageopts import FloatList, param_callback
 
 
@@ -54,8 +54,7 @@ from .stageopts import FloatList, param_callback
 @click.option("--at-knots", is_flag=True, help="Write one row per input sample instead of "
                                                "every --dt.")
 @input_format_options
-@click.option("--precision", type=click.IntRange(1, 17), metavar="P",
-              help="Write numbers with P significant digits (default: shortest exact form).")
+@precision_option
 @pose_options
 @report_options
 @command_errors
