@@ -5,7 +5,9 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import math
 import os
+import re
 import sys
 import warnings
 from collections.abc import Callable, Iterator
@@ -187,3 +189,25 @@ def format_value(value: Any) -> str:
     if isinstance(value, float):
         return f"{value:.6g}"
     return str(value)
+
+
+def hold_value(ctx: click.Context, param: click.Parameter, value: str | None):
+    """``--hold-until 420`` (a sample) or ``--hold-until 4.2`` (a time, seconds)."""
+    if value is None:
+        return None
+    text = value.strip()
+    if re.fullmatch(r"[+-]?[0-9]+", text):
+        return ("index", int(text), "--hold-until")
+    number = r"[+-]?([0-9]+\.[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?[0-9]+[eE][+-]?[0-9]+"
+    if re.fullmatch(number, text) and math.isfinite(float(text)):
+        return ("time", float(text), "--hold-until")
+    raise click.BadParameter(f"expected a sample index (420) or a time (4.2), got {value!r}")
+
+
+def hold_option(func):
+    """Add ``--hold-until INDEX|T``."""
+    return click.option(
+        "--hold-until", "hold", metavar="INDEX|T", callback=hold_value,
+        help="Samples up to INDEX (a whole number) or up to time T (a number with a point, "
+             "seconds) were executed: keep them, and the two after, exactly as recorded "
+             "(see 'hold' in the constraints file).")(func)

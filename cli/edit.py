@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-import re
 from typing import Any
 
 import click
@@ -15,34 +13,13 @@ from .common import (
     check_report_path,
     command_errors,
     emit_reports,
+    hold_option,
     pose_options,
     report_options,
     source_name,
 )
 from .ioopts import input_format_options, load_loaded, load_pipeline, precision_option, write_result
 from .stageopts import stage_options, stage_overrides, stages_option
-
-
-def _hold_value(ctx: click.Context, param: click.Parameter, value: str | None):
-    """``--hold-until 420`` (a sample) or ``--hold-until 4.2`` (a time, seconds)."""
-    if value is None:
-        return None
-    text = value.strip()
-    if re.fullmatch(r"[+-]?[0-9]+", text):
-        return ("index", int(text), "--hold-until")
-    number = r"[+-]?([0-9]+\.[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?[0-9]+[eE][+-]?[0-9]+"
-    if re.fullmatch(number, text) and math.isfinite(float(text)):
-        return ("time", float(text), "--hold-until")
-    raise click.BadParameter(f"expected a sample index (420) or a time (4.2), got {value!r}")
-
-
-def hold_option(func):
-    """Add ``--hold-until INDEX|T``."""
-    return click.option(
-        "--hold-until", "hold", metavar="INDEX|T", callback=_hold_value,
-        help="Samples up to INDEX (a whole number) or up to time T (a number with a point, "
-             "seconds) were executed: keep them, and the two after, exactly as recorded "
-             "(see 'hold' in the constraints file).")(func)
 
 
 @click.command()

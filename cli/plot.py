@@ -8,7 +8,7 @@ import click
 
 from laptraj.plot import figure_format, plot_trajectories, save_figure
 
-from .common import check_not_same, command_errors
+from .common import check_not_same, command_errors, hold_value
 from .ioopts import load_aligned, read_config_file, read_input, read_result
 from .stageopts import FloatList, param_callback
 
@@ -39,10 +39,13 @@ def result_label(path: str) -> str:
               help="Pipeline file: its align parameters are used to align the reference.")
 @click.option("--align/--no-align", default=True, show_default=True,
               help="Draw the reference aligned with the constraints, as 'edit' aligns it.")
+@click.option("--hold-until", "hold", metavar="INDEX|T", callback=hold_value,
+              help="Draw samples up to INDEX (or time T) of REFERENCE as executed (a thick "
+                   "black line); default: the constraints file's hold, if any.")
 @command_errors
 def plot(reference: str, results: tuple[str, ...], constraints_path: str | None, output: str,
          profile: bool, vmax, amax, title: str | None, labels: tuple[str, ...],
-         config_path: str | None, align: bool) -> None:
+         config_path: str | None, align: bool, hold: tuple | None) -> None:
     """Draw REFERENCE and one or more results overlaid, with the constraint targets.
 
     The reference is drawn aligned as 'laptraj edit' aligns it (the align
@@ -68,17 +71,36 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         timings.append(None if times is None else (times, velocities, accelerations))
         if aligned_q is not None:
             poses.append(read_input(path, None).trajectory.orientation)
+    executed = _executed(trajectory, resolved, hold)
     names = ", ".join(result_label(p) for p in results)
+    # The samples a hold keeps are not targets to draw; with a hold, align is skipped.
+    held = resolved.extra.get("hold")
+    shown = resolved.indices > held.pinned if held is not None else slice(None)
+    aligned_drawn = align and len(resolved.indices) and held is None
     figure = plot_trajectories(
-        aligned, drawn, resolved.indices, resolved.targets,
+        aligned, drawn, resolved.indices[shown], resolved.targets[shown],
         labels=list(labels) if labels else [result_label(p) for p in results],
-        reference_label="reference (aligned)" if align and len(resolved.indices)
-        else "reference",
+        reference_label="reference (aligned)" if aligned_drawn else "reference",
         axes=trajectory.coordinate_columns,
         title=title if title is not None else f"{names} vs {result_label(reference)}",
         profile=profile, reference_times=trajectory.times, timings=timings,
         vmax=vmax, amax=amax,
-        original=trajectory.points if align and len(resolved.indices) else None,
+        original=trajectory.points if aligned_drawn else None,
         system=resolved,
-        orientations=None if aligned_q is None else (aligned_q, poses))
+        orientations=None if aligned_q is None else (aligned_q, poses),
+        executed=executed)
     save_figure(figure, output)
+
+
+def _executed(trajectory, resolved, hold):
+    """The executed prefix to draw: from --hold-until, else the constraints' hold."""
+    from laptraj.constraints.kinds.hold import last_executed
+
+    if hold is not None:
+        how, value, where = hold
+        k = last_executed(how, value, trajectory.times, trajectory.n, where)
+    elif "hold" in resolved.extra:
+        k = resolved.extra["hold"].until
+    else:
+        return None
+    return trajectory.points[: k + 1]

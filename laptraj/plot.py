@@ -81,6 +81,7 @@ def plot_trajectories(
     original_label: str = "input (before align)",
     system=None,
     orientations=None,
+    executed=None,
 ):
     """Draw a reference and results overlaid, with the constraint targets.
 
@@ -120,6 +121,9 @@ def plot_trajectories(
         Pose trajectories: the reference's unit quaternions ``(n, 4)`` (x, y,
         z, w) and each result's (or None); drawn below the path as the three
         rotation-vector components against the sample index.
+    executed : array-like, shape (m, d), optional
+        The executed prefix of a hold (replanning), drawn as a thick black
+        line over the rest, with its last sample marked.
 
     Returns
     -------
@@ -152,6 +156,11 @@ def plot_trajectories(
     tg = None if targets is None or idx.size == 0 else np.asarray(targets, float)
     if tg is not None and tg.shape != (idx.size, d):
         raise InputError(f"Expected `targets` with shape ({idx.size}, {d}), got {tg.shape}")
+    if executed is not None:
+        executed = np.asarray(executed, dtype=float)
+        if executed.ndim != 2 or executed.shape[1] != d or len(executed) < 1:
+            raise InputError(f"Expected `executed` with {d} coordinates, got shape "
+                             f"{executed.shape}")
     profiles = _profiles(results, timings, reference, reference_times) if profile else []
     if profile and not any(p is not None for p in profiles):
         raise InputError("a velocity/acceleration profile needs a timed trajectory "
@@ -179,6 +188,8 @@ def plot_trajectories(
         _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label)
         if system is not None and a is not None:
             _draw_constraints(ax, system, a, b)
+        if executed is not None:
+            _draw_executed(ax, executed, a, b)
         ax.set_xlabel("sample" if a is None else axes[a])
         ax.set_ylabel(axes[b])
         first = first or ax
@@ -254,6 +265,16 @@ def _draw_orientations(figure, grid, row, ncols, orientations, colors, labels, r
         ax.set_ylabel("rotation vector [rad]" if shared else f"{name} [rad]")
     if shared and ax is not None:
         ax.set_title("rotation vector rx, ry, rz", fontsize="small")
+
+
+def _draw_executed(ax, executed: np.ndarray, a: int | None, b: int) -> None:
+    """The executed prefix of a hold: thick black, its last sample (the robot) marked."""
+    rows = _thin(len(executed), np.array([len(executed) - 1]))
+    ax.plot(_coords(executed, a, rows), executed[rows, b], color="black", linewidth=3.2,
+            alpha=0.75, solid_capstyle="round", label="executed", zorder=5)
+    last = len(executed) - 1
+    x = float(last) if a is None else executed[last, a]
+    ax.scatter([x], [executed[last, b]], s=70, marker="D", color="black", zorder=6)
 
 
 def _draw_constraints(ax, system, a: int, b: int) -> None:

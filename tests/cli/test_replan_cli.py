@@ -192,3 +192,19 @@ def test_edit_hold_with_retime_keeps_the_executed_times(tmp_path):
     rows = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
     np.testing.assert_array_equal(rows[:13, 0], t[:13])
     np.testing.assert_array_equal(rows[:13, 1:3], p[:13])
+
+
+def test_plot_draws_the_executed_part(tmp_path):
+    _write_inputs(tmp_path)
+    goal = _only_goal(tmp_path, "hold: {until: 12}\n")
+    edited = tmp_path / "edited.csv"
+    assert _edit(tmp_path, "-c", goal, "-o", str(edited)).exit_code == 0
+    for extra in ([], ["--hold-until", "20"]):
+        png = tmp_path / f"plot{len(extra)}.png"
+        result = CliRunner().invoke(cli, ["plot", str(tmp_path / "ref.csv"), str(edited),
+                                          "-c", goal, "-o", str(png), *extra])
+        assert result.exit_code == 0, result.stderr
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    result = CliRunner().invoke(cli, ["plot", str(tmp_path / "ref.csv"), str(edited), "-c",
+                                      goal, "-o", str(tmp_path / "x.png"), "--hold-until", "99"])
+    assert result.exit_code == 1 and "until 99 is out of range for 40 samples" in result.stderr
