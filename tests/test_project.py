@@ -75,9 +75,12 @@ def test_importing_laptraj_loads_no_command_line_code():
     assert result.stdout.strip() == "[]"
 
 
-def _packages(folder: Path) -> set[str]:
+def _packages(folder: Path, *tops: str) -> set[str]:
+    """Dotted names of the packages under ``folder/top`` for each top (never a venv
+    or anything else that happens to lie in the checkout)."""
     return {str(p.parent.relative_to(folder)).replace("/", ".")
-            for p in folder.rglob("__init__.py") if "__pycache__" not in p.parts}
+            for top in tops for p in (folder / top).rglob("__init__.py")
+            if "__pycache__" not in p.parts}
 
 
 def test_the_wheel_holds_every_package(tmp_path):
@@ -96,7 +99,7 @@ def test_the_wheel_holds_every_package(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     held = {name.rsplit("/", 1)[0].replace("/", ".") for name in names
             if name.endswith("/__init__.py")}
-    expected = _packages(ROOT) - {"tests", "tests.cli", "tests.unit", "benchmarks"}
+    expected = _packages(ROOT, "laptraj", "cli")
     expected = {"laptraj_cli" + name[3:] if name.startswith("cli") else name for name in expected}
     assert held == expected
     assert "laptraj/py.typed" in names
