@@ -36,6 +36,7 @@ ARROW_BYTES = 4_000_000
 
 _BOM = b"\xef\xbb\xbf"
 _CELL_END = re.compile(rb"[,\n]")
+_TEXT = re.compile(rb"\S")
 
 
 def read(stream: IO[bytes], source: str, options: ReadOptions) -> Loaded:
@@ -58,24 +59,24 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
     columns, end, header_lines = parse_header(data, start, source, line)
     _check_header(columns, source, line)
     names = [name for name, _ in columns]
-    body = data[end:]
     first = line + header_lines
     table = None
     if use_arrow is None:
-        use_arrow = len(body) >= ARROW_BYTES and arrow_available()
-    comments = b"#" in body
-    if not comments and not body.strip():
+        use_arrow = len(data) - end >= ARROW_BYTES and arrow_available()
+    # The body is addressed by its offset in ``data``: a large file is never copied.
+    comments = data.find(b"#", end) >= 0
+    if not comments and _TEXT.search(data, end) is None:
         raise InputError(f"{source}: header only, no samples")
     if use_arrow and not comments:
-        table = _parse_arrow(body, len(names))
+        table = _parse_arrow(data, end, len(names))
     if table is None:
-        table = _parse_numpy(body, len(names), comments)
+        table = _parse_numpy(data, end, len(names), comments)
     if table is None:
-        table = _parse_slow(body, names, source, first)
-    _check_time_order(names, table, body, source, first)
+        table = _parse_slow(data, end, names, source, first)
+    _check_time_order(names, table, data, end, source, first)
 
     def row_source(i: int) -> str:
-        return f"{source}:{_row_line(body, first, i)}"
+        return f"{source}:{_row_line(data, end, first, i)}"
 
     return Trajectory.from_table(names, table, source, row_source=row_source, **layout)
 
@@ -179,7 +180,7 @@ def _quote(name: str) -> str:
     return name if plain else '"' + name.replace('"', '""') + '"'
 
 
-def _parse_arrow(body: bytes, width: int) -> np.ndarray | None:
+def _parse_arrow(data: bytes, start: int, width: int) -> np.ndarray | None:
     """All rows with pyarrow's C parser; None when anything is unusual."""
     import pyarrow as pa
     import pyarrow.csv as pcsv
@@ -187,7 +188,7 @@ def _parse_arrow(body: bytes, width: int) -> np.ndarray | None:
     names = [f"c{j}" for j in range(width)]
     try:
         table = pcsv.read_csv(
-            io.BytesIO(body),
+            pa.BufferReader(pa.py_buffer(data).slice(start)),
             read_options=pcsv.ReadOptions(column_names=names),
             parse_options=pcsv.ParseOptions(quote_char=False),
             convert_options=pcsv.ConvertOptions(
@@ -204,15 +205,18 @@ def _parse_arrow(body: bytes, width: int) -> np.ndarray | None:
     return out if np.all(np.isfinite(out)) else None
 
 
-def _parse_numpy(body: bytes, width: int, comments: bool) -> np.ndarray | None:
+def _parse_numpy(data: bytes, start: int, width: int, comments: bool) -> np.ndarray | None:
     """All rows with numpy's C parser; None when anything is unusual."""
-    if b'"' in body or b"_" in body:
+    if data.find(b'"', start) >= 0 or data.find(b"_", start) >= 0:
         return None
     try:
-        text = body.decode("ascii")
+        # Decoded chunk by chunk: a whole-file str (or StringIO) costs 1-4 bytes a character.
+        raw = io.BytesIO(data)  # shares ``data`` (no copy) while it is only read
+        raw.seek(start)
+        text = io.TextIOWrapper(raw, encoding="ascii", newline="")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "input contained no data"
-            table = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, dtype=float,
+            table = np.loadtxt(text, delimiter=",", ndmin=2, dtype=float,
                                comments="#" if comments else None)
     except (ValueError, UnicodeDecodeError):
         return None
@@ -221,12 +225,13 @@ def _parse_numpy(body: bytes, width: int, comments: bool) -> np.ndarray | None:
     return table
 
 
-def _parse_slow(body: bytes, columns: list[str], source: str, first_line: int) -> np.ndarray:
-    """Row by row, to report the exact line and column of a bad cell."""
+def _parse_slow(data: bytes, body: int, columns: list[str], source: str,
+                first_line: int) -> np.ndarray:
+    """Row by row from offset ``body``, to report the exact line and column of a bad cell."""
     rows = []
-    for offset, start, end in _lines(body):
+    for offset, start, end in _lines(data, body):
         number = first_line + offset
-        raw = body[start:end].split(b"#", 1)[0]
+        raw = data[start:end].split(b"#", 1)[0]
         if not raw.strip():
             continue
         cells = _decode(raw, source, number).split(",")
@@ -253,15 +258,15 @@ def _parse_slow(body: bytes, columns: list[str], source: str, first_line: int) -
     return np.array(rows, dtype=float).reshape(len(rows), len(columns))
 
 
-def _row_line(body: bytes, first_line: int, i: int) -> int:
+def _row_line(data: bytes, body: int, first_line: int, i: int) -> int:
     """The file line of data row ``i`` (blank and comment lines skipped)."""
-    rows = (first_line + k for k, start, end in _lines(body)
-            if body[start:end].split(b"#", 1)[0].strip())
+    rows = (first_line + k for k, start, end in _lines(data, body)
+            if data[start:end].split(b"#", 1)[0].strip())
     return next(r for k, r in enumerate(rows) if k == i)
 
 
-def _check_time_order(columns: list[str], table: np.ndarray, body: bytes, source: str,
-                      first_line: int) -> None:
+def _check_time_order(columns: list[str], table: np.ndarray, data: bytes, body: int,
+                      source: str, first_line: int) -> None:
     """Name the line of the first sample whose time does not increase."""
     names = [c for c in columns if c in TIME_COLUMNS]
     if len(names) != 1:
@@ -271,7 +276,7 @@ def _check_time_order(columns: list[str], table: np.ndarray, body: bytes, source
     if not bad.size:
         return
     i = int(bad[0]) + 1
-    line = _row_line(body, first_line, i)
+    line = _row_line(data, body, first_line, i)
     raise InputError(
         f"{source}:{line}: time must increase strictly, got {names[0]} = {float(times[i])!r} "
         f"after {float(times[i - 1])!r}"

@@ -141,16 +141,20 @@ def arrow_strings(values: np.ndarray):
     return strings
 
 
+#: Rows formatted per pyarrow chunk (bounds the memory of the strings).
+ARROW_CHUNK_ROWS = 1 << 18
+
+
 def _arrow_rows(stream: IO[bytes], table: np.ndarray, sep: str) -> None:
     from concurrent.futures import ThreadPoolExecutor
 
     import pyarrow as pa
     import pyarrow.csv as pcsv
 
-    columns = [table[:, j] for j in range(table.shape[1])]
+    names = [f"c{j}" for j in range(table.shape[1])]
+    options = pcsv.WriteOptions(include_header=False, quoting_style="none", delimiter=sep)
     with ThreadPoolExecutor(max_workers=2) as pool:  # pyarrow releases the GIL
-        strings = list(pool.map(arrow_strings, columns))
-    names = [f"c{j}" for j in range(len(strings))]
-    pcsv.write_csv(pa.table(strings, names=names), stream,
-                   pcsv.WriteOptions(include_header=False, quoting_style="none",
-                                     delimiter=sep))
+        for i in range(0, len(table), ARROW_CHUNK_ROWS):
+            chunk = table[i:i + ARROW_CHUNK_ROWS]
+            strings = list(pool.map(arrow_strings, (chunk[:, j] for j in range(len(names)))))
+            pcsv.write_csv(pa.table(strings, names=names), stream, options)
