@@ -430,6 +430,9 @@ register(Format("csv", "laptraj.io.csvfile", (".csv",), False,
                 "comma-separated values with a header row"))
 register(Format("yaml", "laptraj.io.yamltraj", (".yaml", ".yml"), False,
                 "YAML with columns, points and optional t", sniff=_is_yaml))
+register(Format("rosmsg", "laptraj.io.rosmsg", (".yaml", ".yml"), False,
+                "trajectory_msgs/JointTrajectory or moveit_msgs/RobotTrajectory as YAML",
+                sniff=_is_rosmsg))
 register(Format("npy", "laptraj.io.numpyfile", (".npy",), True,
                 "a NumPy (n, d) float array", sniff=lambda h: h.startswith(b"\x93NUMPY"),
                 functions=("read", "write_npy")))

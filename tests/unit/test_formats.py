@@ -247,3 +247,123 @@ def test_bad_npz_is_one_clear_error():
         read_trajectory(io.BytesIO(buffer.getvalue()), "a.npz")
     with pytest.raises(InputError, match="not a readable NumPy file"):
         read_trajectory(io.BytesIO(buffer.getvalue()[:50]), "a.npz", "npz")
+
+
+# ----------------------------------------------------------- ROS messages
+
+ECHO = """header:
+  stamp:
+    sec: 12
+    nanosec: 5
+  frame_id: base_link
+joint_names:
+- shoulder
+- elbow
+points:
+- positions:
+  - 0.0
+  - 0.5
+  velocities:
+  - 0.0
+  - 0.0
+  accelerations: []
+  effort: []
+  time_from_start:
+    sec: 0
+    nanosec: 0
+- positions: [0.1, 0.6]
+  velocities: [0.1, 0.1]
+  time_from_start: {sec: 0, nanosec: 500000000}
+- positions: [0.3, 0.65]
+  time_from_start: {sec: 1, nanosec: 0}
+- positions: [0.4, 0.7]
+  time_from_start: {sec: 1, nanosec: 250000001}
+---
+"""
+
+
+def robot_trajectory(text):
+    indented = "".join("  " + line + "\n" for line in text.replace("---\n", "").splitlines())
+    return ("joint_trajectory:\n" + indented
+            + "multi_dof_joint_trajectory:\n  header: {stamp: {sec: 0, nanosec: 0}, frame_id: ''}"
+              "\n  joint_names: [base]\n  points: []\n")
+
+
+@pytest.mark.parametrize("kind", ["JointTrajectory", "RobotTrajectory"])
+def test_ros_message_yaml_is_recognised_by_content_and_round_trips(kind):
+    from laptraj.io.rosmsg import ROBOT_TRAJECTORY
+
+    text = ECHO if kind == "JointTrajectory" else robot_trajectory(ECHO)
+    loaded = load_trajectory(io.BytesIO(text.encode()), "traj.yaml")
+    assert loaded.format == "rosmsg"
+    traj = loaded.trajectory
+    assert traj.columns == ("t", "shoulder", "elbow")
+    np.testing.assert_array_equal(traj.times, [0.0, 0.5, 1.0, 1 + 250000001e-9])
+    np.testing.assert_array_equal(traj.points, [[0.0, 0.5], [0.1, 0.6], [0.3, 0.65], [0.4, 0.7]])
+    out = io.BytesIO()
+    with pytest.warns(UserWarning, match="velocities and accelerations are not written"):
+        registry.write(out, Output.of_trajectory(traj, loaded.context), "rosmsg")
+    again = load_trajectory(io.BytesIO(out.getvalue()), "again.yaml")
+    assert again.format == "rosmsg"
+    assert (again.context.kind == ROBOT_TRAJECTORY) == (kind == "RobotTrajectory")
+    assert again.context.stamp == (12, 5) and again.context.frame_id == "base_link"
+    np.testing.assert_array_equal(again.trajectory.table(), traj.table())
+    assert "nanosec: 250000001}" in out.getvalue().decode()
+    if kind == "RobotTrajectory":
+        assert again.context.multi_dof["joint_names"] == ["base"]
+
+
+def test_ros_message_after_retime_carries_the_timing_derivatives():
+    import yaml
+
+    from laptraj import build_pipeline, resolve, run_pipeline
+    from laptraj.constraints import empty
+
+    loaded = load_trajectory(io.BytesIO(ECHO.encode()), "traj.yaml")
+    pipeline = build_pipeline(stages=["retime"], overrides={"retime": {"method": "quintic",
+                                                                      "dt": 0.25}})
+    state = run_pipeline(pipeline, loaded.trajectory, resolve(empty(), loaded.trajectory))
+    output = Output.of_timed(state.timed, loaded.trajectory.coordinate_columns, loaded.context)
+    out = io.BytesIO()
+    registry.write(out, output, "rosmsg")
+    message = yaml.safe_load(out.getvalue())
+    points = message["points"]
+    assert len(points) == len(state.timed.t)
+    for i in (0, 3, len(points) - 1):
+        np.testing.assert_array_equal(points[i]["velocities"], state.timed.velocities[i])
+        np.testing.assert_array_equal(points[i]["accelerations"], state.timed.accelerations[i])
+        stamp = points[i]["time_from_start"]
+        assert stamp["sec"] + stamp["nanosec"] * 1e-9 == pytest.approx(state.timed.t[i],
+                                                                         abs=1e-9)
+
+
+def test_untimed_message_and_a_message_from_csv():
+    text = ("joint_names: [a, b]\npoints:\n- positions: [0, 1]\n  time_from_start: {sec: 0, "
+            "nanosec: 0}\n- positions: [1, 2]\n  time_from_start: {sec: 0, nanosec: 0}\n")
+    traj = read_trajectory(io.BytesIO(text.encode()), "m.yaml")
+    assert traj.columns == ("a", "b") and traj.times is None
+    out = io.BytesIO()
+    registry.write(out, Output.of_trajectory(traj), "rosmsg")
+    assert b"joint_names:\n- a\n- b\n" in out.getvalue()
+    np.testing.assert_array_equal(read_trajectory(io.BytesIO(out.getvalue()), "m.yaml").points,
+                                  traj.points)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("joint_names: [a, b]\npoints:\n- positions: [0, 1]\n- positions: [1]\n",
+     r"m.yaml:4: points\[1\]: positions has 1 values, joint_names has 2"),
+    ("joint_names: [a]\npoints:\n- positions: [0]\n  velocities: [1, 2]\n- positions: [1]\n",
+     r"m.yaml:3: points\[0\]: velocities has 2 values, expected 0 or 1"),
+    ("joint_names: [a]\npoints:\n- positions: [x]\n- positions: [1]\n",
+     r"m.yaml:3: points\[0\].positions\[0\]: expected a number, got 'x'"),
+    ("joint_names: [a]\npoints:\n- positions: [0]\n  time_from_start: {sec: 1.5}\n"
+     "- positions: [1]\n", r"time_from_start.sec must be an integer"),
+    ("joint_names: [a]\npoints:\n- positions: [0]\n  time_from_start: {sec: 1}\n"
+     "- positions: [1]\n  time_from_start: {sec: 1}\n",
+     r"m.yaml:5: points\[1\]: time_from_start must increase strictly, got 1.0 s after 1.0 s"),
+    ("joint_names: []\npoints: []\n", "'joint_names' must be a non-empty list"),
+    ("joint_trajectory: 3\n", "'joint_trajectory' must be a mapping"),
+])
+def test_bad_ros_messages_are_one_clear_error(text, message):
+    with pytest.raises(InputError, match=message):
+        read_trajectory(io.BytesIO(text.encode()), "m.yaml", "rosmsg")
