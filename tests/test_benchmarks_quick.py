@@ -260,3 +260,17 @@ def test_main_writes_results_and_markdown(tmp_path, monkeypatch, capsys):
     assert [s["name"] for s in results["sections"]] == ["laplace"]
     assert len(results["sections"][0]["rows"]) == 22  # 11 rows per n
     assert "| mode | n | method |" in md.read_text()
+
+
+def test_io_section_runs_and_both_csv_paths_agree():
+    from benchmarks import io_bench
+
+    section = io_bench.run(n=3000, repeats=1, batch_files=3, batch_repeats=1)
+    labels = [r["command"] for r in section.rows]
+    assert labels[:5] == ["loadtxt", "edit csv", "edit csv, no pyarrow", "import floor",
+                          "edit npy"]
+    flags = {t.label: t.passed for t in section.targets}
+    assert flags["same output bytes with and without pyarrow"] is True
+    assert flags["small file (1000 samples) does not import pyarrow"] is True
+    assert all(r["peak_mb"] is None or r["peak_mb"] > 5 for r in section.rows)
+    _serializable(section)

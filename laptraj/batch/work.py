@@ -25,6 +25,7 @@ from laptraj.batch.records import DONE, FAILED, SKIPPED, FileResult, Job, _one_l
 from laptraj.constraints import ConstraintSet, empty, resolve
 from laptraj.errors import InputError, LaptrajError
 from laptraj.io import write_atomic
+from laptraj.io.text import prefer_arrow
 from laptraj.job import read_constraints_file, read_trajectory_file, render, run
 from laptraj.pipeline import Pipeline, build_pipeline
 
@@ -200,6 +201,8 @@ def process_chunk(jobs: Sequence[Job | tuple], config: Mapping[str, Any],
         One per job, in order.
     """
     todo = [j if isinstance(j, Job) else Job(*j) for j in jobs]
+    # Many files in one process: pyarrow's C number formatting pays for its import.
+    prefer_arrow()
     try:
         pipeline = pipeline_for(config)
     except LaptrajError as exc:

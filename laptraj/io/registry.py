@@ -383,7 +383,7 @@ def write(stream: IO[bytes] | IO[str], output: Output, fmt: str,
         chosen.write(buffer, output, precision)
         stream.write(buffer.getvalue().decode("utf-8"))
         return
-    chosen.write(stream, output, precision)  # type: ignore[arg-type]  # not a text stream
+    chosen.write(stream, output, precision)
 
 
 # ------------------------------------------------------------- content tests
@@ -402,7 +402,7 @@ _ROS_KEYS = {"joint_names", "points", "joint_trajectory", "header",
 
 def _yaml_keys(head: bytes) -> list[str]:
     text = _text_start(head)
-    keys: list[str] = []
+    keys = []
     for line in text.splitlines():
         if not line.strip() or line.lstrip().startswith("#"):
             continue
@@ -439,3 +439,7 @@ register(Format("npy", "laptraj.io.numpyfile", (".npy",), True,
 register(Format("npz", "laptraj.io.numpyfile", (".npz",), True,
                 "a NumPy archive: one array per column, or points (+ columns, t)",
                 sniff=lambda h: h.startswith(b"PK\x03\x04"), functions=("read", "write_npz")))
+register(Format("parquet", "laptraj.io.parquetfile", (".parquet",), True,
+                "an Apache Parquet table (scalar and fixed-size list columns)",
+                sniff=lambda h: h.startswith(b"PAR1"), extra="laptraj[arrow]",
+                requires="pyarrow"))

@@ -25,6 +25,25 @@ from laptraj.errors import InputError
 
 #: Tables with at least this many cells are formatted with pyarrow when present.
 ARROW_CELLS = 200_000
+#: Set by :func:`prefer_arrow`: pyarrow for tables of any size.
+_ARROW_ALWAYS = False
+
+
+def prefer_arrow(enabled: bool = True) -> bool:
+    """Use pyarrow for every table, small ones too, when it is installed.
+
+    For a process that reads and writes many files (a batch worker), where
+    pyarrow's import is paid once. The bytes written are the same either way.
+    Returns whether pyarrow will be used.
+    """
+    global _ARROW_ALWAYS
+    _ARROW_ALWAYS = bool(enabled) and arrow_available()
+    return _ARROW_ALWAYS
+
+
+def arrow_wanted(size: int, threshold: int) -> bool:
+    """Whether to take the pyarrow path for an input or output of ``size``."""
+    return (_ARROW_ALWAYS or size >= threshold) and arrow_available()
 #: Rows formatted per chunk (bounds the memory of the pure-Python path).
 CHUNK_ROWS = 65_536
 
@@ -93,7 +112,7 @@ def write_rows(stream: IO[bytes], table: np.ndarray, exact: Sequence[bool],
         return
     if precision is None or all(exact):
         if use_arrow is None:
-            use_arrow = n * k >= ARROW_CELLS and arrow_available()
+            use_arrow = arrow_wanted(n * k, ARROW_CELLS)
         if use_arrow:
             _arrow_rows(stream, table, sep)
             return
@@ -153,6 +172,10 @@ def _arrow_rows(stream: IO[bytes], table: np.ndarray, sep: str) -> None:
 
     names = [f"c{j}" for j in range(table.shape[1])]
     options = pcsv.WriteOptions(include_header=False, quoting_style="none", delimiter=sep)
+    if len(table) < CHUNK_ROWS:  # small: threads cost more than they save
+        strings = [arrow_strings(table[:, j]) for j in range(len(names))]
+        pcsv.write_csv(pa.table(strings, names=names), stream, options)
+        return
     with ThreadPoolExecutor(max_workers=2) as pool:  # pyarrow releases the GIL
         for i in range(0, len(table), ARROW_CHUNK_ROWS):
             chunk = table[i:i + ARROW_CHUNK_ROWS]
