@@ -100,3 +100,13 @@ def test_bad_parquet_files():
     nulls = pa.table({"t": [0.0, 1.0, 2.0], "x": pa.array([1.0, None, 2.0])})
     with pytest.raises(InputError, match=r"column 'x': row 1 is empty \(null\)"):
         read_trajectory(io.BytesIO(parquet_bytes(nulls)), "n.parquet")
+
+
+def test_a_missing_extra_is_one_line_naming_the_install(monkeypatch):
+    from laptraj.errors import MissingDependencyError
+
+    monkeypatch.setitem(__import__("sys").modules, "pyarrow", None)
+    with pytest.raises(MissingDependencyError,
+                       match=r"the parquet format needs the optional package 'pyarrow': "
+                             r"pip install 'laptraj\[arrow\]'"):
+        read_trajectory(io.BytesIO(b"PAR1...."), "a.parquet")
