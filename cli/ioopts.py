@@ -87,6 +87,12 @@ def write_output(output: str | None, result: Output, fmt: str | None, input_form
     chosen = registry.output_format(output, fmt, input_format)
     if chosen.name != input_format:
         result = dataclasses.replace(result, context=None)
+    if chosen.path_writer is not None:
+        if not output or output == STDIO:
+            raise InputError(f"the {chosen.name} format is written to a path: give -o PATH")
+        module = chosen.load_module()
+        getattr(module, chosen.path_writer)(output, result, precision)
+        return
     if chosen.binary and (not output or output == STDIO) and sys.stdout.isatty():
         raise InputError(f"the {chosen.name} format is binary: give an output file (-o FILE)")
     chosen.load_module()

@@ -17,7 +17,8 @@ from laptraj.errors import InputError
 from laptraj.io import registry
 
 #: File name endings of trajectory files.
-TRAJECTORY_SUFFIXES: tuple[str, ...] = registry.suffixes()
+TRAJECTORY_SUFFIXES: tuple[str, ...] = registry.suffixes(
+    [f.name for f in registry.FORMATS.values() if f.path_writer is None])  # not bags
 #: Endings of a constraints file beside a trajectory (two present is an error).
 CONSTRAINT_SUFFIXES: tuple[str, ...] = (".constraints.yaml", ".constraints.yml",
                                         ".constraints.csv")

@@ -112,7 +112,8 @@ def _is_list(kind) -> bool:
         pa.types.is_fixed_size_list(kind)
 
 
-def _chosen(table, options: ReadOptions, time: str | None, source: str) -> list[str | tuple]:
+def _chosen(table, options: ReadOptions, time: str | None,
+            source: str) -> list[tuple[str, Any]]:
     """The edited columns: (name, None) for scalars, (name, k) for list elements."""
     import pyarrow as pa
 
@@ -157,7 +158,9 @@ def read(stream: IO[bytes], source: str, options: ReadOptions) -> Loaded:
     time = times_present[0] if times_present else None
     if len(times_present) > 1:
         raise InputError(f"{source}: more than one time column ({', '.join(times_present)})")
-    blocks, edited, names = [], [], []
+    blocks: list[np.ndarray] = []
+    edited: list[tuple[str, int | None]] = []
+    names: list[str] = []
     for name, index in _chosen(table, options, time, source):
         if index is None:
             blocks.append(_numbers(table.column(name), name, source)[:, None])
@@ -165,7 +168,7 @@ def read(stream: IO[bytes], source: str, options: ReadOptions) -> Loaded:
             names.append(name)
             continue
         values = _expanded(table, name, source)
-        ks = range(values.shape[1]) if index == "all" else [index]
+        ks: list[int] = list(range(values.shape[1])) if index == "all" else [int(index)]
         for k in ks:
             if k >= values.shape[1]:
                 raise InputError(f"{source}: --columns: {name}.{k}: the lists of {name!r} "

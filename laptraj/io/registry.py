@@ -172,6 +172,10 @@ class Format:
         ``options.path``.
     functions : (str, str)
         Names of the reader and the writer in ``module``.
+    path_writer : str or None
+        For outputs that are folders or need a path (bags): the name of
+        ``write_path(path, output, precision)`` in ``module``, which writes
+        the whole output or nothing.
     """
 
     name: str
@@ -184,6 +188,7 @@ class Format:
     requires: str | None = None
     folder: Callable[[str], bool] | None = None
     functions: tuple[str, str] = ("read", "write")
+    path_writer: str | None = None
 
     def load_module(self) -> Any:
         """The format's module, after checking its optional dependency."""
@@ -383,7 +388,7 @@ def write(stream: IO[bytes] | IO[str], output: Output, fmt: str,
         chosen.write(buffer, output, precision)
         stream.write(buffer.getvalue().decode("utf-8"))
         return
-    chosen.write(stream, output, precision)
+    chosen.write(stream, output, precision)  # type: ignore[arg-type]
 
 
 # ------------------------------------------------------------- content tests
@@ -402,7 +407,7 @@ _ROS_KEYS = {"joint_names", "points", "joint_trajectory", "header",
 
 def _yaml_keys(head: bytes) -> list[str]:
     text = _text_start(head)
-    keys = []
+    keys: list[str] = []
     for line in text.splitlines():
         if not line.strip() or line.lstrip().startswith("#"):
             continue
@@ -443,3 +448,15 @@ register(Format("parquet", "laptraj.io.parquetfile", (".parquet",), True,
                 "an Apache Parquet table (scalar and fixed-size list columns)",
                 sniff=lambda h: h.startswith(b"PAR1"), extra="laptraj[arrow]",
                 requires="pyarrow"))
+
+
+def _is_bag_folder(path: str) -> bool:
+    return os.path.isfile(os.path.join(path, "metadata.yaml"))
+
+
+register(Format("rosbag", "laptraj.io.rosbag", (".bag", ".mcap", ".db3"), True,
+                "a rosbag2 (SQLite3 or MCAP) or ROS 1 bag: one topic (--topic)",
+                sniff=lambda h: h.startswith((b"#ROSBAG V2.0", b"\x89MCAP0\r\n",
+                                              b"SQLite format 3\x00")),
+                extra="laptraj[ros]", requires="rosbags", folder=_is_bag_folder,
+                path_writer="write_path"))
