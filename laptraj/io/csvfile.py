@@ -28,7 +28,7 @@ import numpy as np
 
 from laptraj.errors import InputError
 from laptraj.io.registry import Loaded, Output, ReadOptions
-from laptraj.io.text import arrow_wanted, parse_number, write_rows
+from laptraj.io.text import arrow_available, parse_number, write_rows
 from laptraj.trajectory import TIME_COLUMNS, Trajectory
 
 #: Inputs of at least this many bytes are parsed with pyarrow when it is installed.
@@ -62,7 +62,8 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
     first = line + header_lines
     table = None
     if use_arrow is None:
-        use_arrow = arrow_wanted(len(data) - end, ARROW_BYTES)
+        # Small inputs always by numpy: pyarrow's reader costs more per call than it saves.
+        use_arrow = len(data) - end >= ARROW_BYTES and arrow_available()
     # The body is addressed by its offset in ``data``: a large file is never copied.
     comments = data.find(b"#", end) >= 0
     if not comments and _TEXT.search(data, end) is None:
