@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import os
+from collections.abc import Callable
 from typing import IO, Any
 
 import click
 
 from laptraj.compare import METHODS, run_methods, stage_params
 from laptraj.errors import InputError
-from laptraj.io import write_atomic, write_trajectory
+from laptraj.io import write_trajectory
+from laptraj.io.atomic import write_all_atomic
 from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
 from laptraj.stages import STAGES
 from laptraj.stages.align import Similarity
@@ -200,7 +204,7 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
 
         laptraj compare demo.csv -c moves.yaml -o report/ --methods laplace,arap
     """
-    from laptraj.plot import plot_trajectories, save_figure
+    from laptraj.plot import figure_bytes, plot_trajectories
 
     names = parse_methods(methods)
     outputs = {n: os.path.join(folder, f"{n}.csv") for n in names}
@@ -226,13 +230,26 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
         title=f"{os.path.basename(input_name)}: {', '.join(names)}", original=traj.points,
         system=resolved)
 
+    # Everything is rendered, then written all or nothing: no file of the
+    # folder is replaced unless every one of them could be written.
+    image = figure_bytes(figure, outputs["overlay.png"])
+    files: list[tuple[str, Callable[[Any], None], bool]] = [
+        (outputs[run.name], functools.partial(write_trajectory, trajectory=traj.with_points(
+            run.points), fmt="csv"), False) for run in runs]
+    files += [
+        (outputs["metrics.csv"], lambda s: write_metrics_csv(s, runs, table), False),
+        (outputs["report.md"], lambda s: write_report(
+            s, input_name=input_name, constraints_name=source_name(constraints_path),
+            trajectory=traj, resolved=resolved, runs=runs, table=table, mu=mu,
+            transform=transform), False),
+        (outputs["overlay.png"], lambda s: s.write(image), True),
+    ]
+    created = not os.path.isdir(folder)
     os.makedirs(folder, exist_ok=True)
-    for run in runs:
-        result = traj.with_points(run.points)
-        write_atomic(outputs[run.name], lambda s, r=result: write_trajectory(s, r, "csv"))
-    write_atomic(outputs["metrics.csv"], lambda s: write_metrics_csv(s, runs, table))
-    write_atomic(outputs["report.md"], lambda s: write_report(
-        s, input_name=input_name, constraints_name=source_name(constraints_path),
-        trajectory=traj, resolved=resolved, runs=runs, table=table, mu=mu,
-        transform=transform))
-    save_figure(figure, outputs["overlay.png"])
+    try:
+        write_all_atomic(files)
+    except BaseException:
+        if created:
+            with contextlib.suppress(OSError):
+                os.rmdir(folder)
+        raise

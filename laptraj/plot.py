@@ -21,6 +21,7 @@ dashed lines when given.
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 from collections.abc import Sequence
@@ -62,6 +63,24 @@ def figure_format(path: str) -> str:
     return ext
 
 
+def _plain_text(draw):
+    """Draw every label, title and legend entry as plain text, never as mathtext.
+
+    A column named ``$\\foo$`` is valid data; as mathtext it is a parse error
+    (and ``$x$`` would silently render as an italic x).
+    """
+
+    @functools.wraps(draw)
+    def wrapper(*args, **kwargs):
+        from matplotlib import rc_context
+
+        with rc_context({"text.parse_math": False}):
+            return draw(*args, **kwargs)
+
+    return wrapper
+
+
+@_plain_text
 def plot_trajectories(
     reference,
     results: Sequence[Any],
@@ -210,9 +229,16 @@ def plot_trajectories(
 
 def save_figure(figure, path: str) -> None:
     """Write a figure in the format of ``path``'s extension, atomically."""
-    from matplotlib import rc_context
-
     from laptraj.io import write_atomic
+
+    data = figure_bytes(figure, path)
+    write_atomic(path, lambda stream: stream.write(data), binary=True)
+
+
+@_plain_text
+def figure_bytes(figure, path: str) -> bytes:
+    """The figure rendered in the format of ``path``'s extension, reproducibly."""
+    from matplotlib import rc_context
 
     fmt = figure_format(path)
     buffer = io.BytesIO()
@@ -220,8 +246,7 @@ def save_figure(figure, path: str) -> None:
     metadata = {"svg": {"Date": None}, "pdf": {"CreationDate": None}}.get(fmt)
     with rc_context({"svg.hashsalt": "laptraj"}):
         figure.savefig(buffer, format=fmt, dpi=100, metadata=metadata)
-    data = buffer.getvalue()
-    write_atomic(path, lambda stream: stream.write(data), binary=True)
+    return buffer.getvalue()
 
 
 # ------------------------------------------------------------- drawing

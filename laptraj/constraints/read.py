@@ -20,7 +20,8 @@ from typing import IO, Any
 from laptraj.constraints import values
 from laptraj.constraints.kinds import KINDS
 from laptraj.constraints.spec import Constraint, ConstraintSet
-from laptraj.errors import InputError
+from laptraj.errors import InputError, excerpt
+from laptraj.io.text import parse_number
 from laptraj.io.yamlfile import line_of, load_yaml
 
 
@@ -115,6 +116,10 @@ def _read_csv(text: str, source: str) -> ConstraintSet:
         raise InputError(f"{source}: no header row")
     header_line, header = lines[0]
     names = [c.strip() for c in header.split(",")]
+    repeated = next((c for j, c in enumerate(names) if c in names[:j]), None)
+    if repeated is not None:
+        raise InputError(f"{source}:{header_line}: column {excerpt(repeated)} appears more "
+                         "than once")
     if "index" not in names:
         raise InputError(f"{source}:{header_line}: a CSV constraints file needs a header "
                          "'index,<coordinate columns>'")
@@ -143,14 +148,13 @@ def _read_csv(text: str, source: str) -> ConstraintSet:
 def _csv_value(cell: str, where: str, name: str) -> Any:
     if name == "index" and cell in values.ALIASES:
         return cell
-    try:
-        value = float(cell)
-    except ValueError:
-        raise InputError(f"{where}: column {name!r}: not a number: {cell!r}") from None
+    value = parse_number(cell)  # decimal only, as in trajectory CSV: not 1_000 or 0x10
+    if value is None:
+        raise InputError(f"{where}: column {name!r}: not a number: {excerpt(cell)}")
     if not math.isfinite(value):
-        raise InputError(f"{where}: column {name!r}: not a finite number: {cell!r}")
+        raise InputError(f"{where}: column {name!r}: not a finite number: {excerpt(cell)}")
     if name == "index":
         if not value.is_integer():
-            raise InputError(f"{where}: index must be a whole number, got {cell!r}")
+            raise InputError(f"{where}: index must be a whole number, got {excerpt(cell)}")
         return int(value)
     return value

@@ -26,7 +26,7 @@ import os
 import re
 import stat
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import IO, Any, Literal, overload
 
 from laptraj.errors import OutputError
@@ -150,11 +150,34 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], object], *,
         its place, no space left, ...); the message names ``path``.
     """
     path = os.fspath(path)
-    if not path or path.endswith(os.sep) or os.path.isdir(path):
-        raise OutputError(f"{path}: names a folder; give a file name for the output")
+    _check_path(path)
     if _straight_through(path):
         _write_through(path, write, binary)
         return
+    tmp, target = _write_temporary(path, write, binary)
+    try:
+        with _reported(path, "write"):
+            os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    finally:
+        _LIVE.discard(tmp)
+
+
+def _check_path(path: str) -> None:
+    if not path or path.endswith(os.sep) or os.path.isdir(path):
+        raise OutputError(f"{path}: names a folder; give a file name for the output")
+
+
+def _write_temporary(path: str, write: Callable[[IO[Any]], None],
+                     binary: bool) -> tuple[str, str]:
+    """Write the temporary file of a regular-file output; return it and the final target.
+
+    The temporary is registered in ``_LIVE`` (removed on SIGTERM); on any error
+    it is removed and the error propagates.
+    """
     target = os.path.realpath(path)  # a symbolic link: replace what it points to
     folder = os.path.dirname(target)
     if not os.path.isdir(folder):
@@ -174,13 +197,12 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], object], *,
             except FileNotFoundError:
                 mode = 0o666 & ~_UMASK
             os.chmod(tmp, mode)
-            os.replace(tmp, target)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
-        raise
-    finally:
         _LIVE.discard(tmp)
+        raise
+    return tmp, target
 
 
 def _render(write: Callable[[IO[Any]], object], binary: bool) -> bytes:
@@ -239,6 +261,41 @@ def write_stdout(write: Callable[[IO[Any]], object], *, binary: bool = False) ->
             buffer.write(data)
             buffer.flush()
         stdout.flush()
+
+
+def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any]], None], bool]]
+                     ) -> None:
+    """Write several outputs all or nothing: every file is written before any is replaced.
+
+    ``outputs`` holds ``(path, write, binary)``. Each regular-file output is
+    written to its temporary file first; only when all of them succeeded are
+    they renamed into place (a rename needs no space, so a full disk or a
+    failing writer leaves every old file as it was). Devices and FIFOs among
+    the outputs are written after the renames, straight through.
+    """
+    staged: list[tuple[str, str, str]] = []  # (user's path, temporary, target)
+    through: list[tuple[str, bytes]] = []
+    try:
+        for path, write, binary in outputs:
+            path = os.fspath(path)
+            _check_path(path)
+            if _straight_through(path):
+                through.append((path, _render(write, binary)))
+                continue
+            tmp, target = _write_temporary(path, write, binary)
+            staged.append((path, tmp, target))
+        for path, tmp, target in staged:
+            with _reported(path, "write"):
+                os.replace(tmp, target)
+            _LIVE.discard(tmp)
+    except BaseException:
+        for _, tmp, _ in staged:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            _LIVE.discard(tmp)
+        raise
+    for path, data in through:
+        _write_through(path, lambda stream, d=data: stream.write(d), True)
 
 
 def cleanup_temporaries() -> None:

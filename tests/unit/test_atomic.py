@@ -247,3 +247,26 @@ def test_sigterm_during_a_write_removes_the_temporary(tmp_path, signame):
     assert b"Traceback" not in proc.stderr
     assert out.read_text() == "old"
     assert listing(tmp_path) == ["out.csv"]
+
+
+def test_write_all_atomic_replaces_nothing_unless_everything_was_written(tmp_path):
+    from laptraj.io.atomic import write_all_atomic
+
+    for name in ("a.csv", "b.csv", "c.png"):
+        (tmp_path / name).write_bytes(b"old " + name.encode())
+
+    def full(stream):
+        stream.write("par")
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OutputError, match=r"b\.csv: cannot write: No space left on device"):
+        write_all_atomic([(tmp_path / "a.csv", lambda s: s.write("new"), False),
+                          (tmp_path / "b.csv", full, False),
+                          (tmp_path / "c.png", lambda s: s.write(b"new"), True)])
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == {
+        "a.csv": b"old a.csv", "b.csv": b"old b.csv", "c.png": b"old c.png"}
+    write_all_atomic([(tmp_path / "a.csv", lambda s: s.write("new"), False),
+                      (tmp_path / "c.png", lambda s: s.write(b"\x89new"), True)])
+    assert (tmp_path / "a.csv").read_bytes() == b"new"
+    assert (tmp_path / "c.png").read_bytes() == b"\x89new"
+    assert listing(tmp_path) == ["a.csv", "b.csv", "c.png"]
