@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
@@ -18,7 +19,7 @@ from laptraj.batch import (
 )
 from laptraj.errors import InputError
 
-from .common import check_not_same, command_errors, fail
+from .common import check_not_same, command_errors, fail, one_line
 from .ioopts import load_pipeline, precision_option
 from .stageopts import stage_options, stage_overrides, stages_option
 
@@ -56,11 +57,37 @@ def _report(report: BatchReport, quiet: bool) -> None:
         click.echo(f"{len(report.results)} files: {counts} ({report.seconds:.2f} s{workers})",
                    err=True)
     for result in report.failures:
-        click.echo(f"failed: {result.reason}", err=True)
+        click.echo(f"failed: {one_line(result.reason or '')}", err=True)
     for result in report.results:
         line = result.not_converged()
         if line is not None:
             click.echo(f"not converged: {line}", err=True)
+
+
+
+def check_summary_path(summary_path: str | None, input_dir: str, output_dir: str,
+                       *inputs: str | None) -> None:
+    """Refuse, before any work, a summary that could not be written or would replace data.
+
+    Refused: a folder, an input, the config or constraints file, a path inside
+    the input folder, one of the outputs, and a missing folder (unless it is
+    the output folder, which the batch creates).
+    """
+    if not summary_path:
+        return
+    check_not_same(summary_path, *inputs)
+    if is_inside(summary_path, input_dir):
+        raise InputError(f"{summary_path}: the summary would be written inside the input "
+                         f"folder {input_dir}; choose a path outside it")
+    folder = os.path.dirname(os.path.abspath(summary_path))
+    if not os.path.isdir(folder) and os.path.realpath(folder) != os.path.realpath(output_dir):
+        raise InputError(f"{summary_path}: the folder {folder} does not exist")
+    if is_inside(summary_path, output_dir):
+        rel = os.path.relpath(os.path.realpath(summary_path), os.path.realpath(output_dir))
+        source = os.path.join(input_dir, rel)
+        if os.path.isfile(source):
+            raise InputError(f"{summary_path}: the summary would replace the output of "
+                             f"{source}; choose another path")
 
 
 @click.command()
@@ -110,10 +137,7 @@ def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str 
         raise click.UsageError("--workers and --scheduler cannot be combined "
                                "(the cluster's workers do the work)")
     overrides = stage_overrides(kwargs)
-    check_not_same(summary_path, config_path, constraints_path)
-    if summary_path and is_inside(summary_path, input_dir):
-        raise InputError(f"{summary_path}: the summary would be written inside the input "
-                         f"folder {input_dir}; choose a path outside it")
+    check_summary_path(summary_path, input_dir, output_dir, config_path, constraints_path)
     pipeline = load_pipeline(config_path, stages, overrides)
     progress = _Progress(sys.stderr.isatty() and not quiet)
     try:

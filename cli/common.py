@@ -23,9 +23,21 @@ STDIO = "-"
 MESSAGE_LIMIT = 600
 
 
+def one_line(text: str) -> str:
+    """``text`` on one line: line breaks and other control characters escaped (``\\n``).
+
+    A file name may contain a newline; printed raw it would split an
+    ``Error:`` or ``failed:`` line in two.
+    """
+    return _CONTROL.sub(lambda m: repr(m.group())[1:-1], str(text))
+
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
 def fail(message: str) -> click.ClickException:
     """A one-line ``Error: ...`` with exit status 1."""
-    text = " ".join(str(message).split("\n"))
+    text = one_line(message)
     if len(text) > MESSAGE_LIMIT:  # a last guard; values are cut by laptraj.errors.excerpt
         text = text[:MESSAGE_LIMIT - 20] + " ... " + text[-15:]
     return click.ClickException(text)

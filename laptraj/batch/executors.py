@@ -13,6 +13,7 @@ import concurrent.futures as cf
 import contextlib
 import math
 import os
+import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
@@ -36,6 +37,27 @@ class InlineExecutor(cf.Executor):
 
 DASK_MISSING = ("a Dask scheduler needs the optional Dask support: "
                 "install it with pip install 'laptraj[dask]'")
+
+
+def exit_with_parent(parent: int, interval: float = 0.25) -> None:
+    """Worker initializer: end this worker soon after its parent process dies.
+
+    A pool's workers block on a pipe from the parent; when the parent is
+    killed (``kill -9``) they would wait forever, reparented to init. A
+    daemon thread polls the parent id and exits the worker (removing its
+    temporary files) once the parent is gone.
+    """
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(interval)
+        from laptraj.io.atomic import cleanup_temporaries
+
+        cleanup_temporaries()
+        os._exit(1)
+
+    threading.Thread(target=watch, name="laptraj-exit-with-parent", daemon=True).start()
 
 
 @contextlib.contextmanager
@@ -84,7 +106,8 @@ def open_executor(workers: int | None = None,
     if n == 1:
         yield InlineExecutor(), 1
         return
-    pool = cf.ProcessPoolExecutor(max_workers=n)
+    pool = cf.ProcessPoolExecutor(max_workers=n, initializer=exit_with_parent,
+                                  initargs=(os.getpid(),))
     try:
         yield pool, n
     except BaseException:

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import time
@@ -10,6 +11,8 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from laptraj.batch.executors import open_executor, run_jobs
+from laptraj.batch.lock import output_lock, remove_stale
+from laptraj.batch.paths import check_folders
 from laptraj.batch.planning import plan
 from laptraj.batch.records import STATUSES, BatchReport, FileResult
 from laptraj.batch.work import _load_constraints, _put
@@ -77,26 +80,35 @@ def run_batch(
     plain = pipeline.describe()
     if shared_constraints is not None:
         _load_constraints(shared_constraints, shared_constraints)  # fail early, once
-    the_plan = plan(
-        input_dir, output_dir,
-        shared_constraints=shared_constraints,
-        recursive=recursive,
-        overwrite=overwrite,
-        exclude=exclude,
-        needs_constraints=any(stage.needs_constraints for stage, _ in pipeline.steps),
-    )
-    if on_start is not None:
-        on_start(len(the_plan.paths))
-    if on_results is not None and the_plan.decided:
-        on_results(list(the_plan.decided))
-    ran: list[FileResult] = []
-    used = 0
-    if the_plan.jobs:
-        options = {"precision": precision, "overwrite": overwrite}
-        with open_executor(workers, scheduler) as (executor, used):
-            os.makedirs(output_dir, exist_ok=True)
-            ran = run_jobs(the_plan.jobs, plain, options, executor, workers=used,
-                           chunk_size=chunk_size, on_results=on_results)
+    check_folders(input_dir, output_dir)
+    created = not os.path.isdir(output_dir)
+    os.makedirs(output_dir, exist_ok=True)
+    try:
+        with output_lock(output_dir):
+            remove_stale(output_dir)  # left by a killed run: resume cleanly
+            the_plan = plan(
+                input_dir, output_dir,
+                shared_constraints=shared_constraints,
+                recursive=recursive,
+                overwrite=overwrite,
+                exclude=exclude,
+                needs_constraints=any(stage.needs_constraints for stage, _ in pipeline.steps),
+            )
+            if on_start is not None:
+                on_start(len(the_plan.paths))
+            if on_results is not None and the_plan.decided:
+                on_results(list(the_plan.decided))
+            ran: list[FileResult] = []
+            used = 0
+            if the_plan.jobs:
+                options = {"precision": precision, "overwrite": overwrite}
+                with open_executor(workers, scheduler) as (executor, used):
+                    ran = run_jobs(the_plan.jobs, plain, options, executor, workers=used,
+                                   chunk_size=chunk_size, on_results=on_results)
+    finally:
+        if created:  # nothing was written: leave no empty folder behind
+            with contextlib.suppress(OSError):
+                os.rmdir(output_dir)
     by_path = {r.path: r for r in (*the_plan.decided, *ran)}
     results = tuple(by_path[p] for p in the_plan.paths)
     return BatchReport(results, time.perf_counter() - start, used)
