@@ -81,23 +81,16 @@ def source_name(path: str) -> str:
 
 @contextlib.contextmanager
 def open_text(path: str) -> Iterator[IO[str]]:
-    """Open a UTF-8 text input; ``-`` is stdin."""
+    """Open a UTF-8 text input; ``-`` is stdin. Read within :mod:`laptraj.io.bounded`'s caps."""
+    from laptraj.io.bounded import read_text_bounded
+
     if path == STDIO:
-        stream = io.TextIOWrapper(sys.stdin.buffer, encoding="utf-8-sig", newline="")
-        try:
-            yield stream
-        except UnicodeDecodeError:
-            raise InputError("<stdin>: not UTF-8 text") from None
-        finally:
-            stream.detach()
+        yield io.StringIO(read_text_bounded(sys.stdin.buffer, "<stdin>"), newline="")
         return
     if os.path.isdir(path):
         raise InputError(f"{path}: is a folder, expected a file")
-    with open(path, encoding="utf-8-sig", newline="") as stream:
-        try:
-            yield stream
-        except UnicodeDecodeError:
-            raise InputError(f"{path}: not UTF-8 text") from None
+    with open(path, "rb") as raw:
+        yield io.StringIO(read_text_bounded(raw, path), newline="")
 
 
 def read_text(path: str) -> str:

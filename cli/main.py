@@ -47,8 +47,21 @@ class LazyGroup(click.Group):
             formatter.write_dl(rows)
 
 
+def _max_input_size(ctx: click.Context, param: click.Parameter, value: str | None) -> None:
+    from laptraj.io.bounded import limits, parse_size
+
+    if value is not None:
+        try:
+            limits.set_size(parse_size(value))
+        except ValueError as exc:
+            raise click.BadParameter(str(exc)) from None
+
+
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="laptraj")
+@click.option("--max-input-size", metavar="SIZE", callback=_max_input_size, expose_value=False,
+              is_eager=True, help="Largest text input (CSV, YAML) read, e.g. 4G (default 1G; "
+                                  "lines up to 16M, or SIZE/64 when larger).")
 def cli() -> None:
     """Edit recorded robot trajectories while keeping their shape.
 

@@ -42,11 +42,11 @@ def pipeline_for(config: Mapping[str, Any]) -> Pipeline:
 
 
 def _read_text(path: str, name: str) -> str:
+    from laptraj.io.bounded import read_text_bounded
+
     try:
-        with open(path, encoding="utf-8-sig", newline="") as stream:
-            return stream.read()
-    except UnicodeDecodeError:
-        raise InputError(f"{name}: not UTF-8 text") from None
+        with open(path, "rb") as stream:
+            return read_text_bounded(stream, name)
     except IsADirectoryError:
         raise InputError(f"{name}: is a folder, expected a file") from None
 

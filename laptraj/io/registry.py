@@ -359,6 +359,10 @@ def load(stream: IO[bytes] | IO[str], source: str, fmt: str | None = None,
     else:
         head = _peek(binary)
         chosen = detect(options.path or (source if source != "<stdin>" else None), head)
+    if not chosen.binary:  # text: read in chunks within the size and line caps
+        from laptraj.io.bounded import BoundedReader
+
+        binary = BoundedReader(binary, source)  # type: ignore[assignment]
     return chosen.read(binary, source, options)
 
 
