@@ -39,6 +39,30 @@ DASK_MISSING = ("a Dask scheduler needs the optional Dask support: "
                 "install it with pip install 'laptraj[dask]'")
 
 
+def _check_scheduler_address(address: str) -> None:
+    """Refuse a malformed scheduler address before a Client is made.
+
+    A Client that fails on a malformed address prints a traceback from its
+    finalizer 20 s later; an address checked first fails cleanly.
+    """
+    import re
+
+    from distributed.comm import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
+    try:
+        protocol, location = parse_address(address)
+        get_backend(protocol)
+        if protocol not in ("tcp", "tls", "ws", "wss", "ucx"):
+            raise ValueError(f"a {protocol}:// address cannot be reached from here")
+        host, _ = parse_host_port(location)
+        if not re.fullmatch(r"[A-Za-z0-9._\-]+|\[[0-9A-Fa-f:.]+\]|[0-9A-Fa-f:.]+", host):
+            raise ValueError(f"not a host name: {host!r}")
+    except (ValueError, TypeError) as exc:
+        raise InputError(f"{address}: not a Dask scheduler address ({_one_line(exc)}); "
+                         "expected one such as tcp://host:8786") from None
+
+
 def exit_with_parent(parent: int, interval: float = 0.25) -> None:
     """Worker initializer: end this worker soon after its parent process dies.
 
@@ -89,6 +113,7 @@ def open_executor(workers: int | None = None,
             import distributed
         except ImportError:
             raise InputError(DASK_MISSING) from None
+        _check_scheduler_address(scheduler)
         try:
             client = distributed.Client(scheduler, timeout="10s", set_as_default=False)
         except Exception as exc:

@@ -178,3 +178,19 @@ def test_a_file_name_with_a_newline_stays_on_one_failed_line(tmp_path):
     assert len(failed) == 1 and "bad\\nname.csv" in failed[0], outcome.stderr
     assert not [line for line in outcome.stderr.splitlines()
                 if line and not line.startswith(("failed: ", "2 files"))]
+
+
+@pytest.mark.parametrize("address", ["not a url!!", "not a url!!:80", "tcp://:80", "foo://bar",
+                                     "inproc://x"])
+def test_a_malformed_scheduler_address_is_one_error_at_once(address, tmp_path):
+    pytest.importorskip("distributed")
+    make_inputs(tmp_path / "in", 1)
+    proc = subprocess.run([sys.executable, "-m", "laptraj_cli.main", "batch", "in", "-o", "out",
+                           "-c", "moves.yaml", "--scheduler", address], cwd=tmp_path,
+                          capture_output=True, timeout=60)
+
+    class Outcome:
+        code, stdout, stderr = proc.returncode, proc.stdout.decode(), proc.stderr.decode()
+
+    check_failure(Outcome, 1, [address, "not a Dask scheduler address", "tcp://host:8786"])
+    assert not (tmp_path / "out").exists()
