@@ -21,6 +21,7 @@ Every error names the path as the caller gave it, never a temporary name.
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import os
 import re
@@ -171,7 +172,7 @@ def _check_path(path: str) -> None:
         raise OutputError(f"{path}: names a folder; give a file name for the output")
 
 
-def _write_temporary(path: str, write: Callable[[IO[Any]], None],
+def _write_temporary(path: str, write: Callable[[IO[Any]], object],
                      binary: bool) -> tuple[str, str]:
     """Write the temporary file of a regular-file output; return it and the final target.
 
@@ -263,7 +264,7 @@ def write_stdout(write: Callable[[IO[Any]], object], *, binary: bool = False) ->
         stdout.flush()
 
 
-def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any]], None], bool]]
+def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any]], object], bool]]
                      ) -> None:
     """Write several outputs all or nothing: every file is written before any is replaced.
 
@@ -295,7 +296,11 @@ def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any
             _LIVE.discard(tmp)
         raise
     for path, data in through:
-        _write_through(path, lambda stream, d=data: stream.write(d), True)
+        _write_through(path, functools.partial(_put, data=data), True)
+
+
+def _put(stream: IO[bytes], data: bytes) -> None:
+    stream.write(data)
 
 
 def cleanup_temporaries() -> None:
