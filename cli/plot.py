@@ -6,9 +6,10 @@ import os
 
 import click
 
+from laptraj.errors import InputError
 from laptraj.plot import figure_format, plot_trajectories, save_figure
 
-from .common import check_not_same, command_errors, hold_value
+from .common import check_not_same, command_errors, hold_value, source_name
 from .ioopts import load_aligned, read_config_file, read_input, read_result
 from .stageopts import FloatList, param_callback
 
@@ -71,6 +72,10 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         timings.append(None if times is None else (times, velocities, accelerations))
         if aligned_q is not None:
             poses.append(read_input(path, None).trajectory.orientation)
+    if profile and trajectory.times is None and all(t is None for t in timings):
+        files = ", ".join(source_name(p) for p in (reference, *results))
+        raise InputError(f"{files}: --profile needs a timed trajectory (a t column), "
+                         "and none of these has one")
     executed = _executed(trajectory, resolved, hold)
     names = ", ".join(result_label(p) for p in results)
     # The samples a hold keeps are not targets to draw; with a hold, align is skipped.

@@ -23,7 +23,7 @@ from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
 from laptraj.constraints import ConstraintSet, Resolved, read_constraints
-from laptraj.errors import ConstraintError, InputError
+from laptraj.errors import ConstraintError, InputError, LaptrajError
 from laptraj.io import registry
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.pipeline import (
@@ -80,7 +80,7 @@ def build(config: Mapping[str, Any] | None = None, stages: str | Sequence[str] |
 
 def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
         trajectory_name: str, constraints_name: str | None = None) -> EditState:
-    """Run the pipeline on one trajectory; constraint errors name the constraints file.
+    """Run the pipeline on one trajectory; its errors name the file they are about.
 
     Raises
     ------
@@ -88,6 +88,8 @@ def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
         A stage needs constraints and there are none, a stage does not
         support a kind of constraint given, or a stage's constraint check
         fails (the message starts with ``constraints_name``).
+    LaptrajError
+        Any other error of a stage, its message starting with ``trajectory_name``.
     """
     needs = [stage.name for stage, _ in pipeline.steps if stage.needs_constraints]
     if needs and resolved.count == 0:
@@ -99,11 +101,18 @@ def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
     check_supported(pipeline, resolved)
     try:
         return run_pipeline(pipeline, trajectory, resolved)
-    except ConstraintError as exc:
-        where = constraints_name or "constraints"
+    except LaptrajError as exc:
+        # A stage's error names no file: constraint errors are about the
+        # constraints file, every other one (overflow, a solver's) about the
+        # trajectory.
+        if isinstance(exc, ConstraintError):
+            where = constraints_name or "constraints"
+        else:
+            where = trajectory_name
         if str(exc).startswith(f"{where}:"):
             raise
-        raise ConstraintError(f"{where}: {exc}") from None
+        exc.args = (f"{where}: {exc}",)
+        raise exc.with_traceback(None) from None
 
 
 def result_output(state: EditState, loaded: Loaded) -> Output:

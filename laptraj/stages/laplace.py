@@ -127,9 +127,28 @@ def laplace(
 # ---------------------------------------------------------------- the stage
 
 
+def _check_soft_weights(state: EditState, params: Mapping[str, Any]) -> None:
+    """Soft mode: omega times each constraint's weight must be representable (1e-100..1e100).
+
+    Checked here, where the constraint is known, so the message names it.
+    """
+    if params["hard"] or len(state.indices) == 0:
+        return
+    weights = np.asarray(state.weights, dtype=float)
+    penalties = params["omega"] * weights
+    bad = np.flatnonzero(~((penalties >= 1e-100) & (penalties <= 1e100)))
+    if bad.size:
+        k = int(bad[0])
+        raise ConstraintError(
+            f"the constraint on sample {int(state.indices[k])}: its weight {weights[k]:g} "
+            f"times omega {params['omega']:g} is {penalties[k]:g}; soft weights must lie "
+            "between 1e-100 and 1e100")
+
+
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     from laptraj.orientation import edit_stage_state
 
+    _check_soft_weights(state, params)
     kinds = state.system.kinds if state.system is not None else frozenset()
     if "hold" in kinds:
         _check_hold(state, params)
