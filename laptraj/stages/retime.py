@@ -109,9 +109,10 @@ STAGE = Stage(
             float,
             None,
             "quintic: total duration in seconds (default: the time column's, "
-            "or the shortest within --vmax/--amax)",
+            "or the shortest within --vmax/--amax), at most 1e100",
             minimum=0.0,
             exclusive_minimum=True,
+            maximum=1e100,
             flag="--duration",
             applies_when=("method", ("quintic",)),
         ),

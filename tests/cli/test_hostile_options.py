@@ -34,7 +34,8 @@ BAD = [
     (PLOT, "--vmax", "nan", "finite"), (PLOT, "--vmax", "inf", "finite"),
     (PLOT, "--amax", "1,-2", "greater than 0"),
     (RETIME, "--dt", "nan", "finite"), (RETIME, "--duration", "-inf", "finite"),
-    (RETIME, "--vmax", "0", "greater than 0"),
+    (RETIME, "--vmax", "0", "greater than 0"), (RETIME, "--duration", "1e300", "at most 1e+100"),
+    (EDIT, "--duration", "1e300", "at most 1e+100"),
 ]
 
 
