@@ -74,16 +74,21 @@ def cli() -> None:
 
 
 def _terminate(signum: int, frame: object) -> None:
-    """SIGTERM/SIGHUP: unwind like SIGINT, so temporary files are removed."""
+    """SIGTERM/SIGHUP: remove the temporary files of writes in progress, then exit.
+
+    Exiting at once (rather than raising into whatever code runs) never turns
+    the signal into a traceback; existing outputs are untouched because only
+    a finished temporary is ever renamed over them.
+    """
     from laptraj.io.atomic import cleanup_temporaries
 
     signal.signal(signum, signal.SIG_DFL)
     cleanup_temporaries()
-    raise SystemExit(128 + signum)
+    os._exit(128 + signum)
 
 
 def install_signal_handlers() -> None:
-    """Make SIGTERM and SIGHUP unwind like SIGINT (temporary files are removed)."""
+    """Make SIGTERM and SIGHUP clean up like SIGINT (temporary files are removed)."""
     for name in ("SIGTERM", "SIGHUP"):
         if hasattr(signal, name):
             signal.signal(getattr(signal, name), _terminate)

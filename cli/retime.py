@@ -6,7 +6,8 @@ from typing import Any
 
 import click
 
-from laptraj.pipeline import build_pipeline, run_pipeline
+from laptraj import job
+from laptraj.pipeline import build_pipeline
 from laptraj.retime import BOUNDARIES, METHODS
 
 from .common import (
@@ -89,7 +90,7 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
             params[key] = value
     pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})
     loaded, resolved = load_loaded(path, None, fmt, topic, columns, orientation, normalize)
-    state = run_pipeline(pipeline, loaded.trajectory, resolved)
+    state = job.run(pipeline, loaded.trajectory, resolved, trajectory_name=source_name(path))
     write_result(output, state, loaded, out_fmt, precision)
     emit_reports(report_path, verbose, state.reports, input=source_name(path),
                  output=source_name(output))

@@ -73,6 +73,10 @@ def exit_with_parent(parent: int, interval: float = 0.25) -> None:
     """
     import threading
 
+    from laptraj.io.atomic import forget_temporaries
+
+    forget_temporaries()
+
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(interval)

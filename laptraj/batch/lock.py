@@ -7,7 +7,7 @@ import os
 from collections.abc import Iterator
 
 from laptraj.errors import InputError
-from laptraj.io.atomic import remove_stale_temporaries
+from laptraj.io.atomic import remove_stale_temporaries, track_temporary, untrack_temporary
 
 #: Hidden, in the output folder while a batch writes there; removed at the end.
 LOCK_NAME = ".laptraj-batch.lock"
@@ -45,11 +45,13 @@ def output_lock(output_dir: str) -> Iterator[None]:
         if same:
             break
         os.close(fd)
+    track_temporary(path)  # removed on SIGTERM as well
     try:
         yield
     finally:
         with contextlib.suppress(OSError):
             os.unlink(path)
+        untrack_temporary(path)
         os.close(fd)
 
 

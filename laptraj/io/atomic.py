@@ -303,6 +303,20 @@ def _put(stream: IO[bytes], data: bytes) -> None:
     stream.write(data)
 
 
+def track_temporary(path: str) -> None:
+    """Have :func:`cleanup_temporaries` remove ``path`` too (a lock file, ...)."""
+    _LIVE.add(path)
+
+
+def untrack_temporary(path: str) -> None:
+    _LIVE.discard(path)
+
+
+def forget_temporaries() -> None:
+    """In a forked worker: the parent's temporaries (and lock) are not this process's."""
+    _LIVE.clear()
+
+
 def cleanup_temporaries() -> None:
     """Remove the temporary files of writes still in progress (for a signal handler)."""
     for tmp in list(_LIVE):

@@ -41,3 +41,15 @@ def test_errors_from_inside_a_run_name_their_file(files, args, needles, tmp_path
     check_failure(invoke([*args, "-o", "out.csv"] if args[0] == "edit" else args, tmp_path,
                          monkeypatch), 1, needles)
     assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("args, needles", [
+    (["--method", "quintic", "--duration", "1", "--dt", "10"], ["traj.csv: ", "`dt`"]),
+    (["--method", "toppra", "--vmax", "1,2,3", "--amax", "1"], ["traj.csv: ", "`vmax`"]),
+])
+def test_retime_errors_name_the_trajectory(args, needles, tmp_path, monkeypatch):
+    populate(tmp_path, {})
+    before = snapshot(tmp_path)
+    check_failure(invoke(["retime", "traj.csv", *args, "-o", "out.csv"], tmp_path, monkeypatch),
+                  1, needles)
+    assert snapshot(tmp_path) == before
