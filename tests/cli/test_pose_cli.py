@@ -89,5 +89,5 @@ def test_angular_limits_need_orientation(tmp_path):
     result = CliRunner().invoke(cli, ["retime", str(tmp_path / "p.csv"), "--duration", "1",
                                       "--wmax", "1"])
     assert result.exit_code == 1
-    assert "Error: --wmax/--alphamax limit the orientation, but the trajectory has no " \
-        "orientation columns" in result.stderr
+    assert result.stderr == f"Error: {tmp_path / 'p.csv'}: --wmax/--alphamax limit the " \
+        "orientation, but the trajectory has no orientation columns\n"
