@@ -7,9 +7,11 @@ drawn as it is written, never parsed as matplotlib mathtext.
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import os
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from laptraj_cli.main import cli
@@ -56,9 +58,12 @@ def _shifted_run_methods():
 
     def shifted(*args, **kwargs):
         aligned, runs, mu = real(*args, **kwargs)
+        moved = []
         for run in runs:
-            run.points[1:-1] += 0.25
-        return aligned, runs, mu
+            points = np.array(run.points)
+            points[1:-1] += 0.25
+            moved.append(dataclasses.replace(run, points=points))
+        return aligned, moved, mu
 
     return shifted
 
