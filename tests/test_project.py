@@ -125,3 +125,12 @@ def test_how_it_works_names_modules_that_exist_and_every_package():
                 for p in (ROOT / "laptraj").glob("*/__init__.py")}
     missing = {p for p in packages if not any(n.startswith(p) for n in named)}
     assert not missing, f"packages the section does not mention: {sorted(missing)}"
+
+
+def test_the_readme_cli_reference_is_the_current_help():
+    from tests import cli_reference
+
+    section = cli_reference.current(README)
+    assert section is not None, f"README.md has no {cli_reference.START!r} section"
+    assert section == cli_reference.render(), (
+        f"README.md's command-line reference differs from --help; run: {cli_reference.UPDATE}")
