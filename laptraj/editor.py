@@ -84,10 +84,10 @@ class Editor:
         self.hold = self._hold(hold_until, hold_until_time)
         self._pinned = (np.arange(min(self.hold + JUNCTION, n - 1) + 1)
                         if self.hold is not None else np.arange(0))
-        clash = np.intersect1d(self.indices, self._pinned)
+        clash = self.indices[self.indices < len(self._pinned)]
         if clash.size:
-            raise ConstraintError(f"sample {int(clash[0])} is constrained but the hold keeps it "
-                                  "as recorded (executed, or at the junction)")
+            raise ConstraintError(f"sample {int(clash.min())} is constrained but the hold keeps "
+                                  "it as recorded (executed, or at the junction)")
         lp = self.params["laplace"]
         if self.hold is not None and not lp["hard"]:
             raise ConstraintError("a hold keeps the executed samples exactly and needs hard "
@@ -308,13 +308,9 @@ def _check_times(times, n: int) -> np.ndarray | None:
 
 
 def _check_indices(indices, n: int) -> np.ndarray:
-    idx = np.asarray(indices).ravel()
-    if idx.size and not np.issubdtype(idx.dtype, np.integer):
-        raise InputError(f"constraint indices must be integers, got dtype {idx.dtype}")
-    idx = idx.astype(np.intp)
-    if idx.size and (idx.min() < -n or idx.max() >= n):
-        raise ConstraintError(f"constraint index out of range for {n} samples")
-    idx = np.where(idx < 0, idx + n, idx)
-    if len(np.unique(idx)) != len(idx):
+    from laptraj._validate import has_duplicates, sample_indices
+
+    idx = sample_indices(indices, n, "constraint")
+    if has_duplicates(idx):
         raise ConstraintError("constraint indices must be unique")
     return idx

@@ -165,9 +165,10 @@ def retime(
         scales them with the rest of the motion.
     hold_until : int, optional
         Samples ``0..hold_until`` were executed at the times of the time
-        column (``quintic`` only, no ``duration``): they keep their times,
-        and the rest starts from the robot's velocity and acceleration there
-        (see :mod:`laptraj.retime.held`); limits slow down only the rest.
+        column (no ``duration``): they keep their times, and the rest starts
+        from the robot's velocity and acceleration there (``quintic``) or its
+        speed (``toppra``, time-optimal from it); see
+        :mod:`laptraj.retime.held`. Limits act on the rest only.
     recorded : array-like, shape (n, d), optional
         With ``hold_until``: the trajectory whose timing was executed
         (default ``points``).
@@ -209,18 +210,20 @@ def retime(
 def _retime_held(points, times, method, duration, dt, vmax, amax, at_knots, boundary,
                  hold, recorded) -> TimedTrajectory:
     """Retime after an executed prefix (:mod:`laptraj.retime.held`)."""
-    from laptraj.retime.held import held_motion
+    from laptraj.retime.held import held_motion, held_toppra_motion
 
-    if method != "quintic":
-        raise InputError("a hold is retimed by the quintic method only (toppra does not "
-                         "take the executed prefix yet)")
     if duration is not None:
         raise InputError("a hold keeps the executed samples' times: leave out `duration`")
     recorded = points if recorded is None else np.asarray(recorded, dtype=float)
     if recorded.shape != points.shape:
         raise InputError(f"`recorded` must have the shape of `points` {points.shape}, "
                          f"got {recorded.shape}")
-    motion = held_motion(points, times, int(hold), recorded, boundary, vmax, amax)
+    if method == "toppra":
+        if vmax is None or amax is None:
+            raise InputError("the toppra method needs both `vmax` and `amax`")
+        motion = held_toppra_motion(points, times, int(hold), recorded, boundary, vmax, amax)
+    else:
+        motion = held_motion(points, times, int(hold), recorded, boundary, vmax, amax)
     timed = _sample(motion, dt, at_knots)
     if at_knots:  # the executed samples exactly as recorded
         positions = np.array(timed.positions)

@@ -15,7 +15,8 @@ With limits, the rest is slowed down from ``t_k`` (its knot times after
 ``t_k`` stretched by the smallest factor, found by bisection, that brings its
 sampled peaks within the limits) while its start state stays the robot's:
 the executed part cannot change. A start state that itself exceeds a limit
-is an error.
+is an error. With toppra (:func:`held_toppra_motion`) the rest is
+time-optimal from the robot's speed at ``t_k``.
 """
 
 from __future__ import annotations
@@ -83,6 +84,51 @@ def held_motion(points: np.ndarray, times: np.ndarray, hold: int, recorded: np.n
     breaks = np.concatenate([times[:hold + 1], knots[1:]])
     return Motion(evaluate=evaluate, nominal_breaks=breaks, nominal_knots=breaks.copy(),
                   smooth_breaks=True)
+
+
+def held_toppra_motion(points: np.ndarray, times: np.ndarray, hold: int,
+                       recorded: np.ndarray, boundary: str, vmax, amax) -> Motion:
+    """The executed spline up to ``t_k``, then the time-optimal rest from the robot's speed.
+
+    toppra's path starts at sample ``k`` at the speed ``|v_k|`` of the
+    executed motion there (its ``sd_start``) and ends at rest, or at the
+    recording's end speed for ``recorded``. Velocity is continuous at the
+    splice up to the difference of the two splines' tangents at ``k``;
+    acceleration, as everywhere in a time-optimal motion, may jump (within
+    the limits).
+    """
+    from laptraj.retime.toppra_ import toppra_motion
+
+    n = len(points)
+    if times is None:
+        raise InputError("retiming with a hold needs the time column of the executed motion")
+    if not 0 <= hold <= n - 2:
+        raise InputError(f"a hold until sample {hold} leaves nothing to time ({n} samples)")
+    executed = quintic_spline(times, recorded, *recorded_states(times, recorded))
+    tk = float(times[hold])
+    velocity = executed(tk, 1)
+    _check_start(EndState(velocity, np.zeros_like(velocity)), vmax, None)
+    end_speed = 0.0
+    if boundary == "recorded":
+        end_speed = float(np.linalg.norm(recorded_states(times, recorded)[1].velocity))
+    rest = toppra_motion(points[hold:], vmax, amax, start_speed=float(np.linalg.norm(velocity)),
+                         end_speed=end_speed)
+
+    def evaluate(at: np.ndarray, orders: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+        at = np.asarray(at, dtype=float)
+        before = at <= tk
+        after = rest.at(np.maximum(at - tk, 0.0))
+        out = []
+        for order in orders:
+            values = np.array(after[order])
+            if before.any():
+                values[before] = executed(at[before], order)
+            out.append(values)
+        return tuple(out)
+
+    knots = np.concatenate([times[:hold + 1], tk + rest.knot_times[1:]])
+    return Motion(evaluate=evaluate, nominal_breaks=knots, nominal_knots=knots.copy(),
+                  smooth_breaks=False)
 
 
 def _rest_knots(knots: np.ndarray, points: np.ndarray, boundary: str) -> np.ndarray:

@@ -167,8 +167,8 @@ def test_edit_hold_keeps_prefix(tmp_path, flag, file_hold, k):
     ([], "hold: {until: 1, until_time: 2}\n", 1, "expected {until: INDEX} or {until_time: T}"),
     ([], "hold: 5\n", 1, "expected {until: INDEX} or {until_time: T}"),
     ([], "hold: {until: 2.5}\n", 1, "expected a whole sample number"),
-    (["--hold-until", "5", "--retime", "toppra", "--vmax", "1", "--amax", "1"], "", 1,
-     "a hold is retimed by the quintic method only"),
+    (["--hold-until", "5", "--retime", "quintic", "--vmax", "1e-9"], "", 1,
+     "velocity at the last executed sample"),
 ])
 def test_edit_hold_errors(tmp_path, args, extra, code, message):
     _write_inputs(tmp_path)

@@ -64,8 +64,27 @@ def test_limits_slow_only_the_rest():
     np.testing.assert_allclose(timed.positions[before], free.positions[before], atol=1e-15)
 
 
+def test_toppra_rest_starts_at_the_robots_speed_within_the_limits():
+    points, times, edited = _case()
+    vmax, amax = np.array([0.5, 0.5]), np.array([2.0, 2.0])
+    timed = laptraj.retime(edited, times, method="toppra", vmax=vmax, amax=amax,
+                           hold_until=400, recorded=points, dt=0.001)
+    k = np.searchsorted(timed.t, times[400], side="right")
+    executed = quintic_spline(times, points, *recorded_states(times, points))
+    np.testing.assert_array_equal(timed.t[:k], times[0] + 0.001 * np.arange(k))
+    np.testing.assert_allclose(timed.positions[:k], executed(timed.t[:k]), atol=1e-15)
+    # The speed goes on from the executed one: the jump across t_k is what 1 ms of
+    # the limit acceleration allows, not a stop or a kick.
+    jump = np.linalg.norm(timed.velocities[k] - timed.velocities[k - 1])
+    assert jump <= np.linalg.norm(amax) * 1e-3 * 1.01
+    after = timed.t > times[400]
+    assert np.all(np.abs(timed.velocities[after]) <= vmax * 1.01)
+    assert np.all(np.abs(timed.accelerations[after]) <= amax * 1.01)
+    np.testing.assert_allclose(timed.positions[-1], edited[-1], atol=1e-9)
+
+
 @pytest.mark.parametrize("kwargs, match", [
-    ({"method": "toppra", "vmax": 1, "amax": 1}, "quintic method only"),
+    ({"method": "toppra", "vmax": 1}, "needs both"),
     ({"duration": 3.0}, "leave out `duration`"),
     ({"hold_until": 999}, "leaves nothing to time"),
 ])
