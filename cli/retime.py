@@ -20,7 +20,7 @@ from .common import (
     source_name,
 )
 from .ioopts import input_format_options, load_loaded, precision_option, write_result
-from .stageopts import FloatList, param_callback
+from .stageopts import FloatList, check_effective, param_callback
 
 
 @click.command()
@@ -89,6 +89,7 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
         if value is not None:
             params[key] = value
     pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})
+    check_effective(pipeline, {"retime": params}, flags={"method": "--method"})
     loaded, resolved = load_loaded(path, None, fmt, topic, columns, orientation, normalize)
     state = job.run(pipeline, loaded.trajectory, resolved, trajectory_name=source_name(path))
     write_result(output, state, loaded, out_fmt, precision)

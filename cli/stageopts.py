@@ -129,20 +129,27 @@ def stages_option(func: Callable[..., Any]) -> Callable[..., Any]:
              f"available: {', '.join(sorted(STAGES))}).")(func)
 
 
-def _setting(stage: str, p: Param, value: Any) -> str:
+def _setting(stage: str, p: Param, value: Any, flag: str | None) -> str:
     """How a user sets parameter ``p`` to ``value``: its flag, or the config key."""
-    if p.flag is None:
+    if flag is None:
         return f"{stage}.{p.name}: {value}"
     if p.kind is bool:
-        on, _, off = p.flag.partition("/")
+        on, _, off = flag.partition("/")
         return on if value else off or f"{stage}.{p.name}: false"
-    return f"{p.flag} {value}"
+    return f"{flag} {value}"
 
 
-def check_effective(pipeline: Any, overrides: dict[str, dict[str, Any]]) -> None:
-    """A flag that has no effect in the chosen mode is a usage error naming what it needs."""
+def check_effective(pipeline: Any, overrides: dict[str, dict[str, Any]],
+                    flags: dict[str, str] | None = None) -> None:
+    """A flag that has no effect in the chosen mode is a usage error naming what it needs.
+
+    ``flags`` maps a parameter name to the flag that sets it where the command's
+    flag differs from ``laptraj edit``'s (``retime --method`` for ``--retime``).
+    """
     from laptraj.pipeline import inert_overrides
 
+    flags = flags or {}
     for stage, param, needed, values in inert_overrides(pipeline, overrides):
-        ways = " or ".join(_setting(stage.name, needed, v) for v in values)
-        raise click.UsageError(f"{param.flag} has no effect without {ways}")
+        flag = flags.get(needed.name, needed.flag)
+        ways = " or ".join(_setting(stage.name, needed, v, flag) for v in values)
+        raise click.UsageError(f"{flags.get(param.name, param.flag)} has no effect without {ways}")

@@ -78,3 +78,16 @@ def test_inert_overrides_names_the_parameter_and_what_it_needs():
     assert found == [("laplace", "omega", "hard", (False,))]
     soft = {"laplace": {"hard": False, "omega": 5.0}}
     assert inert_overrides(build_pipeline(stages=["laplace"], overrides=soft), soft) == []
+
+
+def test_retime_duration_with_toppra_is_a_usage_error_naming_method(folder):
+    result = invoke(folder, "retime", "demos/t.csv", "--method", "toppra", "--vmax", "1",
+                    "--amax", "2", "--duration", "3", "-o", "out.csv")
+    assert result.exit_code == 2, result.output
+    assert result.stderr.splitlines()[-1] == (
+        "Error: --duration has no effect without --method quintic")
+    assert result.stdout == ""
+    assert sorted(os.listdir(folder)) == ["demos", "m.yaml"]
+    result = invoke(folder, "retime", "demos/t.csv", "--method", "quintic", "--duration", "3",
+                    "-o", "out.csv")
+    assert result.exit_code == 0, result.output
