@@ -21,7 +21,7 @@ from laptraj.errors import InputError
 
 from .common import check_not_same, command_errors, fail, one_line
 from .ioopts import load_pipeline, precision_option
-from .stageopts import stage_options, stage_overrides, stages_option
+from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
 #: Exit status when some files failed and others were processed.
 SOME_FAILED = 3
@@ -94,8 +94,7 @@ def check_summary_path(summary_path: str | None, input_dir: str, output_dir: str
 @click.argument("input_dir", metavar="INPUT_DIR")
 @click.option("-o", "--output", "output_dir", metavar="OUTPUT_DIR", required=True,
               help="Output folder (created if needed); outputs keep their relative paths.")
-@click.option("--config", "config_path", metavar="FILE",
-              help="Pipeline file (YAML): stages and their parameters.")
+@config_option
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",
               help="Shared constraints for files without their own <stem>.constraints.yaml.")
 @stages_option

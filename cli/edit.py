@@ -19,7 +19,7 @@ from .common import (
     source_name,
 )
 from .ioopts import input_format_options, load_loaded, load_pipeline, precision_option, write_result
-from .stageopts import stage_options, stage_overrides, stages_option
+from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
 
 @click.command()
@@ -28,8 +28,7 @@ from .stageopts import stage_options, stage_overrides, stages_option
               help="Constraints file (YAML, or CSV with an 'index' column).")
 @click.option("-o", "--output", metavar="FILE", default="-", show_default=True,
               help="Output file; '-' writes to stdout.")
-@click.option("--config", "config_path", metavar="FILE",
-              help="Pipeline file (YAML): stages and their parameters.")
+@config_option
 @stages_option
 @input_format_options
 @precision_option

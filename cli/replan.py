@@ -13,7 +13,7 @@ from laptraj.io.registry import Output
 
 from .common import command_errors, fail, source_name
 from .ioopts import load_loaded, load_pipeline, write_output
-from .stageopts import stage_options, stage_overrides, stages_option
+from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
 #: Constraint kinds a replanning session takes.
 REPLAN_KINDS = frozenset({"position", "hold"})
@@ -30,8 +30,7 @@ REPLAN_KINDS = frozenset({"position", "hold"})
                    "of the plan.")
 @click.option("--output-format", "out_fmt", metavar="NAME",
               help="Format of the plan files with -o (default: the input's).")
-@click.option("--config", "config_path", metavar="FILE",
-              help="Pipeline file (YAML): stages and their parameters.")
+@config_option
 @stages_option
 @stage_options
 @command_errors

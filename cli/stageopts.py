@@ -121,6 +121,12 @@ def check_stages(value: str | None) -> str | None:
     return value
 
 
+def config_option(func: Callable[..., Any]) -> Callable[..., Any]:
+    """The ``--config FILE`` option (a pipeline file), passed as ``config_path``."""
+    return click.option("--config", "config_path", metavar="FILE",
+                        help="Pipeline file (YAML): stages and their parameters.")(func)
+
+
 def stages_option(func: Callable[..., Any]) -> Callable[..., Any]:
     """The ``--stages LIST`` option; a bad list is a usage error (exit 2, :func:`check_stages`)."""
     return click.option(
