@@ -25,6 +25,7 @@ from laptraj_cli.main import cli
 from laptraj.io import read_trajectory, write_trajectory
 from laptraj.stages import DEFAULT_STAGES
 from laptraj.trajectory import Trajectory
+from tests.cli.helpers import invoke_in, run_in
 from tests.lasa import lasa_demo
 
 OWN = """\
@@ -50,19 +51,12 @@ NO_CONSTRAINTS = "no constraints: expected {stem}.constraints.yaml beside it or 
 
 def run(*args: str | os.PathLike, cwd: Path) -> subprocess.CompletedProcess:
     """``laptraj`` in a subprocess, from ``cwd``."""
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    return subprocess.run([sys.executable, "-m", "laptraj_cli.main", *map(str, args)],
-                          cwd=cwd, capture_output=True, text=True, timeout=120, env=env)
+    return run_in(cwd, args, text=True, timeout=120, env={**os.environ, "MPLBACKEND": "Agg"})
 
 
 def invoke(*args: str | os.PathLike, cwd: Path):
     """``laptraj`` in this process (for cases that stop before any work)."""
-    here = os.getcwd()
-    os.chdir(cwd)
-    try:
-        return CliRunner().invoke(cli, list(map(str, args)))
-    finally:
-        os.chdir(here)
+    return invoke_in(cwd, args)
 
 
 def write_demo(path: Path, shape: str, demo: int = 0, every: int = 1, fmt: str = "csv") -> None:

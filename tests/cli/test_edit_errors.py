@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from click.testing import CliRunner
-from laptraj_cli.main import cli
+
+from tests.cli.helpers import invoke_in, run_in
 
 N = 30  # samples of the default trajectory
 
@@ -115,21 +115,13 @@ class Outcome:
 
 
 def run_inprocess(args, folder: Path, stdin: str | None = None) -> Outcome:
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        result = CliRunner().invoke(cli, ["edit", *args], input=stdin, catch_exceptions=False)
-    finally:
-        os.chdir(old)
+    result = invoke_in(folder, ["edit", *args], input=stdin, catch_exceptions=False)
     return Outcome(result.exit_code, result.stdout, result.stderr)
 
 
 def run_subprocess(args, folder: Path, stdin: bytes | None = None) -> Outcome:
-    proc = subprocess.run(
-        [sys.executable, "-m", "laptraj_cli.main", "edit", *args],
-        cwd=folder, input=stdin if stdin is not None else b"", capture_output=True,
-        timeout=60,
-    )
+    proc = run_in(folder, ["edit", *args], input=stdin if stdin is not None else b"",
+                  timeout=60)
     return Outcome(proc.returncode, proc.stdout.decode("utf-8", "replace"),
                    proc.stderr.decode("utf-8", "replace"))
 

@@ -5,10 +5,9 @@ from __future__ import annotations
 import os
 
 import pytest
-from click.testing import CliRunner
-from laptraj_cli.main import cli
 
 from laptraj.pipeline import build_pipeline, inert_overrides
+from tests.cli.helpers import invoke_in
 from tests.cli.test_edit_errors import MOVES, TRAJ
 
 
@@ -21,12 +20,7 @@ def folder(tmp_path):
 
 
 def invoke(folder, *args):
-    here = os.getcwd()
-    os.chdir(folder)
-    try:
-        return CliRunner().invoke(cli, list(args))
-    finally:
-        os.chdir(here)
+    return invoke_in(folder, args)
 
 
 @pytest.mark.parametrize(("flags", "message"), [
