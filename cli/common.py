@@ -201,7 +201,7 @@ def hold_value(ctx: click.Context, param: click.Parameter, value: str | None):
     if value is None:
         return None
     text = value.strip()
-    if re.fullmatch(r"[+-]?[0-9]+", text):
+    if re.fullmatch(r"[+-]?[0-9]{1,18}", text):
         return ("index", int(text), "--hold-until")
     number = r"[+-]?([0-9]+\.[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[+-]?[0-9]+[eE][+-]?[0-9]+"
     if re.fullmatch(number, text) and math.isfinite(float(text)):
@@ -213,6 +213,6 @@ def hold_option(func):
     """Add ``--hold-until INDEX|T``."""
     return click.option(
         "--hold-until", "hold", metavar="INDEX|T", callback=hold_value,
-        help="Samples up to INDEX (a whole number) or up to time T (a number with a point, "
-             "seconds) were executed: keep them, and the two after, exactly as recorded "
-             "(see 'hold' in the constraints file).")(func)
+        help="Samples up to INDEX (a whole number) or up to time T (a number with a point "
+             "or an exponent, seconds) were executed: keep them, and the two after, exactly as "
+             "recorded (see 'hold' in the constraints file).")(func)

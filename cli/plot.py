@@ -78,10 +78,12 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
                          "and none of these has one")
     executed = _executed(trajectory, resolved, hold)
     names = ", ".join(result_label(p) for p in results)
-    # The samples a hold keeps are not targets to draw; with a hold, align is skipped.
-    held = resolved.extra.get("hold")
-    shown = resolved.indices > held.pinned if held is not None else slice(None)
-    aligned_drawn = align and len(resolved.indices) and held is None
+    # The samples a hold keeps are not targets to draw; with a hold, align is skipped
+    # (edit skips it), whether the hold is in the constraints file or given here.
+    shown = resolved.indices > len(executed) + 1 if executed is not None else slice(None)
+    aligned_drawn = bool(align and len(resolved.indices) and executed is None)
+    if executed is not None:
+        aligned = trajectory.points
     figure = plot_trajectories(
         aligned, drawn, resolved.indices[shown], resolved.targets[shown],
         labels=list(labels) if labels else [result_label(p) for p in results],

@@ -55,6 +55,10 @@ def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_f
     """
     from laptraj.replan import Session
 
+    if sys.stdin is None:
+        raise InputError("<stdin>: standard input is closed; replan reads its updates there")
+    if output_dir is None and sys.stdout is None:
+        raise InputError("<stdout>: standard output is closed; give a folder with -o")
     pipeline = load_pipeline(config_path, stages, stage_overrides(kwargs))
     loaded, resolved = load_loaded(trajectory, constraints_path, None)
     cname = source_name(constraints_path)
@@ -68,7 +72,9 @@ def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_f
     if not free.any():
         raise ConstraintError(f"{cname}: no constrained sample outside the hold to move")
     if output_dir is not None and not os.path.isdir(output_dir):
-        raise InputError(f"{output_dir}: no such folder (create it first)")
+        what = ("is not a folder" if os.path.exists(output_dir)
+                else "no such folder (create it first)")
+        raise InputError(f"{output_dir}: {what}")
     try:
         session = Session(traj.points, resolved.indices[free], resolved.targets[free],
                           stages=pipeline.names,
@@ -94,10 +100,17 @@ def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -
                 path = _write_plan(output_dir, number, plan, traj, loaded, out_fmt)
                 text = f'{{"line":{number},"file":{_json_string(path)}}}'
         except LaptrajError as exc:
-            click.echo(f"Error: <stdin>:{number}: {exc}", err=True)
+            click.echo(f"Error: {fail(f'<stdin>:{number}: {exc}').message}", err=True)
             continue
-        sys.stdout.write(text + "\n")
-        sys.stdout.flush()
+        except (ArithmeticError, ValueError) as exc:  # numbers beyond what the solve represents
+            text = f"<stdin>:{number}: cannot solve this update: {exc}"
+            click.echo(f"Error: {fail(text).message}", err=True)
+            continue
+        try:
+            sys.stdout.write(text + "\n")
+            sys.stdout.flush()
+        except OSError as exc:
+            raise fail(f"<stdout>: cannot write: {exc.strerror or exc}") from None
 
 
 def _lines():

@@ -255,8 +255,9 @@ class _Aligner:
         flat = cd.ravel()
         var_d = float(flat @ flat) / k
         span = max(self.span_s, float(np.abs(targets).max()))
-        floor = (RANK_TOLERANCE * span) ** 2
-        if self.var_s <= floor or var_d <= floor or not np.isfinite(var_d):
+        floor = np.float64(RANK_TOLERANCE * span) ** 2  # inf, never OverflowError
+        if self.var_s <= floor or var_d <= floor or not (np.isfinite(var_d) and
+                                                          np.isfinite(floor)):
             t = similarity_from_correspondences(self.sources, targets, scale=self.scale,
                                                 rotation=self.rotation)
             return t.apply(self.reference)

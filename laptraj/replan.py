@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -26,7 +27,7 @@ import numpy as np
 
 from laptraj.constraints.values import ALIASES
 from laptraj.editor import Editor
-from laptraj.errors import ConstraintError, InputError
+from laptraj.errors import ConstraintError, InputError, excerpt
 
 #: Keys an update may have.
 UPDATE_KEYS = ("targets", "hold_until", "hold_until_time")
@@ -79,6 +80,11 @@ class Session:
             raise InputError(f"unknown key {unknown[0]!r} (expected {', '.join(UPDATE_KEYS)})")
         targets = self._targets(update.get("targets", {}))
         editor, mask = self._editor_for(update)
+        for key in update.get("targets", {}):
+            sample = self._sample(key)
+            if not mask[self._slot[sample]]:
+                raise ConstraintError(f"targets[{key!r}]: sample {sample} is held (executed, "
+                                      f"or at the junction of the hold until {editor.hold})")
         plan = editor.solve(targets[mask])
         self.editor, self._mask, self.targets, self.plan = editor, mask, targets, plan
         return plan
@@ -116,18 +122,17 @@ class Session:
         return targets
 
     def _sample(self, key: str) -> int:
-        text = key.strip()
-        if text in ALIASES:
-            value = ALIASES[text]
+        if key in ALIASES:
+            value = ALIASES[key]
+        elif re.fullmatch(r"[+-]?[0-9]{1,18}", key):
+            value = int(key)
         else:
-            try:
-                value = int(text, 10)
-            except ValueError:
-                raise InputError(f"targets: {key!r} is not a sample index") from None
+            raise InputError(f"targets: {excerpt(key)} is not a sample index (a whole number "
+                             "such as \"-1\", or start/end)")
         sample = value + self.n if value < 0 else value
         if sample not in self._slot:
             known = ", ".join(str(i) for i in sorted(self._slot))
-            raise ConstraintError(f"targets: sample {key} has no constraint to move "
+            raise ConstraintError(f"targets: sample {key!r} has no constraint to move "
                                   f"(constrained samples: {known})")
         return sample
 
@@ -161,8 +166,12 @@ class Session:
 
 
 def _is_number(value: Any) -> bool:
-    return (not isinstance(value, bool) and isinstance(value, (int, float))
-            and math.isfinite(value))
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:  # an integer beyond the float range
+        return False
 
 
 def parse_update(line: str) -> Any:
@@ -176,6 +185,10 @@ def parse_update(line: str) -> Any:
         raise InputError(f"not JSON: {exc.msg} at column {exc.colno}") from None
     except RecursionError:
         raise InputError("not JSON: nested too deeply") from None
+    except InputError:
+        raise
+    except ValueError:  # an integer of more digits than Python converts
+        raise InputError("a number has too many digits") from None
 
 
 def plan_line(number: int, plan: np.ndarray, columns: Sequence[str],

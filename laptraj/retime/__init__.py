@@ -210,14 +210,21 @@ def retime(
 def _retime_held(points, times, method, duration, dt, vmax, amax, at_knots, boundary,
                  hold, recorded) -> TimedTrajectory:
     """Retime after an executed prefix (:mod:`laptraj.retime.held`)."""
+    from laptraj.constraints.kinds.hold import JUNCTION
     from laptraj.retime.held import held_motion, held_toppra_motion
 
+    if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)):
+        raise InputError(f"`hold_until` must be a sample index, got {hold!r}")
     if duration is not None:
         raise InputError("a hold keeps the executed samples' times: leave out `duration`")
+    if method == "quintic" and (vmax is not None or amax is not None):
+        raise InputError("with a hold, velocity and acceleration limits need the toppra method "
+                         "(a quintic rest slowed to limits would jolt at the last executed "
+                         "sample); or leave out the limits")
     recorded = points if recorded is None else np.asarray(recorded, dtype=float)
-    if recorded.shape != points.shape:
-        raise InputError(f"`recorded` must have the shape of `points` {points.shape}, "
-                         f"got {recorded.shape}")
+    if recorded.shape != points.shape or not np.all(np.isfinite(recorded)):
+        raise InputError(f"`recorded` must be finite with the shape of `points` "
+                         f"{points.shape}, got {recorded.shape}")
     if method == "toppra":
         if vmax is None or amax is None:
             raise InputError("the toppra method needs both `vmax` and `amax`")
@@ -225,9 +232,10 @@ def _retime_held(points, times, method, duration, dt, vmax, amax, at_knots, boun
     else:
         motion = held_motion(points, times, int(hold), recorded, boundary, vmax, amax)
     timed = _sample(motion, dt, at_knots)
-    if at_knots:  # the executed samples exactly as recorded
+    if at_knots:  # the executed and the junction samples exactly as recorded
         positions = np.array(timed.positions)
-        positions[: hold + 1] = points[: hold + 1]
+        pinned = min(hold + JUNCTION, len(points) - 1) + 1
+        positions[:pinned] = points[:pinned]
         timed = TimedTrajectory(timed.t, positions, timed.velocities, timed.accelerations)
     after = timed.t > times[hold]
     if (vmax is not None or amax is not None) and after.any():

@@ -11,28 +11,23 @@ the end ramped as :func:`~laptraj.retime.boundary.ramped_knots` ramps it) or
 with the recording's end state (``recorded``). The two splice at ``t_k``
 with continuous position, velocity and acceleration.
 
-With limits, the rest is slowed down from ``t_k`` (its knot times after
-``t_k`` stretched by the smallest factor, found by bisection, that brings its
-sampled peaks within the limits) while its start state stays the robot's:
-the executed part cannot change. A start state that itself exceeds a limit
-is an error. With toppra (:func:`held_toppra_motion`) the rest is
-time-optimal from the robot's speed at ``t_k``.
+Limits need toppra (:func:`held_toppra_motion`): the rest is then
+time-optimal from the robot's speed at ``t_k``; a start speed that itself
+exceeds a limit is an error. (A quintic rest slowed to limits by stretching
+its knots while it starts at the robot's unscaled velocity would brake in
+its first interval: a jolt at the junction. The quintic takes no limits with
+a hold.)
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from laptraj.errors import InputError, SolverError
+from laptraj.errors import InputError
 from laptraj.retime import limits
 from laptraj.retime.boundary import EndState, ramped_knots, recorded_states
 from laptraj.retime.limits import Motion
 from laptraj.retime.quintic import quintic_spline
-
-#: Bisection steps on the stretch of the rest (relative width 2**-40 of the bracket).
-STRETCH_STEPS = 40
-#: Largest stretch tried before giving up.
-MAX_STRETCH = 1e6
 
 
 def held_motion(points: np.ndarray, times: np.ndarray, hold: int, recorded: np.ndarray,
@@ -51,7 +46,7 @@ def held_motion(points: np.ndarray, times: np.ndarray, hold: int, recorded: np.n
         The recording whose timing was executed.
     boundary : {"rest", "recorded"}
     vmax, amax : ndarray or None
-        Parsed limits for the rest.
+        Unused (the quintic takes no limits with a hold; see the module docstring).
     """
     n = len(points)
     if times is None:
@@ -65,10 +60,8 @@ def held_motion(points: np.ndarray, times: np.ndarray, hold: int, recorded: np.n
     rest_points = points[hold:]
     rest_times = _rest_knots(times[hold:], rest_points, boundary)
     end = recorded_states(times, recorded)[1] if boundary == "recorded" else None
-    _check_start(start, vmax, amax)
-    stretch = _stretch_to_limits(rest_times, rest_points, start, end, vmax, amax)
-    knots = tk + (rest_times - tk) * stretch
-    rest = quintic_spline(knots, rest_points, start, None if end is None else end.scaled(stretch))
+    rest = quintic_spline(rest_times, rest_points, start, end)
+    knots = rest_times
 
     def evaluate(at: np.ndarray, orders: tuple[int, ...]) -> tuple[np.ndarray, ...]:
         at = np.asarray(at, dtype=float)
@@ -152,33 +145,3 @@ def _check_start(start: EndState, vmax, amax) -> None:
                              f"({limit[axis]:g}): the rest cannot start from it")
 
 
-def _within(knots, points, start, end, vmax, amax, factor) -> bool:
-    tk = knots[0]
-    spline = quintic_spline(tk + (knots - tk) * factor, points, start,
-                            None if end is None else end.scaled(factor))
-    probe = np.linspace(tk, tk + (knots[-1] - tk) * factor, 16 * len(knots))
-    for order, limit in ((1, vmax), (2, amax)):
-        if limit is not None:
-            peak = np.abs(spline(probe, order)).max(axis=0)
-            if np.any(peak > limit * (1 + 0.5 * limits.TOLERANCE)):
-                return False
-    return True
-
-
-def _stretch_to_limits(knots, points, start, end, vmax, amax) -> float:
-    """Smallest stretch >= 1 of the rest after ``t_k`` within the limits (bisection)."""
-    if (vmax is None and amax is None) or _within(knots, points, start, end, vmax, amax, 1.0):
-        return 1.0
-    high = 2.0
-    while not _within(knots, points, start, end, vmax, amax, high):
-        high *= 2.0
-        if high > MAX_STRETCH:
-            raise SolverError("the rest after the hold cannot be slowed to the limits")
-    low = high / 2.0 if high > 2.0 else 1.0
-    for _ in range(STRETCH_STEPS):
-        mid = 0.5 * (low + high)
-        if _within(knots, points, start, end, vmax, amax, mid):
-            high = mid
-        else:
-            low = mid
-    return high

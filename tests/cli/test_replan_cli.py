@@ -58,7 +58,7 @@ def test_session_with_good_and_malformed_updates(tmp_path):
     errors = result.stderr.splitlines()
     assert errors == [
         "Error: <stdin>:2: not JSON: Expecting value at column 1",
-        "Error: <stdin>:3: targets: sample 7 has no constraint to move "
+        "Error: <stdin>:3: targets: sample '7' has no constraint to move "
         "(constrained samples: 0, 39)",
         "Error: <stdin>:4: NaN is not a JSON number",
         "Error: <stdin>:9: unknown key 'colour' (expected targets, hold_until, "
@@ -167,8 +167,12 @@ def test_edit_hold_keeps_prefix(tmp_path, flag, file_hold, k):
     ([], "hold: {until: 1, until_time: 2}\n", 1, "expected {until: INDEX} or {until_time: T}"),
     ([], "hold: 5\n", 1, "expected {until: INDEX} or {until_time: T}"),
     ([], "hold: {until: 2.5}\n", 1, "expected a whole sample number"),
-    (["--hold-until", "5", "--retime", "quintic", "--vmax", "1e-9"], "", 1,
+    (["--hold-until", "5", "--retime", "quintic", "--vmax", "1"], "", 1,
+     "limits need the toppra method"),
+    (["--hold-until", "5", "--retime", "toppra", "--vmax", "1e-9", "--amax", "1"], "", 1,
      "velocity at the last executed sample"),
+    (["--hold-until", "9" * 5000], "", 2, "expected a sample index (420) or a time"),
+    ([], "hold: {until_time: 1e9}\n", 1, "is after the last sample's time"),
 ])
 def test_edit_hold_errors(tmp_path, args, extra, code, message):
     _write_inputs(tmp_path)
@@ -208,3 +212,23 @@ def test_plot_draws_the_executed_part(tmp_path):
     result = CliRunner().invoke(cli, ["plot", str(tmp_path / "ref.csv"), str(edited), "-c",
                                       goal, "-o", str(tmp_path / "x.png"), "--hold-until", "99"])
     assert result.exit_code == 1 and "until 99 is out of range for 40 samples" in result.stderr
+
+
+@pytest.mark.parametrize("line, message", [
+    ('{"hold_until": %s}' % ("1" * 5000), "a number has too many digits"),
+    ('{"targets": {"-1": [%s, 1]}}' % ("1" * 400), "expected a list of 2 finite numbers"),
+    ('{"targets": {"-1": [1e200, -1e200]}}', "overflowed"),
+    ('{"targets": {" 5": [1, 1]}}', "is not a sample index"),
+    ('{"targets": {"0_0": [1, 1]}}', "is not a sample index"),
+    ('{"hold_until": "%s"}' % ("a" * 100000), "expected a sample index or null"),
+    ('{"targets": {"0": [5, 5]}, "hold_until": 20}', "sample 0 is held"),
+    ('{"hold_until_time": 1e9}', "after the last sample's time"),
+])
+def test_session_survives_hostile_updates(tmp_path, line, message):
+    _write_inputs(tmp_path)
+    result = _run(tmp_path, line + "\n" + '{"targets": {"-1": [11.5, 1.0]}}\n')
+    assert result.exit_code == 0
+    errors = result.stderr.splitlines()
+    assert len(errors) == 1 and errors[0].startswith("Error: <stdin>:1: ")
+    assert message in errors[0] and len(errors[0]) <= 700
+    assert [json.loads(x)["line"] for x in result.stdout.splitlines()] == [2]

@@ -41,7 +41,7 @@ def test_held_times_and_samples_are_kept_exactly():
     points, times, edited = _case()
     timed = laptraj.retime(edited, times, at_knots=True, hold_until=400, recorded=points)
     np.testing.assert_array_equal(timed.t[:401], times[:401])
-    np.testing.assert_array_equal(timed.positions[:401], points[:401])
+    np.testing.assert_array_equal(timed.positions[:403], points[:403])  # and the junction
     np.testing.assert_allclose(timed.positions[401:], edited[401:], atol=1e-12)
     # Finite differences of the sampled output agree with its velocities across t_k.
     dense = laptraj.retime(edited, times, dt=1e-4, hold_until=400, recorded=points)
@@ -50,18 +50,10 @@ def test_held_times_and_samples_are_kept_exactly():
     assert np.abs(fd[1:-1] - dense.velocities[near][1:-1]).max() < 1e-5
 
 
-def test_limits_slow_only_the_rest():
+def test_quintic_with_a_hold_takes_no_limits():
     points, times, edited = _case()
-    free = laptraj.retime(edited, times, hold_until=400, recorded=points, dt=0.005)
-    peak_v = np.abs(free.velocities[free.t > times[400]]).max(axis=0)
-    start_v = np.abs(free.velocities[np.searchsorted(free.t, times[400])])
-    vmax = np.maximum(0.8 * peak_v, 1.05 * start_v)
-    timed = laptraj.retime(edited, times, hold_until=400, recorded=points, dt=0.005, vmax=vmax)
-    after = timed.t > times[400]
-    assert np.all(np.abs(timed.velocities[after]) <= vmax * 1.01)
-    assert timed.duration > free.duration
-    before = np.flatnonzero(~after)
-    np.testing.assert_allclose(timed.positions[before], free.positions[before], atol=1e-15)
+    with pytest.raises(InputError, match="limits need the toppra method"):
+        laptraj.retime(edited, times, hold_until=400, recorded=points, vmax=1.0)
 
 
 def test_toppra_rest_starts_at_the_robots_speed_within_the_limits():
@@ -98,4 +90,12 @@ def test_held_retime_errors(kwargs, match):
 def test_start_state_above_the_limit_is_an_error():
     points, times, edited = _case()
     with pytest.raises(InputError, match="velocity at the last executed sample"):
-        laptraj.retime(edited, times, hold_until=400, recorded=points, vmax=1e-6)
+        laptraj.retime(edited, times, method="toppra", hold_until=400, recorded=points,
+                       vmax=1e-6, amax=1.0)
+
+
+@pytest.mark.parametrize("hold", [True, 2.5, "5"])
+def test_hold_must_be_an_index(hold):
+    points, times, edited = _case()
+    with pytest.raises(InputError, match="must be a sample index"):
+        laptraj.retime(edited, times, hold_until=hold, recorded=points)

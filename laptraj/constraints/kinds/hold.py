@@ -61,6 +61,11 @@ def last_executed(how: str, value: float, times, n: int, where: str) -> int:
     if times is None:
         raise ConstraintError(f"{where}: until_time needs a time column (t or time) in the "
                               "trajectory; use until instead")
+    if not np.isfinite(value):
+        raise ConstraintError(f"{where}: until_time must be a finite number, got {value!r}")
+    if value > times[-1]:
+        raise ConstraintError(f"{where}: until_time {value!r} is after the last sample's time "
+                              f"{float(times[-1])!r}")
     if value < times[0]:
         raise ConstraintError(f"{where}: until_time {value!r} is before the first sample's "
                               f"time {float(times[0])!r}")
