@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.constraints.values import ALIASES
+from laptraj.constraints.values import ALIASES, known_keys
 from laptraj.editor import Editor
 from laptraj.errors import ConstraintError, InputError, excerpt
 
@@ -75,9 +75,7 @@ class Session:
         if not isinstance(update, dict):
             raise InputError(f"expected a JSON object with {', '.join(UPDATE_KEYS)}, "
                              f"got {type(update).__name__}")
-        unknown = sorted(set(update) - set(UPDATE_KEYS))
-        if unknown:
-            raise InputError(f"unknown key {unknown[0]!r} (expected {', '.join(UPDATE_KEYS)})")
+        known_keys(update, UPDATE_KEYS)
         targets = self._targets(update.get("targets", {}))
         editor, mask = self._editor_for(update)
         for key in update.get("targets", {}):

@@ -51,10 +51,7 @@ def read_constraints(stream: IO[str], source: str, fmt: str = "yaml") -> Constra
     top = _top_keys()
     if not isinstance(data, dict) or not set(data) & (set(top) - {"align"}):
         raise InputError(f"{source}: expected a mapping with a 'constraints' list")
-    unknown = sorted(set(data) - set(top))
-    if unknown:
-        raise InputError(f"{line_of(data, source)}: unknown key {unknown[0]!r} "
-                         f"(expected {', '.join(top)})")
+    values.known_keys(data, top, line_of(data, source))
     entries = data.get("constraints")
     if entries is None:
         entries = []
@@ -81,10 +78,7 @@ def _entry(entry: Any, i: int, source: str, list_where: str) -> Constraint:
     if not isinstance(entry, dict):
         raise InputError(f"{where}: expected a mapping with index/time and position/offset")
     known = _entry_keys()
-    unknown = sorted(set(entry) - known)
-    if unknown:
-        raise InputError(f"{where}: unknown key {unknown[0]!r} "
-                         f"(expected {', '.join(sorted(known))})")
+    values.known_keys(entry, sorted(known), where)
     if ("index" in entry) == ("time" in entry):
         raise InputError(f"{where}: give exactly one of 'index' or 'time'")
     present = [kind for kind in KINDS.values() if set(kind.entry_keys) & set(entry)]

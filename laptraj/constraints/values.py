@@ -7,6 +7,7 @@ entry: key``) in front of the problem.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 from laptraj.errors import InputError, excerpt
@@ -51,14 +52,20 @@ def vector(value: Any, where: str) -> tuple[float, ...]:
     return tuple(number(v, f"{where}[{j}]") for j, v in enumerate(value))
 
 
+def known_keys(value: dict[str, Any], keys: Sequence[str], where: str = "") -> None:
+    """Refuse a key of ``value`` that is not in ``keys``, naming the first (sorted)."""
+    unknown = sorted(set(value) - set(keys))
+    if unknown:
+        at = f"{where}: " if where else ""
+        raise InputError(f"{at}unknown key {unknown[0]!r} (expected {', '.join(keys)})")
+
+
 def mapping(value: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]:
     """A mapping with exactly ``keys``."""
     if not isinstance(value, dict):
         raise InputError(f"{where}: expected a mapping with {', '.join(keys)}, "
                          f"got {excerpt(value)}")
-    unknown = sorted(set(value) - set(keys))
-    if unknown:
-        raise InputError(f"{where}: unknown key {unknown[0]!r} (expected {', '.join(keys)})")
+    known_keys(value, keys, where)
     missing = [k for k in keys if k not in value]
     if missing:
         raise InputError(f"{where}: missing {missing[0]!r} (expected {', '.join(keys)})")
