@@ -8,7 +8,9 @@ for the imports of ``plot`` (matplotlib), ``retime`` (toppra) or ``batch``
 from __future__ import annotations
 
 import contextlib
+import errno
 import importlib
+import io
 import os
 import signal
 import sys
@@ -98,7 +100,8 @@ def _fill_closed_descriptors() -> None:
     """Put /dev/null on a closed stdin/stdout/stderr.
 
     Otherwise the next file opened would become descriptor 1 and receive what
-    is meant for stdout. ``sys.stdout`` stays None, so data output is refused.
+    is meant for stdout. ``main`` then puts a :class:`_ClosedStdout` on
+    ``sys.stdout``, so data output and help are refused.
     """
     for fd in (0, 1, 2):
         try:
@@ -108,6 +111,21 @@ def _fill_closed_descriptors() -> None:
             if null != fd:
                 os.dup2(null, fd)
                 os.close(null)
+
+
+class _ClosedStdout(io.TextIOBase):
+    """Stands for a closed stdout: every write fails, so help and data alike are refused."""
+
+    def writable(self) -> bool:
+        return True
+
+    def isatty(self) -> bool:
+        return False
+
+    def write(self, text: str) -> int:
+        if not text:
+            return 0
+        raise OSError(errno.EBADF, "standard output is closed; give an output file with -o")
 
 
 def _stdout_failed(exc: OSError) -> int:
@@ -126,6 +144,8 @@ def _stdout_failed(exc: OSError) -> int:
 
 def main() -> None:  # pragma: no cover - console entry point (tested via subprocess)
     _fill_closed_descriptors()
+    if sys.stdout is None:  # closed at start: --help and --version fail too, not silently
+        sys.stdout = _ClosedStdout()
     install_signal_handlers()
     code: int | str | None = 0
     try:

@@ -77,6 +77,14 @@ def test_a_closed_stdout_is_one_error_and_creates_nothing(tmp_path):
     assert snapshot(tmp_path) == before
 
 
+@pytest.mark.parametrize("args", ["--help", "edit --help", "--version"])
+def test_help_to_a_closed_stdout_is_one_error(args, tmp_path):
+    proc = subprocess.run(["sh", "-c", f"exec {sys.executable} -m laptraj_cli.main {args} >&-"],
+                          cwd=tmp_path, stderr=subprocess.PIPE, timeout=60)
+    proc.stdout = b""
+    check_failure(Outcome(proc), 1, ["<stdout>: cannot write", "standard output is closed"])
+
+
 def test_a_closed_stdout_with_an_output_file_works(tmp_path):
     """A closed descriptor 1 must not be reused for the output's temporary file."""
     populate(tmp_path, {})
