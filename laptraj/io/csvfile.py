@@ -182,7 +182,9 @@ def _quote(name: str) -> str:
 
 
 def _parse_arrow(data: bytes, start: int, width: int) -> np.ndarray | None:
-    """All rows with pyarrow's C parser; None when anything is unusual."""
+    """All rows with pyarrow's C parser; None when anything is unusual or it is missing."""
+    if not arrow_available():
+        return None
     import pyarrow as pa
     import pyarrow.csv as pcsv
 

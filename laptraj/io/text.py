@@ -14,7 +14,6 @@ A fixed number of significant digits (``precision``) uses ``format(x, ".Pg")``.
 
 from __future__ import annotations
 
-import importlib.util
 import re
 from collections.abc import Callable, Sequence
 from typing import IO
@@ -82,11 +81,18 @@ def number_formatter(precision: int | None) -> Callable[[float], str]:
 
 
 def arrow_available() -> bool:
-    """Whether pyarrow can be imported (without importing it)."""
+    """Whether pyarrow and the modules laptraj uses import.
+
+    Asked only where pyarrow would then be used (large tables, batch
+    workers), so small inputs never pay its import. An installed but broken
+    or blocked pyarrow counts as missing: the numpy path gives the same result.
+    """
     try:
-        return importlib.util.find_spec("pyarrow") is not None
-    except (ImportError, ValueError):
+        import pyarrow.compute  # noqa: F401
+        import pyarrow.csv  # noqa: F401
+    except (ImportError, OSError):  # missing, blocked (None in sys.modules) or broken
         return False
+    return True
 
 
 def write_rows(stream: IO[bytes], table: np.ndarray, exact: Sequence[bool],
@@ -113,7 +119,7 @@ def write_rows(stream: IO[bytes], table: np.ndarray, exact: Sequence[bool],
     if precision is None or all(exact):
         if use_arrow is None:
             use_arrow = arrow_wanted(n * k, ARROW_CELLS)
-        if use_arrow:
+        if use_arrow and arrow_available():
             _arrow_rows(stream, table, sep)
             return
         for i in range(0, n, CHUNK_ROWS):
