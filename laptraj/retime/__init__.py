@@ -254,6 +254,7 @@ def _validated_path(points, times) -> tuple[np.ndarray, np.ndarray | None]:
     bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
     if bad.size:
         raise InputError(f"`points` has a non-finite value in row {bad[0]}")
+    limits.check_scale(points)
     if np.all(points == points[0]):
         raise InputError("the path has only one distinct point: there is nothing to retime")
     if times is None:

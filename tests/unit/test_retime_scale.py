@@ -1,0 +1,69 @@
+"""Retiming at the edge of the representable scales: one clear error, never a misleading one.
+
+Coordinates near 1e200 (squares overflow), paths spanning 1e-300 (steps
+underflow) and paths lost to rounding at a large offset used to read as "the
+path has only one distinct point". Inside the accepted range (README: within
++-1e100, spanning at least 1e-100 and 1e-12 of the largest coordinate) the
+timing is finite and reaches the path's end.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from laptraj.errors import InputError
+from laptraj.retime import retime
+
+T = np.linspace(0.0, 1.0, 6)
+
+
+def arc(scale, offset=0.0):
+    return offset + scale * np.c_[np.cos(T), np.sin(T)]
+
+
+OPTIONS = [dict(method="quintic", duration=2.0, dt=0.5),
+           dict(method="toppra", vmax=[1.0, 1.0], amax=[1.0, 1.0], dt=0.5)]
+
+
+@pytest.mark.parametrize("options", OPTIONS, ids=["quintic", "toppra"])
+@pytest.mark.parametrize(("points", "message"), [
+    (arc(1e200), r"coordinates as large as 1e\+200 cannot be retimed .*within \+-1e\+100"),
+    (arc(-3e101), r"coordinates as large as 3e\+101 cannot be retimed"),
+    (np.c_[1e-300 * np.arange(6), np.zeros(6)],
+     r"the path spans only 5e-300 \(its steps underflow\); .*at least 1e-100"),
+    (arc(1e-7, offset=1e6), r"spans only 8.42e-08 at coordinates as large as 1e\+06: its steps "
+                            r"are lost to rounding; .*1e-12 of their largest coordinate"),
+])
+def test_unrepresentable_scales_are_one_clear_error(points, message, options):
+    with pytest.raises(InputError, match=message):
+        retime(points, **options)
+
+
+@pytest.mark.parametrize("scale", [1e99, 1e-99])
+def test_scales_inside_the_range_retime_to_the_end(scale):
+    points = arc(scale)
+    timed = retime(points, method="quintic", duration=2.0, dt=0.5)
+    for values in (timed.t, timed.positions, timed.velocities, timed.accelerations):
+        assert np.all(np.isfinite(values))
+    np.testing.assert_allclose(timed.positions[-1], points[-1], rtol=1e-12)
+    np.testing.assert_allclose(timed.positions[0], points[0], rtol=1e-12)
+    # The speed scales with the path: a path of scale s at the same timing is s times as fast.
+    unit = retime(arc(1.0), method="quintic", duration=2.0, dt=0.5)
+    np.testing.assert_allclose(timed.velocities, scale * unit.velocities, rtol=1e-9,
+                               atol=1e-12 * scale)
+
+
+def test_cli_names_the_file_and_the_accepted_range(tmp_path):
+    np.savetxt(tmp_path / "big.csv", arc(1e200), delimiter=",", header="x,y", comments="")
+    proc = subprocess.run([sys.executable, "-m", "laptraj_cli.main", "retime", "big.csv",
+                           "--method", "quintic", "--duration", "2", "--dt", "0.5"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert proc.stdout == ""
+    assert proc.stderr == (
+        "Error: big.csv: coordinates as large as 1e+200 cannot be retimed (squared distances "
+        "overflow); retiming accepts coordinates within +-1e+100: rescale the units\n")
