@@ -8,6 +8,7 @@ from typing import IO, Any
 import click
 import numpy as np
 
+from laptraj._validate import check_scale
 from laptraj.constraints.check import constraint_metrics
 from laptraj.constraints.system import GEOMETRIC_KINDS
 from laptraj.errors import InputError
@@ -114,6 +115,11 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
     trajectory, resolved, aligned, aligned_q, transform = load_aligned(
         reference, constraints_path, config, align)
     points, times, velocities, accelerations = read_result(result, trajectory)
+    for path, coordinates in ((reference, trajectory.points), (result, points)):
+        try:
+            check_scale(coordinates, "measured", "measuring")
+        except InputError as exc:
+            raise InputError(f"{source_name(path)}: {exc}") from None
     values = compute_metrics(
         aligned, points, resolved.indices, resolved.targets, mu=mu, times=times,
         velocities=velocities, accelerations=accelerations,

@@ -24,6 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from laptraj._validate import check_scale
 from laptraj.errors import InputError, LaptrajRuntimeWarning
 
 #: Default cost guard of :func:`discrete_frechet` in :func:`compute_metrics`:
@@ -458,6 +459,7 @@ def _points(value, name: str) -> np.ndarray:
         raise InputError(f"Expected `{name}` with shape (n, d), n >= 2, got shape {points.shape}")
     if not np.all(np.isfinite(points)):
         raise InputError(f"`{name}` has non-finite values")
+    check_scale(points, "measured", "measuring")
     return points
 
 

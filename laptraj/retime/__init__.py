@@ -31,6 +31,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from laptraj._validate import check_scale
 from laptraj.errors import InputError
 from laptraj.retime import limits
 from laptraj.retime.boundary import BOUNDARIES, EndState, recorded_states
@@ -254,7 +255,7 @@ def _validated_path(points, times) -> tuple[np.ndarray, np.ndarray | None]:
     bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
     if bad.size:
         raise InputError(f"`points` has a non-finite value in row {bad[0]}")
-    limits.check_scale(points)
+    check_scale(points, "retimed", "retiming")
     if np.all(points == points[0]):
         raise InputError("the path has only one distinct point: there is nothing to retime")
     if times is None:

@@ -30,14 +30,6 @@ TOLERANCE = 0.01
 #: duplicates (a robot at standstill records identical samples).
 DUPLICATE_FRACTION = 1e-12
 
-#: The coordinates retiming accepts: squared distances, velocities and accelerations
-#: of such paths stay finite and far from the smallest normal float.
-MAX_COORDINATE = 1e100
-MIN_EXTENT = 1e-100
-#: A path spanning less than this fraction of its largest coordinate has steps lost to
-#: rounding (about 4500 units in the last place).
-MIN_RELATIVE_EXTENT = 1e-12
-
 Evaluator = Callable[[np.ndarray, tuple[int, ...]], tuple[np.ndarray, ...]]
 
 
@@ -413,34 +405,6 @@ def repair(
 
 
 # --- path preprocessing ---------------------------------------------------------------------
-
-
-def check_scale(points: np.ndarray) -> None:
-    """Refuse finite coordinates whose scale the timing cannot represent.
-
-    Accepted: coordinates within +-1e100, a path spanning at least 1e-100 and
-    at least 1e-12 of its largest coordinate (a path of one point is left to
-    the caller). Beyond these, squares overflow or underflow, or the steps
-    are lost to rounding, and every sample would look like the first.
-    """
-    largest = float(np.max(np.abs(points)))
-    if largest > MAX_COORDINATE:
-        raise InputError(
-            f"coordinates as large as {largest:.3g} cannot be retimed (squared distances "
-            f"overflow); retiming accepts coordinates within +-{MAX_COORDINATE:.0e}: rescale the "
-            "units")
-    extent = float(np.max(np.ptp(points, axis=0)))
-    if extent == 0:
-        return
-    if extent < MIN_EXTENT:
-        raise InputError(
-            f"the path spans only {extent:.3g} (its steps underflow); retiming accepts paths "
-            f"spanning at least {MIN_EXTENT:.0e}: rescale the units")
-    if extent < MIN_RELATIVE_EXTENT * largest:
-        raise InputError(
-            f"the path spans only {extent:.3g} at coordinates as large as {largest:.3g}: its "
-            f"steps are lost to rounding; retiming accepts paths spanning at least "
-            f"{MIN_RELATIVE_EXTENT:.0e} of their largest coordinate: subtract an offset")
 
 
 def distinct_samples(points: np.ndarray) -> np.ndarray:

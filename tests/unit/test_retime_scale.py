@@ -67,3 +67,30 @@ def test_cli_names_the_file_and_the_accepted_range(tmp_path):
     assert proc.stderr == (
         "Error: big.csv: coordinates as large as 1e+200 cannot be retimed (squared distances "
         "overflow); retiming accepts coordinates within +-1e+100: rescale the units\n")
+
+
+@pytest.mark.parametrize(("points", "message"), [
+    (arc(1e200), r"coordinates as large as 1e\+200 cannot be measured"),
+    (np.c_[1e-300 * np.arange(6), np.zeros(6)], r"the path spans only 5e-300"),
+])
+def test_metrics_refuse_the_same_scales(points, message):
+    from laptraj.metrics import compute_metrics
+
+    with pytest.raises(InputError, match=message):
+        compute_metrics(points, points, [], np.zeros((0, 2)))
+    inside = arc(1e99)
+    values = compute_metrics(inside, inside, [], np.zeros((0, 2)))
+    # Five chords of an arc of 0.2 rad each, radius 1e99: 5 * 2 sin(0.1) * 1e99.
+    assert values["path_length"] == pytest.approx(10 * np.sin(0.1) * 1e99, rel=1e-12)
+
+
+def test_metrics_cli_names_the_file(tmp_path):
+    np.savetxt(tmp_path / "ok.csv", arc(1.0), delimiter=",", header="x,y", comments="")
+    np.savetxt(tmp_path / "tiny.csv", np.c_[1e-300 * np.arange(6), np.zeros(6)], delimiter=",",
+               header="x,y", comments="")
+    proc = subprocess.run([sys.executable, "-m", "laptraj_cli.main", "metrics", "ok.csv",
+                           "tiny.csv"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert proc.stdout == ""
+    assert proc.stderr == ("Error: tiny.csv: the path spans only 5e-300 (its steps underflow); "
+                           "measuring accepts paths spanning at least 1e-100: rescale the units\n")
