@@ -99,6 +99,8 @@ def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
         raise ConstraintError(f"{constraints_name}: no constraints; "
                               f"stage {needs[0]!r} needs at least one")
     check_supported(pipeline, resolved)
+    if any(stage.name == "retime" for stage, _ in pipeline.steps):
+        check_timed_columns(trajectory, trajectory_name)
     try:
         return run_pipeline(pipeline, trajectory, resolved)
     except LaptrajError as exc:
@@ -113,6 +115,29 @@ def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
             raise
         exc.args = (f"{where}: {exc}",)
         raise exc.with_traceback(None) from None
+
+
+def check_timed_columns(trajectory: Trajectory, trajectory_name: str) -> None:
+    """Refuse, before any work, a trajectory whose timed output would repeat a column name.
+
+    A timed output adds ``t``, ``v_<axis>`` and ``a_<axis>`` (and for a pose
+    trajectory the angular rate columns) to the coordinates; a coordinate
+    column already named like one of them cannot be written.
+    """
+    names = list(trajectory.coordinate_columns)
+    added = ["t", *(f"v_{n}" for n in names), *(f"a_{n}" for n in names)]
+    if trajectory.orientation_columns:
+        from laptraj.pose_timing import ANGULAR_COLUMNS
+
+        added += ANGULAR_COLUMNS
+    kept = [*names, *(trajectory.orientation_columns or ())]
+    header = [*kept, *added]
+    repeated = sorted({h for h in header if header.count(h) > 1})
+    if repeated:
+        raise InputError(
+            f"{trajectory_name}: the timed output's column names would repeat: "
+            f"{', '.join(repeated)} (retiming adds t, v_<axis> and a_<axis> columns to the "
+            f"coordinates {', '.join(names)}); rename the trajectory's column(s)")
 
 
 def result_output(state: EditState, loaded: Loaded) -> Output:
