@@ -79,6 +79,16 @@ def source_name(path: str) -> str:
     return "<stdin>" if path == STDIO else path
 
 
+def check_named_scale(path: str, points, done: str, doing: str) -> None:
+    """:func:`laptraj._validate.check_scale` with the error naming the file ``path``."""
+    from laptraj._validate import check_scale
+
+    try:
+        check_scale(points, done, doing)
+    except InputError as exc:
+        raise InputError(f"{source_name(path)}: {exc}") from None
+
+
 @contextlib.contextmanager
 def open_text(path: str) -> Iterator[IO[str]]:
     """Open a UTF-8 text input; ``-`` is stdin. Read within :mod:`laptraj.io.bounded`'s caps."""

@@ -18,7 +18,7 @@ from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
 from laptraj.stages import STAGES
 from laptraj.stages.align import Similarity
 
-from .common import check_not_same, command_errors, format_value, source_name
+from .common import check_named_scale, check_not_same, command_errors, format_value, source_name
 from .ioopts import load_inputs, read_config_file
 from .stageopts import param_callback
 
@@ -216,6 +216,7 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
         raise InputError(f"{folder}: exists and is not a folder")
     config = read_config_file(config_path)
     traj, resolved = load_inputs(trajectory, constraints_path, None)
+    check_named_scale(trajectory, traj.points, "compared", "compare")
     aligned, runs, mu = run_methods(traj, resolved, config, names, mu)
     weights = stage_params(STAGES["laplace"], config, {})["weights"]
     transform = Similarity.from_figures(aligned.reports[-1].figures, traj.d)

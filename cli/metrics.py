@@ -8,14 +8,20 @@ from typing import IO, Any
 import click
 import numpy as np
 
-from laptraj._validate import check_scale
 from laptraj.constraints.check import constraint_metrics
 from laptraj.constraints.system import GEOMETRIC_KINDS
 from laptraj.errors import InputError
 from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
 from laptraj.pipeline import build_pipeline
 
-from .common import check_not_same, command_errors, emit, format_value, source_name
+from .common import (
+    check_named_scale,
+    check_not_same,
+    command_errors,
+    emit,
+    format_value,
+    source_name,
+)
 from .ioopts import load_aligned, read_config_file, read_input, read_result
 from .stageopts import param_callback
 
@@ -116,10 +122,7 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
         reference, constraints_path, config, align)
     points, times, velocities, accelerations = read_result(result, trajectory)
     for path, coordinates in ((reference, trajectory.points), (result, points)):
-        try:
-            check_scale(coordinates, "measured", "measuring")
-        except InputError as exc:
-            raise InputError(f"{source_name(path)}: {exc}") from None
+        check_named_scale(path, coordinates, "measured", "measuring")
     values = compute_metrics(
         aligned, points, resolved.indices, resolved.targets, mu=mu, times=times,
         velocities=velocities, accelerations=accelerations,

@@ -94,3 +94,28 @@ def test_metrics_cli_names_the_file(tmp_path):
     assert proc.stdout == ""
     assert proc.stderr == ("Error: tiny.csv: the path spans only 5e-300 (its steps underflow); "
                            "measuring accepts paths spanning at least 1e-100: rescale the units\n")
+
+
+def test_arap_refuses_the_same_scales():
+    from laptraj.solvers.arap import arap
+
+    with pytest.raises(InputError, match=r"coordinates as large as 1e\+200 cannot be edited by "
+                                         r"arap .*within \+-1e\+100"):
+        arap(arc(1e200), arc(1e200), fixed=[0])
+    # Inside the range a rigid copy is its own optimum, at any scale.
+    inside = arc(1e99)
+    np.testing.assert_allclose(arap(inside, inside, fixed=[0]), inside, rtol=1e-12)
+
+
+def test_compare_and_edit_name_the_file(tmp_path):
+    np.savetxt(tmp_path / "big.csv", arc(1e200), delimiter=",", header="x,y", comments="")
+    (tmp_path / "c.yaml").write_text("constraints:\n  - {index: 0, position: [0, 1]}\n")
+    for args, doing in ((["compare", "big.csv", "-c", "c.yaml", "-o", "report"], "compare"),
+                        (["edit", "big.csv", "-c", "c.yaml", "-o", "out.csv"], "arap")):
+        proc = subprocess.run([sys.executable, "-m", "laptraj_cli.main", *args], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=60)
+        assert proc.returncode == 1
+        assert proc.stderr.startswith("Error: big.csv: coordinates as large as "), proc.stderr
+        assert f"{doing} accepts coordinates within +-1e+100" in proc.stderr
+        assert proc.stderr.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.csv", "c.yaml"]

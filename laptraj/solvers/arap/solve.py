@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj._validate import check_fixed
+from laptraj._validate import check_fixed, check_scale
 from laptraj.errors import ConstraintError, ConvergenceWarning, InputError, SolverError
 from laptraj.solvers.arap.fast import _relaxed_fast
 from laptraj.solvers.arap.geometry import _columns
@@ -237,6 +237,8 @@ def arap(
         convergence; the best iterate so far is returned.
     """
     points, reference = _check_pair(points, reference)
+    check_scale(reference, "edited by arap", "arap")
+    check_scale(points, "edited by arap", "arap")
     mu = _check_mu(mu)
     max_iterations, tolerance = _check_options(method, max_iterations, tolerance)
     n = len(points)
