@@ -116,6 +116,8 @@ def _fill_closed_descriptors() -> None:
 class _ClosedStdout(io.TextIOBase):
     """Stands for a closed stdout: every write fails, so help and data alike are refused."""
 
+    closed_descriptor = True
+
     def writable(self) -> bool:
         return True
 
@@ -125,7 +127,7 @@ class _ClosedStdout(io.TextIOBase):
     def write(self, text: str) -> int:
         if not text:
             return 0
-        raise OSError(errno.EBADF, "standard output is closed; give an output file with -o")
+        raise OSError(errno.EBADF, "standard output is closed")
 
 
 def _stdout_failed(exc: OSError) -> int:

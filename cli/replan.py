@@ -9,6 +9,7 @@ from typing import Any
 import click
 
 from laptraj.errors import ConstraintError, InputError, LaptrajError
+from laptraj.io.atomic import stdout_closed
 from laptraj.io.registry import Output
 
 from .common import command_errors, fail, source_name
@@ -57,7 +58,7 @@ def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_f
 
     if sys.stdin is None:
         raise InputError("<stdin>: standard input is closed; replan reads its updates there")
-    if output_dir is None and sys.stdout is None:
+    if output_dir is None and stdout_closed():
         raise InputError("<stdout>: standard output is closed; give a folder with -o")
     pipeline = load_pipeline(config_path, stages, stage_overrides(kwargs))
     loaded, resolved = load_loaded(trajectory, constraints_path, None)

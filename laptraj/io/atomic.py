@@ -244,6 +244,16 @@ def _write_through(path: str, write: Callable[[IO[Any]], object], binary: bool) 
             os.close(fd)
 
 
+def stdout_closed() -> bool:
+    """Whether standard output was closed when the program started.
+
+    Python leaves ``sys.stdout`` None then; the command line puts an object
+    there whose writes fail (so help and version fail too) and that says so
+    with a true ``closed_descriptor`` attribute.
+    """
+    return sys.stdout is None or bool(getattr(sys.stdout, "closed_descriptor", False))
+
+
 def write_stdout(write: Callable[[IO[Any]], object], *, binary: bool = False) -> None:
     """Write an output to standard output whole, reporting a closed or full stdout.
 
@@ -251,7 +261,7 @@ def write_stdout(write: Callable[[IO[Any]], object], *, binary: bool = False) ->
     """
     data = _render(write, binary)
     stdout = sys.stdout
-    if stdout is None:
+    if stdout is None or stdout_closed():
         raise OutputError("<stdout>: standard output is closed; give an output file with -o")
     with _reported("<stdout>", "write"):
         buffer = getattr(stdout, "buffer", None)

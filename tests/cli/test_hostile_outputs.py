@@ -85,6 +85,15 @@ def test_help_to_a_closed_stdout_is_one_error(args, tmp_path):
     check_failure(Outcome(proc), 1, ["<stdout>: cannot write", "standard output is closed"])
 
 
+def test_replan_to_a_closed_stdout_is_refused_before_reading(tmp_path):
+    populate(tmp_path, {})
+    proc = subprocess.run(
+        ["sh", "-c", f"exec {sys.executable} -m laptraj_cli.main replan traj.csv -c moves.yaml "
+                     ">&- </dev/null"], cwd=tmp_path, stderr=subprocess.PIPE, timeout=60)
+    proc.stdout = b""
+    check_failure(Outcome(proc), 1, ["<stdout>: standard output is closed; give a folder with -o"])
+
+
 def test_a_closed_stdout_with_an_output_file_works(tmp_path):
     """A closed descriptor 1 must not be reused for the output's temporary file."""
     populate(tmp_path, {})
