@@ -11,7 +11,7 @@ from typing import IO, Any
 import click
 
 from laptraj.compare import METHODS, run_methods, stage_params
-from laptraj.errors import InputError
+from laptraj.errors import ConstraintError, InputError
 from laptraj.io import write_trajectory
 from laptraj.io.atomic import write_all_atomic
 from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
@@ -217,6 +217,9 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     config = read_config_file(config_path)
     traj, resolved = load_inputs(trajectory, constraints_path, None)
     check_named_scale(trajectory, traj.points, "compared", "compare")
+    if resolved.count == 0:
+        raise ConstraintError(f"{source_name(constraints_path)}: no constraints; compare's "
+                              "methods need at least one (align moves the reference onto them)")
     aligned, runs, mu = run_methods(traj, resolved, config, names, mu)
     weights = stage_params(STAGES["laplace"], config, {})["weights"]
     transform = Similarity.from_figures(aligned.reports[-1].figures, traj.d)

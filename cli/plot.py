@@ -76,6 +76,11 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         files = ", ".join(source_name(p) for p in (reference, *results))
         raise InputError(f"{files}: --profile needs a timed trajectory (a t column), "
                          "and none of these has one")
+    for option, value in (("--vmax", vmax), ("--amax", amax)):
+        if value is not None and len(value) not in (1, trajectory.d):
+            raise InputError(
+                f"{source_name(reference)}: {option} needs 1 value or {trajectory.d} (one per "
+                f"axis: {', '.join(trajectory.coordinate_columns)}), got {len(value)}")
     executed = _executed(trajectory, resolved, hold)
     names = ", ".join(result_label(p) for p in results)
     # The samples a hold keeps are not targets to draw; with a hold, align is skipped

@@ -401,13 +401,13 @@ def _profiles(results, timings, reference, reference_times):
     return out
 
 
-def _limits(value, d: int) -> np.ndarray | None:
+def _limits(value, d: int, name: str) -> np.ndarray | None:
     if value is None:
         return None
     limits = np.broadcast_to(np.asarray(value, dtype=float).ravel(), (d,)) \
         if np.size(value) == 1 else np.asarray(value, dtype=float).ravel()
     if limits.shape != (d,):
-        raise InputError(f"Expected one limit or {d} (one per axis), got {np.size(value)}")
+        raise InputError(f"`{name}` needs 1 value or {d} (one per axis), got {np.size(value)}")
     return limits
 
 
@@ -419,8 +419,8 @@ def _draw_profiles(figure, grid, row0, ncols, profiles, colors, labels, referenc
                  "linestyle": _LINESTYLES[k % len(_LINESTYLES)]})
         for k, (label, color) in enumerate(zip(labels, colors, strict=True))
     ]
-    for r, (kind, limit, unit) in enumerate(((1, _limits(vmax, d), "velocity"),
-                                             (2, _limits(amax, d), "acceleration"))):
+    for r, (kind, limit, unit) in enumerate(((1, _limits(vmax, d, "vmax"), "velocity"),
+                                             (2, _limits(amax, d, "amax"), "acceleration"))):
         for j in range(ncols):
             ax = figure.add_subplot(grid[row0 + r, j])
             for prof, (label, style) in zip(profiles, styles, strict=True):

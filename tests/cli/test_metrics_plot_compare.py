@@ -218,7 +218,7 @@ def test_plot_profile_of_a_timed_result(jshape, tmp_path):
     one_error_line(run("plot", untimed, untimed, "-o", tmp_path / "p.png", "--profile"),
                    "needs a timed trajectory")
     one_error_line(run("plot", ref, timed, "-o", tmp_path / "p.png", "--profile",
-                       "--vmax", "1,2,3"), "Expected one limit or 2")
+                       "--vmax", "1,2,3"), "--vmax needs 1 value or 2 (one per axis")
 
 
 def test_plot_errors(jshape, tmp_path):
