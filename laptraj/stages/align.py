@@ -146,7 +146,7 @@ def similarity_from_correspondences(
         var_s = np.einsum("ij,ij->", cs, cs) / k  # eq 8
         var_d = np.einsum("ij,ij->", cd, cd) / k
     if not (np.isfinite(var_s) and np.isfinite(var_d)):
-        raise InputError("the alignment overflowed: coordinates are too large")
+        raise InputError(_overflow(src, dst))
     span = max(np.abs(src).max(), np.abs(dst).max(), 1.0)
     if var_s <= (RANK_TOLERANCE * span) ** 2 or var_d <= (RANK_TOLERANCE * span) ** 2:
         return Similarity(1.0, np.eye(d), mean_d - mean_s)
@@ -162,8 +162,15 @@ def similarity_from_correspondences(
         c = 1.0
     transform = Similarity(float(c), R, mean_d - c * R @ mean_s)  # eq 11
     if not (np.all(np.isfinite(R)) and np.all(np.isfinite(transform.translation))):
-        raise InputError("the alignment overflowed: coordinates are too large")
+        raise InputError(_overflow(src, dst))
     return transform
+
+
+def _overflow(src: np.ndarray, dst: np.ndarray) -> str:
+    largest = max(float(np.abs(src).max()), float(np.abs(dst).max()))
+    return (f"the alignment overflowed: constrained samples or targets as large as "
+            f"{largest:.3g}; the alignment accepts coordinates within +-1e+100 (squared "
+            "distances overflow beyond): rescale the units")
 
 
 def _rotation_from_covariance(Q: np.ndarray) -> tuple[np.ndarray, float]:

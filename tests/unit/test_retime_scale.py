@@ -119,3 +119,18 @@ def test_compare_and_edit_name_the_file(tmp_path):
         assert f"{doing} accepts coordinates within +-1e+100" in proc.stderr
         assert proc.stderr.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.csv", "c.yaml"]
+
+
+def test_alignment_overflow_names_the_file_and_the_range(tmp_path):
+    np.savetxt(tmp_path / "big.csv", arc(1e200), delimiter=",", header="x,y", comments="")
+    (tmp_path / "c.yaml").write_text("constraints:\n  - {index: 0, position: [0, 1]}\n"
+                                     "  - {index: -1, position: [5, 5]}\n")
+    proc = subprocess.run([sys.executable, "-m", "laptraj_cli.main", "edit", "big.csv", "-c",
+                           "c.yaml", "--stages", "align,laplace", "-o", "out.csv"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1
+    assert proc.stderr == (
+        "Error: big.csv: the alignment overflowed: constrained samples or targets as large as "
+        "1e+200; the alignment accepts coordinates within +-1e+100 (squared distances overflow "
+        "beyond): rescale the units\n")
+    assert not (tmp_path / "out.csv").exists()
