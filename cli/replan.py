@@ -94,9 +94,9 @@ def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -
         if not line.strip():
             continue
         try:
-            plan = session.update(parse_update(line))
+            plan = session.update(parse_update(line), commit=False)
             if output_dir is None:
-                text = plan_line(number, plan, columns, session.hold, traj.times)
+                text = plan_line(number, plan, columns, session.pending_hold, traj.times)
             else:
                 path = _write_plan(output_dir, number, plan, traj, loaded, out_fmt)
                 text = f'{{"line":{number},"file":{_json_string(path)}}}'
@@ -112,6 +112,7 @@ def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -
             sys.stdout.flush()
         except OSError as exc:
             raise fail(f"<stdout>: cannot write: {exc.strerror or exc}") from None
+        session.commit()  # delivered: a later hold keeps this plan's samples
 
 
 def _lines():

@@ -57,6 +57,7 @@ class Session:
         self.targets = np.array(targets, dtype=float)
         self._slot = {int(i): j for j, i in enumerate(self.free.indices)}
         self.plan: np.ndarray | None = None
+        self._pending: tuple | None = None
         self.editor, self._mask = self.free, np.ones(len(self._slot), dtype=bool)
         if hold_until is not None:
             self.editor, self._mask = self._held(hold_until)
@@ -66,11 +67,17 @@ class Session:
         """The last executed sample (None: no hold)."""
         return self.editor.hold
 
-    def update(self, update: Any) -> np.ndarray:
+    @property
+    def pending_hold(self) -> int | None:
+        """The hold of the plan not yet committed (else the current hold)."""
+        return self._pending[0].hold if self._pending is not None else self.editor.hold
+
+    def update(self, update: Any, commit: bool = True) -> np.ndarray:
         """Apply one update (a parsed JSON object) and return the new plan (n, d).
 
-        Raises InputError / ConstraintError naming the key at fault; the
-        session is unchanged then.
+        With ``commit=False`` the plan becomes current only on :meth:`commit`
+        (once it has been delivered). Raises InputError / ConstraintError
+        naming the key at fault; the session is unchanged then.
         """
         if not isinstance(update, dict):
             raise InputError(f"expected a JSON object with {', '.join(UPDATE_KEYS)}, "
@@ -84,8 +91,17 @@ class Session:
                 raise ConstraintError(f"targets[{key!r}]: sample {sample} is held (executed, "
                                       f"or at the junction of the hold until {editor.hold})")
         plan = editor.solve(targets[mask])
-        self.editor, self._mask, self.targets, self.plan = editor, mask, targets, plan
+        self._pending = (editor, mask, targets, plan)
+        if commit:
+            self.commit()
         return plan
+
+    def commit(self) -> None:
+        """Take the last plan :meth:`update` made as the current one (the one a later
+        hold keeps the executed samples of)."""
+        if self._pending is not None:
+            self.editor, self._mask, self.targets, self.plan = self._pending
+            self._pending = None
 
     def _held(self, hold: int) -> tuple[Editor, np.ndarray]:
         """An Editor keeping samples 0..hold of the current plan (the recording before

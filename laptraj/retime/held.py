@@ -140,8 +140,9 @@ def _check_start(start: EndState, vmax, amax) -> None:
         over = np.abs(value) / limit
         if over.max() > 1 + limits.TOLERANCE:
             axis = int(np.argmax(over))
+            option = "vmax" if name == "velocity" else "amax"
             raise InputError(f"the robot's {name} at the last executed sample "
-                             f"({abs(value[axis]):.6g} on axis {axis}) is above its limit "
+                             f"({abs(value[axis]):.6g} on axis {axis}) is above `{option}` "
                              f"({limit[axis]:g}): the rest cannot start from it")
 
 

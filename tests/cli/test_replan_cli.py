@@ -232,3 +232,31 @@ def test_session_survives_hostile_updates(tmp_path, line, message):
     assert len(errors) == 1 and errors[0].startswith("Error: <stdin>:1: ")
     assert message in errors[0] and len(errors[0]) <= 700
     assert [json.loads(x)["line"] for x in result.stdout.splitlines()] == [2]
+
+
+@pytest.mark.parametrize("entry, what", [
+    ("  - index: 5\n    region: {min: [0, 0], max: [1, 1]}\n", "a region on sample 5"),
+    ("  - index: 13\n    position: [1, 1]\n    tolerance: 0.1\n", "a tolerance on sample 13"),
+    ("  - index: 3\n    direction: [1, 0]\n", "a direction on sample 3"),
+])
+def test_convex_constraints_on_held_samples_name_the_hold(tmp_path, entry, what):
+    _write_inputs(tmp_path)
+    goal = tmp_path / "goal.yaml"
+    goal.write_text("constraints:\n  - index: -1\n    position: [11.0, 1.5]\n" + entry
+                    + "hold: {until: 11}\n")
+    result = _edit(tmp_path, "-c", str(goal), "--stages", "align,laplace")
+    assert result.exit_code == 1
+    assert what in result.stderr and "which the hold keeps as recorded" in result.stderr
+
+
+def test_an_undelivered_plan_does_not_become_current():
+    from laptraj.replan import Session
+
+    s = np.linspace(0, 1, 40)
+    p = np.column_stack([10 * s, 3 * np.sin(3 * s)])
+    session = Session(p, [0, -1], [[0, 0], [11, 1]], stages=("laplace",))
+    first = session.update({"targets": {"-1": [11.5, 1.0]}})
+    session.update({"targets": {"-1": [20.0, 5.0]}}, commit=False)  # never delivered
+    held = session.update({"hold_until": 20})
+    np.testing.assert_array_equal(held[:23], first[:23])  # the delivered plan's prefix
+    np.testing.assert_array_equal(held[-1], [11.5, 1.0])  # and its targets

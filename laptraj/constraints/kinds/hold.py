@@ -91,4 +91,19 @@ def _compile(part: tuple, ctx: Context) -> None:
     ctx.builder.extra["hold"] = Hold(k, pinned, where)
 
 
-KIND = Kind(name="hold", top_keys=("hold",), read=_read, compile=_compile)
+def _check(system, ctx: Context) -> None:
+    """A tolerance ball, region or direction cannot move a sample the hold keeps."""
+    hold = system.extra.get("hold")
+    if hold is None:
+        return
+    for what, blocks, last in (("tolerance", system.balls, hold.pinned),
+                               ("region", system.regions, hold.pinned),
+                               ("direction", system.directions, hold.pinned - 1)):
+        for block in blocks:
+            if block.index <= last:
+                raise ConstraintError(
+                    f"{block.where}: a {what} on sample {block.index}, which the hold keeps as "
+                    f"recorded (samples 0..{hold.pinned}; {hold.where.split(': ')[0]})")
+
+
+KIND = Kind(name="hold", top_keys=("hold",), read=_read, compile=_compile, check=_check)
