@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.constraints.kinds.hold import JUNCTION
-from laptraj.errors import ConstraintError, InputError
+from laptraj.constraints.kinds.hold import JUNCTION, last_executed
+from laptraj.errors import ConstraintError, InputError, SolverError
 from laptraj.pipeline import build_pipeline
 from laptraj.solvers.laplace import LaplaceSystem
 from laptraj.stages import DEFAULT_STAGES
@@ -120,8 +120,6 @@ class Editor:
         return held
 
     def _hold(self, until, until_time) -> int | None:
-        from laptraj.constraints.kinds.hold import last_executed
-
         if until is not None and until_time is not None:
             raise InputError("give hold_until or hold_until_time, not both")
         n = len(self.reference)
@@ -160,8 +158,6 @@ class Editor:
         if self.params["laplace"]["hard"]:
             result[self._all] = every
         if not np.all(np.isfinite(result)):
-            from laptraj.errors import SolverError
-
             raise SolverError("the Laplacian solve produced non-finite values")
         if "arap" in self.stages:
             result = self._arap(result, aligned, every)

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj.constraints.kinds.hold import JUNCTION, last_executed
 from laptraj.constraints.values import ALIASES, known_keys
 from laptraj.editor import Editor
 from laptraj.errors import ConstraintError, InputError, excerpt
@@ -83,10 +84,9 @@ class Session:
             raise InputError(f"expected a JSON object with {', '.join(UPDATE_KEYS)}, "
                              f"got {type(update).__name__}")
         known_keys(update, UPDATE_KEYS)
-        targets = self._targets(update.get("targets", {}))
+        targets, moved = self._targets(update.get("targets", {}))
         editor, mask = self._editor_for(update)
-        for key in update.get("targets", {}):
-            sample = self._sample(key)
+        for key, sample in moved.items():
             if not mask[self._slot[sample]]:
                 raise ConstraintError(f"targets[{key!r}]: sample {sample} is held (executed, "
                                       f"or at the junction of the hold until {editor.hold})")
@@ -107,8 +107,6 @@ class Session:
         """An Editor keeping samples 0..hold of the current plan (the recording before
         the first plan), with the alignment of the current plan frozen; constraints
         on executed samples are done and drop out."""
-        from laptraj.constraints.kinds.hold import JUNCTION
-
         base = self.free
         pinned = min(hold + JUNCTION, self.n - 1)
         mask = base.indices > pinned
@@ -121,19 +119,21 @@ class Session:
                         hold_until=hold, executed=self.plan)
         return editor, mask
 
-    def _targets(self, given: Any) -> np.ndarray:
+    def _targets(self, given: Any) -> tuple[np.ndarray, dict[str, int]]:
+        """The targets after the update, and the sample each given key moves."""
         if not isinstance(given, dict):
             raise InputError(f"targets: expected an object {{\"SAMPLE\": [x, ...]}}, "
                              f"got {type(given).__name__}")
         targets = self.targets.copy()
+        moved: dict[str, int] = {}
         for key, value in given.items():
-            sample = self._sample(key)
+            sample = moved[key] = self._sample(key)
             where = f"targets[{key!r}]"
             if (not isinstance(value, list) or len(value) != self.d
                     or not all(_is_number(v) for v in value)):
                 raise InputError(f"{where}: expected a list of {self.d} finite numbers")
             targets[self._slot[sample]] = value
-        return targets
+        return targets, moved
 
     def _sample(self, key: str) -> int:
         if key in ALIASES:
@@ -159,15 +159,11 @@ class Session:
                 raise InputError(f"hold_until: expected a sample index or null, got {value!r}")
             hold = value
             if hold is not None:
-                from laptraj.constraints.kinds.hold import last_executed
-
                 hold = last_executed("index", hold, None, self.n, "hold_until")
         elif "hold_until_time" in update:
             value = update["hold_until_time"]
             if not _is_number(value):
                 raise InputError(f"hold_until_time: expected a finite number, got {value!r}")
-            from laptraj.constraints.kinds.hold import last_executed
-
             hold = last_executed("time", float(value), self.free.times, self.n,
                                  "hold_until_time")
         else:

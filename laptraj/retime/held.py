@@ -48,33 +48,14 @@ def held_motion(points: np.ndarray, times: np.ndarray, hold: int, recorded: np.n
     vmax, amax : ndarray or None
         Unused (the quintic takes no limits with a hold; see the module docstring).
     """
-    n = len(points)
-    if times is None:
-        raise InputError("retiming with a hold needs the time column of the executed motion")
-    if not 0 <= hold <= n - 2:
-        raise InputError(f"a hold until sample {hold} leaves nothing to time "
-                         f"({n} samples)")
-    executed = quintic_spline(times, recorded, *recorded_states(times, recorded))
-    tk = float(times[hold])
+    executed, tk, recorded_end = _executed(points, times, hold, recorded)
     start = EndState(executed(tk, 1), executed(tk, 2))
     rest_points = points[hold:]
     rest_times = _rest_knots(times[hold:], rest_points, boundary)
-    end = recorded_states(times, recorded)[1] if boundary == "recorded" else None
-    rest = quintic_spline(rest_times, rest_points, start, end)
-    knots = rest_times
-
-    def evaluate(at: np.ndarray, orders: tuple[int, ...]) -> tuple[np.ndarray, ...]:
-        at = np.asarray(at, dtype=float)
-        before = at <= tk
-        out = []
-        for order in orders:
-            values = rest(np.maximum(at, tk), order)
-            if before.any():
-                values[before] = executed(at[before], order)
-            out.append(values)
-        return tuple(out)
-
-    breaks = np.concatenate([times[:hold + 1], knots[1:]])
+    rest = quintic_spline(rest_times, rest_points, start,
+                          recorded_end if boundary == "recorded" else None)
+    evaluate = _spliced(executed, tk, lambda at, orders: [rest(at, o) for o in orders])
+    breaks = np.concatenate([times[:hold + 1], rest_times[1:]])
     return Motion(evaluate=evaluate, nominal_breaks=breaks, nominal_knots=breaks.copy(),
                   smooth_breaks=True)
 
@@ -92,36 +73,49 @@ def held_toppra_motion(points: np.ndarray, times: np.ndarray, hold: int,
     """
     from laptraj.retime.toppra_ import toppra_motion
 
+    executed, tk, recorded_end = _executed(points, times, hold, recorded)
+    velocity = executed(tk, 1)
+    _check_start(EndState(velocity, np.zeros_like(velocity)), vmax, None)
+    end_speed = float(np.linalg.norm(recorded_end.velocity)) if boundary == "recorded" else 0.0
+    rest = toppra_motion(points[hold:], vmax, amax, start_speed=float(np.linalg.norm(velocity)),
+                         end_speed=end_speed)
+
+    def after(at: np.ndarray, orders: tuple[int, ...]) -> list[np.ndarray]:
+        values = rest.at(at - tk)  # positions, velocities, accelerations in real time
+        return [values[o] for o in orders]
+
+    evaluate = _spliced(executed, tk, after)
+    knots = np.concatenate([times[:hold + 1], tk + rest.knot_times[1:]])
+    return Motion(evaluate=evaluate, nominal_breaks=knots, nominal_knots=knots.copy(),
+                  smooth_breaks=False)
+
+
+def _executed(points: np.ndarray, times, hold: int, recorded: np.ndarray):
+    """The executed motion (the recording's quintic at its times, with its own end
+    states), the time ``t_k`` of the last executed sample, and the recording's end state."""
     n = len(points)
     if times is None:
         raise InputError("retiming with a hold needs the time column of the executed motion")
     if not 0 <= hold <= n - 2:
         raise InputError(f"a hold until sample {hold} leaves nothing to time ({n} samples)")
-    executed = quintic_spline(times, recorded, *recorded_states(times, recorded))
-    tk = float(times[hold])
-    velocity = executed(tk, 1)
-    _check_start(EndState(velocity, np.zeros_like(velocity)), vmax, None)
-    end_speed = 0.0
-    if boundary == "recorded":
-        end_speed = float(np.linalg.norm(recorded_states(times, recorded)[1].velocity))
-    rest = toppra_motion(points[hold:], vmax, amax, start_speed=float(np.linalg.norm(velocity)),
-                         end_speed=end_speed)
+    states = recorded_states(times, recorded)
+    return quintic_spline(times, recorded, *states), float(times[hold]), states[1]
+
+
+def _spliced(executed, tk: float, rest):
+    """``evaluate(at, orders)``: the executed motion up to ``tk``, ``rest(at, orders)``
+    (times at or after ``tk``) after it."""
 
     def evaluate(at: np.ndarray, orders: tuple[int, ...]) -> tuple[np.ndarray, ...]:
         at = np.asarray(at, dtype=float)
         before = at <= tk
-        after = rest.at(np.maximum(at - tk, 0.0))
-        out = []
-        for order in orders:
-            values = np.array(after[order])
-            if before.any():
+        out = [np.array(v) for v in rest(np.maximum(at, tk), orders)]
+        if before.any():
+            for values, order in zip(out, orders, strict=True):
                 values[before] = executed(at[before], order)
-            out.append(values)
         return tuple(out)
 
-    knots = np.concatenate([times[:hold + 1], tk + rest.knot_times[1:]])
-    return Motion(evaluate=evaluate, nominal_breaks=knots, nominal_knots=knots.copy(),
-                  smooth_breaks=False)
+    return evaluate
 
 
 def _rest_knots(knots: np.ndarray, points: np.ndarray, boundary: str) -> np.ndarray:
