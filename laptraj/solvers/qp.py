@@ -16,6 +16,11 @@ sparse and banded in the sample order (``L^T L`` spans five samples, every
 constraint row one or two), so Clarabel's sparse LDL^T factorisation costs
 O(n) time and memory per iteration; nothing ``n x n`` is ever dense.
 
+Any other objective that is a sparse, banded least-squares form in the
+displacements, ``||J (P' - P) + r||^2 + sum diag (P' - P)^2`` (a
+:class:`LeastSquares`, such as one Gauss-Newton step of relaxed ARAP), is
+solved under the same constraint rows by passing it to :func:`solve`.
+
 Clarabel is an optional dependency (``pip install 'laptraj[constraints]'``),
 imported only when a convex constraint is present.
 """
@@ -75,6 +80,32 @@ class Problem:
 
 
 @dataclasses.dataclass
+class LeastSquares:
+    """An objective ``||J u + r||^2 + sum diag u^2`` in the displacements ``u``.
+
+    ``u = (P' - P).ravel()`` (sample-major, ``P`` the problem's reference);
+    ``J`` a sparse ``(R, n d)`` matrix, ``r`` ``(R,)``, ``diag`` ``(n d,)``
+    non-negative or None. ``scale`` is a characteristic displacement (for
+    the solver's scaling; the constraints' own is used when larger). The
+    objective is normalised by its value at ``u = 0``.
+    """
+
+    J: Any
+    r: np.ndarray
+    diag: np.ndarray | None = None
+    scale: float = 0.0
+
+    def value(self, move: np.ndarray) -> float:
+        """The objective at the displacements ``move`` (n, d)."""
+        u = np.asarray(move, dtype=float).ravel()
+        res = self.J @ u + self.r
+        value = float(res @ res)
+        if self.diag is not None:
+            value += float(self.diag @ (u * u))
+        return value
+
+
+@dataclasses.dataclass
 class Halfspaces:
     """Rows ``normals[k] . ((1 - t[k]) p[index[k]] + t[k] p[other[k]]) >= offsets[k]``.
 
@@ -125,8 +156,12 @@ def objective(problem: Problem, points: np.ndarray) -> float:
     return value
 
 
-def solve(problem: Problem, halfspaces: Halfspaces | None = None) -> tuple[np.ndarray, dict]:
+def solve(problem: Problem, halfspaces: Halfspaces | None = None,
+          least_squares: LeastSquares | None = None) -> tuple[np.ndarray, dict]:
     """The exact optimum (to Clarabel's tolerance) and a few solver figures.
+
+    The objective is the problem's Laplacian one, or ``least_squares`` when
+    given (then the problem's ``a``, ``b``, ``rows`` and soft rows are unused).
 
     The interior-point method occasionally stalls short of its tolerance on
     nearly degenerate sets of half-spaces; the solve is then repeated with
@@ -137,7 +172,7 @@ def solve(problem: Problem, halfspaces: Halfspaces | None = None) -> tuple[np.nd
     almost = None
     failed = ""
     for attempt, (norm_power, residual_power) in enumerate(SCALINGS):
-        points, info = _solve(problem, halfspaces, norm_power, residual_power)
+        points, info = _solve(problem, halfspaces, norm_power, residual_power, least_squares)
         info["attempts"] = attempt + 1
         if info["status"] == "Solved":
             return points, info
@@ -150,7 +185,44 @@ def solve(problem: Problem, halfspaces: Halfspaces | None = None) -> tuple[np.nd
                       f"{len(SCALINGS)} scalings)")
 
 
-def _solve(problem, halfspaces, norm_power, residual_power):
+def _objective_rows(problem, least_squares, scale, norm_power, residual_power):
+    """The objective as residual rows ``M y + m0`` of the scaled unknowns ``y``.
+
+    Returns ``(M, m0, c_r, w_r, qdiag, q)``: the solver minimises ``w_r
+    ||rho||^2 + sum qdiag y^2 / 2 + q . y`` with ``rho = c_r (M y + m0)``.
+    """
+    import scipy.sparse as sp
+
+    n, d = problem.reference.shape
+    N = n * d
+    g = float(max(n, 2))
+    q = np.zeros(N)
+    qdiag = np.zeros(N)
+    if least_squares is not None:
+        # Normalised by its value at y = 0, the residual rows as given.
+        r = np.asarray(least_squares.r, dtype=float)
+        norm = max(float(r @ r), 1e-300)
+        root = np.sqrt(norm)
+        c_r = g ** (residual_power - 1.5)
+        if least_squares.diag is not None:
+            qdiag = 2.0 * np.asarray(least_squares.diag, dtype=float) * scale**2 / norm
+        M = sp.csr_matrix(least_squares.J) * (scale / root)
+        return M, r / root, c_r, 1.0 / c_r**2, qdiag, q
+    c_r = g**residual_power
+    L = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+    LI = sp.kron(L, sp.identity(d), format="csr")
+    w_r = g**norm_power / c_r**2
+    if len(problem.soft):
+        # (omega w)^2 ||P_c + s y_c - t_c||^2, scaled like the rest.
+        w2 = np.repeat(problem.soft_penalties**2, d) * g**norm_power
+        cols = (problem.soft[:, None] * d + np.arange(d)).ravel()
+        qdiag[cols] = 2.0 * w2
+        miss = (problem.reference[problem.soft] - problem.soft_targets).ravel() / scale
+        q[cols] += 2.0 * w2 * miss
+    return LI, np.zeros(LI.shape[0]), c_r, w_r, qdiag, q
+
+
+def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None):
     import scipy.sparse as sp
 
     cl = clarabel()
@@ -158,25 +230,16 @@ def _solve(problem, halfspaces, norm_power, residual_power):
     n, d = P.shape
     N = n * d
     scale = _length_scale(problem, halfspaces)
-    # Objective: ||L (s y)||^2 with residual unknowns r = c L y (one per kept
-    # row and coordinate): minimise ||r||^2 subject to r - c L y = 0. This
-    # keeps the solver's KKT systems as well conditioned as L itself, not
-    # L^T L (whose condition number grows like n^4).
-    g = float(max(n, 2))
-    c_r = g**residual_power
-    L = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
-    LI = sp.kron(L, sp.identity(d), format="csr")
+    if least_squares is not None:
+        scale = max(scale, float(least_squares.scale))
+    # Objective: ||M y + m0||^2 (||L (s y)||^2 for the Laplacian) with
+    # residual unknowns rho = c (M y + m0) (one per row): minimise ||rho||^2
+    # subject to rho - c M y = c m0. This keeps the solver's KKT systems as
+    # well conditioned as M itself, not M^T M (for the Laplacian L^T L, whose
+    # condition number grows like n^4).
+    LI, m0, c_r, w_r, qdiag, q = _objective_rows(problem, least_squares, scale, norm_power,
+                                                 residual_power)
     R = LI.shape[0]
-    w_r = g**norm_power / c_r**2
-    q = np.zeros(N)
-    qdiag = np.zeros(N)
-    if len(problem.soft):
-        # (omega w)^2 ||P_c + s y_c - t_c||^2, scaled like the rest.
-        w2 = np.repeat(problem.soft_penalties**2, d) * g**norm_power
-        cols = (problem.soft[:, None] * d + np.arange(d)).ravel()
-        qdiag[cols] = 2.0 * w2
-        miss = (P[problem.soft] - problem.soft_targets).ravel() / scale
-        q[cols] += 2.0 * w2 * miss
 
     zero_A, zero_b, nn_A, nn_b, soc_A, soc_b, soc_dims = [], [], [], [], [], [], []
 
@@ -258,7 +321,7 @@ def _solve(problem, halfspaces, norm_power, residual_power):
     if len(problem.soft):
         qf[:nfree] += (qdiag * y_fixed)[free]
     blocks = [(sp.hstack([-c_r * LI[:, free], sp.identity(R)], format="csc"),
-               c_r * (LI[:, ~free] @ y_fixed[~free]))]
+               c_r * (LI[:, ~free] @ y_fixed[~free] + m0))]
     cones = [cl.ZeroConeT(R)]
     zero_r = sp.csc_matrix((0, R))
 

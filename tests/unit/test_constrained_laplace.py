@@ -336,3 +336,50 @@ def test_retime_refuses_a_timed_motion_that_cuts_into_an_obstacle(tmp_path):
     assert "moves.yaml:5: obstacles[0]: the timed motion between timed samples" in result.stderr
     assert "short by 0.0016" in result.stderr
     assert not out.exists()
+
+
+def test_generic_least_squares_objective_matches_cvxpy():
+    """qp.solve with a banded least-squares objective ||J u + r||^2 + diag u^2 (u = P' - P)."""
+    import scipy.sparse as sp
+
+    P = wave(30)
+    n, d = P.shape
+    rng = np.random.default_rng(7)
+    # rows each touching three consecutive samples, as relaxed ARAP's Jacobian
+    rows, cols, vals = [], [], []
+    for t in range(n - 2):
+        for k in range(2):
+            c = np.arange(t * d, (t + 3) * d)
+            rows += [2 * t + k] * len(c)
+            cols += list(c)
+            vals += list(rng.standard_normal(len(c)))
+    J = sp.csr_matrix((vals, (rows, cols)), shape=(2 * (n - 2), n * d))
+    r = rng.standard_normal(2 * (n - 2))
+    diag = rng.uniform(0.1, 1.0, n * d)
+    system = system_of(CONVEX, P)
+    problem = qp.Problem(P, np.zeros(n), np.zeros(n), np.ones(n, dtype=bool),
+                         fixed=system.indices, fixed_targets=system.targets,
+                         balls=system.balls, regions=system.regions,
+                         directions=system.directions, bounds=system.bounds)
+    ls = qp.LeastSquares(J, r, diag, scale=1.0)
+    X, info = qp.solve(problem, least_squares=ls)
+    U = cp.Variable(n * d)
+    Y = cp.reshape(U, (n, d), order="C") + P
+    cons = [Y[i] == t for i, t in zip(system.indices, system.targets, strict=True)]
+    cons += [cp.norm(Y[b.index] - b.center) <= b.radius for b in system.balls]
+    cons += [Y[x.index] >= x.lo for x in system.regions]
+    cons += [Y[x.index] <= x.hi for x in system.regions]
+    for dr in system.directions:
+        w = Y[dr.index + 1] - Y[dr.index]
+        cons += [qp._complement(dr.unit).T @ w == 0, w @ dr.unit >= 0]
+    lo, hi = system.bounds.lo[None], system.bounds.hi[None]
+    cons += [lo <= Y, hi >= Y]
+    ref = cp.Problem(cp.Minimize(cp.sum_squares(J @ U + r) + diag @ cp.square(U)), cons)
+    ref.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+    assert info["status"] == "Solved"
+    assert ls.value(X - P) == pytest.approx(ref.value, rel=1e-7)
+    # the constraints are active: far from the unconstrained minimum
+    free_value = float(r @ r - r @ (J @ np.linalg.solve(
+        (J.T @ J).toarray() + np.diag(diag), J.T @ r)))
+    assert ref.value > 1.01 * free_value
+    np.testing.assert_array_equal(X[system.indices], system.targets)
