@@ -19,7 +19,7 @@ from laptraj.batch import (
 )
 from laptraj.errors import InputError
 
-from .common import check_not_same, command_errors, fail, one_line
+from .common import check_not_same, command_errors, fail, one_line, pose_options
 from .ioopts import load_pipeline, precision_option
 from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
@@ -110,20 +110,24 @@ def check_summary_path(summary_path: str | None, input_dir: str, output_dir: str
 @click.option("--summary", "summary_path", metavar="FILE",
               help="Write per-file status, reason, seconds and constraint error as JSON.")
 @precision_option
+@pose_options
 @stage_options
 @click.pass_context
 @command_errors
 def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str | None,
           constraints_path: str | None, stages: str | None, workers: int | None,
           scheduler: str | None, recursive: bool, overwrite: bool, quiet: bool,
-          summary_path: str | None, precision: int | None, **kwargs: Any) -> None:
+          summary_path: str | None, precision: int | None, orientation: str | None,
+          normalize: bool, **kwargs: Any) -> None:
     """Run one pipeline on every trajectory file of INPUT_DIR.
 
     Files: *.csv, *.yaml, *.yml (not hidden ones, not *.constraints.* and
     not the --config / -c files). Each file's constraints come from
     <stem>.constraints.yaml (or .yml, .csv) beside it, else from the shared
     -c file; a file with neither fails. Existing outputs are skipped unless
-    --overwrite, so a re-run resumes. Examples:
+    --overwrite, so a re-run resumes. Pose files (qx,qy,qz,qw columns, or
+    those --orientation names) get their orientations edited as by 'laptraj
+    edit'. Examples:
 
         laptraj batch demos/ -o edited/ --config pipeline.yaml -c moves.yaml
 
@@ -149,6 +153,8 @@ def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str 
             workers=workers,
             scheduler=scheduler,
             exclude=[p for p in (config_path, summary_path) if p],
+            orientation=orientation,
+            normalize=normalize,
             on_start=progress.start,
             on_results=progress.update,
         )

@@ -178,13 +178,6 @@ def emit_reports(report_path: str | None, verbose: bool, reports, **extra: Any) 
         write_atomic(report_path, lambda stream: stream.write(text))
 
 
-def orientation_option(value: str | None):
-    """``--orientation``: None (find qx,qy,qz,qw), ``none`` (no orientation) or COLS."""
-    if value is None:
-        return None
-    return False if value.strip().lower() == "none" else value
-
-
 def pose_options(func: Callable[..., Any]) -> Callable[..., Any]:
     """The ``--orientation`` and ``--normalize`` options of commands reading poses."""
     func = click.option(

@@ -18,11 +18,11 @@ from laptraj import job
 from laptraj.constraints import Resolved, empty, resolve
 from laptraj.errors import InputError
 from laptraj.io import registry
-from laptraj.io.registry import Loaded, Output, ReadOptions
+from laptraj.io.registry import Loaded, Output
 from laptraj.pipeline import build_pipeline, read_config, run_pipeline
 from laptraj.stages.align import Similarity
 
-from .common import STDIO, emit, open_text, orientation_option, source_name
+from .common import STDIO, emit, open_text, source_name
 from .stageopts import check_effective
 
 
@@ -74,8 +74,8 @@ def read_input(path: str, fmt: str | None, topic: str | None = None,
                columns: tuple[str, ...] | None = None, orientation: Any = None,
                normalize: bool = False) -> Loaded:
     """Read a trajectory file in any registered format (detected unless ``fmt`` is given)."""
-    options = ReadOptions(path=None if path == STDIO else path, topic=topic, columns=columns,
-                          orientation=orientation, normalize=normalize)
+    options = job.read_options(None if path == STDIO else path, topic=topic, columns=columns,
+                               orientation=orientation, normalize=normalize)
     if path != STDIO:
         return job.read_trajectory_file(path, path, fmt, options)
     return registry.load(sys.stdin.buffer, source_name(path), fmt, options)
@@ -129,7 +129,7 @@ def load_loaded(trajectory_path: str, constraints_path: str | None, fmt: str | N
     ``--normalize`` options (see :func:`cli.common.pose_options`).
     """
     loaded = read_input(trajectory_path, fmt, topic, columns,
-                        orientation=orientation_option(orientation), normalize=normalize)
+                        orientation=orientation, normalize=normalize)
     if constraints_path is None:
         cset = empty()
     else:

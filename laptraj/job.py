@@ -5,9 +5,12 @@ The path every command that edits one trajectory takes (``laptraj edit``,
 ``compare`` and ``metrics``):
 
 1. :func:`read_trajectory_file` reads a trajectory in any registered format
-   (a bag folder included); :func:`read_constraints_file` reads constraints,
-   YAML or CSV by the file name (:func:`constraints_format`).
-2. :func:`laptraj.constraints.resolve` turns them into the canonical form.
+   (a bag folder included) with the options of :func:`read_options` (the
+   pose options ``--orientation`` and ``--normalize`` among them);
+   :func:`read_constraints_file` reads constraints, YAML or CSV by the file
+   name (:func:`constraints_format`).
+2. :func:`laptraj.constraints.resolve` turns them into the canonical form
+   (:func:`load` does 1 and 2 for a file).
 3. :func:`build` makes the pipeline from a config, a stage list and
    overrides; :func:`run` checks that its stages get the constraints they
    need and runs it, naming the constraints file in constraint errors.
@@ -22,7 +25,7 @@ import os
 from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
-from laptraj.constraints import ConstraintSet, Resolved, read_constraints
+from laptraj.constraints import ConstraintSet, Resolved, empty, read_constraints, resolve
 from laptraj.errors import ConstraintError, InputError, LaptrajError
 from laptraj.io import registry
 from laptraj.io.registry import Loaded, Output, ReadOptions
@@ -36,7 +39,7 @@ from laptraj.pipeline import (
     timed_output,
 )
 from laptraj.stages import EditState
-from laptraj.trajectory import Trajectory
+from laptraj.trajectory import Trajectory, orientation_choice
 
 
 def constraints_format(name: str) -> str:
@@ -47,6 +50,34 @@ def constraints_format(name: str) -> str:
 def read_constraints_file(stream: IO[str], name: str) -> ConstraintSet:
     """Read a constraints file, YAML or CSV by its name (:func:`constraints_format`)."""
     return read_constraints(stream, name, constraints_format(name))
+
+
+def read_options(path: str | None = None, *, topic: str | None = None,
+                 columns: tuple[str, ...] | None = None, orientation: Any = None,
+                 normalize: bool = False) -> ReadOptions:
+    """The reader's options, the pose options checked (the same for every command).
+
+    ``orientation`` is the ``--orientation`` value: None (the columns
+    ``qx, qy, qz, qw`` if present), ``"none"`` or False (no orientation), or
+    four column names (``"qw,qx,qy,qz"``, see
+    :func:`laptraj.trajectory.orientation_layout`); ``normalize`` accepts and
+    normalises quaternions that are not unit.
+
+    Raises
+    ------
+    InputError
+        When ``orientation`` does not name four different columns.
+    """
+    return ReadOptions(path=path, topic=topic, columns=columns,
+                       orientation=orientation_choice(orientation), normalize=normalize)
+
+
+def load(path: str, name: str, constraints: ConstraintSet | None = None,
+         fmt: str | None = None, options: ReadOptions | None = None) -> tuple[Loaded, Resolved]:
+    """Read a trajectory file (:func:`read_trajectory_file`) and resolve ``constraints``
+    (none by default) against it."""
+    loaded = read_trajectory_file(path, name, fmt, options)
+    return loaded, resolve(empty() if constraints is None else constraints, loaded.trajectory)
 
 
 def read_trajectory_file(path: str, name: str, fmt: str | None = None,

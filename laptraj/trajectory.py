@@ -21,6 +21,33 @@ TIME_COLUMNS = ("t", "time")
 ORIENTATION_COLUMNS = ("qx", "qy", "qz", "qw")
 
 
+def orientation_choice(value):
+    """The orientation a user named: None (find ``qx, qy, qz, qw``), False (the
+    word ``none``: every column is a position) or four column names.
+
+    Raises
+    ------
+    InputError
+        When the names are not four different ones (checked before any file is
+        read, so a batch refuses a bad ``--orientation`` once).
+    """
+    if value is None or value is False:
+        return value
+    if isinstance(value, str) and value.strip().lower() == "none":
+        return False
+    return tuple(orientation_names(value))
+
+
+def orientation_names(orientation) -> list[str]:
+    """Four different column names from ``"a,b,c,d"`` or a sequence of names."""
+    names = orientation.split(",") if isinstance(orientation, str) else list(orientation)
+    names = [str(c).strip() for c in names]
+    if len(names) != 4 or len(set(names)) != 4 or not all(names):
+        raise InputError(f"orientation columns: expected four different column names, "
+                         f"got {','.join(names)!r}")
+    return names
+
+
 def orientation_layout(columns, orientation=None, source: str = "input"):
     """The four orientation columns of a file, in the order x, y, z, w.
 
@@ -57,11 +84,7 @@ def orientation_layout(columns, orientation=None, source: str = "input"):
                 "(or name the columns with --orientation)"
             )
         return ORIENTATION_COLUMNS, False
-    names = orientation.split(",") if isinstance(orientation, str) else list(orientation)
-    names = [str(c).strip() for c in names]
-    if len(names) != 4 or len(set(names)) != 4 or not all(names):
-        raise InputError(f"orientation columns: expected four different column names, "
-                         f"got {','.join(names)!r}")
+    names = orientation_names(orientation)
     for name in names:
         if name not in columns or name in TIME_COLUMNS:
             raise InputError(f"{source}: orientation column {name!r} is not among the "

@@ -20,6 +20,7 @@ from laptraj.io import (
     write_atomic,
 )
 from laptraj.pipeline import Pipeline, build_pipeline
+from laptraj.trajectory import orientation_choice
 
 
 def run_batch(
@@ -35,6 +36,8 @@ def run_batch(
     scheduler: str | None = None,
     exclude: Iterable[str] = (),
     chunk_size: int | None = None,
+    orientation: Any = None,
+    normalize: bool = False,
     on_start: Callable[[int], None] | None = None,
     on_results: Callable[[list[FileResult]], None] | None = None,
 ) -> BatchReport:
@@ -60,6 +63,13 @@ def run_batch(
     exclude : iterable of str
         Files to leave out of discovery (the pipeline file).
     chunk_size : int, optional
+    orientation : str, sequence of str or False, optional
+        The orientation columns of every file (``--orientation``): by
+        default ``qx, qy, qz, qw`` where a file has them; ``"none"`` or
+        False: every column is a position; else four names (see
+        :func:`laptraj.job.read_options`).
+    normalize : bool
+        Accept quaternions that are not unit and normalise them (``--normalize``).
     on_start : callable, optional
         Called with the number of discovered files before work starts.
     on_results : callable, optional
@@ -78,6 +88,7 @@ def run_batch(
     start = time.perf_counter()
     pipeline = config if isinstance(config, Pipeline) else build_pipeline(config)
     plain = pipeline.describe()
+    orientation = orientation_choice(orientation)  # a bad value fails once, before any work
     if shared_constraints is not None:
         _load_constraints(shared_constraints, shared_constraints)  # fail early, once
     check_folders(input_dir, output_dir)
@@ -101,7 +112,8 @@ def run_batch(
             ran: list[FileResult] = []
             used = 0
             if the_plan.jobs:
-                options = {"precision": precision, "overwrite": overwrite}
+                options = {"precision": precision, "overwrite": overwrite,
+                           "orientation": orientation, "normalize": normalize}
                 with open_executor(workers, scheduler) as (executor, used):
                     ran = run_jobs(the_plan.jobs, plain, options, executor, workers=used,
                                    chunk_size=chunk_size, on_results=on_results)

@@ -22,11 +22,11 @@ import numpy as np
 from laptraj.batch.paths import output_path
 from laptraj.batch.planning import _exists_reason
 from laptraj.batch.records import DONE, FAILED, SKIPPED, FileResult, Job, _one_line
-from laptraj.constraints import ConstraintSet, empty, resolve
+from laptraj.constraints import ConstraintSet
 from laptraj.errors import InputError, LaptrajError
 from laptraj.io import write_atomic
 from laptraj.io.text import prefer_arrow
-from laptraj.job import read_constraints_file, read_trajectory_file, render, run
+from laptraj.job import load, read_constraints_file, read_options, render, run
 from laptraj.pipeline import Pipeline, build_pipeline
 
 _PIPELINES: dict[str, Pipeline] = {}
@@ -70,16 +70,17 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
     try:
         if not options.get("overwrite", False) and os.path.lexists(job.output):
             return FileResult(job.path, SKIPPED, _exists_reason(job.output))
-        loaded = read_trajectory_file(job.source, job.source_name)
-        trajectory = loaded.trajectory
         if job.constraints is None:
-            cset = empty()
+            cset = None
         elif job.constraints in cache:
             cset = cache[job.constraints]
         else:
             cset = cache[job.constraints] = _load_constraints(
                 job.constraints, job.constraints_name or job.constraints)
-        resolved = resolve(cset, trajectory)
+        loaded, resolved = load(job.source, job.source_name, cset, options=read_options(
+            job.source, orientation=options.get("orientation"),
+            normalize=options.get("normalize", False)))
+        trajectory = loaded.trajectory
         marks.append(time.perf_counter())
         state = run(pipeline, trajectory, resolved, trajectory_name=job.source_name,
                     constraints_name=job.constraints_name)
@@ -136,6 +137,8 @@ def process_file(
     source_name: str | None = None,
     constraints_name: str | None = None,
     path: str | None = None,
+    orientation: Any = None,
+    normalize: bool = False,
 ) -> FileResult:
     """Read one trajectory, run the pipeline, write the result atomically.
 
@@ -160,6 +163,8 @@ def process_file(
         How messages name the files (default: the paths).
     path : str, optional
         The record's name (default: ``source``).
+    orientation, normalize
+        The pose options, as :func:`laptraj.job.read_options` takes them.
 
     Returns
     -------
@@ -179,7 +184,9 @@ def process_file(
         pipeline = pipeline_for(dict(config or {}))
     except LaptrajError as exc:
         return _failed(job, exc, time.perf_counter())
-    return _run_job(job, pipeline, {"precision": precision, "overwrite": overwrite}, {})
+    options = {"precision": precision, "overwrite": overwrite, "orientation": orientation,
+               "normalize": normalize}
+    return _run_job(job, pipeline, options, {})
 
 
 def process_chunk(jobs: Sequence[Job | tuple], config: Mapping[str, Any],
@@ -192,8 +199,10 @@ def process_chunk(jobs: Sequence[Job | tuple], config: Mapping[str, Any],
     config : dict
         Plain pipeline config; the pipeline is built once per process.
     options : dict
-        ``precision`` (int or None) and ``overwrite`` (bool). A constraints
-        file shared by several jobs of the chunk is read once.
+        ``precision`` (int or None), ``overwrite`` (bool) and the pose
+        options ``orientation`` and ``normalize`` (as
+        :func:`laptraj.job.read_options` takes them). A constraints file
+        shared by several jobs of the chunk is read once.
 
     Returns
     -------
