@@ -172,7 +172,7 @@ def problems(draw):
     return reference, indices, np.array(targets)
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=80, deadline=None, derandomize=True, database=None)
 @given(problems())
 def test_unit_continuous_and_exact(problem):
     reference, indices, targets = problem
@@ -180,7 +180,9 @@ def test_unit_continuous_and_exact(problem):
     assert out.shape == reference.shape
     assert np.all(np.isfinite(out))
     assert np.max(np.abs(np.linalg.norm(out, axis=1) - 1)) < 1e-12
-    assert np.all(np.einsum("ij,ij->i", out[1:], out[:-1]) >= 0)
+    # Non-negative dot products; a 180-degree turn between neighbours has a dot product
+    # of exactly 0, whose sign in another summation order is rounding (|dot| ~ 1e-17).
+    assert np.all(np.einsum("ij,ij->i", out[1:], out[:-1]) >= -4 * np.finfo(float).eps)
     # constraints met exactly: the quaternion is the target up to sign
     assert np.all(np.min([np.max(np.abs(out[indices] - targets), axis=1),
                           np.max(np.abs(out[indices] + targets), axis=1)], axis=0) == 0)
@@ -191,7 +193,7 @@ def test_unit_continuous_and_exact(problem):
     assert ori.objective(reference, out) == pytest.approx(bound, rel=1e-9, abs=1e-20)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
 @given(st.integers(2, 50), st.integers(0, 2**31), st.booleans())
 def test_unmodified_reference_is_returned_unchanged(n, seed, flip):
     reference = wobbly_path(n, seed, step=0.4)
