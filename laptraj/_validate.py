@@ -114,6 +114,43 @@ def check_fixed(fixed, n: int) -> np.ndarray:
     return unique_sorted(sample_indices(fixed, n, "`fixed`"))
 
 
+def check_points(value, name: str = "points", *, min_samples: int = 0,
+                 copy: bool = False) -> np.ndarray:
+    """``value`` as a float array of shape ``(n, d)``, ``n >= min_samples``, ``d >= 1``,
+    every value finite (a new array when ``copy``).
+
+    The one check of a trajectory given as an array (stages, solvers, measures,
+    retime); ``name`` is the argument the messages name.
+    """
+    array = np.array(value, dtype=float) if copy else np.asarray(value, dtype=float)
+    no_columns = array.ndim == 2 and array.shape[1] < 1
+    if array.ndim != 2 or no_columns or len(array) < min_samples:
+        need = f", n >= {min_samples}" if min_samples else ""
+        need += ", d >= 1" if no_columns else ""
+        raise InputError(f"Expected `{name}` with shape (n, d){need}, got shape {array.shape}")
+    bad = np.flatnonzero(~np.isfinite(array).all(axis=1))
+    if bad.size:
+        raise InputError(f"`{name}` contains a non-finite value in row {bad[0]}")
+    return array
+
+
+def check_like(value: np.ndarray, like: np.ndarray, name: str, like_name: str) -> None:
+    """Refuse ``value`` unless it has the shape of ``like`` (two checked trajectories)."""
+    if value.shape != like.shape:
+        raise InputError(f"Expected `{name}` with the shape of `{like_name}` {like.shape}, "
+                         f"got shape {value.shape}")
+
+
+def check_targets(targets, k: int, d: int) -> np.ndarray:
+    """Target positions ``(k, d)`` as a finite float array."""
+    targets = np.asarray(targets, dtype=float)
+    if targets.shape != (k, d):
+        raise InputError(f"Expected targets with shape ({k}, {d}), got shape {targets.shape}")
+    if not np.all(np.isfinite(targets)):
+        raise InputError("targets contain non-finite values")
+    return targets
+
+
 def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
     """Validate ``points (n, d)``, unique integer ``indices (k,)`` and ``targets (k, d)``,
     all finite and k >= 1; return them as arrays, negative indices counted from the end
@@ -121,24 +158,11 @@ def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
 
     ``stage`` names the caller in the "needs at least one constraint" message.
     """
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[0] < min_samples or points.shape[1] < 1:
-        raise InputError(f"Expected points with shape (n, d), n >= {min_samples}, "
-                         f"got shape {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise InputError("points contain non-finite values")
-    n, d = points.shape
+    points = check_points(points, min_samples=min_samples)
     indices = np.asarray(indices).ravel()
     if indices.size == 0:
         raise ConstraintError(f"{stage} needs at least one constraint, got none")
-    indices = sample_indices(indices, n, "constraint")
+    indices = sample_indices(indices, len(points), "constraint")
     if has_duplicates(indices):
         raise ConstraintError("constraint indices must be unique")
-    targets = np.asarray(targets, dtype=float)
-    if targets.shape != (len(indices), d):
-        raise InputError(
-            f"Expected targets with shape ({len(indices)}, {d}), got shape {targets.shape}"
-        )
-    if not np.all(np.isfinite(targets)):
-        raise InputError("targets contain non-finite values")
-    return points, indices, targets
+    return points, indices, check_targets(targets, len(indices), points.shape[1])

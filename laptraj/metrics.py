@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from laptraj._validate import check_scale
+from laptraj._validate import check_like, check_points, check_scale
 from laptraj.errors import InputError, LaptrajRuntimeWarning
 
 #: Default cost guard of :func:`discrete_frechet` in :func:`compute_metrics`:
@@ -439,8 +439,7 @@ def compute_metrics(
 def _from_original(result: np.ndarray, original, alignment, axes) -> dict[str, Any]:
     """How far the result moved from the recording, and the alignment itself."""
     original = _points(original, "original")
-    if original.shape != result.shape:
-        raise InputError(f"Expected `original` with shape {result.shape}, got {original.shape}")
+    check_like(original, result, "original", "result")
     shift = np.linalg.norm(result - original, axis=1)
     rms, largest = _rms_max(shift)
     out: dict[str, Any] = {"original_displacement_max": largest, "original_displacement_rms": rms}
@@ -454,11 +453,7 @@ def _from_original(result: np.ndarray, original, alignment, axes) -> dict[str, A
 
 
 def _points(value, name: str) -> np.ndarray:
-    points = np.asarray(value, dtype=float)
-    if points.ndim != 2 or points.shape[1] < 1 or len(points) < 2:
-        raise InputError(f"Expected `{name}` with shape (n, d), n >= 2, got shape {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise InputError(f"`{name}` has non-finite values")
+    points = check_points(value, name, min_samples=2)
     check_scale(points, "measured", "measuring")
     return points
 

@@ -19,8 +19,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from laptraj._validate import check_points, check_targets, has_duplicates, sample_indices
 from laptraj._validate import constraint_weights as check_constraint_weights
-from laptraj._validate import has_duplicates, sample_indices
 from laptraj.constraints import Resolved
 from laptraj.constraints.check import check_result
 from laptraj.errors import ConstraintError, InputError
@@ -358,18 +358,12 @@ def edit(
         ``.points`` is the result, ``.reference`` the aligned reference,
         ``.reports`` one :class:`~laptraj.report.StageReport` per stage.
     """
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or len(points) < 2:
-        raise InputError(f"Expected points with shape (n, d), n >= 2, got shape {points.shape}")
+    points = check_points(points, min_samples=2)
     n, d = points.shape
     idx = sample_indices(indices, n, "constraint")
     if has_duplicates(idx):
         raise ConstraintError("constraint indices must be unique")
-    tg = np.asarray(targets, dtype=float)
-    if tg.shape != (len(idx), d):
-        raise InputError(f"Expected targets with shape ({len(idx)}, {d}), got shape {tg.shape}")
-    if not np.all(np.isfinite(tg)):
-        raise InputError("targets contain non-finite values")
+    tg = check_targets(targets, len(idx), d)
     w = check_constraint_weights(constraint_weights, len(idx))
     order = np.argsort(idx, kind="stable")
     resolved = Resolved(idx[order], tg[order], w[order], np.ones(len(idx), dtype=bool))

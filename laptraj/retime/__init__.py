@@ -31,7 +31,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from laptraj._validate import check_scale
+from laptraj._validate import check_points, check_scale
 from laptraj.errors import InputError
 from laptraj.retime import limits
 from laptraj.retime.boundary import BOUNDARIES, EndState, recorded_states
@@ -247,14 +247,9 @@ def _retime_held(points, times, method, duration, dt, vmax, amax, at_knots, boun
 
 def _validated_path(points, times) -> tuple[np.ndarray, np.ndarray | None]:
     """Check the samples and the time column; return them as float arrays."""
-    points = np.array(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] < 1:
-        raise InputError(f"expected `points` with shape (n, d), got shape {points.shape}")
+    points = check_points(points, copy=True)
     if len(points) < 2:
         raise InputError(f"retiming needs at least 2 samples, got {len(points)}")
-    bad = np.flatnonzero(~np.isfinite(points).all(axis=1))
-    if bad.size:
-        raise InputError(f"`points` has a non-finite value in row {bad[0]}")
     check_scale(points, "retimed", "retiming")
     if np.all(points == points[0]):
         raise InputError("the path has only one distinct point: there is nothing to retime")

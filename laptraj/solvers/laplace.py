@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import check_targets
 from laptraj._validate import constraint_weights as check_constraint_weights
 from laptraj.errors import ConstraintError, InputError, SolverError
 from laptraj.solvers.banded import REFINE_FROM, BandedLaplace, row_mask
@@ -542,7 +543,7 @@ class LaplaceSystem:
 
     def solve(self, targets) -> np.ndarray:
         """The edited trajectory ``P'`` (n, d) for targets (k, d) in the order of ``indices``."""
-        targets = _check_targets(targets, self.points.shape[1], len(self.indices))
+        targets = check_targets(targets, len(self.indices), self.points.shape[1])
         points = self.points
         shifts = targets - points[self.indices]
         if self.response is not None:
@@ -593,12 +594,3 @@ def _penalties(hard, omega, constraint_weights, k):
         raise InputError("soft constraint weights (omega times weight) must lie between "
                          f"1e-100 and 1e100, got {penalties.min():g} to {penalties.max():g}")
     return penalties
-
-
-def _check_targets(targets, d, k):
-    targets = np.asarray(targets, dtype=float)
-    if targets.shape != (k, d):
-        raise InputError(f"Expected targets with shape ({k}, {d}), got shape {targets.shape}")
-    if not np.all(np.isfinite(targets)):
-        raise InputError("targets contain non-finite values")
-    return targets

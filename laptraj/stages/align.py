@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj._validate import sample_indices
+from laptraj._validate import check_points, sample_indices
 from laptraj.constraints.system import CANONICAL_KINDS
 from laptraj.errors import ConstraintError, InputError
 from laptraj.stages.base import EditState, Param, Stage
@@ -256,9 +256,7 @@ def align(points, indices, targets, *, scale: bool = True, rotation: bool = True
     aligned_points : ndarray, shape (n, d)
     transform : Similarity
     """
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or len(points) == 0:
-        raise InputError(f"Expected points with shape (n, d), got shape {points.shape}")
+    points = check_points(points, min_samples=1)
     indices = np.asarray(indices).ravel()
     if indices.size == 0:
         raise ConstraintError("align needs at least one constrained sample, got none")

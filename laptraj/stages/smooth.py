@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import check_points
 from laptraj.errors import InputError
 from laptraj.stages.base import EditState, Param, Stage, check_fixed
 
@@ -43,11 +44,7 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
     ConstraintError
         A fixed index out of range.
     """
-    points = np.array(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] < 1:
-        raise InputError(f"Expected `points` with shape (n, d), got shape {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise InputError("`points` contains non-finite values")
+    points = check_points(points, copy=True)
     if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)):
         raise InputError(f"`iterations` must be a whole number, got {iterations!r}")
     if iterations < 0:

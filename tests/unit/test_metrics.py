@@ -332,5 +332,6 @@ def test_original_keys_against_a_known_similarity():
             (("x", "y", "z") if "{axis}" in k else ("",))]
     assert list(m)[len(METRIC_KEYS):] == keys
     json.dumps(m, allow_nan=False)
-    with pytest.raises(InputError, match="`original` with shape"):
+    with pytest.raises(InputError, match=r"`original` with the shape of `result` \(50, 3\), "
+                       r"got shape \(49, 3\)"):
         compute_metrics(aligned, aligned, original=original[:-1])

@@ -81,3 +81,18 @@ def test_soft_weights_must_be_positive_and_finite(bad):
     # A heavier weight pulls its sample closer to its target.
     assert 0 < np.linalg.norm(heavy.points[6] - middle[1]) < np.linalg.norm(
         even.points[6] - middle[1])
+
+
+@pytest.mark.parametrize("call", [
+    lambda p: smooth(p, [0]),
+    lambda p: arap(p, p, [0]),
+    lambda p: edit(p, [0], p[:1]),
+], ids=["smooth", "arap", "edit"])
+def test_one_points_check_and_one_message(call):
+    points = _walk(6)
+    with pytest.raises(InputError, match=r"^Expected `points` with shape \(n, d\)(, n >= 2)?, "
+                       r"got shape \(6,\)$"):
+        call(points[:, 0])
+    points[3, 1] = np.nan
+    with pytest.raises(InputError, match=r"^`points` contains a non-finite value in row 3$"):
+        call(points)

@@ -30,7 +30,7 @@ import dataclasses
 
 import numpy as np
 
-from laptraj.errors import InputError
+from laptraj._validate import check_points
 
 #: Segments at most this fraction of the reference's length are degenerate.
 DEGENERATE_FRACTION = 1e-12
@@ -41,17 +41,6 @@ DEGENERATE_FRACTION = 1e-12
 #: good to ~1e-4 rad here; the exact solver needs it on curves that are
 #: straight to 1e-9 rad (densely sampled LASA shapes lifted to 3-D).
 COLLINEAR_SINE = 1e-12
-
-
-def _as_points(points, name: str, min_dim: int = 1) -> np.ndarray:
-    array = np.asarray(points, dtype=float)
-    if array.ndim != 2 or array.shape[1] < min_dim:
-        raise InputError(
-            f"Expected `{name}` with shape (n, d), d >= {min_dim}, got shape {array.shape}"
-        )
-    if not np.all(np.isfinite(array)):
-        raise InputError(f"`{name}` contains non-finite values")
-    return array
 
 
 def _degenerate_length(reference: np.ndarray) -> float:
@@ -114,7 +103,7 @@ def _columns(points: np.ndarray) -> np.ndarray:
 
 def _polyline_edges(points) -> _Edges | None:
     """The edges of a checked (n, d) trajectory, or None when it has no interior sample."""
-    points = _as_points(points, "points")
+    points = check_points(points)
     if len(points) < 3:
         return None
     return _edges(_columns(points), _degenerate_length(points))

@@ -19,10 +19,10 @@ import math
 
 import numpy as np
 
+from laptraj._validate import check_like, check_points
 from laptraj.errors import InputError
 from laptraj.solvers.arap.geometry import (
     COLLINEAR_SINE,
-    _as_points,
     _columns,
     _degenerate_length,
     _edges,
@@ -97,13 +97,9 @@ def _cost_and_edges(columns: np.ndarray, terms: _Terms, sqrt_mu: float):
 
 
 def _check_pair(points, reference) -> tuple[np.ndarray, np.ndarray]:
-    points = _as_points(points, "points")
-    reference = _as_points(reference, "reference")
-    if reference.shape != points.shape:
-        raise InputError(
-            f"Expected `reference` with the shape of `points` {points.shape}, "
-            f"got shape {reference.shape}"
-        )
+    points = check_points(points)
+    reference = check_points(reference, "reference")
+    check_like(reference, points, "reference", "points")
     return points, reference
 
 
