@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import math
 import types
 import warnings
@@ -129,6 +128,8 @@ def converged(reports: Sequence[StageReport]) -> bool | None:
 
 def reports_json(reports: Sequence[StageReport], **extra: Any) -> str:
     """The reports as strict JSON: ``{..extra, "stages": [report, ...]}``."""
+    import json  # here: a run without --report does not load json
+
     data = {**plain(extra), "stages": [r.as_dict() for r in reports]}
     return json.dumps(data, indent=2, allow_nan=False) + "\n"
 

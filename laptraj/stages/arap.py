@@ -12,11 +12,17 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.solvers.arap import METHODS, arap
 from laptraj.stages.base import EditState, Param, Stage
+
+#: The solvers of :func:`laptraj.solvers.arap.arap` (its ``METHODS``), named here so
+#: that registering the stage does not import them: ``laptraj edit --stages
+#: align,laplace`` never loads the ARAP solvers.
+METHODS = ("relaxed", "relaxed-fast", "svd")
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
+    from laptraj.solvers.arap import arap
+
     start = np.array(state.points, dtype=float)
     start[state.indices] = state.targets
     points, report = arap(

@@ -145,9 +145,17 @@ def _check_soft_weights(state: EditState, params: Mapping[str, Any]) -> None:
             "between 1e-100 and 1e100")
 
 
-def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
-    from laptraj.orientation import edit_stage_state
+def edit_stage_state(state: EditState) -> EditState:
+    """The orientation step (:func:`laptraj.orientation.edit_stage_state`), loaded only for
+    a pose trajectory."""
+    if state.orientation is None:
+        return state
+    from laptraj.orientation import edit_stage_state as edit_orientations
 
+    return edit_orientations(state)
+
+
+def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     _check_soft_weights(state, params)
     kinds = state.system.kinds if state.system is not None else frozenset()
     if "hold" in kinds:

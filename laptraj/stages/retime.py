@@ -8,18 +8,27 @@ points; see :func:`laptraj.retime.retime` for the methods and parameters.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from laptraj.errors import InputError
 from laptraj.report import laptraj_warnings, recorded_warnings
-from laptraj.retime import BOUNDARIES, METHODS, LimitRepairWarning, TimedTrajectory, retime
 from laptraj.stages.base import EditState, Param, Stage
+
+if TYPE_CHECKING:
+    from laptraj.retime import TimedTrajectory
+
+#: The choices of :func:`laptraj.retime.retime` (its ``METHODS`` and ``BOUNDARIES``),
+#: named here so that registering the stage does not import the timing code.
+METHODS = ("quintic", "toppra")
+BOUNDARIES = ("rest", "recorded")
 
 
 def run(state: EditState, params: Mapping[str, Any]) -> EditState:
     """Retime ``state.points`` (with ``state.times`` as knot times, if any)."""
+    from laptraj.retime import LimitRepairWarning, retime
+
     params = {**STAGE.defaults(), **params}
     settings = {key: params[key] for key in ("method", "duration", "dt", "vmax", "amax",
                                              "at_knots", "boundary")}

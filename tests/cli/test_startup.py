@@ -61,3 +61,33 @@ def test_soft_and_free_ends_load_no_scipy_but_scale_weights_do(tmp_path):
     # probe sees the import, so it would also see one on the paths above.
     scale = loaded([*base, "--weights", "scale", "-o", str(tmp_path / "b.csv")], tmp_path)
     assert scale["code"] == 0 and "scipy.linalg" in scale["heavy"]
+
+
+#: laptraj modules that ``edit --stages align,laplace`` has no use for: the ARAP
+#: solvers, the timing code, the orientation code and the incremental editor.
+DEFERRED = ("laptraj.solvers.arap", "laptraj.retime", "laptraj.orientation", "laptraj.editor")
+
+DEFERRED_PROBE = PROBE.replace(
+    "heavy = sorted(m for m in sys.modules if m.split(\".\")[0] in {heavy!r} or m in {heavy!r})",
+    "heavy = sorted(m for m in sys.modules if any(m == d or m.startswith(d + '.') "
+    "for d in {heavy!r}))")
+
+
+def test_edit_align_laplace_loads_only_what_it_runs(tmp_path):
+    probe = DEFERRED_PROBE.format(
+        args=["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+              str(ROOT / "samples" / "jshape.constraints.yaml"), "--stages", "align,laplace",
+              "-o", str(tmp_path / "out.csv")], heavy=DEFERRED)
+    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
+                          text=True, check=False, timeout=120)
+    result = json.loads(done.stderr.strip().splitlines()[-1])
+    assert result == {"code": 0, "heavy": []}
+
+
+def test_stage_choices_named_for_start_up_match_the_solvers():
+    from laptraj.retime import BOUNDARIES, METHODS
+    from laptraj.solvers.arap import METHODS as ARAP_METHODS
+    from laptraj.stages import arap, retime
+
+    assert retime.METHODS == METHODS and retime.BOUNDARIES == BOUNDARIES
+    assert arap.METHODS == ARAP_METHODS
