@@ -1,20 +1,38 @@
 """Time parameterization of pose trajectories: orientations follow the path's timing.
 
 The positions are timed by :func:`laptraj.retime.retime`'s methods (quintic
-or toppra). The orientations are a C2 rotation spline
+or toppra); the orientations are a C2 rotation spline
 (:class:`scipy.spatial.transform.RotationSpline`, cubic in the rotation
-vector) through the input orientations at the times the timed positions
-pass the samples, so they follow the path's timing. Angular velocity and
-acceleration limits ``wmax`` (rad/s) and ``alphamax`` (rad/s^2) bound the
-norms ``|omega|`` and ``|alpha|`` (world frame); together with the position
-limits they are enforced by a uniform time stretch of the motion (stretching
-time by ``r`` divides velocities by ``r`` and accelerations by ``r^2``) and
-verified on the written samples. With toppra, the motion is time-optimal
-under the position limits; when an angular limit binds, the stretch keeps it
-valid but not time-optimal.
+vector) through the input orientations, so they follow the path's timing.
+Angular velocity and acceleration limits ``wmax`` (rad/s) and ``alphamax``
+(rad/s^2) bound the norms ``|omega|`` and ``|alpha|`` (world frame), and are
+verified on the written samples like the position limits.
 
-The angular velocity at the two ends is the spline's (not zero, whatever the
-``boundary`` of the positions).
+``quintic``
+    The spline is in time, through the orientations at the times the timed
+    positions pass the samples. Limits are met by a uniform time stretch
+    (stretching time by ``r`` divides velocities by ``r`` and accelerations
+    by ``r^2``), as the position limits are.
+``toppra``
+    The spline is in toppra's path parameter ``s`` (arc length), so the
+    orientation is a function ``R(s)`` of the place on the path, and
+    ``omega = R omega_s(s) sd``, ``alpha = R (omega_ss(s) sd^2 + omega_s(s)
+    sdd)`` with ``omega_s``, ``omega_ss`` the spline's body-frame rates in
+    ``s``. Both limits are constraints of the toppra problem
+    (:class:`AngularLimits`), so the motion is time-optimal under the
+    position and angular limits together: ``|omega| <= wmax`` is the bound
+    ``sd^2 <= wmax^2 / |omega_s|^2``, and ``|alpha| <= alphamax``, a disc in
+    the plane of ``omega_s`` and ``omega_ss``, is the regular
+    ``ANGULAR_POLYGON``-gon inscribed in it (at most ``1 - cos(pi / 32)``,
+    0.5%, below the limit). Where the solution exceeds an angular limit
+    between gridpoints, toppra runs again on a finer grid there, as for the
+    position limits; a uniform stretch (with a warning) is only the last
+    resort if the written samples still exceed a limit by more than 1%.
+
+With ``quintic`` the angular velocity at the two ends is the spline's (not
+zero, whatever the ``boundary`` of the positions); with ``toppra`` it is
+the spline's rate times the path velocity, so zero where the motion starts
+or ends at rest.
 """
 
 from __future__ import annotations
@@ -35,6 +53,10 @@ ANGULAR_COLUMNS = ("wx", "wy", "wz", "alphax", "alphay", "alphaz")
 PROBES_PER_INTERVAL = 8
 #: Relative excess over a limit tolerated on the output (as for positions).
 TOLERANCE = 0.01
+#: Sides of the polygon inscribed in the angular acceleration disc (toppra).
+ANGULAR_POLYGON = 32
+#: toppra's own stand-in for an unbounded squared path velocity.
+UNBOUNDED = 1e16
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -154,6 +176,9 @@ def retime_pose(points, orientations, times=None, *, method: str = "quintic",
     dof = points.shape[1]
     vmax = limits.parse_limits(vmax, dof, "vmax")
     amax = limits.parse_limits(amax, dof, "amax")
+    if method == "toppra":
+        return _retime_toppra(points, q, times, dt, vmax, amax, at_knots, boundary, wmax,
+                              alphamax)
     motion = _motion(points, times, method, duration, vmax, amax, boundary)
     kept = _knot_samples(points, q, times, method, len(motion.nominal_knots))
     spline = RotationSpline(motion.nominal_knots, Rotation.from_quat(q[kept]))
@@ -183,6 +208,202 @@ def retime_pose(points, orientations, times=None, *, method: str = "quintic",
         motion = stretched
     raise SolverError("the timed pose trajectory could not be brought within the angular "
                       "limits")
+
+
+def _retime_toppra(points, q, times, dt, vmax, amax, at_knots, boundary, wmax,
+                   alphamax) -> TimedPose:
+    """toppra with the angular limits among its constraints (see the module docstring)."""
+    import warnings
+
+    from scipy.spatial.transform import Rotation
+
+    from laptraj.retime import _motion, _sample, limits
+
+    kept = _knot_samples(points, q, times, "toppra", len(limits.distinct_samples(points)))
+    lengths = limits.arc_lengths(points[kept])
+    angular = AngularLimits(lengths / lengths[-1], Rotation.from_quat(q[kept]), wmax, alphamax)
+    motion = _motion(points, times, "toppra", None, vmax, amax, boundary,
+                     path_limits=(angular,) if angular.active else ())
+    for attempt in range(2):
+        timed = _sample(motion, dt, at_knots)
+        pose = angular.pose(timed, motion)
+        w, a = _peak_norms(pose)
+        peaks = limits.peak_rates(timed.velocities, timed.accelerations)
+        repaired = limits.repair(motion, vmax, amax, "toppra", peaks=peaks)
+        ratio = motion.stretch / repaired.stretch
+        stretched = _stretch_for(repaired, (w * ratio, a * ratio**2), wmax, alphamax)
+        if stretched is motion:
+            return pose
+        if attempt == 1:
+            break
+        if stretched is not repaired:  # the positions' repair warns for itself
+            factor = stretched.stretch / motion.stretch
+            warnings.warn(
+                f"the toppra pose trajectory exceeded `wmax`/`alphamax` on the written samples; "
+                f"stretched its time uniformly by {100 * (factor - 1):.1f}% (duration "
+                f"{motion.duration:.6g} s -> {stretched.duration:.6g} s)",
+                limits.LimitRepairWarning, stacklevel=4)
+        motion = stretched
+    raise SolverError("the timed pose trajectory could not be brought within the angular "
+                      "limits")
+
+
+def _peak_norms(pose: TimedPose) -> tuple[float, float]:
+    """Largest ``|omega|`` and ``|alpha|`` on the samples."""
+    return (float(np.linalg.norm(pose.angular_velocities, axis=1).max()),
+            float(np.linalg.norm(pose.angular_accelerations, axis=1).max()))
+
+
+class AngularLimits:
+    """The orientation along toppra's path, and limits on its angular rates.
+
+    A :class:`laptraj.retime.toppra_.PathLimit`: the orientation is the
+    rotation spline ``R(s)`` through the samples' orientations at their path
+    parameters (arc length over length), and the limits ``|omega| <= wmax``
+    and ``|alpha| <= alphamax`` become toppra constraints on the squared path
+    velocity ``x = sd^2`` and the path acceleration ``u = sdd``.
+
+    Parameters
+    ----------
+    path_params : ndarray, shape (k,)
+        The distinct samples' path parameters, from 0 to 1.
+    rotations : scipy.spatial.transform.Rotation, length k
+        Their orientations.
+    wmax, alphamax : float or None
+        Limits in rad/s and rad/s^2.
+    """
+
+    #: How toppra's messages name these limits.
+    label = "`wmax`/`alphamax`"
+
+    def __init__(self, path_params, rotations, wmax, alphamax) -> None:
+        from scipy.spatial.transform import RotationSpline
+
+        self.path_params = np.asarray(path_params, dtype=float)
+        self.spline = RotationSpline(self.path_params, rotations)
+        self.wmax, self.alphamax = wmax, alphamax
+        self.turn = float(np.sum(np.linalg.norm(
+            (rotations[:-1].inv() * rotations[1:]).as_rotvec(), axis=1)))
+
+    @property
+    def active(self) -> bool:
+        """Whether there is a limit to enforce."""
+        return self.wmax is not None or self.alphamax is not None
+
+    def rates(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """Body-frame ``omega_s`` and ``omega_ss`` at path parameters ``s``, each (m, 3)."""
+        s = np.asarray(s, dtype=float)
+        return self.spline(s, 1), self.spline(s, 2)
+
+    def time_scale(self, path_params) -> float:
+        """The duration the angular limits alone ask of the path's total turn (seconds)."""
+        scales = [0.0]
+        if self.wmax is not None:
+            scales.append(self.turn / self.wmax)
+        if self.alphamax is not None:
+            scales.append(math.sqrt(self.turn / self.alphamax))
+        return max(scales)
+
+    def _solver_limits(self, time_unit: float) -> tuple[float | None, float | None]:
+        w = None if self.wmax is None else self.wmax * time_unit
+        a = None if self.alphamax is None else self.alphamax * time_unit**2
+        return w, a
+
+    def constraints(self, problem) -> list:
+        """The toppra constraint of both limits, in the problem's units."""
+        return [_angular_constraint(self, *self._solver_limits(problem.time_unit))]
+
+    def stage_ratios(self, problem, grid, speeds) -> np.ndarray:
+        """Peak ``|omega| / wmax`` and ``|alpha| / alphamax`` per grid stage, shape (N - 1,).
+
+        As for the positions (``toppra_._stage_peaks``): ``u`` is constant and
+        ``x`` linear in ``s`` in a stage, so both ends and the middle are
+        evaluated directly; ``alpha`` on both sides of each gridpoint.
+        """
+        wlim, alim = self._solver_limits(problem.time_unit)
+        x = speeds**2
+        u = (0.5 * np.diff(x) / np.diff(grid))[:, None]
+        n = len(grid)
+        w_s, w_ss = self.rates(np.r_[grid, 0.5 * (grid[:-1] + grid[1:])])
+        x_mid = 0.5 * (x[:-1] + x[1:])
+        ratios = np.zeros(n - 1)
+        if wlim is not None:
+            norms = np.linalg.norm(w_s, axis=1)
+            speed = norms[:n] * speeds
+            peak = np.maximum(np.maximum(speed[:-1], speed[1:]), norms[n:] * np.sqrt(x_mid))
+            ratios = np.maximum(ratios, peak / wlim)
+        if alim is not None:
+            peak = np.maximum.reduce([
+                np.linalg.norm(w_ss[:n - 1] * x[:-1, None] + w_s[:n - 1] * u, axis=1),
+                np.linalg.norm(w_ss[1:n] * x[1:, None] + w_s[1:n] * u, axis=1),
+                np.linalg.norm(w_ss[n:] * x_mid[:, None] + w_s[n:] * u, axis=1),
+            ])
+            ratios = np.maximum(ratios, peak / alim)
+        return ratios
+
+    def pose(self, timed, motion) -> TimedPose:
+        """The orientations and angular rates of a toppra motion's samples."""
+        from laptraj import orientation as ori
+
+        nominal = motion.start + (np.asarray(timed.t) - motion.start) / motion.stretch
+        nominal = np.clip(nominal, motion.nominal_breaks[0], motion.nominal_breaks[-1])
+        s, sd, sdd = motion.path_state(nominal)
+        sd, sdd = sd / motion.stretch, sdd / motion.stretch**2
+        s = np.clip(s, self.path_params[0], self.path_params[-1])
+        rotations = self.spline(s)
+        w_s, w_ss = self.rates(s)
+        w = rotations.apply(w_s * sd[:, None])
+        a = rotations.apply(w_ss * (sd**2)[:, None] + w_s * sdd[:, None])
+        return TimedPose(timed, ori.make_continuous(rotations.as_quat()), w, a)
+
+
+def _angular_constraint(limits: AngularLimits, wlim: float | None, alim: float | None):
+    """A toppra canonical linear constraint for ``|omega| <= wlim``, ``|alpha| <= alim``.
+
+    ``alpha = omega_s u + omega_ss x`` lies in the plane of ``omega_s`` and
+    ``omega_ss``: in an orthonormal basis of it (``e1`` along ``omega_s``) it
+    is ``v = a u + b x`` with ``a = (|omega_s|, 0)`` and ``b = (e1 . omega_ss,
+    |e1 x omega_ss|)``, and ``|v| <= alim`` is approximated from inside by
+    the regular polygon ``(cos phi_k, sin phi_k) . v <= alim cos(pi / m)``,
+    the same matrix at every gridpoint.
+    """
+    import toppra.constraint
+    from toppra.constraint.linear_constraint import canlinear_colloc_to_interpolate
+
+    class AngularRateConstraint(toppra.constraint.LinearConstraint):
+        def __init__(self) -> None:
+            super().__init__()
+            self.identical = True
+            self.set_discretization_type(toppra.constraint.DiscretizationType.Interpolation)
+
+        def compute_constraint_params(self, path, gridpoints, *args, **kwargs):
+            w_s, w_ss = limits.rates(gridpoints)
+            norms = np.linalg.norm(w_s, axis=1)
+            xbound = None
+            if wlim is not None:
+                with np.errstate(divide="ignore"):
+                    upper = np.minimum(np.where(norms > 0, wlim**2 / norms**2, UNBOUNDED),
+                                       UNBOUNDED)
+                xbound = np.column_stack((np.zeros(len(gridpoints)), upper))
+            if alim is None:
+                return None, None, None, None, None, None, xbound
+            e1 = np.where(norms[:, None] > 0, w_s / np.where(norms > 0, norms, 1.0)[:, None],
+                          0.0)
+            a = np.column_stack((norms, np.zeros(len(norms))))
+            along = np.einsum("ij,ij->i", e1, w_ss)
+            across = np.where(norms > 0, np.linalg.norm(np.cross(e1, w_ss), axis=1),
+                              np.linalg.norm(w_ss, axis=1))
+            b = np.column_stack((along, across))
+            phi = 2 * np.pi * np.arange(ANGULAR_POLYGON) / ANGULAR_POLYGON
+            F = np.column_stack((np.cos(phi), np.sin(phi)))
+            g = np.full(ANGULAR_POLYGON, alim * np.cos(np.pi / ANGULAR_POLYGON))
+            # toppra's helper returns its bounds as (xbound, ubound), not in the
+            # (ubound, xbound) order of compute_constraint_params: pass none to it
+            a, b, c, F, g, *_ = canlinear_colloc_to_interpolate(
+                a, b, np.zeros_like(a), F, g, None, None, gridpoints, identical=True)
+            return a, b, c, F, g, None, xbound
+
+    return AngularRateConstraint()
 
 
 def _stretch_for(motion, peaks: tuple[float, float], wmax, alphamax):

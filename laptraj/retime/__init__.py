@@ -303,8 +303,12 @@ def _check_dt(dt: float, duration: float) -> None:
         )
 
 
-def _motion(points, times, method, duration, vmax, amax, boundary) -> Motion:
-    """Build the continuous motion and fit it to the limits."""
+def _motion(points, times, method, duration, vmax, amax, boundary, path_limits=()) -> Motion:
+    """Build the continuous motion and fit it to the limits.
+
+    ``path_limits``: further toppra constraints (see
+    :class:`laptraj.retime.toppra_.PathLimit`), toppra only.
+    """
     has_limits = vmax is not None or amax is not None
     if method == "toppra":
         if vmax is None or amax is None:
@@ -312,7 +316,8 @@ def _motion(points, times, method, duration, vmax, amax, boundary) -> Motion:
         from laptraj.retime.toppra_ import toppra_motion
 
         speeds = _recorded_speeds(points, times, vmax) if boundary == "recorded" else (0, 0)
-        motion = toppra_motion(points, vmax, amax, start_speed=speeds[0], end_speed=speeds[1])
+        motion = toppra_motion(points, vmax, amax, start_speed=speeds[0], end_speed=speeds[1],
+                               path_limits=path_limits)
         return limits.repair(motion, vmax, amax, "toppra")
     if duration is None and times is None and not has_limits:
         raise InputError(

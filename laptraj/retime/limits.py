@@ -207,6 +207,10 @@ class Motion:
         than the generic coarse search; ``None`` for the generic one.
     stretch : float
         Uniform time stretch applied so far; it keeps ``breaks[0]`` fixed.
+    path_state : callable or None
+        ``path_state(times)``: for nominal times, the path parameter the
+        motion is at and its first two time derivatives, each (m,) (toppra's
+        motions; None for others).
     """
 
     evaluate: Evaluator
@@ -215,6 +219,7 @@ class Motion:
     smooth_breaks: bool = False
     coarse_peaks: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
     stretch: float = 1.0
+    path_state: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
     #: Nominal segment peaks once measured; shared by stretched copies.
     memo: dict = dataclasses.field(default_factory=dict, repr=False)
 

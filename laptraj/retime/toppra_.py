@@ -28,6 +28,13 @@ Two choices keep toppra's output within its limits and its numbers sane:
 * The problem is solved in units where the path length is 1 and the
   binding limit is about 1, since toppra's solver uses absolute tolerances
   (an ``amax`` of 1e-12 m/s^2 otherwise fails).
+
+Limits on other quantities along the path (the angular velocity and
+acceleration of a pose trajectory's orientation,
+:mod:`laptraj.pose_timing`) enter toppra as further constraints through
+``path_limits``: objects with the methods of :class:`PathLimit`. They are
+enforced in the same solve, and checked and refined on the same grid, so
+the motion is time-optimal under all the limits together.
 """
 
 from __future__ import annotations
@@ -37,8 +44,8 @@ import dataclasses
 import logging
 import math
 import warnings
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Iterator, Sequence
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -82,6 +89,33 @@ _ADVICE = {
 _DEFAULT_ADVICE = (
     "smooth or resample the path, or use `vmax`/`amax` of less different magnitudes across axes"
 )
+
+
+class PathLimit(Protocol):
+    """A limit on a quantity along the path, enforced inside toppra.
+
+    Methods receive the problem in solver units (:class:`_Problem`: its
+    ``path_params``, ``time_unit``) and work on toppra's path parameter ``s``
+    (arc length over the path length).
+    """
+
+    #: How messages name the limit (``"`wmax`/`alphamax`"``).
+    label: str
+
+    def time_scale(self, path_params: np.ndarray) -> float:
+        """Seconds the limit alone needs at least (about): the solver's time unit is
+        at least this, so that a binding limit is about 1 in solver units."""
+        ...
+
+    def constraints(self, problem: _Problem) -> list:
+        """toppra constraints, in solver units."""
+        ...
+
+    def stage_ratios(self, problem: _Problem, grid: np.ndarray,
+                     speeds: np.ndarray) -> np.ndarray:
+        """Peak over limit in each grid stage, shape (N - 1,), for the solution
+        with path velocities ``speeds`` (solver units) at the gridpoints ``grid``."""
+        ...
 
 
 def gridpoints(path_params: np.ndarray, stages: np.ndarray | None = None) -> np.ndarray:
@@ -157,6 +191,7 @@ def toppra_motion(
     *,
     start_speed: float = 0.0,
     end_speed: float = 0.0,
+    path_limits: Sequence[PathLimit] = (),
 ) -> Motion:
     """The time-optimal motion along the samples under per-axis limits.
 
@@ -175,6 +210,9 @@ def toppra_motion(
         Speed ``|v|`` (length per second) at the first and the last sample,
         along the path; 0 (the default) starts and ends at rest. They set
         toppra's ``sd_start`` and ``sd_end``.
+    path_limits : sequence of PathLimit
+        Further limits along the path, enforced by toppra with the others
+        (and refined where exceeded between gridpoints, as they are).
 
     Returns
     -------
@@ -190,21 +228,31 @@ def toppra_motion(
     """
     samples = points[distinct_samples(points)]
     lengths = arc_lengths(samples)
-    problem = _Problem.scaled(samples, lengths, vmax, amax, (start_speed, end_speed))
+    problem = _Problem.scaled(samples, lengths, vmax, amax, (start_speed, end_speed),
+                              tuple(path_limits))
     grid = gridpoints(
         problem.path_params, stages_per_interval(problem.spline.cspl, problem.vlim, problem.alim)
     )
     for refinement in range(MAX_REFINEMENTS + 1):
-        motion = problem.solve(grid)
+        speeds = problem.path_speeds(grid)
+        motion = problem.motion(grid, speeds)
         vpeaks, apeaks = motion.segment_peaks()
-        if refinement == 0:
-            first = (vpeaks.max(axis=0), apeaks.max(axis=0), len(grid))
         over = np.maximum((vpeaks / vmax).max(axis=1), (apeaks / amax).max(axis=1))
+        extra = [limit.stage_ratios(problem, grid, speeds) for limit in problem.path_limits]
+        if refinement == 0:
+            worst = max(range(len(extra)), key=lambda k: extra[k].max(), default=None)
+            first = (vpeaks.max(axis=0), apeaks.max(axis=0), len(grid),
+                     (0.0, "") if worst is None else (float(extra[worst].max()),
+                                                      problem.path_limits[worst].label))
+        for ratios in extra:
+            over = np.maximum(over, ratios)
         if over.max() <= 1 + TOLERANCE or refinement == MAX_REFINEMENTS:
             break
         grid = refined_grid(grid, over > 1 + TOLERANCE)
     if refinement:
-        _, where = worst_excess(first[0], first[1], vmax, amax)
+        excess, where = worst_excess(first[0], first[1], vmax, amax)
+        if first[3][0] - 1 > excess:
+            where = f"{first[3][1]} by {100 * (first[3][0] - 1):.1f}%"
         warnings.warn(
             f"toppra's solution exceeded {where} between its gridpoints; re-ran it with a "
             f"finer grid there ({len(grid)} gridpoints instead of {first[2]})",
@@ -245,12 +293,15 @@ class _Problem:
     origin: np.ndarray  # (d,)
     length: float  # metres (or the samples' unit) per solver unit
     time_unit: float  # seconds per solver unit
+    path_limits: tuple = ()  # PathLimit objects
 
     @classmethod
-    def scaled(cls, samples, lengths, vmax, amax, end_speeds=(0.0, 0.0)) -> _Problem:
+    def scaled(cls, samples, lengths, vmax, amax, end_speeds=(0.0, 0.0),
+               path_limits: tuple = ()) -> _Problem:
         length = float(lengths[-1])
-        time_unit, vlim, alim = _solver_units(length, vmax, amax)
         path_params = lengths / length
+        floor = max((limit.time_scale(path_params) for limit in path_limits), default=0.0)
+        time_unit, vlim, alim = _solver_units(length, vmax, amax, floor)
         spline = _spline(path_params, (samples - samples[0]) / length)
         # |v| = |q'(s)| sd (length / time_unit), and |q'| is only about 1 at the ends.
         slopes = np.linalg.norm(_column(spline(path_params[[0, -1]], 1)), axis=1)
@@ -258,7 +309,8 @@ class _Problem:
             float(speed) * time_unit / length / float(slope)
             for speed, slope in zip(end_speeds, slopes, strict=True)
         )
-        return cls(spline, path_params, vlim, alim, (start, end), samples[0], length, time_unit)
+        return cls(spline, path_params, vlim, alim, (start, end), samples[0], length, time_unit,
+                   path_limits)
 
     def constraints(self) -> list:
         """toppra's constraints on the path, in solver units."""
@@ -267,12 +319,20 @@ class _Problem:
         return [
             toppra.constraint.JointVelocityConstraint(np.c_[-self.vlim, self.vlim]),
             toppra.constraint.JointAccelerationConstraint(np.c_[-self.alim, self.alim]),
+            *(c for limit in self.path_limits for c in limit.constraints(self)),
         ]
 
     def solve(self, grid: np.ndarray) -> Motion:
         """Run toppra on ``grid``; the resulting motion in physical units."""
+        return self.motion(grid, self.path_speeds(grid))
+
+    def path_speeds(self, grid: np.ndarray) -> np.ndarray:
+        """toppra's path velocities at the gridpoints, shape (N,), solver units."""
+        return _parametrize(self.spline, self.constraints(), grid, self.speeds)
+
+    def motion(self, grid: np.ndarray, speeds: np.ndarray) -> Motion:
+        """The motion of path velocities ``speeds`` at ``grid``, in physical units."""
         path = self.spline
-        speeds = _parametrize(path, self.constraints(), grid, self.speeds)
         stage_times = _stage_times(grid, speeds)
         knots = stage_times[np.searchsorted(grid, self.path_params)]
         return Motion(
@@ -280,13 +340,17 @@ class _Problem:
             nominal_breaks=stage_times * self.time_unit,
             nominal_knots=knots * self.time_unit,
             coarse_peaks=lambda: _stage_peaks(path, grid, speeds, self),
+            path_state=_path_state(grid, speeds, stage_times, self.time_unit),
         )
 
 
 def _solver_units(
-    length: float, vmax: np.ndarray, amax: np.ndarray
+    length: float, vmax: np.ndarray, amax: np.ndarray, floor: float = 0.0
 ) -> tuple[float, np.ndarray, np.ndarray]:
     """Time unit and limits in units where the path length and the binding limit are 1.
+
+    ``floor`` (seconds) is the least time unit other limits along the path
+    ask for (:meth:`PathLimit.time_scale`).
 
     Returns
     -------
@@ -296,7 +360,8 @@ def _solver_units(
         The limits in solver units, at least 1, capped at ``MAX_SOLVER_LIMIT``.
     """
     with np.errstate(over="ignore"):
-        time_unit = max(length / float(vmax.min()), math.sqrt(length / float(amax.min())))
+        time_unit = max(length / float(vmax.min()), math.sqrt(length / float(amax.min())),
+                        floor)
         vlim = vmax * (time_unit / length)
         alim = amax * (time_unit / length) * time_unit
     if not math.isfinite(time_unit):
@@ -372,25 +437,46 @@ def _stage_times(grid: np.ndarray, speeds: np.ndarray) -> np.ndarray:
     return np.r_[0.0, np.cumsum(durations)]
 
 
-def _evaluator(path, grid, speeds, stage_times, problem: _Problem):
-    """Vectorized evaluation of toppra's constant-acceleration parametrization.
-
-    Same formulas as ``toppra.ParametrizeConstAccel`` (which loops in
-    Python over the requested times), mapped back from the solver's units.
-    """
+def _stage_state(grid, speeds, stage_times):
+    """``state(scaled)``: toppra's path parameter ``s``, path velocity and path
+    acceleration at solver times, each (m,), as ``toppra.ParametrizeConstAccel``
+    computes them (which loops in Python over the requested times)."""
     path_accels = 0.5 * np.diff(speeds**2) / np.diff(grid)
     last = len(grid) - 2
+
+    def state(scaled: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        stage = np.clip(np.searchsorted(stage_times, scaled, side="right") - 1, 0, last)
+        elapsed = scaled - stage_times[stage]
+        u = path_accels[stage]
+        s = np.clip(grid[stage] + speeds[stage] * elapsed + 0.5 * u * elapsed**2,
+                    grid[stage], grid[stage + 1])
+        return s, np.maximum(speeds[stage] + u * elapsed, 0.0), u
+
+    return state
+
+
+def _path_state(grid, speeds, stage_times, time_unit: float):
+    """``path_state(times)``: toppra's path parameter ``s`` and its first two time
+    derivatives (per second) at nominal times, each shape (m,)."""
+    state = _stage_state(grid, speeds, stage_times)
+
+    def path_state(times: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s, sd, u = state(np.asarray(times, dtype=float) / time_unit)
+        return s, sd / time_unit, u / time_unit**2
+
+    return path_state
+
+
+def _evaluator(path, grid, speeds, stage_times, problem: _Problem):
+    """Vectorized evaluation of toppra's constant-acceleration parametrization,
+    mapped back from the solver's units."""
+    state = _stage_state(grid, speeds, stage_times)
     length, time_unit = problem.length, problem.time_unit
     rate_scales = {1: length / time_unit, 2: length / time_unit / time_unit}
 
     def evaluate(times: np.ndarray, orders: tuple[int, ...]) -> tuple[np.ndarray, ...]:
-        scaled = np.asarray(times, dtype=float) / time_unit
-        stage = np.clip(np.searchsorted(stage_times, scaled, side="right") - 1, 0, last)
-        elapsed = scaled - stage_times[stage]
-        u = path_accels[stage]
-        s = grid[stage] + speeds[stage] * elapsed + 0.5 * u * elapsed**2
-        s = np.clip(s, grid[stage], grid[stage + 1])
-        sd = np.maximum(speeds[stage] + u * elapsed, 0.0)[:, None]
+        s, sd, u = state(np.asarray(times, dtype=float) / time_unit)
+        sd = sd[:, None]
         q_s = _column(path(s, 1)) if max(orders) > 0 else None
         results = []
         for order in orders:

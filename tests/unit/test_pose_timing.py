@@ -1,7 +1,10 @@
 """Retiming pose trajectories: orientations follow the positions' timing."""
 
+import warnings
+
 import numpy as np
 import pytest
+from scipy.integrate import cumulative_trapezoid
 from scipy.spatial.transform import Rotation
 
 from laptraj import orientation as ori
@@ -51,18 +54,63 @@ def test_angular_rates_match_finite_differences():
     assert np.max(np.abs(fd_a - pose.angular_accelerations[1:-1])[away]) < 1e-4 * scale
 
 
-def test_toppra_meets_angular_limits():
+def peak_norms(pose):
+    return (np.linalg.norm(pose.angular_velocities, axis=1).max(),
+            np.linalg.norm(pose.angular_accelerations, axis=1).max())
+
+
+@pytest.mark.parametrize("w_share, a_share", [(0.5, None), (None, 0.3), (0.5, 0.3), (0.9, 0.1)])
+def test_toppra_angular_limits_are_time_optimal_constraints(w_share, a_share):
     points, q = pose_path()
-    free = retime_pose(points, q, method="toppra", vmax=1.0, amax=2.0, dt=0.01)
-    w_free = np.linalg.norm(free.angular_velocities, axis=1).max()
-    wmax = 0.5 * w_free
-    pose = retime_pose(points, q, method="toppra", vmax=1.0, amax=2.0, dt=0.01, wmax=wmax,
-                       alphamax=100.0)
-    w = np.linalg.norm(pose.angular_velocities, axis=1).max()
-    assert w <= wmax * 1.01
-    assert w >= wmax * 0.95  # the binding limit: stretched just enough
-    assert pose.duration > free.duration
-    assert np.abs(pose.velocities).max() <= 1.01
+    vmax, amax = 1.0, 2.0
+    free = retime_pose(points, q, method="toppra", vmax=vmax, amax=amax, dt=1e-3)
+    w_free, a_free = peak_norms(free)
+    wmax = None if w_share is None else w_share * w_free
+    alphamax = None if a_share is None else a_share * a_free
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        pose = retime_pose(points, q, method="toppra", vmax=vmax, amax=amax, dt=1e-3,
+                           wmax=wmax, alphamax=alphamax)
+    assert not [w for w in caught if "uniformly" in str(w.message)]  # no stretch fallback
+    w, a = peak_norms(pose)
+    ratios = {"v": np.abs(pose.velocities).max() / vmax,
+              "a": np.abs(pose.accelerations).max() / amax,
+              "w": None if wmax is None else w / wmax,
+              "alpha": None if alphamax is None else a / alphamax}
+    # every limit holds on the written samples (1% as for the position limits) ...
+    assert max(r for r in ratios.values() if r is not None) <= 1.01, ratios
+    # ... an angular one binds ...
+    assert max(r for k, r in ratios.items() if k in ("w", "alpha") and r is not None) >= 0.97
+    # ... and the motion is faster than the free one stretched uniformly into the limits
+    stretch = max(1.0, w_free / wmax if wmax else 0.0,
+                  np.sqrt(a_free / alphamax) if alphamax else 0.0)
+    assert free.duration < pose.duration <= free.duration * stretch
+    assert pose.duration < 0.8 * free.duration * stretch
+    # time-optimal: at (almost) every sample some limit is active (a uniform stretch
+    # leaves every limit slack wherever it did not bind)
+    active = np.max(np.column_stack([
+        np.abs(pose.velocities) / vmax, np.abs(pose.accelerations) / amax,
+        np.linalg.norm(pose.angular_velocities, axis=1) / (wmax or np.inf),
+        np.linalg.norm(pose.angular_accelerations, axis=1) / (alphamax or np.inf)]), axis=1)
+    assert np.percentile(active, 5) >= 0.95
+
+
+def test_toppra_angular_rates_match_finite_differences():
+    points, q = pose_path()
+    pose = retime_pose(points, q, method="toppra", vmax=1.0, amax=2.0, dt=1e-4, wmax=1.5,
+                       alphamax=30.0)
+    h = 1e-4
+    fd_w = ori.log(ori.multiply(pose.orientations[2:],
+                                ori.conjugate(pose.orientations[:-2]))) / (2 * h)
+    scale = np.abs(pose.angular_velocities).max()
+    assert np.max(np.abs(fd_w - pose.angular_velocities[1:-1])) < 1e-3 * scale
+    # alpha jumps where toppra's path acceleration does: compare its integral with omega
+    integral = cumulative_trapezoid(pose.angular_accelerations, pose.t, axis=0, initial=0)
+    assert np.max(np.abs(pose.angular_velocities - pose.angular_velocities[0] - integral)) \
+        < 2e-3 * scale
+    # the samples' orientations are passed, and the motion starts and ends at rest
+    assert np.max(ori.angle_between(pose.orientations[[0, -1]], q[[0, -1]])) < 1e-12
+    np.testing.assert_allclose(pose.angular_velocities[[0, -1]], 0.0, atol=1e-12)
 
 
 def test_rotation_in_place_without_times_is_refused():
@@ -79,3 +127,23 @@ def test_bad_angular_limit():
     points, q = pose_path(5)
     with pytest.raises(InputError, match="`wmax` must be positive"):
         retime_pose(points, q, method="quintic", duration=1.0, wmax=-1.0)
+
+
+def test_toppra_uniform_stretch_is_only_the_last_resort(monkeypatch):
+    """Were toppra blind to the angular limits, the written samples' check would still
+    hold them, by a uniform stretch with a warning."""
+    from laptraj.errors import LaptrajWarning
+    from laptraj.pose_timing import AngularLimits
+
+    points, q = pose_path()
+    kwargs = dict(method="toppra", vmax=1.0, amax=2.0, dt=1e-3, wmax=1.0, alphamax=20.0)
+    inside = retime_pose(points, q, **kwargs)
+    monkeypatch.setattr(AngularLimits, "constraints", lambda self, problem: [])
+    monkeypatch.setattr(AngularLimits, "stage_ratios",
+                        lambda self, problem, grid, speeds: np.zeros(len(grid) - 1))
+    with pytest.warns(LaptrajWarning, match="exceeded `wmax`/`alphamax` on the written "
+                                            "samples; stretched its time uniformly"):
+        stretched = retime_pose(points, q, **kwargs)
+    w, a = peak_norms(stretched)
+    assert max(w / 1.0, a / 20.0) <= 1.01
+    assert inside.duration < stretched.duration
