@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import IO, Any
 
@@ -333,6 +334,7 @@ def edit(
     params: Mapping[str, Mapping[str, Any]] | None = None,
     constraint_weights=None,
     times=None,
+    weights=None,
 ) -> EditResult:
     """Run a pipeline on arrays: the library form of ``laptraj edit``.
 
@@ -351,6 +353,9 @@ def edit(
         1); the Laplacian weighting scheme is ``params={"laplace": {"weights":
         ...}}``.
     times : array-like, shape (n,), optional
+    weights : array-like, shape (k,), optional
+        Deprecated name of ``constraint_weights`` (warns with a
+        ``DeprecationWarning``).
 
     Returns
     -------
@@ -358,6 +363,13 @@ def edit(
         ``.points`` is the result, ``.reference`` the aligned reference,
         ``.reports`` one :class:`~laptraj.report.StageReport` per stage.
     """
+    if weights is not None:
+        if constraint_weights is not None:
+            raise InputError("edit() takes constraint_weights, not both it and its old name "
+                             "weights")
+        warnings.warn("edit(weights=...) is renamed constraint_weights=...; weights= will be "
+                      "removed", DeprecationWarning, stacklevel=2)
+        constraint_weights = weights
     points = check_points(points, min_samples=2)
     n, d = points.shape
     idx = sample_indices(indices, n, "constraint")

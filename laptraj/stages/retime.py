@@ -26,10 +26,13 @@ BOUNDARIES = ("rest", "recorded")
 
 
 def run(state: EditState, params: Mapping[str, Any]) -> EditState:
-    """Retime ``state.points`` (with ``state.times`` as knot times, if any)."""
+    """Retime ``state.points`` (with ``state.times`` as knot times, if any).
+
+    ``params`` holds every parameter of the stage, as :func:`laptraj.build_pipeline`
+    merges them (defaults, the pipeline file, the command line).
+    """
     from laptraj.retime import LimitRepairWarning, retime
 
-    params = {**STAGE.defaults(), **params}
     settings = {key: params[key] for key in ("method", "duration", "dt", "vmax", "amax",
                                              "at_knots", "boundary")}
     if state.orientation is None and (params["wmax"] is not None

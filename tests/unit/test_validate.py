@@ -96,3 +96,17 @@ def test_one_points_check_and_one_message(call):
     points[3, 1] = np.nan
     with pytest.raises(InputError, match=r"^`points` contains a non-finite value in row 3$"):
         call(points)
+
+
+def test_edit_weights_is_a_deprecated_name_of_constraint_weights():
+    points = _walk(12)
+    targets = points[[0, 6, -1]] + [[0.0, 0.0], [3.0, 0.0], [0.0, 0.0]]
+    options = {"stages": ("laplace",), "params": {"laplace": {"hard": False}}}
+    new = edit(points, [0, 6, -1], targets, constraint_weights=[1.0, 4.0, 1.0], **options)
+    with pytest.warns(DeprecationWarning, match=r"edit\(weights=\.\.\.\) is renamed "
+                      r"constraint_weights=\.\.\."):
+        old = edit(points, [0, 6, -1], targets, weights=[1.0, 4.0, 1.0], **options)
+    assert np.array_equal(old.points, new.points)
+    with pytest.raises(InputError, match=r"^edit\(\) takes constraint_weights, not both"):
+        edit(points, [0, 6, -1], targets, weights=[1.0, 4.0, 1.0],
+             constraint_weights=[1.0, 4.0, 1.0], **options)
