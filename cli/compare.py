@@ -207,13 +207,7 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     from laptraj.plot import figure_bytes, plot_trajectories
 
     names = parse_methods(methods)
-    outputs = {n: os.path.join(folder, f"{n}.csv") for n in names}
-    for extra in ("metrics.csv", "report.md", "overlay.png"):
-        outputs[extra] = os.path.join(folder, extra)
-    for path in outputs.values():
-        check_not_same(path, trajectory, constraints_path, config_path)
-    if os.path.exists(folder) and not os.path.isdir(folder):
-        raise InputError(f"{folder}: exists and is not a folder")
+    outputs = _outputs(folder, names, trajectory, constraints_path, config_path)
     config = read_config_file(config_path)
     traj, resolved = load_inputs(trajectory, constraints_path, None)
     check_named_scale(trajectory, traj.points, "compared", "compare")
@@ -248,6 +242,23 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
             transform=transform), False),
         (outputs["overlay.png"], lambda s: s.write(image), True),
     ]
+    _write_folder(folder, files)
+
+
+def _outputs(folder: str, names: list[str], *inputs: str | None) -> dict[str, str]:
+    """The path of every file compare writes, by method or file name; none replaces an input."""
+    outputs = {n: os.path.join(folder, f"{n}.csv") for n in names}
+    for extra in ("metrics.csv", "report.md", "overlay.png"):
+        outputs[extra] = os.path.join(folder, extra)
+    for path in outputs.values():
+        check_not_same(path, *inputs)
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise InputError(f"{folder}: exists and is not a folder")
+    return outputs
+
+
+def _write_folder(folder: str, files) -> None:
+    """Write every file, all or nothing; a folder made for them goes if they fail."""
     created = not os.path.isdir(folder)
     os.makedirs(folder, exist_ok=True)
     try:

@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from laptraj._validate import check_like, check_points, check_scale
+from laptraj._validate import check_like, check_points, check_scale, check_targets, sample_indices
 from laptraj.errors import InputError, LaptrajRuntimeWarning
 
 #: Default cost guard of :func:`discrete_frechet` in :func:`compute_metrics`:
@@ -379,39 +379,16 @@ def compute_metrics(
     InputError
         Shapes that do not match, non-finite values, bad indices or ``mu``.
     """
-    from laptraj.solvers import arap as arap_module
-    from laptraj.stages.laplace import laplacian_matrix
-
     reference = _points(reference, "reference")
-    result = timed_result = _points(result, "result")
-    comparison = "sample by sample"
-    if resample and result.shape[1] == reference.shape[1] and len(result) != len(reference):
-        comparison = (f"arc-length resampling of the result's {len(result)} samples onto the "
-                      f"reference's {len(reference)}")
-        result = resample_by_arc_length(result, arc_fractions(reference))
-    if result.shape != reference.shape:
-        raise InputError(f"the result has {len(result)} samples of {result.shape[1]} "
-                         f"coordinates, the reference {len(reference)} of {reference.shape[1]}; "
-                         "metrics compare sample by sample")
+    timed_result = _points(result, "result")
+    result, comparison = _matched(reference, timed_result, resample)
     n, d = reference.shape
     out: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
     out["samples"] = n
     out["comparison"] = comparison
     out.update(_constraint_errors(result, indices, targets,
                                   None if timed_result is result else timed_result))
-
-    if d >= 2 and n >= 3:
-        theta = arap_module.angle_deviations(result, reference)
-        gamma = arap_module.ratio_deviations(result, reference)
-        out["angle_deviation_rms"], out["angle_deviation_max"] = _rms_max(theta)
-        out["length_deviation_rms"], out["length_deviation_max"] = _rms_max(gamma)
-        out["arap_cost"] = arap_module.arap_cost(result, reference, mu)
-    out["mu"] = float(mu)
-
-    delta = np.asarray(laplacian_matrix(reference, laplacian_weights) @ (result - reference))
-    out["laplacian_deviation_rms"], out["laplacian_deviation_max"] = _rms_max(
-        np.linalg.norm(delta, axis=1))
-
+    out.update(_shape_measures(result, reference, mu, laplacian_weights))
     out["path_length"] = path_length(result)
     out["reference_path_length"] = path_length(reference)
     if out["reference_path_length"] > 0:
@@ -434,6 +411,40 @@ def compute_metrics(
     if times is not None:
         out.update(_timing(timed_result, times, velocities, accelerations, axes))
     return _strict(out)
+
+
+def _matched(reference: np.ndarray, result: np.ndarray, resample: bool):
+    """``(result, comparison)``: the result sample by sample, or resampled by arc length."""
+    if resample and result.shape[1] == reference.shape[1] and len(result) != len(reference):
+        comparison = (f"arc-length resampling of the result's {len(result)} samples onto the "
+                      f"reference's {len(reference)}")
+        return resample_by_arc_length(result, arc_fractions(reference)), comparison
+    if result.shape != reference.shape:
+        raise InputError(f"the result has {len(result)} samples of {result.shape[1]} "
+                         f"coordinates, the reference {len(reference)} of {reference.shape[1]}; "
+                         "metrics compare sample by sample")
+    return result, "sample by sample"
+
+
+def _shape_measures(result: np.ndarray, reference: np.ndarray, mu: float,
+                    laplacian_weights: str) -> dict[str, Any]:
+    """Angle and length deviations, eq 21's cost (d >= 2, n >= 3) and the Laplacian deviation."""
+    from laptraj.solvers import arap as arap_module
+    from laptraj.stages.laplace import laplacian_matrix
+
+    out: dict[str, Any] = {}
+    n, d = reference.shape
+    if d >= 2 and n >= 3:
+        theta = arap_module.angle_deviations(result, reference)
+        gamma = arap_module.ratio_deviations(result, reference)
+        out["angle_deviation_rms"], out["angle_deviation_max"] = _rms_max(theta)
+        out["length_deviation_rms"], out["length_deviation_max"] = _rms_max(gamma)
+        out["arap_cost"] = arap_module.arap_cost(result, reference, mu)
+    out["mu"] = float(mu)
+    delta = np.asarray(laplacian_matrix(reference, laplacian_weights) @ (result - reference))
+    out["laplacian_deviation_rms"], out["laplacian_deviation_max"] = _rms_max(
+        np.linalg.norm(delta, axis=1))
+    return out
 
 
 def _from_original(result: np.ndarray, original, alignment, axes) -> dict[str, Any]:
@@ -460,15 +471,11 @@ def _points(value, name: str) -> np.ndarray:
 
 def _constraint_errors(result: np.ndarray, indices, targets, path=None) -> dict[str, Any]:
     n, d = result.shape
-    idx = np.asarray(indices, dtype=np.intp).ravel()
+    idx = sample_indices(indices, n, "constraint")
     out: dict[str, Any] = {"constraints": int(idx.size)}
     if idx.size == 0:
         return out
-    if idx.min() < -n or idx.max() >= n:
-        raise InputError(f"constraint index out of range for {n} samples")
-    tg = np.asarray(targets, dtype=float)
-    if tg.shape != (idx.size, d):
-        raise InputError(f"Expected `targets` with shape ({idx.size}, {d}), got {tg.shape}")
+    tg = check_targets(targets, idx.size, d)
     if path is None:
         error = np.linalg.norm(result[idx] - tg, axis=1)
     else:

@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import check_points, check_targets, sample_indices
 from laptraj.errors import InputError, LaptrajError
 
 #: Figure formats, chosen by the output file's extension.
@@ -156,30 +157,17 @@ def plot_trajectories(
     _require_matplotlib()
     from matplotlib.figure import Figure
 
-    reference = np.asarray(reference, dtype=float)
-    results = [np.asarray(r, dtype=float) for r in results]
+    reference = check_points(reference, "reference", min_samples=1)
     d = reference.shape[1]
-    for r in results:
-        if r.ndim != 2 or r.shape[1] != d:
-            raise InputError(f"Expected results with {d} coordinates, got shape {r.shape}")
+    results = [_with_columns(r, d, "results") for r in results]
     axes = [f"x{j}" for j in range(d)] if axes is None else list(axes)
     labels = [f"result {i + 1}" for i in range(len(results))] if labels is None else list(labels)
     if len(labels) != len(results):
         raise InputError(f"Expected {len(results)} labels, got {len(labels)}")
-    if original is not None:
-        original = np.asarray(original, dtype=float)
-        if original.ndim != 2 or original.shape[1] != d:
-            raise InputError(f"Expected `original` with {d} coordinates, got shape "
-                             f"{original.shape}")
-    idx = np.asarray(indices, dtype=np.intp).ravel() % len(reference)
-    tg = None if targets is None or idx.size == 0 else np.asarray(targets, float)
-    if tg is not None and tg.shape != (idx.size, d):
-        raise InputError(f"Expected `targets` with shape ({idx.size}, {d}), got {tg.shape}")
-    if executed is not None:
-        executed = np.asarray(executed, dtype=float)
-        if executed.ndim != 2 or executed.shape[1] != d or len(executed) < 1:
-            raise InputError(f"Expected `executed` with {d} coordinates, got shape "
-                             f"{executed.shape}")
+    original = None if original is None else _with_columns(original, d, "`original`")
+    idx = sample_indices(indices, len(reference), "constraint")
+    tg = None if targets is None or idx.size == 0 else check_targets(targets, idx.size, d)
+    executed = None if executed is None else _with_columns(executed, d, "`executed`", 1)
     profiles = _profiles(results, timings, reference, reference_times) if profile else []
     if profile and not any(p is not None for p in profiles):
         raise InputError("a velocity/acceleration profile needs a timed trajectory "
@@ -225,6 +213,14 @@ def plot_trajectories(
         # Wrapped at the figure's edges, so a long title is never cut off.
         figure.suptitle(title, wrap=True)
     return figure
+
+
+def _with_columns(value, d: int, name: str, least: int = 0) -> np.ndarray:
+    """A drawn trajectory as an ``(m, d)`` float array, ``m >= least``."""
+    array = np.asarray(value, dtype=float)
+    if array.ndim != 2 or array.shape[1] != d or len(array) < least:
+        raise InputError(f"Expected {name} with {d} coordinates, got shape {array.shape}")
+    return array
 
 
 def save_figure(figure, path: str) -> None:

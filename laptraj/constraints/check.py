@@ -10,6 +10,7 @@ own business (exact for hard constraints; soft ones are not met exactly).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -35,54 +36,67 @@ class Violation:
 def worst(system, points: np.ndarray) -> dict[str, Violation]:
     """The largest violation of each kind present (amount <= 0: met), by kind."""
     points = np.asarray(points, dtype=float)
-    n = len(points)
     out: dict[str, Violation] = {}
+    for measure in (_balls, _boxes, _directions, _obstacles):
+        for v in measure(system, points):
+            if v.kind not in out or v.amount - v.slack > out[v.kind].amount - out[v.kind].slack:
+                out[v.kind] = v
+    return out
 
-    def keep(v: Violation) -> None:
-        if v.kind not in out or v.amount - v.slack > out[v.kind].amount - out[v.kind].slack:
-            out[v.kind] = v
 
+def _balls(system, points: np.ndarray) -> Iterator[Violation]:
     for ball in system.balls:
         miss = float(np.linalg.norm(points[ball.index] - ball.center)) - ball.radius
-        keep(Violation("ball", miss, ball.index, ball.where,
-                       f"is {miss:.3g} outside its tolerance {ball.radius:g}",
-                       RELATIVE * ball.radius))
+        yield Violation("ball", miss, ball.index, ball.where,
+                        f"is {miss:.3g} outside its tolerance {ball.radius:g}",
+                        RELATIVE * ball.radius)
+
+
+def _boxes(system, points: np.ndarray) -> Iterator[Violation]:
     boxes = [("region", r, np.array([r.index])) for r in system.regions]
     if system.bounds is not None:
-        boxes.append(("bounds", system.bounds, np.arange(n)))
+        boxes.append(("bounds", system.bounds, np.arange(len(points))))
     for kind, box, idx in boxes:
         p = points[idx]
         miss = np.maximum(box.lo - p, p - box.hi).max(axis=1)
         k = int(np.argmax(miss))
         size = float(np.max(box.hi - box.lo))
         size = size if size > 0 else max(float(np.max(np.abs(box.hi))), 1.0)
-        keep(Violation(kind, float(miss[k]), int(idx[k]), box.where,
-                       f"is {float(miss[k]):.3g} outside the {kind}", RELATIVE * size))
+        yield Violation(kind, float(miss[k]), int(idx[k]), box.where,
+                        f"is {float(miss[k]):.3g} outside the {kind}", RELATIVE * size)
+
+
+def _directions(system, points: np.ndarray) -> Iterator[Violation]:
+    n = len(points)
     for dr in system.directions:
         w = points[(dr.index + 1) % n] - points[dr.index]
         norm = float(np.linalg.norm(w))
         along = float(w @ dr.unit)
         across = float(np.linalg.norm(w - along * dr.unit))
         angle = 0.0 if norm == 0 else float(np.arctan2(across, along))
-        keep(Violation("direction", angle, dr.index, dr.where,
-                       f"leaves at {angle:.3g} rad from its direction", RELATIVE))
-    if system.obstacles and n:
-        from laptraj.solvers.obstacles import segment_distances
+        yield Violation("direction", angle, dr.index, dr.where,
+                        f"leaves at {angle:.3g} rad from its direction", RELATIVE)
 
-        for ob in system.obstacles:
-            if n == 1:
-                dist, k = ob.distance(points), 0
-                dist = float(dist[0])
-            else:
-                d_all = segment_distances(points, ob, system.closed)[0]
-                k = int(np.argmin(d_all))
-                dist = float(d_all[k])
-            miss = system.clearance - dist
-            keep(Violation("obstacle", miss, k, ob.where,
-                           f"segment {k}-{(k + 1) % n} comes within {dist:.6g} of it "
-                           f"(clearance {system.clearance:g}, short by {miss:.3g})",
-                           RELATIVE * max(system.clearance, _size(ob))))
-    return out
+
+def _obstacles(system, points: np.ndarray) -> Iterator[Violation]:
+    n = len(points)
+    if not (system.obstacles and n):
+        return
+    from laptraj.solvers.obstacles import segment_distances
+
+    for ob in system.obstacles:
+        if n == 1:
+            dist, k = ob.distance(points), 0
+            dist = float(dist[0])
+        else:
+            d_all = segment_distances(points, ob, system.closed)[0]
+            k = int(np.argmin(d_all))
+            dist = float(d_all[k])
+        miss = system.clearance - dist
+        yield Violation("obstacle", miss, k, ob.where,
+                        f"segment {k}-{(k + 1) % n} comes within {dist:.6g} of it "
+                        f"(clearance {system.clearance:g}, short by {miss:.3g})",
+                        RELATIVE * max(system.clearance, _size(ob)))
 
 
 def _size(ob) -> float:

@@ -205,7 +205,7 @@ def test_metrics_refuse_bad_input():
         compute_metrics(wave(), wave()[:-1])
     with pytest.raises(InputError, match="non-finite"):
         compute_metrics(wave(), np.full((60, 2), np.nan))
-    with pytest.raises(InputError, match=r"`targets` with shape \(1, 2\)"):
+    with pytest.raises(InputError, match=r"Expected targets with shape \(1, 2\)"):
         compute_metrics(wave(), wave(), [0], [[1.0, 2.0, 3.0]])
     with pytest.raises(InputError, match="out of range"):
         compute_metrics(wave(), wave(), [60], [[1.0, 2.0]])
