@@ -104,6 +104,7 @@ def run_section(name: str, quick: bool) -> tuple[Section, bool]:
         section = unavailable(name, name, f"raised {type(err).__name__}: {err}")
         section.seconds = time.perf_counter() - started
         return section, False
+    section.seconds = time.perf_counter() - started
     return section, True
 
 

@@ -64,9 +64,9 @@ LS_STATUS = {-1: "improper input", 0: "max_nfev reached", 1: "gtol met", 2: "fto
              3: "xtol met", 4: "ftol and xtol met"}
 
 COLUMNS = [
-    Column("n", "n", "int"),
+    Column.shared("n"),
     Column("solver", "solver"),
-    Column("time", "time median [min, max] xreps", "timing"),
+    Column.shared("time"),
     Column("iterations", "iter.", "int"),
     Column("cost", "eq-21 cost", "sci"),
     Column("cost_gap", "cost/best - 1", "sci"),
@@ -297,7 +297,6 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
     peer_sizes = sizes if peer_sizes is None else peer_sizes
     from laptraj.solvers.arap import arap_cost  # ImportError: section not available
 
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     all_sizes = sorted({*sizes, *relaxed_only_sizes})
     for n in all_sizes:
@@ -339,7 +338,6 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
         "machine closer to the unloaded wall time than the wall time is); peak memory: "
         "tracemalloc's peak during one more call (sizes where only relaxed runs).",
     ]
-    section.seconds = time.perf_counter() - started
     return section
 
 

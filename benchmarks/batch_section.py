@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import inspect
 import statistics
-import time
 
 from benchmarks.common import Column, Section, check
 
@@ -62,7 +61,6 @@ def run(*, files: int = 1000, samples: int = 1000, repeats: int = 3,
     """Run the section."""
     from benchmarks import batch_bench  # ImportError: not available
 
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     with _pipeline(batch_bench) as extra:
         result = batch_bench.measure(files=files, samples=samples, workers=workers,
@@ -99,5 +97,4 @@ def run(*, files: int = 1000, samples: int = 1000, repeats: int = 3,
         "per file: mean milliseconds reading, computing, writing, and the rest of the workers' "
         "time (start-up, transfer, idle) per file.",
     ]
-    section.seconds = time.perf_counter() - started
     return section

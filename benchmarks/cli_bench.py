@@ -45,8 +45,8 @@ CONSTRAINTS = ROOT / "samples" / "jshape.constraints.yaml"
 FLOOR = "import numpy, scipy.linalg, yaml, click"
 
 COLUMNS = [
-    Column("command", "command"),
-    Column("time", "wall time median [min, max] xreps", "timing"),
+    Column.shared("command"),
+    Column.shared("wall time"),
     Column("floor_ratio", "t/t_floor", "ratio"),
     Column("floor", "floor"),
 ]
@@ -110,7 +110,6 @@ def run(*, repeats: int = 20) -> Section:
     """Run the section: ``repeats`` interleaved rounds after one warm-up round."""
     from laptraj.stages import STAGES
 
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     with tempfile.TemporaryDirectory(prefix="laptraj-bench-cli-") as workdir:
         argvs = commands(workdir)
@@ -144,5 +143,4 @@ def run(*, repeats: int = 20) -> Section:
                          f"{SAMPLE.relative_to(ROOT)} with {CONSTRAINTS.relative_to(ROOT)}")
     section.notes.append("processes run with the bytecode cache on (PYTHONDONTWRITEBYTECODE "
                          "unset), as in a regular install")
-    section.seconds = time.perf_counter() - started
     return section

@@ -187,6 +187,23 @@ class Column:
     header: str
     kind: str = "text"  # text time timing bytes sci ratio pct int float bool
 
+    @classmethod
+    def shared(cls, name: str) -> Column:
+        """A column several sections' tables share: one header text for one figure."""
+        return SHARED_COLUMNS[name]
+
+
+#: The columns of :meth:`Column.shared`, by name.
+SHARED_COLUMNS = {
+    "n": Column("n", "n", "int"),
+    "case": Column("case", "case"),
+    "method": Column("method", "method"),
+    "note": Column("note", "note"),
+    "command": Column("command", "command"),
+    "time": Column("time", "time median [min, max] xreps", "timing"),
+    "wall time": Column("time", "wall time median [min, max] xreps", "timing"),
+}
+
 
 @dataclasses.dataclass
 class Target:

@@ -37,13 +37,13 @@ TITLE = "constraints: tolerance ball + obstacles across a LASA demo (align,lapla
 SHAPE, DEMO = "Angle", 0
 
 COLUMNS = [
-    Column("case", "case"),
-    Column("n", "n", "int"),
-    Column("time", "time median [min, max] xreps", "timing"),
+    Column.shared("case"),
+    Column.shared("n"),
+    Column.shared("time"),
     Column("scp_iterations", "SCP iterations", "int"),
     Column("qp_iterations", "IPM iterations", "int"),
     Column("clearance", "smallest clearance", "float"),
-    Column("note", "note"),
+    Column.shared("note"),
 ]
 
 
@@ -211,7 +211,6 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
 def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
         peer: bool = True) -> Section:
     """Run the section."""
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     r1000 = _in_process(section, "LASA Angle, disc + box + tolerance (2-D)", _demo(), budget)
     rbig = _in_process(section, "the same, resampled", _demo(big), budget)
@@ -233,5 +232,4 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
     ]
     section.notes.append("the issue's default pipeline align,laplace,arap is not measured: "
                          "arap does not take tolerance/obstacle constraints yet")
-    section.seconds = time.perf_counter() - started
     return section

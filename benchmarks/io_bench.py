@@ -43,8 +43,8 @@ SAMPLE_CONSTRAINTS = ROOT / "samples" / "jshape.constraints.yaml"
 BATCH_BEFORE = 219.0
 
 COLUMNS = [
-    Column("command", "command"),
-    Column("time", "wall time median [min, max] xreps", "timing"),
+    Column.shared("command"),
+    Column.shared("wall time"),
     Column("ratio", "ratio to its floor", "ratio"),
     Column("peak_mb", "peak MB", "float"),
 ]
@@ -132,7 +132,6 @@ def run(*, n: int = 1_000_000, repeats: int = 3, batch_files: int = 1000,
     from benchmarks.cli_bench import laptraj_command
     from laptraj.io.text import arrow_available
 
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     laptraj = laptraj_command()
     py = sys.executable
@@ -207,5 +206,4 @@ def run(*, n: int = 1_000_000, repeats: int = 3, batch_files: int = 1000,
         "ratios: edit csv against numpy.loadtxt of the same file; edit npy against the import "
         "floor plus the in-process align+laplace solve",
     ]
-    section.seconds = time.perf_counter() - started
     return section

@@ -32,7 +32,6 @@ accuracy is that of its uniform-weight rows).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -64,9 +63,9 @@ REFERENCES = {"hard": "exact", "soft": "exact"}
 
 COLUMNS = [
     Column("mode", "mode"),
-    Column("n", "n", "int"),
-    Column("method", "method"),
-    Column("time", "time median [min, max] xreps", "timing"),
+    Column.shared("n"),
+    Column.shared("method"),
+    Column.shared("time"),
     Column("peak_memory", "peak mem", "bytes"),
     Column("rel_error", "rel. error", "sci"),
     Column("memory_ratio", "mem/out", "ratio"),
@@ -114,7 +113,6 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
         Also measure peak traced memory (one extra untimed call each).
     """
 
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     reference_check = []
     medians: dict[tuple[str, str], list[float]] = {}
@@ -207,7 +205,6 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
         "rel. error = max |P' - P'_ref| / max |P'_ref - P| (relative to the edit's size); "
         "peak mem = tracemalloc peak (numpy buffers; SuperLU's private memory not counted).",
     ]
-    section.seconds = time.perf_counter() - started
     return section
 
 

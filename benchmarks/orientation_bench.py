@@ -45,8 +45,8 @@ START_TURN = math.radians(10.0)
 DMP_WEIGHTS = 50
 
 COLUMNS = [
-    Column("case", "case"),
-    Column("method", "method"),
+    Column.shared("case"),
+    Column.shared("method"),
     Column("goal_rot_error", "goal rot. err [rad]", "sci"),
     Column("goal_pos_error", "goal pos. err [m]", "sci"),
     Column("ori_dev_rms", "orient. dev RMS", "sci"),

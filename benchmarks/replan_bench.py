@@ -32,12 +32,12 @@ TITLE = "replan: moving goal on a LASA demo (n = 1000, d = 2)"
 SHAPE, DEMO = "GShape", 0
 
 COLUMNS = [
-    Column("case", "case"),
+    Column.shared("case"),
     Column("steps", "steps", "int"),
     Column("median", "per step median", "time"),
     Column("mean", "mean", "time"),
     Column("worst", "worst", "time"),
-    Column("note", "note"),
+    Column.shared("note"),
 ]
 
 
@@ -102,7 +102,6 @@ def run(*, steps: int = 1000, arap_steps: int = 1000, pipe_steps: int = 500) -> 
     from laptraj.solvers.arap import arap_cost
     from tests.lasa import lasa_demo
 
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     points, _ = lasa_demo(SHAPE, DEMO)
     goals = _goals(points, steps)
@@ -136,5 +135,4 @@ def run(*, steps: int = 1000, arap_steps: int = 1000, pipe_steps: int = 500) -> 
         check("replan round trip through a pipe (median)", pipe_row["median"], 1e-3,
               kind="time"),
     ]
-    section.seconds = time.perf_counter() - started
     return section

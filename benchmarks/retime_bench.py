@@ -43,9 +43,9 @@ FULL_SIZES = (1_000, 10_000)
 QUINTIC_ONLY_SIZES = (100_000,)
 
 COLUMNS = [
-    Column("n", "n", "int"),
-    Column("method", "method"),
-    Column("time", "time median [min, max] xreps", "timing"),
+    Column.shared("n"),
+    Column.shared("method"),
+    Column.shared("time"),
     Column("rows", "out rows", "int"),
     Column("duration", "duration s (LASA: ratio)", "float"),
     Column("toppra_solves", "toppra solves", "int"),
@@ -157,7 +157,6 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
 
     from laptraj.retime import retime  # ImportError: section not available
 
-    started = time.perf_counter()
     section = Section(NAME, TITLE, columns=COLUMNS)
     repair_warnings = 0
     for n in sorted({*sizes, *quintic_only_sizes}):
@@ -221,7 +220,6 @@ def run(sizes: Sequence[int] = FULL_SIZES, *,
         "fitted to amax) to --boundary rest's.",
         f"limit-repair warnings raised by laptraj during the untimed calls: {repair_warnings}",
     ]
-    section.seconds = time.perf_counter() - started
     return section
 
 
