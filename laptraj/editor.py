@@ -95,9 +95,11 @@ class Editor:
         self._all = np.concatenate([self.indices, self._pinned]).astype(np.intp)
         self._system = LaplaceSystem(self.reference, self._all, hard=lp["hard"],
                                      omega=lp["omega"], weights=lp["weights"], ends=lp["ends"])
+        #: The warm start: (Laplacian solution, result) of the last committed solve.
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
+        self._pending: tuple | None = None
         self._pinned_points = self._held_positions(executed)
-        #: The (aligned) reference of the last solve.
+        #: The (aligned) reference of the last committed solve.
         self.last_reference = self.reference
         self._response = self._system.response
         aligns = "align" in names and self.hold is None and len(self.indices)
@@ -136,13 +138,17 @@ class Editor:
         return Editor(self.reference, indices, stages=self.stages, params=self.params,
                       times=self.times, hold_until=self.hold, executed=self._pinned_points)
 
-    def solve(self, targets) -> np.ndarray:
+    def solve(self, targets, *, commit: bool = True) -> np.ndarray:
         """The edited trajectory (n, d) for ``targets`` (k, d), in the order of ``indices``.
 
-        With ``arap``, the descent starts from the previous solve's result
-        moved by the change of the Laplacian solution (the constrained samples
-        then sit on their new targets), and from the Laplacian solution the
-        first time, as :func:`laptraj.edit` does.
+        With ``arap``, the descent starts from the last committed solve's
+        result moved by the change of the Laplacian solution (the constrained
+        samples then sit on their new targets), and from the Laplacian
+        solution the first time, as :func:`laptraj.edit` does.
+
+        With ``commit=False`` the result is not yet what later solves start
+        from (nor :attr:`last_reference`): :meth:`commit` makes it so, once the
+        plan has been delivered; a plan never committed leaves no trace.
         """
         d = self.reference.shape[1]
         targets = np.asarray(targets, dtype=float)
@@ -152,16 +158,27 @@ class Editor:
         if not np.all(np.isfinite(targets)):
             raise InputError("targets contain non-finite values")
         aligned = self._aligned(targets)
-        self.last_reference = aligned
         every = np.concatenate([targets, self._pinned_points])
         result = self._add_displacement(aligned, every - aligned[self._all])
         if self.params["laplace"]["hard"]:
             result[self._all] = every
         if not np.all(np.isfinite(result)):
             raise SolverError("the Laplacian solve produced non-finite values")
+        laplace = result
         if "arap" in self.stages:
             result = self._arap(result, aligned, every)
+        self._pending = (aligned, laplace, result)
+        if commit:
+            self.commit()
         return result
+
+    def commit(self) -> None:
+        """Take the last solve's result as the one later solves warm-start from."""
+        if self._pending is not None:
+            aligned, laplace, result = self._pending
+            self.last_reference = aligned
+            self._previous = (laplace, result)
+            self._pending = None
 
     def _add_displacement(self, aligned: np.ndarray, shifts: np.ndarray) -> np.ndarray:
         """``aligned + D(shifts)``: one ``(n, k) @ (k, d)`` product when the closed
@@ -193,7 +210,6 @@ class Editor:
         else:
             result = arap(start, aligned, self._all, method=p["method"], mu=p["mu"],
                           max_iterations=p["max_iterations"], tolerance=p["tolerance"])
-        self._previous = (laplace, result)
         return result
 
     def _descend(self, start: np.ndarray, aligned: np.ndarray, p: Mapping[str, Any]):

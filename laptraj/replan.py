@@ -90,7 +90,7 @@ class Session:
             if not mask[self._slot[sample]]:
                 raise ConstraintError(f"targets[{key!r}]: sample {sample} is held (executed, "
                                       f"or at the junction of the hold until {editor.hold})")
-        plan = editor.solve(targets[mask])
+        plan = editor.solve(targets[mask], commit=False)
         self._pending = (editor, mask, targets, plan)
         if commit:
             self.commit()
@@ -101,6 +101,7 @@ class Session:
         hold keeps the executed samples of)."""
         if self._pending is not None:
             self.editor, self._mask, self.targets, self.plan = self._pending
+            self.editor.commit()  # its warm start: the delivered plan
             self._pending = None
 
     def _held(self, hold: int) -> tuple[Editor, np.ndarray]:

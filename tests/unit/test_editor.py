@@ -77,6 +77,47 @@ def test_editor_arap_first_solve_is_edit_and_warm_start_is_no_worse():
         assert _rel(warm, cold.points, p) < 1e-3
 
 
+def test_an_uncommitted_solve_leaves_the_warm_start_alone():
+    p, _ = lasa_demo("NShape", 2)
+    p = p[::4]
+    idx = [0, 120, -1]
+    targets = p[idx] + [[0, 0], [2.0, -1.0], [1.0, 3.0]]
+    far = targets + [[0, 0], [3.0, 2.0], [-4.0, 1.0]]
+    moved = targets + [[0, 0], [0.2, 0.0], [0.0, 0.3]]
+    delivered, skipped = Editor(p, idx), Editor(p, idx)
+    delivered.solve(targets)
+    skipped.solve(targets)
+    before = skipped.last_reference.copy()
+    undelivered = skipped.solve(far, commit=False)  # a plan that never reached the robot
+    assert np.abs(undelivered - delivered.solve(targets, commit=False)).max() > 0.1
+    np.testing.assert_array_equal(skipped.last_reference, before)
+    # The next solve warm-starts from the last committed plan, bit for bit as if the
+    # undelivered one had never been made.
+    np.testing.assert_array_equal(skipped.solve(moved), delivered.solve(moved))
+    # Committing makes it current: then the two editors' histories differ.
+    skipped.solve(far, commit=False)
+    skipped.commit()
+    delivered.solve(far)
+    np.testing.assert_array_equal(skipped.solve(moved), delivered.solve(moved))
+    np.testing.assert_array_equal(skipped.last_reference, delivered.last_reference)
+
+
+def test_session_warm_starts_from_the_delivered_plan():
+    from laptraj.replan import Session
+
+    p, _ = lasa_demo("NShape", 2)
+    p = p[::4]
+    idx = [0, 120, len(p) - 1]
+    targets = p[idx] + [[0, 0], [2.0, -1.0], [1.0, 3.0]]
+    stages = ("align", "laplace", "arap")
+    a, b = (Session(p, idx, targets, stages=stages) for _ in range(2))
+    a.update({"targets": {"-1": [float(targets[2, 0]) + 0.3, float(targets[2, 1])]}})
+    b.update({"targets": {"-1": [float(targets[2, 0]) + 0.3, float(targets[2, 1])]}})
+    b.update({"targets": {"-1": [-5.0, 9.0]}}, commit=False)  # never delivered
+    step = {"targets": {"120": [float(targets[1, 0]), float(targets[1, 1]) + 0.4]}}
+    np.testing.assert_array_equal(b.update(step), a.update(step))
+
+
 def test_with_indices_is_a_new_factorisation():
     p = _curve()
     editor = Editor(p, [0, -1], stages=("align", "laplace"))
