@@ -19,7 +19,7 @@ from laptraj.batch import (
 )
 from laptraj.errors import InputError
 
-from .common import check_not_same, command_errors, fail, one_line, pose_options
+from .common import as_typed, check_not_same, command_errors, fail, one_line, pose_options
 from .ioopts import load_pipeline, precision_option
 from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
@@ -57,7 +57,7 @@ def _report(report: BatchReport, quiet: bool) -> None:
         click.echo(f"{len(report.results)} files: {counts} ({report.seconds:.2f} s{workers})",
                    err=True)
     for result in report.failures:
-        click.echo(f"failed: {one_line(result.reason or '')}", err=True)
+        click.echo(f"failed: {one_line(as_typed(result.reason or ''))}", err=True)
     for result in report.results:
         line = result.not_converged()
         if line is not None:

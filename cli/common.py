@@ -43,6 +43,58 @@ def fail(message: str) -> click.ClickException:
     return click.ClickException(text)
 
 
+#: Parameters that library messages name in backticks (`vmax`, `boundary: rest`)
+#: and the command line sets with an option: on the command line, the option.
+OPTION_NAMED = {"retime": ("vmax", "amax", "wmax", "alphamax", "duration", "dt", "boundary")}
+
+_BACKTICKED = re.compile(r"`([a-z_]+)(?:: ([a-z_]+))?`")
+
+_OPTIONS_KEY = "laptraj.options"
+
+
+def name_options(config: dict[str, Any] | None, overrides: dict[str, dict[str, Any]],
+                 flags: dict[str, str] | None = None) -> None:
+    """Let errors of this command name the options the user types, not the parameters.
+
+    A parameter of :data:`OPTION_NAMED` is named by its option (``--vmax``)
+    unless the pipeline file ``config`` sets it and no option overrides it
+    (then the file's key stays). ``flags`` maps a parameter to the command's
+    own option where it differs from the stage's.
+    """
+    from laptraj.stages import STAGES
+
+    ctx = click.get_current_context(silent=True)
+    if ctx is None:
+        return
+    names: dict[str, str] = {}
+    for stage, params in OPTION_NAMED.items():
+        in_file = (config or {}).get(stage)
+        typed = overrides.get(stage, {})
+        for name in params:
+            if isinstance(in_file, dict) and name in in_file and name not in typed:
+                continue
+            flag = (flags or {}).get(name) or STAGES[stage].param(name).flag
+            if flag:
+                names[name] = flag
+    ctx.meta[_OPTIONS_KEY] = names
+
+
+def as_typed(message: str) -> str:
+    """``message`` with the parameters :func:`name_options` chose named by their option."""
+    ctx = click.get_current_context(silent=True)
+    names = ctx.meta.get(_OPTIONS_KEY) if ctx is not None else None
+    if not names:
+        return message
+
+    def option(match: re.Match) -> str:
+        flag = names.get(match.group(1))
+        if flag is None:
+            return match.group()
+        return f"`{flag} {match.group(2)}`" if match.group(2) else f"`{flag}`"
+
+    return _BACKTICKED.sub(option, message)
+
+
 @contextlib.contextmanager
 def reported_errors() -> Iterator[None]:
     """Turn library errors and OS errors into one ``Error:`` line; warnings to stderr."""
@@ -51,7 +103,7 @@ def reported_errors() -> Iterator[None]:
         try:
             yield
         except LaptrajError as exc:
-            raise fail(str(exc)) from None
+            raise fail(as_typed(str(exc))) from None
         except OSError as exc:
             name = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
             raise fail(f"cannot access{name}: {exc.strerror or exc}") from None

@@ -22,7 +22,7 @@ from laptraj.io.registry import Loaded, Output
 from laptraj.pipeline import build_pipeline, read_config, run_pipeline
 from laptraj.stages.align import Similarity
 
-from .common import STDIO, emit, open_text, source_name
+from .common import STDIO, emit, name_options, open_text, source_name
 from .stageopts import check_effective
 
 
@@ -112,8 +112,10 @@ def load_pipeline(config_path: str | None, stages: str | None, overrides: dict[s
 
     A flag that has no effect in the pipeline's mode is a usage error.
     """
-    pipeline = job.build(read_config_file(config_path), stages, overrides)
+    config = read_config_file(config_path)
+    pipeline = job.build(config, stages, overrides)
     check_effective(pipeline, overrides)
+    name_options(config, overrides)
     return pipeline
 
 

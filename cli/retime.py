@@ -15,6 +15,7 @@ from .common import (
     check_report_path,
     command_errors,
     emit_reports,
+    name_options,
     pose_options,
     report_options,
     source_name,
@@ -90,6 +91,7 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
             params[key] = value
     pipeline = build_pipeline(stages=["retime"], overrides={"retime": params})
     check_effective(pipeline, {"retime": params}, flags={"method": "--method"})
+    name_options(None, {"retime": params})
     loaded, resolved = load_loaded(path, None, fmt, topic, columns, orientation, normalize)
     state = job.run(pipeline, loaded.trajectory, resolved, trajectory_name=source_name(path))
     write_result(output, state, loaded, out_fmt, precision)

@@ -44,8 +44,8 @@ def test_errors_from_inside_a_run_name_their_file(files, args, needles, tmp_path
 
 
 @pytest.mark.parametrize("args, needles", [
-    (["--method", "quintic", "--duration", "1", "--dt", "10"], ["traj.csv: ", "`dt`"]),
-    (["--method", "toppra", "--vmax", "1,2,3", "--amax", "1"], ["traj.csv: ", "`vmax`"]),
+    (["--method", "quintic", "--duration", "1", "--dt", "10"], ["traj.csv: ", "`--dt`"]),
+    (["--method", "toppra", "--vmax", "1,2,3", "--amax", "1"], ["traj.csv: ", "`--vmax`"]),
 ])
 def test_retime_errors_name_the_trajectory(args, needles, tmp_path, monkeypatch):
     populate(tmp_path, {})

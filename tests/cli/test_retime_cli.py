@@ -68,3 +68,68 @@ def test_retime_help_explains_boundary(inputs):
     result = run(["retime", "--help"], inputs)
     assert "--boundary [rest|recorded]" in result.output
     assert "recording's velocities" in result.output
+
+
+# --- errors name the limits as the user set them ------------------------------------------
+
+HELD_MOVE = "constraints:\n  - index: -1\n    offset: [0.1, 0.1]\n"
+
+
+@pytest.fixture
+def held_inputs(tmp_path):
+    t = np.linspace(0.0, 2.0, 50)
+    pairs = zip(t.tolist(), np.sin(t).tolist(), strict=True)
+    rows = "\n".join(f"{a!r},{a!r},{b!r}" for a, b in pairs)
+    (tmp_path / "timed.csv").write_text("t,x,y\n" + rows + "\n")
+    (tmp_path / "m.yaml").write_text(HELD_MOVE)
+    return tmp_path
+
+
+@pytest.mark.parametrize("args, expected", [
+    # The robot moves at 1 unit/s at sample 20: above the limit typed.
+    (["edit", "timed.csv", "-c", "m.yaml", "--stages", "laplace,retime", "--hold-until", "20",
+      "--retime", "toppra", "--vmax", "0.1", "--amax", "5"], ["above `--vmax` (0.1)"]),
+    (["edit", "timed.csv", "-c", "m.yaml", "--stages", "laplace,retime", "--hold-until", "20",
+      "--retime", "quintic", "--duration", "3"], ["leave out `--duration`"]),
+    (["edit", "timed.csv", "-c", "m.yaml", "--stages", "laplace,retime", "--retime", "toppra",
+      "--vmax", "2"], ["needs both `--vmax` and `--amax`"]),
+    (["retime", "timed.csv", "--method", "toppra", "--boundary", "recorded", "--vmax", "0.1",
+      "--amax", "1"], ["above `--vmax` (0.1)", "use `--boundary rest`"]),
+    (["retime", "timed.csv", "--method", "toppra", "--vmax", "1,2,3", "--amax", "1"],
+     ["`--vmax` needs 1 value or 2"]),
+])
+def test_retime_errors_name_the_option_typed(held_inputs, args, expected):
+    result = run([*args, "-o", "out.csv"], held_inputs)
+    assert result.exit_code == 1, result.output
+    line = result.stderr.strip()
+    assert line.startswith("Error: timed.csv: ") and "\n" not in line
+    for text in expected:
+        assert text in line
+    for name in ("vmax", "amax", "duration", "boundary"):
+        assert f"`{name}" not in line  # no library parameter name where an option was typed
+    assert not (held_inputs / "out.csv").exists()
+
+
+def test_retime_errors_keep_the_pipeline_file_key(held_inputs):
+    (held_inputs / "p.yaml").write_text("stages: [laplace, retime]\n"
+                                        "retime: {method: toppra, vmax: 0.1, amax: 5}\n")
+    args = ["edit", "timed.csv", "-c", "m.yaml", "--config", "p.yaml", "--hold-until", "20",
+            "-o", "out.csv"]
+    from_file = run(args, held_inputs)
+    assert from_file.exit_code == 1
+    assert "above `vmax` (0.1)" in from_file.stderr  # the file's key, as written there
+    overridden = run([*args, "--vmax", "0.2"], held_inputs)
+    assert overridden.exit_code == 1
+    assert "above `--vmax` (0.2)" in overridden.stderr  # the option overrides the file
+
+
+def test_batch_failures_name_the_option_typed(held_inputs):
+    (held_inputs / "in").mkdir()
+    (held_inputs / "in" / "timed.csv").write_text((held_inputs / "timed.csv").read_text())
+    result = run(["batch", "in", "-o", "out", "-c", "m.yaml", "--stages", "laplace,retime",
+                  "--retime", "toppra", "--boundary", "recorded", "--vmax", "0.1", "--amax", "1"],
+                 held_inputs)
+    assert result.exit_code == 1
+    failed = [x for x in result.stderr.splitlines() if x.startswith("failed: ")]
+    assert len(failed) == 1
+    assert "above `--vmax` (0.1)" in failed[0] and "use `--boundary rest`" in failed[0]
