@@ -155,8 +155,6 @@ def plot_trajectories(
         Mismatched dimensions, or ``profile`` without any timed trajectory.
     """
     _require_matplotlib()
-    from matplotlib.figure import Figure
-
     reference = check_points(reference, "reference", min_samples=1)
     d = reference.shape[1]
     results = [_with_columns(r, d, "results") for r in results]
@@ -173,15 +171,8 @@ def plot_trajectories(
         raise InputError("a velocity/acceleration profile needs a timed trajectory "
                          "(a t column), but none was given")
 
-    pairs = _panels(d)
-    ncols = min(len(pairs), 3) if d <= 3 else min(d, 4)
-    path_rows = -(-len(pairs) // ncols)
-    profile_cols = d if d <= 3 else 1
-    ncols_all = max(ncols, profile_cols if profile else 1)
-    rows = path_rows + (2 if profile else 0) + (1 if orientations is not None else 0)
-    figure = Figure(figsize=(max(6.4, _PANEL_INCHES * ncols_all), 4.2 * rows + 0.6), dpi=100,
-                    layout="constrained")
-    grid = figure.add_gridspec(rows, ncols_all)
+    figure, grid, pairs, ncols, path_rows, profile_cols, ncols_all = _layout(
+        d, profile, orientations is not None)
     colors = _colors(len(results))
     first = None
     for k, (a, b) in enumerate(pairs):
@@ -213,6 +204,24 @@ def plot_trajectories(
         # Wrapped at the figure's edges, so a long title is never cut off.
         figure.suptitle(title, wrap=True)
     return figure
+
+
+def _layout(d: int, profile: bool, orientations: bool):
+    """The figure and its grid: ``(figure, grid, pairs, ncols, path_rows,
+    profile_cols, ncols_all)``, path panels (``pairs`` of axes, ``ncols`` a
+    row) above the orientation row and the two profile rows."""
+    from matplotlib.figure import Figure
+
+    pairs = _panels(d)
+    ncols = min(len(pairs), 3) if d <= 3 else min(d, 4)
+    path_rows = -(-len(pairs) // ncols)
+    profile_cols = d if d <= 3 else 1
+    ncols_all = max(ncols, profile_cols if profile else 1)
+    rows = path_rows + (2 if profile else 0) + (1 if orientations else 0)
+    figure = Figure(figsize=(max(6.4, _PANEL_INCHES * ncols_all), 4.2 * rows + 0.6), dpi=100,
+                    layout="constrained")
+    return figure, figure.add_gridspec(rows, ncols_all), pairs, ncols, path_rows, \
+        profile_cols, ncols_all
 
 
 def _with_columns(value, d: int, name: str, least: int = 0) -> np.ndarray:

@@ -112,20 +112,8 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     slow = 0
     while report.iterations < max_iterations:
         if fresh:
-            lin = _linearize(edges, terms, sqrt_mu)
-            g, _ = _sample_gradients(lin)
-            basis = None
-            if reduce:
-                basis = _plane_bases(points, terms)
-                g = np.stack(
-                    [_project(g[:, b], basis[:, :, b : b + n - 2]) for b in range(3)], axis=1
-                )
-            system.set_free(free)
-            _, grad, diag = system.assemble(g, lin.r)
-            score = np.sum(grad.reshape(n, k) ** 2 / np.maximum(diag.reshape(n, k), 1e-300), 1)
-            updated = free.copy()
-            if paper_rules:
-                updated &= active & (score > FAST_GRADIENT_THRESHOLD**2 * score.max())
+            lin, g, basis = _gradients(edges, points, terms, sqrt_mu, reduce)
+            updated = _to_update(system, g, lin.r, free, active if paper_rules else None)
             if not updated.any():
                 report.converged, report.stop = True, "no sample left to update"
                 break
@@ -148,11 +136,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.accepted(decrease / predicted if predicted > 0 else 0.0)
             points, cost, edges = trial, trial_cost, trial_edges
             fresh = True
-            size = np.sqrt(_dot(move, move))
-            moved = updated & (size > FAST_STEP_THRESHOLD * _local_lengths(edges))
-            active = moved.copy()
-            active[1:] |= moved[:-1]
-            active[:-1] |= moved[1:]
+            active = _moved_and_neighbours(updated, move, edges)
             relative = decrease / (cost + decrease)
             slow = slow + 1 if relative <= STALL_DECREASE else 0
             if relative <= tolerance or slow >= STALL_ITERATIONS:
@@ -168,6 +152,46 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.rejected()
     report.cost = cost
     return points.T.copy(), report
+
+
+def _gradients(edges: _Edges, points: np.ndarray, terms: _Terms, sqrt_mu: float, reduce: bool):
+    """``(lin, g, basis)``: eq 21 linearized at ``points`` (d, n), its per-sample
+    gradient blocks and, when ``reduce`` (d > 2), the plane bases (restriction
+    1) that ``g`` is expressed in (else None)."""
+    lin = _linearize(edges, terms, sqrt_mu)
+    g, _ = _sample_gradients(lin)
+    if not reduce:
+        return lin, g, None
+    n = points.shape[1]
+    basis = _plane_bases(points, terms)
+    g = np.stack([_project(g[:, b], basis[:, :, b : b + n - 2]) for b in range(3)], axis=1)
+    return lin, g, basis
+
+
+def _to_update(system: _NormalEquations, g, r, free: np.ndarray,
+               active: np.ndarray | None) -> np.ndarray:
+    """The samples updated this step: the free ones, and with the paper's rules
+    (``active`` given) only those ``active`` whose gradient is not negligible
+    (restrictions 2 and 3)."""
+    updated = free.copy()
+    if active is None:
+        return updated
+    system.set_free(free)
+    _, grad, diag = system.assemble(g, r)
+    n, k = system.n, system.k
+    score = np.sum(grad.reshape(n, k) ** 2 / np.maximum(diag.reshape(n, k), 1e-300), 1)
+    return updated & active & (score > FAST_GRADIENT_THRESHOLD**2 * score.max())
+
+
+def _moved_and_neighbours(updated: np.ndarray, move: np.ndarray, edges: _Edges) -> np.ndarray:
+    """Restriction 2: the samples that moved by more than ``FAST_STEP_THRESHOLD``
+    of their segment length, and their neighbours."""
+    size = np.sqrt(_dot(move, move))
+    moved = updated & (size > FAST_STEP_THRESHOLD * _local_lengths(edges))
+    active = moved.copy()
+    active[1:] |= moved[:-1]
+    active[:-1] |= moved[1:]
+    return active
 
 
 def _project(g: np.ndarray, basis: np.ndarray) -> np.ndarray:
