@@ -215,9 +215,8 @@ def test_analytic_gradient_matches_finite_differences(d):
     assert np.allclose(2 * grad, numeric_gradient(cost, points.ravel()), rtol=1e-6, atol=1e-7)
 
 
-@pytest.mark.parametrize("signed", [False, True])
-def test_newton_hessian_2d_matches_finite_differences(signed):
-    d = 2
+@pytest.mark.parametrize(("d", "signed"), [(2, False), (2, True), (3, False), (4, False)])
+def test_newton_hessian_matches_finite_differences_in_any_dimension(d, signed):
     rng = np.random.default_rng(5 + d)
     reference = np.cumsum(rng.normal(size=(8, d)), axis=0)
     points = reference + 0.3 * rng.normal(size=(8, d))
@@ -529,22 +528,6 @@ def test_3d_cost_is_not_above_least_squares(case):
     start = laplace(reference, fixed, targets)
     ours = arap_cost(strict_arap(start, reference, fixed), reference)
     assert ours <= least_squares_cost(start, reference, fixed) * (1 + 1e-9) + 1e-24
-
-
-@pytest.mark.parametrize("d", [3, 4])
-def test_newton_hessian_matches_finite_differences_in_any_dimension(d):
-    rng = np.random.default_rng(5 + d)
-    reference = np.cumsum(rng.normal(size=(8, d)), axis=0)
-    points = reference + 0.3 * rng.normal(size=(8, d))
-    terms = objective._reference_terms(reference)
-    hessian, _ = assembled(points, terms, second_order=True)
-
-    def grad(x):
-        return 2 * assembled(x.reshape(8, d), terms)[1]
-
-    numeric = np.stack([(grad(points.ravel() + h) - grad(points.ravel() - h)) / 2e-6
-                        for h in 1e-6 * np.eye(8 * d)])
-    assert np.allclose(2 * hessian, numeric, rtol=1e-5, atol=1e-5)
 
 
 @pytest.mark.parametrize("tip", [0.0, np.pi])

@@ -60,24 +60,16 @@ def poses(store, n=10):
 
 def write_bag(path, kind, topic, msgtype, messages, extra=()):
     if kind == "rosbag1":
-        with Writer1(path) as writer:
-            conn = writer.add_connection(topic, msgtype, typestore=ROS1)
-            for stamp, msg in messages:
-                writer.write(conn, stamp, ROS1.serialize_ros1(msg, msgtype))
-            for other_topic, other_type, other in extra:
-                c = writer.add_connection(other_topic, other_type, typestore=ROS1)
-                for stamp, msg in other:
-                    writer.write(c, stamp, ROS1.serialize_ros1(msg, other_type))
-        return
-    plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
-    with Writer(path, version=9, storage_plugin=plugin) as writer:
-        conn = writer.add_connection(topic, msgtype, typestore=ROS2)
-        for stamp, msg in messages:
-            writer.write(conn, stamp, ROS2.serialize_cdr(msg, msgtype))
-        for other_topic, other_type, other in extra:
-            c = writer.add_connection(other_topic, other_type, typestore=ROS2)
-            for stamp, msg in other:
-                writer.write(c, stamp, ROS2.serialize_cdr(msg, other_type))
+        bag, store, serialize = Writer1(path), ROS1, ROS1.serialize_ros1
+    else:
+        plugin = StoragePlugin.MCAP if kind == "mcap" else StoragePlugin.SQLITE3
+        bag = Writer(path, version=9, storage_plugin=plugin)
+        store, serialize = ROS2, ROS2.serialize_cdr
+    with bag as writer:
+        for name, type_name, stream in ((topic, msgtype, messages), *extra):
+            conn = writer.add_connection(name, type_name, typestore=store)
+            for stamp, msg in stream:
+                writer.write(conn, stamp, serialize(msg, type_name))
 
 
 def bag_path(tmp_path, kind, name="in"):
