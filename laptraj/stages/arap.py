@@ -34,6 +34,7 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
         max_iterations=params["max_iterations"],
         tolerance=params["tolerance"],
         full_output=True,
+        closed=state.system is not None and state.system.closed,
     )
     return state.replace(points=points, figures={**report.figures(), "mu": params["mu"]})
 
@@ -54,5 +55,7 @@ STAGE = Stage(
     ),
     help="Relaxed ARAP (eqs 17-23): restore angles and length ratios of the reference; "
     "acts on positions (orientations stay as laplace made them).",
-    supports=frozenset({"position", "orientation", "hold"}),
+    # closed: the relaxed method keeps the loop's angles and ratios (every
+    # sample has two neighbours); relaxed-fast and svd refuse it (arap()).
+    supports=frozenset({"position", "orientation", "hold", "closed"}),
 )

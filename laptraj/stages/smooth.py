@@ -2,7 +2,9 @@
 
 Each iteration moves every sample that is neither an endpoint nor held to
 the centroid of its neighbours, ``p~_i = (p_{i-1} + p_{i+1}) / 2``, computing
-all new positions from the previous iterate (Jacobi style). The paper shows
+all new positions from the previous iterate (Jacobi style); on a closed path
+(``closed: true``) neighbours are taken cyclically and no sample is an
+endpoint. The paper shows
 that even one iteration rounds off distinctive corners and drifts from the
 Laplacian result globally; the stage exists to reproduce that comparison.
 """
@@ -19,7 +21,7 @@ from laptraj.errors import InputError
 from laptraj.stages.base import EditState, Param, Stage, check_fixed
 
 
-def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
+def smooth(points, fixed, iterations: int = 1, closed: bool = False) -> np.ndarray:
     """Laplacian smoothing (eq 24) with the endpoints and ``fixed`` samples held.
 
     Parameters
@@ -31,6 +33,10 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
         are always held.
     iterations : int
         Number of Jacobi iterations, >= 0 (0 returns a copy).
+    closed : bool
+        The path is a loop (n >= 3): sample 0 moves to the centroid of
+        ``p_{n-1}`` and ``p_1``, sample n-1 to that of ``p_{n-2}`` and ``p_0``;
+        only the ``fixed`` samples are held.
 
     Returns
     -------
@@ -40,7 +46,8 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
     Raises
     ------
     InputError
-        Bad shapes, non-finite values or a bad ``iterations``.
+        Bad shapes, non-finite values, a bad ``iterations``, or ``closed``
+        with fewer than 3 samples.
     ConstraintError
         A fixed index out of range.
     """
@@ -50,9 +57,17 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
     if iterations < 0:
         raise InputError(f"`iterations` must be at least 0, got {iterations!r}")
     n = len(points)
+    if closed and n < 3:
+        raise InputError(f"a closed path (closed: true) needs at least 3 samples, got {n}")
     moving = np.ones(n, dtype=bool)
     moving[check_fixed(fixed, n)] = False
     if n < 3:
+        return points
+    if closed:
+        rows = np.flatnonzero(moving)
+        before, after = (rows - 1) % n, (rows + 1) % n
+        for _ in range(int(iterations)):
+            points[rows] = 0.5 * (points[before] + points[after])
         return points
     moving[0] = moving[-1] = False
     rows = np.flatnonzero(moving)
@@ -65,7 +80,8 @@ def smooth(points, fixed, iterations: int = 1) -> np.ndarray:
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     start = np.array(state.points, dtype=float)
     start[state.indices] = state.targets
-    points = smooth(start, state.indices, params["iterations"])
+    points = smooth(start, state.indices, params["iterations"],
+                    closed=state.system is not None and state.system.closed)
     figures = {"iterations": params["iterations"],
                "largest_move": float(np.linalg.norm(points - state.reference, axis=1).max())}
     return state.replace(points=points, figures=figures)
@@ -78,7 +94,8 @@ STAGE = Stage(
         Param("iterations", int, 1, "Laplacian smoothing iterations (eq 24), at most 100000",
               minimum=0, maximum=100_000, flag="--smooth-iterations"),
     ),
-    help="Laplacian smoothing baseline (eq 24): constrained samples and endpoints held; "
-    "acts on positions (orientations stay as laplace made them).",
-    supports=frozenset({"position", "orientation", "hold"}),
+    help="Laplacian smoothing baseline (eq 24): constrained samples and endpoints held "
+    "(a closed path has none: neighbours wrap); acts on positions (orientations stay as "
+    "laplace made them).",
+    supports=frozenset({"position", "orientation", "hold", "closed"}),
 )

@@ -101,49 +101,73 @@ def _columns(points: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(points.T)
 
 
-def _polyline_edges(points) -> _Edges | None:
+def _wrapped(points: np.ndarray, closed: bool) -> np.ndarray:
+    """A closed path (n, d) as the open polyline ``p_{n-1}, p_0, ..., p_{n-1}, p_0``.
+
+    Its n interior samples are the loop's n samples, each with both
+    neighbours, and its n + 1 segments are the loop's n (the closing one,
+    ``p_0 - p_{n-1}``, at both ends): the terms of eq 21 on it are exactly
+    those of the loop. An open path is returned as it is.
+    """
+    if not closed:
+        return points
+    return np.concatenate((points[-1:], points, points[:1]))
+
+
+def _wrapped_columns(columns: np.ndarray) -> np.ndarray:
+    """:func:`_wrapped` of a closed path given component-major, shape (d, n) -> (d, n + 2)."""
+    return np.concatenate((columns[:, -1:], columns, columns[:, :1]), axis=1)
+
+
+def _polyline_edges(points, closed: bool = False) -> _Edges | None:
     """The edges of a checked (n, d) trajectory, or None when it has no interior sample."""
     points = check_points(points)
     if len(points) < 3:
         return None
+    points = _wrapped(points, closed)
     return _edges(_columns(points), _degenerate_length(points))
 
 
-def segment_angles(points) -> np.ndarray:
+def segment_angles(points, closed: bool = False) -> np.ndarray:
     """Turning angle at every interior sample (eq 17), in radians.
 
     Parameters
     ----------
     points : array-like, shape (n, d)
         A trajectory, d >= 1 (in 1-D every angle is 0 or pi).
+    closed : bool
+        The path is a loop: every sample is interior (sample 0 between
+        ``p_{n-1}`` and ``p_1``), n angles.
 
     Returns
     -------
-    ndarray, shape (max(n-2, 0),)
+    ndarray, shape (max(n-2, 0),), or (n,) when closed and n >= 3
         ``atan2(|c_{i-1} ^ c_i|, c_{i-1} . c_i)`` in ``[0, pi]``; NaN where
         one of the two segments is degenerate (see the module docstring).
     """
-    edges = _polyline_edges(points)
+    edges = _polyline_edges(points, closed)
     if edges is None:
         return np.zeros(0)
     _, _, phi, _ = _turning(edges.units[:, :-1], edges.units[:, 1:])
     return np.where(edges.degenerate[:-1] | edges.degenerate[1:], np.nan, phi)
 
 
-def length_ratios(points) -> np.ndarray:
+def length_ratios(points, closed: bool = False) -> np.ndarray:
     """Ratio of consecutive segment lengths ``|c_i| / |c_{i-1}|`` (eq 18).
 
     Parameters
     ----------
     points : array-like, shape (n, d)
         A trajectory, any d >= 1.
+    closed : bool
+        The path is a loop: a ratio at every sample, as :func:`segment_angles`.
 
     Returns
     -------
-    ndarray, shape (max(n-2, 0),)
+    ndarray, shape (max(n-2, 0),), or (n,) when closed and n >= 3
         NaN where one of the two segments is degenerate.
     """
-    edges = _polyline_edges(points)
+    edges = _polyline_edges(points, closed)
     if edges is None:
         return np.zeros(0)
     ratios = edges.lengths[1:] / edges.lengths[:-1]

@@ -55,6 +55,7 @@ import math
 
 import numpy as np
 
+from laptraj.solvers.arap.cyclic import normal_equations
 from laptraj.solvers.arap.geometry import (
     COLLINEAR_SINE,
     _columns,
@@ -63,6 +64,8 @@ from laptraj.solvers.arap.geometry import (
     _Edges,
     _edges,
     _turning,
+    _wrapped,
+    _wrapped_columns,
 )
 from laptraj.solvers.arap.linearization import (
     _bend_directions,
@@ -76,7 +79,6 @@ from laptraj.solvers.arap.normal import (
     STALL_RATIO,
     _damped_step,
     _Damping,
-    _NormalEquations,
 )
 from laptraj.solvers.arap.objective import (
     _cost_and_edges,
@@ -248,7 +250,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     """
     d, n = start.shape
     points = start.copy()
-    cost, fixed_part, edges = _cost_parts(points, terms, sqrt_mu)
+    cost, fixed_part, edges = _cost_parts(system.columns(points), terms, sqrt_mu)
     report = _Report(cost=cost)
     magnitude = float(np.max(np.abs(start)))
     floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
@@ -258,7 +260,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     cone_on = d > 2
     damping = (_Damping(system.size, system.k) if d < 3
                else _Damping(system.size, system.k, _DAMPING0_CONE, _DAMPING_FLOOR))
-    curvature = np.full(n - 2, _CONE_INITIAL)  # the cone curvature K (d >= 3)
+    curvature = np.full(len(terms.phi), _CONE_INITIAL)  # the cone curvature K (d >= 3)
     patience = 1 if d < 3 else NEWTON_PATIENCE
     second_order = False
     fresh = stale = True
@@ -294,12 +296,12 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             else:
                 damping.rejected()
             continue
-        move = step.reshape(n, d).T
+        move = system.move(step)
         trial = points + move
-        trial_cost, trial_fixed, trial_edges = _cost_parts(trial, terms, sqrt_mu)
+        trial_cost, trial_fixed, trial_edges = _cost_parts(system.columns(trial), terms, sqrt_mu)
         if cone is not None:
             angle_rows = np.stack((-lin.x[:1], lin.x[:1] - lin.y[:1], lin.y[:1]), axis=1)
-            shown = _cone_curvature(cone, terms, angle_rows, move)
+            shown = _cone_curvature(cone, terms, angle_rows, system.columns(move))
         if trial_cost < cost:
             decrease = cost - trial_cost
             damping.accepted(decrease / predicted if predicted > 0 else 0.0)
@@ -345,19 +347,24 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     return points, report
 
 
-def _relaxed_exact(start, reference, free, sqrt_mu, max_iterations, tolerance):
+def _relaxed_exact(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                   closed: bool = False):
     """The exact relaxed ARAP solver; ``start`` and the result are (n, d).
 
     Long trajectories (more than ``MULTILEVEL_SIZE`` samples) are solved
     coarse to fine (:func:`_relaxed_multilevel`), others by
-    :func:`_relaxed_two_paths`.
+    :func:`_relaxed_two_paths`. ``closed``: the path is a loop (a term at
+    every sample, :mod:`laptraj.solvers.arap.cyclic`).
     """
     if len(start) > MULTILEVEL_SIZE and free.any():
-        return _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance)
-    return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance)
+        return _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                                   closed)
+    return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                              closed)
 
 
-def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance):
+def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                        closed: bool = False):
     """Coarse to fine: solve on every ``COARSENING``-th sample, then refine.
 
     Between two constrained samples the Gauss-Newton matrix behaves like a
@@ -368,7 +375,8 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
     those modes accurately; its displacement, interpolated by a cubic
     spline in the sample index, starts the descent on the full problem,
     which then only has to fix the well-conditioned detail. The result is
-    never worse than ``start``.
+    never worse than ``start``. A loop (``closed``) is coarsened to a loop
+    and its displacement interpolated by a periodic spline.
     """
     from scipy.interpolate import CubicSpline
 
@@ -379,36 +387,46 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
     keep[~free] = True
     coarse = np.flatnonzero(keep)
     if 2 * len(coarse) > n:  # mostly constrained samples: coarsening would not shrink it
-        return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance)
+        return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                                  closed)
     coarse_result, coarse_report = _relaxed_exact(
-        start[coarse], reference[coarse], free[coarse], sqrt_mu, max_iterations, tolerance
+        start[coarse], reference[coarse], free[coarse], sqrt_mu, max_iterations, tolerance,
+        closed
     )
-    shift = CubicSpline(coarse, coarse_result - start[coarse])(np.arange(n))
+    change = coarse_result - start[coarse]
+    if closed:
+        shift = CubicSpline(np.append(coarse, n), np.vstack((change, change[:1])),
+                            bc_type="periodic")(np.arange(n))
+    else:
+        shift = CubicSpline(coarse, change)(np.arange(n))
     guess = start + shift
     guess[~free] = start[~free]
-    terms = _reference_terms(reference)
-    result, report = _descend(guess, reference, terms, free, sqrt_mu, max_iterations, tolerance)
+    terms = _reference_terms(_wrapped(reference, closed))
+    result, report = _descend(guess, reference, terms, free, sqrt_mu, max_iterations, tolerance,
+                              closed)
     report.iterations += coarse_report.iterations
-    start_cost = _cost_and_edges(_columns(start), terms, sqrt_mu)[0]
+    start_cost = _cost_and_edges(_columns(_wrapped(start, closed)), terms, sqrt_mu)[0]
     if report.cost > start_cost:  # the coarse guess led astray: descend from the start
         result, again = _descend(start, reference, terms, free, sqrt_mu, max_iterations,
-                                 tolerance)
+                                 tolerance, closed)
         again.iterations += report.iterations
         report = again
     return result, report
 
 
-def _descend(start, reference, terms, free, sqrt_mu, max_iterations, tolerance):
+def _descend(start, reference, terms, free, sqrt_mu, max_iterations, tolerance,
+             closed: bool = False):
     """One descent on eq 21 from ``start`` (n, d), in the full space."""
     n, d = start.shape
-    system = _NormalEquations(n, d, free)
+    system = normal_equations(n, d, free, closed)
     result, report = _levenberg_marquardt(
         _columns(start), terms, system, sqrt_mu, max_iterations, tolerance
     )
     return result.T.copy(), report
 
 
-def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance):
+def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                       closed: bool = False):
     """Relaxed ARAP at moderate n; ``start`` and the result are (n, d).
 
     2-D: descends (a) directly from the start and (b) first on the smooth
@@ -422,15 +440,16 @@ def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, toleranc
     worse than the start.
     """
     n, d = start.shape
-    terms = _reference_terms(reference)
+    terms = _reference_terms(_wrapped(reference, closed))
     columns = _columns(start)
     if not free.any():
-        cost = _cost_and_edges(columns, terms, sqrt_mu)[0]
+        cost = _cost_and_edges(_wrapped_columns(columns) if closed else columns, terms,
+                               sqrt_mu)[0]
         return start.copy(), _Report(converged=True, cost=cost, stop="no free sample")
-    system = _NormalEquations(n, d, free)
+    system = normal_equations(n, d, free, closed)
     best, report = _levenberg_marquardt(columns, terms, system, sqrt_mu, max_iterations, tolerance)
     if d == 2 and report.cost > 0.0:
-        signed = _reference_terms(reference, signed=True)
+        signed = _reference_terms(_wrapped(reference, closed), signed=True)
         guess, guess_report = _levenberg_marquardt(
             columns, signed, system, sqrt_mu, max_iterations, max(tolerance, SIGNED_TOLERANCE)
         )

@@ -146,13 +146,24 @@ class _NormalEquations:
         for j in range(3):
             per_sample[j : j + m] += local[j].T
         grad = per_sample.ravel()
-        # Fixed samples: identity rows and columns, no gradient.
+        self._hold_fixed(band, grad, diag)
+        return band, grad, diag
+
+    def _hold_fixed(self, band: np.ndarray, grad: np.ndarray, diag: np.ndarray) -> None:
+        """Fixed samples: identity rows and columns, no gradient."""
         band[:, self.fixed_unknowns] = 0.0
         band[self.fixed_rows, self.fixed_cols] = 0.0
-        band[u, self.fixed_unknowns] = 1.0
+        band[self.u, self.fixed_unknowns] = 1.0
         grad[self.fixed_unknowns] = 0.0
         diag[self.fixed_unknowns] = 0.0
-        return band, grad, diag
+
+    def columns(self, points: np.ndarray) -> np.ndarray:
+        """The component-major samples (d, n) as the terms see them (open path: themselves)."""
+        return points
+
+    def move(self, step: np.ndarray) -> np.ndarray:
+        """A solved step (n k,) as a component-major move (k, n) of the samples."""
+        return step.reshape(self.n, self.k).T
 
     def _add(self, band: np.ndarray, blocks: list) -> None:
         """``band += sign * block`` for each ``(i, j, block (k, k, m), sign)``.

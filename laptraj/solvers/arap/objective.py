@@ -27,6 +27,7 @@ from laptraj.solvers.arap.geometry import (
     _degenerate_length,
     _edges,
     _turning,
+    _wrapped,
 )
 
 
@@ -112,12 +113,12 @@ def _check_mu(mu) -> float:
     return mu
 
 
-def _deviations(points, reference) -> tuple[np.ndarray, np.ndarray]:
+def _deviations(points, reference, closed: bool) -> tuple[np.ndarray, np.ndarray]:
     points, reference = _check_pair(points, reference)
     if len(points) < 3:
         return np.zeros(0), np.zeros(0)
-    terms = _reference_terms(reference)
-    edges = _edges(_columns(points), terms.tol)
+    terms = _reference_terms(_wrapped(reference, closed))
+    edges = _edges(_columns(_wrapped(points, closed)), terms.tol)
     theta, s, _ = _residuals(
         edges.units[:, :-1], edges.lengths[:-1], edges.units[:, 1:], edges.lengths[1:],
         terms, 1.0,
@@ -125,7 +126,7 @@ def _deviations(points, reference) -> tuple[np.ndarray, np.ndarray]:
     return theta, np.abs(s)
 
 
-def angle_deviations(points, reference) -> np.ndarray:
+def angle_deviations(points, reference, closed: bool = False) -> np.ndarray:
     """Angle differences ``theta_i`` of eq 19, reference minus modified.
 
     Parameters
@@ -134,33 +135,37 @@ def angle_deviations(points, reference) -> np.ndarray:
         The modified trajectory, d >= 1.
     reference : array-like, shape (n, d)
         The reference trajectory.
+    closed : bool
+        Both are loops: a term at every sample (n of them, n >= 3).
 
     Returns
     -------
-    ndarray, shape (max(n-2, 0),)
+    ndarray, shape (max(n-2, 0),), or (n,) when closed and n >= 3
         ``theta_i`` in radians; 0 for terms left out (degenerate reference
         segments, see the module docstring).
     """
-    return _deviations(points, reference)[0]
+    return _deviations(points, reference, closed)[0]
 
 
-def ratio_deviations(points, reference) -> np.ndarray:
+def ratio_deviations(points, reference, closed: bool = False) -> np.ndarray:
     """Relative distance differences ``gamma_i`` of eq 20 (always >= 0).
 
     Parameters
     ----------
     points, reference : array-like, shape (n, d)
         The modified and the reference trajectory, d >= 1.
+    closed : bool
+        Both are loops: a term at every sample (n of them, n >= 3).
 
     Returns
     -------
-    ndarray, shape (max(n-2, 0),)
+    ndarray, shape (max(n-2, 0),), or (n,) when closed and n >= 3
         ``max(r_ref / r_mod, r_mod / r_ref) - 1``; 0 for terms left out.
     """
-    return _deviations(points, reference)[1]
+    return _deviations(points, reference, closed)[1]
 
 
-def arap_cost(points, reference, mu: float = 0.1) -> float:
+def arap_cost(points, reference, mu: float = 0.1, closed: bool = False) -> float:
     """The relaxed ARAP objective, eq 21: ``sum_i theta_i^2 + mu * gamma_i^2``.
 
     Parameters
@@ -171,11 +176,16 @@ def arap_cost(points, reference, mu: float = 0.1) -> float:
         The (aligned) reference trajectory.
     mu : float
         Weight of the length-ratio terms (>= 0).
+    closed : bool
+        Both are loops: the sum runs over every sample ``i = 0 .. n-1``,
+        neighbours taken cyclically (the closing segment ``p_0 - p_{n-1}``
+        is one of them).
 
     Returns
     -------
     float
-        The cost, summed over the interior samples ``i = 1 .. n-2``. Terms
+        The cost, summed over the interior samples ``i = 1 .. n-2`` (every
+        sample when ``closed``). Terms
         next to a degenerate reference segment are left out; modified
         segment lengths are floored (module docstring). Finite for finite
         input.
@@ -189,8 +199,8 @@ def arap_cost(points, reference, mu: float = 0.1) -> float:
     mu = _check_mu(mu)
     if len(points) < 3:
         return 0.0
-    terms = _reference_terms(reference)
-    return _cost_and_edges(_columns(points), terms, math.sqrt(mu))[0]
+    terms = _reference_terms(_wrapped(reference, closed))
+    return _cost_and_edges(_columns(_wrapped(points, closed)), terms, math.sqrt(mu))[0]
 
 
 @dataclasses.dataclass

@@ -19,11 +19,11 @@ import numpy as np
 
 from laptraj._validate import check_fixed, check_scale
 from laptraj.errors import ConstraintError, ConvergenceWarning, InputError, SolverError
+from laptraj.solvers.arap.cyclic import normal_equations
 from laptraj.solvers.arap.fast import _relaxed_fast
-from laptraj.solvers.arap.geometry import _columns
+from laptraj.solvers.arap.geometry import _columns, _wrapped
 from laptraj.solvers.arap.linearization import _linearize, _sample_gradients
 from laptraj.solvers.arap.lm import _relaxed_exact
-from laptraj.solvers.arap.normal import _NormalEquations
 from laptraj.solvers.arap.objective import (
     _check_mu,
     _check_pair,
@@ -108,25 +108,27 @@ class ArapReport:
         return dataclasses.asdict(self)
 
 
-def cost_gradient(points, reference, free, mu: float) -> np.ndarray:
+def cost_gradient(points, reference, free, mu: float, closed: bool = False) -> np.ndarray:
     """Gradient of the eq-21 cost with respect to the samples, shape (n, d).
 
     Rows of samples that are not ``free`` (bool, shape (n,)) are 0.
+    ``closed``: of the loop's cost (:func:`arap_cost` with ``closed``).
     """
     points, reference = _check_pair(points, reference)
     n, d = points.shape
     if n < 3:
         return np.zeros_like(points)
     sqrt_mu = math.sqrt(_check_mu(mu))
-    terms = _reference_terms(reference)
-    _, edges = _cost_and_edges(_columns(points), terms, sqrt_mu)
+    terms = _reference_terms(_wrapped(reference, closed))
+    _, edges = _cost_and_edges(_columns(_wrapped(points, closed)), terms, sqrt_mu)
     lin = _linearize(edges, terms, sqrt_mu)
     g, _ = _sample_gradients(lin)
-    _, grad, _ = _NormalEquations(n, d, np.asarray(free, dtype=bool)).assemble(g, lin.r)
-    return 2.0 * grad.reshape(n, d)
+    system = normal_equations(n, d, np.asarray(free, dtype=bool), closed)
+    _, grad, _ = system.assemble(g, lin.r)
+    return 2.0 * system.move(grad).T
 
 
-def _solve(points, reference, fixed, free, method, mu, max_iterations, tolerance):
+def _solve(points, reference, fixed, free, method, mu, max_iterations, tolerance, closed):
     """The chosen method on checked input; ``(result, _Report)``."""
     n = len(points)
     if n < 3:
@@ -135,17 +137,19 @@ def _solve(points, reference, fixed, free, method, mu, max_iterations, tolerance
         result, report = _svd_arap(points, reference, fixed, max_iterations, tolerance)
     else:
         solver = _relaxed_exact if method == "relaxed" else _relaxed_fast
+        loop = {"closed": True} if closed else {}  # relaxed only (checked by arap)
         flat = _subspace(points, reference)
         if flat is None:
             result, report = solver(points, reference, free, math.sqrt(mu), max_iterations,
-                                    tolerance)
+                                    tolerance, **loop)
         else:
             origin, basis = flat
             reduced, report = solver((points - origin) @ basis, (reference - origin) @ basis,
-                                     free, math.sqrt(mu), max_iterations, tolerance)
+                                     free, math.sqrt(mu), max_iterations, tolerance, **loop)
             result = origin + reduced @ basis.T
             result[fixed] = points[fixed]
-            if arap_cost(result, reference, mu) > arap_cost(points, reference, mu):
+            if (arap_cost(result, reference, mu, closed)
+                    > arap_cost(points, reference, mu, closed)):
                 result = points.copy()  # rounding of the change of basis, nothing gained
     return result, report
 
@@ -175,6 +179,7 @@ def arap(
     max_iterations: int = 100,
     tolerance: float = 1e-10,
     full_output: bool = False,
+    closed: bool = False,
 ) -> Any:
     """Restore the local shape of an edited trajectory (seed paper IV-C).
 
@@ -211,6 +216,11 @@ def arap(
     full_output : bool
         Also return an :class:`ArapReport` (iterations, cost at start and
         end, converged, why it stopped, gradient norm).
+    closed : bool
+        The path is a loop (n >= 3): every sample has a term of eq 21, its
+        neighbours taken cyclically, and the closing segment
+        ``p_0 - p_{n-1}`` is kept like any other (:func:`arap_cost` with
+        ``closed``). ``"relaxed"`` only; the other methods refuse it.
 
     Returns
     -------
@@ -224,7 +234,8 @@ def arap(
     Raises
     ------
     InputError
-        Bad shapes, non-finite values, unknown method, bad options.
+        Bad shapes, non-finite values, unknown method, bad options, ``closed``
+        with fewer than 3 samples or a method other than ``"relaxed"``.
     ConstraintError
         A fixed index out of range, or no fixed sample for ``"svd"``.
     SolverError
@@ -242,6 +253,8 @@ def arap(
     mu = _check_mu(mu)
     max_iterations, tolerance = _check_options(method, max_iterations, tolerance)
     n = len(points)
+    if closed:
+        _check_closed(method, n)
     fixed = check_fixed(fixed, n)
     if method == "svd" and fixed.size == 0:
         raise ConstraintError("arap method 'svd' needs at least one fixed sample, got none")
@@ -251,7 +264,7 @@ def arap(
     # cost (laptraj.solvers.blas_threads).
     with one_blas_thread():
         result, report = _solve(points, reference, fixed, free, method, mu, max_iterations,
-                                tolerance)
+                                tolerance, closed)
     if not report.converged:
         warnings.warn(
             f"arap ({method}) did not converge in {max_iterations} iterations; "
@@ -264,7 +277,17 @@ def arap(
     if not full_output:
         return result
     gradient = None if method == "svd" else float(
-        np.linalg.norm(cost_gradient(result, reference, free, mu)))
-    return result, ArapReport(method, int(report.iterations), arap_cost(points, reference, mu),
-                              arap_cost(result, reference, mu), bool(report.converged),
+        np.linalg.norm(cost_gradient(result, reference, free, mu, closed)))
+    return result, ArapReport(method, int(report.iterations),
+                              arap_cost(points, reference, mu, closed),
+                              arap_cost(result, reference, mu, closed), bool(report.converged),
                               report.stop, gradient)
+
+
+def _check_closed(method: str, n: int) -> None:
+    """A loop needs 3 samples and the exact method."""
+    if n < 3:
+        raise InputError(f"a closed path (closed: true) needs at least 3 samples, got {n}")
+    if method != "relaxed":
+        raise InputError(f"arap method {method!r} does not support closed paths (closed: true); "
+                         "use method 'relaxed' (--arap relaxed, the default)")
