@@ -14,7 +14,8 @@ Two methods:
 Both start and end at rest (``boundary="rest"``, ramping from and to rest
 where the recording moves at its ends) or with the recording's own
 velocities there (``boundary="recorded"``); see
-:mod:`laptraj.retime.boundary`.
+:mod:`laptraj.retime.boundary`. A closed path (``closed=True``) is timed
+periodically instead, by ``quintic`` only (:mod:`laptraj.retime.periodic`).
 
 The output is sampled every ``dt`` seconds, or at the samples themselves
 (``at_knots``), and always checked against the limits it was given: a
@@ -122,6 +123,7 @@ def retime(
     boundary: str = "rest",
     hold_until: int | None = None,
     recorded=None,
+    closed: bool = False,
 ) -> TimedTrajectory:
     """Time-parameterize a path.
 
@@ -173,12 +175,23 @@ def retime(
     recorded : array-like, shape (n, d), optional
         With ``hold_until``: the trajectory whose timing was executed
         (default ``points``).
+    closed : bool
+        The path is a loop (n >= 3, each sample once): one lap, periodic
+        (:mod:`laptraj.retime.periodic`): the output ends at the first sample
+        again with the velocity and acceleration it started with, and is
+        continuous to the fourth derivative across the wrap. Without a time
+        column the knots follow the arc length around the loop at constant
+        parameter speed; with one, the closing segment gets the recording's
+        mean speed. ``quintic`` only, with ``boundary="rest"`` (the default,
+        not used: a lap neither starts nor ends at rest) and no hold.
 
     Returns
     -------
     TimedTrajectory
         ``quintic``: starting at ``times[0]`` (or 0). ``toppra``: starting
         at time 0, at the end speeds the boundary gives (along the path).
+        Closed: the last row is the first sample again (``at_knots``: n + 1
+        rows).
 
     Raises
     ------
@@ -201,11 +214,32 @@ def retime(
     dof = points.shape[1]
     vmax = limits.parse_limits(vmax, dof, "vmax")
     amax = limits.parse_limits(amax, dof, "amax")
+    if closed:
+        _check_closed(points, method, boundary, hold_until)
+        motion = _motion(points, times, method, duration, vmax, amax, boundary, closed=True)
+        return _sample_within_limits(motion, dt, at_knots, vmax, amax, method)
     if hold_until is not None:
         return _retime_held(points, times, method, duration, dt, vmax, amax, at_knots,
                             boundary, hold_until, recorded)
     motion = _motion(points, times, method, duration, vmax, amax, boundary)
     return _sample_within_limits(motion, dt, at_knots, vmax, amax, method)
+
+
+def _check_closed(points, method, boundary, hold_until) -> None:
+    """A loop is timed periodically: quintic, no recorded ends, no hold, 3 samples."""
+    if len(points) < 3:
+        raise InputError(f"a closed path (closed: true) needs at least 3 samples, "
+                         f"got {len(points)}")
+    if method == "toppra":
+        raise InputError("the toppra method does not time a closed path (closed: true) "
+                         "periodically (it starts and ends at fixed speeds); use the quintic "
+                         "method (--retime quintic), which gives one periodic lap")
+    if boundary != "rest":
+        raise InputError(f"boundary {boundary!r} does not apply to a closed path (closed: "
+                         "true): one lap is timed periodically; leave out the boundary")
+    if hold_until is not None:
+        raise InputError("a hold (an executed prefix) is not supported on a closed path "
+                         "(closed: true)")
 
 
 def _retime_held(points, times, method, duration, dt, vmax, amax, at_knots, boundary,
@@ -303,11 +337,13 @@ def _check_dt(dt: float, duration: float) -> None:
         )
 
 
-def _motion(points, times, method, duration, vmax, amax, boundary, path_limits=()) -> Motion:
+def _motion(points, times, method, duration, vmax, amax, boundary, path_limits=(),
+            closed=False) -> Motion:
     """Build the continuous motion and fit it to the limits.
 
     ``path_limits``: further toppra constraints (see
-    :class:`laptraj.retime.toppra_.PathLimit`), toppra only.
+    :class:`laptraj.retime.toppra_.PathLimit`), toppra only. ``closed``: one
+    periodic lap (quintic only, :mod:`laptraj.retime.periodic`).
     """
     has_limits = vmax is not None or amax is not None
     if method == "toppra":
@@ -323,7 +359,12 @@ def _motion(points, times, method, duration, vmax, amax, boundary, path_limits=(
         raise InputError(
             "the quintic method needs a `duration`, a time column, or `vmax`/`amax` limits"
         )
-    motion = quintic_motion(points, times, duration, boundary)
+    if closed:
+        from laptraj.retime.periodic import periodic_motion
+
+        motion = periodic_motion(points, times, duration)
+    else:
+        motion = quintic_motion(points, times, duration, boundary)
     if not has_limits:
         return motion
     if duration is None:

@@ -40,9 +40,17 @@ def run(state: EditState, params: Mapping[str, Any]) -> EditState:
         raise InputError("--wmax/--alphamax limit the orientation, but the trajectory has "
                          "no orientation columns")
     timed: Any
+    closed = state.system is not None and state.system.closed
     with recorded_warnings() as caught:
         hold = state.system.extra.get("hold") if state.system is not None else None
-        if hold is not None:
+        if closed:
+            if state.orientation is not None:
+                raise InputError("a closed path (closed: true) with orientation columns is not "
+                                 "retimed periodically; retime the positions only, or leave "
+                                 "out closed: true")
+            timed = retime(state.points, state.times, **settings, closed=True,
+                           hold_until=None if hold is None else hold.until)
+        elif hold is not None:
             if state.orientation is not None:
                 raise InputError("a hold is not supported on a pose trajectory")
             timed = retime(state.points, state.times, **settings, hold_until=hold.until,
@@ -193,9 +201,9 @@ STAGE = Stage(
     help="Time-parameterize the path (quintic spline or time-optimal toppra); "
     "writes t, the coordinates, v_<name> and a_<name> columns.",
     needs_constraints=False,
-    # Timing moves nothing off the path's samples; a closed path needs a
-    # periodic timing (not made yet), so it is refused.
-    # The timed motion is checked against obstacles and bounds (_check_timed).
+    # Timing moves nothing off the path's samples; a closed path gets one
+    # periodic lap (quintic). The timed motion is checked against obstacles
+    # and bounds (_check_timed).
     supports=frozenset({"position", "ball", "region", "direction", "bounds", "obstacle",
-                        "orientation", "hold"}),
+                        "orientation", "hold", "closed"}),
 )
