@@ -20,7 +20,7 @@ from laptraj.batch import (
 from laptraj.errors import InputError
 
 from .common import as_typed, check_not_same, command_errors, fail, one_line, pose_options
-from .ioopts import load_pipeline, precision_option
+from .ioopts import _columns, load_pipeline, precision_option
 from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
 #: Exit status when some files failed and others were processed.
@@ -54,8 +54,8 @@ def _report(report: BatchReport, quiet: bool) -> None:
     if not quiet:
         workers = f", {report.workers} worker{'s' if report.workers != 1 else ''}" \
             if report.workers else ""
-        click.echo(f"{len(report.results)} files: {counts} ({report.seconds:.2f} s{workers})",
-                   err=True)
+        click.echo(f"{len(report.results)} {report.unit}: {counts} "
+                   f"({report.seconds:.2f} s{workers})", err=True)
     for result in report.failures:
         click.echo(f"failed: {one_line(as_typed(result.reason or ''))}", err=True)
     for result in report.results:
@@ -109,6 +109,10 @@ def check_summary_path(summary_path: str | None, input_dir: str, output_dir: str
               help="No progress bar and no counts line; failures are still listed.")
 @click.option("--summary", "summary_path", metavar="FILE",
               help="Write per-file status, reason, seconds and constraint error as JSON.")
+@click.option("--columns", "columns", metavar="LIST", callback=_columns,
+              help="Comma-separated columns to edit in Parquet files and LeRobot datasets "
+                   "(default: every floating-point column); for .npy the array's column "
+                   "names.")
 @precision_option
 @pose_options
 @stage_options
@@ -117,8 +121,8 @@ def check_summary_path(summary_path: str | None, input_dir: str, output_dir: str
 def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str | None,
           constraints_path: str | None, stages: str | None, workers: int | None,
           scheduler: str | None, recursive: bool, overwrite: bool, quiet: bool,
-          summary_path: str | None, precision: int | None, orientation: str | None,
-          normalize: bool, **kwargs: Any) -> None:
+          summary_path: str | None, columns: tuple[str, ...] | None, precision: int | None,
+          orientation: str | None, normalize: bool, **kwargs: Any) -> None:
     """Run one pipeline on every trajectory file of INPUT_DIR.
 
     Files: *.csv, *.yaml, *.yml (not hidden ones, not *.constraints.* and
@@ -133,8 +137,17 @@ def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str 
 
         laptraj batch demos/ -o edited/ --scheduler tcp://dask-scheduler:8786
 
+    A LeRobot v3 dataset (a folder with meta/info.json and
+    data/chunk-*/file-*.parquet) is edited episode by episode into a new
+    dataset of the same layout, with each episode's constraints from
+    episode_000003.constraints.yaml (.yml, .csv) in the dataset folder, else
+    -c; it is written whole or, if any episode fails, not at all:
+
+        laptraj batch dataset/ -o edited/ --columns observation.state -c moves.yaml
+
     Exit status: 0 every file done or skipped, 3 some files failed, 1
-    nothing could be done (bad arguments, no files, every file failed).
+    nothing could be done (bad arguments, no files, every file failed, a
+    dataset episode failed).
     """
     if workers is not None and scheduler:
         raise click.UsageError("--workers and --scheduler cannot be combined "
@@ -155,6 +168,7 @@ def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str 
             exclude=[p for p in (config_path, summary_path) if p],
             orientation=orientation,
             normalize=normalize,
+            columns=columns,
             on_start=progress.start,
             on_results=progress.update,
         )
@@ -166,6 +180,8 @@ def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str 
             constraints=constraints_path, scheduler=scheduler))
     _report(report, quiet)
     failed = report.count(FAILED)
+    if failed and report.unit == "episodes":
+        raise fail(f"no dataset written: {failed} of {len(report.results)} episodes failed")
     if failed and failed == len(report.results):
         raise fail(f"no file could be processed: all {failed} failed")
     if failed:

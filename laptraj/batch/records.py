@@ -143,11 +143,14 @@ class BatchReport:
         Wall time of the whole run.
     workers : int
         Number of parallel workers used.
+    unit : str
+        What the results are about: ``files``, or ``episodes`` for a dataset.
     """
 
     results: tuple[FileResult, ...]
     seconds: float
     workers: int
+    unit: str = "files"
 
     def count(self, status: str) -> int:
         """Number of files with ``status``."""

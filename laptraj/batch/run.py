@@ -7,7 +7,7 @@ import contextlib
 import json
 import os
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 from laptraj.batch.executors import open_executor, run_jobs
@@ -19,6 +19,7 @@ from laptraj.batch.work import _load_constraints, _put
 from laptraj.io import (
     write_atomic,
 )
+from laptraj.io.lerobot import looks_like_dataset
 from laptraj.pipeline import Pipeline, build_pipeline
 from laptraj.trajectory import orientation_choice
 
@@ -38,6 +39,7 @@ def run_batch(
     chunk_size: int | None = None,
     orientation: Any = None,
     normalize: bool = False,
+    columns: Sequence[str] | None = None,
     on_start: Callable[[int], None] | None = None,
     on_results: Callable[[list[FileResult]], None] | None = None,
 ) -> BatchReport:
@@ -70,6 +72,8 @@ def run_batch(
         :func:`laptraj.job.read_options`).
     normalize : bool
         Accept quaternions that are not unit and normalise them (``--normalize``).
+    columns : sequence of str, optional
+        The columns to edit (``--columns``) in tables (Parquet) and arrays (NumPy).
     on_start : callable, optional
         Called with the number of discovered files before work starts.
     on_results : callable, optional
@@ -91,6 +95,14 @@ def run_batch(
     orientation = orientation_choice(orientation)  # a bad value fails once, before any work
     if shared_constraints is not None:
         _load_constraints(shared_constraints, shared_constraints)  # fail early, once
+    if looks_like_dataset(input_dir):
+        from laptraj.batch.dataset import run_dataset
+
+        return run_dataset(input_dir, output_dir, pipeline, shared_constraints=shared_constraints,
+                           overwrite=overwrite, precision=precision, columns=columns,
+                           orientation=orientation, normalize=normalize,
+                           workers=workers, scheduler=scheduler, on_start=on_start,
+                           on_results=on_results)
     check_folders(input_dir, output_dir)
     created = not os.path.isdir(output_dir)
     os.makedirs(output_dir, exist_ok=True)
@@ -113,7 +125,8 @@ def run_batch(
             used = 0
             if the_plan.jobs:
                 options = {"precision": precision, "overwrite": overwrite,
-                           "orientation": orientation, "normalize": normalize}
+                           "orientation": orientation, "normalize": normalize,
+                           "columns": list(columns) if columns else None}
                 with open_executor(workers, scheduler) as (executor, used):
                     ran = run_jobs(the_plan.jobs, plain, options, executor, workers=used,
                                    chunk_size=chunk_size, on_results=on_results)

@@ -77,8 +77,10 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
         else:
             cset = cache[job.constraints] = _load_constraints(
                 job.constraints, job.constraints_name or job.constraints)
+        columns = options.get("columns")
         loaded, resolved = load(job.source, job.source_name, cset, options=read_options(
-            job.source, orientation=options.get("orientation"),
+            job.source, columns=tuple(columns) if columns else None,
+            orientation=options.get("orientation"),
             normalize=options.get("normalize", False)))
         trajectory = loaded.trajectory
         marks.append(time.perf_counter())

@@ -372,3 +372,20 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> list[str]:
                     removed.append(path)
     return removed
 
+
+def move_into_place(built: str, target: str, aside: str) -> None:
+    """Rename the finished ``built`` to ``target``; an existing target is moved to ``aside``.
+
+    When the last rename fails the old target is put back, so ``target`` is
+    either the old one or the new one, never missing. The caller removes ``aside``.
+    """
+    old = None
+    if os.path.lexists(target):
+        old = aside
+        os.rename(target, old)
+    try:
+        os.rename(built, target)
+    except OSError:
+        if old is not None:
+            os.rename(old, target)
+        raise

@@ -151,7 +151,11 @@ def _chosen(table, options: ReadOptions, time: str | None,
 
 def read(stream: IO[bytes], source: str, options: ReadOptions) -> Loaded:
     """Read a Parquet table as a trajectory."""
-    table = _read_table(stream, source)
+    return from_table(_read_table(stream, source), source, options)
+
+
+def from_table(table, source: str, options: ReadOptions) -> Loaded:
+    """A ``pyarrow.Table`` (or a slice of one, such as a dataset's episode) as a trajectory."""
     if table.num_rows == 0:
         raise InputError(f"{source}: the table has no rows")
     times_present = [n for n in TIME_NAMES if n in table.schema.names]
@@ -199,8 +203,20 @@ def _cast_like(values: np.ndarray, kind):
 
 def write(stream: IO[bytes], output: Output, precision: int | None = None) -> None:
     """Write the input's table with the edited columns replaced, or a plain table."""
-    import pyarrow as pa
     import pyarrow.parquet as pq
+
+    buffer = io.BytesIO()
+    pq.write_table(output_table(output, precision), buffer)
+    stream.write(buffer.getvalue())
+
+
+def output_table(output: Output, precision: int | None = None):
+    """The ``pyarrow.Table`` :func:`write` writes: the input's with edited columns replaced.
+
+    A plain float64 table of the output's columns when there is no input
+    table of the same rows and coordinates (a retimed result, another format).
+    """
+    import pyarrow as pa
 
     context = output.context
     table_values = np.asarray(output.table, dtype=float)
@@ -212,8 +228,7 @@ def write(stream: IO[bytes], output: Output, precision: int | None = None) -> No
             list(output.coordinates) != list(context.names) or \
             len(table_values) != context.table.num_rows:
         arrays = [pa.array(table_values[:, j]) for j in range(table_values.shape[1])]
-        pq.write_table(pa.table(arrays, names=list(output.columns)), stream)
-        return
+        return pa.table(arrays, names=list(output.columns))
     table = context.table
     positions = table_values[:, [output.columns.index(c) for c in output.coordinates]]
     by_column: dict[str, dict[int | None, np.ndarray]] = {}
@@ -240,6 +255,4 @@ def write(stream: IO[bytes], output: Output, precision: int | None = None) -> No
                 cls = pa.LargeListArray if pa.types.is_large_list(kind) else pa.ListArray
                 new = cls.from_arrays(offsets, flat, type=kind)
         table = table.set_column(i, field, new)
-    buffer = io.BytesIO()
-    pq.write_table(table, buffer)
-    stream.write(buffer.getvalue())
+    return table

@@ -30,6 +30,7 @@ from typing import IO, Any
 import numpy as np
 
 from laptraj.errors import InputError, OutputError
+from laptraj.io.atomic import move_into_place
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.trajectory import Trajectory
 
@@ -267,16 +268,7 @@ def write_path(path: str, output: Output, precision: int | None = None) -> None:
             store = get_typestore(Stores.ROS2_HUMBLE)
             built = os.path.join(temp, "bag")
         _write_bag(built, store, context, output, precision)
-        old = None
-        if os.path.lexists(target):
-            old = os.path.join(temp, "old")
-            os.rename(target, old)
-        try:
-            os.rename(built, target)
-        except OSError:
-            if old is not None:
-                os.rename(old, target)
-            raise
+        move_into_place(built, target, os.path.join(temp, "old"))
     finally:
         shutil.rmtree(temp, ignore_errors=True)
 
