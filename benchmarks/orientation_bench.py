@@ -184,7 +184,7 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
     dmp_missing = _dmp_available()
     if dmp_missing:
         section.notes.append(f"CartesianDMP rows left out: {dmp_missing}")
-    ratios, pos_better, exact_goal = [], [], []
+    ratios, pos_better, exact_goal, over_bound = [], [], [], []
     for shape in shapes:
         points, q, start, goal = pose_case(shape)
         lp, lq = laptraj_edit(points, q, start, goal)
@@ -194,8 +194,10 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
         section.rows.append({"case": shape, "method": "body-frame one step",
                              **_measures(points, q, lp, body, goal)})
         extra = float(np.max(ori_angles(start, goal, q)))
+        bound = extra / (len(q) - 1)
         section.rows.append({"case": shape, "method": "even spread (bound)",
-                             "ori_dev_rms": extra / (len(q) - 1)})
+                             "ori_dev_rms": bound})
+        over_bound.append(ours["ori_dev_rms"] / bound)
         exact_goal.append(ours["goal_rot_error"])
         if not dmp_missing:
             dp, dq = dmp_edit(points, q, start, goal)
@@ -206,9 +208,18 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
             pos_better.append(ours["pos_dev_rms"] < theirs["pos_dev_rms"])
     section.targets.append(check("laptraj goal orientation error (rad), worst shape",
                                  max(exact_goal), 1e-12, op="<=", kind="sci"))
+    # No edit that meets both end poses can go below the even spread (module docstring
+    # of laptraj.orientation): the ratio to the DMP is capped by the DMP's own deviation.
+    section.targets.append(check("laptraj / even-spread lower bound, orientation deviation RMS, "
+                                 "worst shape", max(over_bound), 1.0 + 1e-9, op="<=",
+                                 kind="ratio"))
     if ratios:
         section.targets.append(check("CartesianDMP / laptraj orientation deviation RMS, "
                                      "worst shape", min(ratios), 3.0, op=">=", kind="ratio"))
+        section.notes.append(
+            "laptraj's orientation deviation is the even-spread lower bound on every shape, so "
+            "the CartesianDMP ratio is the DMP's deviation over that bound (no exact-goal edit "
+            f"can raise it): worst {min(ratios):.2f}x")
         section.targets.append(check("shapes where laptraj's position deviation is lower",
                                      float(sum(pos_better)), float(len(pos_better)),
                                      op=">=", kind="float"))

@@ -39,6 +39,7 @@ against the optimal 8.74e-4).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -58,6 +59,8 @@ IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 def _components(q) -> np.ndarray:
     """``q`` as a component-major array ``(4, ...)`` (contiguous rows for speed)."""
     q = np.asarray(q, dtype=float)
+    if q.ndim <= 2:  # .T is moveaxis for these, without its per-call cost on small inputs
+        return np.ascontiguousarray(q.T)
     return np.ascontiguousarray(np.moveaxis(q, -1, 0))
 
 
@@ -67,7 +70,7 @@ def _stacked(out: np.ndarray) -> np.ndarray:
     The result is a view: its rows are strided, its columns contiguous, which
     is the layout the component-wise kernels read fastest.
     """
-    return np.moveaxis(out, 0, -1)
+    return out.T if out.ndim <= 2 else np.moveaxis(out, 0, -1)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -133,12 +136,17 @@ def make_continuous(q) -> np.ndarray:
     The first quaternion keeps its sign; the rotations are unchanged.
     """
     q = np.array(q, dtype=float, copy=True, order="C")
+    _make_continuous_in_place(q)
+    return q
+
+
+def _make_continuous_in_place(q: np.ndarray) -> None:
+    """:func:`make_continuous` of an (n, 4) array, in place."""
     if len(q) < 2:
-        return q
+        return
     flips = np.concatenate(([False], np.cumsum(_dot(q[1:], q[:-1]) < 0) % 2 == 1))
     if flips.any():
         q[flips] = 0.0 - q[flips]  # no negative zeros in the output
-    return q
 
 
 def normalize(q, *, always: bool = False) -> np.ndarray:
@@ -316,18 +324,67 @@ def edit_orientations(reference, indices, targets, param=None) -> np.ndarray:
     if idx.min() < 0 or idx.max() >= n or has_duplicates(idx):
         raise InputError(f"orientation constraint indices must be unique in 0..{n - 1}")
     order = np.argsort(idx)
-    idx, t = idx[order], normalize(t[order])
+    return _edit(q, idx[order], t[order], param)[0]
+
+
+def _edit(q: np.ndarray, idx: np.ndarray, t, param=None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`edit_orientations` on checked input: unit ``q`` (n, 4), sorted unique
+    ``idx`` (k >= 1). Also returns the corrections' angles between consecutive
+    constrained samples, shape (k - 1,) (see :func:`correction_steps`)."""
+    n = len(q)
+    t = normalize(t)
     u = np.arange(n, dtype=float) if param is None else np.asarray(param, dtype=float)
-    corrections = multiply(t, conjugate(q[idx]))
-    components = _components(q)
+    corrections = make_continuous(normalize(multiply(t, conjugate(q[idx])), always=True))
     result = np.empty((n, 4))
-    for j, values in enumerate(_mul(_spread(u, idx, corrections), tuple(components))):
+    # products of unit quaternions: unit to a few ulps, no normalisation needed
+    for j, values in enumerate(_mul(_spread(u, idx, corrections), tuple(_components(q)))):
         result[:, j] = values
     result[idx] = t * np.where(_dot(t, result[idx]) < 0, -1.0, 1.0)[:, None]
-    result = make_continuous(normalize(result))
+    _make_continuous_in_place(result)
     if np.dot(result[0], q[0]) < 0:  # keep the reference's sign where nothing changed
-        result = 0.0 - result
-    return result
+        np.subtract(0.0, result, out=result)  # no negative zeros
+    return result, angle_between(corrections[:-1], corrections[1:])
+
+
+def correction_steps(param, indices, angles) -> tuple[float, float]:
+    """Sum of squares and largest of the angles between consecutive corrections.
+
+    By the conjugation identity of the module docstring, the angle of
+    ``a_i^T a'_i`` equals that of ``D_i^T D_{i+1}``: on a stretch between
+    constrained samples ``a < b`` whose corrections differ by ``theta``,
+    each step turns by ``theta * (u_{i+1} - u_i) / (u_b - u_a)`` (by
+    ``theta / (b - a)`` in the sample index), and by 0 outside the
+    constrained samples. So the edit's shape deviation is known without
+    measuring it: O(k) in the sample index, O(n) for a parameter.
+
+    Parameters
+    ----------
+    param : array-like, shape (n,), or None
+        The path parameter of :func:`spread_corrections` (None: the index).
+    indices : array-like of int, shape (k,)
+        Sorted constrained samples.
+    angles : array-like, shape (k - 1,)
+        Angles between consecutive corrections (rad).
+
+    Returns
+    -------
+    sum_of_squares, largest : float
+        The rotational objective of the edit and its largest step (rad).
+    """
+    idx = np.asarray(indices, dtype=np.intp)
+    theta = np.asarray(angles, dtype=float)
+    if len(idx) < 2:
+        return 0.0, 0.0
+    m = np.diff(idx)
+    if param is None:
+        return float(np.sum(theta**2 / m)), float(np.max(theta / m))
+    u = np.asarray(param, dtype=float)
+    span = u[idx[1:]] - u[idx[:-1]]
+    seg = np.repeat(np.arange(len(m)), m)
+    by_index = span <= 0
+    fraction = np.diff(u[idx[0]:idx[-1] + 1]) / np.where(by_index, 1.0, span)[seg]
+    steps = theta[seg] * np.where(by_index[seg], 1.0 / m[seg], fraction)
+    return float(np.sum(steps**2)), float(np.max(steps))
 
 
 def relative_rotations(q) -> np.ndarray:
@@ -395,10 +452,34 @@ def matrix_to_quaternion(rotation) -> np.ndarray | None:
         half = 0.5 * np.arctan2(rotation[1, 0], rotation[0, 0])
         return np.array([0.0, 0.0, np.sin(half), np.cos(half)])
     if rotation.shape == (3, 3):
-        from scipy.spatial.transform import Rotation
-
-        return Rotation.from_matrix(rotation).as_quat()
+        return _matrix_quaternion(rotation)
     return None
+
+
+def _matrix_quaternion(m: np.ndarray) -> np.ndarray:
+    """Quaternion (x, y, z, w) of a 3x3 rotation matrix (Shepperd's method).
+
+    Takes the square root of the largest of ``1 + trace`` and ``1 + 2 m_ii -
+    trace`` (at least 1, so accurate for every rotation, 180 degrees
+    included); scipy's ``Rotation.from_matrix`` costs 0.1 ms a call.
+    """
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    pivots = (trace, m[0, 0], m[1, 1], m[2, 2])
+    k = int(np.argmax(pivots))
+    if k == 0:
+        w = 0.5 * math.sqrt(1.0 + trace)
+        f = 0.25 / w
+        q = ((m[2, 1] - m[1, 2]) * f, (m[0, 2] - m[2, 0]) * f, (m[1, 0] - m[0, 1]) * f, w)
+    else:
+        i, j, h = k - 1, k % 3, (k + 1) % 3
+        v = [0.0, 0.0, 0.0]
+        v[i] = 0.5 * math.sqrt(max(1.0 + 2.0 * m[i, i] - trace, 0.0))
+        f = 0.25 / v[i]
+        v[j] = (m[j, i] + m[i, j]) * f
+        v[h] = (m[h, i] + m[i, h]) * f
+        q = (*v, (m[h, j] - m[j, h]) * f)
+    out = np.array(q, dtype=float)
+    return out / math.sqrt(float(out @ out))
 
 
 # ------------------------------------------------------------ pipeline state
@@ -460,9 +541,25 @@ def align_state(state: OrientationState, rotation=None) -> tuple[OrientationStat
         q = None
     if q is None:
         return state, 0.0
+    if np.array_equal(q, IDENTITY):
+        return state, 0.0
     angle = float(angle_between(IDENTITY, q))
-    reference = make_continuous(multiply(q, state.reference))
+    reference = _turned(q, state.reference)
+    _make_continuous_in_place(reference)
     return state.replace(reference=reference, current=reference), angle
+
+
+def _turned(rotation, q) -> np.ndarray:
+    """``rotation * q_i`` for every row of ``q`` (n, 4), as a new C-ordered array.
+
+    One quaternion multiplying from the left is a 4x4 matrix: one pass over
+    ``q`` (numpy's einsum loop: no BLAS threads, about twice as fast as
+    :func:`multiply` at n = 1e6).
+    """
+    ax, ay, az, aw = (float(v) for v in rotation)
+    left = np.array([[aw, -az, ay, ax], [az, aw, -ax, ay], [-ay, ax, aw, az],
+                     [-ax, -ay, -az, aw]])
+    return np.einsum("ij,kj->ik", np.asarray(q, dtype=float), left)
 
 
 def state_figures(state: OrientationState, current=None) -> dict:
@@ -496,8 +593,25 @@ def edit_stage_state(edit_state, param=None):
     o = edit_state.orientation
     if o is None:
         return edit_state
-    current = edit_orientations(o.reference, o.indices, o.targets, param)
-    figures = {**edit_state.figures, **state_figures(o, current)}
+    if len(o.indices) == 0:
+        current = make_continuous(o.reference)
+        figures = state_figures(o, current)
+    else:
+        # the reference is unit (checked when read, turned by align) and the
+        # constraints sorted and unique (resolved): the figures follow from the
+        # corrections (correction_steps) instead of a pass over the result
+        current, angles = _edit(o.reference, o.indices, o.targets, param)
+        total, largest = correction_steps(param, o.indices, angles)
+        n = len(current)
+        gap = angle_between(current[o.indices], o.targets)
+        figures = {
+            "orientation_constraints": int(len(o.indices)),
+            "orientation_shape_deviation_rms": math.sqrt(total / max(n - 1, 1)),
+            "orientation_shape_deviation_max": largest,
+            "orientation_objective": total,
+            "orientation_constraint_error": float(gap.max()),
+        }
+    figures = {**edit_state.figures, **figures}
     return edit_state.replace(orientation=o.replace(current=current), figures=figures)
 
 

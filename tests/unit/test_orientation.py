@@ -240,3 +240,34 @@ def test_average_rotation_and_position_rotations():
     assert ori.angle_between(ori.matrix_to_quaternion([[c, -s], [s, c]]),
                              ori.exp([0, 0, 0.3])) < 1e-15
     assert ori.matrix_to_quaternion(np.eye(4)) is None
+
+
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
+@given(problems(), st.booleans())
+def test_report_figures_from_the_corrections_match_the_measured_ones(problem, by_arc):
+    """The laplace/shear report's shape deviation comes from the corrections' steps
+    (correction_steps); it must equal the angle of a_i^T a'_i measured on the result."""
+    reference, indices, targets = problem
+    n = len(reference)
+    rng = np.random.default_rng(n)
+    param = None
+    if by_arc:  # a non-decreasing parameter, with repeated values (zero-length steps)
+        param = np.cumsum(rng.choice([0.0, 0.5, 1.0], size=n))
+    out, angles = ori._edit(ori.make_continuous(reference), indices, targets, param)
+    total, largest = ori.correction_steps(param, indices, angles)
+    measured = ori.shape_deviation(reference, out)
+    assert total == pytest.approx(np.sum(measured**2), rel=1e-9, abs=1e-24)
+    assert largest == pytest.approx(measured.max(), rel=1e-7, abs=1e-12)
+
+
+def test_rotation_matrix_to_quaternion_matches_scipy():
+    """align's 3x3 rotation to a quaternion (Shepperd's method) against scipy, with
+    180-degree turns (where the trace is -1) and near them."""
+    rng = np.random.default_rng(7)
+    rotations = [Rotation.random(random_state=rng) for _ in range(300)]
+    for axis in (*np.eye(3), np.array([1.0, 1.0, 0.0]) / np.sqrt(2), np.ones(3) / np.sqrt(3)):
+        rotations += [Rotation.from_rotvec(a * axis) for a in (np.pi, np.pi - 1e-9, 1e-12, 0.0)]
+    for r in rotations:
+        q = ori.matrix_to_quaternion(r.as_matrix())
+        assert abs(np.linalg.norm(q) - 1) < 1e-15
+        assert ori.angle_between(q, r.as_quat()) < 1e-14
