@@ -24,12 +24,13 @@ import dataclasses
 import os
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
-from laptraj.errors import InputError, OutputError
+from laptraj.errors import InputError, LaptrajWarning, OutputError
 from laptraj.io.atomic import move_into_place
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.trajectory import Trajectory
@@ -54,6 +55,7 @@ class BagContext:
     frame_id: str
     names: tuple[str, ...]
     source: str
+    had_derivatives: bool = False  # recorded velocities (or accelerations) were read
 
 
 def is_bag_folder(path: str) -> bool:
@@ -154,7 +156,11 @@ def _read_topic(reader, source: str, options: ReadOptions, kind: str, storage: s
     columns, table, start_ns, frame = reader_fn(messages, source, topic)
     trajectory = Trajectory.from_table(columns, table, source, **options.layout)
     names = tuple(c for c in columns if c != "t")
-    context = BagContext(kind, storage, topic, msgtype, start_ns, frame, names, source)
+    if msgtype == JOINT_TRAJECTORY:
+        had = any(len(p.velocities) or len(p.accelerations) for p in messages[0][1].points)
+    else:
+        had = msgtype == JOINT_STATE and any(len(m.velocity) for _, m in messages)
+    context = BagContext(kind, storage, topic, msgtype, start_ns, frame, names, source, had)
     return Loaded(trajectory, "rosbag", context)
 
 
@@ -259,6 +265,10 @@ def write_path(path: str, output: Output, precision: int | None = None) -> None:
         raise InputError(f"{path}: a rosbag2 bag is a folder: give a folder name")
     if context.kind == "rosbag1" and not target.endswith(".bag"):
         raise InputError(f"{path}: a ROS 1 bag is a .bag file: give a name ending in .bag")
+    if output.velocities is None and context.had_derivatives:
+        warnings.warn(f"{context.source}: {context.topic}: velocities are not written: the edit "
+                      "changed the path, so the recorded ones no longer match it (add the "
+                      "retime stage to fill them)", LaptrajWarning, stacklevel=2)
     temp = tempfile.mkdtemp(prefix="." + os.path.basename(target) + ".", dir=parent)
     try:
         if context.kind == "rosbag1":
