@@ -46,7 +46,10 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
 
     TRAJECTORY is a file in any format listed under --format ('-' for stdin). The constraints file
     says which samples go where; the stages (default align,laplace,arap) do the
-    edit. Example:
+    edit. On a pose trajectory (qx,qy,qz,qw columns, or --orientation), align
+    turns the orientations with the positions, laplace (and shear) edit them
+    to meet orientation constraints exactly; arap and smooth act on the
+    positions and leave the orientations as laplace made them. Example:
 
         laptraj edit demo.csv -c demo.constraints.yaml -o edited.csv
     """

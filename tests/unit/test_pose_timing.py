@@ -111,6 +111,9 @@ def test_toppra_angular_rates_match_finite_differences():
     # the samples' orientations are passed, and the motion starts and ends at rest
     assert np.max(ori.angle_between(pose.orientations[[0, -1]], q[[0, -1]])) < 1e-12
     np.testing.assert_allclose(pose.angular_velocities[[0, -1]], 0.0, atol=1e-12)
+    knots = retime_pose(points, q, method="toppra", vmax=1.0, amax=2.0, at_knots=True,
+                        wmax=1.5, alphamax=30.0)
+    assert np.max(ori.angle_between(knots.orientations, q)) < 1e-12
 
 
 def test_rotation_in_place_without_times_is_refused():
