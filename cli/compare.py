@@ -220,7 +220,7 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     table = [compute_metrics(aligned.reference, run.points, resolved.indices, resolved.targets,
                              mu=mu, times=traj.times, axes=traj.coordinate_columns,
                              laplacian_weights=weights, original=traj.points,
-                             alignment=transform) for run in runs]
+                             alignment=transform, closed=resolved.closed) for run in runs]
     input_name = source_name(trajectory)
     figure = plot_trajectories(
         aligned.reference, [r.points for r in runs], resolved.indices, resolved.targets,

@@ -127,7 +127,8 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
         aligned, points, resolved.indices, resolved.targets, mu=mu, times=times,
         velocities=velocities, accelerations=accelerations,
         axes=trajectory.coordinate_columns, laplacian_weights=laplacian_weights(config),
-        original=trajectory.points, alignment=transform, resample=True)
+        original=trajectory.points, alignment=transform, resample=True,
+        closed=resolved.closed)
     if aligned_q is not None:
         values.update(pose_metrics(result, aligned_q, resolved))
     if resolved.kinds & GEOMETRIC_KINDS:

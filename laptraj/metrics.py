@@ -161,9 +161,12 @@ def discrete_frechet(p, q, *, max_cells: int | None = None) -> float:
     return float(prev[n])
 
 
-def path_length(points) -> float:
-    """Length of the polyline through the samples, shape ``(n, d)`` in."""
+def path_length(points, closed: bool = False) -> float:
+    """Length of the polyline through the samples, shape ``(n, d)`` in (``closed``: of
+    the loop, the closing segment from the last sample to the first included)."""
     points = np.asarray(points, dtype=float)
+    if closed:
+        points = np.vstack((points, points[:1]))
     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
 
@@ -323,6 +326,7 @@ def compute_metrics(
     original=None,
     alignment=None,
     resample: bool = False,
+    closed: bool = False,
 ) -> dict[str, Any]:
     """Every measure of how far ``result`` is from ``reference``.
 
@@ -362,6 +366,13 @@ def compute_metrics(
         (``comparison`` says so). Constraint errors are then the distances
         of the targets from the result's polyline, and timing keys use the
         result as given. Without it, different sample counts are an error.
+    closed : bool
+        Both are loops (``closed: true``): the angle, length and ``arap_cost``
+        measures have a term at every sample (neighbours taken cyclically),
+        the Laplacian is the cycle's, path lengths include the closing
+        segment ``p[0] - p[n-1]``, and resampling runs around the loop (a
+        timed lap that ends at its first sample is matched to the
+        reference's samples along the whole loop).
 
     Returns
     -------
@@ -381,16 +392,16 @@ def compute_metrics(
     """
     reference = _points(reference, "reference")
     timed_result = _points(result, "result")
-    result, comparison = _matched(reference, timed_result, resample)
+    result, comparison = _matched(reference, timed_result, resample, closed)
     n, d = reference.shape
     out: dict[str, Any] = dict.fromkeys(METRIC_KEYS)
     out["samples"] = n
     out["comparison"] = comparison
     out.update(_constraint_errors(result, indices, targets,
                                   None if timed_result is result else timed_result))
-    out.update(_shape_measures(result, reference, mu, laplacian_weights))
-    out["path_length"] = path_length(result)
-    out["reference_path_length"] = path_length(reference)
+    out.update(_shape_measures(result, reference, mu, laplacian_weights, closed))
+    out["path_length"] = path_length(result, closed)
+    out["reference_path_length"] = path_length(reference, closed)
     if out["reference_path_length"] > 0:
         out["path_length_ratio"] = out["path_length"] / out["reference_path_length"]
     out["hausdorff"] = hausdorff_distance(result, reference)
@@ -413,12 +424,15 @@ def compute_metrics(
     return _strict(out)
 
 
-def _matched(reference: np.ndarray, result: np.ndarray, resample: bool):
-    """``(result, comparison)``: the result sample by sample, or resampled by arc length."""
+def _matched(reference: np.ndarray, result: np.ndarray, resample: bool, closed: bool = False):
+    """``(result, comparison)``: the result sample by sample, or resampled by arc length
+    (``closed``: along the whole loop, the closing segment included)."""
     if resample and result.shape[1] == reference.shape[1] and len(result) != len(reference):
         comparison = (f"arc-length resampling of the result's {len(result)} samples onto the "
                       f"reference's {len(reference)}")
-        return resample_by_arc_length(result, arc_fractions(reference)), comparison
+        loop = np.vstack((reference, reference[:1])) if closed else reference
+        fractions = arc_fractions(loop)[: len(reference)]
+        return resample_by_arc_length(result, fractions), comparison
     if result.shape != reference.shape:
         raise InputError(f"the result has {len(result)} samples of {result.shape[1]} "
                          f"coordinates, the reference {len(reference)} of {reference.shape[1]}; "
@@ -427,21 +441,30 @@ def _matched(reference: np.ndarray, result: np.ndarray, resample: bool):
 
 
 def _shape_measures(result: np.ndarray, reference: np.ndarray, mu: float,
-                    laplacian_weights: str) -> dict[str, Any]:
-    """Angle and length deviations, eq 21's cost (d >= 2, n >= 3) and the Laplacian deviation."""
+                    laplacian_weights: str, closed: bool = False) -> dict[str, Any]:
+    """Angle and length deviations, eq 21's cost (d >= 2, n >= 3) and the Laplacian deviation
+    (``closed``: the loop's terms and the cycle Laplacian)."""
     from laptraj.solvers import arap as arap_module
     from laptraj.stages.laplace import laplacian_matrix
 
     out: dict[str, Any] = {}
     n, d = reference.shape
     if d >= 2 and n >= 3:
-        theta = arap_module.angle_deviations(result, reference)
-        gamma = arap_module.ratio_deviations(result, reference)
+        theta = arap_module.angle_deviations(result, reference, closed)
+        gamma = arap_module.ratio_deviations(result, reference, closed)
         out["angle_deviation_rms"], out["angle_deviation_max"] = _rms_max(theta)
         out["length_deviation_rms"], out["length_deviation_max"] = _rms_max(gamma)
-        out["arap_cost"] = arap_module.arap_cost(result, reference, mu)
+        out["arap_cost"] = arap_module.arap_cost(result, reference, mu, closed)
     out["mu"] = float(mu)
-    delta = np.asarray(laplacian_matrix(reference, laplacian_weights) @ (result - reference))
+    if closed and n >= 3:
+        from laptraj.solvers.constrained import coefficients
+        from laptraj.solvers.qp import laplacian_operator
+
+        a, b = coefficients(reference, laplacian_weights, True)
+        operator = laplacian_operator(a, b, np.ones(n, dtype=bool), True)
+    else:
+        operator = laplacian_matrix(reference, laplacian_weights)
+    delta = np.asarray(operator @ (result - reference))
     out["laplacian_deviation_rms"], out["laplacian_deviation_max"] = _rms_max(
         np.linalg.norm(delta, axis=1))
     return out

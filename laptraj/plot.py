@@ -136,7 +136,8 @@ def plot_trajectories(
     system : laptraj.constraints.System, optional
         Draw its obstacles (red), tolerance balls (blue circles), regions
         (green boxes) and bounds (dashed box) in the spatial panels (3-D:
-        their projections).
+        their projections). When it is ``closed`` the paths are drawn as
+        loops, back to their first sample.
     orientations : (array-like, sequence of array-like or None), optional
         Pose trajectories: the reference's unit quaternions ``(n, 4)`` (x, y,
         z, w) and each result's (or None); drawn below the path as the three
@@ -183,7 +184,8 @@ def plot_trajectories(
             shown = _thin(len(original), idx)
             ax.plot(_coords(original, a, shown), original[shown, b], label=original_label,
                     **_ORIGINAL_STYLE)
-        _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label)
+        _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label,
+                   closed=system is not None and system.closed)
         if system is not None and a is not None:
             _draw_constraints(ax, system, a, b)
         if executed is not None:
@@ -366,12 +368,19 @@ def _coords(points: np.ndarray, a: int | None, rows: np.ndarray) -> np.ndarray:
     return rows.astype(float) if a is None else points[rows, a]
 
 
-def _draw_path(ax, reference, results, idx, targets, a, b, colors, labels, reference_label):
-    rows = _thin(len(reference), idx)
+def _draw_path(ax, reference, results, idx, targets, a, b, colors, labels, reference_label,
+               closed=False):
+    loop = closed and a is not None  # a loop's closing segment, in the spatial panels
+
+    def drawn(n: int) -> np.ndarray:
+        rows = _thin(n, idx)
+        return np.append(rows, 0) if loop else rows
+
+    rows = drawn(len(reference))
     ax.plot(_coords(reference, a, rows), reference[rows, b], label=reference_label,
             **_REFERENCE_STYLE)
     for k, (points, color, label) in enumerate(zip(results, colors, labels, strict=True)):
-        rows = _thin(len(points), idx)
+        rows = drawn(len(points))
         ax.plot(_coords(points, a, rows), points[rows, b], color=color, linewidth=1.6,
                 linestyle=_LINESTYLES[k % len(_LINESTYLES)], label=label, zorder=2)
     if targets is not None:

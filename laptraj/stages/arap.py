@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj.errors import ConstraintError
 from laptraj.stages.base import EditState, Param, Stage
 
 #: The solvers of :func:`laptraj.solvers.arap.arap` (its ``METHODS``), named here so
@@ -20,9 +21,25 @@ from laptraj.stages.base import EditState, Param, Stage
 METHODS = ("relaxed", "relaxed-fast", "svd")
 
 
+#: Kinds that ARAP on a loop does not keep yet (``closed: true`` with them is refused).
+_NOT_ON_A_LOOP = ("ball", "region", "direction", "bounds", "obstacle")
+
+
+def _check_loop(system) -> None:
+    """A closed path: only exact targets (and holds) are kept by ARAP on a loop."""
+    if system is None or not system.closed:
+        return
+    for kind in _NOT_ON_A_LOOP:
+        if kind in system.kinds:
+            raise ConstraintError(f"stage 'arap' does not support {kind} constraints on a "
+                                  "closed path (closed: true); use --stages align,laplace "
+                                  "with them, or leave out closed: true")
+
+
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     from laptraj.solvers.arap import arap
 
+    _check_loop(state.system)
     start = np.array(state.points, dtype=float)
     start[state.indices] = state.targets
     points, report = arap(

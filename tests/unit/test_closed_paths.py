@@ -288,3 +288,19 @@ def test_default_pipeline_on_a_loop_keeps_the_closing_segment_shape():
     # the loop's own objective is lower for the closed edit than for the open one
     assert (arap_cost(results[True], reference, MU, closed=True)
             < arap_cost(results[False], reference, MU, closed=True))
+
+
+def test_arap_refuses_inequality_kinds_on_a_loop():
+    """ARAP on a loop keeps exact targets only: with a tolerance ball the stage refuses
+    (whatever the pipeline's own check of the kinds allows)."""
+    from laptraj.stages.arap import STAGE
+    from laptraj.stages.base import EditState
+
+    trajectory = loop_trajectory()
+    text = ("constraints:\n  - {index: 0, offset: [0.3, 0.2], tolerance: 0.01}\n"
+            "closed: true\n")
+    system = resolve(read_constraints(io.StringIO(text), "c.yaml"), trajectory)
+    state = EditState.start(trajectory.points, system.indices, system.targets, system=system)
+    with pytest.raises(ConstraintError, match="stage 'arap' does not support ball constraints "
+                                              r"on a closed path \(closed: true\)"):
+        STAGE.run(state, STAGE.defaults())
