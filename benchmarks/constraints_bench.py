@@ -14,9 +14,10 @@ runs through both, clearance 0.1.
 * peer: the convex problem of one obstacle linearisation (the tolerance
   ball, a region and the half-spaces of both obstacles at the convex
   optimum) written in cvxpy the way the ELTE code writes its problems
-  (dense Laplacian, ``cp.sum_squares``), solved by cvxpy's Clarabel,
-  against laptraj's sparse, scaled formulation: objective agreement and
-  speed.
+  (dense Laplacian, ``cp.sum_squares``, the objective normalised by a
+  constant so that the solver's tolerances apply), solved by cvxpy's
+  Clarabel with its default tolerances, against laptraj's sparse, scaled
+  formulation: objective agreement and speed.
 """
 
 from __future__ import annotations
@@ -178,6 +179,8 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
 
     L = qp.laplacian_operator(a, b, np.ones(n, dtype=bool), False).toarray()
     delta = L @ points
+    move = float(np.abs(system.balls[0].center - points[system.balls[0].index]).max())
+    weight = n**3 / move**2
 
     def peer():
         X = cp.Variable((n, d))
@@ -188,13 +191,18 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
         point = cp.multiply((1 - h.t)[:, None], X[h.index]) + cp.multiply(h.t[:, None],
                                                                             X[h.other])
         cons += [cp.sum(cp.multiply(h.normals, point), axis=1) >= h.offsets]
-        prob = cp.Problem(cp.Minimize(cp.sum_squares(L @ X - delta)), cons)
-        # Clarabel's default tolerances are absolute (1e-8) against an
-        # objective of about 1e-7 here: tightened, or the peer's optimum is off
-        # by percents.
-        prob.solve(solver="CLARABEL", tol_gap_abs=1e-14, tol_gap_rel=1e-12, tol_feas=1e-12,
-                   tol_ktratio=1e-10)
-        return prob.value
+        # The objective (about 6e-7 here) is normalised by its natural size,
+        # (s / n^1.5)^2 with s the goal's move (problem data only): left as
+        # it is, it lies below Clarabel's absolute tolerances (1e-8), and
+        # even with those tightened to 1e-14 the solver stops
+        # "optimal_inaccurate" 2.8 % above the optimum, with the tolerance
+        # ball not active (a Lagrangian lower bound from a dense solve
+        # certifies laptraj's value to 1e-8). Default tolerances otherwise.
+        prob = cp.Problem(cp.Minimize(weight * cp.sum_squares(L @ X - delta)), cons)
+        prob.solve(solver="CLARABEL")
+        if prob.status != "optimal":
+            raise RuntimeError(f"cvxpy: {prob.status}")
+        return prob.value / weight
 
     peer_value = peer()
     t_peer = time_call(peer, budget=budget, min_repeats=1, cap=60.0)

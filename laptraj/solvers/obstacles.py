@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from laptraj.errors import SolverError
-from laptraj.solvers.qp import Halfspaces, Problem, objective, solve
+from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objective, solve
 
 #: Relative objective change, and largest step in units of the edit's size,
 #: that count as converged: a little above the noise floor of the inner
@@ -46,7 +46,8 @@ def segment_distances(points: np.ndarray, obstacle, closed: bool = False):
     """Distance of each segment to the obstacle and the nearest segment point.
 
     Returns ``(distance (m,), nearest (m, d), t (m,))`` for the ``m = n - 1``
-    segments (``n`` when ``closed``), signed: negative inside.
+    segments (``n`` when ``closed``), signed: negative inside. Both shapes
+    are exact in closed form (see :func:`_box_segment_t` for a box).
     """
     p0 = points
     p1 = np.roll(points, -1, axis=0)
@@ -58,35 +59,52 @@ def segment_distances(points: np.ndarray, obstacle, closed: bool = False):
         t = np.clip(np.einsum("ij,ij->i", obstacle.center - p0, e) / np.where(ee > 0, ee, 1.0),
                     0.0, 1.0)
     else:
-        t = _golden(lambda tt: _box_distance(p0 + tt[:, None] * e, obstacle), len(e))
+        t = _box_segment_t(p0, e, obstacle.lo, obstacle.hi)
     nearest = p0 + t[:, None] * e
     return obstacle.distance(nearest), nearest, t
 
 
-def _box_distance(x, obstacle):
-    below, above = obstacle.lo - x, x - obstacle.hi
-    outside = np.linalg.norm(np.maximum(np.maximum(below, above), 0.0), axis=-1)
+def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The point ``t`` in [0, 1] of each segment ``p0 + t e`` nearest to the box (deepest inside).
+
+    The signed distance along a segment is convex in ``t``. Outside the box
+    its square is piecewise quadratic between the at most ``2 d`` slab
+    crossings (each coordinate below, inside or above its slab): the
+    minimum is at a crossing, an end, or the stationary point of one
+    piece. Inside, the depth is the smallest of ``2 d`` linear functions
+    (the distances to the faces): its maximum is at an end or where two of
+    them cross. The signed distance is evaluated at all those candidates
+    and the smallest taken: exact, with no iteration.
+    """
+    m, d = p0.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = np.concatenate([(lo - p0) / e, (hi - p0) / e], axis=1)      # (m, 2d)
+    cross = np.clip(np.where(np.isfinite(cross), cross, 0.0), 0.0, 1.0)
+    knots = np.sort(np.concatenate([np.zeros((m, 1)), cross, np.ones((m, 1))], axis=1))
+    left, right = knots[:, :-1], knots[:, 1:]                               # (m, 2d+1)
+    x_mid = p0[:, None] + (0.5 * (left + right))[..., None] * e[:, None]   # (m, 2d+1, d)
+    bound = np.where(x_mid < lo, lo, np.where(x_mid > hi, hi, np.nan))
+    outside = ~np.isnan(bound)
+    gap = np.where(outside, p0[:, None] - np.where(outside, bound, 0.0), 0.0)
+    ee = np.where(outside, e[:, None] ** 2, 0.0).sum(axis=-1)
+    ge = (gap * e[:, None]).sum(axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stationary = np.where(ee > 0, -ge / ee, left)
+    stationary = np.clip(stationary, left, right)
+    # Inside: face distances f_k(t) = alpha_k + beta_k t; where pairs cross.
+    alpha = np.concatenate([p0 - lo, hi - p0], axis=1)                      # (m, 2d)
+    beta = np.concatenate([e, -e], axis=1)
+    k1, k2 = np.triu_indices(2 * d, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        meet = (alpha[:, k1] - alpha[:, k2]) / (beta[:, k2] - beta[:, k1])
+    meet = np.clip(np.where(np.isfinite(meet), meet, 0.0), 0.0, 1.0)
+    candidates = np.concatenate([knots, stationary, meet], axis=1)          # (m, K)
+    x = p0[:, None] + candidates[..., None] * e[:, None]
+    below, above = lo - x, x - hi
+    out = np.sqrt(np.sum(np.maximum(np.maximum(below, above), 0.0) ** 2, axis=-1))
     depth = np.min(np.minimum(-below, -above), axis=-1)
-    return np.where(outside > 0, outside, -np.maximum(depth, 0.0))
-
-
-def _golden(f, m, iterations: int = 60):
-    """Minimiser over [0, 1] of a convex function (vectorised over m segments)."""
-    lo, hi = np.zeros(m), np.ones(m)
-    r = (np.sqrt(5.0) - 1.0) / 2.0
-    x1, x2 = hi - r * (hi - lo), lo + r * (hi - lo)
-    f1, f2 = f(x1), f(x2)
-    for _ in range(iterations):
-        left = f1 <= f2
-        hi = np.where(left, x2, hi)
-        lo = np.where(left, lo, x1)
-        x2n = np.where(left, x1, lo + r * (hi - lo))
-        x1n = np.where(left, hi - r * (hi - lo), x2)
-        x1, x2 = x1n, x2n
-        f1, f2 = f(x1), f(x2)
-    t = 0.5 * (lo + hi)
-    ends = np.stack([f(np.zeros(m)), f(t), f(np.ones(m))])
-    return np.choose(np.argmin(ends, axis=0), [np.zeros(m), t, np.ones(m)])
+    signed = np.where(out > 0, out, -np.maximum(depth, 0.0))
+    return candidates[np.arange(m), np.argmin(signed, axis=1)]
 
 
 def _centre(obstacle) -> np.ndarray:
@@ -116,7 +134,7 @@ def _perpendicular(e: np.ndarray) -> np.ndarray:
 
 
 def linearise(points: np.ndarray, obstacles, clearance: float, active: list[np.ndarray],
-              closed: bool = False) -> Halfspaces:
+              closed: bool = False, segments: list | None = None) -> Halfspaces:
     """Half-spaces for the active segments of every obstacle at ``points``.
 
     Each active segment gives the first-order expansion of its distance to
@@ -124,14 +142,17 @@ def linearise(points: np.ndarray, obstacles, clearance: float, active: list[np.n
     ``t`` and ``n`` from the segment's nearest point (the envelope theorem
     makes this the exact linearisation); each end sample gives its own
     tangent half-space. A segment inside the obstacle gets the side of its
-    run (see :func:`_sides`) on both end samples.
+    run (see :func:`_sides`) on both end samples. ``segments``: the
+    :func:`segment_distances` of every obstacle at ``points``, when known.
     """
     n, d = points.shape
+    if segments is None:
+        segments = [segment_distances(points, ob, closed) for ob in obstacles]
     idx, other, ts, normals, offsets = [], [], [], [], []
-    for ob, segs in zip(obstacles, active, strict=True):
+    for ob, segs, found in zip(obstacles, active, segments, strict=True):
         if not len(segs):
             continue
-        dist, nearest, t = segment_distances(points, ob, closed)
+        dist, nearest, t = found
         dist, nearest, t = dist[segs], nearest[segs], t[segs]
         normal = _normals(nearest, ob)
         inside = (dist <= 0) | (np.linalg.norm(normal, axis=1) == 0)
@@ -198,7 +219,16 @@ def clearances(points: np.ndarray, obstacles, closed: bool = False) -> np.ndarra
     return np.array([float(segment_distances(points, ob, closed)[0].min()) for ob in obstacles])
 
 
-def _extrapolate(problem, old, new, value, accept, obstacles, clearance, closed):
+class _Iterate:
+    """A candidate path with its objective and its segment distances, computed once."""
+
+    def __init__(self, points, value, obstacles, closed):
+        self.points, self.value = points, value
+        self.segments = [segment_distances(points, ob, closed) for ob in obstacles]
+        self.clearance = min(float(found[0].min()) for found in self.segments)
+
+
+def _extrapolate(value_of, old, new: _Iterate, accept, obstacles, clearance, closed) -> _Iterate:
     """Longer steps along the last one while they stay feasible and lower the objective.
 
     The tangent half-spaces ignore the curvature of the obstacle, so a
@@ -206,32 +236,38 @@ def _extrapolate(problem, old, new, value, accept, obstacles, clearance, closed)
     step while every constraint still holds (``accept``) and the objective
     falls recovers most of that (each accepted point is feasible and lower).
     """
-    step = new - old
-    best, best_value = new, value
+    step = new.points - old
+    best = new
     factor = 2.0
     for _ in range(EXTRAPOLATIONS):
         trial = old + factor * step
-        if not (np.all(clearances(trial, obstacles, closed) >= clearance) and accept(trial)):
+        trial_value = value_of(trial)
+        if trial_value >= best.value:
             break
-        trial_value = objective(problem, trial)
-        if trial_value >= best_value:
+        candidate = _Iterate(trial, trial_value, obstacles, closed)
+        if not (candidate.clearance >= clearance and accept(trial)):
             break
-        best, best_value = trial, trial_value
+        best = candidate
         factor *= 2.0
-    return best, best_value
+    return best
 
 
 def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, closed: bool = False,
                          accept=None, tol: float = TOL, step_tol: float = STEP_TOL,
                          max_iterations: int = MAX_ITERATIONS):
     """Local optimum of the convex problem plus keep-out sets; (points, figures)."""
+    operator = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+
+    def value_of(points):
+        return objective(problem, points, operator)
+
     points, info = solve(problem)
     figures = {"scp_iterations": 0, "qp_iterations": info["iterations"],
                "scp_converged": True, "scp_objective_change": 0.0}
-    gaps = clearances(points, obstacles, closed) - clearance
-    if np.all(gaps >= 0):
+    current = _Iterate(points, value_of(points), obstacles, closed)
+    if current.clearance >= clearance:
         # The convex optimum is clear: it is the global optimum.
-        figures["objective"] = objective(problem, points)
+        figures["objective"] = current.value
         return points, figures
     scale = max(float(np.max(np.ptp(problem.reference, axis=0))), 1e-300)
     best = None
@@ -239,31 +275,31 @@ def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, close
     previous = None
     history: list[float] = []
     for iteration in range(1, max_iterations + 1):
+        points = current.points
         step = 0.0 if previous is None else float(np.abs(points - previous).max())
         for k, ob in enumerate(obstacles):
-            dist = segment_distances(points, ob, closed)[0]
             margin = clearance + max(_size(ob), 4.0 * step)
-            near = np.flatnonzero(dist < margin)
+            near = np.flatnonzero(current.segments[k][0] < margin)
             active[k] = np.union1d(active[k], near)
-        halfspaces = linearise(points, obstacles, clearance, active, closed)
+        halfspaces = linearise(points, obstacles, clearance, active, closed, current.segments)
         new, info = solve(problem, halfspaces)
         figures["qp_iterations"] += info["iterations"]
-        value = objective(problem, new)
+        found = _Iterate(new, value_of(new), obstacles, closed)
         if accept is not None:
-            new, value = _extrapolate(problem, points, new, value, accept, obstacles, clearance,
-                                      closed)
-        clear = bool(np.all(clearances(new, obstacles, closed) >= clearance * (1 - 1e-12)
-                            - 1e-12 * scale))
+            found = _extrapolate(value_of, points, found, accept, obstacles, clearance, closed)
+        new, value = found.points, found.value
+        clear = bool(found.clearance >= clearance * (1 - 1e-12) - 1e-12 * scale)
         moved = float(np.abs(new - points).max())
         edit = max(float(np.abs(new - problem.reference).max()), 1e-300)
         change = abs(history[-1] - value) / max(value, 1e-300) if history else np.inf
         history.append(value)
-        previous, points = points, new
+        previous, current = points, found
         figures.update(scp_iterations=iteration, scp_objective_change=float(change),
                        scp_step=moved / edit, objective=value)
         if clear and (best is None or value <= best[1]):
-            best = points, value
+            best = new, value
         if clear and change <= tol and moved <= step_tol * edit:
+            points = new
             break
     else:
         figures["scp_converged"] = False

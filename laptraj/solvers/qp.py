@@ -145,9 +145,13 @@ def laplacian_operator(a, b, rows, closed: bool):
     return L[np.flatnonzero(rows)]
 
 
-def objective(problem: Problem, points: np.ndarray) -> float:
-    """The objective's value at ``points`` (unscaled)."""
-    L = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+def objective(problem: Problem, points: np.ndarray, operator=None) -> float:
+    """The objective's value at ``points`` (unscaled).
+
+    ``operator``: the problem's :func:`laplacian_operator`, when already built.
+    """
+    L = operator if operator is not None else laplacian_operator(
+        problem.a, problem.b, problem.rows, problem.closed)
     move = points - problem.reference
     value = float(np.sum((L @ move) ** 2))
     if len(problem.soft) and problem.soft_penalties is not None:
