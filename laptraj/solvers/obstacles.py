@@ -69,12 +69,12 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
 
     The signed distance along a segment is convex in ``t``. Outside the box
     its square is piecewise quadratic between the at most ``2 d`` slab
-    crossings (each coordinate below, inside or above its slab): the
-    minimum is at a crossing, an end, or the stationary point of one
-    piece. Inside, the depth is the smallest of ``2 d`` linear functions
-    (the distances to the faces): its maximum is at an end or where two of
-    them cross. The signed distance is evaluated at all those candidates
-    and the smallest taken: exact, with no iteration.
+    crossings (each coordinate below, inside or above its slab), so its
+    minimum is the smallest of the pieces' minima (each piece's stationary
+    point clipped to the piece). A segment that reaches the box has its
+    depth there, the smallest of ``2 d`` linear functions (the distances to
+    the faces): its maximum is at an end or where two of them cross. Exact,
+    with no iteration.
     """
     m, d = p0.shape
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -83,28 +83,30 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
     knots = np.sort(np.concatenate([np.zeros((m, 1)), cross, np.ones((m, 1))], axis=1))
     left, right = knots[:, :-1], knots[:, 1:]                               # (m, 2d+1)
     x_mid = p0[:, None] + (0.5 * (left + right))[..., None] * e[:, None]   # (m, 2d+1, d)
-    bound = np.where(x_mid < lo, lo, np.where(x_mid > hi, hi, np.nan))
-    outside = ~np.isnan(bound)
-    gap = np.where(outside, p0[:, None] - np.where(outside, bound, 0.0), 0.0)
+    bound = np.where(x_mid < lo, lo, np.where(x_mid > hi, hi, x_mid))
+    outside = bound != x_mid
     ee = np.where(outside, e[:, None] ** 2, 0.0).sum(axis=-1)
-    ge = (gap * e[:, None]).sum(axis=-1)
+    ge = np.where(outside, (p0[:, None] - bound) * e[:, None], 0.0).sum(axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        stationary = np.where(ee > 0, -ge / ee, left)
-    stationary = np.clip(stationary, left, right)
-    # Inside: face distances f_k(t) = alpha_k + beta_k t; where pairs cross.
-    alpha = np.concatenate([p0 - lo, hi - p0], axis=1)                      # (m, 2d)
-    beta = np.concatenate([e, -e], axis=1)
-    k1, k2 = np.triu_indices(2 * d, 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        meet = (alpha[:, k1] - alpha[:, k2]) / (beta[:, k2] - beta[:, k1])
-    meet = np.clip(np.where(np.isfinite(meet), meet, 0.0), 0.0, 1.0)
-    candidates = np.concatenate([knots, stationary, meet], axis=1)          # (m, K)
-    x = p0[:, None] + candidates[..., None] * e[:, None]
-    below, above = lo - x, x - hi
-    out = np.sqrt(np.sum(np.maximum(np.maximum(below, above), 0.0) ** 2, axis=-1))
-    depth = np.min(np.minimum(-below, -above), axis=-1)
-    signed = np.where(out > 0, out, -np.maximum(depth, 0.0))
-    return candidates[np.arange(m), np.argmin(signed, axis=1)]
+        t = np.clip(np.where(ee > 0, -ge / ee, left), left, right)
+    x = p0[:, None] + t[..., None] * e[:, None]
+    gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+    best = np.argmin(np.einsum("mkd,mkd->mk", gap, gap), axis=1)
+    t = t[np.arange(m), best]
+    reach = np.flatnonzero(~outside.any(axis=-1).all(axis=1))       # a piece inside
+    if len(reach):
+        # Inside: face distances f_k(t) = alpha_k + beta_k t; ends and crossings.
+        q, f = p0[reach], e[reach]
+        alpha = np.concatenate([q - lo, hi - q], axis=1)                    # (r, 2d)
+        beta = np.concatenate([f, -f], axis=1)
+        k1, k2 = np.triu_indices(2 * d, 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            meet = (alpha[:, k1] - alpha[:, k2]) / (beta[:, k2] - beta[:, k1])
+        meet = np.clip(np.where(np.isfinite(meet), meet, 0.0), 0.0, 1.0)
+        cand = np.concatenate([np.zeros((len(reach), 1)), np.ones((len(reach), 1)), meet], axis=1)
+        depth = np.min(alpha[:, None] + cand[..., None] * beta[:, None], axis=-1)
+        t[reach] = cand[np.arange(len(reach)), np.argmax(depth, axis=1)]
+    return t
 
 
 def _centre(obstacle) -> np.ndarray:

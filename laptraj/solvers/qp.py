@@ -226,132 +226,211 @@ def _objective_rows(problem, least_squares, scale, norm_power, residual_power):
     return LI, np.zeros(LI.shape[0]), c_r, w_r, qdiag, q
 
 
+class _Rows:
+    """The constraint rows of one problem, built once and reused by every solve.
+
+    Each right-hand side here is an unscaled vector (a solve divides it by
+    its length scale ``s``), and the columns of the samples held exactly are
+    already eliminated (their displacement ``y_fixed``, unscaled, moved to
+    the right-hand side). ``zero``: the direction equalities; ``nn``: the
+    direction signs, regions and bounds; ``soc``: one block per tolerance
+    ball; each ``(A over the free unknowns (CSC), b)`` or None.
+    """
+
+    def __init__(self, problem: Problem):
+        import scipy.sparse as sp
+
+        P = problem.reference
+        n, d = P.shape
+        N = n * d
+        zero_A, zero_b, nn_A, nn_b = [], [], [], []
+
+        def rows_of(entries, m):
+            r, c, v = (np.concatenate(x) if x else np.zeros(0)
+                       for x in zip(*entries, strict=True))
+            return sp.csr_matrix((v, (r.astype(np.intp), c.astype(np.intp))), shape=(m, N))
+
+        # Directions: B^T (w) = 0 (d - 1 rows) and u . w >= 0, w = p_{i+1} - p_i.
+        if problem.directions:
+            zr: list[Any] = []
+            nr: list[Any] = []
+            zb: list[Any] = []
+            nb: list[Any] = []
+            for dr in problem.directions:
+                i = dr.index
+                j = (i + 1) % n
+                u = dr.unit
+                basis = _complement(u)
+                dp = P[j] - P[i]
+                ci, cj = i * d + np.arange(d), j * d + np.arange(d)
+                for m in range(basis.shape[1]):
+                    row = len(zb)
+                    zr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
+                               np.concatenate([basis[:, m], -basis[:, m]])))
+                    zb.append(-basis[:, m] @ dp)
+                row = len(nb)
+                nr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
+                           np.concatenate([-u, u])))
+                nb.append(u @ dp)
+            if zb:
+                zero_A.append(rows_of(zr, len(zb)))
+                zero_b.append(np.array(zb))
+            nn_A.append(rows_of(nr, len(nb)))
+            nn_b.append(np.array(nb))
+        # Boxes: y <= (hi - P)/s, -y <= (P - lo)/s, for regions and the bounds.
+        boxes = [(np.array([r.index]), r.lo, r.hi) for r in problem.regions]
+        bounds: Any = problem.bounds
+        if bounds is not None:
+            boxes.append((np.arange(n), bounds.lo, bounds.hi))
+        for idx, lo, hi in boxes:
+            cols = (idx[:, None] * d + np.arange(d)).ravel()
+            m = len(cols)
+            eye = sp.csr_matrix((np.ones(m), (np.arange(m), cols)), shape=(m, N))
+            nn_A += [eye, -eye]
+            nn_b += [(hi - P[idx]).ravel(), (P[idx] - lo).ravel()]
+        # Balls: (r/s, (P_i - c)/s + y_i) in the second-order cone.
+        soc = []
+        for ball in problem.balls:
+            cols = ball.index * d + np.arange(d)
+            soc.append(([sp.csr_matrix((-np.ones(d), (np.arange(1, d + 1), cols)),
+                                       shape=(d + 1, N))],
+                        [np.concatenate([[ball.radius], P[ball.index] - ball.center])]))
+        # The samples held exactly.
+        fixed_cols = (problem.fixed[:, None] * d + np.arange(d)).ravel()
+        self.free = np.ones(N, dtype=bool)
+        self.free[fixed_cols] = False
+        self.y_fixed = np.zeros(N)
+        if len(problem.fixed):
+            self.y_fixed[fixed_cols] = (problem.fixed_targets - P[problem.fixed]).ravel()
+        self.nfree = int(self.free.sum())
+        self.column = np.full(N, -1, dtype=np.intp)
+        self.column[self.free] = np.arange(self.nfree)
+        self.zero = self._reduce(zero_A, zero_b)
+        self.nn = self._reduce(nn_A, nn_b)
+        self.soc = [self._reduce(A, bvec) for A, bvec in soc]
+        self.laplacian: dict = {}
+
+    def _reduce(self, A_list, b_list):
+        import scipy.sparse as sp
+
+        if not A_list:
+            return None
+        A = sp.vstack(A_list, format="csc")
+        free = self.free
+        return A[:, free], np.concatenate(b_list) - A[:, ~free] @ self.y_fixed[~free]
+
+    def halfspaces(self, halfspaces: Halfspaces | None, P: np.ndarray, d: int):
+        """The rows ``-n . y_pt <= n . P_pt - h`` over the free unknowns (b unscaled)."""
+        import scipy.sparse as sp
+
+        if halfspaces is None or not len(halfspaces.index):
+            return None
+        m = len(halfspaces.index)
+        normals = halfspaces.normals
+        cols = (halfspaces.index[:, None] * d + np.arange(d)).ravel()
+        vals = -normals.ravel()
+        if halfspaces.other is not None and halfspaces.t is not None:
+            t = halfspaces.t[:, None]
+            cols = np.concatenate([cols, (halfspaces.other[:, None] * d + np.arange(d)).ravel()])
+            vals = np.concatenate([-(normals * (1 - t)).ravel(), -(normals * t).ravel()])
+        rows = np.tile(np.repeat(np.arange(m), d), len(cols) // (m * d))
+        bvec = np.einsum("ij,ij->i", normals, halfspaces.points(P)) - halfspaces.offsets
+        mapped = self.column[cols]
+        held = mapped < 0
+        if held.any():
+            # The held samples' part, -n . y_fixed, moves to the right-hand side.
+            np.subtract.at(bvec, rows[held], vals[held] * self.y_fixed[cols[held]])
+        keep = ~held
+        A = sp.csc_matrix((vals[keep], (rows[keep], mapped[keep])), shape=(m, self.nfree))
+        return A, bvec
+
+
+def _rows(problem: Problem) -> _Rows:
+    """The problem's :class:`_Rows`, built on its first solve.
+
+    Kept on the problem object, which is not to be changed in place once
+    solved (a copy made with ``dataclasses.replace`` builds its own).
+    """
+    rows = problem.__dict__.get("_rows")
+    if rows is None:
+        rows = problem.__dict__["_rows"] = _Rows(problem)
+    return rows
+
+
+def _pad(A, width: int):
+    """The CSC matrix ``A`` with zero columns appended up to ``width``."""
+    import scipy.sparse as sp
+
+    A = A.tocsc()
+    extra = width - A.shape[1]
+    indptr = np.concatenate([A.indptr, np.full(extra, A.indptr[-1])])
+    return sp.csc_matrix((A.data, A.indices, indptr), shape=(A.shape[0], width))
+
+
 def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None):
     import scipy.sparse as sp
 
     cl = clarabel()
     P = problem.reference
     n, d = P.shape
-    N = n * d
     scale = _length_scale(problem, halfspaces)
     if least_squares is not None:
         scale = max(scale, float(least_squares.scale))
+    rows = _rows(problem)
+    free, nfree = rows.free, rows.nfree
     # Objective: ||M y + m0||^2 (||L (s y)||^2 for the Laplacian) with
     # residual unknowns rho = c (M y + m0) (one per row): minimise ||rho||^2
     # subject to rho - c M y = c m0. This keeps the solver's KKT systems as
     # well conditioned as M itself, not M^T M (for the Laplacian L^T L, whose
-    # condition number grows like n^4).
-    LI, m0, c_r, w_r, qdiag, q = _objective_rows(problem, least_squares, scale, norm_power,
-                                                 residual_power)
-    R = LI.shape[0]
-
-    zero_A, zero_b, nn_A, nn_b, soc_A, soc_b, soc_dims = [], [], [], [], [], [], []
-
-    def rows_of(entries, m):
-        r, c, v = (np.concatenate(x) if x else np.zeros(0) for x in zip(*entries, strict=True))
-        return sp.csr_matrix((v, (r.astype(np.intp), c.astype(np.intp))), shape=(m, N))
-
-    # Directions: B^T (w) = 0 (d - 1 rows) and u . w >= 0, w = p_{i+1} - p_i.
-    if problem.directions:
-        zr: list[Any] = []
-        nr: list[Any] = []
-        zb: list[Any] = []
-        nb: list[Any] = []
-        for dr in problem.directions:
-            i = dr.index
-            j = (i + 1) % n
-            u = dr.unit
-            basis = _complement(u)
-            dp = (P[j] - P[i]) / scale
-            ci, cj = i * d + np.arange(d), j * d + np.arange(d)
-            for m in range(basis.shape[1]):
-                row = len(zb)
-                zr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
-                           np.concatenate([basis[:, m], -basis[:, m]])))
-                zb.append(-basis[:, m] @ dp)
-            row = len(nb)
-            nr.append((np.full(2 * d, row), np.concatenate([cj, ci]), np.concatenate([-u, u])))
-            nb.append(u @ dp)
-        if zb:
-            zero_A.append(rows_of(zr, len(zb)))
-            zero_b.append(np.array(zb))
-        nn_A.append(rows_of(nr, len(nb)))
-        nn_b.append(np.array(nb))
-    # Boxes: y <= (hi - P)/s, -y <= (P - lo)/s, for regions and the bounds.
-    boxes = [(np.array([r.index]), r.lo, r.hi) for r in problem.regions]
-    if problem.bounds is not None:
-        boxes.append((np.arange(n), problem.bounds.lo, problem.bounds.hi))
-    for idx, lo, hi in boxes:
-        cols = (idx[:, None] * d + np.arange(d)).ravel()
-        m = len(cols)
-        eye = sp.csr_matrix((np.ones(m), (np.arange(m), cols)), shape=(m, N))
-        nn_A += [eye, -eye]
-        nn_b += [((hi - P[idx]) / scale).ravel(), ((P[idx] - lo) / scale).ravel()]
-    # Half-spaces: -n . y_i <= (n . P_i - h) / s.
-    if halfspaces is not None and len(halfspaces.index):
-        m = len(halfspaces.index)
-        cols = (halfspaces.index[:, None] * d + np.arange(d)).ravel()
-        rows_m = np.repeat(np.arange(m), d)
-        if halfspaces.other is None:
-            A = sp.csr_matrix((-halfspaces.normals.ravel(), (rows_m, cols)), shape=(m, N))
+    # condition number grows like n^4). Laplacian: everything but the
+    # right-hand sides is independent of the scale, so it is built once.
+    key = (norm_power, residual_power)
+    if least_squares is None and key in rows.laplacian:
+        head, head_b, Q, q = rows.laplacian[key]
+    else:
+        LI, m0, c_r, w_r, qdiag, qv = _objective_rows(problem, least_squares, 1.0, norm_power,
+                                                      residual_power)
+        R = LI.shape[0]
+        Q = sp.triu(sp.diags(np.concatenate([qdiag[free], np.full(R, 2.0 * w_r)])),
+                    format="csc")
+        q = np.concatenate([qv[free], np.zeros(R)])
+        head = sp.hstack([-c_r * LI[:, free], sp.identity(R)], format="csc")
+        head_b = c_r * (LI[:, ~free] @ rows.y_fixed[~free])
+        if least_squares is None:
+            rows.laplacian[key] = head, head_b, Q, q
         else:
-            cols2 = (halfspaces.other[:, None] * d + np.arange(d)).ravel()
-            w0 = -(halfspaces.normals * (1 - halfspaces.t)[:, None]).ravel()
-            w1 = -(halfspaces.normals * halfspaces.t[:, None]).ravel()
-            A = sp.csr_matrix((np.concatenate([w0, w1]), (np.concatenate([rows_m, rows_m]),
-                                                         np.concatenate([cols, cols2]))),
-                              shape=(m, N))
-        nn_A.append(A)
-        nn_b.append((np.einsum("ij,ij->i", halfspaces.normals, halfspaces.points(P))
-                     - halfspaces.offsets) / scale)
-    # Balls: (r/s, (P_i - c)/s + y_i) in the second-order cone.
-    for ball in problem.balls:
-        cols = ball.index * d + np.arange(d)
-        soc_A.append(sp.csr_matrix((-np.ones(d), (np.arange(1, d + 1), cols)), shape=(d + 1, N)))
-        soc_b.append(np.concatenate([[ball.radius / scale], (P[ball.index] - ball.center) / scale]))
-        soc_dims.append(d + 1)
-
-    # Eliminate the samples held exactly.
-    fixed_cols = (problem.fixed[:, None] * d + np.arange(d)).ravel()
-    free = np.ones(N, dtype=bool)
-    free[fixed_cols] = False
-    y_fixed = np.zeros(N)
-    if len(problem.fixed):
-        y_fixed[fixed_cols] = ((problem.fixed_targets - P[problem.fixed]) / scale).ravel()
-    nfree = int(free.sum())
-    # Unknowns: [y_free, r]; the residual rows come first among the zero cone.
-    Qf = sp.diags(np.concatenate([qdiag[free], np.full(R, 2.0 * w_r)]), format="csc")
-    qf = np.concatenate([q[free] + qdiag[free] * 0.0, np.zeros(R)])
-    if len(problem.soft):
-        qf[:nfree] += (qdiag * y_fixed)[free]
-    blocks = [(sp.hstack([-c_r * LI[:, free], sp.identity(R)], format="csc"),
-               c_r * (LI[:, ~free] @ y_fixed[~free] + m0))]
-    cones = [cl.ZeroConeT(R)]
-    zero_r = sp.csc_matrix((0, R))
-
-    def pad(A):
-        return sp.hstack([A, sp.csc_matrix((A.shape[0], R))], format="csc")
-
-    for A_list, b_list, cone in ((zero_A, zero_b, "zero"), (nn_A, nn_b, "nn")):
-        if A_list:
-            A = sp.vstack(A_list, format="csc")
-            bvec = np.concatenate(b_list) - A[:, ~free] @ y_fixed[~free]
-            blocks.append((pad(A[:, free]), bvec))
-            cones.append(cl.ZeroConeT(A.shape[0]) if cone == "zero"
-                         else cl.NonnegativeConeT(A.shape[0]))
-    for A, bvec, dim in zip(soc_A, soc_b, soc_dims, strict=True):
-        A = A.tocsc()
-        blocks.append((pad(A[:, free]), bvec - A[:, ~free] @ y_fixed[~free]))
-        cones.append(cl.SecondOrderConeT(dim))
-    del zero_r
-    A_all = sp.vstack([blk[0] for blk in blocks], format="csc")
-    b_all = np.concatenate([blk[1] for blk in blocks])
+            # Scaled by this solve's scale (the residual rows are not
+            # divided by it): undone by the division below.
+            head = sp.hstack([-c_r * LI[:, free] * scale, sp.identity(R)], format="csc")
+            Q = sp.triu(sp.diags(np.concatenate([qdiag[free] * scale**2,
+                                                 np.full(R, 2.0 * w_r)])), format="csc")
+            head_b = c_r * scale * (LI[:, ~free] @ rows.y_fixed[~free] + m0)
+    width = head.shape[1]
+    blocks = [(head, head_b)]
+    cones = []
+    zero_rows = head.shape[0]
+    if rows.zero is not None:
+        blocks.append(rows.zero)
+        zero_rows += rows.zero[0].shape[0]
+    cones.append(cl.ZeroConeT(zero_rows))
+    nn = [blk for blk in (rows.nn, rows.halfspaces(halfspaces, P, d)) if blk is not None]
+    if nn:
+        blocks += nn
+        cones.append(cl.NonnegativeConeT(sum(A.shape[0] for A, _ in nn)))
+    blocks += rows.soc
+    cones += [cl.SecondOrderConeT(A.shape[0]) for A, _ in rows.soc]
+    A_all = sp.vstack([_pad(A, width) for A, _ in blocks], format="csc")
+    b_all = np.concatenate([bvec for _, bvec in blocks]) / scale
     settings = cl.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = settings.tol_gap_rel = TOLERANCE
     settings.tol_feas = settings.tol_ktratio = TOLERANCE
     settings.max_iter = 200
-    solver = cl.DefaultSolver(sp.triu(Qf, format="csc"), qf, A_all, b_all, cones, settings)
+    # No iterative refinement: on these scaled systems it moved the optimum
+    # by 1e-14 (n = 1000) to 3e-12 (n = 1e4) relative in objective and took
+    # 40 % of the solve (measured on the constraints benchmark's problem).
+    settings.iterative_refinement_enable = False
+    solver = cl.DefaultSolver(Q, q / scale, A_all, b_all, cones, settings)
     solution = solver.solve()
     status = str(solution.status)
     if "Infeasible" in status:
@@ -359,7 +438,7 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None):
                               f"proved them infeasible: {status})")
     if status not in ("Solved", "AlmostSolved"):
         return None, {"status": status, "iterations": int(solution.iterations)}
-    y = y_fixed.copy()
+    y = rows.y_fixed / scale
     y[free] = np.asarray(solution.x)[:nfree]
     points = P + scale * y.reshape(n, d)
     if len(problem.fixed):
