@@ -117,66 +117,9 @@ def piecewise_cubic_solve(points, indices, targets, *, hard=True, omega=1.0,
     bubbles = [a for a in range(k - 1) if knots[a + 1] - knots[a] >= 2]
     m = 2 * len(bubbles) + 3 * (knots[0] > 0) + 3 * (knots[-1] < n - 1)
     A = np.zeros((n, m + k))
-
-    def knot_coef(s):
-        # Row s of L D at a constrained sample: interior rows are
-        # -(1/2) (D_{s-1} - 2 D_s + D_{s+1}); endpoint rows D_0 - D_1 and
-        # D_{n-1} - D_{n-2}, i.e. minus the one-sided difference.
-        return -0.5 if 0 < s < n - 1 else -1.0
-
-    col = 0
-    for a in bubbles:
-        s0, s1 = int(knots[a]), int(knots[a + 1])
-        h = 1.0 / (s1 - s0)
-        u = (np.arange(s0 + 1, s1) - s0) * h
-        # phi0 = u (1 - u), phi0'' = -2; phi1 = u (1 - u) (2u - 1), phi1'' = 6 - 12 u.
-        A[s0 + 1:s1, col] = h * h
-        A[s0 + 1:s1, col + 1] = -0.5 * h * h * (6.0 - 12.0 * u)
-        A[s0, col] += knot_coef(s0) * h * (1 - h)
-        A[s1, col] += knot_coef(s1) * h * (1 - h)
-        A[s0, col + 1] += knot_coef(s0) * h * (1 - h) * (2 * h - 1)
-        A[s1, col + 1] += knot_coef(s1) * h * (1 - h) * (1 - 2 * h)
-        col += 2
-    for side in ("head", "tail"):
-        if side == "head" and knots[0] > 0:
-            s, g, sign, end = int(knots[0]), int(knots[0]), -1, 0
-        elif side == "tail" and knots[-1] < n - 1:
-            s, g, sign, end = int(knots[-1]), int(n - 1 - knots[-1]), 1, n - 1
-        else:
-            continue
-        h = 1.0 / g
-        dist = np.arange(1, g)  # inner samples, by distance from the knot
-        v = dist * h
-        rows = s + sign * dist
-        # f = v^p (v = distance / g): inner rows -(1/2) h^2 f''(v).
-        A[rows, col + 1] = -0.5 * h * h * 2.0
-        A[rows, col + 2] = -0.5 * h * h * 6.0 * v
-        # The knot row sees f at distance 1: h^p.
-        for p in (1, 2, 3):
-            A[s, col + p - 1] += knot_coef(s) * h**p
-        # The path's endpoint row: f(1) - f(1 - h), expanded.
-        A[end, col] += h
-        A[end, col + 1] += h * (2.0 - h)
-        A[end, col + 2] += h * (3.0 - 3.0 * h + h * h)
-        col += 3
-    # Knot values: piecewise-linear "hat" functions (constant over the head
-    # and tail). They bend only at knots: at their own knot and both
-    # neighbouring knots.
-    gaps = np.diff(knots).astype(float)
-    for a in range(k):
-        s = int(knots[a])
-        dl = -1.0 / gaps[a - 1] if a > 0 else 0.0  # D_{s-1} - D_s
-        dr = -1.0 / gaps[a] if a < k - 1 else 0.0  # D_{s+1} - D_s
-        if 0 < s < n - 1:
-            A[s, m + a] += -0.5 * (dl + dr)
-        elif s == 0:
-            A[s, m + a] += -dr
-        else:
-            A[s, m + a] += -dl
-        if a > 0:
-            A[knots[a - 1], m + a] += knot_coef(knots[a - 1]) / gaps[a - 1]
-        if a < k - 1:
-            A[knots[a + 1], m + a] += knot_coef(knots[a + 1]) / gaps[a]
+    col = _bubble_columns(A, 0, knots, bubbles)
+    _end_columns(A, col, knots)
+    _knot_columns(A, m, knots)
 
     if hard:
         system, rhs = A[:, :m], -A[:, m:] @ shifts
@@ -193,6 +136,80 @@ def piecewise_cubic_solve(points, indices, targets, *, hard=True, omega=1.0,
         theta = np.zeros((0, d))
     values = shifts if hard else theta[m:]
     return points + _evaluate(n, knots, values, theta[:m], bubbles)
+
+
+def _knot_coef(s: int, n: int) -> float:
+    """Row s of L D at a constrained sample: interior rows are
+    -(1/2) (D_{s-1} - 2 D_s + D_{s+1}); endpoint rows D_0 - D_1 and
+    D_{n-1} - D_{n-2}, i.e. minus the one-sided difference."""
+    return -0.5 if 0 < s < n - 1 else -1.0
+
+
+def _bubble_columns(A: np.ndarray, col: int, knots: np.ndarray, bubbles) -> int:
+    """The two bubble columns of each inner stretch, from column ``col``; the next column."""
+    n = len(A)
+    for a in bubbles:
+        s0, s1 = int(knots[a]), int(knots[a + 1])
+        h = 1.0 / (s1 - s0)
+        u = (np.arange(s0 + 1, s1) - s0) * h
+        # phi0 = u (1 - u), phi0'' = -2; phi1 = u (1 - u) (2u - 1), phi1'' = 6 - 12 u.
+        A[s0 + 1:s1, col] = h * h
+        A[s0 + 1:s1, col + 1] = -0.5 * h * h * (6.0 - 12.0 * u)
+        A[s0, col] += _knot_coef(s0, n) * h * (1 - h)
+        A[s1, col] += _knot_coef(s1, n) * h * (1 - h)
+        A[s0, col + 1] += _knot_coef(s0, n) * h * (1 - h) * (2 * h - 1)
+        A[s1, col + 1] += _knot_coef(s1, n) * h * (1 - h) * (1 - 2 * h)
+        col += 2
+    return col
+
+
+def _end_columns(A: np.ndarray, col: int, knots: np.ndarray) -> None:
+    """The three polynomial columns of the head and of the tail (when free), from ``col``."""
+    n = len(A)
+    for side in ("head", "tail"):
+        if side == "head" and knots[0] > 0:
+            s, g, sign, end = int(knots[0]), int(knots[0]), -1, 0
+        elif side == "tail" and knots[-1] < n - 1:
+            s, g, sign, end = int(knots[-1]), int(n - 1 - knots[-1]), 1, n - 1
+        else:
+            continue
+        h = 1.0 / g
+        dist = np.arange(1, g)  # inner samples, by distance from the knot
+        v = dist * h
+        rows = s + sign * dist
+        # f = v^p (v = distance / g): inner rows -(1/2) h^2 f''(v).
+        A[rows, col + 1] = -0.5 * h * h * 2.0
+        A[rows, col + 2] = -0.5 * h * h * 6.0 * v
+        # The knot row sees f at distance 1: h^p.
+        for p in (1, 2, 3):
+            A[s, col + p - 1] += _knot_coef(s, n) * h**p
+        # The path's endpoint row: f(1) - f(1 - h), expanded.
+        A[end, col] += h
+        A[end, col + 1] += h * (2.0 - h)
+        A[end, col + 2] += h * (3.0 - 3.0 * h + h * h)
+        col += 3
+
+
+def _knot_columns(A: np.ndarray, m: int, knots: np.ndarray) -> None:
+    """Knot values: piecewise-linear "hat" functions (constant over the head
+    and tail), columns ``m`` on. They bend only at knots: at their own knot
+    and both neighbouring knots."""
+    n, k = len(A), len(knots)
+    gaps = np.diff(knots).astype(float)
+    for a in range(k):
+        s = int(knots[a])
+        dl = -1.0 / gaps[a - 1] if a > 0 else 0.0  # D_{s-1} - D_s
+        dr = -1.0 / gaps[a] if a < k - 1 else 0.0  # D_{s+1} - D_s
+        if 0 < s < n - 1:
+            A[s, m + a] += -0.5 * (dl + dr)
+        elif s == 0:
+            A[s, m + a] += -dr
+        else:
+            A[s, m + a] += -dl
+        if a > 0:
+            A[knots[a - 1], m + a] += _knot_coef(knots[a - 1], n) / gaps[a - 1]
+        if a < k - 1:
+            A[knots[a + 1], m + a] += _knot_coef(knots[a + 1], n) / gaps[a]
 
 
 def _evaluate(n, knots, values, coefs, bubbles) -> np.ndarray:

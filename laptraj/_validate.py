@@ -8,9 +8,12 @@ argument and says what was expected and what was given.
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 
-from laptraj.errors import ConstraintError, InputError
+from laptraj.errors import ConstraintError, InputError, excerpt
 
 #: The coordinates the solvers and measures accept: squared distances, velocities and
 #: accelerations of such paths stay finite and far from the smallest normal float.
@@ -19,6 +22,23 @@ MIN_EXTENT = 1e-100
 #: A path spanning less than this fraction of its largest coordinate has steps lost to
 #: rounding (about 4500 units in the last place).
 MIN_RELATIVE_EXTENT = 1e-12
+
+
+def number(value: Any, where: str) -> float:
+    """A finite number read from a file (YAML, a constraint entry) as a float.
+
+    Raises
+    ------
+    InputError
+        Naming ``where``, for a value that is not a number (a boolean
+        included) or not finite.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{where}: expected a number, got {excerpt(value)}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{where}: expected a finite number, got {excerpt(value)}")
+    return value
 
 
 def check_scale(points: np.ndarray, done: str, doing: str) -> None:

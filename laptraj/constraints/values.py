@@ -6,10 +6,10 @@ entry: key``) in front of the problem.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
+from laptraj._validate import number
 from laptraj.errors import InputError, excerpt
 
 ALIASES = {"start": 0, "end": -1, "first": 0, "last": -1}
@@ -24,16 +24,6 @@ def index(value: Any, where: str) -> int:
             return int(value)
         raise InputError(f"{where}: expected a whole sample number (or start/end), "
                          f"got {excerpt(value)}")
-    return value
-
-
-def number(value: Any, where: str) -> float:
-    """A finite number."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{where}: expected a number, got {excerpt(value)}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise InputError(f"{where}: expected a finite number, got {excerpt(value)}")
     return value
 
 

@@ -7,12 +7,12 @@ exponent (``1.0e-05``), since YAML 1.1 readers take ``1e-05`` for text.
 from __future__ import annotations
 
 import json
-import math
 import re
 from typing import IO
 
 import numpy as np
 
+from laptraj._validate import number
 from laptraj.errors import InputError
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.io.text import CHUNK_ROWS, number_formatter
@@ -82,18 +82,6 @@ def from_data(data, source: str, **layout) -> Trajectory:
         return line_of(row, source) if getattr(row, "line", 0) else f"{source}: points[{i}]"
 
     return Trajectory.from_table(names, table, source, row_source=row_source, **layout)
-
-
-def number(value, where: str) -> float:
-    """A finite YAML number as a float; InputError naming ``where`` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        shown = repr(value)
-        shown = shown if len(shown) <= 40 else shown[:37] + "..."
-        raise InputError(f"{where}: expected a number, got {shown}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise InputError(f"{where}: expected a finite number, got {value!r}")
-    return value
 
 
 _BARE_EXPONENT = re.compile(r"(?<![.\d])(-?\d+)e")
