@@ -160,26 +160,18 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     kinds = state.system.kinds if state.system is not None else frozenset()
     if "hold" in kinds:
         _check_hold(state, params)
+    # The stage's parameters are the solvers' keyword arguments.
+    options = {name: params[name] for name in ("hard", "omega", "weights", "ends")}
     if kinds & GEOMETRIC_KINDS:
         from laptraj.solvers.constrained import laplace_constrained
 
-        points, figures = laplace_constrained(
-            state.reference, state.system, hard=params["hard"], omega=params["omega"],
-            weights=params["weights"], ends=params["ends"])
+        points, figures = laplace_constrained(state.reference, state.system, **options)
         return edit_stage_state(state.replace(points=points, figures=figures))
     if len(state.indices) == 0:  # orientation constraints only: positions keep the reference
         return edit_stage_state(state.replace(points=state.reference))
-    system = LaplaceSystem(
-        state.reference,
-        state.indices,
-        hard=params["hard"],
-        omega=params["omega"],
-        weights=params["weights"],
-        ends=params["ends"],
-        constraint_weights=state.weights,
-        refine_from=REFINE_FROM,
-        response=False,
-    )
+    system = LaplaceSystem(state.reference, state.indices, **options,
+                           constraint_weights=state.weights, refine_from=REFINE_FROM,
+                           response=False)
     points = system.solve(state.targets)
     state = state.replace(points=points, figures=solve_figures(state, points, system))
     return edit_stage_state(state)
