@@ -65,22 +65,8 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
     config = read_config_file(config_path)
     trajectory, resolved, aligned, aligned_q, _ = load_aligned(reference, constraints_path, config,
                                                             align)
-    drawn, timings, poses = [], [], []
-    for path in results:
-        points, times, velocities, accelerations = read_result(path, trajectory)
-        drawn.append(points)
-        timings.append(None if times is None else (times, velocities, accelerations))
-        if aligned_q is not None:
-            poses.append(read_input(path, None).trajectory.orientation)
-    if profile and trajectory.times is None and all(t is None for t in timings):
-        files = ", ".join(source_name(p) for p in (reference, *results))
-        raise InputError(f"{files}: --profile needs a timed trajectory (a t column), "
-                         "and none of these has one")
-    for option, value in (("--vmax", vmax), ("--amax", amax)):
-        if value is not None and len(value) not in (1, trajectory.d):
-            raise InputError(
-                f"{source_name(reference)}: {option} needs 1 value or {trajectory.d} (one per "
-                f"axis: {', '.join(trajectory.coordinate_columns)}), got {len(value)}")
+    drawn, timings, poses = _read_results(results, trajectory, aligned_q is not None)
+    _check_profile(reference, results, trajectory, timings if profile else None, vmax, amax)
     executed = _executed(trajectory, resolved, hold)
     names = ", ".join(result_label(p) for p in results)
     # The samples a hold keeps are not targets to draw; with a hold, align is skipped
@@ -102,6 +88,31 @@ def plot(reference: str, results: tuple[str, ...], constraints_path: str | None,
         orientations=None if aligned_q is None else (aligned_q, poses),
         executed=executed)
     save_figure(figure, output)
+
+
+def _read_results(results, trajectory, poses: bool):
+    """Each result's points, timing ``(t, v, a)`` or None, and with ``poses`` its orientations."""
+    drawn, timings, orientations = [], [], []
+    for path in results:
+        points, times, velocities, accelerations = read_result(path, trajectory)
+        drawn.append(points)
+        timings.append(None if times is None else (times, velocities, accelerations))
+        if poses:
+            orientations.append(read_input(path, None).trajectory.orientation)
+    return drawn, timings, orientations
+
+
+def _check_profile(reference: str, results, trajectory, timings, vmax, amax) -> None:
+    """Refuse --profile (``timings`` given) with nothing timed, and limits of the wrong length."""
+    if timings is not None and trajectory.times is None and all(t is None for t in timings):
+        files = ", ".join(source_name(p) for p in (reference, *results))
+        raise InputError(f"{files}: --profile needs a timed trajectory (a t column), "
+                         "and none of these has one")
+    for option, value in (("--vmax", vmax), ("--amax", amax)):
+        if value is not None and len(value) not in (1, trajectory.d):
+            raise InputError(
+                f"{source_name(reference)}: {option} needs 1 value or {trajectory.d} (one per "
+                f"axis: {', '.join(trajectory.coordinate_columns)}), got {len(value)}")
 
 
 def _executed(trajectory, resolved, hold):
