@@ -87,16 +87,19 @@ def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_f
 
 
 def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -> None:
+    from laptraj.io.text import arrow_available
     from laptraj.replan import parse_update, plan_line
 
     columns = traj.coordinate_columns
+    use_arrow = output_dir is None and arrow_available()  # plans' numbers formatted in C
     for number, line in enumerate(_lines(), start=1):
         if not line.strip():
             continue
         try:
             plan = session.update(parse_update(line), commit=False)
             if output_dir is None:
-                text = plan_line(number, plan, columns, session.pending_hold, traj.times)
+                text = plan_line(number, plan, columns, session.pending_hold, traj.times,
+                                 use_arrow=use_arrow)
             else:
                 path = _write_plan(output_dir, number, plan, traj, loaded, out_fmt)
                 text = f'{{"line":{number},"file":{_json_string(path)}}}'

@@ -98,6 +98,7 @@ class Editor:
         #: The warm start: (Laplacian solution, result) of the last committed solve.
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
         self._pending: tuple | None = None
+        self._descent: tuple | None = None  # the warm descents' free mask and normal equations
         self._pinned_points = self._held_positions(executed)
         #: The (aligned) reference of the last committed solve.
         self.last_reference = self.reference
@@ -224,11 +225,19 @@ class Editor:
         from laptraj.errors import ConvergenceWarning
         from laptraj.solvers.arap.lm import _descend
         from laptraj.solvers.arap.objective import _reference_terms
+        from laptraj.solvers.blas_threads import one_blas_thread
 
-        free = np.ones(len(start), dtype=bool)
-        free[self._all] = False
-        result, report = _descend(start, aligned, _reference_terms(aligned), free,
-                                  math.sqrt(p["mu"]), p["max_iterations"], p["tolerance"])
+        if self._descent is None:
+            from laptraj.solvers.arap.normal import _NormalEquations
+
+            free = np.ones(len(start), dtype=bool)
+            free[self._all] = False
+            self._descent = (free, _NormalEquations(*start.shape, free))
+        free, system = self._descent
+        with one_blas_thread():  # the banded solves' tiny BLAS calls (see blas_threads)
+            result, report = _descend(start, aligned, _reference_terms(aligned), free,
+                                      math.sqrt(p["mu"]), p["max_iterations"],
+                                      p["tolerance"], system=system)
         if not report.converged:
             warnings.warn(f"arap (relaxed) did not converge in {p['max_iterations']} "
                           "iterations; returning the best iterate", ConvergenceWarning,

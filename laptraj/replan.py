@@ -203,13 +203,39 @@ def parse_update(line: str) -> Any:
 
 
 def plan_line(number: int, plan: np.ndarray, columns: Sequence[str],
-              hold: int | None, times: np.ndarray | None = None) -> str:
+              hold: int | None, times: np.ndarray | None = None,
+              use_arrow: bool | None = None) -> str:
     """A plan as one JSON line: ``{"line", "hold_until", "columns", ["t",] "points"}``.
 
-    Numbers are the shortest text that reads back to the same float.
+    Numbers are the shortest text that reads back to the same float: the
+    bytes of ``json.dumps(..., separators=(",", ":"))``, with the numbers
+    formatted in C (:func:`laptraj.io.text.write_rows`, by pyarrow when
+    ``use_arrow`` is True or None and it is installed; the bytes are the
+    same either way). A non-finite number is a ValueError, as for
+    ``json.dumps(..., allow_nan=False)``.
     """
-    record: dict[str, Any] = {"line": number, "hold_until": hold, "columns": list(columns)}
+    head = json.dumps({"line": number, "hold_until": hold, "columns": list(columns)},
+                      separators=(",", ":"))
+    parts = [head[:-1]]
     if times is not None:
-        record["t"] = times.tolist()
-    record["points"] = plan.tolist()
-    return json.dumps(record, allow_nan=False, separators=(",", ":"))
+        parts.append(',"t":' + _json_array(np.reshape(times, (-1, 1)), use_arrow, rows=False))
+    parts.append(',"points":' + _json_array(plan, use_arrow) + "}")
+    return "".join(parts)
+
+
+def _json_array(table: np.ndarray, use_arrow: bool | None, rows: bool = True) -> str:
+    """``json.dumps(table.tolist())`` (compact) for a float table (n, d): a list of
+    rows, or with ``rows=False`` (d == 1) a flat list."""
+    import io
+
+    from laptraj.io.text import write_rows
+
+    table = np.asarray(table, dtype=float)
+    if not np.all(np.isfinite(table)):
+        raise ValueError("Out of range float values are not JSON compliant")
+    if not table.size:
+        return "[" + ",".join(["[]"] * len(table) if rows else []) + "]"
+    stream = io.BytesIO()
+    write_rows(stream, table, [True] * table.shape[1], None, ",", use_arrow=use_arrow)
+    text = stream.getvalue()[:-1].decode("ascii")
+    return "[[" + text.replace("\n", "],[") + "]]" if rows else "[" + text.replace("\n", ",") + "]"

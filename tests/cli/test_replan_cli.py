@@ -260,3 +260,30 @@ def test_an_undelivered_plan_does_not_become_current():
     held = session.update({"hold_until": 20})
     np.testing.assert_array_equal(held[:23], first[:23])  # the delivered plan's prefix
     np.testing.assert_array_equal(held[-1], [11.5, 1.0])  # and its targets
+
+
+@pytest.mark.parametrize("use_arrow", [True, False])
+def test_plan_lines_are_json_dumps_bytes(use_arrow):
+    # The C-formatted plan line is byte for byte what json.dumps writes, for
+    # numbers whose layouts differ between formatters (whole numbers, -0.0,
+    # exponents at repr's switch points, subnormals, the largest float).
+    from laptraj.replan import plan_line
+
+    values = np.array([0.0, -0.0, 1.0, -2.0, 1e-5, 1e-4, 0.0001234, 1e15, 1e16, 1.2345e17,
+                       1e-7, 5e-324, 1.7976931348623157e308, 0.1, 1 / 3, -1e22, 1e21, 2.5e-10])
+    rng = np.random.default_rng(3)
+    for d in (1, 2, 3):
+        for n in (1, 2, 40):
+            plan = rng.choice(values, size=(n, d)) * rng.choice([1.0, 1.0, 0.7071], size=(n, d))
+            times = np.sort(rng.random(n))
+            for t, hold in ((None, None), (times, 7)):
+                record = {"line": 12, "hold_until": hold, "columns": list("xyz"[:d])}
+                if t is not None:
+                    record["t"] = t.tolist()
+                record["points"] = plan.tolist()
+                expected = json.dumps(record, allow_nan=False, separators=(",", ":"))
+                line = plan_line(12, plan, "xyz"[:d], hold, t, use_arrow=use_arrow)
+                assert line == expected
+                assert json.loads(line)["points"] == plan.tolist()  # exact round trip
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        plan_line(1, np.array([[0.0, np.nan]]), "xy", None, use_arrow=use_arrow)

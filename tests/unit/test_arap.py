@@ -659,14 +659,15 @@ def test_cost_rejects_bad_mu():
         arap_cost(np.zeros((3, 2)), np.zeros((3, 2)), "a")
 
 
+@pytest.mark.parametrize("d", [1, 2, 3])
 @pytest.mark.parametrize("second_order", [False, True])
-def test_edge_assembly_matches_a_dense_normal_matrix(second_order):
+def test_edge_assembly_matches_a_dense_normal_matrix(second_order, d):
     # The banded system from the edge gradients against J^T J (+ curvature)
     # built densely from the per-sample gradients, with fixed samples removed.
     from laptraj.solvers.arap.linearization import _edge_to_sample_blocks
 
     rng = np.random.default_rng(12)
-    n, d = 9, 2
+    n = 9
     reference = np.cumsum(rng.normal(size=(n, d)), axis=0)
     points = reference + 0.3 * rng.normal(size=(n, d))
     terms = objective._reference_terms(reference)
@@ -709,11 +710,13 @@ def test_edge_assembly_matches_a_dense_normal_matrix(second_order):
     # the generic assembly from per-sample gradients agrees, and so do the
     # 2-D Newton terms passed on the edges
     generic = normal._NormalEquations(n, d, free).assemble(g, lin.r, blocks)
-    on_edges = normal._NormalEquations(n, d, free).assemble_edges(
-        lin.x, lin.y, lin.r, None, None if lin.haa is None else (lin.haa, lin.hbb))
-    for ours, theirs, edge in zip((band, grad, diag), generic, on_edges, strict=True):
+    for ours, theirs in zip((band, grad, diag), generic, strict=True):
         np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-14)
-        np.testing.assert_allclose(ours, edge, rtol=1e-12, atol=1e-14)
+    if lin.hab is None:  # 1-D and 2-D: the Newton terms act on the edges a and b only
+        on_edges = normal._NormalEquations(n, d, free).assemble_edges(
+            lin.x, lin.y, lin.r, None, None if lin.haa is None else (lin.haa, lin.hbb))
+        for ours, edge in zip((band, grad, diag), on_edges, strict=True):
+            np.testing.assert_allclose(ours, edge, rtol=1e-12, atol=1e-14)
 
 
 def test_one_blas_thread_sets_and_restores_openblas():

@@ -39,6 +39,8 @@ class _CyclicNormalEquations(_NormalEquations):
     order, :meth:`columns` gives the wrapped samples the n terms see.
     """
 
+    open_path = False  # interleaved: the blocks are added one by one (_fill)
+
     def __init__(self, n: int, k: int, free: np.ndarray):
         self.n, self.k = n, k
         self.u = 5 * k - 1

@@ -206,15 +206,17 @@ def _rounding(edges: _Edges, terms: _Terms, sqrt_mu: float, magnitude: float):
 
 
 def _cost_parts(columns: np.ndarray, terms: _Terms, sqrt_mu: float):
-    """Cost, the part of it that no continuous motion changes (d == 1), and the edges."""
+    """Cost, the part of it that no continuous motion changes (d == 1), the edges,
+    and the residuals with their pieces (what :func:`_linearize` reuses)."""
     edges = _edges(columns, terms.tol)
-    theta, s, _ = _residuals(
+    residuals = _residuals(
         edges.units[:, :-1], edges.lengths[:-1], edges.units[:, 1:], edges.lengths[1:],
         terms, sqrt_mu,
     )
+    theta, s, _ = residuals
     angles = float(np.dot(theta, theta))
     fixed_part = angles if len(columns) == 1 else 0.0
-    return angles + float(np.dot(s, s)), fixed_part, edges
+    return angles + float(np.dot(s, s)), fixed_part, edges, residuals
 
 
 def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, tolerance):
@@ -250,7 +252,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     """
     d, n = start.shape
     points = start.copy()
-    cost, fixed_part, edges = _cost_parts(system.columns(points), terms, sqrt_mu)
+    cost, fixed_part, edges, residuals = _cost_parts(system.columns(points), terms, sqrt_mu)
     report = _Report(cost=cost)
     magnitude = float(np.max(np.abs(start)))
     floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
@@ -268,7 +270,8 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     last_decrease = math.inf
     while report.iterations < max_iterations:
         if fresh:
-            lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on)
+            lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on,
+                             residuals=residuals)
             # 2-D Newton terms act on the edges a and b only: added as such.
             blocks = None if lin.haa is None or lin.hab is None else _edge_to_sample_blocks(
                 lin.haa, lin.hbb, lin.hab)
@@ -298,7 +301,8 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             continue
         move = system.move(step)
         trial = points + move
-        trial_cost, trial_fixed, trial_edges = _cost_parts(system.columns(trial), terms, sqrt_mu)
+        trial_cost, trial_fixed, trial_edges, trial_residuals = _cost_parts(
+            system.columns(trial), terms, sqrt_mu)
         if cone is not None:
             angle_rows = np.stack((-lin.x[:1], lin.x[:1] - lin.y[:1], lin.y[:1]), axis=1)
             shown = _cone_curvature(cone, terms, angle_rows, system.columns(move))
@@ -306,6 +310,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             decrease = cost - trial_cost
             damping.accepted(decrease / predicted if predicted > 0 else 0.0)
             points, cost, fixed_part, edges = trial, trial_cost, trial_fixed, trial_edges
+            residuals = trial_residuals
             fresh = True
             curvature = np.maximum(shown, _CONE_DECAY * curvature) if cone_on else curvature
             variable = cost - fixed_part
@@ -415,10 +420,15 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
 
 
 def _descend(start, reference, terms, free, sqrt_mu, max_iterations, tolerance,
-             closed: bool = False):
-    """One descent on eq 21 from ``start`` (n, d), in the full space."""
+             closed: bool = False, system=None):
+    """One descent on eq 21 from ``start`` (n, d), in the full space.
+
+    ``system``: the normal equations of ``free`` (and ``closed``) to reuse
+    (made here when None).
+    """
     n, d = start.shape
-    system = normal_equations(n, d, free, closed)
+    if system is None:
+        system = normal_equations(n, d, free, closed)
     result, report = _levenberg_marquardt(
         _columns(start), terms, system, sqrt_mu, max_iterations, tolerance
     )

@@ -48,11 +48,17 @@ class _NormalEquations:
     ``t + l`` and as more gradient, through the same :meth:`_fill`.
     """
 
+    #: The samples in their own order, a band of bandwidth 3k - 1 (not so on a
+    #: loop, :mod:`laptraj.solvers.arap.cyclic`): what :meth:`assemble_edges`'
+    #: direct form writes.
+    open_path = True
+
     def __init__(self, n: int, k: int, free: np.ndarray):
         self.n, self.k = n, k
         self.u = 3 * k - 1
         self.size = n * k
-        self.band = np.zeros((self.u + 1, self.size))
+        # Fortran order: what LAPACK factorizes in place, without a copy.
+        self.band = np.zeros((self.u + 1, self.size), order="F")
         self.work = np.empty_like(self.band)
         self.set_free(free)
 
@@ -101,6 +107,76 @@ class _NormalEquations:
     def assemble_edges(self, x: np.ndarray, y: np.ndarray, r: np.ndarray,
                        curvature: dict | None = None, edge_curvature: tuple | None = None):
         """:meth:`assemble` from the gradients on the edges ``a = p_1 - p_0``, ``b = p_2 - p_1``.
+
+        The sample gradients are ``(-x, x - y, y)``: the matrix is ``D^T H D``
+        with ``D`` the edge differences ``c_e = p_{e+1} - p_e`` and ``H`` the
+        block-tridiagonal matrix of the edges (term ``t``: ``X X^T`` on edge
+        ``t``, ``Y Y^T`` on edge ``t + 1``, ``X Y^T`` between them). Its
+        sample blocks are then
+        ``A_{s,s} = H_{s-1,s-1} + H_{s,s} - H_{s-1,s} - H_{s,s-1}``,
+        ``A_{s,s+1} = H_{s-1,s} - H_{s,s} + H_{s,s+1}`` and
+        ``A_{s,s+2} = -H_{s,s+1}``: three outer sums and a few shifted sums,
+        written into the band once (no (R, 3, k, m) array, no per-block
+        passes over the band). A loop's interleaved band
+        (:attr:`open_path` False) takes the blocks one by one instead.
+
+        Parameters
+        ----------
+        x, y : ndarray, shape (R, k, m)
+            As :class:`~laptraj.solvers.arap.linearization._Linearization`.
+        r, curvature
+            As :meth:`assemble`.
+        edge_curvature : (haa, hbb), optional
+            Curvature blocks (k, k, m) on ``a`` and on ``b`` (2-D Newton
+            terms): added to the edges' diagonal blocks of ``H``.
+        """
+        if not self.open_path:
+            return self._assemble_edge_blocks(x, y, r, curvature, edge_curvature)
+        n, k, u = self.n, self.k, self.u
+        m = n - 2
+        # Edge e sits at index e + 1 of the padded arrays; indices 0 and n are zero.
+        hd = np.zeros((k, k, n + 1))  # H_{e,e}
+        ho = np.zeros((k, k, n))  # H_{e,e+1} at index e + 1, e = -1 .. n - 2
+        np.einsum("rim,rjm->ijm", x, y, out=ho[:, :, 1:m + 1])
+        hd[:, :, 1:m + 1] = _outer_sum(x, x)
+        hd[:, :, 2:m + 2] += _outer_sum(y, y)
+        # The Gauss-Newton diagonal: A_{s,s} entries (c, c).
+        hdd, hod = hd.diagonal(0, 0, 1), ho.diagonal(0, 0, 1)  # (n + 1, k), (n, k)
+        diag = hdd[:-1] + hdd[1:]
+        diag -= 2.0 * hod
+        if edge_curvature is not None:
+            haa, hbb = edge_curvature
+            hd[:, :, 1:m + 1] += haa
+            hd[:, :, 2:m + 2] += hbb
+        a0 = hd[:, :, :-1] + hd[:, :, 1:]
+        a0 -= ho
+        a0 -= ho.transpose(1, 0, 2)
+        a1 = ho[:, :, :-1] - hd[:, :, 1:-1]
+        a1 += ho[:, :, 1:]
+        band = self.band
+        band.fill(0.0)
+        # Unknown (s, c2) of band row u - dist: band[u - dist, s k + c2].
+        view = band.T.reshape(n, k, u + 1)
+        for c1 in range(k):
+            for c2 in range(k):
+                if c2 >= c1:
+                    view[:, c2, u - (c2 - c1)] = a0[c1, c2]
+                view[1:, c2, u - (k + c2 - c1)] = a1[c1, c2]
+                np.negative(ho[c1, c2, 1:m + 1], out=view[2:, c2, u - (2 * k + c2 - c1)])
+        if curvature:
+            self._add(band, _signed(curvature))
+        edge_grad = np.zeros((k, n + 1))
+        edge_grad[:, 1:m + 1] = x[0] * r[0] + x[1] * r[1]
+        edge_grad[:, 2:m + 2] += y[0] * r[0] + y[1] * r[1]
+        grad = np.ascontiguousarray((edge_grad[:, :-1] - edge_grad[:, 1:]).T).ravel()
+        diag = diag.ravel()
+        self._hold_fixed(band, grad, diag)
+        return band, grad, diag
+
+    def _assemble_edge_blocks(self, x: np.ndarray, y: np.ndarray, r: np.ndarray,
+                              curvature: dict | None = None,
+                              edge_curvature: tuple | None = None):
+        """:meth:`assemble_edges` block by block, through :meth:`_fill` (any band layout).
 
         The sample gradients are ``(-x, x - y, y)``, so the six sample blocks
         are signed sums of three outer sums (``X X^T``, ``X Y^T``, ``Y Y^T``),
