@@ -232,7 +232,8 @@ class Editor:
 
             free = np.ones(len(start), dtype=bool)
             free[self._all] = False
-            self._descent = (free, _NormalEquations(*start.shape, free))
+            n, d = start.shape
+            self._descent = (free, _NormalEquations(n, d, free))
         free, system = self._descent
         with one_blas_thread():  # the banded solves' tiny BLAS calls (see blas_threads)
             result, report = _descend(start, aligned, _reference_terms(aligned), free,
