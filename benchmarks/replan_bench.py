@@ -56,12 +56,20 @@ def _row(section: Section, case: str, times, note: str = "") -> dict:
 
 
 def _loop(solve, goals) -> list[float]:
+    return _timed_loop(solve, goals)[0]
+
+
+def _timed_loop(solve, goals) -> tuple[list[float], str]:
+    """Wall time of every step, and the process's CPU time per step as a note (on a
+    shared machine, a figure that waiting for a core does not inflate)."""
     out = []
+    cpu = time.process_time()
     for goal in goals:
         start = time.perf_counter()
         solve(goal)
         out.append(time.perf_counter() - start)
-    return out
+    per_step = (time.process_time() - cpu) / max(len(goals), 1)
+    return out, f"CPU {per_step * 1e6:.0f} us per step"
 
 
 def _pipe(points: np.ndarray, goals: np.ndarray) -> list[float]:
@@ -115,19 +123,20 @@ def run(*, steps: int = 1000, arap_steps: int = 1000, pipe_steps: int = 500) -> 
 
     editor = Editor(points, idx, stages=("align", "laplace"))
     fresh_row = _row(section, "fresh align + laplace call", _loop(fresh, goals[: steps // 4]))
-    ed_row = _row(section, "Editor.solve, align,laplace",
-                  _loop(lambda g: editor.solve([start, via, g]), goals))
+    ed_times, ed_cpu = _timed_loop(lambda g: editor.solve([start, via, g]), goals)
+    ed_row = _row(section, "Editor.solve, align,laplace", ed_times)
     warm = Editor(points, idx)
     arap_goals = goals[:arap_steps]
-    arap_row = _row(section, "Editor.solve, align,laplace,arap (warm start)",
-                    _loop(lambda g: warm.solve([start, via, g]), arap_goals))
+    arap_times, arap_cpu = _timed_loop(lambda g: warm.solve([start, via, g]), arap_goals)
+    arap_row = _row(section, "Editor.solve, align,laplace,arap (warm start)", arap_times)
     last = warm.solve([start, via, arap_goals[-1]])
     cold = laptraj.edit(points, idx, [start, via, arap_goals[-1]])
     ratio = arap_cost(last, cold.reference) / arap_cost(cold.points, cold.reference)
-    arap_row["note"] = f"last step's cost / a cold edit's: {ratio:.6f}"
+    arap_row["note"] = f"last step's cost / a cold edit's: {ratio:.6f}; {arap_cpu}"
     pipe_row = _row(section, "laptraj replan through a pipe (align,laplace)",
                     _pipe(points, goals[:pipe_steps]), "JSON line in, plan (JSON) out")
-    ed_row["note"] = f"{fresh_row['median'] / ed_row['median']:.1f}x faster than a fresh call"
+    ed_row["note"] = (f"{fresh_row['median'] / ed_row['median']:.1f}x faster than a fresh "
+                      f"call; {ed_cpu}")
     section.targets += [
         check("Editor align,laplace per step (median)", ed_row["median"], 60e-6, kind="time"),
         check("Editor with warm arap per step (mean)", arap_row["mean"], 2e-3, kind="time"),

@@ -98,6 +98,8 @@ class Editor:
         #: The warm start: (Laplacian solution, result) of the last committed solve.
         self._previous: tuple[np.ndarray, np.ndarray] | None = None
         self._pending: tuple | None = None
+        #: The last committed change of the Laplacian solution and of the ARAP correction.
+        self._secant: tuple[np.ndarray, np.ndarray] | None = None
         self._descent: tuple | None = None  # the warm descents' free mask and normal equations
         self._pinned_points = self._held_positions(executed)
         #: The (aligned) reference of the last committed solve.
@@ -144,7 +146,8 @@ class Editor:
 
         With ``arap``, the descent starts from the last committed solve's
         result moved by the change of the Laplacian solution (the constrained
-        samples then sit on their new targets), and from the Laplacian
+        samples then sit on their new targets) and by the predicted change of
+        the ARAP correction (:meth:`_predicted`), and from the Laplacian
         solution the first time, as :func:`laptraj.edit` does.
 
         With ``commit=False`` the result is not yet what later solves start
@@ -178,6 +181,9 @@ class Editor:
         if self._pending is not None:
             aligned, laplace, result = self._pending
             self.last_reference = aligned
+            if self._previous is not None and "arap" in self.stages:
+                before, after = self._previous
+                self._secant = (laplace - before, (result - laplace) - (after - before))
             self._previous = (laplace, result)
             self._pending = None
 
@@ -203,7 +209,9 @@ class Editor:
             start = laplace.copy()
         else:
             before, after = self._previous
-            start = after + (laplace - before)
+            change = laplace - before
+            start = after + change
+            start += self._predicted(change)
         start[self._all] = every
         p = self.params["arap"]
         if self._previous is not None and p["method"] == "relaxed" and aligned.shape[1] == 2:
@@ -212,6 +220,24 @@ class Editor:
             result = arap(start, aligned, self._all, method=p["method"], mu=p["mu"],
                           max_iterations=p["max_iterations"], tolerance=p["tolerance"])
         return result
+
+    def _predicted(self, change: np.ndarray) -> np.ndarray:
+        """How much the ARAP correction (plan minus Laplacian solution) should change.
+
+        A secant predictor: the correction's change over the last two
+        committed solves, scaled by how far the Laplacian solution now moves
+        along its change then (``<change, last> / <last, last>``, clipped to
+        [0, 2]): a goal moving on steadily continues the correction's trend,
+        a jump elsewhere leaves it as it was.
+        """
+        if self._secant is None:
+            return np.zeros_like(change)
+        last, corrected = self._secant
+        norm = float(np.vdot(last, last))
+        if not norm > 0:
+            return np.zeros_like(change)
+        along = min(max(float(np.vdot(change, last)) / norm, 0.0), 2.0)
+        return along * corrected
 
     def _descend(self, start: np.ndarray, aligned: np.ndarray, p: Mapping[str, Any]):
         """One Levenberg-Marquardt descent on eq 21 from the warm start.

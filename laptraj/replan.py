@@ -228,14 +228,24 @@ def _json_array(table: np.ndarray, use_arrow: bool | None, rows: bool = True) ->
     rows, or with ``rows=False`` (d == 1) a flat list."""
     import io
 
-    from laptraj.io.text import write_rows
+    from laptraj.io.text import arrow_available, arrow_wanted, write_rows
 
     table = np.asarray(table, dtype=float)
     if not np.all(np.isfinite(table)):
         raise ValueError("Out of range float values are not JSON compliant")
     if not table.size:
         return "[" + ",".join(["[]"] * len(table) if rows else []) + "]"
+    n, d = table.shape
+    if use_arrow is None:
+        use_arrow = arrow_wanted(table.size, 0)
     stream = io.BytesIO()
-    write_rows(stream, table, [True] * table.shape[1], None, ",", use_arrow=use_arrow)
+    if use_arrow and arrow_available():  # every number in one column: one C formatting pass
+        write_rows(stream, table.reshape(-1, 1), [True], None, ",", use_arrow=True)
+        cells = stream.getvalue().decode("ascii").split("\n")
+        if not rows:
+            return "[" + ",".join(cells[:-1]) + "]"
+        columns = (cells[c:-1:d] for c in range(d))
+        return "[[" + "],[".join(map(",".join, zip(*columns, strict=True))) + "]]"
+    write_rows(stream, table, [True] * d, None, ",", use_arrow=False)
     text = stream.getvalue()[:-1].decode("ascii")
     return "[[" + text.replace("\n", "],[") + "]]" if rows else "[" + text.replace("\n", ",") + "]"

@@ -732,3 +732,33 @@ def test_one_blas_thread_sets_and_restores_openblas():
     with one_blas_thread():
         assert [get() for get, _ in controls] == [1] * len(controls)
     assert [get() for get, _ in controls] == before
+
+
+@pytest.mark.parametrize("signed", [False, True])
+@pytest.mark.parametrize("second_order", [False, True])
+def test_planar_system_is_the_edge_assembly(second_order, signed):
+    # The 2-D system built straight from the residuals equals _linearize followed
+    # by assemble_edges, on a curve with duplicate samples, a straight stretch and
+    # a segment collapsed in the modified curve.
+    from laptraj.solvers.arap.planar import _planar_system
+
+    rng = np.random.default_rng(21)
+    n = 30
+    reference = np.cumsum(rng.normal(size=(n, 2)), axis=0)
+    reference[5] = reference[4]
+    reference[12:16] = reference[12] + np.outer(np.arange(4), [1.0, 2.0])
+    points = reference + 0.05 * rng.normal(size=(n, 2))
+    points[20] = points[19]
+    points[12:16] = reference[12:16]
+    terms = objective._reference_terms(reference, signed=signed)
+    edges = geometry._edges(points.T.copy(), terms.tol)
+    free = np.ones(n, dtype=bool)
+    free[[0, 9, n - 1]] = False
+    lin = linearization._linearize(edges, terms, math.sqrt(MU), second_order)
+    expected = normal._NormalEquations(n, 2, free).assemble_edges(
+        lin.x, lin.y, lin.r, None, None if lin.haa is None else (lin.haa, lin.hbb))
+    r, *ours = _planar_system(edges, terms, math.sqrt(MU), second_order,
+                              normal._NormalEquations(n, 2, free))
+    np.testing.assert_array_equal(r, lin.r)
+    for got, want in zip(ours, expected, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())

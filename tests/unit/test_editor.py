@@ -75,6 +75,15 @@ def test_editor_arap_first_solve_is_edit_and_warm_start_is_no_worse():
         assert cost_warm <= cost_cold * (1 + 1e-9) + 1e-14
         # The same valley of eq 21 (it is flat: equal costs, not equal samples).
         assert _rel(warm, cold.points, p) < 1e-3
+    # The goal jumps back and sideways: the predicted change of the ARAP
+    # correction (a secant along the steady motion so far) does not carry on.
+    for jump in ([[0, 0], [0.0, 0.0], [-3.0, 0.5]], [[0, 0], [0.3, 0.0], [0.0, 1.0]]):
+        moved = targets + jump
+        warm = editor.solve(moved)
+        cold = laptraj.edit(p, idx, moved)
+        np.testing.assert_array_equal(warm[editor.indices], moved)
+        assert arap_cost(warm, cold.reference) <= \
+            arap_cost(cold.points, cold.reference) * (1 + 1e-9) + 1e-14
 
 
 def test_an_uncommitted_solve_leaves_the_warm_start_alone():

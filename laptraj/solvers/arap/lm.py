@@ -87,6 +87,7 @@ from laptraj.solvers.arap.objective import (
     _residuals,
     _Terms,
 )
+from laptraj.solvers.arap.planar import _planar_system
 
 #: relaxed: switch from Gauss-Newton to Newton steps once an accepted step
 #: lowers the cost by less than this fraction (d <= 2), or NEWTON_PATIENCE
@@ -268,10 +269,18 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     fresh = stale = True
     slow = slow_gauss_newton = 0
     last_decrease = math.inf
+    planar = d == 2 and system.k == 2 and system.open_path
+    cone = None
     while report.iterations < max_iterations:
+        if fresh and planar:  # the same system, straight from the residuals
+            r, band, grad, diag = _planar_system(edges, terms, sqrt_mu, second_order, system,
+                                                 residuals)
+            damping.rescale(diag)
+            fresh = stale = False
         if fresh:
             lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on,
                              residuals=residuals)
+            r = lin.r
             # 2-D Newton terms act on the edges a and b only: added as such.
             blocks = None if lin.haa is None or lin.hab is None else _edge_to_sample_blocks(
                 lin.haa, lin.hbb, lin.hab)
@@ -337,7 +346,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             # The cost's rounding error: 2 sqrt(sum r^2 var(r)) + sum var(r).
             angle_var, ratio_var = _rounding(edges, terms, sqrt_mu, magnitude)
             floor = float(np.sum(angle_var + ratio_var))
-            r2 = lin.r * lin.r
+            r2 = r * r
             noise = 2.0 * math.sqrt(float(r2[0] @ angle_var + r2[1] @ ratio_var))
             noise += floor + 4.0 * np.finfo(float).eps * cost
             if predicted <= noise or damping.value > _MAX_DAMPING:

@@ -182,18 +182,9 @@ class _NormalEquations:
         are signed sums of three outer sums (``X X^T``, ``X Y^T``, ``Y Y^T``),
         added into the band one by one: half the work of :meth:`assemble`
         and no (R, 3, k, m) array or summed blocks (at n = 1e6 each block is
-        32 MB).
-
-        Parameters
-        ----------
-        x, y : ndarray, shape (R, k, m)
-            As :class:`~laptraj.solvers.arap.linearization._Linearization`.
-        r, curvature
-            As :meth:`assemble`.
-        edge_curvature : (haa, hbb), optional
-            Curvature blocks (k, k, m) on ``a`` and on ``b`` (2-D Newton
-            terms), added the same way (``a = p_1 - p_0``: ``+haa`` on
-            samples (0, 0) and (1, 1), ``-haa`` on (0, 1); likewise ``hbb``).
+        32 MB). The curvature ``(haa, hbb)`` on the edges is added the same
+        way (``a = p_1 - p_0``: ``+haa`` on samples (0, 0) and (1, 1), ``-haa``
+        on (0, 1); likewise ``hbb``). Parameters as :meth:`assemble_edges`.
         """
         xx, xy, yy = _outer_sum(x, x), _outer_sum(x, y), _outer_sum(y, y)
         yx = np.swapaxes(xy, 0, 1)
@@ -292,9 +283,13 @@ class _Damping:
         self.weights = np.zeros(size)
 
     def rescale(self, diag: np.ndarray) -> None:
-        np.maximum(self.scale, diag.reshape(-1, self.k).max(axis=1), out=self.scale)
+        for c in range(self.k):  # strided maxima: faster than a reduction over (n, k)
+            np.maximum(self.scale, diag[c::self.k], out=self.scale)
         floor = 1e-12 * float(self.scale.max()) + 1e-300
-        self.weights = np.repeat(np.maximum(self.scale, floor), self.k)
+        weights = np.maximum(self.scale, floor)
+        self.weights = np.empty(len(diag))
+        for c in range(self.k):
+            self.weights[c::self.k] = weights
 
     def accepted(self, rho: float) -> None:
         self.value *= max(_SHRINK, 1.0 - (2.0 * rho - 1.0) ** 3)
