@@ -24,8 +24,10 @@ verified on the written samples like the position limits.
     ``sd^2 <= wmax^2 / |omega_s|^2``, and ``|alpha| <= alphamax``, a disc in
     the plane of ``omega_s`` and ``omega_ss``, is the regular
     ``ANGULAR_POLYGON``-gon inscribed in it (at most ``1 - cos(pi / 32)``,
-    0.5%, below the limit). Where the solution exceeds an angular limit
-    between gridpoints, toppra runs again on a finer grid there, as for the
+    0.5%, below the limit). toppra's grid is denser where the rotation
+    spline bends fast (its third derivative, as for the positions' spline),
+    and where the solution still exceeds an angular limit between
+    gridpoints, toppra runs again on a finer grid there, as for the
     position limits; a uniform stretch (with a warning) is only the last
     resort if the written samples still exceed a limit by more than 1%.
 
@@ -340,6 +342,16 @@ class AngularLimits:
             ])
             ratios = np.maximum(ratios, peak / alim)
         return ratios
+
+    def bulge_rates(self, problem) -> np.ndarray:
+        """Third derivative in ``s`` of the spline's rotation vector over
+        ``alphamax``, per sample interval, shape (k - 1,): as for a position,
+        it drives how far ``|alpha|`` rises between gridpoints."""
+        _, alim = self._solver_limits(problem.time_unit)
+        if alim is None:
+            return np.zeros(len(self.path_params) - 1)
+        cubic = self.spline.interpolator.c[0]  # (k - 1, 3), per unit s**3
+        return np.linalg.norm(6 * cubic, axis=1) / alim
 
     def pose(self, timed, motion) -> TimedPose:
         """The orientations and angular rates of a toppra motion's samples."""

@@ -117,6 +117,11 @@ class PathLimit(Protocol):
         with path velocities ``speeds`` (solver units) at the gridpoints ``grid``."""
         ...
 
+    def bulge_rates(self, problem: _Problem) -> np.ndarray:
+        """Per sample interval, shape (k - 1,), the quantity's third derivative in ``s``
+        over its limit (solver units), for the grid rule of :func:`stages_per_interval`."""
+        ...
+
 
 def gridpoints(path_params: np.ndarray, stages: np.ndarray | None = None) -> np.ndarray:
     """toppra gridpoints: every sample's path parameter, each interval split evenly.
@@ -144,7 +149,8 @@ def gridpoints(path_params: np.ndarray, stages: np.ndarray | None = None) -> np.
     return np.r_[inner, path_params[-1]]
 
 
-def stages_per_interval(spline, vlim: np.ndarray, alim: np.ndarray) -> np.ndarray:
+def stages_per_interval(spline, vlim: np.ndarray, alim: np.ndarray,
+                        extra_rates: np.ndarray | None = None) -> np.ndarray:
     """Stages per sample interval that keep the acceleration's bulge below ``BULGE_FRACTION``.
 
     Inside a toppra stage of width ``h`` the path acceleration ``u`` is
@@ -163,6 +169,10 @@ def stages_per_interval(spline, vlim: np.ndarray, alim: np.ndarray) -> np.ndarra
         The path in solver units (toppra's ``SplineInterpolator.cspl``).
     vlim, alim : ndarray, shape (d,)
         Limits in solver units.
+    extra_rates : ndarray, shape (k - 1,), optional
+        The same rate (third derivative in ``s`` over the limit) of other
+        limited quantities along the path (:meth:`PathLimit.bulge_rates`),
+        taken with the same bound on ``u``.
 
     Returns
     -------
@@ -179,6 +189,8 @@ def stages_per_interval(spline, vlim: np.ndarray, alim: np.ndarray) -> np.ndarra
         own_limits = np.min((alim + bends * x_max) / slopes, axis=1)
         u_max = np.minimum((slopes * alim).sum(axis=1), own_limits)
         rates = np.max(np.abs(6 * coeffs[0]) / alim, axis=1)
+        if extra_rates is not None:
+            rates = np.maximum(rates, extra_rates)
         counts = widths[:, 0] * np.sqrt(0.625 * rates * u_max / BULGE_FRACTION)
     counts = np.nan_to_num(counts, nan=1.0, posinf=MAX_GRID_PER_INTERVAL)
     return np.clip(np.ceil(counts), 1, MAX_GRID_PER_INTERVAL).astype(int)
@@ -230,9 +242,10 @@ def toppra_motion(
     lengths = arc_lengths(samples)
     problem = _Problem.scaled(samples, lengths, vmax, amax, (start_speed, end_speed),
                               tuple(path_limits))
-    grid = gridpoints(
-        problem.path_params, stages_per_interval(problem.spline.cspl, problem.vlim, problem.alim)
-    )
+    bulges = [limit.bulge_rates(problem) for limit in problem.path_limits]
+    grid = gridpoints(problem.path_params, stages_per_interval(
+        problem.spline.cspl, problem.vlim, problem.alim,
+        np.max(bulges, axis=0) if bulges else None))
     for refinement in range(MAX_REFINEMENTS + 1):
         speeds = problem.path_speeds(grid)
         motion = problem.motion(grid, speeds)

@@ -150,3 +150,19 @@ def test_toppra_uniform_stretch_is_only_the_last_resort(monkeypatch):
     w, a = peak_norms(stretched)
     assert max(w / 1.0, a / 20.0) <= 1.01
     assert inside.duration < stretched.duration
+
+
+def test_toppra_grid_follows_the_orientation_spline():
+    """The grid rule densifies where the rotation spline bends fast, so toppra needs
+    no second solve for the angular acceleration on the bundled pose sample (which it
+    needed, exceeding by 8-38% between gridpoints, with a grid from the positions only)."""
+    from pathlib import Path
+
+    table = np.loadtxt(Path(__file__).resolve().parents[2] / "samples" / "pose.csv",
+                       delimiter=",", skiprows=3)
+    points, q = table[:, 1:4], table[:, 4:8]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        pose = retime_pose(points, q, method="toppra", vmax=0.5, amax=2.0, dt=1e-3,
+                           wmax=3.0, alphamax=2.0)
+    assert np.linalg.norm(pose.angular_accelerations, axis=1).max() <= 2.0 * 1.01
