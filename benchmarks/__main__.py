@@ -57,6 +57,8 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
     "batch": ("benchmarks.batch_section", {}, {"files": 100, "repeats": 1}),
     "replan": ("benchmarks.replan_bench", {},
                {"steps": 200, "arap_steps": 100, "pipe_steps": 100}),
+    "closed": ("benchmarks.closed_bench", {}, {"sizes": (1_000, 10_000), "repeats": 1,
+                                               "retime_n": 1_000}),
     "io": ("benchmarks.io_bench", {}, {"n": 200_000, "repeats": 1, "batch_files": 100,
                                       "batch_repeats": 1}),
 }

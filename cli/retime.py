@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import click
@@ -55,6 +56,10 @@ from .stageopts import FloatList, check_effective, param_callback
                    "(rad/s^2).")
 @click.option("--at-knots", is_flag=True, help="Write one row per input sample instead of "
                                                "every --dt.")
+@click.option("--closed", is_flag=True,
+              help="The path is a loop (its last sample connects back to the first): time one "
+                   "periodic lap that ends at the first sample with the velocity and "
+                   "acceleration it started with (quintic only).")
 @input_format_options
 @precision_option
 @pose_options
@@ -62,7 +67,7 @@ from .stageopts import FloatList, check_effective, param_callback
 @command_errors
 def retime(path: str, output: str, method: str, boundary: str, duration: float | None,
            dt: float, vmax: list[float] | None, amax: list[float] | None, wmax: float | None,
-           alphamax: float | None, at_knots: bool,
+           alphamax: float | None, at_knots: bool, closed: bool,
            fmt: str | None, out_fmt: str | None, topic: str | None,
            columns: tuple[str, ...] | None, precision: int | None,
            orientation: str | None, normalize: bool,
@@ -80,6 +85,8 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
         laptraj retime path.csv --method toppra --vmax 0.5 --amax 2 -o timed.csv
 
         laptraj retime demo.csv --boundary recorded --vmax 0.5 --amax 2 -o timed.csv
+
+        laptraj retime loop.csv --closed --duration 4 -o lap.csv
     """
     check_not_same(output, path)
     check_report_path(report_path, path, output)
@@ -93,6 +100,8 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
     check_effective(pipeline, {"retime": params}, flags={"method": "--method"})
     name_options(None, {"retime": params})
     loaded, resolved = load_loaded(path, None, fmt, topic, columns, orientation, normalize)
+    if closed:  # as `closed: true` in a constraints file
+        resolved = dataclasses.replace(resolved, closed=True, kinds=None)
     state = job.run(pipeline, loaded.trajectory, resolved, trajectory_name=source_name(path))
     write_result(output, state, loaded, out_fmt, precision)
     emit_reports(report_path, verbose, state.reports, input=source_name(path),

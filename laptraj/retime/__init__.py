@@ -233,7 +233,8 @@ def _check_closed(points, method, boundary, hold_until) -> None:
     if method == "toppra":
         raise InputError("the toppra method does not time a closed path (closed: true) "
                          "periodically (it starts and ends at fixed speeds); use the quintic "
-                         "method (--retime quintic), which gives one periodic lap")
+                         "method (edit --retime quintic, retime --method quintic), which "
+                         "gives one periodic lap")
     if boundary != "rest":
         raise InputError(f"boundary {boundary!r} does not apply to a closed path (closed: "
                          "true): one lap is timed periodically; leave out the boundary")

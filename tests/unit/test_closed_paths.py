@@ -304,3 +304,13 @@ def test_arap_refuses_inequality_kinds_on_a_loop():
     with pytest.raises(ConstraintError, match="stage 'arap' does not support ball constraints "
                                               r"on a closed path \(closed: true\)"):
         STAGE.run(state, STAGE.defaults())
+
+
+def test_closed_benchmark_section_tiny():
+    from benchmarks.closed_bench import run
+
+    section = run(sizes=(200, 400), repeats=1, retime_n=200)
+    cases = [row["case"] for row in section.rows]
+    assert cases.count("arap relaxed, closed") == 2 and cases.count("arap relaxed, open") == 2
+    assert all(row["iterations"] > 0 for row in section.rows[:4])
+    assert [t.passed for t in section.targets][2] is True  # wrap continuity

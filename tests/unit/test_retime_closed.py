@@ -103,7 +103,8 @@ def test_lap_within_limits_stays_periodic():
 def test_closed_retime_refusals_name_the_fix():
     points = loop()
     with pytest.raises(InputError, match=r"toppra method does not time a closed path .*use "
-                                         r"the quintic method \(--retime quintic\)"):
+                                         r"the quintic method \(edit --retime quintic, "
+                                         r"retime --method quintic\)"):
         retime(points, vmax=1.0, amax=1.0, method="toppra", closed=True)
     with pytest.raises(InputError, match="boundary 'recorded' does not apply to a closed path"):
         retime(points, duration=1.0, boundary="recorded", closed=True)
@@ -129,3 +130,25 @@ def test_pipeline_retimes_a_closed_edit_periodically():
     np.testing.assert_allclose(timed.accelerations[-1], timed.accelerations[0],
                                atol=1e-9 * np.abs(timed.accelerations).max())
     assert np.linalg.norm(timed.velocities[0]) > 0
+
+
+def test_retime_command_closed_bad_input_is_one_error_line_and_no_output(tmp_path):
+    from click.testing import CliRunner
+    from laptraj_cli.main import cli
+
+    path = tmp_path / "two.csv"
+    path.write_text("x,y\n0,0\n1,1\n")
+    out = tmp_path / "lap.csv"
+    result = CliRunner().invoke(cli, ["retime", str(path), "--closed", "--duration", "1",
+                                      "-o", str(out)])
+    assert result.exit_code == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: ")
+    assert "closed path (closed: true) needs at least 3 samples, got 2" in lines[0]
+    assert not out.exists()
+    loop_path = tmp_path / "loop.csv"
+    np.savetxt(loop_path, loop(), delimiter=",", header="x,y", comments="")
+    result = CliRunner().invoke(cli, ["retime", str(loop_path), "--closed", "--method",
+                                      "toppra", "--vmax", "1", "--amax", "1", "-o", str(out)])
+    assert result.exit_code == 1 and "retime --method quintic" in result.stderr
+    assert not out.exists()
