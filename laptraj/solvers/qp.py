@@ -39,8 +39,14 @@ INSTALL = "pip install 'laptraj[constraints]'  (or: pip install clarabel)"
 #: Clarabel's tolerances: the optimum is checked against an independent
 #: elimination to 1e-7 relative in objective (tests/unit/test_qp.py).
 TOLERANCE = 1e-10
-#: (objective normalisation, residual scaling) as powers of n, tried in turn.
-SCALINGS = ((3.0, 1.5), (3.0, 1.0), (3.0, 0.5), (2.0, 1.0))
+#: (objective normalisation, residual scaling) as powers of n, and whether
+#: Clarabel refines its linear solves, tried in turn. Without refinement a
+#: solve takes 40 % less time and moves the optimum by 1e-14 (n = 1000) to
+#: 3e-12 (n = 1e4) relative in objective (measured on the constraints
+#: benchmark's problem); at n = 1e4 it stops at the reduced tolerances on
+#: about one obstacle linearisation in three, which refinement then solves.
+SCALINGS = ((3.0, 1.5, False), (3.0, 1.5, True), (3.0, 1.0, True), (3.0, 0.5, True),
+            (2.0, 1.0, True))
 
 
 def clarabel():
@@ -169,14 +175,16 @@ def solve(problem: Problem, halfspaces: Halfspaces | None = None,
 
     The interior-point method occasionally stalls short of its tolerance on
     nearly degenerate sets of half-spaces; the solve is then repeated with
-    another scaling of the residual unknowns (``SCALINGS``), and a result
+    iterative refinement and then with other scalings of the residual
+    unknowns (``SCALINGS``), and a result
     that met only Clarabel's reduced tolerances is used when no scaling
     reaches the full ones (the figures say so).
     """
     almost = None
     failed = ""
-    for attempt, (norm_power, residual_power) in enumerate(SCALINGS):
-        points, info = _solve(problem, halfspaces, norm_power, residual_power, least_squares)
+    for attempt, (norm_power, residual_power, refine) in enumerate(SCALINGS):
+        points, info = _solve(problem, halfspaces, norm_power, residual_power, least_squares,
+                              refine)
         info["attempts"] = attempt + 1
         if info["status"] == "Solved":
             return points, info
@@ -367,7 +375,8 @@ def _pad(A, width: int):
     return sp.csc_matrix((A.data, A.indices, indptr), shape=(A.shape[0], width))
 
 
-def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None):
+def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
+           refine=False):
     import scipy.sparse as sp
 
     cl = clarabel()
@@ -426,10 +435,7 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None):
     settings.tol_gap_abs = settings.tol_gap_rel = TOLERANCE
     settings.tol_feas = settings.tol_ktratio = TOLERANCE
     settings.max_iter = 200
-    # No iterative refinement: on these scaled systems it moved the optimum
-    # by 1e-14 (n = 1000) to 3e-12 (n = 1e4) relative in objective and took
-    # 40 % of the solve (measured on the constraints benchmark's problem).
-    settings.iterative_refinement_enable = False
+    settings.iterative_refinement_enable = refine
     solver = cl.DefaultSolver(Q, q / scale, A_all, b_all, cones, settings)
     solution = solver.solve()
     status = str(solution.status)
