@@ -16,7 +16,9 @@ Methods:
   dimension) imitating the demonstration and run open loop with the new
   start and goal poses (a bench extra; the rows say so when it is missing).
 
-Figures: goal orientation error (rad) and goal position error, orientation
+Figures: the time of the edit (laptraj: the align,laplace pipeline in-process;
+CartesianDMP: imitation and open-loop run), goal orientation error (rad) and
+goal position error, orientation
 shape deviation (angle of ``a_i^T a'_i``, ``a_i = R_i^T R_{i+1}``; RMS and
 max), position shape deviation (RMS of the turning-angle change, eq 19,
 invariant to the similarity alignment). The "even spread" row is the lower
@@ -189,6 +191,9 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
         points, q, start, goal = pose_case(shape)
         lp, lq = laptraj_edit(points, q, start, goal)
         ours = _measures(points, q, lp, lq, goal)
+        inputs = _pipeline_inputs(points, q, start, goal)
+        ours["time"] = time_group({"edit": lambda inputs=inputs: run_pipeline(*inputs)},
+                                  budget=0.2 * budget, min_repeats=5)["edit"].median
         section.rows.append({"case": shape, "method": "laptraj", **ours})
         body = body_frame_one_step(q, start[1], goal[1])
         section.rows.append({"case": shape, "method": "body-frame one step",
@@ -202,6 +207,11 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
         if not dmp_missing:
             dp, dq = dmp_edit(points, q, start, goal)
             theirs = _measures(points, q, dp, dq, goal)
+            # imitation and open-loop run: what it costs to adapt a demonstration
+            theirs["time"] = time_group(
+                {"dmp": lambda a=(points, q, start, goal): dmp_edit(*a)}, budget=0.0,
+                min_repeats=3, warmup=False)["dmp"].median
+            section.summary[f"dmp_over_laptraj_seconds_{shape}"] = theirs["time"] / ours["time"]
             section.rows.append({"case": shape, "method": f"CartesianDMP ({DMP_WEIGHTS} w)",
                                  **theirs})
             ratios.append(ratio(theirs["ori_dev_rms"], ours["ori_dev_rms"]))
@@ -213,6 +223,10 @@ def run(shapes=SHAPES, speed_sizes=(1_000, 100_000, 1_000_000), budget: float = 
     section.targets.append(check("laptraj / even-spread lower bound, orientation deviation RMS, "
                                  "worst shape", max(over_bound), 1.0 + 1e-9, op="<=",
                                  kind="ratio"))
+    speed = [v for k, v in section.summary.items() if k.startswith("dmp_over_laptraj_seconds")]
+    if speed:
+        section.notes.append(f"CartesianDMP imitation + run takes {min(speed):.0f}x.."
+                             f"{max(speed):.0f}x laptraj's pose edit time on these shapes")
     if ratios:
         section.targets.append(check("CartesianDMP / laptraj orientation deviation RMS, "
                                      "worst shape", min(ratios), 3.0, op=">=", kind="ratio"))
