@@ -42,6 +42,21 @@ _LENGTHS = {"constraint_error_max", "constraint_error_rms", "laplacian_deviation
             "laplacian_deviation_max", "hausdorff", "frechet", "max_displacement"}
 
 
+#: Methods that refuse a closed path (closed: true).
+NOT_ON_A_LOOP = ("arap-fast", "svd-arap", "shear")
+
+
+def _check_loop_methods(constraints_path: str, names: list[str]) -> None:
+    """A closed path: the methods that cannot keep a loop are named, with the fix."""
+    refused = [n for n in names if n in NOT_ON_A_LOOP]
+    if refused:
+        kept = [n for n in names if n not in NOT_ON_A_LOOP] or ["laplace", "arap", "smooth"]
+        raise ConstraintError(
+            f"{source_name(constraints_path)}: closed: {', '.join(refused)} "
+            f"{'does' if len(refused) == 1 else 'do'} not support a closed path; "
+            f"leave {'it' if len(refused) == 1 else 'them'} out: --methods {','.join(kept)}")
+
+
 def parse_methods(text: str) -> list[str]:
     """Split and check ``--methods``; a bad name is a usage error."""
     names = [s.strip() for s in text.split(",") if s.strip()]
@@ -214,6 +229,8 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
     if resolved.count == 0:
         raise ConstraintError(f"{source_name(constraints_path)}: no constraints; compare's "
                               "methods need at least one (align moves the reference onto them)")
+    if resolved.closed:
+        _check_loop_methods(constraints_path, names)
     aligned, runs, mu = run_methods(traj, resolved, config, names, mu)
     weights = stage_params(STAGES["laplace"], config, {})["weights"]
     transform = Similarity.from_figures(aligned.reports[-1].figures, traj.d)

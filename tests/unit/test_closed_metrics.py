@@ -91,3 +91,22 @@ def test_plot_draws_a_closed_path_back_to_its_first_sample():
         np.testing.assert_array_equal(xy, np.vstack((points, points[:1])))
     open_figure = plot_trajectories(reference, [result])
     assert len(open_figure.axes[0].lines[0].get_xydata()) == 4
+
+
+def test_compare_on_a_loop_names_the_methods_that_refuse_it(tmp_path):
+    case = GOLDEN / "edit_closed_loop"
+    out = tmp_path / "report"
+    result = CliRunner().invoke(cli, ["compare", str(case / "loop.csv"), "-c",
+                                      str(case / "moves.yaml"), "-o", str(out)])
+    assert result.exit_code == 1
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].endswith("moves.yaml: closed: arap-fast, svd-arap, shear do not support a "
+                             "closed path; leave them out: --methods laplace,arap,smooth")
+    assert not out.exists()
+    result = CliRunner().invoke(cli, ["compare", str(case / "loop.csv"), "-c",
+                                      str(case / "moves.yaml"), "-o", str(out),
+                                      "--methods", "laplace,arap,smooth"])
+    assert result.exit_code == 0, result.stderr
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 4  # header and one row per method
