@@ -99,15 +99,26 @@ def _in_process(section: Section, case: str, points: np.ndarray, budget: float) 
     pipeline = build_pipeline(stages=["align", "laplace"])
     state = run_pipeline(pipeline, traj, system)
     figures = state.reports[-1].figures
-    timing = time_call(lambda: run_pipeline(pipeline, traj, system), budget=budget,
-                       min_repeats=3, cap=30.0)
+    cpu: list[float] = []
+
+    def once():
+        began = time.process_time()
+        run_pipeline(pipeline, traj, system)
+        cpu.append(time.process_time() - began)
+
+    timing = time_call(once, budget=budget, min_repeats=3, cap=30.0)
     row = {"case": case, "n": len(points), "time": timing.as_dict(),
            "scp_iterations": figures.get("scp_iterations"),
            "qp_iterations": figures.get("qp_iterations"),
            "clearance": float(clearances(state.points, system.obstacles).min()),
-           "note": "converged" if figures.get("scp_converged") else "iteration limit"}
+           "note": ("converged" if figures.get("scp_converged") else "iteration limit")
+           + f"; CPU time median {_seconds(float(np.median(cpu)))} (this process, all threads)"}
     section.rows.append(row)
     return row
+
+
+def _seconds(value: float) -> str:
+    return f"{value * 1e3:.0f} ms" if value < 1 else f"{value:.2f} s"
 
 
 def _whole_process(section: Section, repeats: int) -> float | None:
