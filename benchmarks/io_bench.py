@@ -107,9 +107,13 @@ def _run(argv: list[str], cwd: str) -> tuple[float, float, str]:
 
 
 def _solve_seconds(npy: str, constraints: str, repeats: int) -> float:
-    """align + laplace on the big array, in-process (the solve the npy row may add)."""
+    """align + laplace on the big array, in-process (the solve the npy row may add).
+
+    With BLAS threads as ``laptraj edit`` sets them (:func:`laptraj.job.blas_threads_for`).
+    """
     from laptraj.constraints import read_constraints, resolve
     from laptraj.io import read_trajectory
+    from laptraj.job import blas_threads_for
     from laptraj.pipeline import build_pipeline, run_pipeline
 
     with open(npy, "rb") as stream:
@@ -121,7 +125,8 @@ def _solve_seconds(npy: str, constraints: str, repeats: int) -> float:
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        run_pipeline(pipeline, trajectory, resolved)
+        with blas_threads_for(trajectory):  # as laptraj edit runs it
+            run_pipeline(pipeline, trajectory, resolved)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 

@@ -20,6 +20,7 @@ The path every command that edits one trajectory takes (``laptraj edit``,
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 from collections.abc import Mapping, Sequence
@@ -133,7 +134,8 @@ def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
     if any(stage.name == "retime" for stage, _ in pipeline.steps):
         check_timed_columns(trajectory, trajectory_name)
     try:
-        return run_pipeline(pipeline, trajectory, resolved)
+        with blas_threads_for(trajectory):
+            return run_pipeline(pipeline, trajectory, resolved)
     except LaptrajError as exc:
         # A stage's error names no file: constraint errors are about the
         # constraints file, every other one (overflow, a solver's) about the
@@ -146,6 +148,26 @@ def run(pipeline: Pipeline, trajectory: Trajectory, resolved: Resolved, *,
             raise
         exc.args = (f"{where}: {exc}",)
         raise exc.with_traceback(None) from None
+
+
+#: Samples x coordinates from which a run keeps BLAS on one thread.
+ONE_BLAS_THREAD_CELLS = 100_000
+
+
+def blas_threads_for(trajectory: Trajectory) -> contextlib.AbstractContextManager[None]:
+    """One BLAS thread for a large trajectory, else BLAS as it is.
+
+    The (n, d) x (d, d) products of a large edit (align's transform) gain
+    nothing from OpenBLAS's threads, which spin when the cores are shared:
+    measured at n = 1e6, 0.3 to 3.2 s threaded against 0.15 to 0.7 s on one
+    thread, with identical results. Small trajectories never start BLAS
+    threads, so they skip loading the control.
+    """
+    if trajectory.n * max(1, trajectory.d) < ONE_BLAS_THREAD_CELLS:
+        return contextlib.nullcontext()
+    from laptraj.solvers.blas_threads import one_blas_thread
+
+    return one_blas_thread()
 
 
 def check_timed_columns(trajectory: Trajectory, trajectory_name: str) -> None:

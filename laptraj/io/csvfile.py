@@ -28,7 +28,7 @@ import numpy as np
 
 from laptraj.errors import InputError
 from laptraj.io.registry import Loaded, Output, ReadOptions
-from laptraj.io.text import arrow_available, parse_number, write_rows
+from laptraj.io.text import arrow_available, arrow_wanted, parse_number, write_rows
 from laptraj.trajectory import TIME_COLUMNS, Trajectory
 
 #: Inputs of at least this many bytes are parsed with pyarrow when it is installed.
@@ -62,8 +62,9 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
     first = line + header_lines
     table = None
     if use_arrow is None:
-        # Small inputs always by numpy: pyarrow's reader costs more per call than it saves.
-        use_arrow = len(data) - end >= ARROW_BYTES and arrow_available()
+        # Small inputs by numpy unless pyarrow is preferred (a batch worker, which imports
+        # it once): a single small file does not pay pyarrow's import.
+        use_arrow = arrow_wanted(len(data) - end, ARROW_BYTES)
     # The body is addressed by its offset in ``data``: a large file is never copied.
     comments = data.find(b"#", end) >= 0
     if not comments and _TEXT.search(data, end) is None:
@@ -192,7 +193,9 @@ def _parse_arrow(data: bytes, start: int, width: int) -> np.ndarray | None:
     try:
         table = pcsv.read_csv(
             pa.BufferReader(pa.py_buffer(data).slice(start)),
-            read_options=pcsv.ReadOptions(column_names=names),
+            # Threads only for large inputs: waking them costs more than a small file's parse.
+            read_options=pcsv.ReadOptions(column_names=names,
+                                          use_threads=len(data) - start >= ARROW_BYTES),
             parse_options=pcsv.ParseOptions(quote_char=False),
             convert_options=pcsv.ConvertOptions(
                 column_types=dict.fromkeys(names, pa.float64()), null_values=[],
@@ -205,6 +208,9 @@ def _parse_arrow(data: bytes, start: int, width: int) -> np.ndarray | None:
     out = np.empty((table.num_rows, width))
     for j, column in enumerate(table.columns):
         out[:, j] = column.to_numpy()
+    del table
+    if len(data) - start >= ARROW_BYTES:  # give the parser's buffers back before the solve
+        pa.default_memory_pool().release_unused()
     return out if np.all(np.isfinite(out)) else None
 
 

@@ -167,7 +167,7 @@ def arrow_strings(values: np.ndarray):
 
 
 #: Rows formatted per pyarrow chunk (bounds the memory of the strings).
-ARROW_CHUNK_ROWS = 1 << 18
+ARROW_CHUNK_ROWS = 1 << 15
 
 
 def _arrow_rows(stream: IO[bytes], table: np.ndarray, sep: str) -> None:

@@ -569,16 +569,28 @@ class LaplaceSystem:
         ``||L P' - Delta||^2`` over the rows in use, plus for soft constraints
         ``sum_c (omega w_c)^2 |p'_c - c|^2``.
         """
-        displacement = np.asarray(result, dtype=float) - self.points
-        lx = displacement.copy()
+        result = np.asarray(result, dtype=float)
         a, b = self.coefficients
-        lx[1:] -= a[1:, None] * displacement[:-1]
-        lx[:-1] -= b[:-1, None] * displacement[1:]
-        value = float(np.sum(lx[self.rows] ** 2))
+        n = len(result)
+        value = 0.0
+        for lo in range(0, n, FIGURE_ROWS):  # in blocks: temporaries of one block only
+            hi = min(n, lo + FIGURE_ROWS)
+            first, last = max(lo - 1, 0), min(hi + 1, n)
+            d = result[first:last] - self.points[first:last]
+            lx = d[lo - first:hi - first].copy()
+            start = max(lo, 1)
+            lx[start - lo:] -= a[start:hi, None] * d[start - 1 - first:hi - 1 - first]
+            top = min(hi, n - 1)
+            lx[:top - lo] -= b[lo:top, None] * d[lo + 1 - first:top + 1 - first]
+            value += float(np.sum(lx[self.rows[lo:hi]] ** 2))
         if self.penalties is not None:
             miss = np.asarray(result, dtype=float)[self.knots] - np.asarray(targets)[self.order]
             value += float(np.sum((self.penalties[:, None] * miss) ** 2))
         return value
+
+
+#: Rows per block of the report figures (:meth:`LaplaceSystem.objective`).
+FIGURE_ROWS = 1 << 16
 
 
 def _penalties(hard, omega, constraint_weights, k):

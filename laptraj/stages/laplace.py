@@ -27,6 +27,7 @@ from laptraj.errors import ConstraintError
 from laptraj.solvers.banded import REFINE_FROM
 from laptraj.solvers.laplace import (
     ENDS,
+    FIGURE_ROWS,
     MIN_SEGMENT_FRACTION,
     WEIGHTS,
     LaplaceSystem,
@@ -188,6 +189,13 @@ def _check_hold(state: EditState, params: Mapping[str, Any]) -> None:
                               "(orientation columns)")
 
 
+def largest_move(points: np.ndarray, reference: np.ndarray) -> float:
+    """``max_i |points_i - reference_i|``, in blocks (no (n, d) temporary)."""
+    rows = FIGURE_ROWS
+    return max(float(np.linalg.norm(points[i:i + rows] - reference[i:i + rows], axis=1).max())
+               for i in range(0, len(points), rows))
+
+
 def solve_figures(state: EditState, points: np.ndarray, system: LaplaceSystem) -> dict:
     """The laplace stage's report figures, measured on its result.
 
@@ -198,7 +206,6 @@ def solve_figures(state: EditState, points: np.ndarray, system: LaplaceSystem) -
     ``constraint_error`` the largest distance of a constrained sample from
     its target.
     """
-    move = points - state.reference
     miss = np.linalg.norm(points[state.indices] - state.targets, axis=1)
     return {
         "solver": system.path,
@@ -207,7 +214,7 @@ def solve_figures(state: EditState, points: np.ndarray, system: LaplaceSystem) -
         "refinement": system.path == "banded + refinement",
         "objective": system.objective(points, state.targets),
         "constraint_error": float(miss.max()),
-        "largest_move": float(np.linalg.norm(move, axis=1).max()),
+        "largest_move": largest_move(points, state.reference),
     }
 
 

@@ -223,7 +223,11 @@ def test_displacement_is_the_same_for_an_aligned_copy():
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-10)
 
 
-def test_objective_matches_a_dense_evaluation():
+@pytest.mark.parametrize("block", [1 << 16, 7, 1])
+def test_objective_matches_a_dense_evaluation(block, monkeypatch):
+    import laptraj.solvers.laplace as module
+
+    monkeypatch.setattr(module, "FIGURE_ROWS", block)  # evaluated in blocks of this many rows
     points = random_walk(60, 2, 1)
     indices = np.array([0, 30, 59])
     targets = points[indices] + 1.0
