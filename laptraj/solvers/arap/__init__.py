@@ -36,6 +36,13 @@ Methods of :func:`arap`:
     more than ``SVD_STEP_TOLERANCE`` (2e-4) of the path length
     (:mod:`.svd`).
 
+A closed path (``closed=True``, ``closed: true`` in a constraints file) has
+a term at every sample, its neighbours taken cyclically, so the closing
+segment ``p_0 - p_{n-1}`` is kept like any other: the terms are those of the
+open polyline ``p_{n-1}, p_0, ..., p_{n-1}, p_0``, and the normal equations a
+cyclic band, solved as an ordinary band in the order ``0, n-1, 1, n-2, ...``
+(:mod:`.cyclic`). ``"relaxed"`` only.
+
 Trajectories whose samples (start and reference together) span fewer than
 d dimensions, such as a planar edit in 3-D, are solved by the relaxed
 methods in that subspace (:func:`.solve._subspace`).
@@ -51,6 +58,8 @@ Modules, in the order they build on each other:
     Residuals of eq 21 and their first and second derivatives.
 ``normal``
     The banded (Gauss-)Newton normal equations and Levenberg-Marquardt damping.
+``cyclic``
+    The same on a closed path (a cyclic band, reordered into a band).
 ``lm``
     The exact solver (``"relaxed"``): Levenberg-Marquardt with the cone
     curvature of eq 17 in d >= 3, two descents in 2-D, coarse to fine at
