@@ -238,14 +238,39 @@ def _json_array(table: np.ndarray, use_arrow: bool | None, rows: bool = True) ->
     n, d = table.shape
     if use_arrow is None:
         use_arrow = arrow_wanted(table.size, 0)
-    stream = io.BytesIO()
-    if use_arrow and arrow_available():  # every number in one column: one C formatting pass
-        write_rows(stream, table.reshape(-1, 1), [True], None, ",", use_arrow=True)
-        cells = stream.getvalue().decode("ascii").split("\n")
+    if use_arrow and arrow_available():  # every number in one C formatting pass
+        cells = _shortest_texts(table.ravel())
         if not rows:
-            return "[" + ",".join(cells[:-1]) + "]"
-        columns = (cells[c:-1:d] for c in range(d))
+            return "[" + ",".join(cells) + "]"
+        columns = (cells[c::d] for c in range(d))
         return "[[" + "],[".join(map(",".join, zip(*columns, strict=True))) + "]]"
+    stream = io.BytesIO()
     write_rows(stream, table, [True] * d, None, ",", use_arrow=False)
     text = stream.getvalue()[:-1].decode("ascii")
     return "[[" + text.replace("\n", "],[") + "]]" if rows else "[" + text.replace("\n", ",") + "]"
+
+
+#: A positional decimal with digits on both sides of the point: where pyarrow's
+#: shortest form and ``repr`` agree inside repr's positional range.
+_PLAIN = "^-?[0-9]+\\.[0-9]+$"
+
+
+def _shortest_texts(values: np.ndarray) -> list[str]:
+    """``[repr(v) for v in values]``, formatted by pyarrow in C.
+
+    pyarrow's shortest digits are repr's (:func:`laptraj.io.text.arrow_strings`);
+    where its layout may differ (outside repr's positional range
+    ``1e-4 <= |v| < 1e16``, or not a plain ``digits.digits`` text: whole
+    numbers, exponents) the cell is repr's. One regular-expression pass
+    instead of arrow_strings' three: a plan line is short, the calls count.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    strings = pc.cast(pa.array(values, type=pa.float64()), pa.string())
+    plain = pc.match_substring_regex(strings, _PLAIN).to_numpy(zero_copy_only=False)
+    magnitude = np.abs(values)
+    cells = strings.to_pylist()
+    for i in np.flatnonzero(~(plain & (magnitude >= 1e-4) & (magnitude < 1e16))).tolist():
+        cells[i] = repr(float(values[i]))
+    return cells
