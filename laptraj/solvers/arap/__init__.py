@@ -60,6 +60,9 @@ Modules, in the order they build on each other:
     The banded (Gauss-)Newton normal equations and Levenberg-Marquardt damping.
 ``cyclic``
     The same on a closed path (a cyclic band, reordered into a band).
+``planar``
+    The 2-D open-path system straight from the residuals (closed forms of
+    the 2 x 2 blocks; the same matrix as ``linearization`` + ``normal``).
 ``lm``
     The exact solver (``"relaxed"``): Levenberg-Marquardt with the cone
     curvature of eq 17 in d >= 3, two descents in 2-D, coarse to fine at
