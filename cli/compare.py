@@ -43,14 +43,14 @@ _LENGTHS = {"constraint_error_max", "constraint_error_rms", "laplacian_deviation
 
 
 #: Methods that refuse a closed path (closed: true).
-NOT_ON_A_LOOP = ("arap-fast", "svd-arap", "shear")
+NOT_ON_A_LOOP = ("svd-arap", "shear")
 
 
 def _check_loop_methods(constraints_path: str, names: list[str]) -> None:
     """A closed path: the methods that cannot keep a loop are named, with the fix."""
     refused = [n for n in names if n in NOT_ON_A_LOOP]
     if refused:
-        kept = [n for n in names if n not in NOT_ON_A_LOOP] or ["laplace", "arap", "smooth"]
+        kept = [n for n in names if n not in NOT_ON_A_LOOP] or ["laplace", "arap"]
         raise ConstraintError(
             f"{source_name(constraints_path)}: closed: {', '.join(refused)} "
             f"{'does' if len(refused) == 1 else 'do'} not support a closed path; "

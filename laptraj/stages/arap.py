@@ -72,7 +72,7 @@ STAGE = Stage(
     ),
     help="Relaxed ARAP (eqs 17-23): restore angles and length ratios of the reference; "
     "acts on positions (orientations stay as laplace made them).",
-    # closed: the relaxed method keeps the loop's angles and ratios (every
-    # sample has two neighbours); relaxed-fast and svd refuse it (arap()).
+    # closed: the relaxed methods keep the loop's angles and ratios (every
+    # sample has two neighbours); svd refuses it (arap()).
     supports=frozenset({"position", "orientation", "hold", "closed"}),
 )

@@ -101,12 +101,12 @@ def test_compare_on_a_loop_names_the_methods_that_refuse_it(tmp_path):
     assert result.exit_code == 1
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1
-    assert lines[0].endswith("moves.yaml: closed: arap-fast, svd-arap, shear do not support a "
-                             "closed path; leave them out: --methods laplace,arap,smooth")
+    assert lines[0].endswith("moves.yaml: closed: svd-arap, shear do not support a "
+                             "closed path; leave them out: --methods laplace,arap,arap-fast,smooth")
     assert not out.exists()
     result = CliRunner().invoke(cli, ["compare", str(case / "loop.csv"), "-c",
                                       str(case / "moves.yaml"), "-o", str(out),
-                                      "--methods", "laplace,arap,smooth"])
+                                      "--methods", "laplace,arap,arap-fast,smooth"])
     assert result.exit_code == 0, result.stderr
     rows = (out / "metrics.csv").read_text().splitlines()
-    assert len(rows) == 4  # header and one row per method
+    assert len(rows) == 5  # header and one row per method

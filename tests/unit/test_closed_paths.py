@@ -227,12 +227,28 @@ def test_closed_arap_coarse_to_fine_on_a_long_loop():
     assert report.gradient_norm < 1e-6 * math.sqrt(report.cost_start)
 
 
-@pytest.mark.parametrize("method", ["relaxed-fast", "svd"])
-def test_closed_arap_other_methods_refuse_naming_closed_and_method(method):
+def test_closed_svd_arap_refuses_naming_closed_and_the_method():
     reference = ellipse(10)
-    with pytest.raises(InputError, match=f"arap method '{method}' does not support closed "
+    with pytest.raises(InputError, match="arap method 'svd' does not support closed "
                                          r"paths \(closed: true\); use method 'relaxed'"):
-        arap(reference, reference, [0], method=method, closed=True)
+        arap(reference, reference, [0], method="svd", closed=True)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_closed_relaxed_fast_lowers_the_loop_objective(d):
+    """The paper's approximation on a loop: cost lowered (measured on the slow loop),
+    held samples kept; in 2-D (no plane restriction) as low as the exact method."""
+    reference = ellipse(40, d, seed=d)
+    start, fixed = edited(reference, seed=d)
+    result, report = arap(start, reference, fixed, method="relaxed-fast", closed=True,
+                          full_output=True)
+    np.testing.assert_array_equal(result[fixed], start[fixed])
+    cost = loop_cost(result, reference)
+    assert report.cost_end == pytest.approx(cost, rel=1e-9)
+    assert cost < 0.01 * loop_cost(start, reference)
+    if d == 2:
+        exact = arap(start, reference, fixed, closed=True, full_output=True)[1].cost_end
+        assert exact <= cost <= exact * (1 + 1e-4)
 
 
 def test_closed_needs_three_samples():

@@ -41,7 +41,7 @@ a term at every sample, its neighbours taken cyclically, so the closing
 segment ``p_0 - p_{n-1}`` is kept like any other: the terms are those of the
 open polyline ``p_{n-1}, p_0, ..., p_{n-1}, p_0``, and the normal equations a
 cyclic band, solved as an ordinary band in the order ``0, n-1, 1, n-2, ...``
-(:mod:`.cyclic`). ``"relaxed"`` only.
+(:mod:`.cyclic`). The relaxed methods only (``"svd"`` refuses a loop).
 
 Trajectories whose samples (start and reference together) span fewer than
 d dimensions, such as a planar edit in 3-D, are solved by the relaxed

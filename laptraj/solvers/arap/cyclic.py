@@ -52,7 +52,11 @@ class _CyclicNormalEquations(_NormalEquations):
         self._run_cache: dict = {}
         self.band = np.zeros((self.u + 1, self.size))
         self.work = np.empty_like(self.band)
-        self.set_free(np.asarray(free, dtype=bool)[self.order])
+        self.set_free(free)
+
+    def set_free(self, free: np.ndarray) -> None:
+        """Which samples are free, a mask (n,) in the samples' own order."""
+        super().set_free(np.asarray(free, dtype=bool)[self.order])
 
     def columns(self, points: np.ndarray) -> np.ndarray:
         return _wrapped_columns(points)

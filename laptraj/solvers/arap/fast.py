@@ -12,7 +12,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from laptraj.solvers.arap.geometry import COLLINEAR_SINE, _columns, _dot, _Edges, _perpendicular
+from laptraj.solvers.arap.cyclic import normal_equations
+from laptraj.solvers.arap.geometry import (
+    COLLINEAR_SINE,
+    _columns,
+    _dot,
+    _Edges,
+    _perpendicular,
+    _wrapped,
+    _wrapped_columns,
+)
 from laptraj.solvers.arap.linearization import _linearize, _sample_gradients
 from laptraj.solvers.arap.normal import (
     _MAX_DAMPING,
@@ -35,14 +44,18 @@ FAST_GRADIENT_THRESHOLD = 1e-12
 FAST_STEP_THRESHOLD = 1e-3
 
 
-def _plane_bases(points: np.ndarray, terms: _Terms) -> np.ndarray:
+def _plane_bases(points: np.ndarray, terms: _Terms, closed: bool = False) -> np.ndarray:
     """Orthonormal bases (d, 2, n) of the plane of ``c_{i-1}`` and ``c_i`` at each sample.
 
     ``points`` is component-major (d, n). Endpoints use the plane of their
     interior neighbour. Where the two segments are collinear the plane is
     completed with the reference's bending direction (or any perpendicular),
-    as in the exact solver.
+    as in the exact solver. ``closed``: a loop, every sample between its two
+    cyclic neighbours (then ``terms`` are the loop's n terms).
     """
+    if closed:  # the wrapped polyline's interior samples are the loop's samples
+        wrapped = _plane_bases(_wrapped_columns(points), terms)
+        return np.ascontiguousarray(wrapped[:, :, 1:-1])
     d, n = points.shape
     tol = terms.tol
     center = np.clip(np.arange(n), 1, n - 2)
@@ -63,13 +76,16 @@ def _plane_bases(points: np.ndarray, terms: _Terms) -> np.ndarray:
     return np.stack((first, second), axis=1)
 
 
-def _local_lengths(edges: _Edges) -> np.ndarray:
-    """Mean length of the (one or two) segments at each sample, shape (n,)."""
+def _local_lengths(edges: _Edges, closed: bool = False) -> np.ndarray:
+    """Mean length of the (one or two) segments at each sample, shape (n,) (``closed``:
+    the edges of the wrapped polyline, n + 1 of them: two at every sample)."""
     lengths = edges.lengths
-    return np.concatenate((lengths[:1], 0.5 * (lengths[:-1] + lengths[1:]), lengths[-1:]))
+    middle = 0.5 * (lengths[:-1] + lengths[1:])
+    return middle if closed else np.concatenate((lengths[:1], middle, lengths[-1:]))
 
 
-def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, paper_rules=True):
+def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, paper_rules=True,
+                  closed=False):
     """The paper's relaxed fast ARAP: Gauss-Newton on a restricted search space.
 
     The three restrictions of seed paper IV-C, applied at every iteration:
@@ -92,15 +108,16 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     Gauss-Newton iterations and, for d >= 3, 2 unknowns per sample. The cost
     gap to ``"relaxed"`` is reported by the tests and the benchmark.
 
-    With ``paper_rules=False`` only restriction 1 applies.
+    With ``paper_rules=False`` only restriction 1 applies. ``closed``: a loop
+    (terms at every sample, :mod:`laptraj.solvers.arap.cyclic`).
     """
     n, d = start.shape
-    terms = _reference_terms(reference)
+    terms = _reference_terms(_wrapped(reference, closed))
     reduce = d > 2
     k = 2 if reduce else d
-    system = _NormalEquations(n, k, free)
+    system = normal_equations(n, k, free, closed)
     points = _columns(start)
-    cost, edges = _cost_and_edges(points, terms, sqrt_mu)
+    cost, edges = _cost_and_edges(system.columns(points), terms, sqrt_mu)
     report = _Report(cost=cost)
     if cost == 0.0 or not free.any():
         report.converged = True
@@ -112,7 +129,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     slow = 0
     while report.iterations < max_iterations:
         if fresh:
-            lin, g, basis = _gradients(edges, points, terms, sqrt_mu, reduce)
+            lin, g, basis = _gradients(edges, points, terms, sqrt_mu, reduce, closed)
             updated = _to_update(system, g, lin.r, free, active if paper_rules else None)
             if not updated.any():
                 report.converged, report.stop = True, "no sample left to update"
@@ -126,17 +143,17 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
         if step is None:
             damping.rejected()
             continue
-        move = step.reshape(n, k).T
+        move = system.move(step)
         if basis is not None:
             move = np.einsum("dkn,kn->dn", basis, move)
         trial = points + move
-        trial_cost, trial_edges = _cost_and_edges(trial, terms, sqrt_mu)
+        trial_cost, trial_edges = _cost_and_edges(system.columns(trial), terms, sqrt_mu)
         if trial_cost < cost:
             decrease = cost - trial_cost
             damping.accepted(decrease / predicted if predicted > 0 else 0.0)
             points, cost, edges = trial, trial_cost, trial_edges
             fresh = True
-            active = _moved_and_neighbours(updated, move, edges)
+            active = _moved_and_neighbours(updated, move, edges, closed)
             relative = decrease / (cost + decrease)
             slow = slow + 1 if relative <= STALL_DECREASE else 0
             if relative <= tolerance or slow >= STALL_ITERATIONS:
@@ -154,7 +171,8 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     return points.T.copy(), report
 
 
-def _gradients(edges: _Edges, points: np.ndarray, terms: _Terms, sqrt_mu: float, reduce: bool):
+def _gradients(edges: _Edges, points: np.ndarray, terms: _Terms, sqrt_mu: float, reduce: bool,
+               closed: bool = False):
     """``(lin, g, basis)``: eq 21 linearized at ``points`` (d, n), its per-sample
     gradient blocks and, when ``reduce`` (d > 2), the plane bases (restriction
     1) that ``g`` is expressed in (else None)."""
@@ -162,9 +180,11 @@ def _gradients(edges: _Edges, points: np.ndarray, terms: _Terms, sqrt_mu: float,
     g, _ = _sample_gradients(lin)
     if not reduce:
         return lin, g, None
-    n = points.shape[1]
-    basis = _plane_bases(points, terms)
-    g = np.stack([_project(g[:, b], basis[:, :, b : b + n - 2]) for b in range(3)], axis=1)
+    basis = _plane_bases(points, terms, closed)
+    m = len(terms.phi)  # the terms: those of the wrapped polyline on a loop
+    term_bases = _wrapped_columns(basis.reshape(-1, basis.shape[2])).reshape(
+        basis.shape[:2] + (-1,)) if closed else basis
+    g = np.stack([_project(g[:, b], term_bases[:, :, b : b + m]) for b in range(3)], axis=1)
     return lin, g, basis
 
 
@@ -178,19 +198,23 @@ def _to_update(system: _NormalEquations, g, r, free: np.ndarray,
         return updated
     system.set_free(free)
     _, grad, diag = system.assemble(g, r)
-    n, k = system.n, system.k
-    score = np.sum(grad.reshape(n, k) ** 2 / np.maximum(diag.reshape(n, k), 1e-300), 1)
+    # per sample, in the samples' own order (system.move: a loop's band is reordered)
+    score = np.sum(system.move(grad) ** 2 / np.maximum(system.move(diag), 1e-300), 0)
     return updated & active & (score > FAST_GRADIENT_THRESHOLD**2 * score.max())
 
 
-def _moved_and_neighbours(updated: np.ndarray, move: np.ndarray, edges: _Edges) -> np.ndarray:
+def _moved_and_neighbours(updated: np.ndarray, move: np.ndarray, edges: _Edges,
+                          closed: bool = False) -> np.ndarray:
     """Restriction 2: the samples that moved by more than ``FAST_STEP_THRESHOLD``
-    of their segment length, and their neighbours."""
+    of their segment length, and their neighbours (cyclic ones on a loop)."""
     size = np.sqrt(_dot(move, move))
-    moved = updated & (size > FAST_STEP_THRESHOLD * _local_lengths(edges))
+    moved = updated & (size > FAST_STEP_THRESHOLD * _local_lengths(edges, closed))
     active = moved.copy()
     active[1:] |= moved[:-1]
     active[:-1] |= moved[1:]
+    if closed:
+        active[0] |= moved[-1]
+        active[-1] |= moved[0]
     return active
 
 

@@ -137,7 +137,7 @@ def _solve(points, reference, fixed, free, method, mu, max_iterations, tolerance
         result, report = _svd_arap(points, reference, fixed, max_iterations, tolerance)
     else:
         solver = _relaxed_exact if method == "relaxed" else _relaxed_fast
-        loop = {"closed": True} if closed else {}  # relaxed only (checked by arap)
+        loop = {"closed": True} if closed else {}  # not svd (checked by arap)
         flat = _subspace(points, reference)
         if flat is None:
             result, report = solver(points, reference, free, math.sqrt(mu), max_iterations,
@@ -220,7 +220,7 @@ def arap(
         The path is a loop (n >= 3): every sample has a term of eq 21, its
         neighbours taken cyclically, and the closing segment
         ``p_0 - p_{n-1}`` is kept like any other (:func:`arap_cost` with
-        ``closed``). ``"relaxed"`` only; the other methods refuse it.
+        ``closed``). The relaxed methods only; ``"svd"`` refuses it.
 
     Returns
     -------
@@ -235,7 +235,7 @@ def arap(
     ------
     InputError
         Bad shapes, non-finite values, unknown method, bad options, ``closed``
-        with fewer than 3 samples or a method other than ``"relaxed"``.
+        with fewer than 3 samples or with ``"svd"``.
     ConstraintError
         A fixed index out of range, or no fixed sample for ``"svd"``.
     SolverError
@@ -285,9 +285,9 @@ def arap(
 
 
 def _check_closed(method: str, n: int) -> None:
-    """A loop needs 3 samples and the exact method."""
+    """A loop needs 3 samples and a relaxed method."""
     if n < 3:
         raise InputError(f"a closed path (closed: true) needs at least 3 samples, got {n}")
-    if method != "relaxed":
+    if method == "svd":
         raise InputError(f"arap method {method!r} does not support closed paths (closed: true); "
-                         "use method 'relaxed' (--arap relaxed, the default)")
+                         "use method 'relaxed' (--arap relaxed, the default) or 'relaxed-fast'")
