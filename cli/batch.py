@@ -125,8 +125,8 @@ def batch(ctx: click.Context, input_dir: str, output_dir: str, config_path: str 
           orientation: str | None, normalize: bool, **kwargs: Any) -> None:
     """Run one pipeline on every trajectory file of INPUT_DIR.
 
-    Files: *.csv, *.yaml, *.yml (not hidden ones, not *.constraints.* and
-    not the --config / -c files). Each file's constraints come from
+    Files: *.csv, *.yaml, *.yml, *.npy, *.npz, *.parquet (not hidden ones,
+    not *.constraints.* and not the --config / -c files). Each file's constraints come from
     <stem>.constraints.yaml (or .yml, .csv) beside it, else from the shared
     -c file; a file with neither fails. Existing outputs are skipped unless
     --overwrite, so a re-run resumes. Pose files (qx,qy,qz,qw columns, or

@@ -3,8 +3,8 @@
 The work is split in four steps, each usable on its own:
 
 1. :func:`discover` lists the trajectory files of a folder (``*.csv``,
-   ``*.yaml``, ``*.yml``; subfolders with ``recursive=True``). Hidden files
-   and folders (names starting with ``.``), constraint files
+   ``*.yaml``, ``*.yml``, ``*.npy``, ``*.npz``, ``*.parquet``; subfolders
+   with ``recursive=True``). Hidden files and folders (names starting with ``.``), constraint files
    (``*.constraints.yaml|yml|csv``) and the explicitly excluded files (the
    pipeline file, a shared constraints file) are left out. Symbolic links to
    folders are not followed.

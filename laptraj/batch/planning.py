@@ -129,7 +129,8 @@ def plan(
     paths = discover(input_dir, recursive=recursive, exclude=exclude)
     if not paths:
         hint = "" if recursive else " (use --recursive to search subfolders)"
-        raise InputError(f"{input_dir}: no trajectory files (*.csv, *.yaml, *.yml) found{hint}")
+        kinds = ", ".join(f"*{s}" for s in dict.fromkeys(TRAJECTORY_SUFFIXES))
+        raise InputError(f"{input_dir}: no trajectory files ({kinds}) found{hint}")
     input_real = os.path.realpath(input_dir)
     output_root = os.path.abspath(output_dir)
     root_real = os.path.realpath(output_root)

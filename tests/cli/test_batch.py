@@ -296,8 +296,8 @@ def test_nothing_to_do_is_exit_1(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     result = run("batch", "empty", "-o", "out", cwd=tmp_path)
     assert result.returncode == 1
-    assert result.stderr == "Error: empty: no trajectory files (*.csv, *.yaml, *.yml) found " \
-                            "(use --recursive to search subfolders)\n"
+    assert result.stderr == "Error: empty: no trajectory files (*.csv, *.yaml, *.yml, *.npy, " \
+                            "*.npz, *.parquet) found (use --recursive to search subfolders)\n"
     missing = invoke("batch", "nowhere", "-o", "out", cwd=tmp_path)
     assert missing.exit_code == 1 and "nowhere: the input folder does not exist" in \
         missing.stderr
