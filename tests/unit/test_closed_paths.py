@@ -213,14 +213,10 @@ def test_closed_arap_of_a_scaled_regular_polygon_is_the_scaled_polygon():
 
 
 def test_closed_arap_coarse_to_fine_on_a_long_loop():
-    n = 3200  # above MULTILEVEL_SIZE: coarse loop, periodic interpolation, fine loop
-    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
-    reference = np.column_stack([2 * np.cos(t) + 0.3 * np.cos(3 * t), np.sin(t)])
-    i = np.arange(n)
-    distance = np.minimum(np.abs(i - n // 4), n - np.abs(i - n // 4))
-    start = reference.copy()
-    start[:, 1] += 0.3 * np.exp(-((distance / (n / 10)) ** 2))
-    fixed = np.array([0, n // 4, n // 2])
+    from benchmarks.closed_bench import _loop  # the benchmark's loop and edit
+
+    # above MULTILEVEL_SIZE: coarse loop, periodic interpolation, fine loop
+    reference, start, fixed = _loop(3200)
     result, report = arap(start, reference, fixed, closed=True, full_output=True)
     assert report.converged
     assert report.cost_end < 0.2 * report.cost_start
