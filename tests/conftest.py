@@ -1,10 +1,19 @@
-"""Shared pytest configuration: the --update-golden option and a headless plot backend."""
+"""Shared pytest configuration: the --update-golden option, a headless plot backend and
+derandomized property tests (every run draws the same examples)."""
 
 from __future__ import annotations
 
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+try:
+    from hypothesis import settings as _hypothesis_settings
+except ImportError:  # pragma: no cover - hypothesis is in the test extra
+    pass
+else:
+    _hypothesis_settings.register_profile("laptraj", derandomize=True, database=None)
+    _hypothesis_settings.load_profile("laptraj")
 
 
 def pytest_addoption(parser):

@@ -51,7 +51,7 @@ def test_precision_gives_significant_digits():
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
 @given(arrays(np.float64, st.tuples(st.integers(2, 8), st.integers(1, 4)), elements=finite),
        st.sampled_from(["csv", "yaml"]))
 def test_round_trip_is_exact(table, fmt):

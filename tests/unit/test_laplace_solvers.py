@@ -54,7 +54,7 @@ def problems(draw):
                                           constraint_weights=weights)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True, database=None)
 @given(problems())
 def test_closed_form_and_banded_match_the_exact_optimum(problem):
     points, indices, targets, options = problem
