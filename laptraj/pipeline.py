@@ -305,13 +305,17 @@ class EditResult:
 
 def check_supported(pipeline: Pipeline, resolved: Resolved) -> None:
     """Raise ConstraintError when a stage does not honour a kind of constraint present."""
-    for stage, _ in pipeline.steps:
-        missing = sorted(resolved.kinds - stage.supports)
+    for stage, params in pipeline.steps:
+        supports, how = stage.supports, ""
+        narrowed = stage.narrow(params) if stage.narrow is not None else None
+        if narrowed is not None:
+            supports, how = narrowed
+        missing = sorted(resolved.kinds - supports)
         if missing:
             where = _first_where(resolved, missing[0])
             raise ConstraintError(
-                f"{where}stage {stage.name!r} does not support {missing[0]} constraints "
-                f"(it supports: {', '.join(sorted(stage.supports))}); leave it out of the "
+                f"{where}stage {stage.name!r}{how} does not support {missing[0]} constraints "
+                f"(it supports: {', '.join(sorted(supports))}); leave it out of the "
                 "stages or drop those constraints")
 
 

@@ -20,6 +20,9 @@ from laptraj.stages.base import EditState, Param, Stage
 #: align,laplace`` never loads the ARAP solvers.
 METHODS = ("relaxed", "relaxed-fast", "svd")
 
+#: Constraint kinds beyond equality rows that method ``relaxed`` keeps.
+INEQUALITY_KINDS = frozenset({"ball", "region", "direction", "bounds", "obstacle"})
+
 
 #: Kinds that ARAP on a loop does not keep yet (``closed: true`` with them is refused).
 _NOT_ON_A_LOOP = ("ball", "region", "direction", "bounds", "obstacle")
@@ -37,11 +40,19 @@ def _check_loop(system) -> None:
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
-    from laptraj.solvers.arap import arap
+    from laptraj.solvers.arap import arap, arap_constrained
 
     _check_loop(state.system)
     start = np.array(state.points, dtype=float)
     start[state.indices] = state.targets
+    kinds = state.system.kinds & INEQUALITY_KINDS if state.system is not None else frozenset()
+    # The pipeline refuses these kinds for the other methods (_narrow).
+    if kinds and params["method"] == "relaxed":
+        points, report, extra = arap_constrained(
+            start, state.reference, state.indices, state.system, mu=params["mu"],
+            max_iterations=params["max_iterations"], tolerance=params["tolerance"])
+        return state.replace(points=points,
+                             figures={**report.figures(), "mu": params["mu"], **extra})
     points, report = arap(
         start,
         state.reference,
@@ -54,6 +65,14 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
         closed=state.system is not None and state.system.closed,
     )
     return state.replace(points=points, figures={**report.figures(), "mu": params["mu"]})
+
+
+def _narrow(params: Mapping[str, Any]):
+    """Methods other than ``relaxed`` keep equality constraints only."""
+    if params["method"] == "relaxed":
+        return None
+    return (frozenset({"position", "orientation", "hold", "closed"}),
+            f" with method {params['method']!r}")
 
 
 STAGE = Stage(
@@ -74,5 +93,6 @@ STAGE = Stage(
     "acts on positions (orientations stay as laplace made them).",
     # closed: the relaxed methods keep the loop's angles and ratios (every
     # sample has two neighbours); svd refuses it (arap()).
-    supports=frozenset({"position", "orientation", "hold", "closed"}),
+    supports=frozenset({"position", "orientation", "hold", "closed"}) | INEQUALITY_KINDS,
+    narrow=_narrow,
 )

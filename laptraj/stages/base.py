@@ -215,6 +215,10 @@ class Stage:
     #: The constraint kinds (names in ``System.kinds``) this stage honours;
     #: the pipeline refuses the others with an error naming stage and kind.
     supports: frozenset[str] = frozenset({"position"})
+    #: ``narrow(params)``: None, or ``(kinds, how)`` when these parameters
+    #: support fewer kinds (``how`` names them in the error, e.g.
+    #: `` with method 'svd'``).
+    narrow: Callable[[Mapping[str, Any]], tuple[frozenset[str], str] | None] | None = None
     #: Acts on the orientations of a pose trajectory (align, laplace, shear); the
     #: other stages act on positions only, and are skipped when every
     #: constraint is an orientation constraint (the positions keep the reference).

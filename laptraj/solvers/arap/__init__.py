@@ -79,13 +79,14 @@ The pipeline stage (``(state, params) -> state``) is :mod:`laptraj.stages.arap`.
 
 from laptraj.solvers.arap.geometry import length_ratios, segment_angles
 from laptraj.solvers.arap.objective import angle_deviations, arap_cost, ratio_deviations
-from laptraj.solvers.arap.solve import METHODS, ArapReport, arap, cost_gradient
+from laptraj.solvers.arap.solve import METHODS, ArapReport, arap, arap_constrained, cost_gradient
 
 __all__ = [
     "METHODS",
     "ArapReport",
     "angle_deviations",
     "arap",
+    "arap_constrained",
     "arap_cost",
     "cost_gradient",
     "length_ratios",

@@ -220,6 +220,49 @@ def _cost_parts(columns: np.ndarray, terms: _Terms, sqrt_mu: float):
     return angles + float(np.dot(s, s)), fixed_part, edges, residuals
 
 
+def _start(columns, terms, sqrt_mu, system):
+    """A descent's start: cost, its fixed part, edges, residuals, magnitude, floor, damping."""
+    d = len(columns)
+    cost, fixed_part, edges, residuals = _cost_parts(columns, terms, sqrt_mu)
+    magnitude = float(np.max(np.abs(columns)))
+    floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
+    damping = (_Damping(system.size, system.k) if d < 3
+               else _Damping(system.size, system.k, _DAMPING0_CONE, _DAMPING_FLOOR))
+    return cost, fixed_part, edges, residuals, magnitude, floor, damping
+
+
+def _accepted_stop(decrease, variable, floor, last_decrease, slow, tolerance):
+    """The convergence tests after an accepted step; ``(slow, relative, stop or None)``.
+
+    ``variable`` is the cost that motion can change, ``slow`` the run of
+    crawling steps so far (see :func:`_levenberg_marquardt`).
+    """
+    relative = decrease / (variable + decrease)
+    shrink = decrease / last_decrease
+    crawl = relative <= STALL_DECREASE and shrink > STALL_RATIO
+    slow = slow + 1 if crawl else 0
+    # A crawl shrinking geometrically by ``shrink`` has at most
+    # ``relative * shrink / (1 - shrink)`` left to gain.
+    tail = crawl and shrink < 1.0 and relative * shrink <= STALL_DECREASE * (1.0 - shrink)
+    stop = None
+    if variable <= floor:
+        stop = "cost at its rounding floor"
+    elif relative <= tolerance:
+        stop = "relative decrease at most the tolerance"
+    elif slow >= STALL_ITERATIONS or tail:
+        stop = "progress stalled"
+    return slow, relative, stop
+
+
+def _cost_noise(edges, terms, sqrt_mu, magnitude, r, cost):
+    """The cost's rounding floor and error, ``2 sqrt(sum r^2 var(r)) + sum var(r)``."""
+    angle_var, ratio_var = _rounding(edges, terms, sqrt_mu, magnitude)
+    floor = float(np.sum(angle_var + ratio_var))
+    r2 = r * r
+    noise = 2.0 * math.sqrt(float(r2[0] @ angle_var + r2[1] @ ratio_var))
+    return floor, noise + floor + 4.0 * np.finfo(float).eps * cost
+
+
 def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, tolerance):
     """Damped (Gauss-)Newton on eq 21, component-major points (d, n), any d.
 
@@ -253,16 +296,13 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     """
     d, n = start.shape
     points = start.copy()
-    cost, fixed_part, edges, residuals = _cost_parts(system.columns(points), terms, sqrt_mu)
+    (cost, fixed_part, edges, residuals, magnitude, floor,
+     damping) = _start(system.columns(points), terms, sqrt_mu, system)
     report = _Report(cost=cost)
-    magnitude = float(np.max(np.abs(start)))
-    floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
     if cost - fixed_part <= floor:
         report.converged, report.stop = True, "cost at its rounding floor"
         return points, report
     cone_on = d > 2
-    damping = (_Damping(system.size, system.k) if d < 3
-               else _Damping(system.size, system.k, _DAMPING0_CONE, _DAMPING_FLOOR))
     curvature = np.full(len(terms.phi), _CONE_INITIAL)  # the cone curvature K (d >= 3)
     patience = 1 if d < 3 else NEWTON_PATIENCE
     second_order = False
@@ -325,30 +365,17 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             variable = cost - fixed_part
             if variable <= 100.0 * floor:  # near the floor: refresh it
                 floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
-            relative = decrease / (variable + decrease)
-            shrink = decrease / last_decrease
-            crawl = relative <= STALL_DECREASE and shrink > STALL_RATIO
-            slow = slow + 1 if crawl else 0
+            slow, relative, stop = _accepted_stop(decrease, variable, floor, last_decrease, slow,
+                                                  tolerance)
             last_decrease = decrease
-            # A crawl shrinking geometrically by ``shrink`` has at most
-            # ``relative * shrink / (1 - shrink)`` left to gain.
-            tail = crawl and shrink < 1.0 and relative * shrink <= STALL_DECREASE * (1.0 - shrink)
-            if variable <= floor or relative <= tolerance or slow >= STALL_ITERATIONS or tail:
-                report.converged = True
-                report.stop = ("cost at its rounding floor" if variable <= floor else
-                               "relative decrease at most the tolerance"
-                               if relative <= tolerance else "progress stalled")
+            if stop is not None:
+                report.converged, report.stop = True, stop
                 break
             slow_gauss_newton = slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
             if slow_gauss_newton >= patience and not second_order:
                 second_order = True
         else:
-            # The cost's rounding error: 2 sqrt(sum r^2 var(r)) + sum var(r).
-            angle_var, ratio_var = _rounding(edges, terms, sqrt_mu, magnitude)
-            floor = float(np.sum(angle_var + ratio_var))
-            r2 = r * r
-            noise = 2.0 * math.sqrt(float(r2[0] @ angle_var + r2[1] @ ratio_var))
-            noise += floor + 4.0 * np.finfo(float).eps * cost
+            floor, noise = _cost_noise(edges, terms, sqrt_mu, magnitude, r, cost)
             if predicted <= noise or damping.value > _MAX_DAMPING:
                 report.converged = True  # nothing representable left to gain
                 report.stop = "no step lowers the cost beyond rounding"

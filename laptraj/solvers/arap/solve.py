@@ -291,3 +291,72 @@ def _check_closed(method: str, n: int) -> None:
     if method == "svd":
         raise InputError(f"arap method {method!r} does not support closed paths (closed: true); "
                          "use method 'relaxed' (--arap relaxed, the default) or 'relaxed-fast'")
+
+
+def arap_constrained(points, reference, fixed, system, *, mu: float = 0.1,
+                     max_iterations: int = 100, tolerance: float = 1e-10):
+    """Relaxed ARAP (method ``"relaxed"``) under the inequality constraints of ``system``.
+
+    ``system`` is a :class:`laptraj.constraints.System`; its tolerance balls,
+    regions, bounds, directions and obstacles are kept (see
+    :mod:`laptraj.solvers.arap.constrained`); ``fixed`` samples are held where
+    ``points`` has them, as in :func:`arap`. ``points`` must meet every
+    constraint (the ``laplace`` stage's result does). Returns ``(result,
+    ArapReport, figures)``: the result meets every constraint and its eq-21
+    cost is never above that of ``points``; ``figures`` says whether the
+    constraints were active at the result and how many QPs were solved.
+    ``gradient_norm`` is the gradient's norm when the constraints are
+    inactive and None otherwise (it need not vanish at a constrained
+    optimum).
+
+    Warns
+    -----
+    ConvergenceWarning
+        If ``max_iterations`` is reached before convergence; the best
+        iterate so far (which meets every constraint) is returned.
+    """
+    from laptraj.solvers.arap.constrained import arap_constrained as solve_constrained
+
+    if system.closed:
+        kinds = ", ".join(sorted(system.kinds - {"position", "closed"}))
+        raise ConstraintError(f"arap: {kinds} constraints on a closed path (closed: true) are "
+                              "not supported yet; leave arap out of the stages "
+                              "(--stages align,laplace)")
+    points, reference = _check_pair(points, reference)
+    check_scale(reference, "edited by arap", "arap")
+    check_scale(points, "edited by arap", "arap")
+    mu = _check_mu(mu)
+    max_iterations, tolerance = _check_options("relaxed", max_iterations, tolerance)
+    n = len(points)
+    fixed = check_fixed(fixed, n)
+    free = np.ones(n, dtype=bool)
+    free[fixed] = False
+
+    def unconstrained(start):
+        return _solve(start, reference, fixed, free, "relaxed", mu, max_iterations, tolerance,
+                      False)
+
+    with one_blas_thread():
+        if n < 3:
+            result, report = unconstrained(points)
+        else:
+            result, report = solve_constrained(points, reference, system, fixed, math.sqrt(mu),
+                                               max_iterations, tolerance, unconstrained)
+    qp_solves = int(getattr(report, "qp_solves", 0))
+    active = hasattr(report, "qp_solves")
+    if not report.converged:
+        warnings.warn(
+            f"arap (relaxed) under {', '.join(sorted(system.kinds - {'position'}))} "
+            f"constraints did not converge in {max_iterations} iterations; returning the "
+            "best iterate (it meets every constraint)",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
+    if not np.all(np.isfinite(result)):
+        raise SolverError("arap (relaxed) produced non-finite values")
+    gradient = None if active else float(
+        np.linalg.norm(cost_gradient(result, reference, free, mu)))
+    out = ArapReport("relaxed", int(report.iterations), arap_cost(points, reference, mu),
+                     arap_cost(result, reference, mu), bool(report.converged), report.stop,
+                     gradient)
+    return result, out, {"constraints_active": active, "qp_solves": qp_solves}
