@@ -71,8 +71,12 @@ Modules, in the order they build on each other:
     The paper's approximation (``"relaxed-fast"``).
 ``svd``
     SVD ARAP (``"svd"``).
+``constrained``
+    ``"relaxed"`` under tolerance balls, regions, bounds, directions and
+    obstacles: the same descent with each step solved inside the constraints.
 ``solve``
-    :func:`arap`: input checks, the choice of method, the subspace reduction.
+    :func:`arap`: input checks, the choice of method, the subspace reduction;
+    :func:`arap_constrained`.
 
 The pipeline stage (``(state, params) -> state``) is :mod:`laptraj.stages.arap`.
 """
