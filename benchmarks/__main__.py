@@ -49,6 +49,8 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
     "cli": ("benchmarks.cli_bench", {}, {"repeats": 5}),
     "constraints": ("benchmarks.constraints_bench", {},
                     {"budget": 0.3, "big": 3_000, "process_repeats": 2}),
+    "constraints-arap": ("benchmarks.constraints_arap_bench", {},
+                         {"budget": 0.3, "big": 3_000}),
     "orientation": (
         "benchmarks.orientation_bench",
         {},

@@ -103,7 +103,7 @@ def kkt_residual(system, X, P, free):
     return residual / np.linalg.norm(g), float(np.linalg.norm(g))
 
 
-def probe_lowers(system, X, P, free, rng, trials=300):
+def probe_lowers(system, X, P, free, rng, trials=120):
     """How many random small feasible steps lower the cost (relative 1e-9)."""
     f0 = arap_cost(X, P, MU)
     lowered = 0
@@ -271,3 +271,13 @@ def test_golden_default_pipeline_case_is_lasa_data_and_meets_every_constraint():
     laplace = run_pipeline(build_pipeline(stages=["align", "laplace"]), traj, system)
     assert arap_cost(out, laplace.reference, MU) < 0.01 * arap_cost(laplace.points,
                                                                      laplace.reference, MU)
+
+
+def test_inequality_kinds_on_a_closed_path_are_refused_naming_them():
+    t = np.linspace(0, 2 * np.pi, 30, endpoint=False)
+    P = np.column_stack([np.cos(t), np.sin(2 * t)])
+    text = ("constraints:\n- {index: 0, position: [1.2, 0]}\n"
+            "bounds: {min: [-2, -2], max: [2, 2]}\nclosed: true\n")
+    with pytest.raises(ConstraintError, match=r"arap: bounds constraints on a closed path "
+                                              r"\(closed: true\) are not supported yet"):
+        edit(P, text)

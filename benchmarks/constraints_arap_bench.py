@@ -1,0 +1,73 @@
+"""The ``constraints-arap`` section: the default pipeline under obstacles and tolerances.
+
+The edits of the ``constraints`` section (:mod:`benchmarks.constraints_bench`:
+LASA ``Angle`` demo 0, the goal moved within a tolerance ball, a disc and a
+box across the recorded path, clearance 0.1; the demo resampled to n = 1e4;
+a 3-D lift with three spheres) through ``align,laplace,arap``, in-process.
+Each row gives the whole pipeline's time and the ``arap`` stage's share,
+its iterations and QP solves, the eq-21 cost before and after, and the
+smallest clearance of the result.
+"""
+
+from __future__ import annotations
+
+import time
+
+from benchmarks.common import Column, Section, check, time_call
+from benchmarks.constraints_bench import _constraints, _demo, _problem
+
+NAME = "constraints-arap"
+TITLE = "constraints: tolerance ball + obstacles across a LASA demo (align,laplace,arap)"
+
+COLUMNS = [
+    Column("case", "case"),
+    Column("n", "n", "int"),
+    Column("time", "pipeline time median [min, max] xreps", "timing"),
+    Column("arap_time", "arap stage (last run)", "time"),
+    Column("iterations", "arap iterations", "int"),
+    Column("qp_solves", "QP solves", "int"),
+    Column("cost_start", "eq-21 cost after laplace", "sci"),
+    Column("cost_end", "eq-21 cost after arap", "sci"),
+    Column("clearance", "smallest clearance", "float"),
+    Column("note", "note"),
+]
+
+
+def _row(section: Section, case: str, points, budget: float) -> dict:
+    from laptraj.pipeline import build_pipeline, run_pipeline
+    from laptraj.solvers.obstacles import clearances
+
+    traj, system = _problem(points, _constraints(points))
+    pipeline = build_pipeline(stages=["align", "laplace", "arap"])
+    states = []
+    timing = time_call(lambda: states.append(run_pipeline(pipeline, traj, system)),
+                       budget=budget, min_repeats=3, cap=60.0)
+    state = states[-1]
+    report = state.report("arap")
+    figures = report.figures
+    row = {"case": case, "n": len(points), "time": timing.as_dict(),
+           "arap_time": report.seconds, "iterations": figures["iterations"],
+           "qp_solves": figures.get("qp_solves"), "cost_start": figures["cost_start"],
+           "cost_end": figures["cost_end"],
+           "clearance": float(clearances(state.points, system.obstacles).min()),
+           "note": ("converged" if figures["converged"] else "iteration limit")
+           + ("" if figures.get("constraints_active") else ", constraints inactive")}
+    section.rows.append(row)
+    return row
+
+
+def run(*, budget: float = 2.0, big: int = 10_000) -> Section:
+    """Run the section."""
+    started = time.perf_counter()
+    section = Section(NAME, TITLE, columns=COLUMNS)
+    r1000 = _row(section, "LASA Angle, disc + box + tolerance (2-D)", _demo(), budget)
+    rbig = _row(section, "the same, resampled", _demo(big), budget)
+    r3d = _row(section, "3-D lift, 3 spheres + tolerance", _demo(1000, 3), budget)
+    section.targets += [
+        check("n = 1000, 2-D, align,laplace,arap", r1000["time"]["median"], 0.05, kind="time"),
+        check(f"n = {big}, 2-D, align,laplace,arap", rbig["time"]["median"], 1.0, kind="time"),
+        check("n = 1000, 3-D, 3 spheres, align,laplace,arap", r3d["time"]["median"], 0.1,
+              kind="time"),
+    ]
+    section.seconds = time.perf_counter() - started
+    return section
