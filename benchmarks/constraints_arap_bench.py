@@ -40,8 +40,9 @@ def _row(section: Section, case: str, points, budget: float) -> dict:
     traj, system = _problem(points, _constraints(points))
     pipeline = build_pipeline(stages=["align", "laplace", "arap"])
     states = []
+    small = len(points) <= 1000  # the large edit takes minutes: one timed run, no warm-up
     timing = time_call(lambda: states.append(run_pipeline(pipeline, traj, system)),
-                       budget=budget, min_repeats=3, cap=60.0)
+                       budget=budget, min_repeats=3 if small else 1, warmup=small, cap=60.0)
     state = states[-1]
     report = state.report("arap")
     figures = report.figures
