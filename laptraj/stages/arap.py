@@ -20,12 +20,11 @@ from laptraj.stages.base import EditState, Param, Stage
 #: align,laplace`` never loads the ARAP solvers.
 METHODS = ("relaxed", "relaxed-fast", "svd")
 
-#: Constraint kinds beyond equality rows that method ``relaxed`` keeps.
-INEQUALITY_KINDS = frozenset({"ball", "region", "direction", "bounds", "obstacle"})
-
-
 #: Kinds that ARAP on a loop does not keep yet (``closed: true`` with them is refused).
 _NOT_ON_A_LOOP = ("ball", "region", "direction", "bounds", "obstacle")
+
+#: Constraint kinds beyond equality rows that method ``relaxed`` keeps (open paths).
+INEQUALITY_KINDS = frozenset(_NOT_ON_A_LOOP)
 
 
 def _check_loop(system) -> None:

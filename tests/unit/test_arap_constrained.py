@@ -278,6 +278,10 @@ def test_inequality_kinds_on_a_closed_path_are_refused_naming_them():
     P = np.column_stack([np.cos(t), np.sin(2 * t)])
     text = ("constraints:\n- {index: 0, position: [1.2, 0]}\n"
             "bounds: {min: [-2, -2], max: [2, 2]}\nclosed: true\n")
+    with pytest.raises(ConstraintError, match=r"stage 'arap' does not support bounds "
+                                              r"constraints on a closed path"):
+        edit(P, text)
+    system = system_of(text, P)
     with pytest.raises(ConstraintError, match=r"arap: bounds constraints on a closed path "
                                               r"\(closed: true\) are not supported yet"):
-        edit(P, text)
+        arap_constrained(P, P, system.indices, system)
