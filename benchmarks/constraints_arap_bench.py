@@ -4,7 +4,8 @@ The edits of the ``constraints`` section (:mod:`benchmarks.constraints_bench`:
 LASA ``Angle`` demo 0, the goal moved within a tolerance ball, a disc and a
 box across the recorded path, clearance 0.1; the demo resampled to n = 1e4;
 a 3-D lift with three spheres) through ``align,laplace,arap``, in-process.
-Each row gives the whole pipeline's time and the ``arap`` stage's share,
+Each row gives the whole pipeline's wall and CPU time (the machine is
+shared: its load moves the wall time several-fold) and the ``arap`` stage's share,
 its iterations and QP solves, the eq-21 cost before and after, and the
 smallest clearance of the result.
 """
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 import time
 
-from benchmarks.common import Column, Section, check, time_call
+from benchmarks.common import Column, Section, Timing, check, time_call
 from benchmarks.constraints_bench import _constraints, _demo, _problem
 
 NAME = "constraints-arap"
@@ -23,6 +24,7 @@ COLUMNS = [
     Column("case", "case"),
     Column("n", "n", "int"),
     Column("time", "pipeline time median [min, max] xreps", "timing"),
+    Column("cpu", "pipeline CPU time (one run)", "time"),
     Column("arap_time", "arap stage (last run)", "time"),
     Column("iterations", "arap iterations", "int"),
     Column("qp_solves", "QP solves", "int"),
@@ -39,15 +41,21 @@ def _row(section: Section, case: str, points, budget: float) -> dict:
 
     traj, system = _problem(points, _constraints(points))
     pipeline = build_pipeline(stages=["align", "laplace", "arap"])
-    states = []
-    small = len(points) <= 1000  # the large edit takes minutes: one timed run, no warm-up
-    timing = time_call(lambda: states.append(run_pipeline(pipeline, traj, system)),
-                       budget=budget, min_repeats=3 if small else 1, warmup=small, cap=60.0)
-    state = states[-1]
+    small = len(points) <= 1000
+    if small:  # a warm-up run (imports); the large edit takes minutes: its one run counts
+        run_pipeline(pipeline, traj, system)
+    began, wall = time.process_time(), time.perf_counter()
+    state = run_pipeline(pipeline, traj, system)
+    cpu, wall = time.process_time() - began, time.perf_counter() - wall
+    if small:
+        timing = time_call(lambda: run_pipeline(pipeline, traj, system), budget=budget,
+                           min_repeats=3, warmup=False, cap=60.0)
+    else:
+        timing = Timing.of([wall])
     report = state.report("arap")
     figures = report.figures
     row = {"case": case, "n": len(points), "time": timing.as_dict(),
-           "arap_time": report.seconds, "iterations": figures["iterations"],
+           "cpu": cpu, "arap_time": report.seconds, "iterations": figures["iterations"],
            "qp_solves": figures.get("qp_solves"), "cost_start": figures["cost_start"],
            "cost_end": figures["cost_end"],
            "clearance": float(clearances(state.points, system.obstacles).min()),
