@@ -52,7 +52,7 @@ def _row(section: Section, case: str, points, budget: float) -> dict:
                            min_repeats=3, warmup=False, cap=60.0)
     else:
         timing = Timing.of([wall])
-    report = state.report("arap")
+    report = state.reports[-1]  # arap
     figures = report.figures
     row = {"case": case, "n": len(points), "time": timing.as_dict(),
            "cpu": cpu, "arap_time": report.seconds, "iterations": figures["iterations"],

@@ -5,8 +5,8 @@ the goal moved by (1, 2) within a tolerance of 0.5, a disc (radius 2) and a
 box (2 x 2) centred on recorded samples 300 and 650, so the recorded path
 runs through both, clearance 0.1.
 
-* in-process, ``align,laplace`` (``arap`` does not take these constraints
-  yet): n = 1000; n = 1e4 (the demo resampled); a 3-D lift (z = 4 sin) with
+* in-process, ``align,laplace`` (the default pipeline with ``arap``: the
+  ``constraints-arap`` section): n = 1000; n = 1e4 (the demo resampled); a 3-D lift (z = 4 sin) with
   three spheres across the path;
 * whole process: ``laptraj edit`` with the obstacles and the tolerance
   against the same command with the exact goal and no obstacles (the
@@ -249,6 +249,6 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
         check("peer objective agreement (relative)", agreement, 1e-6, op="<=", kind="sci"),
         check("speed-up over the cvxpy peer", speedup, 20.0, op=">=", kind="ratio"),
     ]
-    section.notes.append("the issue's default pipeline align,laplace,arap is not measured: "
-                         "arap does not take tolerance/obstacle constraints yet")
+    section.notes.append("the default pipeline align,laplace,arap on the same edits: "
+                         "section constraints-arap")
     return section
