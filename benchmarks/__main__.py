@@ -61,6 +61,8 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
                {"steps": 200, "arap_steps": 100, "pipe_steps": 100}),
     "closed": ("benchmarks.closed_bench", {}, {"sizes": (1_000, 10_000), "repeats": 1,
                                                "retime_n": 1_000}),
+    "closed-laplace": ("benchmarks.closed_laplace_bench", {},
+                       {"sizes": (1_000, 10_000), "budget": 0.2, "clarabel_up_to": 1_000}),
     "io": ("benchmarks.io_bench", {}, {"n": 200_000, "repeats": 1, "batch_files": 100,
                                       "batch_repeats": 1}),
 }

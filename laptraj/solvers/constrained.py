@@ -3,7 +3,9 @@
 Convex kinds (tolerance balls, regions, bounds, directions) give the exact
 optimum of the Laplacian objective through :mod:`laptraj.solvers.qp`;
 obstacles add sequential convex programming (:mod:`laptraj.solvers.obstacles`).
-``closed`` uses the cycle Laplacian. A reference that already meets every
+``closed`` uses the cycle Laplacian; a loop with position constraints only
+(exact or soft) is solved directly and exactly by
+:mod:`laptraj.solvers.cyclic_banded`, without Clarabel. A reference that already meets every
 constraint is the optimum (objective 0) and is returned unchanged.
 """
 
@@ -14,7 +16,7 @@ import dataclasses
 import numpy as np
 
 from laptraj.constraints.check import worst
-from laptraj.errors import ConvergenceWarning, InputError
+from laptraj.errors import ConvergenceWarning, InputError, SolverError
 
 
 def coefficients(points: np.ndarray, weights: str, closed: bool):
@@ -90,8 +92,11 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
     if meets and np.array_equal(reference[system.indices], system.targets):
         figures.update(objective=0.0, qp_iterations=0, unchanged=True)
         return reference.copy(), figures
-    qp.clarabel()
     a, b = coefficients(reference, weights, system.closed)
+    if system.closed and not (system.balls or system.regions or system.directions
+                              or system.bounds is not None or system.obstacles):
+        return _closed_positions(reference, system, a, b, hard, omega, figures)
+    qp.clarabel()
     rows = np.ones(n, dtype=bool)
     if ends == "free" and n > 2:
         rows[0] = rows[-1] = False
@@ -129,4 +134,25 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
     if hard and len(fixed):
         points[fixed] = system.targets
     figures["largest_move"] = float(np.linalg.norm(points - reference, axis=1).max())
+    return points, figures
+
+
+def _closed_positions(reference, system, a, b, hard, omega, figures):
+    """A loop under position constraints only: the direct banded solve, no Clarabel."""
+    from laptraj.solvers import qp
+    from laptraj.solvers.cyclic_banded import CyclicBandedLaplace
+
+    penalties = None if hard else omega * system.weights
+    solver = CyclicBandedLaplace(a, b, system.indices, penalties)
+    points = reference + solver.solve(system.targets - reference[system.indices])
+    if hard:
+        points[system.indices] = system.targets
+    if not np.isfinite(points).all():
+        raise SolverError("the loop's Laplacian solve produced non-finite values")
+    problem = qp.Problem(reference, a, b, np.ones(len(reference), dtype=bool), closed=True,
+                         soft=np.zeros(0, np.intp) if hard else system.indices,
+                         soft_targets=None if hard else system.targets,
+                         soft_penalties=penalties)
+    figures.update(solver="cyclic banded (direct)", objective=qp.objective(problem, points),
+                   largest_move=float(np.linalg.norm(points - reference, axis=1).max()))
     return points, figures
