@@ -24,10 +24,12 @@ every run against ``tests/oracles.py::piecewise_cubic_laplace`` and
 :func:`benchmarks.reference.piecewise_cubic_solve` (hard mode), and against a
 dense SVD solve at small n in the tests.
 
-Scale-dependent weights (mode ``hard scale`` / ``soft scale``): the banded
-augmented solve on the same problem with ``weights="scale"``, time and
-memory (no exact reference exists for these weights; the banded code's
-accuracy is that of its uniform-weight rows).
+Scale-dependent weights (mode ``hard scale`` / ``soft scale``): laptraj on
+the same problem with ``weights="scale"`` (the reduction to the constrained
+samples), time and memory; no exact reference exists for these weights, so
+the error column is the difference from the augmented banded solve with
+refinement. The reduction's accuracy against the exact reference is its
+uniform-weight row ``laptraj reduced``.
 """
 
 from __future__ import annotations
@@ -160,9 +162,16 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
                 return laptraj.laplace(points, indices, targets, hard=hard, omega=SOFT_OMEGA,
                                        weights="scale")
 
+            # No exact reference for these weights: the augmented banded solve with
+            # refinement (the path before the reduction) is the comparison.
+            augmented = laptraj.LaplaceSystem(points, indices, hard=hard, omega=SOFT_OMEGA,
+                                              weights="scale", method="banded",
+                                              refine_from=0).solve(targets)
+            agreement = relative_error(scale(), augmented, points)
+            del augmented
             timing = time_group({"laptraj": scale}, budget=budget, min_repeats=min_repeats)
-            _add_row(section, mode, n, "laptraj", timing, {"laptraj": None}, "none",
-                     peak_memory(scale) if memory else None, points.nbytes)
+            _add_row(section, mode, n, "laptraj", timing, {"laptraj": agreement},
+                     "banded aug.", peak_memory(scale) if memory else None, points.nbytes)
             medians.setdefault((mode, "laptraj"), []).append(timing["laptraj"].median)
 
     exponents = {
@@ -200,8 +209,12 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
         "mem/out = peak traced memory over the size of the output array.",
         "'laptraj banded' = the banded augmented solve on the same problem (the uniform-"
         "weight path before the closed form; the path for scale-dependent weights); "
-        "'hard scale'/'soft scale' = laptraj with weights='scale' (banded; no exact "
-        "reference for these weights).",
+        "'laptraj reduced' = the reduction to the constrained samples (tridiagonal solves "
+        "per stretch, a k-unknown knot system, refinement; the path for scale-dependent "
+        "weights) on the same uniform-weight problem, against the exact reference.",
+        "'hard scale'/'soft scale' = laptraj with weights='scale' (the reduction); no exact "
+        "reference exists for these weights: rel. error is against the augmented banded "
+        "solve with refinement ('banded aug.').",
         "rel. error = max |P' - P'_ref| / max |P'_ref - P| (relative to the edit's size); "
         "peak mem = tracemalloc peak (numpy buffers; SuperLU's private memory not counted).",
     ]
@@ -215,6 +228,9 @@ def _solvers(points, indices, targets, hard: bool) -> dict:
                                            omega=SOFT_OMEGA),
         "laptraj banded": lambda: laptraj.LaplaceSystem(
             points, indices, hard=hard, omega=SOFT_OMEGA, method="banded").solve(targets),
+        "laptraj reduced": lambda: laptraj.LaplaceSystem(
+            points, indices, hard=hard, omega=SOFT_OMEGA, method="reduced",
+            response=False).solve(targets),
     }
     if hard:
         solvers["naive eq14 NE w=1e9"] = lambda: ref.naive_penalty(
@@ -307,5 +323,11 @@ def _targets(section: Section, sizes, exponents, align) -> None:
                        limits[mode], unit="s", kind="time"))
         t.append(check(f"{mode} weights n=1e6 peak memory", big and big["peak_memory"],
                        200e6, kind="bytes"))
+        t.append(check(f"{mode} weights n=1e6 rel. difference from the augmented solve",
+                       big and big["rel_error"], 1e-10, kind="sci"))
+    for mode in ("hard", "soft"):
+        big = _row(section, mode, 1_000_000, "laptraj reduced")
+        t.append(check(f"{mode} n=1e6 reduction (scale-weight path) rel. error",
+                       big and big["rel_error"], 1e-10, kind="sci"))
     t.append(check("align+laplace n=1000 d=3 in-process", align["direct"]["median"], 1e-3,
                    unit="s", kind="time"))

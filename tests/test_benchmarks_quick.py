@@ -90,18 +90,23 @@ def test_laplace_section_tiny():
     section = laplace_bench.run(sizes=(200, 2_000), budget=0.0, min_repeats=1, align_repeats=2)
     data = _serializable(section)
     floor = laplace_bench.FLOOR
-    assert [(r["mode"], r["method"]) for r in section.rows[:11]] == [
-        ("hard", "laptraj"), ("hard", "laptraj banded"), ("hard", "naive eq14 NE w=1e9"),
-        ("hard", "naive elim. NE"), ("hard", floor),
-        ("soft", "laptraj"), ("soft", "laptraj banded"), ("soft", "naive eq14 NE"),
-        ("soft", floor), ("hard scale", "laptraj"), ("soft scale", "laptraj")]
-    assert len(section.rows) == 22
+    assert [(r["mode"], r["method"]) for r in section.rows[:13]] == [
+        ("hard", "laptraj"), ("hard", "laptraj banded"), ("hard", "laptraj reduced"),
+        ("hard", "naive eq14 NE w=1e9"), ("hard", "naive elim. NE"), ("hard", floor),
+        ("soft", "laptraj"), ("soft", "laptraj banded"), ("soft", "laptraj reduced"),
+        ("soft", "naive eq14 NE"), ("soft", floor), ("hard scale", "laptraj"),
+        ("soft scale", "laptraj")]
+    assert len(section.rows) == 26
     for row in section.rows:
         assert row["time"]["repeats"] >= 1 and row["peak_memory"] > 0
         assert row["memory_ratio"] == pytest.approx(row["peak_memory"] / (row["n"] * 3 * 8))
-        if row["method"] == floor or row["mode"].endswith("scale"):
-            # The floor has no error; scale weights have no exact reference.
+        if row["method"] == floor:
             assert row["rel_error"] is None and row["floor_ratio"] is None
+        elif row["mode"].endswith("scale"):
+            # No exact reference for scale weights: the difference from the
+            # augmented banded solve with refinement.
+            assert row["rel_error"] < 1e-10 and row["reference"] == "banded aug."
+            assert row["floor_ratio"] is None
         elif row["method"] == "laptraj":
             assert row["rel_error"] < 1e-12 and row["speed_ratio"] is None
             assert row["floor_ratio"] > 0
@@ -110,9 +115,9 @@ def test_laplace_section_tiny():
     for check in section.summary["reference_agreement_hard"]:
         assert check["agreement"] < 1e-12 and check["oracle_vs_exact"] < 1e-12
     assert set(section.summary["exponents"]) == {
-        "hard laptraj", "hard laptraj banded", "hard naive eq14 NE w=1e9", "hard naive elim. NE",
-        "soft laptraj", "soft laptraj banded", "soft naive eq14 NE", "hard scale laptraj",
-        "soft scale laptraj"}
+        "hard laptraj", "hard laptraj banded", "hard laptraj reduced", "hard naive eq14 NE w=1e9",
+        "hard naive elim. NE", "soft laptraj", "soft laptraj banded", "soft laptraj reduced",
+        "soft naive eq14 NE", "hard scale laptraj", "soft scale laptraj"}
     labels = [t.label for t in section.targets]
     assert "hard n=1e6 time" in labels and "align+laplace n=1000 d=3 in-process" in labels
     assert "hard n=1e6 time / array-pass floor" in labels

@@ -242,3 +242,372 @@ class BandedLaplace:
             x += dx
             del dx, residual
         return x[self.x_slot]
+
+
+# ------------------------------------------------- reduction to the constrained samples
+
+#: Soft weights so weak that ``G W^-2 G^T`` outweighs ``S`` by more than this
+#: (the translation mode of the knot system is then fixed only by the weights)
+#: leave the reduced solve to the augmented one.
+SOFT_RATIO_LIMIT = 1e4
+
+
+class ReducedLaplace:
+    """Eq 14 with ``ends: keep`` for any weights, reduced to the constrained samples.
+
+    With ``F`` the free and ``K`` the constrained samples, ``L_FF`` (rows and
+    columns of the free samples) is tridiagonal, block diagonal over the
+    stretches between constrained samples and irreducibly diagonally
+    dominant. It is factored once by LAPACK's tridiagonal LU with partial
+    pivoting (``dgttrf``: plain loops, no BLAS call per column), as the
+    n x n matrix ``T`` that has identity rows at the constrained samples, so
+    that every vector keeps the samples' order. The optimality conditions
+    ``L D - r = 0``, ``(L^T r)_F = 0`` (``r`` the residual) then reduce to the k
+    residuals ``r_K`` of the constrained rows::
+
+        (I + M M^T) r_K = G c,    M = L_KF L_FF^-1,    G = L_KK - M L_FC,
+
+    with ``r_F = -M^T r_K`` and ``D_F = L_FF^-1 (r_F - L_FC c)``. Row ``t`` of
+    ``M`` lives on the two stretches beside sample ``K_t`` and is a multiple of
+    the first or last row of ``L_FF^-1`` there, so ``M M^T`` is tridiagonal
+    and needs only one solve with ``T^T`` and two right-hand sides.
+    ``I + M M^T`` is symmetric positive definite with eigenvalues of at least
+    1: well conditioned whatever the stretches' lengths. Soft rows
+    ``w (v - c)`` make the constrained values ``v`` unknowns with
+    ``G^T r_K + W^2 (v - c) = 0``, i.e. ``(I + M M^T + G W^-2 G^T) r_K = G c``
+    (pentadiagonal). One or :data:`REDUCED_STEPS` steps of iterative refinement
+    on the full optimality conditions follow (one solve with ``T`` and one with
+    ``T^T`` each). O(n) time and memory.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n,)
+        Laplacian coefficients (see :func:`laptraj.laplacian_coefficients`).
+    edges : ndarray, shape (n - 1,)
+        The umbrella weights ``w_{i,i+1}`` they come from: ``a_i = w_{i-1,i} /
+        (w_{i-1,i} + w_{i,i+1})`` (see :func:`laptraj.solvers.laplace.edge_weights`).
+    indices : ndarray of int, shape (k,)
+        Sorted unique constrained samples; at least 3 samples stay free.
+    penalties : ndarray, shape (k,), optional
+        Soft-row weights ``omega * w_c``; ``None`` for hard constraints.
+    steps : int, optional
+        Refinement steps (default: :data:`REDUCED_STEPS` with a stretch longer
+        than :data:`LONG_STRETCH`, else 1).
+
+    Raises
+    ------
+    ValueError
+        Fewer than 3 free samples, soft weights too weak for the reduced
+        system (see :data:`SOFT_RATIO_LIMIT`) or an ill-conditioned knot
+        system (see :data:`PIVOT_LIMIT`): use :class:`BandedLaplace`.
+    """
+
+    def __init__(self, a, b, edges, indices, penalties=None, *, steps: int | None = None):
+        from scipy.linalg import cholesky_banded, lapack
+
+        n, k = len(a), len(indices)
+        self.n, self.k, self.a, self.b = n, k, a, b
+        self.indices, self.penalties = indices, penalties
+        if n - k < 3:
+            raise ValueError("fewer than 3 free samples")
+        if steps is None:  # see REDUCED_STEPS
+            gaps = np.diff(np.concatenate(([-1], indices, [n])))
+            steps = REDUCED_STEPS if int(gaps.max()) > LONG_STRETCH else 1
+        self.steps = steps
+        self.refined = steps > 0
+        self.size = k
+        fixed = np.zeros(n, dtype=bool)
+        fixed[indices] = True
+        joined = ~(fixed[1:] | fixed[:-1])  # both neighbours free: coupled in L_FF
+        # T = Phi K: K the weighted graph Laplacian restricted to the free samples
+        # (symmetric positive definite, tridiagonal), Phi = 1 / diag(K).
+        diag = np.zeros(n)
+        diag[:-1] += edges
+        diag[1:] += edges
+        diag[fixed] = 1.0
+        self._dk = diag[:, None]
+        dk, ek, info = lapack.dpttrf(diag, np.where(joined, -edges, 0.0))
+        if info != 0:
+            raise SolverError("the Laplacian system is singular: the constraints do not fix "
+                              "the trajectory")
+        self._factors = (dk, ek)
+        # Stretches: runs of free samples, and the constrained samples beside them.
+        free = ~fixed
+        starts = free & np.concatenate(([True], fixed[:-1]))
+        ends = free & np.concatenate((fixed[1:], [True]))
+        del free, joined
+        first, last = np.flatnonzero(starts), np.flatnonzero(ends)
+        del starts, ends
+        self.first, self.last = first, last
+        slot = np.full(n + 1, -1)  # slot[-1] and slot[n] stay -1 (no sample)
+        slot[indices] = np.arange(k)
+        self.left, self.right = slot[first - 1], slot[last + 1]
+        if first[0] == 0:
+            self.left[0] = -1
+        # Rows first and last of L_FF^-1 on each stretch: W = T^-T e_first, U = T^-T e_last.
+        unit = np.zeros((n, 2), order="F")
+        unit[first, 0] = 1.0
+        unit[last, 1] = 1.0
+        wu = self._solve(unit, trans="T")
+        self.W, self.U = wu[:, 0], wu[:, 1]
+        self.wf, self.wl = self.W[first], self.W[last]
+        self.uf, self.ul = self.U[first], self.U[last]
+        ak, bk = a[indices], b[indices]
+        self.af = a[first]  # coefficient of the left constrained sample in row `first`
+        self.bl = b[last]  # and of the right one in row `last`
+        ww = np.add.reduceat(self.W * self.W, first)
+        uu = np.add.reduceat(self.U * self.U, first)
+        wu_cross = np.add.reduceat(self.W * self.U, first)
+        hasl, hasr = self.left >= 0, self.right >= 0
+        self.hasl, self.hasr = hasl, hasr
+        tl, tr = self.left[hasl], self.right[hasr]
+        self.tl, self.tr = tl, tr
+        both = hasl & hasr
+        bl_, br_ = self.left[both], self.right[both]
+        # S = I + M M^T (tridiagonal), in upper band storage.
+        s_diag = np.ones(k)
+        s_diag[tr] += ak[tr] ** 2 * uu[hasr]
+        s_diag[tl] += bk[tl] ** 2 * ww[hasl]
+        s_off = np.zeros(k)  # s_off[t] = S[t-1, t]
+        s_off[br_] = bk[bl_] * ak[br_] * wu_cross[both]
+        # G = L_KK - M L_FC (tridiagonal): g_lo[t] = G[t, t-1], g_up[t] = G[t, t+1].
+        g_diag, g_lo, g_up = np.ones(k), np.zeros(k), np.zeros(k)
+        adjacent = np.diff(indices) == 1
+        g_up[:-1][adjacent] -= bk[:-1][adjacent]
+        g_lo[1:][adjacent] -= ak[1:][adjacent]
+        g_diag[tr] -= ak[tr] * self.bl[hasr] * self.ul[hasr]
+        g_diag[tl] -= bk[tl] * self.af[hasl] * self.wf[hasl]
+        g_lo[br_] -= ak[br_] * self.af[both] * self.uf[both]
+        g_up[bl_] -= bk[bl_] * self.bl[both] * self.wl[both]
+        self.G = (g_lo, g_diag, g_up)
+        band = np.zeros((3, k))
+        band[2] = s_diag
+        band[1] = s_off
+        if penalties is not None:
+            with np.errstate(over="ignore", invalid="ignore"):
+                h_lo = g_lo / np.roll(penalties, 1)
+                h_0 = g_diag / penalties
+                h_up = g_up / np.roll(penalties, -1)
+                hh_diag = h_lo**2 + h_0**2 + h_up**2
+                ratio = float(np.max(hh_diag / s_diag))
+            if not ratio <= SOFT_RATIO_LIMIT:
+                raise ValueError("soft weights too weak for the reduced system")
+            band[2] += hh_diag
+            band[1, 1:] += h_0[:-1] * h_lo[1:] + h_up[:-1] * h_0[1:]
+            band[0, 2:] = h_up[:-2] * h_lo[2:]
+            self.w2 = (penalties**2)[:, None]
+        scale = 1.0 / np.sqrt(band[2])
+        band[2] *= scale * scale
+        band[1, 1:] *= scale[:-1] * scale[1:]
+        band[0, 2:] *= scale[:-2] * scale[2:]
+        self._scale = scale[:, None]
+        self._cho = cholesky_banded(band, check_finite=False)
+        # The equilibrated knot system has a unit diagonal: a small pivot means it is
+        # ill conditioned (weights spanning many orders of magnitude along a stretch).
+        if not float(np.min(self._cho[2])) ** 2 >= PIVOT_LIMIT:
+            raise ValueError("ill-conditioned knot system")
+
+    # ---------------------------------------------------------------- pieces
+
+    def _solve(self, rhs, trans="N"):
+        """``T^-1 rhs = K^-1 (diag(K) rhs)`` (or ``T^-T rhs = diag(K) K^-1 rhs``), in place
+        for a Fortran-ordered ``rhs``."""
+        from scipy.linalg import lapack
+
+        if trans == "N":
+            rhs *= self._dk
+        x, _ = lapack.dpttrs(*self._factors, rhs, overwrite_b=True)
+        if trans == "T":
+            x *= self._dk
+        return x
+
+    def _knot_solve(self, rhs):
+        from scipy.linalg import cho_solve_banded
+
+        return self._scale * cho_solve_banded((self._cho, False), self._scale * rhs,
+                                              check_finite=False)
+
+    def _g(self, v, transpose=False):
+        """``G v`` (or ``G^T v``) for v (k, d)."""
+        g_lo, g_diag, g_up = self.G
+        out = g_diag[:, None] * v
+        if transpose:
+            out[:-1] += g_lo[1:, None] * v[1:]
+            out[1:] += g_up[:-1, None] * v[:-1]
+        else:
+            out[1:] += g_lo[1:, None] * v[:-1]
+            out[:-1] += g_up[:-1, None] * v[1:]
+        return out
+
+    def _m_ends(self, at_first, at_last):
+        """``M y`` (k, d) from ``y = L_FF^-1 (...)`` at each stretch's first and last sample."""
+        out = np.zeros((self.k, at_first.shape[1]))
+        out[self.tr] -= self.a[self.indices[self.tr], None] * at_last[self.hasr]
+        out[self.tl] -= self.b[self.indices[self.tl], None] * at_first[self.hasl]
+        return out
+
+    def _ends_of_solve(self, rhs):
+        """``L_FF^-1 rhs`` at every stretch's first and last sample, without a solve:
+        the dot products of ``rhs`` with the rows ``W`` and ``U`` of ``L_FF^-1``."""
+        return _segment_dot(self.W, rhs, self.first), _segment_dot(self.U, rhs, self.first)
+
+    def _add_lfc(self, out, v, sign):
+        """``out[F] += sign * L_FC v``: the constrained values' terms in the free rows."""
+        hasl, hasr = self.hasl, self.hasr
+        out[self.first[hasl]] -= sign * self.af[hasl, None] * v[self.tl]
+        np.add.at(out, self.last[hasr], -sign * self.bl[hasr, None] * v[self.tr])
+
+    def _lfc_t(self, z_first, z_last):
+        """``L_FC^T z`` (k, d) from z at every stretch's first and last sample."""
+        out = np.zeros((self.k, z_first.shape[1]))
+        out[self.tl] -= self.af[self.hasl, None] * z_first[self.hasl]
+        out[self.tr] -= self.bl[self.hasr, None] * z_last[self.hasr]
+        return out
+
+    def _stretch_values(self, rk, out):
+        """``out += -M^T r_K`` on the free samples (r_K (k, d), out Fortran-ordered)."""
+        coef_w = np.zeros((len(self.first), rk.shape[1]))
+        coef_u = np.zeros_like(coef_w)
+        coef_w[self.hasl] = self.b[self.indices[self.tl], None] * rk[self.tl]
+        coef_u[self.hasr] = self.a[self.indices[self.tr], None] * rk[self.tr]
+        W, U = self.W, self.U
+        if len(self.first) <= RUN_LOOP:
+            bounds = np.append(self.first, self.n)
+            tmp = np.empty(int(np.max(np.diff(bounds))))
+            for s in range(len(self.first)):
+                lo, hi = bounds[s], bounds[s + 1]
+                t = tmp[:hi - lo]
+                for j in range(rk.shape[1]):
+                    np.multiply(W[lo:hi], coef_w[s, j], out=t)
+                    out[lo:hi, j] += t
+                    np.multiply(U[lo:hi], coef_u[s, j], out=t)
+                    out[lo:hi, j] += t
+        else:
+            bounds = np.append(self.first, self.n)
+            runs = np.repeat(np.arange(len(self.first)), np.diff(bounds))
+            lo = self.first[0]
+            for j in range(rk.shape[1]):
+                out[lo:, j] += W[lo:] * coef_w[runs, j]
+                out[lo:, j] += U[lo:] * coef_u[runs, j]
+
+    def _knots(self, h, c_soft):
+        """``r_K`` and, soft, ``v`` from ``h`` and the soft targets."""
+        if c_soft is None:
+            return self._knot_solve(h), None
+        rk = self._knot_solve(h + self._g(c_soft))
+        return rk, c_soft - self._g(rk, transpose=True) / self.w2
+
+    # ------------------------------------------------------------------ solve
+
+    def solve(self, shifts: np.ndarray) -> np.ndarray:
+        """The displacement ``D`` (n, d) for constraint shifts (k, d), in sorted order."""
+        a, b, indices = self.a, self.b, self.indices
+        shifts = np.asarray(shifts, dtype=float)
+        n, d = self.n, shifts.shape[1]
+        soft = self.penalties is not None
+        # L_FC c is supported at the stretches' ends: L_FF^-1 of it there from W and U.
+        g_first = np.zeros((len(self.first), d))
+        g_last = np.zeros_like(g_first)
+        if soft:
+            h = np.zeros((self.k, d))
+        else:
+            g_first[self.hasl] = -self.af[self.hasl, None] * shifts[self.tl]
+            g_last[self.hasr] = -self.bl[self.hasr, None] * shifts[self.tr]
+            y_first = self.wf[:, None] * g_first + self.wl[:, None] * g_last
+            y_last = self.uf[:, None] * g_first + self.ul[:, None] * g_last
+            known = shifts.copy()  # L_KK c
+            adjacent = np.diff(indices) == 1
+            known[1:][adjacent] -= a[indices[1:][adjacent], None] * shifts[:-1][adjacent]
+            known[:-1][adjacent] -= b[indices[:-1][adjacent], None] * shifts[1:][adjacent]
+            h = known - self._m_ends(y_first, y_last)
+        rk, v = self._knots(h, shifts if soft else None)
+        if v is None:
+            v = shifts
+        out = np.zeros((n, d), order="F")
+        self._stretch_values(rk, out)
+        r = out.copy(order="F")
+        r[indices] = rk
+        self._add_lfc(out, v, -1.0)
+        out[indices] = v
+        out = self._solve(out)
+        for _ in range(self.steps):
+            self._refine(out, r, shifts)
+        return out
+
+    def _refine(self, out, r, shifts):
+        """One step of iterative refinement on the optimality conditions, in place.
+
+        ``out`` (the displacement) and ``r`` (the residual) are Fortran-ordered; the
+        residuals ``L D - r`` and ``-(L^T r)`` are formed column by column without
+        temporaries of the full size.
+        """
+        indices = self.indices
+        soft = self.penalties is not None
+        n, d = out.shape
+        row = np.empty((n, d), order="F")
+        col = np.empty((n, d), order="F")
+        tmp = np.empty(n - 1)
+        a1, b0 = self.a[1:], self.b[:-1]
+        for j in range(d):
+            x, s, rj, cj = out[:, j], r[:, j], row[:, j], col[:, j]
+            rj[:] = x  # L D, then - r: L D and r are small against D, which cancels first
+            np.multiply(a1, x[:-1], out=tmp)
+            rj[1:] -= tmp
+            np.multiply(b0, x[1:], out=tmp)
+            rj[:-1] -= tmp
+            rj -= s
+            np.negative(s, out=cj)  # -(L^T r)
+            np.multiply(a1, s[1:], out=tmp)
+            cj[:-1] += tmp
+            np.multiply(b0, s[:-1], out=tmp)
+            cj[1:] += tmp
+        del tmp
+        col_k = col[indices]  # -(L^T r) at the knots
+        col[indices] = 0.0
+        z = self._solve(col, trans="T")
+        del col
+        z_first, z_last = z[self.first], z[self.last]
+        f_first, f_last = self._ends_of_solve(row)
+        h = row[indices] - self._m_ends(f_first, f_last) + self._m_ends(z_first, z_last)
+        c_soft = None
+        if soft:
+            c_soft = col_k / self.w2 - (out[indices] - shifts)
+            c_soft -= self._lfc_t(z_first, z_last) / self.w2
+        drk, dv = self._knots(h, c_soft)
+        # The residual's correction dr = z - M^T dr_K (free) and dr_K (knots); the
+        # right-hand side dr_F - f_F - L_FC dv, built in row's place.
+        dr = z
+        self._stretch_values(drk, dr)
+        r += dr
+        r[indices] += drk
+        np.subtract(dr, row, out=row)
+        del dr, z
+        if soft:
+            self._add_lfc(row, dv, -1.0)
+            row[indices] = dv
+        else:
+            row[indices] = 0.0
+        out += self._solve(row)
+
+
+#: Refinement steps of :class:`ReducedLaplace` when a stretch between constrained
+#: samples is longer than :data:`LONG_STRETCH` (one step otherwise). Three
+#: constraints, against the exact references of the tests: n = 1e5 (stretches of
+#: 5e4): plain 1.7e-10, one step 6.8e-12; n = 1e6: plain 1.5e-7, one step 4.6e-9,
+#: two steps 6e-12 (the error of a tridiagonal solve grows with the stretch).
+REDUCED_STEPS = 2
+LONG_STRETCH = 100_000
+#: Smallest pivot of the equilibrated knot system (unit diagonal) the reduction
+#: accepts; below it the augmented solve is used.
+PIVOT_LIMIT = 1e-4
+#: Up to this many stretches, vectors on the stretches are built one slice each.
+RUN_LOOP = 64
+
+
+def _segment_dot(weights, values, starts):
+    """``sum_i weights_i values_i`` over the segments beginning at ``starts`` (s, d)."""
+    if len(starts) <= RUN_LOOP:
+        bounds = np.append(starts, len(weights))
+        return np.stack([weights[lo:hi] @ values[lo:hi]
+                         for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)])
+    return np.add.reduceat(weights[:, None] * values, starts)

@@ -39,11 +39,11 @@ import numpy as np
 from laptraj._validate import check_targets
 from laptraj._validate import constraint_weights as check_constraint_weights
 from laptraj.errors import ConstraintError, InputError, SolverError
-from laptraj.solvers.banded import REFINE_FROM, BandedLaplace, row_mask
+from laptraj.solvers.banded import REFINE_FROM, BandedLaplace, ReducedLaplace, row_mask
 
 WEIGHTS = ("uniform", "scale")
 ENDS = ("keep", "free")
-METHODS = ("auto", "closed", "banded")
+METHODS = ("auto", "closed", "reduced", "banded")
 
 #: Knot systems of at most this many knots are solved densely with numpy.
 DENSE_KNOTS = 64
@@ -90,19 +90,40 @@ def laplacian_coefficients(
     a, b : ndarray, shape (n,)
         Weight of the previous and of the next sample in each row.
     """
-    n = len(points)
     if weights not in WEIGHTS:
         raise InputError(f"`weights` must be one of {', '.join(WEIGHTS)}, got {weights!r}")
+    return coefficients_from_edges(len(points), edge_weights(points, weights))
+
+
+def coefficients_from_edges(n: int, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`laplacian_coefficients` from the edge weights of :func:`edge_weights`:
+    ``a_i = w_{i-1,i} / (w_{i-1,i} + w_{i,i+1})`` (``w_prev / (w_prev + w_next)``
+    with ``w = 1/l`` is ``l_next / (l_prev + l_next)``)."""
     a = np.full(n, 0.5)
-    if weights == "scale" and n > 2:
-        lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
-        total = lengths.sum()
-        if total > 0:
-            lengths = np.maximum(lengths, MIN_SEGMENT_FRACTION * total)
-            # w_prev / (w_prev + w_next) with w = 1/l is l_next / (l_prev + l_next).
-            a[1:-1] = lengths[1:] / (lengths[:-1] + lengths[1:])
-    a[0], a[-1] = 0.0, 1.0
+    if n > 2:
+        a[1:-1] = edges[:-1] / (edges[:-1] + edges[1:])
+    if n:
+        a[0], a[-1] = 0.0, 1.0
     return a, 1.0 - a
+
+
+def edge_weights(points: np.ndarray, weights: str = "uniform") -> np.ndarray:
+    """Umbrella weights ``w_{i,i+1}`` of the path's edges, shape (n - 1,).
+
+    The coefficients of :func:`laplacian_coefficients` are ``a_i = w_{i-1,i} /
+    (w_{i-1,i} + w_{i,i+1})``: 1 for uniform weights, ``1 / l`` (segments
+    shorter than :data:`MIN_SEGMENT_FRACTION` of the path counted as that
+    long) for scale-dependent ones.
+    """
+    n = len(points)
+    if weights != "scale" or n < 3:
+        return np.ones(max(n - 1, 0))
+    lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    total = lengths.sum()
+    if not total > 0:
+        return np.ones(n - 1)
+    np.maximum(lengths, MIN_SEGMENT_FRACTION * total, out=lengths)
+    return np.reciprocal(lengths, out=lengths)
 
 
 # ------------------------------------------------------------ closed form
@@ -422,11 +443,15 @@ class LaplaceSystem:
         order of the targets given to :meth:`solve`.
     hard, omega, weights, ends, constraint_weights
         As for :func:`laptraj.laplace`.
-    method : {"auto", "closed", "banded"}
+    method : {"auto", "closed", "reduced", "banded"}
         ``"auto"`` (default) uses the closed form for uniform weights and
-        n >= 3 and the banded augmented solve otherwise (or when the closed
-        form's soft knot system is not accurate enough); ``"closed"`` refuses
-        problems it cannot take; ``"banded"`` always uses the banded solve.
+        n >= 3, the reduction to the constrained samples
+        (:class:`laptraj.solvers.banded.ReducedLaplace`) for scale-dependent
+        weights with ``ends="keep"`` and at least 3 free samples, and the
+        banded augmented solve otherwise (or when the closed form's or the
+        reduction's soft knot system is not accurate enough); ``"closed"``
+        and ``"reduced"`` refuse problems they cannot take; ``"banded"``
+        always uses the banded augmented solve.
     refine_from : int
         Banded systems of at least this many unknowns get one step of
         iterative refinement (default :data:`laptraj.solvers.banded.REFINE_FROM`).
@@ -439,11 +464,11 @@ class LaplaceSystem:
     Attributes
     ----------
     path : str
-        The solver used: ``"closed form"``, ``"banded"`` or
-        ``"banded + refinement"``.
+        The solver used: ``"closed form"``, ``"reduced + refinement"``,
+        ``"banded"`` or ``"banded + refinement"``.
     unknowns : int
         Size of the system it solves (k or 2k knot unknowns for the closed
-        form, 2n or 2n + k for the banded solve).
+        form, k for the reduction, 2n or 2n + k for the banded solve).
     """
 
     def __init__(self, points, indices, *, hard: bool = True, omega: float = 1.0,
@@ -479,12 +504,12 @@ class LaplaceSystem:
         self.refine_from = refine_from
         self.penalties = None if penalties is None else penalties[self.order]
         self._closed: ClosedForm | None = None
-        self._banded: BandedLaplace | None = None
+        self._banded: BandedLaplace | ReducedLaplace | None = None
         self.response = None
         can_close = weights == "uniform" and n >= 3
         if method == "closed" and not can_close:
             raise InputError("the closed form needs uniform weights and n >= 3")
-        if method != "banded" and can_close:
+        if method in ("auto", "closed") and can_close:
             try:
                 self._closed = ClosedForm(n, self.knots, self.penalties, ends)
                 k = len(indices)
@@ -495,7 +520,21 @@ class LaplaceSystem:
                     raise SolverError("the closed form's knot system is too ill-conditioned "
                                       "for these soft weights") from None
                 self._closed = None
-        if self._closed is None:
+        can_reduce = ends == "keep" and n - len(indices) >= 3
+        if method == "reduced" and not can_reduce:
+            raise InputError("the reduced solve needs ends 'keep' and at least 3 free samples")
+        if self._closed is None and can_reduce and (
+                method == "reduced" or (method == "auto" and weights == "scale")):
+            try:
+                edges = edge_weights(points, weights)
+                self._coefficients = coefficients_from_edges(n, edges)
+                self._banded = ReducedLaplace(*self._coefficients, edges, self.knots,
+                                              self.penalties)
+            except ValueError:
+                if method == "reduced":
+                    raise SolverError("the reduced knot system is too ill-conditioned for "
+                                      "these soft weights") from None
+        if self._closed is None and self._banded is None:
             self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties, ends,
                                          refine_from=refine_from)
         self._describe()
@@ -505,7 +544,8 @@ class LaplaceSystem:
             self.path, self.unknowns = "closed form", self._closed.size
         else:
             assert self._banded is not None
-            self.path = "banded + refinement" if self._banded.refined else "banded"
+            name = "reduced" if isinstance(self._banded, ReducedLaplace) else "banded"
+            self.path = f"{name} + refinement" if self._banded.refined else name
             self.unknowns = self._banded.size
 
     @property

@@ -199,8 +199,8 @@ def largest_move(points: np.ndarray, reference: np.ndarray) -> float:
 def solve_figures(state: EditState, points: np.ndarray, system: LaplaceSystem) -> dict:
     """The laplace stage's report figures, measured on its result.
 
-    ``solver`` is the path taken (``closed form``, ``banded`` or ``banded +
-    refinement``) and ``unknowns`` the size of the system it solved;
+    ``solver`` is the path taken (``closed form``, ``reduced + refinement``,
+    ``banded`` or ``banded + refinement``) and ``unknowns`` the size of the system it solved;
     ``objective`` is eq 14's value, ``||L P' - Delta||^2`` over the kept rows
     plus, with soft constraints, ``sum (omega w_c)^2 ||p'_c - c||^2``;
     ``constraint_error`` the largest distance of a constrained sample from
@@ -211,7 +211,7 @@ def solve_figures(state: EditState, points: np.ndarray, system: LaplaceSystem) -
         "solver": system.path,
         "constraints": "hard" if system.hard else "soft",
         "unknowns": system.unknowns,
-        "refinement": system.path == "banded + refinement",
+        "refinement": system.path.endswith("+ refinement"),
         "objective": system.objective(points, state.targets),
         "constraint_error": float(miss.max()),
         "largest_move": largest_move(points, state.reference),

@@ -182,10 +182,78 @@ def test_refinement_with_scale_weights_matches_dense(hard, ends):
 
     ref = dense_laplace(points, indices, targets, hard=hard, omega=5.0, ends=ends, weights=w,
                         laplacian=laplacian_matrix(points, "scale").toarray())
-    refined = LaplaceSystem(points, indices, **options, refine_from=0)
+    refined = LaplaceSystem(points, indices, **options, method="banded", refine_from=0)
     assert refined.path == "banded + refinement"
     assert relative(refined.solve(targets), ref, points) < 1e-10
-    assert relative(LaplaceSystem(points, indices, **options).solve(targets), ref, points) < 1e-10
+    auto = LaplaceSystem(points, indices, **options)
+    # The duplicate sample's weight (1 / (1e-9 of the path)) makes the reduced
+    # knot system ill conditioned: the augmented solve takes over (ends free:
+    # always the augmented solve).
+    assert auto.path == "banded"
+    assert relative(auto.solve(targets), ref, points) < 1e-10
+
+
+@settings(max_examples=40, deadline=None)
+@given(problems())
+def test_reduced_solve_matches_dense_with_scale_weights(problem):
+    # Constraint sets with neighbours, ends and singletons, hard and soft.
+    from laptraj import laplacian_matrix
+
+    points, indices, targets, options = problem
+    n = len(points)
+    if options["ends"] == "free" or n - len(indices) < 3:
+        return
+    options = {**options, "weights": "scale"}
+    if options["hard"] or options["omega"] <= 1e4:
+        ref = dense_laplace(points, indices, targets, hard=options["hard"],
+                            omega=options["omega"], weights=options["constraint_weights"],
+                            laplacian=laplacian_matrix(points, "scale").toarray())
+    else:  # the dense solve of rows weighted 1e9 is itself only good to about 1e-7
+        ref = LaplaceSystem(points, indices, **options, method="banded",
+                            refine_from=0).solve(targets)
+    try:
+        system = LaplaceSystem(points, indices, **options, method="reduced")
+    except SolverError:  # soft weights too weak, or an ill-conditioned knot system
+        assert LaplaceSystem(points, indices, **options).path.startswith("banded")
+        return
+    assert system.path == "reduced + refinement" and system.unknowns == len(indices)
+    assert relative(system.solve(targets), ref, points) < 1e-10
+
+
+@pytest.mark.parametrize("hard", [True, False])
+@pytest.mark.parametrize("knots", ["three", "neighbours", "single", "half"])
+def test_reduced_solve_matches_the_exact_optimum(hard, knots):
+    # Uniform weights have an exact rational reference; the reduction does not
+    # use their structure, so it is checked there (n = 3000, stretches up to 1500).
+    n = 3000
+    points = random_walk(n, 3, 12) * 0.01
+    indices = {"three": np.array([0, 1500, n - 1]), "neighbours": np.array([10, 11, 2000]),
+               "single": np.array([1200]), "half": np.arange(0, n, 2)}[knots]
+    rng = np.random.default_rng(5)
+    targets = points[indices] + rng.normal(size=(len(indices), 3))
+    options = dict(hard=hard, omega=30.0)
+    _, exact = exact_laplace(points, indices, targets, **options)
+    system = LaplaceSystem(points, indices, **options, method="reduced", response=False)
+    assert system.path == "reduced + refinement"
+    assert relative(system.solve(targets), exact, points) < 1e-12
+
+
+def test_reduced_solve_falls_back_where_it_is_not_accurate():
+    points = random_walk(200, 2, 3)
+    indices = np.array([0, 100, 199])
+    targets = points[indices] + 1.0
+    # Soft weights so weak that only they fix the translation mode.
+    weak = dict(hard=False, omega=1e-9, weights="scale")
+    assert LaplaceSystem(points, indices, **weak).path == "banded"
+    with pytest.raises(SolverError, match="too ill-conditioned"):
+        LaplaceSystem(points, indices, **weak, method="reduced")
+    with pytest.raises(InputError, match="ends 'keep'"):
+        LaplaceSystem(points, indices, weights="scale", ends="free", method="reduced")
+    from laptraj import laplacian_matrix
+
+    ref = dense_laplace(points, indices, targets, hard=False, omega=1e-9,
+                        laplacian=laplacian_matrix(points, "scale").toarray())
+    assert relative(laplace(points, indices, targets, **weak), ref, points) < 1e-8
 
 
 def test_solve_many_matches_one_shot_calls():
@@ -204,7 +272,7 @@ def test_solve_many_matches_one_shot_calls():
             np.testing.assert_allclose(structured.solve(targets), once, rtol=0, atol=1e-12)
             if options.get("hard", True):
                 np.testing.assert_array_equal(many[indices], targets)
-        expected = "closed form" if options.get("weights") != "scale" else "banded"
+        expected = "closed form" if options.get("weights") != "scale" else "reduced + refinement"
         assert system.path == expected
     assert system.response is None and LaplaceSystem(points, indices).response.shape == (1000, 3)
 

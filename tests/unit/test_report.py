@@ -124,10 +124,11 @@ def test_laplace_figures_recomputed_directly(weights):
     assert figures["constraint_error"] == 0.0
     assert figures["constraints"] == "hard"
     # Uniform weights: the closed form's k-unknown knot system; scale weights:
-    # the banded augmented system of 2n unknowns.
-    assert figures["solver"] == ("closed form" if weights == "uniform" else "banded")
-    assert figures["unknowns"] == (3 if weights == "uniform" else 160)
-    assert figures["refinement"] is False
+    # the reduction to the k constrained samples, refined.
+    assert figures["solver"] == ("closed form" if weights == "uniform" else
+                                 "reduced + refinement")
+    assert figures["unknowns"] == 3
+    assert figures["refinement"] is (weights == "scale")
     moves = np.linalg.norm(result.points - points, axis=1)
     assert figures["largest_move"] == pytest.approx(moves.max())
 
@@ -162,7 +163,7 @@ def test_laplace_reports_refinement_when_it_runs(monkeypatch):
     monkeypatch.setattr(laplace_module, "REFINE_FROM", 100)
     points = curve()
     figures = edit(points, [0, 79], points[[0, 79]] + 1.0, stages=["laplace"],
-                   params={"laplace": {"weights": "scale"}}).reports[0].figures
+                   params={"laplace": {"weights": "scale", "ends": "free"}}).reports[0].figures
     assert figures["refinement"] is True and figures["solver"] == "banded + refinement"
 
 
