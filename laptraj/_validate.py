@@ -148,9 +148,14 @@ def check_points(value, name: str = "points", *, min_samples: int = 0,
         need = f", n >= {min_samples}" if min_samples else ""
         need += ", d >= 1" if no_columns else ""
         raise InputError(f"Expected `{name}` with shape (n, d){need}, got shape {array.shape}")
-    bad = np.flatnonzero(~np.isfinite(array).all(axis=1))
-    if bad.size:
-        raise InputError(f"`{name}` contains a non-finite value in row {bad[0]}")
+    # A sum is one fast pass: finite means every value is (it overflows only for huge
+    # finite values, which the row search then clears).
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.add.reduce(array, axis=None)
+    if not np.isfinite(total):
+        bad = np.flatnonzero(~np.isfinite(array).all(axis=1))
+        if bad.size:
+            raise InputError(f"`{name}` contains a non-finite value in row {bad[0]}")
     return array
 
 

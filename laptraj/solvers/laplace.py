@@ -375,18 +375,27 @@ class ClosedForm:
 
     def displacement(self, shifts: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
         """``base + D`` (or ``D`` alone) for shifts (k, d) in knot order."""
+        return self.displacement_and_sum(shifts, base)[0]
+
+    def displacement_and_sum(self, shifts: np.ndarray, base: np.ndarray | None = None):
+        """:meth:`displacement` and the sum of its values (finite: every value is)."""
         rho, values = self.knot_values(shifts)
         starts, origins, lengths, coefs = self.coefficients(rho, values)
-        return evaluate(self.n, starts.astype(np.intp), origins, lengths, coefs, base)
+        return evaluate(self.n, starts.astype(np.intp), origins, lengths, coefs, base,
+                        with_sum=True)
 
 
-def evaluate(n, starts, origins, lengths, coefs, base=None):
+def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     """``base + sum_p c_p u^p`` per stretch, ``u = (i - origin) / length``.
 
     Stretch ``j`` covers samples ``starts[j] <= i < starts[j + 1]`` (the last
     one to ``n``). Works in blocks of :data:`BLOCK` samples; a block inside one
-    stretch is one small matrix product, others gather per sample.
+    stretch is one small matrix product, others gather per sample. With
+    ``with_sum``, also returns the sum of the result's values, added up block
+    by block while each block is in cache (a finite sum means finite values,
+    without another pass over the result).
     """
+    total = 0.0
     d = coefs.shape[2]
     out = np.empty((n, d))
     basis = np.empty((4, BLOCK))  # rows 1, u, u^2, u^3 (contiguous rows)
@@ -420,7 +429,10 @@ def evaluate(n, starts, origins, lengths, coefs, base=None):
             block += c[:, 0]
         if base is not None:
             block += base[lo:hi]
-    return out
+        if with_sum:
+            with np.errstate(over="ignore", invalid="ignore"):
+                total += float(np.add.reduce(block, axis=None))
+    return (out, total) if with_sum else out
 
 
 # ------------------------------------------------------- factor once, solve many
@@ -586,20 +598,26 @@ class LaplaceSystem:
         targets = check_targets(targets, len(self.indices), self.points.shape[1])
         points = self.points
         shifts = targets - points[self.indices]
+        total = None
         if self.response is not None:
             result = points + self.response @ shifts[self.order]
         elif self._closed is not None:
             try:
-                result = self._closed.displacement(shifts[self.order], base=points)
+                result, total = self._closed.displacement_and_sum(shifts[self.order],
+                                                                  base=points)
             except _Fallback:
                 result = points + self._banded_solve(shifts[self.order])
         else:
             result = points + self._banded_solve(shifts[self.order])
         if self.hard:
-            result[self.indices] = targets
-        # A sum is one pass without a temporary; it can overflow only for huge
-        # finite values, which the element check then clears.
-        if not np.isfinite(np.add.reduce(result, axis=None)) and not np.isfinite(result).all():
+            result[self.indices] = targets  # finite (checked) values
+        # A sum is one pass without a temporary (the closed form's comes with its
+        # evaluation); it can overflow only for huge finite values, which the
+        # element check then clears.
+        if total is None:
+            with np.errstate(over="ignore", invalid="ignore"):
+                total = np.add.reduce(result, axis=None)
+        if not np.isfinite(total) and not np.isfinite(result).all():
             raise SolverError("the Laplacian solve produced non-finite values")
         return result
 

@@ -344,3 +344,18 @@ def test_closed_form_knot_system_is_diagonally_dominant():
     assert np.all(np.abs(np.diag(T)) > 1.5 * off)
     scale = 1.0 / np.sqrt(np.diag(T))
     assert np.linalg.cond(scale[:, None] * T * scale) < 3.0
+
+
+def test_finiteness_checks_survive_sums_that_overflow():
+    # Input and output are checked through one sum each (the output's added up
+    # block by block during the evaluation): a sum that overflows on finite
+    # values must not be taken for a non-finite value.
+    points = np.full((60, 2), 1e307)
+    indices = np.array([0, 59])
+    result = laplace(points, indices, points[indices] + 1e306)
+    assert np.isfinite(result).all()
+    np.testing.assert_allclose(result, points + 1e306, rtol=1e-15)
+    # A genuinely non-finite result is still refused.
+    far = np.full((60, 2), -1.7e308)
+    with pytest.raises(SolverError, match="non-finite values"):
+        laplace(far, indices, np.full((2, 2), 1.7e308))
