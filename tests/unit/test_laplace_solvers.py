@@ -224,10 +224,11 @@ def test_reduced_solve_matches_dense_with_scale_weights(problem):
 @pytest.mark.parametrize("knots", ["three", "neighbours", "single", "half"])
 def test_reduced_solve_matches_the_exact_optimum(hard, knots):
     # Uniform weights have an exact rational reference; the reduction does not
-    # use their structure, so it is checked there (n = 3000, stretches up to 1500).
-    n = 3000
+    # use their structure, so it is checked there (n = 3000, stretches up to 1500;
+    # every other sample constrained at n = 60, the exact knot system being dense).
+    n = 60 if knots == "half" else 3000
     points = random_walk(n, 3, 12) * 0.01
-    indices = {"three": np.array([0, 1500, n - 1]), "neighbours": np.array([10, 11, 2000]),
+    indices = {"three": np.array([0, n // 2, n - 1]), "neighbours": np.array([10, 11, 2000]),
                "single": np.array([1200]), "half": np.arange(0, n, 2)}[knots]
     rng = np.random.default_rng(5)
     targets = points[indices] + rng.normal(size=(len(indices), 3))
@@ -253,7 +254,8 @@ def test_reduced_solve_falls_back_where_it_is_not_accurate():
 
     ref = dense_laplace(points, indices, targets, hard=False, omega=1e-9,
                         laplacian=laplacian_matrix(points, "scale").toarray())
-    assert relative(laplace(points, indices, targets, **weak), ref, points) < 1e-8
+    # The dense least-squares solve of rows weighted 1e-9 is itself good to about 1e-8.
+    assert relative(laplace(points, indices, targets, **weak), ref, points) < 1e-7
 
 
 def test_solve_many_matches_one_shot_calls():
