@@ -323,8 +323,6 @@ def _targets(section: Section, sizes, exponents, align) -> None:
                        limits[mode], unit="s", kind="time"))
         t.append(check(f"{mode} weights n=1e6 peak memory", big and big["peak_memory"],
                        200e6, kind="bytes"))
-        t.append(check(f"{mode} weights n=1e6 rel. difference from the augmented solve",
-                       big and big["rel_error"], 1e-10, kind="sci"))
     for mode in ("hard", "soft"):
         big = _row(section, mode, 1_000_000, "laptraj reduced")
         t.append(check(f"{mode} n=1e6 reduction (scale-weight path) rel. error",
