@@ -234,6 +234,92 @@ def _objective_rows(problem, least_squares, scale, norm_power, residual_power):
     return LI, np.zeros(LI.shape[0]), c_r, w_r, qdiag, q
 
 
+def _sparse_rows(entries, m: int, N: int):
+    """A CSR ``(m, N)`` matrix from a list of ``(rows, cols, values)`` triples."""
+    import scipy.sparse as sp
+
+    r, c, v = (np.concatenate(x) if x else np.zeros(0)
+               for x in zip(*entries, strict=True))
+    return sp.csr_matrix((v, (r.astype(np.intp), c.astype(np.intp))), shape=(m, N))
+
+
+def _direction_rows(directions, P: np.ndarray):
+    """Directions: ``B^T w = 0`` (d - 1 rows) and ``u . w >= 0``, ``w = p_{i+1} - p_i``.
+
+    Returns the lists ``(zero_A, zero_b, nn_A, nn_b)`` (unreduced, unscaled).
+    """
+    n, d = P.shape
+    N = n * d
+    zero_A: list[Any] = []
+    zero_b: list[Any] = []
+    nn_A: list[Any] = []
+    nn_b: list[Any] = []
+    if not directions:
+        return zero_A, zero_b, nn_A, nn_b
+    zr: list[Any] = []
+    nr: list[Any] = []
+    zb: list[Any] = []
+    nb: list[Any] = []
+    for dr in directions:
+        i = dr.index
+        j = (i + 1) % n
+        u = dr.unit
+        basis = _complement(u)
+        dp = P[j] - P[i]
+        ci, cj = i * d + np.arange(d), j * d + np.arange(d)
+        for m in range(basis.shape[1]):
+            row = len(zb)
+            zr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
+                       np.concatenate([basis[:, m], -basis[:, m]])))
+            zb.append(-basis[:, m] @ dp)
+        row = len(nb)
+        nr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
+                   np.concatenate([-u, u])))
+        nb.append(u @ dp)
+    if zb:
+        zero_A.append(_sparse_rows(zr, len(zb), N))
+        zero_b.append(np.array(zb))
+    nn_A.append(_sparse_rows(nr, len(nb), N))
+    nn_b.append(np.array(nb))
+    return zero_A, zero_b, nn_A, nn_b
+
+
+def _box_rows(problem: Problem, P: np.ndarray):
+    """Boxes: ``y <= (hi - P)/s``, ``-y <= (P - lo)/s``, for regions and the bounds."""
+    import scipy.sparse as sp
+
+    n, d = P.shape
+    N = n * d
+    nn_A: list[Any] = []
+    nn_b: list[Any] = []
+    boxes = [(np.array([r.index]), r.lo, r.hi) for r in problem.regions]
+    bounds: Any = problem.bounds
+    if bounds is not None:
+        boxes.append((np.arange(n), bounds.lo, bounds.hi))
+    for idx, lo, hi in boxes:
+        cols = (idx[:, None] * d + np.arange(d)).ravel()
+        m = len(cols)
+        eye = sp.csr_matrix((np.ones(m), (np.arange(m), cols)), shape=(m, N))
+        nn_A += [eye, -eye]
+        nn_b += [(hi - P[idx]).ravel(), (P[idx] - lo).ravel()]
+    return nn_A, nn_b
+
+
+def _ball_rows(balls, P: np.ndarray) -> list:
+    """Balls: ``(r/s, (P_i - c)/s + y_i)`` in the second-order cone, one block each."""
+    import scipy.sparse as sp
+
+    n, d = P.shape
+    N = n * d
+    soc = []
+    for ball in balls:
+        cols = ball.index * d + np.arange(d)
+        soc.append(([sp.csr_matrix((-np.ones(d), (np.arange(1, d + 1), cols)),
+                                   shape=(d + 1, N))],
+                    [np.concatenate([[ball.radius], P[ball.index] - ball.center])]))
+    return soc
+
+
 class _Rows:
     """The constraint rows of one problem, built once and reused by every solve.
 
@@ -246,64 +332,23 @@ class _Rows:
     """
 
     def __init__(self, problem: Problem):
-        import scipy.sparse as sp
+        P = problem.reference
+        zero_A, zero_b, nn_A, nn_b = _direction_rows(problem.directions, P)
+        box_A, box_b = _box_rows(problem, P)
+        nn_A += box_A
+        nn_b += box_b
+        soc = _ball_rows(problem.balls, P)
+        self._eliminate(problem)
+        self.zero = self._reduce(zero_A, zero_b)
+        self.nn = self._reduce(nn_A, nn_b)
+        self.soc = [self._reduce(A, bvec) for A, bvec in soc]
+        self.laplacian: dict = {}
 
+    def _eliminate(self, problem: Problem) -> None:
+        """The samples held exactly: the free columns and the held displacement."""
         P = problem.reference
         n, d = P.shape
         N = n * d
-        zero_A, zero_b, nn_A, nn_b = [], [], [], []
-
-        def rows_of(entries, m):
-            r, c, v = (np.concatenate(x) if x else np.zeros(0)
-                       for x in zip(*entries, strict=True))
-            return sp.csr_matrix((v, (r.astype(np.intp), c.astype(np.intp))), shape=(m, N))
-
-        # Directions: B^T (w) = 0 (d - 1 rows) and u . w >= 0, w = p_{i+1} - p_i.
-        if problem.directions:
-            zr: list[Any] = []
-            nr: list[Any] = []
-            zb: list[Any] = []
-            nb: list[Any] = []
-            for dr in problem.directions:
-                i = dr.index
-                j = (i + 1) % n
-                u = dr.unit
-                basis = _complement(u)
-                dp = P[j] - P[i]
-                ci, cj = i * d + np.arange(d), j * d + np.arange(d)
-                for m in range(basis.shape[1]):
-                    row = len(zb)
-                    zr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
-                               np.concatenate([basis[:, m], -basis[:, m]])))
-                    zb.append(-basis[:, m] @ dp)
-                row = len(nb)
-                nr.append((np.full(2 * d, row), np.concatenate([cj, ci]),
-                           np.concatenate([-u, u])))
-                nb.append(u @ dp)
-            if zb:
-                zero_A.append(rows_of(zr, len(zb)))
-                zero_b.append(np.array(zb))
-            nn_A.append(rows_of(nr, len(nb)))
-            nn_b.append(np.array(nb))
-        # Boxes: y <= (hi - P)/s, -y <= (P - lo)/s, for regions and the bounds.
-        boxes = [(np.array([r.index]), r.lo, r.hi) for r in problem.regions]
-        bounds: Any = problem.bounds
-        if bounds is not None:
-            boxes.append((np.arange(n), bounds.lo, bounds.hi))
-        for idx, lo, hi in boxes:
-            cols = (idx[:, None] * d + np.arange(d)).ravel()
-            m = len(cols)
-            eye = sp.csr_matrix((np.ones(m), (np.arange(m), cols)), shape=(m, N))
-            nn_A += [eye, -eye]
-            nn_b += [(hi - P[idx]).ravel(), (P[idx] - lo).ravel()]
-        # Balls: (r/s, (P_i - c)/s + y_i) in the second-order cone.
-        soc = []
-        for ball in problem.balls:
-            cols = ball.index * d + np.arange(d)
-            soc.append(([sp.csr_matrix((-np.ones(d), (np.arange(1, d + 1), cols)),
-                                       shape=(d + 1, N))],
-                        [np.concatenate([[ball.radius], P[ball.index] - ball.center])]))
-        # The samples held exactly.
         fixed_cols = (problem.fixed[:, None] * d + np.arange(d)).ravel()
         self.free = np.ones(N, dtype=bool)
         self.free[fixed_cols] = False
@@ -313,10 +358,6 @@ class _Rows:
         self.nfree = int(self.free.sum())
         self.column = np.full(N, -1, dtype=np.intp)
         self.column[self.free] = np.arange(self.nfree)
-        self.zero = self._reduce(zero_A, zero_b)
-        self.nn = self._reduce(nn_A, nn_b)
-        self.soc = [self._reduce(A, bvec) for A, bvec in soc]
-        self.laplacian: dict = {}
 
     def _reduce(self, A_list, b_list):
         import scipy.sparse as sp
@@ -377,8 +418,6 @@ def _pad(A, width: int):
 
 def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
            refine=False):
-    import scipy.sparse as sp
-
     cl = clarabel()
     P = problem.reference
     n, d = P.shape
@@ -387,33 +426,74 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
         scale = max(scale, float(least_squares.scale))
     rows = _rows(problem)
     free, nfree = rows.free, rows.nfree
-    # Objective: ||M y + m0||^2 (||L (s y)||^2 for the Laplacian) with
-    # residual unknowns rho = c (M y + m0) (one per row): minimise ||rho||^2
-    # subject to rho - c M y = c m0. This keeps the solver's KKT systems as
-    # well conditioned as M itself, not M^T M (for the Laplacian L^T L, whose
-    # condition number grows like n^4). Laplacian: everything but the
-    # right-hand sides is independent of the scale, so it is built once.
+    head, head_b, Q, q = _objective_block(problem, rows, least_squares, scale, norm_power,
+                                          residual_power)
+    A_all, b_all, cones = _constraint_blocks(cl, rows, head, head_b, halfspaces, P)
+    b_all = b_all / scale
+    solution = _clarabel_solve(cl, Q, q / scale, A_all, b_all, cones, refine)
+    status = str(solution.status)
+    if "Infeasible" in status:
+        raise ConstraintError("the constraints cannot all be met at once (the convex solver "
+                              f"proved them infeasible: {status})")
+    if status not in ("Solved", "AlmostSolved"):
+        return None, {"status": status, "iterations": int(solution.iterations)}
+    y = rows.y_fixed / scale
+    y[free] = np.asarray(solution.x)[:nfree]
+    points = P + scale * y.reshape(n, d)
+    if len(problem.fixed):
+        points[problem.fixed] = problem.fixed_targets
+    info = {"iterations": int(solution.iterations), "status": status,
+            "rows": int(A_all.shape[0]), "unknowns": nfree}
+    return points, info
+
+
+def _objective_block(problem, rows, least_squares, scale, norm_power, residual_power):
+    """The objective's equality rows and quadratic terms ``(head, head_b, Q, q)``.
+
+    Objective: ``||M y + m0||^2`` (``||L (s y)||^2`` for the Laplacian) with
+    residual unknowns ``rho = c (M y + m0)`` (one per row): minimise
+    ``||rho||^2`` subject to ``rho - c M y = c m0``. This keeps the solver's
+    KKT systems as well conditioned as ``M`` itself, not ``M^T M`` (for the
+    Laplacian ``L^T L``, whose condition number grows like n^4). Laplacian:
+    everything but the right-hand sides is independent of the scale, so it is
+    built once (kept on ``rows``).
+    """
+    import scipy.sparse as sp
+
+    free = rows.free
     key = (norm_power, residual_power)
     if least_squares is None and key in rows.laplacian:
-        head, head_b, Q, q = rows.laplacian[key]
+        return rows.laplacian[key]
+    LI, m0, c_r, w_r, qdiag, qv = _objective_rows(problem, least_squares, 1.0, norm_power,
+                                                  residual_power)
+    R = LI.shape[0]
+    Q = sp.triu(sp.diags(np.concatenate([qdiag[free], np.full(R, 2.0 * w_r)])),
+                format="csc")
+    q = np.concatenate([qv[free], np.zeros(R)])
+    head = sp.hstack([-c_r * LI[:, free], sp.identity(R)], format="csc")
+    head_b = c_r * (LI[:, ~free] @ rows.y_fixed[~free])
+    if least_squares is None:
+        rows.laplacian[key] = head, head_b, Q, q
     else:
-        LI, m0, c_r, w_r, qdiag, qv = _objective_rows(problem, least_squares, 1.0, norm_power,
-                                                      residual_power)
-        R = LI.shape[0]
-        Q = sp.triu(sp.diags(np.concatenate([qdiag[free], np.full(R, 2.0 * w_r)])),
-                    format="csc")
-        q = np.concatenate([qv[free], np.zeros(R)])
-        head = sp.hstack([-c_r * LI[:, free], sp.identity(R)], format="csc")
-        head_b = c_r * (LI[:, ~free] @ rows.y_fixed[~free])
-        if least_squares is None:
-            rows.laplacian[key] = head, head_b, Q, q
-        else:
-            # Scaled by this solve's scale (the residual rows are not
-            # divided by it): undone by the division below.
-            head = sp.hstack([-c_r * LI[:, free] * scale, sp.identity(R)], format="csc")
-            Q = sp.triu(sp.diags(np.concatenate([qdiag[free] * scale**2,
-                                                 np.full(R, 2.0 * w_r)])), format="csc")
-            head_b = c_r * scale * (LI[:, ~free] @ rows.y_fixed[~free] + m0)
+        # Scaled by this solve's scale (the residual rows are not
+        # divided by it): undone by the division of the right-hand sides.
+        head = sp.hstack([-c_r * LI[:, free] * scale, sp.identity(R)], format="csc")
+        Q = sp.triu(sp.diags(np.concatenate([qdiag[free] * scale**2,
+                                             np.full(R, 2.0 * w_r)])), format="csc")
+        head_b = c_r * scale * (LI[:, ~free] @ rows.y_fixed[~free] + m0)
+    return head, head_b, Q, q
+
+
+def _constraint_blocks(cl, rows, head, head_b, halfspaces, P):
+    """Every row in Clarabel's cone order: ``(A, b unscaled, cones)``.
+
+    The objective's equalities and the direction equalities (zero cone),
+    then the direction signs, boxes and half-spaces (non-negative cone),
+    then one second-order cone per tolerance ball.
+    """
+    import scipy.sparse as sp
+
+    d = P.shape[1]
     width = head.shape[1]
     blocks = [(head, head_b)]
     cones = []
@@ -429,29 +509,20 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
     blocks += rows.soc
     cones += [cl.SecondOrderConeT(A.shape[0]) for A, _ in rows.soc]
     A_all = sp.vstack([_pad(A, width) for A, _ in blocks], format="csc")
-    b_all = np.concatenate([bvec for _, bvec in blocks]) / scale
+    b_all = np.concatenate([bvec for _, bvec in blocks])
+    return A_all, b_all, cones
+
+
+def _clarabel_solve(cl, Q, q, A, b, cones, refine: bool):
+    """One Clarabel solve at the project's tolerances; its solution object."""
     settings = cl.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = settings.tol_gap_rel = TOLERANCE
     settings.tol_feas = settings.tol_ktratio = TOLERANCE
     settings.max_iter = 200
     settings.iterative_refinement_enable = refine
-    solver = cl.DefaultSolver(Q, q / scale, A_all, b_all, cones, settings)
-    solution = solver.solve()
-    status = str(solution.status)
-    if "Infeasible" in status:
-        raise ConstraintError("the constraints cannot all be met at once (the convex solver "
-                              f"proved them infeasible: {status})")
-    if status not in ("Solved", "AlmostSolved"):
-        return None, {"status": status, "iterations": int(solution.iterations)}
-    y = rows.y_fixed / scale
-    y[free] = np.asarray(solution.x)[:nfree]
-    points = P + scale * y.reshape(n, d)
-    if len(problem.fixed):
-        points[problem.fixed] = problem.fixed_targets
-    info = {"iterations": int(solution.iterations), "status": status,
-            "rows": int(A_all.shape[0]), "unknowns": nfree}
-    return points, info
+    solver = cl.DefaultSolver(Q, q, A, b, cones, settings)
+    return solver.solve()
 
 
 def _complement(u: np.ndarray) -> np.ndarray:
