@@ -102,6 +102,19 @@ def _linearize(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool 
     r = np.stack((theta, s))
     if not second_order:
         return _Linearization(r, x, y)
+    haa, hbb, hab = _newton_terms(x, y, (ua, ub, la, lb, w, cos, sin, sine), theta, dl, grow,
+                                  angle_ok, terms, sqrt_mu, tilt)
+    return _Linearization(r, x, y, haa, hbb, hab)
+
+
+def _newton_terms(x, y, geometry, theta, dl, grow, angle_ok, terms: _Terms, sqrt_mu: float,
+                  tilt: bool):
+    """The second-order terms ``sum_k r_k grad^2 r_k``: ``(haa, hbb, hab)``.
+
+    Fills the pseudo-residual rows ``x[2]``, ``y[2]``; ``geometry`` is
+    ``(ua, ub, la, lb, w, cos, sin, sine)`` as in :func:`_linearize`.
+    """
+    ua, ub, la, lb, w, cos, sin, sine = geometry
     # Newton terms sum_k r_k grad^2 r_k. For s = sqrt(mu) f(l):
     # s grad^2 s = mu (e^|l| - 1) e^|l| grad l grad l^T  (PSD: a pseudo-residual row)
     #            + kappa grad^2 l,  kappa = mu sign(l) (e^|l| - 1) e^|l|,
@@ -126,25 +139,31 @@ def _linearize(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool 
     haa -= coef * _sym(ua, w) / (la * la)
     hbb += coef * _sym(ub, rot_b) / (lb * lb)
     hab = None
-    if d > 2:
-        # In tilts (x, y) = (da.n/|a|, db.n/|b|) out of the plane this is
-        # -theta/sin [[cos, -1], [-1, cos]]: theta tan(phi/2) on x = y and
-        # -theta cot(phi/2) on x = -y. Without ``tilt`` the mode of the nearer
-        # cone tip (unbounded: the second for phi < pi/2, the first above) is
-        # left out, for _cone_curvature.
-        out_of_plane = _complement(ua, w)
-        if tilt:
-            sin_safe = np.maximum(sin, np.finfo(float).tiny)
-            aa, ab = -coef * cos / sin_safe, coef / sin_safe
-        else:  # keep the mode of the far tip, whose curvature is bounded by |theta|
-            near = cos >= 0.0
-            half = 0.5 * coef * sin / (1.0 + np.abs(cos))
-            aa = np.where(near, half, -half)
-            ab = half
-        haa += (aa / (la * la)) * out_of_plane
-        hbb += (aa / (lb * lb)) * out_of_plane
-        hab = (ab / (la * lb)) * out_of_plane
-    return _Linearization(r, x, y, haa, hbb, hab)
+    if len(ua) > 2:
+        on_a, on_b, hab = _out_of_plane(ua, la, lb, w, cos, sin, coef, tilt)
+        haa += on_a
+        hbb += on_b
+    return haa, hbb, hab
+
+
+def _out_of_plane(ua, la, lb, w, cos, sin, coef, tilt: bool):
+    """The angle's curvature out of the bending plane (d >= 3): on a, on b, between."""
+    # In tilts (x, y) = (da.n/|a|, db.n/|b|) out of the plane this is
+    # -theta/sin [[cos, -1], [-1, cos]]: theta tan(phi/2) on x = y and
+    # -theta cot(phi/2) on x = -y. Without ``tilt`` the mode of the nearer
+    # cone tip (unbounded: the second for phi < pi/2, the first above) is
+    # left out, for _cone_curvature.
+    out_of_plane = _complement(ua, w)
+    if tilt:
+        sin_safe = np.maximum(sin, np.finfo(float).tiny)
+        aa, ab = -coef * cos / sin_safe, coef / sin_safe
+    else:  # keep the mode of the far tip, whose curvature is bounded by |theta|
+        near = cos >= 0.0
+        half = 0.5 * coef * sin / (1.0 + np.abs(cos))
+        aa = np.where(near, half, -half)
+        ab = half
+    return ((aa / (la * la)) * out_of_plane, (aa / (lb * lb)) * out_of_plane,
+            (ab / (la * lb)) * out_of_plane)
 
 
 def _sample_gradients(lin: _Linearization):

@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -294,98 +295,156 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     (0 or pi) cannot change continuously: the tests see the length-ratio
     part of the cost only.
     """
-    d, n = start.shape
     points = start.copy()
-    (cost, fixed_part, edges, residuals, magnitude, floor,
-     damping) = _start(system.columns(points), terms, sqrt_mu, system)
+    begin = _start(system.columns(points), terms, sqrt_mu, system)
+    cost, fixed_part, floor = begin[0], begin[1], begin[5]
     report = _Report(cost=cost)
     if cost - fixed_part <= floor:
         report.converged, report.stop = True, "cost at its rounding floor"
         return points, report
-    cone_on = d > 2
-    curvature = np.full(len(terms.phi), _CONE_INITIAL)  # the cone curvature K (d >= 3)
-    patience = 1 if d < 3 else NEWTON_PATIENCE
-    second_order = False
-    fresh = stale = True
-    slow = slow_gauss_newton = 0
-    last_decrease = math.inf
-    planar = d == 2 and system.k == 2 and system.open_path
-    cone = None
+    lm = _Descent(points, begin, terms, system, sqrt_mu)
     while report.iterations < max_iterations:
-        if fresh and planar:  # the same system, straight from the residuals
-            r, band, grad, diag = _planar_system(edges, terms, sqrt_mu, second_order, system,
-                                                 residuals)
-            damping.rescale(diag)
-            fresh = stale = False
-        if fresh:
-            lin = _linearize(edges, terms, sqrt_mu, second_order, tilt=not cone_on,
-                             residuals=residuals)
-            r = lin.r
-            # 2-D Newton terms act on the edges a and b only: added as such.
-            blocks = None if lin.haa is None or lin.hab is None else _edge_to_sample_blocks(
-                lin.haa, lin.hbb, lin.hab)
-            edge_blocks = None if lin.haa is None or lin.hab is not None else (lin.haa, lin.hbb)
-            cone = _cone(edges, terms) if cone_on else None
-            fresh, stale = False, True
-        if stale:
-            if cone is not None:
-                extra = _cone_blocks(cone, curvature)
-                if blocks is not None:
-                    extra = {key: blocks[key] + value if key in blocks else value
-                             for key, value in extra.items()}
-                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, extra,
-                                                         edge_blocks)
-            else:
-                band, grad, diag = system.assemble_edges(lin.x, lin.y, lin.r, blocks,
-                                                         edge_blocks)
-            damping.rescale(diag)
-            stale = False
+        lm.build()
         report.iterations += 1
-        step, predicted = _damped_step(band, grad, damping, system.u, system.work)
+        step, predicted = _damped_step(lm.band, lm.grad, lm.damping, system.u, system.work)
         if step is None:
-            if cone_on and second_order:  # indefinite: back to Gauss-Newton for now
-                second_order, fresh, slow_gauss_newton = False, True, 0
-            else:
-                damping.rejected()
+            lm.indefinite()
             continue
-        move = system.move(step)
-        trial = points + move
-        trial_cost, trial_fixed, trial_edges, trial_residuals = _cost_parts(
-            system.columns(trial), terms, sqrt_mu)
-        if cone is not None:
-            angle_rows = np.stack((-lin.x[:1], lin.x[:1] - lin.y[:1], lin.y[:1]), axis=1)
-            shown = _cone_curvature(cone, terms, angle_rows, system.columns(move))
-        if trial_cost < cost:
-            decrease = cost - trial_cost
-            damping.accepted(decrease / predicted if predicted > 0 else 0.0)
-            points, cost, fixed_part, edges = trial, trial_cost, trial_fixed, trial_edges
-            residuals = trial_residuals
-            fresh = True
-            curvature = np.maximum(shown, _CONE_DECAY * curvature) if cone_on else curvature
-            variable = cost - fixed_part
-            if variable <= 100.0 * floor:  # near the floor: refresh it
-                floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
-            slow, relative, stop = _accepted_stop(decrease, variable, floor, last_decrease, slow,
-                                                  tolerance)
-            last_decrease = decrease
-            if stop is not None:
-                report.converged, report.stop = True, stop
-                break
-            slow_gauss_newton = slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
-            if slow_gauss_newton >= patience and not second_order:
-                second_order = True
+        stop = lm.try_step(step, predicted, tolerance)
+        if stop is not None:
+            report.converged, report.stop = True, stop
+            break
+    report.cost = lm.cost
+    return lm.points, report
+
+
+class _Descent:
+    """The state of one :func:`_levenberg_marquardt` descent between iterations.
+
+    ``fresh``: the points moved (linearize again); ``stale``: the cone
+    curvature changed (assemble the normal equations again).
+    """
+
+    def __init__(self, points, begin, terms, system, sqrt_mu):
+        d = points.shape[0]
+        (self.cost, self.fixed_part, self.edges, self.residuals, self.magnitude, self.floor,
+         self.damping) = begin
+        self.points, self.terms, self.system, self.sqrt_mu = points, terms, system, sqrt_mu
+        self.cone_on = d > 2
+        self.curvature = np.full(len(terms.phi), _CONE_INITIAL)  # the cone curvature K (d >= 3)
+        self.patience = 1 if d < 3 else NEWTON_PATIENCE
+        self.second_order = False
+        self.fresh = self.stale = True
+        self.slow = self.slow_gauss_newton = 0
+        self.last_decrease = math.inf
+        self.planar = d == 2 and system.k == 2 and system.open_path
+        self.cone: Any = None
+        self.lin: Any = None
+        self.blocks: Any = None
+        self.edge_blocks: Any = None
+        self.r: Any = None
+        self.band: Any = None
+        self.grad: Any = None
+
+    def build(self) -> None:
+        """The damped system's band, gradient and scaling, rebuilt as far as needed."""
+        if self.fresh and self.planar:  # the same system, straight from the residuals
+            self.r, self.band, self.grad, diag = _planar_system(
+                self.edges, self.terms, self.sqrt_mu, self.second_order, self.system,
+                self.residuals)
+            self.damping.rescale(diag)
+            self.fresh = self.stale = False
+        if self.fresh:
+            self.relinearize()
+        if self.stale:
+            self.assemble()
+
+    def relinearize(self) -> None:
+        """The residuals' linearization at the current points."""
+        lin = self.lin = _linearize(self.edges, self.terms, self.sqrt_mu, self.second_order,
+                                    tilt=not self.cone_on, residuals=self.residuals)
+        self.r = lin.r
+        # 2-D Newton terms act on the edges a and b only: added as such.
+        self.blocks = None if lin.haa is None or lin.hab is None else _edge_to_sample_blocks(
+            lin.haa, lin.hbb, lin.hab)
+        self.edge_blocks = (None if lin.haa is None or lin.hab is not None
+                            else (lin.haa, lin.hbb))
+        self.cone = _cone(self.edges, self.terms) if self.cone_on else None
+        self.fresh, self.stale = False, True
+
+    def assemble(self) -> None:
+        """The normal equations from the linearization and the cone curvature."""
+        lin, blocks = self.lin, self.blocks
+        if self.cone is not None:
+            extra = _cone_blocks(self.cone, self.curvature)
+            if blocks is not None:
+                extra = {key: blocks[key] + value if key in blocks else value
+                         for key, value in extra.items()}
+            self.band, self.grad, diag = self.system.assemble_edges(
+                lin.x, lin.y, lin.r, extra, self.edge_blocks)
         else:
-            floor, noise = _cost_noise(edges, terms, sqrt_mu, magnitude, r, cost)
-            if predicted <= noise or damping.value > _MAX_DAMPING:
-                report.converged = True  # nothing representable left to gain
-                report.stop = "no step lowers the cost beyond rounding"
-                break
-            if cone_on and np.any(shown > curvature):
-                curvature = np.maximum(shown, curvature)
-                stale = True
-            damping.rejected()
-    report.cost = cost
-    return points, report
+            self.band, self.grad, diag = self.system.assemble_edges(
+                lin.x, lin.y, lin.r, blocks, self.edge_blocks)
+        self.damping.rescale(diag)
+        self.stale = False
+
+    def indefinite(self) -> None:
+        """No step from this system: drop the Newton terms (d >= 3) or damp more."""
+        if self.cone_on and self.second_order:  # indefinite: back to Gauss-Newton for now
+            self.second_order, self.fresh, self.slow_gauss_newton = False, True, 0
+        else:
+            self.damping.rejected()
+
+    def try_step(self, step, predicted, tolerance):
+        """Take ``step`` if it lowers the true cost; why the descent stops, or None."""
+        system = self.system
+        move = system.move(step)
+        trial = self.points + move
+        parts = _cost_parts(system.columns(trial), self.terms, self.sqrt_mu)
+        shown: Any = None
+        if self.cone is not None:
+            x, y = self.lin.x, self.lin.y
+            angle_rows = np.stack((-x[:1], x[:1] - y[:1], y[:1]), axis=1)
+            shown = _cone_curvature(self.cone, self.terms, angle_rows, system.columns(move))
+        if parts[0] < self.cost:
+            return self._accept(trial, parts, predicted, shown, tolerance)
+        return self._reject(predicted, shown)
+
+    def _accept(self, trial, parts, predicted, shown, tolerance):
+        trial_cost, trial_fixed, trial_edges, trial_residuals = parts
+        decrease = self.cost - trial_cost
+        self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
+        self.points, self.cost, self.fixed_part, self.edges = (trial, trial_cost, trial_fixed,
+                                                               trial_edges)
+        self.residuals = trial_residuals
+        self.fresh = True
+        if self.cone_on:
+            self.curvature = np.maximum(shown, _CONE_DECAY * self.curvature)
+        variable = self.cost - self.fixed_part
+        if variable <= 100.0 * self.floor:  # near the floor: refresh it
+            self.floor = float(np.sum(np.add(*_rounding(self.edges, self.terms, self.sqrt_mu,
+                                                        self.magnitude))))
+        self.slow, relative, stop = _accepted_stop(decrease, variable, self.floor,
+                                                   self.last_decrease, self.slow, tolerance)
+        self.last_decrease = decrease
+        if stop is not None:
+            return stop
+        self.slow_gauss_newton = self.slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
+        if self.slow_gauss_newton >= self.patience and not self.second_order:
+            self.second_order = True
+        return None
+
+    def _reject(self, predicted, shown):
+        self.floor, noise = _cost_noise(self.edges, self.terms, self.sqrt_mu, self.magnitude,
+                                        self.r, self.cost)
+        if predicted <= noise or self.damping.value > _MAX_DAMPING:
+            # Nothing representable left to gain.
+            return "no step lowers the cost beyond rounding"
+        if self.cone_on and np.any(shown > self.curvature):
+            self.curvature = np.maximum(shown, self.curvature)
+            self.stale = True
+        self.damping.rejected()
+        return None
 
 
 def _relaxed_exact(start, reference, free, sqrt_mu, max_iterations, tolerance,
