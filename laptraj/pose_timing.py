@@ -160,7 +160,6 @@ def retime_pose(points, orientations, times=None, *, method: str = "quintic",
     from laptraj.retime import (
         BOUNDARIES,
         _motion,
-        _sample,
         _validated_path,
         _validated_settings,
         limits,
@@ -184,15 +183,27 @@ def retime_pose(points, orientations, times=None, *, method: str = "quintic",
     motion = _motion(points, times, method, duration, vmax, amax, boundary)
     kept = _knot_samples(points, q, times, method, len(motion.nominal_knots))
     spline = RotationSpline(motion.nominal_knots, Rotation.from_quat(q[kept]))
+    motion = _stretch_for(motion, _angular_peaks(spline, motion), wmax, alphamax)
+    return _sample_within(motion, spline, dt, at_knots, method, (vmax, amax, wmax, alphamax))
 
-    def angular_peaks(m) -> tuple[float, float]:
-        knots = m.nominal_knots
-        fine = np.linspace(0.0, 1.0, PROBES_PER_INTERVAL + 1)[:-1]
-        nominal = np.r_[(knots[:-1, None] + np.diff(knots)[:, None] * fine).ravel(), knots[-1]]
-        return (float(np.linalg.norm(spline(nominal, 1), axis=1).max()) / m.stretch,
-                float(np.linalg.norm(spline(nominal, 2), axis=1).max()) / m.stretch**2)
 
-    motion = _stretch_for(motion, angular_peaks(motion), wmax, alphamax)
+def _angular_peaks(spline, m) -> tuple[float, float]:
+    """The peak angular velocity and acceleration of ``spline`` timed by the motion ``m``."""
+    knots = m.nominal_knots
+    fine = np.linspace(0.0, 1.0, PROBES_PER_INTERVAL + 1)[:-1]
+    nominal = np.r_[(knots[:-1, None] + np.diff(knots)[:, None] * fine).ravel(), knots[-1]]
+    return (float(np.linalg.norm(spline(nominal, 1), axis=1).max()) / m.stretch,
+            float(np.linalg.norm(spline(nominal, 2), axis=1).max()) / m.stretch**2)
+
+
+def _sample_within(motion, spline, dt, at_knots, method, bounds) -> TimedPose:
+    """Sample the pose, stretched once more if the samples exceed a limit.
+
+    ``bounds``: ``(vmax, amax, wmax, alphamax)``.
+    """
+    from laptraj.retime import _sample, limits
+
+    vmax, amax, wmax, alphamax = bounds
     for attempt in range(2):
         timed = _sample(motion, dt, at_knots)
         pose = _with_orientations(timed, motion, spline)

@@ -86,18 +86,12 @@ def process_data_file(source: str, source_name: str, output: str, total_episodes
     """
     import pyarrow as pa
 
-    from laptraj.batch.work import _constraint_error, _load_constraints, pipeline_for
-    from laptraj.constraints import empty, resolve
-    from laptraj.io.parquetfile import _read_table, from_table, output_table
-    from laptraj.job import result_output, run
+    from laptraj.batch.work import _constraint_error, pipeline_for
 
     start = time.perf_counter()
     try:
         pipeline = pipeline_for(config)
-        with open(source, "rb") as stream:
-            table = _read_table(stream, source_name)
-        spans = lerobot.episode_rows(table, source_name, total_episodes)
-        sizes, codec = lerobot.row_groups(source)
+        table, spans, sizes, codec = _read_data_file(source, source_name, total_episodes)
     except LaptrajError as exc:
         return [FileResult(source_name, FAILED, _one_line(exc), time.perf_counter() - start)]
     except OSError as exc:
@@ -114,26 +108,10 @@ def process_data_file(source: str, source_name: str, output: str, total_episodes
         began = time.perf_counter()
         name = EPISODE_NAME.format(episode)
         where = f"{source_name}: episode {episode}"
-        chosen = constraints.get(episode, shared)
         try:
-            loaded = from_table(table.slice(first, stop - first), where, read_options)
-            cname = None
-            if chosen is None:
-                cset = empty()
-                if any(stage.needs_constraints for stage, _ in pipeline.steps):
-                    raise InputError(f"{where}: no constraints: expected {name}.constraints.yaml "
-                                     "in the dataset folder or a shared -c file")
-            else:
-                cpath, cname = chosen
-                if cpath not in cache:
-                    cache[cpath] = _load_constraints(cpath, cname)
-                cset = cache[cpath]
-            state = run(pipeline, loaded.trajectory, resolve(cset, loaded.trajectory),
-                        trajectory_name=where, constraints_name=cname)
-            result = output_table(result_output(state, loaded), options.get("precision"))
-            if not result.schema.equals(table.schema) or result.num_rows != stop - first:
-                raise InputError(f"{where}: the result has other samples or columns than the "
-                                 "episode; a dataset keeps its frames")
+            state, result = _edit_episode(table, first, stop, where, name,
+                                          constraints.get(episode, shared), pipeline,
+                                          read_options, options.get("precision"), cache)
         except LaptrajError as exc:
             reason = _one_line(exc)
             if not reason.startswith(source_name):
@@ -155,6 +133,51 @@ def process_data_file(source: str, source_name: str, output: str, total_episodes
             reason = f"{output}: cannot write it: {_one_line(exc)}"
             return [FileResult(r.path, FAILED, reason, r.seconds) for r in results]
     return results
+
+
+def _read_data_file(source: str, source_name: str, total_episodes: int):
+    """One data file's table, its episodes' row spans, row-group sizes and codec."""
+    from laptraj.io.parquetfile import _read_table
+
+    with open(source, "rb") as stream:
+        table = _read_table(stream, source_name)
+    spans = lerobot.episode_rows(table, source_name, total_episodes)
+    sizes, codec = lerobot.row_groups(source)
+    return table, spans, sizes, codec
+
+
+def _edit_episode(table, first: int, stop: int, where: str, name: str,
+                  chosen: tuple[str, str] | None, pipeline, read_options: ReadOptions,
+                  precision: int | None, cache: dict[str, Any]):
+    """Edit the rows ``first:stop`` of ``table``; the final state and the result table.
+
+    ``chosen``: the episode's constraints (path, how messages name it) or
+    None; ``cache``: the constraints files loaded so far, by path.
+    """
+    from laptraj.batch.work import _load_constraints
+    from laptraj.constraints import empty, resolve
+    from laptraj.io.parquetfile import from_table, output_table
+    from laptraj.job import result_output, run
+
+    loaded = from_table(table.slice(first, stop - first), where, read_options)
+    cname = None
+    if chosen is None:
+        cset = empty()
+        if any(stage.needs_constraints for stage, _ in pipeline.steps):
+            raise InputError(f"{where}: no constraints: expected {name}.constraints.yaml "
+                             "in the dataset folder or a shared -c file")
+    else:
+        cpath, cname = chosen
+        if cpath not in cache:
+            cache[cpath] = _load_constraints(cpath, cname)
+        cset = cache[cpath]
+    state = run(pipeline, loaded.trajectory, resolve(cset, loaded.trajectory),
+                trajectory_name=where, constraints_name=cname)
+    result = output_table(result_output(state, loaded), precision)
+    if not result.schema.equals(table.schema) or result.num_rows != stop - first:
+        raise InputError(f"{where}: the result has other samples or columns than the "
+                         "episode; a dataset keeps its frames")
+    return state, result
 
 
 def _copy_others(dataset: lerobot.Dataset, target: str) -> None:
@@ -247,43 +270,61 @@ def run_dataset(
         config = pipeline.describe()
         options = {"precision": precision, "columns": list(columns) if columns else None,
                    "orientation": orientation, "normalize": normalize}
-        results: list[FileResult] = []
         own_named = {k: (os.path.abspath(v), v) for k, v in own.items()}
-        with open_executor(workers, scheduler) as (executor, used):
-            futures = []
-            for rel in dataset.data_files:
-                out = os.path.join(built, *rel.split("/"))
-                os.makedirs(os.path.dirname(out), exist_ok=True)
-                futures.append((rel, executor.submit(
-                    process_data_file, os.path.abspath(dataset.path(rel)), dataset.path(rel),
-                    out, dataset.total_episodes, own_named,
-                    shared, config, options)))
-            came_from: dict[str, list[str]] = {}
-            for rel, future in futures:
-                try:
-                    done = future.result()
-                except Exception as exc:
-                    done = [FileResult(dataset.path(rel), FAILED, f"{dataset.path(rel)}: the "
-                                       f"worker failed: {_one_line(exc)}")]
-                for r in done:
-                    came_from.setdefault(r.path, []).append(dataset.path(rel))
-                results.extend(done)
-                if on_results is not None:
-                    on_results(done)
+        results, came_from, used = _edit_files(dataset, built, own_named, shared, config,
+                                               options, (workers, scheduler), on_results)
         if all(r.path in order for r in results):  # every file was split into episodes
-            seen: set[str] = set()
-            for i, r in enumerate(results):
-                if r.path in seen:
-                    results[i] = FileResult(r.path, FAILED, f"{r.path}: in more than one data "
-                                            f"file ({', '.join(came_from[r.path])})")
-                seen.add(r.path)
-            results.extend(FileResult(n, FAILED, f"{n}: in meta/info.json (total_episodes "
-                                      f"{dataset.total_episodes}) but in no data file")
-                           for n in names if n not in seen)
+            _check_episodes(results, came_from, names, dataset.total_episodes)
         if not any(r.status == FAILED for r in results):
             move_into_place(built, target, os.path.join(temp, "old"))
     finally:
         shutil.rmtree(temp, ignore_errors=True)
     results.sort(key=lambda r: order.get(r.path, -1))
     return BatchReport(tuple(results), time.perf_counter() - started, used, "episodes")
+
+
+def _edit_files(dataset: lerobot.Dataset, built: str, own_named, shared, config, options,
+                executor_options: tuple[int | None, str | None], on_results):
+    """Every data file through the executor into ``built``.
+
+    Returns the records, the data files each record came from, and the
+    number of workers used.
+    """
+    results: list[FileResult] = []
+    with open_executor(*executor_options) as (executor, used):
+        futures = []
+        for rel in dataset.data_files:
+            out = os.path.join(built, *rel.split("/"))
+            os.makedirs(os.path.dirname(out), exist_ok=True)
+            futures.append((rel, executor.submit(
+                process_data_file, os.path.abspath(dataset.path(rel)), dataset.path(rel),
+                out, dataset.total_episodes, own_named,
+                shared, config, options)))
+        came_from: dict[str, list[str]] = {}
+        for rel, future in futures:
+            try:
+                done = future.result()
+            except Exception as exc:
+                done = [FileResult(dataset.path(rel), FAILED, f"{dataset.path(rel)}: the "
+                                   f"worker failed: {_one_line(exc)}")]
+            for r in done:
+                came_from.setdefault(r.path, []).append(dataset.path(rel))
+            results.extend(done)
+            if on_results is not None:
+                on_results(done)
+    return results, came_from, used
+
+
+def _check_episodes(results: list[FileResult], came_from: Mapping[str, list[str]],
+                    names: Sequence[str], total_episodes: int) -> None:
+    """Mark episodes found in several data files, and add those found in none (in place)."""
+    seen: set[str] = set()
+    for i, r in enumerate(results):
+        if r.path in seen:
+            results[i] = FileResult(r.path, FAILED, f"{r.path}: in more than one data "
+                                    f"file ({', '.join(came_from[r.path])})")
+        seen.add(r.path)
+    results.extend(FileResult(n, FAILED, f"{n}: in meta/info.json (total_episodes "
+                              f"{total_episodes}) but in no data file")
+                   for n in names if n not in seen)
 

@@ -80,6 +80,37 @@ def _stamp(value, where: str, what: str) -> tuple[int, int]:
 
 def from_message(data, source: str, options: ReadOptions) -> tuple[Trajectory, MessageContext]:
     """The trajectory and writer context of a loaded message."""
+    data, where, kind, multi_dof = _joint_trajectory(data, source)
+    unknown = sorted(set(data) - {"header", "joint_names", "points"}, key=str)
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r} (expected header, joint_names, "
+                         "points)")
+    stamp, frame = _header(data, where, source)
+    names = data.get("joint_names")
+    if not isinstance(names, list) or not names or \
+            not all(isinstance(n, str) and n for n in names):
+        raise InputError(f"{where}: 'joint_names' must be a non-empty list of names")
+    points = data.get("points")
+    if not isinstance(points, list) or not points:
+        raise InputError(f"{where}: 'points' must be a non-empty list")
+    table, times, timed, had_derivatives = _point_table(points, len(names), where, source)
+    columns = list(names)
+    if timed:
+        table, columns = _with_time(table, times, columns, points, where, source)
+
+    def row_source(i: int) -> str:
+        point = points[i]
+        return line_of(point, source) if getattr(point, "line", 0) else f"{source}: points[{i}]"
+
+    trajectory = Trajectory.from_table(columns, table, source, row_source=row_source,
+                                       **options.layout)
+    context = MessageContext(kind, stamp, frame, had_derivatives, _plain(multi_dof), source)
+    return trajectory, context
+
+
+def _joint_trajectory(data, source: str):
+    """The JointTrajectory mapping (unwrapped from a RobotTrajectory), its location,
+    the message kind and the RobotTrajectory's multi-DOF part."""
     where = line_of(data, source)
     data = _mapping(data, where, "the message")
     kind, multi_dof = JOINT_TRAJECTORY, None
@@ -91,24 +122,22 @@ def from_message(data, source: str, options: ReadOptions) -> tuple[Trajectory, M
             raise InputError(f"{where}: unknown key {extra[0]!r} in a RobotTrajectory")
         data = _mapping(data["joint_trajectory"], where, "'joint_trajectory'")
         where = line_of(data, source)
-    unknown = sorted(set(data) - {"header", "joint_names", "points"}, key=str)
-    if unknown:
-        raise InputError(f"{where}: unknown key {unknown[0]!r} (expected header, joint_names, "
-                         "points)")
+    return data, where, kind, multi_dof
+
+
+def _header(data, where: str, source: str) -> tuple[tuple[int, int], str]:
+    """The header's stamp and frame id."""
     header = _mapping(data.get("header", {}), where, "'header'")
     stamp = _stamp(header.get("stamp", {}), line_of(header, source) if header else where,
                    "header.stamp")
     frame = header.get("frame_id", "")
     if not isinstance(frame, str):
         raise InputError(f"{where}: header.frame_id must be text, got {frame!r}")
-    names = data.get("joint_names")
-    if not isinstance(names, list) or not names or \
-            not all(isinstance(n, str) and n for n in names):
-        raise InputError(f"{where}: 'joint_names' must be a non-empty list of names")
-    points = data.get("points")
-    if not isinstance(points, list) or not points:
-        raise InputError(f"{where}: 'points' must be a non-empty list")
-    d = len(names)
+    return stamp, frame
+
+
+def _point_table(points: list, d: int, where: str, source: str):
+    """The positions ``(n, d)``, times, whether timed, and whether derivatives were given."""
     table = np.empty((len(points), d))
     times = np.zeros(len(points))
     timed = False
@@ -127,42 +156,43 @@ def from_message(data, source: str, options: ReadOptions) -> tuple[Trajectory, M
                              f"has {d}")
         for j, value in enumerate(positions):
             table[i, j] = number(value, f"{at}: points[{i}].positions[{j}]")
-        for key in ("velocities", "accelerations", "effort"):
-            values = point.get(key, [])
-            if not isinstance(values, list) or len(values) not in (0, d):
-                got = len(values) if isinstance(values, list) else type(values).__name__
-                raise InputError(f"{at}: points[{i}]: {key} has {got} values, expected 0 or {d}")
-            for j, value in enumerate(values):
-                number(value, f"{at}: points[{i}].{key}[{j}]")
-            if key != "effort" and values:
-                had_derivatives = True
+        if _check_derivatives(point, i, at, d):
+            had_derivatives = True
         if "time_from_start" in point:
             sec, nsec = _stamp(point["time_from_start"], at, f"points[{i}].time_from_start")
             times[i] = sec + nsec * 1e-9
             timed = True
     if timed and np.all(times == 0):
         timed = False  # an untimed path
-    columns = list(names)
-    if timed:
-        bad = np.flatnonzero(np.diff(times) <= 0)
-        if bad.size:
-            i = int(bad[0]) + 1
-            at = line_of(points[i], source) if getattr(points[i], "line", 0) else where
-            raise InputError(f"{at}: points[{i}]: time_from_start must increase strictly, got "
-                             f"{float(times[i])!r} s after {float(times[i - 1])!r} s")
-        if "t" in columns:
-            raise InputError(f"{where}: a joint is named 't', which is the time column")
-        table = np.column_stack([times, table])
-        columns = ["t", *columns]
+    return table, times, timed, had_derivatives
 
-    def row_source(i: int) -> str:
-        point = points[i]
-        return line_of(point, source) if getattr(point, "line", 0) else f"{source}: points[{i}]"
 
-    trajectory = Trajectory.from_table(columns, table, source, row_source=row_source,
-                                       **options.layout)
-    context = MessageContext(kind, stamp, frame, had_derivatives, _plain(multi_dof), source)
-    return trajectory, context
+def _check_derivatives(point: dict, i: int, at: str, d: int) -> bool:
+    """Check a point's velocities, accelerations and effort; whether it had derivatives."""
+    had_derivatives = False
+    for key in ("velocities", "accelerations", "effort"):
+        values = point.get(key, [])
+        if not isinstance(values, list) or len(values) not in (0, d):
+            got = len(values) if isinstance(values, list) else type(values).__name__
+            raise InputError(f"{at}: points[{i}]: {key} has {got} values, expected 0 or {d}")
+        for j, value in enumerate(values):
+            number(value, f"{at}: points[{i}].{key}[{j}]")
+        if key != "effort" and values:
+            had_derivatives = True
+    return had_derivatives
+
+
+def _with_time(table, times, columns: list, points: list, where: str, source: str):
+    """The table and columns with the time column ``t`` first (times checked)."""
+    bad = np.flatnonzero(np.diff(times) <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        at = line_of(points[i], source) if getattr(points[i], "line", 0) else where
+        raise InputError(f"{at}: points[{i}]: time_from_start must increase strictly, got "
+                         f"{float(times[i])!r} s after {float(times[i - 1])!r} s")
+    if "t" in columns:
+        raise InputError(f"{where}: a joint is named 't', which is the time column")
+    return np.column_stack([times, table]), ["t", *columns]
 
 
 def _plain(value):

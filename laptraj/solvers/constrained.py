@@ -76,13 +76,9 @@ def polish(system, points: np.ndarray, fixed: np.ndarray) -> np.ndarray:
 def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 1.0,
                         weights: str = "uniform", ends: str = "keep"):
     """The edited trajectory under ``system`` and the solve's report figures."""
-    import warnings
-
     from laptraj.solvers import qp
-    from laptraj.solvers.obstacles import solve_with_obstacles
 
     reference = np.asarray(reference, dtype=float)
-    n = len(reference)
     if ends == "free" and system.closed:
         raise InputError("laplace: ends 'free' has no meaning on a closed path (closed: true)")
     fixed = system.indices if hard else np.zeros(0, np.intp)
@@ -97,35 +93,9 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
                               or system.bounds is not None or system.obstacles):
         return _closed_positions(reference, system, a, b, hard, omega, figures)
     qp.clarabel()
-    rows = np.ones(n, dtype=bool)
-    if ends == "free" and n > 2:
-        rows[0] = rows[-1] = False
-    problem = qp.Problem(
-        reference, a, b, rows, closed=system.closed,
-        fixed=fixed, fixed_targets=system.targets if hard else None,
-        soft=np.zeros(0, np.intp) if hard else system.indices,
-        soft_targets=None if hard else system.targets,
-        soft_penalties=None if hard else omega * system.weights,
-        balls=system.balls, regions=system.regions, directions=system.directions,
-        bounds=system.bounds)
+    problem = _problem(reference, system, a, b, hard, omega, ends)
     if system.obstacles:
-        margin = 1e-10 * max(system.clearance, 1e-300)
-        convex = dataclasses.replace(system, obstacles=())
-
-        def accept(trial):
-            return all(v.amount <= 0 for v in worst(convex, trial).values())
-
-        points, found = solve_with_obstacles(problem, system.obstacles,
-                                             system.clearance + margin, closed=system.closed,
-                                             accept=accept)
-        figures.update(found)
-        if not found["scp_converged"]:
-            warnings.warn(
-                f"laplace: the obstacle iteration stopped after {found['scp_iterations']} "
-                f"iterations without meeting its convergence test (last relative change "
-                f"{found['scp_objective_change']:.2g}); its best path clear of every obstacle "
-                "is used", ConvergenceWarning,
-                stacklevel=2)
+        points = _solve_obstacles(problem, system, figures)
     else:
         points, info = qp.solve(problem)
         figures.update(qp_iterations=info["iterations"], qp_status=info["status"])
@@ -135,6 +105,52 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
         points[fixed] = system.targets
     figures["largest_move"] = float(np.linalg.norm(points - reference, axis=1).max())
     return points, figures
+
+
+def _problem(reference, system, a, b, hard: bool, omega: float, ends: str):
+    """The convex problem: Laplacian rows, held or soft targets and the convex rows."""
+    from laptraj.solvers import qp
+
+    n = len(reference)
+    fixed = system.indices if hard else np.zeros(0, np.intp)
+    rows = np.ones(n, dtype=bool)
+    if ends == "free" and n > 2:
+        rows[0] = rows[-1] = False
+    return qp.Problem(
+        reference, a, b, rows, closed=system.closed,
+        fixed=fixed, fixed_targets=system.targets if hard else None,
+        soft=np.zeros(0, np.intp) if hard else system.indices,
+        soft_targets=None if hard else system.targets,
+        soft_penalties=None if hard else omega * system.weights,
+        balls=system.balls, regions=system.regions, directions=system.directions,
+        bounds=system.bounds)
+
+
+def _solve_obstacles(problem, system, figures: dict):
+    """The optimum clear of the obstacles (their figures added to ``figures``)."""
+    import warnings
+
+    from laptraj.solvers.obstacles import solve_with_obstacles
+
+    margin = 1e-10 * max(system.clearance, 1e-300)
+    convex = dataclasses.replace(system, obstacles=())
+
+    def accept(trial):
+        return all(v.amount <= 0 for v in worst(convex, trial).values())
+
+    points, found = solve_with_obstacles(problem, system.obstacles,
+                                         system.clearance + margin, closed=system.closed,
+                                         accept=accept)
+    figures.update(found)
+    if not found["scp_converged"]:
+        # stacklevel 3: the caller of laplace_constrained.
+        warnings.warn(
+            f"laplace: the obstacle iteration stopped after {found['scp_iterations']} "
+            f"iterations without meeting its convergence test (last relative change "
+            f"{found['scp_objective_change']:.2g}); its best path clear of every obstacle "
+            "is used", ConvergenceWarning,
+            stacklevel=3)
+    return points
 
 
 def _closed_positions(reference, system, a, b, hard, omega, figures):
