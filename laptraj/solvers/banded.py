@@ -303,8 +303,6 @@ class ReducedLaplace:
     """
 
     def __init__(self, a, b, edges, indices, penalties=None, *, steps: int | None = None):
-        from scipy.linalg import cholesky_banded, lapack
-
         n, k = len(a), len(indices)
         self.n, self.k, self.a, self.b = n, k, a, b
         self.indices, self.penalties = indices, penalties
@@ -318,6 +316,22 @@ class ReducedLaplace:
         self.size = k
         fixed = np.zeros(n, dtype=bool)
         fixed[indices] = True
+        self._factor_free(edges, fixed)
+        self._find_stretches(fixed)
+        del fixed
+        self._end_rows()
+        band, s_diag = self._knot_band()
+        if penalties is not None:
+            self._add_soft_rows(band, s_diag, penalties)
+        self._factor_knots(band)
+
+    # ---------------------------------------------------------------- set-up
+
+    def _factor_free(self, edges, fixed) -> None:
+        """Factor ``T`` (identity rows at the constrained samples) by ``dpttrf``."""
+        from scipy.linalg import lapack
+
+        n = self.n
         joined = ~(fixed[1:] | fixed[:-1])  # both neighbours free: coupled in L_FF
         # T = Phi K: K the weighted graph Laplacian restricted to the free samples
         # (symmetric positive definite, tridiagonal), Phi = 1 / diag(K).
@@ -331,37 +345,47 @@ class ReducedLaplace:
             raise SolverError("the Laplacian system is singular: the constraints do not fix "
                               "the trajectory")
         self._factors = (dk, ek)
-        # Stretches: runs of free samples, and the constrained samples beside them.
+
+    def _find_stretches(self, fixed) -> None:
+        """Stretches: runs of free samples, and the constrained samples beside them."""
+        n, k = self.n, self.k
         free = ~fixed
         starts = free & np.concatenate(([True], fixed[:-1]))
         ends = free & np.concatenate((fixed[1:], [True]))
-        del free, joined
+        del free
         first, last = np.flatnonzero(starts), np.flatnonzero(ends)
         del starts, ends
         self.first, self.last = first, last
         slot = np.full(n + 1, -1)  # slot[-1] and slot[n] stay -1 (no sample)
-        slot[indices] = np.arange(k)
+        slot[self.indices] = np.arange(k)
         self.left, self.right = slot[first - 1], slot[last + 1]
         if first[0] == 0:
             self.left[0] = -1
-        # Rows first and last of L_FF^-1 on each stretch: W = T^-T e_first, U = T^-T e_last.
-        unit = np.zeros((n, 2), order="F")
+
+    def _end_rows(self) -> None:
+        """Rows first and last of L_FF^-1 on each stretch: W = T^-T e_first, U = T^-T e_last."""
+        first, last = self.first, self.last
+        unit = np.zeros((self.n, 2), order="F")
         unit[first, 0] = 1.0
         unit[last, 1] = 1.0
         wu = self._solve(unit, trans="T")
         self.W, self.U = wu[:, 0], wu[:, 1]
         self.wf, self.wl = self.W[first], self.W[last]
         self.uf, self.ul = self.U[first], self.U[last]
-        ak, bk = a[indices], b[indices]
-        self.af = a[first]  # coefficient of the left constrained sample in row `first`
-        self.bl = b[last]  # and of the right one in row `last`
+        self.af = self.a[first]  # coefficient of the left constrained sample in row `first`
+        self.bl = self.b[last]  # and of the right one in row `last`
+        hasl, hasr = self.left >= 0, self.right >= 0
+        self.hasl, self.hasr = hasl, hasr
+        self.tl, self.tr = self.left[hasl], self.right[hasr]
+
+    def _knot_band(self):
+        """``S = I + M M^T`` in upper band storage ``(3, k)``, its diagonal; sets ``G``."""
+        indices, k, first = self.indices, self.k, self.first
+        ak, bk = self.a[indices], self.b[indices]
         ww = np.add.reduceat(self.W * self.W, first)
         uu = np.add.reduceat(self.U * self.U, first)
         wu_cross = np.add.reduceat(self.W * self.U, first)
-        hasl, hasr = self.left >= 0, self.right >= 0
-        self.hasl, self.hasr = hasl, hasr
-        tl, tr = self.left[hasl], self.right[hasr]
-        self.tl, self.tr = tl, tr
+        hasl, hasr, tl, tr = self.hasl, self.hasr, self.tl, self.tr
         both = hasl & hasr
         bl_, br_ = self.left[both], self.right[both]
         # S = I + M M^T (tridiagonal), in upper band storage.
@@ -383,19 +407,28 @@ class ReducedLaplace:
         band = np.zeros((3, k))
         band[2] = s_diag
         band[1] = s_off
-        if penalties is not None:
-            with np.errstate(over="ignore", invalid="ignore"):
-                h_lo = g_lo / np.roll(penalties, 1)
-                h_0 = g_diag / penalties
-                h_up = g_up / np.roll(penalties, -1)
-                hh_diag = h_lo**2 + h_0**2 + h_up**2
-                ratio = float(np.max(hh_diag / s_diag))
-            if not ratio <= SOFT_RATIO_LIMIT:
-                raise ValueError("soft weights too weak for the reduced system")
-            band[2] += hh_diag
-            band[1, 1:] += h_0[:-1] * h_lo[1:] + h_up[:-1] * h_0[1:]
-            band[0, 2:] = h_up[:-2] * h_lo[2:]
-            self.w2 = (penalties**2)[:, None]
+        return band, s_diag
+
+    def _add_soft_rows(self, band, s_diag, penalties) -> None:
+        """``G W^-2 G^T`` added to the knot band (pentadiagonal), in place."""
+        g_lo, g_diag, g_up = self.G
+        with np.errstate(over="ignore", invalid="ignore"):
+            h_lo = g_lo / np.roll(penalties, 1)
+            h_0 = g_diag / penalties
+            h_up = g_up / np.roll(penalties, -1)
+            hh_diag = h_lo**2 + h_0**2 + h_up**2
+            ratio = float(np.max(hh_diag / s_diag))
+        if not ratio <= SOFT_RATIO_LIMIT:
+            raise ValueError("soft weights too weak for the reduced system")
+        band[2] += hh_diag
+        band[1, 1:] += h_0[:-1] * h_lo[1:] + h_up[:-1] * h_0[1:]
+        band[0, 2:] = h_up[:-2] * h_lo[2:]
+        self.w2 = (penalties**2)[:, None]
+
+    def _factor_knots(self, band) -> None:
+        """Equilibrate the knot band to a unit diagonal and factor it (Cholesky)."""
+        from scipy.linalg import cholesky_banded
+
         scale = 1.0 / np.sqrt(band[2])
         band[2] *= scale * scale
         band[1, 1:] *= scale[:-1] * scale[1:]

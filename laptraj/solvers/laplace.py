@@ -143,6 +143,30 @@ class _Fallback(Exception):
     """The closed form's knot system is not accurate enough: use the banded solve."""
 
 
+def _equilibrate(band: np.ndarray, u: int) -> tuple[np.ndarray, np.ndarray]:
+    """Scale the band in place, columns then rows; the column and row scales.
+
+    Two-sided equilibration so that partial pivoting sees entries of
+    comparable size (``band[u + i - j, j]`` holds ``A[i, j]``).
+    """
+    width, N = band.shape
+    dense_index = np.arange(N)
+    col = np.abs(band).max(axis=0)
+    col[col == 0] = 1.0
+    band /= col
+    rowmax = np.zeros(N)
+    for o in range(width):
+        rows = dense_index + (o - u)
+        ok = (rows >= 0) & (rows < N)
+        np.maximum.at(rowmax, rows[ok], np.abs(band[o, ok]))
+    rowmax[rowmax == 0] = 1.0
+    for o in range(width):
+        rows = dense_index + (o - u)
+        ok = (rows >= 0) & (rows < N)
+        band[o, ok] /= rowmax[rows[ok]]
+    return col, rowmax
+
+
 class ClosedForm:
     """The uniform-weight optimum from its knot values (see the module docstring).
 
@@ -242,22 +266,7 @@ class ClosedForm:
         put(cr, cr, -2.0 * w2)
         put(cr[:-1], cr[:-1] + 1, self.boff)  # rho_{a+1}
         put(cr[1:], cr[1:] - 3, self.boff)  # rho_{a-1}
-        # Two-sided equilibration (columns, then rows) so that partial
-        # pivoting sees entries of comparable size.
-        dense_index = np.arange(N)
-        col = np.abs(band).max(axis=0)
-        col[col == 0] = 1.0
-        band /= col
-        rowmax = np.zeros(N)
-        for o in range(7):
-            rows = dense_index + (o - u)
-            ok = (rows >= 0) & (rows < N)
-            np.maximum.at(rowmax, rows[ok], np.abs(band[o, ok]))
-        rowmax[rowmax == 0] = 1.0
-        for o in range(7):
-            rows = dense_index + (o - u)
-            ok = (rows >= 0) & (rows < N)
-            band[o, ok] /= rowmax[rows[ok]]
+        col, rowmax = _equilibrate(band, u)
         self.colscale, self.rowscale = col, rowmax
         self.bands = band
         self.lower = self.upper = 3
@@ -331,19 +340,10 @@ class ClosedForm:
         lengths: list[Any] = []
         coefs: list[Any] = []
         if self.head > 0:
-            c = np.zeros((1, 4, d))
-            c[0, 0] = values[0]
-            h = self.head
-            if self.ends == "free":
-                dr = (values[1] - values[0]) / g[0] + rho[1] * _beta(g[0])
-                c[0, 1] = -h * dr
-            else:
-                c[0, 1] = rho[0] * (2.0 * h * h - 0.5 * h)
-                c[0, 2] = -rho[0] * h * h
             starts.append([0.0])
             origins.append([knots[0]])
-            lengths.append([-h])
-            coefs.append(c)
+            lengths.append([-self.head])
+            coefs.append(self._end_cubic(rho, values, 0))
         if k > 1:
             c = np.zeros((k - 1, 4, d))
             g2 = (g * g)[:, None]
@@ -356,22 +356,31 @@ class ClosedForm:
             origins.append(knots[:-1])
             lengths.append(g)
             coefs.append(c)
-        c = np.zeros((1, 4, d))
-        c[0, 0] = values[-1]
-        t = self.tail
-        if t > 0:
-            if self.ends == "free":
-                dl = (values[-2] - values[-1]) / g[-1] + rho[-2] * _beta(g[-1])
-                c[0, 1] = -t * dl
-            else:
-                c[0, 1] = rho[-1] * (2.0 * t * t - 0.5 * t)
-                c[0, 2] = -rho[-1] * t * t
         starts.append([knots[-1]])
         origins.append([knots[-1]])
-        lengths.append([max(t, 1.0)])
-        coefs.append(c)
+        lengths.append([max(self.tail, 1.0)])
+        coefs.append(self._end_cubic(rho, values, -1))
         return (np.concatenate(starts), np.concatenate(origins), np.concatenate(lengths),
                 np.concatenate(coefs))
+
+    def _end_cubic(self, rho, values, end: int) -> np.ndarray:
+        """The cubic (1, 4, d) beyond the first (``end`` 0) or last (-1) knot.
+
+        Beyond the last knot with no tail it is the constant last value.
+        """
+        g = self.gaps
+        inner = 1 if end == 0 else -2
+        c = np.zeros((1, 4, values.shape[1]))
+        c[0, 0] = values[end]
+        h = self.head if end == 0 else self.tail
+        if h > 0:
+            if self.ends == "free":
+                slope = (values[inner] - values[end]) / g[end] + rho[inner] * _beta(g[end])
+                c[0, 1] = -h * slope
+            else:
+                c[0, 1] = rho[end] * (2.0 * h * h - 0.5 * h)
+                c[0, 2] = -rho[end] * h * h
+        return c
 
     def displacement(self, shifts: np.ndarray, base: np.ndarray | None = None) -> np.ndarray:
         """``base + D`` (or ``D`` alone) for shifts (k, d) in knot order."""
@@ -438,6 +447,27 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
 # ------------------------------------------------------- factor once, solve many
 
 
+def _checked_system(points, indices, ends: str, method: str, checked: bool):
+    """The reference and indices of a :class:`LaplaceSystem`, checked with its options."""
+    if not checked:
+        from laptraj.stages.base import check_problem
+
+        pts = np.asarray(points, dtype=float)
+        dummy = np.zeros((np.asarray(indices).size, pts.shape[1] if pts.ndim == 2 else 1))
+        points, indices, _ = check_problem(pts, indices, dummy, "laplace")
+    n = len(points)
+    if ends not in ENDS:
+        raise InputError(f"`ends` must be one of {', '.join(ENDS)}, got {ends!r}")
+    if method not in METHODS:
+        raise InputError(f"`method` must be one of {', '.join(METHODS)}, got {method!r}")
+    if ends == "free" and len(indices) < 2 and n > 2:
+        raise ConstraintError(
+            "laplace with ends 'free' needs at least 2 constraints "
+            f"(got {len(indices)}): one leaves the slope of the trajectory undetermined"
+        )
+    return points, indices
+
+
 class LaplaceSystem:
     """Eq 14 for one reference and one constrained sample set: set up once, solve many.
 
@@ -487,22 +517,8 @@ class LaplaceSystem:
                  weights: str = "uniform", ends: str = "keep", constraint_weights=None,
                  method: str = "auto", refine_from: int = REFINE_FROM,
                  response: bool = True, _checked: bool = False):
-        if not _checked:
-            from laptraj.stages.base import check_problem
-
-            pts = np.asarray(points, dtype=float)
-            dummy = np.zeros((np.asarray(indices).size, pts.shape[1] if pts.ndim == 2 else 1))
-            points, indices, _ = check_problem(pts, indices, dummy, "laplace")
+        points, indices = _checked_system(points, indices, ends, method, _checked)
         n = len(points)
-        if ends not in ENDS:
-            raise InputError(f"`ends` must be one of {', '.join(ENDS)}, got {ends!r}")
-        if method not in METHODS:
-            raise InputError(f"`method` must be one of {', '.join(METHODS)}, got {method!r}")
-        if ends == "free" and len(indices) < 2 and n > 2:
-            raise ConstraintError(
-                "laplace with ends 'free' needs at least 2 constraints "
-                f"(got {len(indices)}): one leaves the slope of the trajectory undetermined"
-            )
         penalties = _penalties(hard, omega, constraint_weights, len(indices))
         self.weights = weights
         self._coefficients: tuple[np.ndarray, np.ndarray] | None = None
@@ -517,14 +533,23 @@ class LaplaceSystem:
         self.penalties = None if penalties is None else penalties[self.order]
         self._closed: ClosedForm | None = None
         self._banded: BandedLaplace | ReducedLaplace | None = None
-        self.response = None
-        can_close = weights == "uniform" and n >= 3
+        self.response: np.ndarray | None = None
+        self._try_closed(method, response)
+        self._try_reduced(method)
+        if self._closed is None and self._banded is None:
+            self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties, ends,
+                                         refine_from=refine_from)
+        self._describe()
+
+    def _try_closed(self, method: str, response: bool) -> None:
+        """The closed form, when the method allows it and its knot system is accurate."""
+        n, k = len(self.points), len(self.indices)
+        can_close = self.weights == "uniform" and n >= 3
         if method == "closed" and not can_close:
             raise InputError("the closed form needs uniform weights and n >= 3")
         if method in ("auto", "closed") and can_close:
             try:
-                self._closed = ClosedForm(n, self.knots, self.penalties, ends)
-                k = len(indices)
+                self._closed = ClosedForm(n, self.knots, self.penalties, self.ends)
                 if response and k <= RESPONSE_KNOTS and n * k <= RESPONSE_LIMIT:
                     self.response = self._closed.displacement(np.eye(k))
             except _Fallback:
@@ -532,13 +557,17 @@ class LaplaceSystem:
                     raise SolverError("the closed form's knot system is too ill-conditioned "
                                       "for these soft weights") from None
                 self._closed = None
-        can_reduce = ends == "keep" and n - len(indices) >= 3
+
+    def _try_reduced(self, method: str) -> None:
+        """The reduction to the constrained samples, when chosen and accurate."""
+        n = len(self.points)
+        can_reduce = self.ends == "keep" and n - len(self.indices) >= 3
         if method == "reduced" and not can_reduce:
             raise InputError("the reduced solve needs ends 'keep' and at least 3 free samples")
         if self._closed is None and can_reduce and (
-                method == "reduced" or (method == "auto" and weights == "scale")):
+                method == "reduced" or (method == "auto" and self.weights == "scale")):
             try:
-                edges = edge_weights(points, weights)
+                edges = edge_weights(self.points, self.weights)
                 self._coefficients = coefficients_from_edges(n, edges)
                 self._banded = ReducedLaplace(*self._coefficients, edges, self.knots,
                                               self.penalties)
@@ -546,10 +575,6 @@ class LaplaceSystem:
                 if method == "reduced":
                     raise SolverError("the reduced knot system is too ill-conditioned for "
                                       "these soft weights") from None
-        if self._closed is None and self._banded is None:
-            self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties, ends,
-                                         refine_from=refine_from)
-        self._describe()
 
     def _describe(self):
         if self._closed is not None:
