@@ -121,15 +121,11 @@ def run_batch(
                 on_start(len(the_plan.paths))
             if on_results is not None and the_plan.decided:
                 on_results(list(the_plan.decided))
-            ran: list[FileResult] = []
-            used = 0
-            if the_plan.jobs:
-                options = {"precision": precision, "overwrite": overwrite,
-                           "orientation": orientation, "normalize": normalize,
-                           "columns": list(columns) if columns else None}
-                with open_executor(workers, scheduler) as (executor, used):
-                    ran = run_jobs(the_plan.jobs, plain, options, executor, workers=used,
-                                   chunk_size=chunk_size, on_results=on_results)
+            options = {"precision": precision, "overwrite": overwrite,
+                       "orientation": orientation, "normalize": normalize,
+                       "columns": list(columns) if columns else None}
+            ran, used = _run_plan(the_plan.jobs, plain, options, (workers, scheduler),
+                                  chunk_size, on_results)
     finally:
         if created:  # nothing was written: leave no empty folder behind
             with contextlib.suppress(OSError):
@@ -137,6 +133,18 @@ def run_batch(
     by_path = {r.path: r for r in (*the_plan.decided, *ran)}
     results = tuple(by_path[p] for p in the_plan.paths)
     return BatchReport(results, time.perf_counter() - start, used)
+
+
+def _run_plan(jobs, plain: Mapping[str, Any], options: Mapping[str, Any],
+              executor_options: tuple[int | None, str | None], chunk_size: int | None,
+              on_results) -> tuple[list[FileResult], int]:
+    """Run the planned jobs; their results and the number of workers used (0: none)."""
+    if not jobs:
+        return [], 0
+    with open_executor(*executor_options) as (executor, used):
+        ran = run_jobs(jobs, plain, options, executor, workers=used,
+                       chunk_size=chunk_size, on_results=on_results)
+    return ran, used
 
 
 def summary(report: BatchReport, **about: Any) -> dict[str, Any]:

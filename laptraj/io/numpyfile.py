@@ -87,35 +87,7 @@ def _from_archive(archive, source: str, options: ReadOptions) -> Loaded:
     if not keys:
         raise InputError(f"{source}: the archive holds no arrays")
     if "points" in keys:
-        unknown = sorted(set(keys) - {"points", "columns", "t", "time"})
-        if unknown:
-            raise InputError(f"{source}: unexpected array {unknown[0]!r} beside 'points' "
-                             "(expected columns, t)")
-        points = archive["points"]
-        if points.ndim != 2:
-            raise InputError(f"{source}: 'points': expected a 2-D array, got shape "
-                             f"{points.shape}")
-        table = _numbers(points, source, "'points'")
-        if "columns" in keys:
-            names = archive["columns"]
-            if names.dtype.kind not in "US" or names.shape != (table.shape[1],):
-                raise InputError(f"{source}: 'columns': expected {table.shape[1]} names, got "
-                                 f"dtype {names.dtype}, shape {names.shape}")
-            columns = [str(c) for c in names.tolist()]
-        else:
-            columns = _names(options, table.shape[1], source)
-        time_keys = [k for k in ("t", "time") if k in keys]
-        if len(time_keys) > 1:
-            raise InputError(f"{source}: give times as 't' or 'time', not both")
-        if time_keys:
-            times = archive[time_keys[0]]
-            if times.shape != (table.shape[0],):
-                raise InputError(f"{source}: '{time_keys[0]}': expected {table.shape[0]} "
-                                 f"times, got shape {times.shape}")
-            table = np.column_stack([_numbers(times, source, f"'{time_keys[0]}'"), table])
-            columns = [time_keys[0], *columns]
-        trajectory = Trajectory.from_table(columns, table, source, **options.layout)
-        return Loaded(trajectory, "npz", _LAYOUT_POINTS)
+        return _from_points_archive(archive, keys, source, options)
     arrays: list[np.ndarray] = []
     for key in keys:
         array = archive[key]
@@ -128,6 +100,39 @@ def _from_archive(archive, source: str, options: ReadOptions) -> Loaded:
         arrays.append(_numbers(array, source, repr(key)))
     trajectory = Trajectory.from_table(keys, np.column_stack(arrays), source, **options.layout)
     return Loaded(trajectory, "npz", _LAYOUT_COLUMNS)
+
+
+def _from_points_archive(archive, keys: list, source: str, options: ReadOptions) -> Loaded:
+    """An archive holding ``points`` (n, k), optional ``columns`` and ``t`` or ``time``."""
+    unknown = sorted(set(keys) - {"points", "columns", "t", "time"})
+    if unknown:
+        raise InputError(f"{source}: unexpected array {unknown[0]!r} beside 'points' "
+                         "(expected columns, t)")
+    points = archive["points"]
+    if points.ndim != 2:
+        raise InputError(f"{source}: 'points': expected a 2-D array, got shape "
+                         f"{points.shape}")
+    table = _numbers(points, source, "'points'")
+    if "columns" in keys:
+        names = archive["columns"]
+        if names.dtype.kind not in "US" or names.shape != (table.shape[1],):
+            raise InputError(f"{source}: 'columns': expected {table.shape[1]} names, got "
+                             f"dtype {names.dtype}, shape {names.shape}")
+        columns = [str(c) for c in names.tolist()]
+    else:
+        columns = _names(options, table.shape[1], source)
+    time_keys = [k for k in ("t", "time") if k in keys]
+    if len(time_keys) > 1:
+        raise InputError(f"{source}: give times as 't' or 'time', not both")
+    if time_keys:
+        times = archive[time_keys[0]]
+        if times.shape != (table.shape[0],):
+            raise InputError(f"{source}: '{time_keys[0]}': expected {table.shape[0]} "
+                             f"times, got shape {times.shape}")
+        table = np.column_stack([_numbers(times, source, f"'{time_keys[0]}'"), table])
+        columns = [time_keys[0], *columns]
+    trajectory = Trajectory.from_table(columns, table, source, **options.layout)
+    return Loaded(trajectory, "npz", _LAYOUT_POINTS)
 
 
 def write_npy(stream: IO[bytes], output: Output, precision: int | None = None) -> None:

@@ -120,23 +120,27 @@ def _line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
+def _chosen_topic(topics: dict[str, str], chosen: str | None, source: str) -> str:
+    """The topic to read: the one chosen (``--topic``), else the only supported one."""
+    if chosen is not None:
+        if chosen not in topics:
+            listed = ", ".join(f"{t} ({m})" for t, m in sorted(topics.items())) or "none"
+            raise InputError(f"{source}: no topic {chosen!r} (topics: {listed})")
+        if topics[chosen] not in SUPPORTED:
+            raise InputError(f"{source}: topic {chosen!r} has type {topics[chosen]}, which "
+                             f"laptraj does not read (supported: {', '.join(SUPPORTED)})")
+        return chosen
+    usable = sorted(t for t, m in topics.items() if m in SUPPORTED)
+    if len(usable) != 1:
+        listed = ", ".join(f"{t} ({topics[t]})" for t in usable) or "none"
+        raise InputError(f"{source}: {len(usable)} topics of a supported type ({listed}); "
+                         "choose one with --topic")
+    return usable[0]
+
+
 def _read_topic(reader, source: str, options: ReadOptions, kind: str, storage: str) -> Loaded:
     topics = {c.topic: c.msgtype for c in reader.connections}
-    if options.topic is not None:
-        if options.topic not in topics:
-            listed = ", ".join(f"{t} ({m})" for t, m in sorted(topics.items())) or "none"
-            raise InputError(f"{source}: no topic {options.topic!r} (topics: {listed})")
-        topic = options.topic
-        if topics[topic] not in SUPPORTED:
-            raise InputError(f"{source}: topic {topic!r} has type {topics[topic]}, which laptraj "
-                             f"does not read (supported: {', '.join(SUPPORTED)})")
-    else:
-        usable = sorted(t for t, m in topics.items() if m in SUPPORTED)
-        if len(usable) != 1:
-            listed = ", ".join(f"{t} ({topics[t]})" for t in usable) or "none"
-            raise InputError(f"{source}: {len(usable)} topics of a supported type ({listed}); "
-                             "choose one with --topic")
-        topic = usable[0]
+    topic = _chosen_topic(topics, options.topic, source)
     msgtype = topics[topic]
     connections = [c for c in reader.connections if c.topic == topic]
     messages = []
@@ -364,6 +368,14 @@ def _messages(store, context: BagContext, output: Output, positions: np.ndarray,
                       pose=_pose(store, positions[i])) for i, stamp in enumerate(stamps)]
         return [(stamps[0], types[PATH](header=_header(store, stamps[0], context.frame_id),
                                         poses=poses))]
+    return [_joint_trajectory_message(store, context, output, positions, names)]
+
+
+def _joint_trajectory_message(store, context: BagContext, output: Output,
+                              positions: np.ndarray, names: list[str]) -> tuple[int, Any]:
+    """The one JointTrajectory message of a result, with its receive time."""
+    types = store.types
+    empty = np.array([], dtype=np.float64)
     point = types["trajectory_msgs/msg/JointTrajectoryPoint"]
     duration = types["builtin_interfaces/msg/Duration"]
     times = output.times
@@ -379,4 +391,4 @@ def _messages(store, context: BagContext, output: Output, positions: np.ndarray,
                                                      nanosec=ns % 1_000_000_000)))
     message = types[JOINT_TRAJECTORY](header=_header(store, context.start_ns, context.frame_id),
                                       joint_names=names, points=points)
-    return [(context.start_ns or 1, message)]
+    return context.start_ns or 1, message

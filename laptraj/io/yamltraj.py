@@ -57,14 +57,7 @@ def from_data(data, source: str, **layout) -> Trajectory:
     points = data.get("points")
     if not isinstance(points, list) or not points:
         raise InputError(f"{line_of(data, source)}: 'points' must be a non-empty list of rows")
-    table = np.empty((len(points), len(columns)))
-    for i, row in enumerate(points):
-        where = line_of(row, source) if getattr(row, "line", 0) else line_of(points, source)
-        if not isinstance(row, list) or len(row) != len(columns):
-            got = len(row) if isinstance(row, list) else type(row).__name__
-            raise InputError(f"{where}: points[{i}]: expected {len(columns)} values, got {got}")
-        for j, value in enumerate(row):
-            table[i, j] = number(value, f"{where}: points[{i}][{j}]")
+    table = _rows(points, len(columns), source)
     times_key = "t" if "t" in data else ("time" if "time" in data else None)
     names = list(columns)
     if times_key is not None:
@@ -82,6 +75,19 @@ def from_data(data, source: str, **layout) -> Trajectory:
         return line_of(row, source) if getattr(row, "line", 0) else f"{source}: points[{i}]"
 
     return Trajectory.from_table(names, table, source, row_source=row_source, **layout)
+
+
+def _rows(points: list, width: int, source: str) -> np.ndarray:
+    """The ``points`` rows as an ``(n, width)`` table, every value checked."""
+    table = np.empty((len(points), width))
+    for i, row in enumerate(points):
+        where = line_of(row, source) if getattr(row, "line", 0) else line_of(points, source)
+        if not isinstance(row, list) or len(row) != width:
+            got = len(row) if isinstance(row, list) else type(row).__name__
+            raise InputError(f"{where}: points[{i}]: expected {width} values, got {got}")
+        for j, value in enumerate(row):
+            table[i, j] = number(value, f"{where}: points[{i}][{j}]")
+    return table
 
 
 _BARE_EXPONENT = re.compile(r"(?<![.\d])(-?\d+)e")
