@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -218,91 +219,140 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
     margin = 1e-10 * max(system.clearance, 1e-300)
     stepper = _Stepper(system, fixed, system.clearance + margin)
     points = start.copy()  # (n, d)
-    cost, fixed_part, edges, _, magnitude, floor, damping = _start(_columns(points), terms,
-                                                                sqrt_mu, normal)
+    begin = _start(_columns(points), terms, sqrt_mu, normal)
+    cost, fixed_part, floor = begin[0], begin[1], begin[5]
     report = _ConstrainedReport(cost=cost)
     if cost - fixed_part <= floor:
         report.converged, report.stop = True, "cost at its rounding floor"
         return points, report
-    cone_on = d > 2
-    curvature = np.full(n - 2, _CONE_INITIAL)
-    fresh = True
-    slow = 0
-    last_decrease = math.inf
-    last_step = 0.0
-    extent = max(float(np.max(np.ptp(start, axis=0))), 1e-300)
+    lm = _ConstrainedDescent(points, begin, terms, normal, stepper, sqrt_mu)
     while report.iterations < max_iterations:
-        if fresh:
-            lin = _linearize(edges, terms, sqrt_mu)
-            cone = _cone(edges, terms) if cone_on else None
-            fresh = False
-        extra = _cone_blocks(cone, curvature) if cone is not None else None
-        band, grad, diag = normal.assemble_edges(lin.x, lin.y, lin.r, extra, None)
-        damping.rescale(diag)
+        lm.build()
         report.iterations += 1
-        step, predicted = _damped_step(band, grad, damping, normal.u, normal.work)
-        trial = None
-        qp_step = False
-        if step is not None:
-            trial = points + step.reshape(n, d)
-            if not meets(system, trial):
-                trial = None
+        step, predicted = _damped_step(lm.band, lm.grad, lm.damping, normal.u, normal.work)
+        trial, predicted, qp_step = lm.feasible_trial(step, predicted, report)
         if trial is None:
-            # The unconstrained model step leaves the constraints: the QP.
-            J, r = _jacobian(lin, cone, curvature if cone is not None else None)
-            scale = extent * 1e-6 if step is None else float(np.abs(step).max())
-            ls = stepper.qp.LeastSquares(J, r, damping.value * damping.weights,
-                                         scale=max(scale, 1e-12 * extent))
-            trial, solves = stepper.step(points, ls, last_step)
-            report.qp_solves += solves
-            qp_step = True
-            if trial is not None:
-                move = trial - points
-                predicted = cost - ls.value(move) + float(
-                    (damping.value * damping.weights) @ (move.ravel() ** 2))
-        if trial is None:
-            damping.rejected()
-            if damping.value > _MAX_DAMPING:
+            lm.damping.rejected()
+            if lm.damping.value > _MAX_DAMPING:
                 report.converged = True
                 report.stop = "no feasible step lowers the cost beyond rounding"
                 break
             continue
-        move = trial - points
-        trial_cost, trial_fixed, trial_edges, _ = _cost_parts(_columns(trial), terms, sqrt_mu)
-        if cone is not None:
-            angle_rows = np.stack((-lin.x[:1], lin.x[:1] - lin.y[:1], lin.y[:1]), axis=1)
-            shown = _cone_curvature(cone, terms, angle_rows, _columns(move))
-        if trial_cost < cost:
-            decrease = cost - trial_cost
-            damping.accepted(decrease / predicted if predicted > 0 else 0.0)
-            points, cost, fixed_part, edges = trial, trial_cost, trial_fixed, trial_edges
-            report.constrained_steps += qp_step
-            last_step = float(np.abs(move).max())
-            fresh = True
-            if cone_on:
-                curvature = np.maximum(shown, _CONE_DECAY * curvature)
-            variable = cost - fixed_part
-            if variable <= 100.0 * floor:
-                floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
-            enough = max(tolerance, QP_TOLERANCE) if qp_step else tolerance
-            slow, _, stop = _accepted_stop(decrease, variable, floor, last_decrease, slow, enough)
-            last_decrease = decrease
-            if stop is not None:
-                report.converged, report.stop = True, stop
-                break
-        else:
-            floor, noise = _cost_noise(edges, terms, sqrt_mu, magnitude, lin.r, cost)
-            if qp_step:
-                noise = max(noise, QP_TOLERANCE * cost)
-            if predicted <= noise or damping.value > _MAX_DAMPING:
-                report.converged = True
-                report.stop = "no feasible step lowers the cost beyond rounding"
-                break
-            if cone_on and np.any(shown > curvature):
-                curvature = np.maximum(shown, curvature)
-            damping.rejected()
-    report.cost = cost
-    return points, report
+        stop = lm.try_step(trial, predicted, qp_step, tolerance, report)
+        if stop is not None:
+            report.converged, report.stop = True, stop
+            break
+    report.cost = lm.cost
+    return lm.points, report
+
+
+class _ConstrainedDescent:
+    """The state of one :func:`_descend` between iterations (``fresh``: linearize again)."""
+
+    def __init__(self, points, begin, terms, normal, stepper, sqrt_mu):
+        n, d = points.shape
+        (self.cost, self.fixed_part, self.edges, _, self.magnitude, self.floor,
+         self.damping) = begin
+        self.points, self.terms, self.normal, self.sqrt_mu = points, terms, normal, sqrt_mu
+        self.stepper, self.system = stepper, stepper.system
+        self.cone_on = d > 2
+        self.curvature = np.full(n - 2, _CONE_INITIAL)
+        self.fresh = True
+        self.slow = 0
+        self.last_decrease = math.inf
+        self.last_step = 0.0
+        self.extent = max(float(np.max(np.ptp(points, axis=0))), 1e-300)
+        self.lin: Any = None
+        self.cone: Any = None
+        self.band: Any = None
+        self.grad: Any = None
+
+    def build(self) -> None:
+        """The damped system at the current points (the cone curvature as it stands)."""
+        if self.fresh:
+            self.lin = _linearize(self.edges, self.terms, self.sqrt_mu)
+            self.cone = _cone(self.edges, self.terms) if self.cone_on else None
+            self.fresh = False
+        lin, cone = self.lin, self.cone
+        extra = _cone_blocks(cone, self.curvature) if cone is not None else None
+        self.band, self.grad, diag = self.normal.assemble_edges(lin.x, lin.y, lin.r, extra,
+                                                                None)
+        self.damping.rescale(diag)
+
+    def feasible_trial(self, step, predicted, report):
+        """The model step if it meets the constraints, else the QP's; ``(trial or None,
+        predicted decrease, whether the QP made it)``."""
+        n, d = self.points.shape
+        points, damping = self.points, self.damping
+        trial = None
+        qp_step = False
+        if step is not None:
+            trial = points + step.reshape(n, d)
+            if not meets(self.system, trial):
+                trial = None
+        if trial is None:
+            # The unconstrained model step leaves the constraints: the QP.
+            cone = self.cone
+            J, r = _jacobian(self.lin, cone, self.curvature if cone is not None else None)
+            extent = self.extent
+            scale = extent * 1e-6 if step is None else float(np.abs(step).max())
+            ls = self.stepper.qp.LeastSquares(J, r, damping.value * damping.weights,
+                                              scale=max(scale, 1e-12 * extent))
+            trial, solves = self.stepper.step(points, ls, self.last_step)
+            report.qp_solves += solves
+            qp_step = True
+            if trial is not None:
+                move = trial - points
+                predicted = self.cost - ls.value(move) + float(
+                    (damping.value * damping.weights) @ (move.ravel() ** 2))
+        return trial, predicted, qp_step
+
+    def try_step(self, trial, predicted, qp_step, tolerance, report):
+        """Take ``trial`` if it lowers the true cost; why the descent stops, or None."""
+        move = trial - self.points
+        parts = _cost_parts(_columns(trial), self.terms, self.sqrt_mu)[:3]
+        shown: Any = None
+        if self.cone is not None:
+            x, y = self.lin.x, self.lin.y
+            angle_rows = np.stack((-x[:1], x[:1] - y[:1], y[:1]), axis=1)
+            shown = _cone_curvature(self.cone, self.terms, angle_rows, _columns(move))
+        if parts[0] < self.cost:
+            return self._accept(trial, move, parts, predicted, qp_step, shown, tolerance,
+                                report)
+        return self._reject(predicted, qp_step, shown)
+
+    def _accept(self, trial, move, parts, predicted, qp_step, shown, tolerance, report):
+        trial_cost, trial_fixed, trial_edges = parts
+        decrease = self.cost - trial_cost
+        self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
+        self.points, self.cost, self.fixed_part, self.edges = (trial, trial_cost, trial_fixed,
+                                                               trial_edges)
+        report.constrained_steps += qp_step
+        self.last_step = float(np.abs(move).max())
+        self.fresh = True
+        if self.cone_on:
+            self.curvature = np.maximum(shown, _CONE_DECAY * self.curvature)
+        variable = self.cost - self.fixed_part
+        if variable <= 100.0 * self.floor:
+            self.floor = float(np.sum(np.add(*_rounding(self.edges, self.terms, self.sqrt_mu,
+                                                        self.magnitude))))
+        enough = max(tolerance, QP_TOLERANCE) if qp_step else tolerance
+        self.slow, _, stop = _accepted_stop(decrease, variable, self.floor, self.last_decrease,
+                                            self.slow, enough)
+        self.last_decrease = decrease
+        return stop
+
+    def _reject(self, predicted, qp_step, shown):
+        self.floor, noise = _cost_noise(self.edges, self.terms, self.sqrt_mu, self.magnitude,
+                                        self.lin.r, self.cost)
+        if qp_step:
+            noise = max(noise, QP_TOLERANCE * self.cost)
+        if predicted <= noise or self.damping.value > _MAX_DAMPING:
+            return "no feasible step lowers the cost beyond rounding"
+        if self.cone_on and np.any(shown > self.curvature):
+            self.curvature = np.maximum(shown, self.curvature)
+        self.damping.rejected()
+        return None
 
 
 def arap_constrained(start, reference, system, fixed, sqrt_mu, max_iterations, tolerance,
