@@ -254,6 +254,28 @@ def _extrapolate(value_of, old, new: _Iterate, accept, obstacles, clearance, clo
     return best
 
 
+def _linearised_step(problem: Problem, value_of, current, previous, obstacles, clearance: float,
+                     active: list, closed: bool, accept, figures: dict):
+    """One iteration: widen the active segments, solve the linearised QP, extrapolate.
+
+    ``active`` (the segments of each obstacle linearised so far) grows in
+    place; the QP's iterations are added to ``figures``.
+    """
+    points = current.points
+    step = 0.0 if previous is None else float(np.abs(points - previous).max())
+    for k, ob in enumerate(obstacles):
+        margin = clearance + max(_size(ob), 4.0 * step)
+        near = np.flatnonzero(current.segments[k][0] < margin)
+        active[k] = np.union1d(active[k], near)
+    halfspaces = linearise(points, obstacles, clearance, active, closed, current.segments)
+    new, info = solve(problem, halfspaces)
+    figures["qp_iterations"] += info["iterations"]
+    found = _Iterate(new, value_of(new), obstacles, closed)
+    if accept is not None:
+        found = _extrapolate(value_of, points, found, accept, obstacles, clearance, closed)
+    return found
+
+
 def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, closed: bool = False,
                          accept=None, tol: float = TOL, step_tol: float = STEP_TOL,
                          max_iterations: int = MAX_ITERATIONS):
@@ -278,17 +300,8 @@ def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, close
     history: list[float] = []
     for iteration in range(1, max_iterations + 1):
         points = current.points
-        step = 0.0 if previous is None else float(np.abs(points - previous).max())
-        for k, ob in enumerate(obstacles):
-            margin = clearance + max(_size(ob), 4.0 * step)
-            near = np.flatnonzero(current.segments[k][0] < margin)
-            active[k] = np.union1d(active[k], near)
-        halfspaces = linearise(points, obstacles, clearance, active, closed, current.segments)
-        new, info = solve(problem, halfspaces)
-        figures["qp_iterations"] += info["iterations"]
-        found = _Iterate(new, value_of(new), obstacles, closed)
-        if accept is not None:
-            found = _extrapolate(value_of, points, found, accept, obstacles, clearance, closed)
+        found = _linearised_step(problem, value_of, current, previous, obstacles, clearance,
+                                 active, closed, accept, figures)
         new, value = found.points, found.value
         clear = bool(found.clearance >= clearance * (1 - 1e-12) - 1e-12 * scale)
         moved = float(np.abs(new - points).max())

@@ -63,6 +63,24 @@ def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: b
     big_k = k * k
     if second_order:
         big_k *= 2.0 - 1.0 / grow  # 1 + q
+    n = system.n
+    m = n - 2
+    frame = (a0, a1, b0, b1, w0, w1, v0, v1)
+    hd, ho, diag = _edge_blocks(n, frame, inv_a, inv_b, inv_la, inv_lb, big_k)
+    if second_order:
+        _add_newton(hd, m, frame, theta, dl, grow, angle_ok, terms, sqrt_mu, inv_la, inv_lb)
+    band = system.band
+    _fill_band(band, hd, ho, n)
+    grad = _sample_gradient(n, frame, theta, s, inv_a, inv_b, k, inv_la, inv_lb)
+    diag = diag.ravel()
+    system._hold_fixed(band, grad, diag)
+    return np.stack((theta, s)), band, grad, diag
+
+
+def _edge_blocks(n: int, frame, inv_a, inv_b, inv_la, inv_lb, big_k):
+    """The Gauss-Newton blocks on the edges (``hd``: H_{e,e}, ``ho``: H_{e,e+1}) and
+    the samples' diagonal ``(n, 2)``."""
+    a0, a1, b0, b1, w0, w1, v0, v1 = frame
     # The gradients' outer sums on the edges (rows 0 and 1, and Newton's pseudo-row).
     alpha_a, alpha_b = inv_a * inv_a, inv_b * inv_b
     gamma_a = big_k * (inv_la * inv_la) - alpha_a
@@ -75,7 +93,6 @@ def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: b
     bw0, bw1, da0, da1 = beta * w0, beta * w1, delta * a0, delta * a1
     xy00, xy01 = bw0 * v0 - da0 * b0, bw0 * v1 - da0 * b1
     xy10, xy11 = bw1 * v0 - da1 * b0, bw1 * v1 - da1 * b1
-    n = system.n
     m = n - 2
     # Edge e at index e + 1 of the padded rows: H_{e,e} (3 entries), H_{e,e+1} (4).
     hd = np.zeros((3, n + 1))
@@ -90,23 +107,33 @@ def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: b
     diag[:, 0] -= 2.0 * ho[0]
     np.add(hd[2, :-1], hd[2, 1:], out=diag[:, 1])
     diag[:, 1] -= 2.0 * ho[3]
-    if second_order:
-        expm1 = grow - 1.0
-        kappa = np.where(terms.active, (sqrt_mu * sqrt_mu) * np.sign(dl) * expm1 * grow, 0.0)
-        coef = np.where(angle_ok, theta, 0.0)
-        # haa = (-kappa R(ua) - coef S(ua, w)) / la^2; hbb = (kappa R(ub) - coef S(ub, v)) / lb^2
-        ka, ca = -kappa * (inv_la * inv_la), coef * (inv_la * inv_la)
-        kb, cb = kappa * (inv_lb * inv_lb), coef * (inv_lb * inv_lb)
-        hd[0, 1:m + 1] += ka * (1.0 - 2.0 * a0 * a0) - 2.0 * ca * a0 * w0
-        hd[1, 1:m + 1] += -2.0 * ka * a0 * a1 - ca * (a0 * w1 + a1 * w0)
-        hd[2, 1:m + 1] += ka * (1.0 - 2.0 * a1 * a1) - 2.0 * ca * a1 * w1
-        hd[0, 2:m + 2] += kb * (1.0 - 2.0 * b0 * b0) - 2.0 * cb * b0 * v0
-        hd[1, 2:m + 2] += -2.0 * kb * b0 * b1 - cb * (b0 * v1 + b1 * v0)
-        hd[2, 2:m + 2] += kb * (1.0 - 2.0 * b1 * b1) - 2.0 * cb * b1 * v1
+    return hd, ho, diag
+
+
+def _add_newton(hd, m: int, frame, theta, dl, grow, angle_ok, terms: _Terms, sqrt_mu: float,
+                inv_la, inv_lb) -> None:
+    """Newton's second-order terms added to the edge blocks ``hd`` (in place)."""
+    a0, a1, b0, b1, w0, w1, v0, v1 = frame
+    expm1 = grow - 1.0
+    kappa = np.where(terms.active, (sqrt_mu * sqrt_mu) * np.sign(dl) * expm1 * grow, 0.0)
+    coef = np.where(angle_ok, theta, 0.0)
+    # haa = (-kappa R(ua) - coef S(ua, w)) / la^2; hbb = (kappa R(ub) - coef S(ub, v)) / lb^2
+    ka, ca = -kappa * (inv_la * inv_la), coef * (inv_la * inv_la)
+    kb, cb = kappa * (inv_lb * inv_lb), coef * (inv_lb * inv_lb)
+    hd[0, 1:m + 1] += ka * (1.0 - 2.0 * a0 * a0) - 2.0 * ca * a0 * w0
+    hd[1, 1:m + 1] += -2.0 * ka * a0 * a1 - ca * (a0 * w1 + a1 * w0)
+    hd[2, 1:m + 1] += ka * (1.0 - 2.0 * a1 * a1) - 2.0 * ca * a1 * w1
+    hd[0, 2:m + 2] += kb * (1.0 - 2.0 * b0 * b0) - 2.0 * cb * b0 * v0
+    hd[1, 2:m + 2] += -2.0 * kb * b0 * b1 - cb * (b0 * v1 + b1 * v0)
+    hd[2, 2:m + 2] += kb * (1.0 - 2.0 * b1 * b1) - 2.0 * cb * b1 * v1
+
+
+def _fill_band(band, hd, ho, n: int) -> None:
+    """The samples' band of the normal equations from the edge blocks ``hd``, ``ho``."""
     # Samples: A_{s,s} = H_{s-1,s-1} + H_{s,s} - H_{s-1,s} - H_{s,s-1},
     # A_{s,s+1} = H_{s-1,s} - H_{s,s} + H_{s,s+1}, A_{s,s+2} = -H_{s,s+1};
     # unknown (s, c) of band row 5 - dist is band[5 - dist, 2 s + c].
-    band = system.band
+    m = n - 2
     band.fill(0.0)
     view = band.T.reshape(n, 2, 6)
     np.add(hd[0, :-1], hd[0, 1:], out=view[:, 0, 5])
@@ -130,6 +157,12 @@ def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: b
     np.negative(ho[3, 1:m + 1], out=view[2:, 1, 1])
     np.negative(ho[1, 1:m + 1], out=view[2:, 1, 0])
     np.negative(ho[2, 1:m + 1], out=view[2:, 0, 2])
+
+
+def _sample_gradient(n: int, frame, theta, s, inv_a, inv_b, k, inv_la, inv_lb):
+    """``J^T r`` on the samples, ``(2 n,)``."""
+    a0, a1, b0, b1, w0, w1, v0, v1 = frame
+    m = n - 2
     # J^T r on the edges, then on the samples: g_s = G_{s-1} - G_s.
     ra, rb = theta * inv_a, s * k
     rk_a, rk_b = rb * inv_la, rb * inv_lb
@@ -139,7 +172,4 @@ def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: b
     rb_angle = theta * inv_b
     edge_grad[2:m + 2, 0] += rb_angle * v0 + rk_b * b0
     edge_grad[2:m + 2, 1] += rb_angle * v1 + rk_b * b1
-    grad = (edge_grad[:-1] - edge_grad[1:]).ravel()
-    diag = diag.ravel()
-    system._hold_fixed(band, grad, diag)
-    return np.stack((theta, s)), band, grad, diag
+    return (edge_grad[:-1] - edge_grad[1:]).ravel()
