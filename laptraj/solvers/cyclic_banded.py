@@ -38,6 +38,57 @@ def _alpha(n: int, indices: np.ndarray) -> float:
     return min(1.0, 0.5 * np.pi**2 / g**2)
 
 
+def _slots(n: int, constrained: np.ndarray, soft: bool):
+    """The slots of ``s_i`` and ``x_i`` (per sample) in the interleaved order, and the size.
+
+    A soft constrained sample has a third unknown ``q_c`` after its ``x_c``.
+    """
+    order = _interleaved(n)
+    place = np.argsort(order)  # sample -> its place in the order
+    extra = constrained if soft else np.zeros(n, dtype=np.intp)
+    width = 2 + extra[order]  # unknowns per place
+    first = np.concatenate(([0], np.cumsum(width)[:-1]))[place]  # per sample
+    return first, first + 1, int(width.sum())
+
+
+def _entries(a, b, indices, penalties, alpha: float, constrained, sr, sx):
+    """The system's entries ``(rows, cols, values)`` and the slots of the shifts."""
+    n = len(a)
+    i = np.arange(n)
+    prev, nxt = (i - 1) % n, (i + 1) % n
+    rows_, cols_, vals = [], [], []
+
+    def put(r, c, v):
+        rows_.append(r)
+        cols_.append(c)
+        vals.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
+
+    # Row equations: alpha s_i + x_i - a_i x_{i-1} - b_i x_{i+1} = 0.
+    put(sr, sr, alpha)
+    put(sr, sx, 1.0)
+    put(sr, sx[prev], -a)
+    put(sr, sx[nxt], -b)
+    # Column equations (L^T s)_j = s_j - b_{j-1} s_{j-1} - a_{j+1} s_{j+1}.
+    if penalties is None:
+        free = np.flatnonzero(constrained == 0)
+        put(sx[free], sr[free], 1.0)
+        put(sx[free], sr[prev[free]], -b[prev[free]])
+        put(sx[free], sr[nxt[free]], -a[nxt[free]])
+        put(sx[indices], sx[indices], 1.0)  # x_c = shift_c
+        shift_slot = sx[indices]
+    else:
+        put(sx, sr, 1.0)
+        put(sx, sr[prev], -b[prev])
+        put(sx, sr[nxt], -a[nxt])
+        # Soft rows: (alpha / w^2) q_c + x_c = shift_c, q_c in column c.
+        sq = sx[indices] + 1
+        put(sq, sq, alpha / penalties / penalties)
+        put(sq, sx[indices], 1.0)
+        put(sx[indices], sq, 1.0)
+        shift_slot = sq
+    return np.concatenate(rows_), np.concatenate(cols_), np.concatenate(vals), shift_slot
+
+
 class CyclicBandedLaplace:
     """Factor-once solve of eq 14 on a loop of n >= 3 samples.
 
@@ -53,8 +104,6 @@ class CyclicBandedLaplace:
     """
 
     def __init__(self, a, b, indices, penalties=None):
-        from scipy.linalg import lapack
-
         n = len(a)
         self.n, self.indices, self.penalties = n, indices, penalties
         self.trivial = penalties is None and len(indices) == n
@@ -63,53 +112,22 @@ class CyclicBandedLaplace:
         alpha = _alpha(n, indices)
         if penalties is not None:
             alpha = min(alpha, float(np.min(penalties)))
-        order = _interleaved(n)
-        place = np.argsort(order)  # sample -> its place in the order
         constrained = np.zeros(n, dtype=np.intp)
         constrained[indices] = 1
-        extra = constrained if penalties is not None else np.zeros(n, dtype=np.intp)
-        width = 2 + extra[order]  # unknowns per place
-        first = np.concatenate(([0], np.cumsum(width)[:-1]))[place]  # per sample
-        sr, sx = first, first + 1  # slots of s_i and x_i
-        size = int(width.sum())
-        i = np.arange(n)
-        prev, nxt = (i - 1) % n, (i + 1) % n
-        rows_, cols_, vals = [], [], []
+        sr, sx, size = _slots(n, constrained, penalties is not None)
+        r, c, vals, self.shift_slot = _entries(a, b, indices, penalties, alpha, constrained,
+                                               sr, sx)
+        self._factor(r, c, vals, size)
+        self.x_slot = sx
 
-        def put(r, c, v):
-            rows_.append(r)
-            cols_.append(c)
-            vals.append(np.broadcast_to(np.asarray(v, dtype=float), np.shape(r)))
+    def _factor(self, r, c, vals, size: int) -> None:
+        """Store the matrix of the entries ``(r, c, vals)`` as a band and factor it (LU)."""
+        from scipy.linalg import lapack
 
-        # Row equations: alpha s_i + x_i - a_i x_{i-1} - b_i x_{i+1} = 0.
-        put(sr, sr, alpha)
-        put(sr, sx, 1.0)
-        put(sr, sx[prev], -a)
-        put(sr, sx[nxt], -b)
-        # Column equations (L^T s)_j = s_j - b_{j-1} s_{j-1} - a_{j+1} s_{j+1}.
-        if penalties is None:
-            free = np.flatnonzero(constrained == 0)
-            put(sx[free], sr[free], 1.0)
-            put(sx[free], sr[prev[free]], -b[prev[free]])
-            put(sx[free], sr[nxt[free]], -a[nxt[free]])
-            put(sx[indices], sx[indices], 1.0)  # x_c = shift_c
-            self.shift_slot = sx[indices]
-        else:
-            put(sx, sr, 1.0)
-            put(sx, sr[prev], -b[prev])
-            put(sx, sr[nxt], -a[nxt])
-            # Soft rows: (alpha / w^2) q_c + x_c = shift_c, q_c in column c.
-            sq = sx[indices] + 1
-            put(sq, sq, alpha / penalties / penalties)
-            put(sq, sx[indices], 1.0)
-            put(sx[indices], sq, 1.0)
-            self.shift_slot = sq
-        r = np.concatenate(rows_)
-        c = np.concatenate(cols_)
         offsets = r - c  # every (row, column) pair occurs once
         kl, ku = int(max(offsets.max(), 0)), int(max(-offsets.min(), 0))
         band = np.zeros((kl + ku + 1, size))  # band[ku + i - j, j] = K[i, j]
-        band[ku + offsets, c] = np.concatenate(vals)
+        band[ku + offsets, c] = vals
         ab = np.zeros((2 * kl + ku + 1, size), order="F")
         ab[kl:] = band
         lu, piv, info = lapack.dgbtrf(ab, kl, ku, overwrite_ab=True)
@@ -117,7 +135,6 @@ class CyclicBandedLaplace:
             raise SolverError("the loop's Laplacian system is singular: the constraints do "
                               "not fix the trajectory")
         self.band, self.lu, self.piv, self.kl, self.ku, self.size = band, lu, piv, kl, ku, size
-        self.x_slot = sx
 
     def _matvec(self, y: np.ndarray) -> np.ndarray:
         """The system matrix times ``y`` (size, d), diagonal by diagonal."""
