@@ -70,6 +70,39 @@ def _apply_lt(a, b, s):
     return lts
 
 
+def _laplacian_entries(a, b, rows, alpha: float, sr, sx) -> list:
+    """The entries ``(rows, cols, values)`` of the kept Laplacian rows and their columns.
+
+    ``sr``, ``sx``: the slots of ``s_j`` and ``x_j``; a dropped row is ``s_j = 0``.
+    """
+    n = len(a)
+    entries = [(sr, sr, np.where(rows, alpha, 1.0))]
+    ri = np.flatnonzero(rows)
+    entries.append((sr[ri], sx[ri], np.ones(ri.size)))
+    lo = ri[ri > 0]
+    entries.append((sr[lo], sx[lo - 1], -a[lo]))
+    hi = ri[ri < n - 1]
+    entries.append((sr[hi], sx[hi + 1], -b[hi]))
+    cols = np.arange(n)
+    entries.append((sx[cols[rows]], sr[cols[rows]], np.ones(np.count_nonzero(rows))))
+    up = cols[1:][rows[:-1]]
+    entries.append((sx[up], sr[up - 1], -b[up - 1]))
+    dn = cols[:-1][rows[1:]]
+    entries.append((sx[dn], sr[dn + 1], -a[dn + 1]))
+    return entries
+
+
+def _lapack_band(entries, N: int):
+    """The entries in LAPACK's band layout (room for pivoting fill); ``(ab, kl, ku)``."""
+    offsets = [r - c for r, c, _ in entries]
+    kl = int(max(max(o.max(initial=0) for o in offsets), 0))
+    ku = int(max(-min(o.min(initial=0) for o in offsets), 0))
+    ab = np.zeros((2 * kl + ku + 1, N), order="F")
+    for (_, c, v), o in zip(entries, offsets, strict=True):
+        ab[kl + ku + o, c] = v
+    return ab, kl, ku
+
+
 class BandedLaplace:
     """Factor-once banded solve of eq 14 for given Laplacian rows and constraints.
 
@@ -157,19 +190,7 @@ class BandedLaplace:
         N = int(2 * n + len(indices))
         sr, sx = starts, starts + 1
         sq = sx[indices] + 1
-        entries = [(sr, sr, np.where(rows, alpha, 1.0))]
-        ri = np.flatnonzero(rows)
-        entries.append((sr[ri], sx[ri], np.ones(ri.size)))
-        lo = ri[ri > 0]
-        entries.append((sr[lo], sx[lo - 1], -a[lo]))
-        hi = ri[ri < n - 1]
-        entries.append((sr[hi], sx[hi + 1], -b[hi]))
-        cols = np.arange(n)
-        entries.append((sx[cols[rows]], sr[cols[rows]], np.ones(np.count_nonzero(rows))))
-        up = cols[1:][rows[:-1]]
-        entries.append((sx[up], sr[up - 1], -b[up - 1]))
-        dn = cols[:-1][rows[1:]]
-        entries.append((sx[dn], sr[dn + 1], -a[dn + 1]))
+        entries = _laplacian_entries(a, b, rows, alpha, sr, sx)
         # Soft rows w_c (x_c - shift_c), with the scaled residual written as
         # q_c = w_c * (their s): (alpha / w_c^2) q_c + x_c = shift_c, and q_c in
         # column c. The same system, scaled so that large weights tend smoothly to
@@ -179,12 +200,7 @@ class BandedLaplace:
         entries.append((sq, sq, q_diag))
         entries.append((sq, sx[indices], np.ones(len(indices))))
         entries.append((sx[indices], sq, np.ones(len(indices))))
-        offsets = [r - c for r, c, _ in entries]
-        kl = int(max(max(o.max(initial=0) for o in offsets), 0))
-        ku = int(max(-min(o.min(initial=0) for o in offsets), 0))
-        ab = np.zeros((2 * kl + ku + 1, N), order="F")
-        for (_, c, v), o in zip(entries, offsets, strict=True):
-            ab[kl + ku + o, c] = v
+        ab, kl, ku = _lapack_band(entries, N)
         self.ab, self.kl, self.ku, self.size = ab, kl, ku, N
         self.slots = (sr, sx, sq)
         self.diag_s = np.where(rows, alpha, 1.0)[:, None]
@@ -567,15 +583,8 @@ class ReducedLaplace:
             self._refine(out, r, shifts)
         return out
 
-    def _refine(self, out, r, shifts):
-        """One step of iterative refinement on the optimality conditions, in place.
-
-        ``out`` (the displacement) and ``r`` (the residual) are Fortran-ordered; the
-        residuals ``L D - r`` and ``-(L^T r)`` are formed column by column without
-        temporaries of the full size.
-        """
-        indices = self.indices
-        soft = self.penalties is not None
+    def _residuals(self, out, r):
+        """``L D - r`` and ``-(L^T r)`` (Fortran-ordered), column by column."""
         n, d = out.shape
         row = np.empty((n, d), order="F")
         col = np.empty((n, d), order="F")
@@ -594,7 +603,18 @@ class ReducedLaplace:
             cj[:-1] += tmp
             np.multiply(b0, s[:-1], out=tmp)
             cj[1:] += tmp
-        del tmp
+        return row, col
+
+    def _refine(self, out, r, shifts):
+        """One step of iterative refinement on the optimality conditions, in place.
+
+        ``out`` (the displacement) and ``r`` (the residual) are Fortran-ordered; the
+        residuals ``L D - r`` and ``-(L^T r)`` are formed column by column without
+        temporaries of the full size.
+        """
+        indices = self.indices
+        soft = self.penalties is not None
+        row, col = self._residuals(out, r)
         col_k = col[indices]  # -(L^T r) at the knots
         col[indices] = 0.0
         z = self._solve(col, trans="T")
