@@ -92,6 +92,22 @@ def constraints_beside(source: str) -> str | None:
     return present[0] if present else None
 
 
+def _constraints_for(name: str, input_real: str, shared_constraints: str | None,
+                     needs_constraints: bool) -> tuple[str | None, str | None]:
+    """A file's constraints: (absolute path, how messages name it), or (None, None)."""
+    beside = constraints_beside(name)
+    if beside is not None:
+        _check_input_link(beside, beside, input_real)
+        return os.path.abspath(beside), beside
+    if shared_constraints:
+        return os.path.abspath(shared_constraints), shared_constraints
+    if needs_constraints:
+        stem = os.path.splitext(os.path.basename(name))[0]
+        raise InputError(f"{name}: no constraints: expected {stem}.constraints.yaml "
+                         "beside it or a shared -c file")
+    return None, None
+
+
 def plan(
     input_dir: str,
     output_dir: str,
@@ -134,7 +150,6 @@ def plan(
     input_real = os.path.realpath(input_dir)
     output_root = os.path.abspath(output_dir)
     root_real = os.path.realpath(output_root)
-    shared_abs = os.path.abspath(shared_constraints) if shared_constraints else None
     jobs: list[Job] = []
     decided: list[FileResult] = []
     for path in paths:
@@ -143,20 +158,8 @@ def plan(
             _check_input_link(name, name, input_real)
             if not os.path.isfile(name):
                 raise InputError(f"{name}: cannot read it (a broken link or not a file)")
-            beside = constraints_beside(name)
-            cpath: str | None
-            cname: str | None
-            if beside is not None:
-                _check_input_link(beside, beside, input_real)
-                cpath, cname = os.path.abspath(beside), beside
-            elif shared_abs is not None:
-                cpath, cname = shared_abs, shared_constraints
-            elif needs_constraints:
-                stem = os.path.splitext(os.path.basename(name))[0]
-                raise InputError(f"{name}: no constraints: expected {stem}.constraints.yaml "
-                                 "beside it or a shared -c file")
-            else:
-                cpath = cname = None
+            cpath, cname = _constraints_for(name, input_real, shared_constraints,
+                                            needs_constraints)
             out = output_path(output_root, path, root_real=root_real)
         except InputError as exc:
             decided.append(FileResult(path, FAILED, _one_line(exc)))

@@ -154,12 +154,9 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             points, cost, edges = trial, trial_cost, trial_edges
             fresh = True
             active = _moved_and_neighbours(updated, move, edges, closed)
-            relative = decrease / (cost + decrease)
-            slow = slow + 1 if relative <= STALL_DECREASE else 0
-            if relative <= tolerance or slow >= STALL_ITERATIONS:
-                report.converged = True
-                report.stop = ("relative decrease at most the tolerance"
-                               if relative <= tolerance else "progress stalled")
+            slow, stop = _fast_stop(decrease, cost, slow, tolerance)
+            if stop is not None:
+                report.converged, report.stop = True, stop
                 break
         else:
             if predicted <= 4.0 * np.finfo(float).eps * cost or damping.value > _MAX_DAMPING:
@@ -169,6 +166,16 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.rejected()
     report.cost = cost
     return points.T.copy(), report
+
+
+def _fast_stop(decrease: float, cost: float, slow: int, tolerance: float):
+    """The convergence tests after an accepted step: ``(slow, why it stops or None)``."""
+    relative = decrease / (cost + decrease)
+    slow = slow + 1 if relative <= STALL_DECREASE else 0
+    if relative <= tolerance or slow >= STALL_ITERATIONS:
+        return slow, ("relative decrease at most the tolerance"
+                      if relative <= tolerance else "progress stalled")
+    return slow, None
 
 
 def _gradients(edges: _Edges, points: np.ndarray, terms: _Terms, sqrt_mu: float, reduce: bool,
