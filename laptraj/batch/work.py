@@ -63,6 +63,26 @@ def _constraint_error(state) -> float | None:
     return value if math.isfinite(value) else None
 
 
+def _cached_constraints(job: Job, cache: dict[str, ConstraintSet]) -> ConstraintSet | None:
+    """The job's constraints (None: none), each file read once per worker."""
+    if job.constraints is None:
+        return None
+    if job.constraints not in cache:
+        cache[job.constraints] = _load_constraints(
+            job.constraints, job.constraints_name or job.constraints)
+    return cache[job.constraints]
+
+
+def _write_output(job: Job, data: bytes) -> None:
+    """Write the rendered result to the job's output, its folders made as needed."""
+    out = _safe_output(job)
+    folder = os.path.dirname(out)
+    if not os.path.isdir(folder):
+        os.makedirs(folder, exist_ok=True)
+        _safe_output(job)  # again, now that the folders exist
+    write_atomic(out, lambda stream: stream.write(data), binary=True)
+
+
 def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
              cache: dict[str, ConstraintSet]) -> FileResult:
     start = time.perf_counter()
@@ -70,13 +90,7 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
     try:
         if not options.get("overwrite", False) and os.path.lexists(job.output):
             return FileResult(job.path, SKIPPED, _exists_reason(job.output))
-        if job.constraints is None:
-            cset = None
-        elif job.constraints in cache:
-            cset = cache[job.constraints]
-        else:
-            cset = cache[job.constraints] = _load_constraints(
-                job.constraints, job.constraints_name or job.constraints)
+        cset = _cached_constraints(job, cache)
         columns = options.get("columns")
         loaded, resolved = load(job.source, job.source_name, cset, options=read_options(
             job.source, columns=tuple(columns) if columns else None,
@@ -87,13 +101,7 @@ def _run_job(job: Job, pipeline: Pipeline, options: Mapping[str, Any],
         state = run(pipeline, trajectory, resolved, trajectory_name=job.source_name,
                     constraints_name=job.constraints_name)
         marks.append(time.perf_counter())
-        data = render(state, loaded, options.get("precision"))
-        out = _safe_output(job)
-        folder = os.path.dirname(out)
-        if not os.path.isdir(folder):
-            os.makedirs(folder, exist_ok=True)
-            _safe_output(job)  # again, now that the folders exist
-        write_atomic(out, lambda stream: stream.write(data), binary=True)
+        _write_output(job, render(state, loaded, options.get("precision")))
         marks.append(time.perf_counter())
     except LaptrajError as exc:
         return _failed(job, exc, start)
