@@ -84,8 +84,6 @@ def process_data_file(source: str, source_name: str, output: str, total_episodes
         One per episode of the file, or one for the file when it cannot be
         split into episodes.
     """
-    import pyarrow as pa
-
     from laptraj.batch.work import _constraint_error, pipeline_for
 
     start = time.perf_counter()
@@ -127,11 +125,19 @@ def process_data_file(source: str, source_name: str, output: str, total_episodes
         results.append(FileResult(name, DONE, None, time.perf_counter() - began,
                                   _constraint_error(state), stages=state.reports))
     if len(edited) == len(spans):
-        try:
-            lerobot.write_like(pa.concat_tables(edited), output, sizes, codec)
-        except (OSError, pa.ArrowException) as exc:
-            reason = f"{output}: cannot write it: {_one_line(exc)}"
-            return [FileResult(r.path, FAILED, reason, r.seconds) for r in results]
+        return _write_file(edited, output, sizes, codec, results)
+    return results
+
+
+def _write_file(edited: list, output: str, sizes, codec, results: list[FileResult]):
+    """Write the edited episodes as one data file; the records (all failed if it cannot)."""
+    import pyarrow as pa
+
+    try:
+        lerobot.write_like(pa.concat_tables(edited), output, sizes, codec)
+    except (OSError, pa.ArrowException) as exc:
+        reason = f"{output}: cannot write it: {_one_line(exc)}"
+        return [FileResult(r.path, FAILED, reason, r.seconds) for r in results]
     return results
 
 
