@@ -64,6 +64,7 @@ from laptraj.solvers.arap.lm import (
     _cost_parts,
     _rounding,
     _start,
+    _stopped,
 )
 from laptraj.solvers.arap.normal import (
     _MAX_DAMPING,
@@ -238,9 +239,7 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
                 report.stop = "no feasible step lowers the cost beyond rounding"
                 break
             continue
-        stop = lm.try_step(trial, predicted, qp_step, tolerance, report)
-        if stop is not None:
-            report.converged, report.stop = True, stop
+        if _stopped(report, lm.try_step(trial, predicted, qp_step, tolerance, report)):
             break
     report.cost = lm.cost
     return lm.points, report

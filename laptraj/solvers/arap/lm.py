@@ -310,12 +310,18 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
         if step is None:
             lm.indefinite()
             continue
-        stop = lm.try_step(step, predicted, tolerance)
-        if stop is not None:
-            report.converged, report.stop = True, stop
+        if _stopped(report, lm.try_step(step, predicted, tolerance)):
             break
     report.cost = lm.cost
     return lm.points, report
+
+
+def _stopped(report, stop: str | None) -> bool:
+    """Record on ``report`` why a descent converged, if ``stop`` says it did."""
+    if stop is None:
+        return False
+    report.converged, report.stop = True, stop
+    return True
 
 
 class _Descent:
