@@ -81,6 +81,16 @@ def _plain_text(draw):
     return wrapper
 
 
+def _draw_extras(ax, system, executed, a, b, axes) -> None:
+    """A path panel's constraint shapes, executed prefix and axis labels."""
+    if system is not None and a is not None:
+        _draw_constraints(ax, system, a, b)
+    if executed is not None:
+        _draw_executed(ax, executed, a, b)
+    ax.set_xlabel("sample" if a is None else axes[a])
+    ax.set_ylabel(axes[b])
+
+
 @_plain_text
 def plot_trajectories(
     reference,
@@ -175,26 +185,18 @@ def plot_trajectories(
     figure, grid, pairs, ncols, path_rows, profile_cols, ncols_all = _layout(
         d, profile, orientations is not None)
     colors = _colors(len(results))
-    first = None
-    for k, (a, b) in enumerate(pairs):
-        # A single path panel spans the row above the profile panels.
-        cell = grid[0, :] if len(pairs) == 1 else grid[k // ncols, k % ncols]
-        ax = figure.add_subplot(cell)
+    panels = [figure.add_subplot(grid[0, :] if len(pairs) == 1 else  # one spans the row
+                                 grid[k // ncols, k % ncols]) for k in range(len(pairs))]
+    for ax, (a, b) in zip(panels, pairs, strict=True):
         if original is not None:
             shown = _thin(len(original), idx)
             ax.plot(_coords(original, a, shown), original[shown, b], label=original_label,
                     **_ORIGINAL_STYLE)
         _draw_path(ax, reference, results, idx, tg, a, b, colors, labels, reference_label,
                    closed=system is not None and system.closed)
-        if system is not None and a is not None:
-            _draw_constraints(ax, system, a, b)
-        if executed is not None:
-            _draw_executed(ax, executed, a, b)
-        ax.set_xlabel("sample" if a is None else axes[a])
-        ax.set_ylabel(axes[b])
-        first = first or ax
-    if first is not None:
-        first.legend(loc="best", fontsize="small", framealpha=0.85)
+        _draw_extras(ax, system, executed, a, b, axes)
+    if panels:
+        panels[0].legend(loc="best", fontsize="small", framealpha=0.85)
     if orientations is not None:
         _draw_orientations(figure, grid, path_rows, ncols_all, orientations, colors, labels,
                            reference_label)

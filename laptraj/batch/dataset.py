@@ -259,11 +259,7 @@ def run_dataset(
         on_start(len(names))
     if os.path.lexists(output_dir) and not overwrite and \
             (not os.path.isdir(output_dir) or os.listdir(output_dir)):
-        reason = f"{output_dir}: the output dataset exists (use --overwrite to replace it)"
-        skipped = [FileResult(n, SKIPPED, reason) for n in names]
-        if on_results is not None:
-            on_results(skipped)
-        return BatchReport(tuple(skipped), time.perf_counter() - started, 0, "episodes")
+        return _skipped(output_dir, names, on_results, started)
     target = os.path.abspath(output_dir.rstrip("/" + os.sep) or output_dir)
     parent = os.path.dirname(target)
     if not os.path.isdir(parent):
@@ -287,6 +283,15 @@ def run_dataset(
         shutil.rmtree(temp, ignore_errors=True)
     results.sort(key=lambda r: order.get(r.path, -1))
     return BatchReport(tuple(results), time.perf_counter() - started, used, "episodes")
+
+
+def _skipped(output_dir: str, names: Sequence[str], on_results, started: float) -> BatchReport:
+    """The report of a run whose output dataset exists: every episode skipped."""
+    reason = f"{output_dir}: the output dataset exists (use --overwrite to replace it)"
+    skipped = [FileResult(n, SKIPPED, reason) for n in names]
+    if on_results is not None:
+        on_results(skipped)
+    return BatchReport(tuple(skipped), time.perf_counter() - started, 0, "episodes")
 
 
 def _edit_files(dataset: lerobot.Dataset, built: str, own_named, shared, config, options,

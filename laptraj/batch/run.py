@@ -117,10 +117,7 @@ def run_batch(
                 exclude=exclude,
                 needs_constraints=any(stage.needs_constraints for stage, _ in pipeline.steps),
             )
-            if on_start is not None:
-                on_start(len(the_plan.paths))
-            if on_results is not None and the_plan.decided:
-                on_results(list(the_plan.decided))
+            _announce(the_plan, on_start, on_results)
             options = {"precision": precision, "overwrite": overwrite,
                        "orientation": orientation, "normalize": normalize,
                        "columns": list(columns) if columns else None}
@@ -133,6 +130,14 @@ def run_batch(
     by_path = {r.path: r for r in (*the_plan.decided, *ran)}
     results = tuple(by_path[p] for p in the_plan.paths)
     return BatchReport(results, time.perf_counter() - start, used)
+
+
+def _announce(the_plan, on_start, on_results) -> None:
+    """Tell the callbacks how many files there are, and the files already decided."""
+    if on_start is not None:
+        on_start(len(the_plan.paths))
+    if on_results is not None and the_plan.decided:
+        on_results(list(the_plan.decided))
 
 
 def _run_plan(jobs, plain: Mapping[str, Any], options: Mapping[str, Any],

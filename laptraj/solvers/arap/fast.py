@@ -129,13 +129,12 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     slow = 0
     while report.iterations < max_iterations:
         if fresh:
-            lin, g, basis = _gradients(edges, points, terms, sqrt_mu, reduce, closed)
-            updated = _to_update(system, g, lin.r, free, active if paper_rules else None)
-            if not updated.any():
+            built = _restricted_system(system, edges, points, terms, sqrt_mu, reduce, closed,
+                                       free, active if paper_rules else None)
+            if built is None:
                 report.converged, report.stop = True, "no sample left to update"
                 break
-            system.set_free(updated)
-            band, grad, diag = system.assemble(g, lin.r)
+            updated, basis, band, grad, diag = built
             damping.rescale(diag)
             fresh = False
         report.iterations += 1
@@ -144,7 +143,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.rejected()
             continue
         move = system.move(step)
-        if basis is not None:
+        if basis is not None:  # back from the 2 in-plane unknowns to d coordinates
             move = np.einsum("dkn,kn->dn", basis, move)
         trial = points + move
         trial_cost, trial_edges = _cost_and_edges(system.columns(trial), terms, sqrt_mu)
@@ -166,6 +165,18 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.rejected()
     report.cost = cost
     return points.T.copy(), report
+
+
+def _restricted_system(system, edges, points, terms, sqrt_mu, reduce, closed, free, active):
+    """The normal equations on the samples to update (restrictions 1-3), or None when
+    there are none: ``(updated, basis, band, grad, diag)``."""
+    lin, g, basis = _gradients(edges, points, terms, sqrt_mu, reduce, closed)
+    updated = _to_update(system, g, lin.r, free, active)
+    if not updated.any():
+        return None
+    system.set_free(updated)
+    band, grad, diag = system.assemble(g, lin.r)
+    return updated, basis, band, grad, diag
 
 
 def _fast_stop(decrease: float, cost: float, slow: int, tolerance: float):
