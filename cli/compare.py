@@ -10,7 +10,7 @@ from typing import IO, Any
 
 import click
 
-from laptraj.compare import METHODS, run_methods, stage_params
+from laptraj.compare import METHODS, run_methods, stage_params, unsupported_message
 from laptraj.errors import ConstraintError, InputError
 from laptraj.io import write_trajectory
 from laptraj.io.atomic import write_all_atomic
@@ -231,6 +231,9 @@ def compare(trajectory: str, constraints_path: str, folder: str, methods: str,
                               "methods need at least one (align moves the reference onto them)")
     if resolved.closed:
         _check_loop_methods(constraints_path, names)
+    refusal = unsupported_message(names, resolved, config, source_name(constraints_path))
+    if refusal is not None:
+        raise ConstraintError(refusal)
     aligned, runs, mu = run_methods(traj, resolved, config, names, mu)
     weights = stage_params(STAGES["laplace"], config, {})["weights"]
     transform = Similarity.from_figures(aligned.reports[-1].figures, traj.d)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.pipeline import build_pipeline, run_pipeline
+from laptraj.pipeline import build_pipeline, first_where, run_pipeline, stage_supports
 from laptraj.stages import STAGES, EditState, Stage
 
 
@@ -61,6 +61,44 @@ def stage_params(stage: Stage, config: Mapping[str, Any] | None,
     pipeline = build_pipeline(config, stages=[stage.name],
                               overrides={stage.name: dict(overrides)})
     return dict(pipeline.steps[0][1])
+
+
+def unsupported(names, resolved, config) -> dict[str, list[str]]:
+    """The kinds of constraint present that each method of ``names`` would ignore.
+
+    Only methods that miss some kind are listed, each with the kinds it
+    misses (sorted); a method's stage says what it supports with that
+    method's parameters (``relaxed-fast`` and ``svd`` ARAP keep exact
+    targets only), as the pipeline's check does for ``edit``.
+    """
+    missing = {}
+    for name in names:
+        method = METHODS[name]
+        stage = STAGES[method.stage]
+        supports, _ = stage_supports(stage, stage_params(stage, config, method.params))
+        kinds = sorted(resolved.kinds - supports)
+        if kinds:
+            missing[name] = kinds
+    return missing
+
+
+def unsupported_message(names, resolved, config, source: str) -> str | None:
+    """One line naming the methods that would ignore constraints present, with the fix.
+
+    It starts with the first such constraint's ``file:line: entry:``, else ``source``.
+    """
+    missing = unsupported(names, resolved, config)
+    if not missing:
+        return None
+    refused = list(missing)
+    kinds = sorted({k for ks in missing.values() for k in ks})
+    kept = ([n for n in names if n not in missing]
+            or [n for n in METHODS if n not in unsupported(METHODS, resolved, config)])
+    one = len(refused) == 1
+    where = first_where(resolved, kinds[0]) or f"{source}: "
+    return (f"{where}{', '.join(refused)} "
+            f"{'does' if one else 'do'} not support {' and '.join(kinds)} constraints; "
+            f"leave {'it' if one else 'them'} out: --methods {','.join(kept)}")
 
 
 def _timed(stage: Stage, state: EditState, params: Mapping[str, Any]) -> tuple[EditState, float]:

@@ -306,20 +306,23 @@ class EditResult:
 def check_supported(pipeline: Pipeline, resolved: Resolved) -> None:
     """Raise ConstraintError when a stage does not honour a kind of constraint present."""
     for stage, params in pipeline.steps:
-        supports, how = stage.supports, ""
-        narrowed = stage.narrow(params) if stage.narrow is not None else None
-        if narrowed is not None:
-            supports, how = narrowed
+        supports, how = stage_supports(stage, params)
         missing = sorted(resolved.kinds - supports)
         if missing:
-            where = _first_where(resolved, missing[0])
+            where = first_where(resolved, missing[0])
             raise ConstraintError(
                 f"{where}stage {stage.name!r}{how} does not support {missing[0]} constraints "
                 f"(it supports: {', '.join(sorted(supports))}); leave it out of the "
                 "stages or drop those constraints")
 
 
-def _first_where(resolved: Resolved, kind: str) -> str:
+def stage_supports(stage: Stage, params: Mapping[str, Any]) -> tuple[frozenset[str], str]:
+    """The kinds ``stage`` honours with ``params``, and how they narrow it (`` with ...``)."""
+    narrowed = stage.narrow(params) if stage.narrow is not None else None
+    return narrowed if narrowed is not None else (stage.supports, "")
+
+
+def first_where(resolved: Resolved, kind: str) -> str:
     """``file:line: entry: `` of the first constraint of ``kind``, if known."""
     blocks: dict[str, Sequence[Any]] = {"ball": resolved.balls, "region": resolved.regions,
               "direction": resolved.directions, "obstacle": resolved.obstacles,
