@@ -26,6 +26,19 @@ import numpy as np
 
 from laptraj.errors import SolverError
 
+
+def interleaved_order(n: int) -> np.ndarray:
+    """The order ``0, n-1, 1, n-2, 2, ...`` of the n samples of a loop.
+
+    It puts every sample next to its cyclic neighbours, so a cycle's
+    matrices (the Laplacian's, ARAP's normal equations) become ordinary bands.
+    """
+    order = np.empty(n, dtype=np.intp)
+    half = (n + 1) // 2
+    order[0::2] = np.arange(half)
+    order[1::2] = n - 1 - np.arange(n - half)
+    return order
+
 #: Systems of at least this many unknowns (two per sample) get one step of
 #: iterative refinement. Below it the plain solve is already within about
 #: 1e-10 of the exact optimum; above it refinement brings n = 1e6 from about

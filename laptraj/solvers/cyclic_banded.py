@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from laptraj.errors import SolverError
-from laptraj.solvers.arap.cyclic import _interleaved
+from laptraj.solvers.banded import interleaved_order
 
 
 def _alpha(n: int, indices: np.ndarray) -> float:
@@ -43,7 +43,7 @@ def _slots(n: int, constrained: np.ndarray, soft: bool):
 
     A soft constrained sample has a third unknown ``q_c`` after its ``x_c``.
     """
-    order = _interleaved(n)
+    order = interleaved_order(n)
     place = np.argsort(order)  # sample -> its place in the order
     extra = constrained if soft else np.zeros(n, dtype=np.intp)
     width = 2 + extra[order]  # unknowns per place

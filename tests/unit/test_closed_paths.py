@@ -29,11 +29,12 @@ from laptraj.solvers.arap import (
     ratio_deviations,
     segment_angles,
 )
-from laptraj.solvers.arap.cyclic import _CyclicNormalEquations, _interleaved
+from laptraj.solvers.arap.cyclic import _CyclicNormalEquations
 from laptraj.solvers.arap.geometry import _columns, _edges, _wrapped
 from laptraj.solvers.arap.linearization import _linearize
 from laptraj.solvers.arap.normal import _NormalEquations
 from laptraj.solvers.arap.objective import _reference_terms
+from laptraj.solvers.banded import interleaved_order
 from laptraj.stages.smooth import smooth
 
 MU = 0.1
@@ -159,7 +160,7 @@ def test_cyclic_normal_equations_are_the_wrapped_open_ones_folded(n):
     for e, s in enumerate(samples):
         fold[e * d : e * d + d, s * d : s * d + d] = np.eye(d)
     expected = fold.T @ dense(open_band, open_.u, (n + 2) * d) @ fold
-    order = np.repeat(_interleaved(n) * d, d) + np.tile(np.arange(d), n)
+    order = np.repeat(interleaved_order(n) * d, d) + np.tile(np.arange(d), n)
     actual = np.empty_like(expected)
     actual[np.ix_(order, order)] = dense(band, cyclic.u, n * d)
     np.testing.assert_allclose(actual, expected, atol=1e-12 * np.abs(expected).max())

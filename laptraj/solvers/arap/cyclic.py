@@ -20,22 +20,14 @@ import numpy as np
 
 from laptraj.solvers.arap.geometry import _wrapped_columns
 from laptraj.solvers.arap.normal import _NormalEquations
-
-
-def _interleaved(n: int) -> np.ndarray:
-    """The order ``0, n-1, 1, n-2, 2, ...`` of the n samples."""
-    order = np.empty(n, dtype=np.intp)
-    half = (n + 1) // 2
-    order[0::2] = np.arange(half)
-    order[1::2] = n - 1 - np.arange(n - half)
-    return order
+from laptraj.solvers.banded import interleaved_order
 
 
 class _CyclicNormalEquations(_NormalEquations):
     """:class:`~laptraj.solvers.arap.normal._NormalEquations` of a loop of n >= 3 samples.
 
     The band, the gradient and the diagonal are in the interleaved order
-    (:func:`_interleaved`); :meth:`move` returns a step to the samples'
+    (:func:`laptraj.solvers.banded.interleaved_order`); :meth:`move` returns a step to the samples'
     order, :meth:`columns` gives the wrapped samples the n terms see.
     """
 
@@ -45,7 +37,7 @@ class _CyclicNormalEquations(_NormalEquations):
         self.n, self.k = n, k
         self.u = 5 * k - 1
         self.size = n * k
-        self.order = _interleaved(n)
+        self.order = interleaved_order(n)
         self.position = np.argsort(self.order)  # sample -> its place in the order
         wrapped = np.concatenate(([n - 1], np.arange(n), [0]))
         self.places = self.position[wrapped] * k  # first unknown of each wrapped sample
