@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 from click.testing import CliRunner
 from laptraj_cli.main import cli
 
@@ -27,11 +28,15 @@ def _refused(result, ending: str) -> None:
     assert result.stdout == ""
 
 
-def test_compare_with_obstacles_names_the_methods_that_ignore_them(tmp_path):
+@pytest.mark.parametrize("case, ending", [
+    ("edit_obstacles", "moves.yaml:5: obstacles[0]: arap-fast, svd-arap, smooth, shear do not "
+                       "support obstacle constraints; leave them out: --methods laplace,arap"),
+    ("edit_tolerance_ball", "moves.yaml:3: constraints[1]: arap-fast, svd-arap, smooth, shear do "
+                            "not support ball constraints; leave them out: --methods laplace,arap"),
+])
+def test_compare_names_the_default_methods_that_ignore_the_kind(tmp_path, case, ending):
     out = tmp_path / "report"
-    _refused(_compare("edit_obstacles", out),
-             "moves.yaml:5: obstacles[0]: arap-fast, svd-arap, smooth, shear do not support "
-             "obstacle constraints; leave them out: --methods laplace,arap")
+    _refused(_compare(case, out), ending)
     assert not out.exists()
 
 
@@ -42,14 +47,6 @@ def test_compare_with_one_refused_method_in_an_existing_folder_writes_nothing(tm
              "moves.yaml:5: obstacles[0]: smooth does not support obstacle constraints; "
              "leave it out: --methods laplace")
     assert list(out.iterdir()) == []
-
-
-def test_compare_with_a_tolerance_ball_names_the_methods_that_ignore_it(tmp_path):
-    out = tmp_path / "report"
-    _refused(_compare("edit_tolerance_ball", out),
-             "moves.yaml:3: constraints[1]: arap-fast, svd-arap, smooth, shear do not support "
-             "ball constraints; leave them out: --methods laplace,arap")
-    assert not out.exists()
 
 
 def test_compare_laplace_and_arap_with_obstacles_keep_the_clearance(tmp_path):
