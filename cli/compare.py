@@ -145,6 +145,32 @@ def _alignment(transform, axes) -> str:
             f"it by ({shift}).")
 
 
+def _count(k: int, one: str, many: str) -> str:
+    return f"{k} {one if k == 1 else many}"
+
+
+def _constraint_summary(resolved) -> str:
+    """What the constraints file asks for, kind by kind.
+
+    For example "1 position target, 2 obstacles with clearance 0.5".
+    """
+    k = len(resolved.indices)
+    parts = [_count(k, "position target", "position targets")] if k else []
+    for items, one, many in ((resolved.balls, "tolerance ball", "tolerance balls"),
+                             (resolved.regions, "region", "regions"),
+                             (resolved.directions, "direction", "directions"),
+                             (resolved.obstacles, "obstacle", "obstacles")):
+        if items:
+            parts.append(_count(len(items), one, many))
+    if resolved.obstacles:
+        parts[-1] += f" with clearance {resolved.clearance:g}"
+    if resolved.bounds is not None:
+        parts.append("workspace bounds")
+    if resolved.closed:
+        parts.append("a closed path")
+    return ", ".join(parts) if parts else "no constraints"
+
+
 def write_report(stream: IO[str], *, input_name: str, constraints_name: str, trajectory,
                  resolved, runs, table, mu: float, transform) -> None:
     """The Markdown report: inputs, the figure, metrics side by side, definitions."""
@@ -154,7 +180,7 @@ def write_report(stream: IO[str], *, input_name: str, constraints_name: str, tra
     stream.write(
         f"Input `{input_name}` ({trajectory.n} samples, {trajectory.d} coordinates: "
         f"{', '.join(trajectory.coordinate_columns)}), constraints `{constraints_name}` "
-        f"({len(resolved.indices)} constrained samples). {_starts(names)} "
+        f"({_constraint_summary(resolved)}). {_starts(names)} "
         f"{_alignment(transform, trajectory.coordinate_columns)} "
         "Distances are to the aligned reference "
         f"(path length {length:.6g}), except `original_displacement_*`, which are to the "

@@ -66,3 +66,14 @@ def test_compare_laplace_and_arap_with_obstacles_keep_the_clearance(tmp_path):
         assert disc.min() >= 0.1 - 1e-6, name
         assert box.min() >= 0.1 - 1e-6, name
         np.testing.assert_allclose(points[[0, -1]], [[0.0, 0.0], [10.0, -1.5]], atol=1e-6)
+    report = (out / "report.md").read_text()
+    assert "(2 position targets, 2 obstacles with clearance 0.1)" in report
+
+
+def test_compare_report_names_each_constraint_kind(tmp_path):
+    out = tmp_path / "report"
+    result = _compare("edit_tolerance_ball", out, "--methods", "laplace,arap")
+    assert result.exit_code == 0, result.stderr
+    text = (GOLDEN / "edit_tolerance_ball" / "moves.yaml").read_text()
+    assert text.count("tolerance:") == 1
+    assert "(1 position target, 1 tolerance ball)" in (out / "report.md").read_text()
