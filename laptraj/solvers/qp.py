@@ -207,13 +207,13 @@ def _objective_rows(problem, least_squares, scale, norm_power, residual_power):
 
     n, d = problem.reference.shape
     N = n * d
-    g = float(max(n, 2))
+    g = g_norm(n)
     q = np.zeros(N)
     qdiag = np.zeros(N)
     if least_squares is not None:
         # Normalised by its value at y = 0, the residual rows as given.
         r = np.asarray(least_squares.r, dtype=float)
-        norm = max(float(r @ r), 1e-300)
+        norm = _ls_norm(least_squares)
         root = np.sqrt(norm)
         c_r = g ** (residual_power - 1.5)
         if least_squares.diag is not None:
@@ -428,7 +428,7 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
     free, nfree = rows.free, rows.nfree
     head, head_b, Q, q = _objective_block(problem, rows, least_squares, scale, norm_power,
                                           residual_power)
-    A_all, b_all, cones = _constraint_blocks(cl, rows, head, head_b, halfspaces, P)
+    A_all, b_all, cones, first = _constraint_blocks(cl, rows, head, head_b, halfspaces, P)
     b_all = b_all / scale
     solution = _clarabel_solve(cl, Q, q / scale, A_all, b_all, cones, refine)
     status = str(solution.status)
@@ -442,9 +442,27 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
     points = P + scale * y.reshape(n, d)
     if len(problem.fixed):
         points[problem.fixed] = problem.fixed_targets
+    m = 0 if halfspaces is None else len(halfspaces.index)
+    # Clarabel's objective is kappa times the problem's (see _objective_rows):
+    # its multipliers in the unknowns y = (P' - P) / s are kappa s times ours.
+    kappa = (g_norm(n) ** norm_power / scale**2 if least_squares is None
+             else 1.0 / _ls_norm(least_squares))
+    duals = np.maximum(np.asarray(solution.z)[first:first + m], 0.0) / (kappa * scale)
     info = {"iterations": int(solution.iterations), "status": status,
-            "rows": int(A_all.shape[0]), "unknowns": nfree}
+            "rows": int(A_all.shape[0]), "unknowns": nfree, "solver": "clarabel",
+            "halfspace_duals": duals}
     return points, info
+
+
+def g_norm(n: int) -> float:
+    """The number of samples as the objective's normalisation uses it."""
+    return float(max(n, 2))
+
+
+def _ls_norm(least_squares: LeastSquares) -> float:
+    """A least-squares objective's normalisation: its value at zero displacement."""
+    r = np.asarray(least_squares.r, dtype=float)
+    return max(float(r @ r), 1e-300)
 
 
 def _objective_block(problem, rows, least_squares, scale, norm_power, residual_power):
@@ -485,7 +503,7 @@ def _objective_block(problem, rows, least_squares, scale, norm_power, residual_p
 
 
 def _constraint_blocks(cl, rows, head, head_b, halfspaces, P):
-    """Every row in Clarabel's cone order: ``(A, b unscaled, cones)``.
+    """Every row in Clarabel's cone order: ``(A, b unscaled, cones, first half-space row)``.
 
     The objective's equalities and the direction equalities (zero cone),
     then the direction signs, boxes and half-spaces (non-negative cone),
@@ -503,6 +521,8 @@ def _constraint_blocks(cl, rows, head, head_b, halfspaces, P):
         zero_rows += rows.zero[0].shape[0]
     cones.append(cl.ZeroConeT(zero_rows))
     nn = [blk for blk in (rows.nn, rows.halfspaces(halfspaces, P, d)) if blk is not None]
+    # The half-spaces' first row: after the equalities and the other sign rows.
+    first = zero_rows + (rows.nn[0].shape[0] if rows.nn is not None else 0)
     if nn:
         blocks += nn
         cones.append(cl.NonnegativeConeT(sum(A.shape[0] for A, _ in nn)))
@@ -510,7 +530,7 @@ def _constraint_blocks(cl, rows, head, head_b, halfspaces, P):
     cones += [cl.SecondOrderConeT(A.shape[0]) for A, _ in rows.soc]
     A_all = sp.vstack([_pad(A, width) for A, _ in blocks], format="csc")
     b_all = np.concatenate([bvec for _, bvec in blocks])
-    return A_all, b_all, cones
+    return A_all, b_all, cones, first
 
 
 def _clarabel_solve(cl, Q, q, A, b, cones, refine: bool):
