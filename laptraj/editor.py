@@ -33,6 +33,13 @@ from laptraj.stages.align import RANK_TOLERANCE, similarity_from_correspondences
 #: The stages an Editor runs, in this order.
 EDITOR_STAGES = ("align", "laplace", "arap")
 
+#: A warm ARAP descent starts with the damping the last committed one ended
+#: with, but not below this (relative to the Gauss-Newton diagonal): a few
+#: ulps, below which ``lambda D`` is lost to rounding in ``A + lambda D``
+#: and from which a run of accepted steps would drive it to 0, where a
+#: rejected step could no longer raise it.
+WARM_DAMPING_FLOOR = 1e-15
+
 
 class Editor:
     """An edit of one reference trajectory, set up once and solved many times.
@@ -101,6 +108,8 @@ class Editor:
         #: The last committed change of the Laplacian solution and of the ARAP correction.
         self._secant: tuple[np.ndarray, np.ndarray] | None = None
         self._descent: tuple | None = None  # the warm descents' free mask and normal equations
+        #: The damping the last committed warm descent ended with (None: a cold start's).
+        self._damping: float | None = None
         self._pinned_points = self._held_positions(executed)
         #: The (aligned) reference of the last committed solve.
         self.last_reference = self.reference
@@ -169,9 +178,10 @@ class Editor:
         if not np.all(np.isfinite(result)):
             raise SolverError("the Laplacian solve produced non-finite values")
         laplace = result
+        damping = None
         if "arap" in self.stages:
-            result = self._arap(result, aligned, every)
-        self._pending = (aligned, laplace, result)
+            result, damping = self._arap(result, aligned, every)
+        self._pending = (aligned, laplace, result, damping)
         if commit:
             self.commit()
         return result
@@ -179,7 +189,7 @@ class Editor:
     def commit(self) -> None:
         """Take the last solve's result as the one later solves warm-start from."""
         if self._pending is not None:
-            aligned, laplace, result = self._pending
+            aligned, laplace, result, self._damping = self._pending
             self.last_reference = aligned
             if self._previous is not None and "arap" in self.stages:
                 before, after = self._previous
@@ -215,11 +225,10 @@ class Editor:
         start[self._all] = every
         p = self.params["arap"]
         if self._previous is not None and p["method"] == "relaxed" and aligned.shape[1] == 2:
-            result = self._descend(start, aligned, p)
-        else:
-            result = arap(start, aligned, self._all, method=p["method"], mu=p["mu"],
-                          max_iterations=p["max_iterations"], tolerance=p["tolerance"])
-        return result
+            return self._descend(start, aligned, p)
+        result = arap(start, aligned, self._all, method=p["method"], mu=p["mu"],
+                      max_iterations=p["max_iterations"], tolerance=p["tolerance"])
+        return result, None
 
     def _predicted(self, change: np.ndarray) -> np.ndarray:
         """How much the ARAP correction (plan minus Laplacian solution) should change.
@@ -240,16 +249,23 @@ class Editor:
         return along * corrected
 
     def _descend(self, start: np.ndarray, aligned: np.ndarray, p: Mapping[str, Any]):
-        """One Levenberg-Marquardt descent on eq 21 from the warm start.
+        """One Levenberg-Marquardt descent on eq 21 from the warm start; ``(result,
+        the damping it ended with)``.
 
         A cold 2-D solve also descends from the mirror-free signed-angle
         objective and keeps the better minimum; from a warm start the
-        previous solve has already chosen, so one descent suffices.
+        previous solve has already chosen, so one descent suffices. It starts
+        with the damping the last warm descent ended with (a cold start's
+        ``1e-9`` holds back the smooth modes of a long stretch, whose
+        curvature is about ``stretch^-4`` of the diagonal, for a few extra
+        iterations per solve), at least ``WARM_DAMPING_FLOOR`` and at most the
+        cold start's.
         """
         import warnings
 
         from laptraj.errors import ConvergenceWarning
         from laptraj.solvers.arap.lm import _descend
+        from laptraj.solvers.arap.normal import _DAMPING0
         from laptraj.solvers.arap.objective import _reference_terms
         from laptraj.solvers.blas_threads import one_blas_thread
 
@@ -261,15 +277,17 @@ class Editor:
             n, d = start.shape
             self._descent = (free, _NormalEquations(n, d, free))
         free, system = self._descent
+        damping = None if self._damping is None else min(max(self._damping, WARM_DAMPING_FLOOR),
+                                                         _DAMPING0)
         with one_blas_thread():  # the banded solves' tiny BLAS calls (see blas_threads)
             result, report = _descend(start, aligned, _reference_terms(aligned), free,
                                       math.sqrt(p["mu"]), p["max_iterations"],
-                                      p["tolerance"], system=system)
+                                      p["tolerance"], system=system, damping=damping)
         if not report.converged:
             warnings.warn(f"arap (relaxed) did not converge in {p['max_iterations']} "
                           "iterations; returning the best iterate", ConvergenceWarning,
                           stacklevel=3)
-        return result
+        return result, report.damping
 
 
 class _Aligner:

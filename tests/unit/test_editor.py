@@ -86,6 +86,37 @@ def test_editor_arap_first_solve_is_edit_and_warm_start_is_no_worse():
             arap_cost(cold.points, cold.reference) * (1 + 1e-9) + 1e-14
 
 
+def test_warm_descents_on_a_moving_goal_continue_the_damping(monkeypatch):
+    # A replanning loop (the goal drifting a little every step): each warm
+    # descent starts with the damping the last one ended with, so near the
+    # last minimum the first step is close to the Newton step and a solve is
+    # a step and its confirmation (a cold start's damping took 3-5 solves).
+    from laptraj.solvers.arap import lm
+
+    reports = []
+    descend = lm._descend
+
+    def counted(*args, **kwargs):
+        result, report = descend(*args, **kwargs)
+        reports.append(report)
+        return result, report
+
+    monkeypatch.setattr(lm, "_descend", counted)
+    p, _ = lasa_demo("GShape", 0)
+    idx = [0, 600, -1]
+    start, via = p[0], p[600] + [0.0, -3.0]
+    editor = Editor(p, idx)
+    for step in range(1, 31):
+        goal = p[-1] + [0.002 * step, 0.5 * np.sin(step / 50.0)]
+        plan = editor.solve([start, via, goal])
+    assert len(reports) == 29 and all(r.converged for r in reports)
+    counts = [r.iterations for r in reports[1:]]
+    assert max(counts) <= 3 and np.mean(counts) <= 2.2, counts
+    cold = laptraj.edit(p, idx, [start, via, goal])
+    assert arap_cost(plan, cold.reference) <= \
+        arap_cost(cold.points, cold.reference) * (1 + 1e-9) + 1e-14
+
+
 def test_an_uncommitted_solve_leaves_the_warm_start_alone():
     p, _ = lasa_demo("NShape", 2)
     p = p[::4]

@@ -221,14 +221,19 @@ def _cost_parts(columns: np.ndarray, terms: _Terms, sqrt_mu: float):
     return angles + float(np.dot(s, s)), fixed_part, edges, residuals
 
 
-def _start(columns, terms, sqrt_mu, system):
-    """A descent's start: cost, its fixed part, edges, residuals, magnitude, floor, damping."""
+def _start(columns, terms, sqrt_mu, system, damping0: float | None = None):
+    """A descent's start: cost, its fixed part, edges, residuals, magnitude, floor, damping.
+
+    ``damping0``: the initial ``lambda`` (default: the cold start's).
+    """
     d = len(columns)
     cost, fixed_part, edges, residuals = _cost_parts(columns, terms, sqrt_mu)
     magnitude = float(np.max(np.abs(columns)))
     floor = float(np.sum(np.add(*_rounding(edges, terms, sqrt_mu, magnitude))))
     damping = (_Damping(system.size, system.k) if d < 3
                else _Damping(system.size, system.k, _DAMPING0_CONE, _DAMPING_FLOOR))
+    if damping0 is not None:
+        damping.value = max(damping0, damping.floor)
     return cost, fixed_part, edges, residuals, magnitude, floor, damping
 
 
@@ -264,7 +269,8 @@ def _cost_noise(edges, terms, sqrt_mu, magnitude, r, cost):
     return floor, noise + floor + 4.0 * np.finfo(float).eps * cost
 
 
-def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, tolerance):
+def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, tolerance,
+                         damping0: float | None = None):
     """Damped (Gauss-)Newton on eq 21, component-major points (d, n), any d.
 
     Every iteration is one banded Cholesky solve of ``(A + lambda D) step =
@@ -296,9 +302,9 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     part of the cost only.
     """
     points = start.copy()
-    begin = _start(system.columns(points), terms, sqrt_mu, system)
+    begin = _start(system.columns(points), terms, sqrt_mu, system, damping0)
     cost, fixed_part, floor = begin[0], begin[1], begin[5]
-    report = _Report(cost=cost)
+    report = _Report(cost=cost, damping=begin[6].value)
     if cost - fixed_part <= floor:
         report.converged, report.stop = True, "cost at its rounding floor"
         return points, report
@@ -312,7 +318,7 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
             continue
         if _stopped(report, lm.try_step(step, predicted, tolerance)):
             break
-    report.cost = lm.cost
+    report.cost, report.damping = lm.cost, lm.damping.value
     return lm.points, report
 
 
@@ -521,17 +527,20 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
 
 
 def _descend(start, reference, terms, free, sqrt_mu, max_iterations, tolerance,
-             closed: bool = False, system=None):
+             closed: bool = False, system=None, damping: float | None = None):
     """One descent on eq 21 from ``start`` (n, d), in the full space.
 
     ``system``: the normal equations of ``free`` (and ``closed``) to reuse
-    (made here when None).
+    (made here when None). ``damping``: the initial ``lambda`` (default the
+    cold start's, ``_DAMPING0``); a warm start near the last minimum
+    continues with the damping that descent ended with (its
+    ``report.damping``).
     """
     n, d = start.shape
     if system is None:
         system = normal_equations(n, d, free, closed)
     result, report = _levenberg_marquardt(
-        _columns(start), terms, system, sqrt_mu, max_iterations, tolerance
+        _columns(start), terms, system, sqrt_mu, max_iterations, tolerance, damping
     )
     return result.T.copy(), report
 

@@ -211,3 +211,7 @@ class _Report:
     converged: bool = False
     cost: float = 0.0
     stop: str = "iteration limit"
+    #: Levenberg-Marquardt's damping ``lambda`` at the end (relaxed descents): where
+    #: a warm-started descent from a nearby start can begin
+    #: (:func:`laptraj.solvers.arap.lm._descend`).
+    damping: float | None = None
