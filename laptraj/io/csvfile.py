@@ -27,6 +27,7 @@ from typing import IO
 import numpy as np
 
 from laptraj.errors import InputError
+from laptraj.io.memory import release_freed_memory
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.io.text import arrow_available, arrow_wanted, parse_number, write_rows
 from laptraj.trajectory import TIME_COLUMNS, Trajectory
@@ -51,6 +52,8 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
     uses it for large inputs when it is installed. The result is the same.
     ``layout``: ``orientation`` and ``normalize`` of :meth:`Trajectory.from_table`.
     """
+    if len(data) >= ARROW_BYTES:
+        release_freed_memory()  # the read's and the solve's temporaries, back at once
     if data.startswith(_BOM):
         data = data[len(_BOM):]
     if not data.isascii():
@@ -76,6 +79,8 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
     if table is None:
         table = _parse_slow(data, end, names, source, first)
     _check_time_order(names, table, data, end, source, first)
+    # Read-only: the pipeline then takes the points as they are, without a copy of its own.
+    table.setflags(write=False)
 
     def row_source(i: int) -> str:
         return f"{source}:{_row_line(data, end, first, i)}"

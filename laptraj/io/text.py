@@ -14,6 +14,7 @@ A fixed number of significant digits (``precision``) uses ``format(x, ".Pg")``.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable, Sequence
 from typing import IO
@@ -145,25 +146,95 @@ def arrow_strings(values: np.ndarray):
     pyarrow's shortest digits are ``repr``'s; its layout differs where it
     writes whole numbers without ``.0``, exponents without padding
     (``1e-7``), or switches between positional and scientific form at other
-    exponents. Exactly those cells are re-formatted by ``repr``.
+    exponents. Every cell outside the magnitude bands where both layouts
+    agree (:func:`agreeing_bands`, checked once per process) is re-formatted
+    by ``repr``: zeros, whole numbers in positional form, the exponents
+    where the forms differ. A test compares every path with ``repr``.
     """
     import pyarrow as pa
     import pyarrow.compute as pc
 
     values = np.ascontiguousarray(values, dtype=float)
     strings = pc.cast(pa.array(values, type=pa.float64()), pa.string())
-    scientific = pc.match_substring(strings, "e").to_numpy(zero_copy_only=False)
-    dotted = pc.match_substring(strings, ".").to_numpy(zero_copy_only=False)
-    short_exponent = pc.match_substring_regex(strings, "e[-+]?[0-9]$").to_numpy(
-        zero_copy_only=False)
-    magnitude = np.abs(values)
-    positional = (magnitude >= 1e-4) & (magnitude < 1e16)  # repr's choice
-    mask = np.where(scientific, positional | short_exponent, ~positional | ~dotted)
+    mask = _differs(values)
     where = np.flatnonzero(mask)
-    if where.size:
-        fixed = pa.array([repr(v) for v in values[where].tolist()], type=pa.string())
-        strings = pc.replace_with_mask(strings, pa.array(mask), fixed)
-    return strings
+    if not where.size:
+        return strings
+    fixed = pa.array([repr(v) for v in values[where].tolist()], type=pa.string())
+    if where.size > FEW_CELLS:
+        return pc.replace_with_mask(strings, pa.array(mask), fixed)
+    # A few cells (a first time 0.0): the pieces between them, joined (cheaper than a mask).
+    pieces, at = [], 0
+    for k, i in enumerate(where.tolist()):
+        pieces += [strings.slice(at, i - at), fixed.slice(k, 1)]
+        at = i + 1
+    pieces.append(strings.slice(at))
+    return pa.concat_arrays(pieces)
+
+
+#: Up to this many re-formatted cells are joined in between pyarrow's, not masked in.
+FEW_CELLS = 8
+
+
+def _differs(values: np.ndarray) -> np.ndarray:
+    """Where pyarrow's text of ``values`` may differ from ``repr`` (NaN included)."""
+    magnitude = np.abs(values)
+    agree = np.zeros(values.shape, dtype=bool)
+    for low, high, fractional in agreeing_bands():
+        inside = (magnitude > low) if low == 0.0 else (magnitude >= low)
+        inside &= magnitude < high
+        if fractional:
+            inside &= values != np.trunc(values)
+        agree |= inside
+    return ~agree
+
+
+#: Magnitude bands where pyarrow's layout may equal ``repr``'s, with probes of each:
+#: (low, high, whole numbers excluded, probes). Tiny and huge numbers are scientific in
+#: both; the middle band is positional in both up to pyarrow's switch to scientific
+#: form (found by the probes of each decade), whole numbers excluded (``1`` for ``1.0``).
+_CANDIDATE_BANDS: tuple[tuple[float, float, bool, tuple[float, ...]], ...] = (
+    (0.0, 1e-9, False, (5e-324, 2.2250738585072014e-308, 1.2345678901234567e-100,
+                        9.999999999999999e-10, 1.5e-10, 1e-10)),
+    (1e-4, 1e16, True, (0.1, 1 / 3, 2.5, 123.456, 0.00012345678901234567)),
+    (1e16, math.inf, False, (1e16, 1.2345e16, 2.0**60, 1e22, 1.7976931348623157e308,
+                             1.2345678901234567e100)),
+)
+_BANDS: tuple[tuple[float, float, bool], ...] | None = None
+
+
+def agreeing_bands() -> tuple[tuple[float, float, bool], ...]:
+    """The bands ``(low, high, whole numbers excluded)`` of magnitudes where pyarrow's
+    shortest text equals ``repr``, as this pyarrow formats (probed once per process).
+
+    A band where any probe differs is left out: its cells are formatted by ``repr``.
+    """
+    global _BANDS
+    if _BANDS is None:
+        _BANDS = tuple(_probe_band(low, high, fractional, probes)
+                       for low, high, fractional, probes in _CANDIDATE_BANDS)
+        _BANDS = tuple(b for b in _BANDS if b[0] < b[1])
+    return _BANDS
+
+
+def _probe_band(low: float, high: float, fractional: bool,
+                probes: tuple[float, ...]) -> tuple[float, float, bool]:
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    if fractional:  # positional: one probe per decade, the band ends where pyarrow's does
+        decades = range(math.floor(math.log10(low)), math.ceil(math.log10(high)))
+        per_decade = [10.0**k * 1.2345678901234567 for k in decades]
+        texts = pc.cast(pa.array(per_decade), pa.string()).to_pylist()
+        for k, value, text in zip(decades, per_decade, texts, strict=True):
+            if value == math.trunc(value) or text != repr(value):
+                high = min(high, 10.0**k)
+                break
+    values = [v for p in probes for v in (p, -p) if low <= p < high]
+    texts = pc.cast(pa.array(values, type=pa.float64()), pa.string()).to_pylist()
+    if any(text != repr(v) for v, text in zip(values, texts, strict=True)):
+        return (low, low, fractional)
+    return (low, high, fractional)
 
 
 #: Rows formatted per pyarrow chunk (bounds the memory of the strings).
@@ -179,7 +250,9 @@ def _arrow_rows(stream: IO[bytes], table: np.ndarray, sep: str) -> None:
     names = [f"c{j}" for j in range(table.shape[1])]
     options = pcsv.WriteOptions(include_header=False, quoting_style="none", delimiter=sep)
     if len(table) < CHUNK_ROWS:  # small: threads cost more than they save
-        strings = [arrow_strings(table[:, j]) for j in range(len(names))]
+        n = len(table)
+        cells = arrow_strings(table.T.ravel())  # every column in one pass, column after column
+        strings = [cells.slice(j * n, n) for j in range(len(names))]
         pcsv.write_csv(pa.table(strings, names=names), stream, options)
         return
     with ThreadPoolExecutor(max_workers=2) as pool:  # pyarrow releases the GIL
