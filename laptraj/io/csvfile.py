@@ -73,7 +73,9 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
     if not comments and _TEXT.search(data, end) is None:
         raise InputError(f"{source}: header only, no samples")
     if use_arrow and not comments:
-        table = _parse_arrow(data, end, len(names))
+        table = (_parse_cells(data, end, len(names)) if len(data) - end < ARROW_BYTES else None)
+        if table is None:
+            table = _parse_arrow(data, end, len(names))
     if table is None:
         table = _parse_numpy(data, end, len(names), comments)
     if table is None:
@@ -217,6 +219,43 @@ def _parse_arrow(data: bytes, start: int, width: int) -> np.ndarray | None:
     if len(data) - start >= ARROW_BYTES:  # give the parser's buffers back before the solve
         pa.default_memory_pool().release_unused()
     return out if np.all(np.isfinite(out)) else None
+
+
+def _parse_cells(data: bytes, start: int, width: int) -> np.ndarray | None:
+    """A small plain body (``a,b,c`` lines, each ended by a newline) by one pyarrow cast.
+
+    numpy finds the commas and newlines, the cells between them become one
+    string array and pyarrow's number parser (the one its CSV reader uses,
+    without trimming blanks) converts them; a small file skips the CSV
+    reader's set-up. None when anything is unusual (a blank line or cell,
+    blanks, a carriage return, no final newline) or pyarrow is missing: the
+    general readers then decide.
+    """
+    if not arrow_available() or not data.endswith(b"\n"):
+        return None
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    body = np.frombuffer(data, dtype=np.uint8, offset=start)
+    cut = (body == ord(",")) | (body == ord("\n"))
+    ends = np.flatnonzero(cut)
+    count = ends.size
+    if count == 0 or count % width:
+        return None
+    kinds = body[ends].reshape(-1, width)
+    if not (np.all(kinds[:, -1] == ord("\n")) and np.all(kinds[:, :-1] == ord(","))):
+        return None
+    offsets = np.empty(count + 1, dtype=np.int32)
+    offsets[0] = 0
+    offsets[1:] = ends - np.arange(count)  # each cell's end once the cuts are removed
+    cells = pa.StringArray.from_buffers(count, pa.py_buffer(offsets),
+                                        pa.py_buffer(body[~cut]))
+    try:
+        values = pc.cast(cells, pa.float64()).to_numpy()
+    except (pa.ArrowInvalid, pa.ArrowTypeError, ValueError):
+        return None
+    table = values.reshape(-1, width)
+    return table if np.all(np.isfinite(table)) else None
 
 
 def _parse_numpy(data: bytes, start: int, width: int, comments: bool) -> np.ndarray | None:

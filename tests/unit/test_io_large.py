@@ -150,3 +150,41 @@ def test_release_freed_memory_is_idempotent():
     first = release_freed_memory()
     assert release_freed_memory() == first
     assert isinstance(first, bool)
+
+
+def test_small_plain_bodies_read_by_one_cast_equal_every_other_reader():
+    pytest.importorskip("pyarrow")
+    from laptraj.io import csvfile
+
+    values = edge_values(np.random.default_rng(9))
+    values = values[np.isfinite(values)][:2400].reshape(-1, 3)
+    body = "".join(",".join(repr(v) for v in row) + "\n" for row in values.tolist()).encode()
+    data = b"a,b,c\n" + body
+    cells = csvfile._parse_cells(data, 6, 3)
+    assert cells is not None
+    np.testing.assert_array_equal(cells, values)
+    assert np.array_equal(np.signbit(cells), np.signbit(values))  # -0.0 stays -0.0
+    np.testing.assert_array_equal(csvfile._parse_arrow(data, 6, 3), values)
+    np.testing.assert_array_equal(csvfile._parse_numpy(data, 6, 3, False), values)
+
+
+@pytest.mark.parametrize("body", [
+    b"1,2\n\n3,4\n", b"1,2\r\n3,4\r\n", b" 1,2\n3,4\n", b"1,2\n3,4", b"1,\n3,4\n",
+    b"1,2,3\n4\n", b"1,2\n3,inf\n", b"1,2\n3,1e400\n", b"+1,.5\n1.,-0\n", b"1,2\n3,4 \n",
+])
+def test_unusual_small_bodies_leave_the_cast_and_read_as_before(body):
+    """The one-cast reader refuses what it does not know; parse's result is unchanged."""
+    pytest.importorskip("pyarrow")
+    from laptraj.errors import InputError
+    from laptraj.io import csvfile
+
+    data = b"x,y\n" + body
+    plain = body in (b"+1,.5\n1.,-0\n",)
+    assert (csvfile._parse_cells(data, 4, 2) is not None) == plain
+    results = []
+    for use_arrow in (False, True):
+        try:
+            results.append(parse(data, "a.csv", use_arrow=use_arrow).points.tolist())
+        except InputError as exc:
+            results.append(str(exc))
+    assert results[0] == results[1]
