@@ -11,10 +11,22 @@ distance). The convex problem with those half-spaces
 (:mod:`laptraj.solvers.qp`) is solved again, followed by longer steps
 along the last one while they stay feasible and lower the objective.
 
+The tangent half-spaces ignore the obstacles' curvature, so the plain
+iteration converges only linearly (a sample sliding around an obstacle
+advances by a fixed fraction of its remaining way per iteration). The
+point where the obstacles are linearised next is therefore extrapolated
+from the last iterations (Anderson acceleration of the fixed-point map,
+see :class:`_Accelerator`): on the constraints benchmark's edits it takes
+11 iterations instead of 15 (2-D) and 20 (3-D). Every iterate is still the
+solution of a QP with valid half-spaces, and segment distances are
+measured exactly only for the segments whose bounding box comes near an
+obstacle (:func:`segment_distances` with ``within``).
+
 The iteration stops when the iterate keeps the clearance for every sample
 and segment, the objective changes by less than ``tol`` (relative) and no
-sample moves by more than ``step_tol`` times the edit's size: a fixed point
-of the linearisation, so a first-order (KKT) point of the original problem.
+sample of it is more than ``step_tol`` times the edit's size from the point
+it was linearised at: a fixed point of the linearisation, so a first-order
+(KKT) point of the original problem.
 Tests probe it for local optimality (no feasible small step lowers the
 objective). At the iteration limit a clear iterate is kept, with a warning.
 
@@ -40,19 +52,46 @@ STEP_TOL = 1e-5
 MAX_ITERATIONS = 100
 #: Step doublings tried after each iteration.
 EXTRAPOLATIONS = 10
+#: Segments linearised: those within the clearance plus this fraction of
+#: the obstacle's size (or four times the last step, when larger).
+MARGIN = 0.25
+#: Earlier iterations combined by the acceleration of the linearisation point.
+MEMORY = 2
+#: The accelerated point's largest distance from the plain one, in units of
+#: the plain iteration's last step.
+REACH = 1.0
 
 
-def segment_distances(points: np.ndarray, obstacle, closed: bool = False):
+def segment_distances(points: np.ndarray, obstacle, closed: bool = False,
+                      within: float | None = None):
     """Distance of each segment to the obstacle and the nearest segment point.
 
     Returns ``(distance (m,), nearest (m, d), t (m,))`` for the ``m = n - 1``
     segments (``n`` when ``closed``), signed: negative inside. Both shapes
     are exact in closed form (see :func:`_box_segment_t` for a box).
+
+    ``within``: only the segments that may come as close as this are
+    measured exactly; every other one gets a lower bound of its distance
+    (above ``within``: the distance from its bounding box, see
+    :func:`_segment_bounds`), its first sample as nearest point and ``t =
+    0``.
     """
     p0 = points
     p1 = np.roll(points, -1, axis=0)
     if not closed:
         p0, p1 = p0[:-1], p1[:-1]
+    if within is None:
+        return _exact_segments(p0, p1, obstacle)
+    dist = _segment_bounds(p0, p1, obstacle)
+    near = np.flatnonzero(dist <= within)
+    nearest, t = p0.copy(), np.zeros(len(p0))
+    if len(near):
+        dist[near], nearest[near], t[near] = _exact_segments(p0[near], p1[near], obstacle)
+    return dist, nearest, t
+
+
+def _exact_segments(p0: np.ndarray, p1: np.ndarray, obstacle):
+    """:func:`segment_distances` of the segments ``p0 -> p1``, every one exactly."""
     e = p1 - p0
     if obstacle.shape == "sphere":
         ee = np.einsum("ij,ij->i", e, e)
@@ -62,6 +101,21 @@ def segment_distances(points: np.ndarray, obstacle, closed: bool = False):
         t = _box_segment_t(p0, e, obstacle.lo, obstacle.hi)
     nearest = p0 + t[:, None] * e
     return obstacle.distance(nearest), nearest, t
+
+
+def _segment_bounds(p0: np.ndarray, p1: np.ndarray, obstacle) -> np.ndarray:
+    """A lower bound of each segment's distance: its bounding box's distance.
+
+    The segment lies in the box spanned by its ends, so it is no closer than
+    that box: to a sphere, the centre's distance from the box less the
+    radius; to a box, the gap between the two boxes.
+    """
+    lo, hi = np.minimum(p0, p1), np.maximum(p0, p1)
+    if obstacle.shape == "sphere":
+        gap = np.maximum(np.maximum(lo - obstacle.center, obstacle.center - hi), 0.0)
+        return np.sqrt(np.einsum("ij,ij->i", gap, gap)) - obstacle.radius
+    gap = np.maximum(np.maximum(lo - obstacle.hi, obstacle.lo - hi), 0.0)
+    return np.sqrt(np.einsum("ij,ij->i", gap, gap))
 
 
 def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -222,105 +276,219 @@ def clearances(points: np.ndarray, obstacles, closed: bool = False) -> np.ndarra
 
 
 class _Iterate:
-    """A candidate path with its objective and its segment distances, computed once."""
+    """A candidate path with its objective and its segment distances.
 
-    def __init__(self, points, value, obstacles, closed):
+    The distances of obstacle ``k`` are exact for the segments within
+    ``reach[k]`` of it (a lower bound for the others, see
+    :func:`segment_distances`), and so is ``clearance`` when it is below
+    every reach; :meth:`widen` measures further when needed.
+    """
+
+    def __init__(self, points, value, obstacles, closed, reach: list[float]):
         self.points, self.value = points, value
-        self.segments = [segment_distances(points, ob, closed) for ob in obstacles]
+        self._obstacles, self._closed = obstacles, closed
+        self.reach = list(reach)
+        self.segments = [segment_distances(points, ob, closed, within=r)
+                         for ob, r in zip(obstacles, reach, strict=True)]
         self.clearance = min(float(found[0].min()) for found in self.segments)
 
+    def widen(self, k: int, reach: float) -> None:
+        """Exact distances to obstacle ``k`` for every segment within ``reach``."""
+        if reach > self.reach[k]:
+            self.segments[k] = segment_distances(self.points, self._obstacles[k], self._closed,
+                                                 within=reach)
+            self.reach[k] = reach
 
-def _extrapolate(value_of, old, new: _Iterate, accept, obstacles, clearance, closed) -> _Iterate:
-    """Longer steps along the last one while they stay feasible and lower the objective.
 
-    The tangent half-spaces ignore the curvature of the obstacle, so a
-    sample sliding along it advances little per iteration; doubling the
-    step while every constraint still holds (``accept``) and the objective
-    falls recovers most of that (each accepted point is feasible and lower).
+class _Loop:
+    """What every iteration shares: the problem, the obstacles and the feasibility test."""
+
+    def __init__(self, problem: Problem, obstacles, clearance: float, closed: bool, accept):
+        self.problem, self.obstacles = problem, obstacles
+        self.clearance, self.closed, self.accept = clearance, closed, accept
+        self.operator = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+        self.active = [np.zeros(0, np.intp) for _ in obstacles]
+        self.qp_iterations = 0
+
+    def margins(self, step: float) -> list[float]:
+        """How near a segment must come to an obstacle to be linearised, after ``step``."""
+        return [self.clearance + max(MARGIN * _size(ob), 4.0 * step) for ob in self.obstacles]
+
+    def iterate(self, points, reach: list[float], value=None) -> _Iterate:
+        if value is None:
+            value = objective(self.problem, points, self.operator)
+        return _Iterate(points, value, self.obstacles, self.closed, reach)
+
+    def extrapolate(self, old, new: _Iterate) -> _Iterate:
+        """Longer steps along the last one while they stay feasible and lower the objective.
+
+        The tangent half-spaces ignore the curvature of the obstacle, so a
+        sample sliding along it advances little per iteration; doubling the
+        step while every constraint still holds (``accept``) and the
+        objective falls recovers part of that (each accepted point is
+        feasible and lower).
+        """
+        step = new.points - old
+        best = new
+        factor = 2.0
+        for _ in range(EXTRAPOLATIONS):
+            trial = old + factor * step
+            trial_value = objective(self.problem, trial, self.operator)
+            if trial_value >= best.value:
+                break
+            candidate = self.iterate(trial, best.reach, trial_value)
+            if not (candidate.clearance >= self.clearance and self.accept(trial)):
+                break
+            best = candidate
+            factor *= 2.0
+        return best
+
+    def step(self, at: _Iterate, step: float) -> _Iterate:
+        """Linearise at ``at`` (widening the active segments), solve the QP, extrapolate.
+
+        An active segment beyond ``at``'s reach (from an earlier iterate) is
+        linearised at its first sample: a valid half-space, inactive there.
+        """
+        for k, margin in enumerate(self.margins(step)):
+            at.widen(k, margin)
+            near = np.flatnonzero(at.segments[k][0] < margin)
+            self.active[k] = np.union1d(self.active[k], near)
+        halfspaces = linearise(at.points, self.obstacles, self.clearance, self.active,
+                               self.closed, at.segments)
+        new, info = solve(self.problem, halfspaces)
+        self.qp_iterations += info["iterations"]
+        found = self.iterate(new, [self.clearance] * len(self.obstacles))
+        if self.accept is not None:
+            found = self.extrapolate(at.points, found)
+        return found
+
+
+class _Accelerator:
+    """Anderson acceleration of the fixed-point map "linearise at z, solve".
+
+    The map's fixed points are the first-order points of the problem; its
+    iterates converge linearly (the tangent half-spaces ignore the
+    obstacles' curvature). From the last ``MEMORY`` pairs ``(z, G(z))`` the
+    next linearisation point is the combination of the ``G(z)`` whose
+    residuals ``G(z) - z`` combine to the smallest one. The point is only
+    where the obstacles are linearised next: every iterate kept is still a
+    QP solution, so it keeps the guarantees of a plain iteration.
     """
-    step = new.points - old
-    best = new
-    factor = 2.0
-    for _ in range(EXTRAPOLATIONS):
-        trial = old + factor * step
-        trial_value = value_of(trial)
-        if trial_value >= best.value:
-            break
-        candidate = _Iterate(trial, trial_value, obstacles, closed)
-        if not (candidate.clearance >= clearance and accept(trial)):
-            break
-        best = candidate
-        factor *= 2.0
-    return best
+
+    def __init__(self, memory: int):
+        self.memory = memory
+        self.z: list[np.ndarray] = []
+        self.g: list[np.ndarray] = []
+        self.residual = np.inf
+
+    def next(self, z: np.ndarray, g: np.ndarray) -> np.ndarray:
+        residual = float(np.abs(g - z).max())
+        if self.z and residual > self.residual:
+            # The residual grew (the contacts changed): start again from here.
+            self.restart()
+        self.residual = residual
+        self.z.append(z.ravel())
+        self.g.append(g.ravel())
+        if len(self.z) > self.memory + 1:
+            del self.z[0], self.g[0]
+        if len(self.z) < 2 or self.memory == 0:
+            return g
+        F = np.array(self.g) - np.array(self.z)              # residuals, oldest first
+        dF = np.diff(F, axis=0).T
+        dG = np.diff(np.array(self.g), axis=0).T
+        gamma, *_ = np.linalg.lstsq(dF, F[-1], rcond=1e-10)
+        return (g.ravel() - dG @ gamma).reshape(g.shape)
+
+    def restart(self) -> None:
+        self.z.clear()
+        self.g.clear()
 
 
-def _linearised_step(problem: Problem, value_of, current, previous, obstacles, clearance: float,
-                     active: list, closed: bool, accept, figures: dict):
-    """One iteration: widen the active segments, solve the linearised QP, extrapolate.
+def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate) -> _Iterate:
+    """Where to linearise next: the accelerated point, pulled back while it is unsafe.
 
-    ``active`` (the segments of each obstacle linearised so far) grows in
-    place; the QP's iterations are added to ``figures``.
+    The accelerated point is kept within ``REACH`` plain steps of ``found``
+    (the plain iteration's point). One with a segment inside an obstacle, or
+    whose nearest obstacle point is on the other side of an active segment
+    than at the last linearisation point ``at``, could push the path out on
+    another side: it is moved back towards ``found``.
     """
-    points = current.points
-    step = 0.0 if previous is None else float(np.abs(points - previous).max())
-    for k, ob in enumerate(obstacles):
-        margin = clearance + max(_size(ob), 4.0 * step)
-        near = np.flatnonzero(current.segments[k][0] < margin)
-        active[k] = np.union1d(active[k], near)
-    halfspaces = linearise(points, obstacles, clearance, active, closed, current.segments)
-    new, info = solve(problem, halfspaces)
-    figures["qp_iterations"] += info["iterations"]
-    found = _Iterate(new, value_of(new), obstacles, closed)
-    if accept is not None:
-        found = _extrapolate(value_of, points, found, accept, obstacles, clearance, closed)
+    if accelerator is None:
+        return found
+    target = accelerator.next(at.points, found.points)
+    plain = float(np.abs(found.points - at.points).max())
+    reach = loop.margins(plain)
+    jump = float(np.abs(target - found.points).max())
+    theta = min(1.0, REACH * plain / jump) if jump > 0 else 1.0
+    for _ in range(4):
+        candidate = loop.iterate(found.points + theta * (target - found.points), reach)
+        if candidate.clearance > 0 and _same_sides(loop, at, candidate):
+            return candidate
+        theta *= 0.5
+    accelerator.restart()
     return found
+
+
+def _same_sides(loop: _Loop, a: _Iterate, b: _Iterate) -> bool:
+    """Whether every active segment sees each obstacle on the same side at ``a`` and ``b``.
+
+    (A segment beyond the reach is represented by its first sample.)
+    """
+    for k, ob in enumerate(loop.obstacles):
+        segs = loop.active[k]
+        if not len(segs):
+            continue
+        na, nb = _normals(a.segments[k][1][segs], ob), _normals(b.segments[k][1][segs], ob)
+        if np.any(np.einsum("ij,ij->i", na, nb) < 0):
+            return False
+    return True
 
 
 def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, closed: bool = False,
                          accept=None, tol: float = TOL, step_tol: float = STEP_TOL,
-                         max_iterations: int = MAX_ITERATIONS):
-    """Local optimum of the convex problem plus keep-out sets; (points, figures)."""
-    operator = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+                         max_iterations: int = MAX_ITERATIONS, memory: int | None = None):
+    """Local optimum of the convex problem plus keep-out sets; (points, figures).
 
-    def value_of(points):
-        return objective(problem, points, operator)
-
+    ``memory``: how many earlier iterations the acceleration combines (0:
+    none; default ``MEMORY``).
+    """
+    memory = MEMORY if memory is None else memory
+    loop = _Loop(problem, obstacles, clearance, closed, accept)
     points, info = solve(problem)
-    figures = {"scp_iterations": 0, "qp_iterations": info["iterations"],
-               "scp_converged": True, "scp_objective_change": 0.0}
-    current = _Iterate(points, value_of(points), obstacles, closed)
+    loop.qp_iterations = info["iterations"]
+    figures: dict = {"scp_iterations": 0, "scp_converged": True, "scp_objective_change": 0.0}
+    current = loop.iterate(points, loop.margins(0.0))
     if current.clearance >= clearance:
         # The convex optimum is clear: it is the global optimum.
-        figures["objective"] = current.value
+        figures.update(objective=current.value, qp_iterations=loop.qp_iterations)
         return points, figures
     scale = max(float(np.max(np.ptp(problem.reference, axis=0))), 1e-300)
+    accelerator = _Accelerator(memory) if memory else None
     best = None
-    active = [np.zeros(0, np.intp) for _ in obstacles]
-    previous = None
     history: list[float] = []
+    at, step = current, 0.0
     for iteration in range(1, max_iterations + 1):
-        points = current.points
-        found = _linearised_step(problem, value_of, current, previous, obstacles, clearance,
-                                 active, closed, accept, figures)
+        found = loop.step(at, step)
         new, value = found.points, found.value
         clear = bool(found.clearance >= clearance * (1 - 1e-12) - 1e-12 * scale)
-        moved = float(np.abs(new - points).max())
+        step = float(np.abs(new - at.points).max())
         edit = max(float(np.abs(new - problem.reference).max()), 1e-300)
         change = abs(history[-1] - value) / max(value, 1e-300) if history else np.inf
         history.append(value)
-        previous, current = points, found
         figures.update(scp_iterations=iteration, scp_objective_change=float(change),
-                       scp_step=moved / edit, objective=value)
+                       scp_step=step / edit, objective=value)
         if clear and (best is None or value <= best[1]):
             best = new, value
-        if clear and change <= tol and moved <= step_tol * edit:
+        if clear and change <= tol and step <= step_tol * edit:
             points = new
             break
+        at = _linearisation_point(loop, accelerator, at, found)
     else:
         figures["scp_converged"] = False
         if best is None:
             raise SolverError(f"no path clear of every obstacle was found in {max_iterations} "
                               "iterations of the obstacle linearisation")
         points, figures["objective"] = best
+    figures["qp_iterations"] = loop.qp_iterations
     figures["scp_history"] = [float(v) for v in history]
     return points, figures

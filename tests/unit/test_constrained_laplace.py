@@ -221,6 +221,33 @@ clearance: 0.1
     assert state.reports[-1].figures["scp_converged"]
 
 
+def test_accelerated_obstacle_iteration_reaches_the_plain_iterations_optimum(monkeypatch):
+    """The accelerated linearisation point changes the path taken, not the fixed point.
+
+    The benchmark's edit (LASA Angle, 1000 samples, a disc and a box across
+    the recorded path, a tolerance goal): the plain iteration converges
+    linearly there.
+    """
+    import laptraj.solvers.obstacles as obstacles
+    from benchmarks.constraints_bench import _constraints, _demo
+
+    P = _demo()
+    system = system_of(_constraints(P), P)
+    pipeline = build_pipeline(stages=["align", "laplace"])
+    runs = {}
+    for memory in (0, obstacles.MEMORY):
+        monkeypatch.setattr(obstacles, "MEMORY", memory)
+        state = run_pipeline(pipeline, Trajectory(("x", "y"), P, None), system)
+        runs[memory] = state.points, state.reports[-1].figures
+    (X0, plain), (X, fast) = runs[0], runs[obstacles.MEMORY]
+    assert plain["scp_converged"] and fast["scp_converged"]
+    assert fast["scp_iterations"] < plain["scp_iterations"]
+    assert fast["objective"] == pytest.approx(plain["objective"], rel=1e-8)
+    np.testing.assert_allclose(X, X0, atol=1e-4)
+    for ob in system.obstacles:
+        assert brute_clearance(X, ob) >= 0.1 - 1e-9 * 2
+
+
 def test_missing_solver_is_one_error_naming_the_install(monkeypatch):
     import sys
 

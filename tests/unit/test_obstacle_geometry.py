@@ -63,3 +63,23 @@ def test_box_depth_of_a_crossing_segment_is_exact():
     assert 1.0 <= nearest[0, 0] <= 3.0
     assert dist[1] == pytest.approx(1.0, abs=1e-15)     # its nearest point is the corner face
     assert dist[2] == pytest.approx(-0.5, abs=1e-15)    # ends inside, 0.5 from the bottom face
+
+
+@pytest.mark.parametrize("shape", ["sphere", "box"])
+@pytest.mark.parametrize("d", [2, 3])
+def test_segment_distances_within_are_exact_near_and_a_lower_bound_far(d, shape):
+    rng = np.random.default_rng(11 + d)
+    points = np.cumsum(rng.standard_normal((400, d)), axis=0)
+    centre = points[200]
+    if shape == "sphere":
+        ob = Obstacle("sphere", "test", center=centre, radius=1.5)
+    else:
+        ob = Obstacle("box", "test", lo=centre - [1.0, 2.0, 0.5][:d], hi=centre + 1.0)
+    exact = segment_distances(points, ob)[0]
+    for within in (0.0, 0.7, 3.0):
+        dist, nearest, t = segment_distances(points, ob, within=within)
+        near = exact < within
+        np.testing.assert_array_equal(dist[near], exact[near])
+        assert np.all(dist <= exact + 1e-12)                     # a lower bound everywhere
+        assert np.all(dist[~near] >= within)                     # never mistaken for near
+        assert (exact < within).sum() <= (dist < within).sum() < len(dist)
