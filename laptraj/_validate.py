@@ -135,12 +135,14 @@ def check_fixed(fixed, n: int) -> np.ndarray:
 
 
 def check_points(value, name: str = "points", *, min_samples: int = 0,
-                 copy: bool = False) -> np.ndarray:
+                 copy: bool = False, finite: bool = True) -> np.ndarray:
     """``value`` as a float array of shape ``(n, d)``, ``n >= min_samples``, ``d >= 1``,
     every value finite (a new array when ``copy``).
 
     The one check of a trajectory given as an array (stages, solvers, measures,
-    retime); ``name`` is the argument the messages name.
+    retime); ``name`` is the argument the messages name. ``finite=False``
+    leaves the values to a caller that checks them later (the closed-form
+    Laplacian solve checks its result, which is finite exactly when the input is).
     """
     array = np.array(value, dtype=float) if copy else np.asarray(value, dtype=float)
     no_columns = array.ndim == 2 and array.shape[1] < 1
@@ -148,6 +150,8 @@ def check_points(value, name: str = "points", *, min_samples: int = 0,
         need = f", n >= {min_samples}" if min_samples else ""
         need += ", d >= 1" if no_columns else ""
         raise InputError(f"Expected `{name}` with shape (n, d){need}, got shape {array.shape}")
+    if not finite:
+        return array
     # A sum is one fast pass: finite means every value is (it overflows only for huge
     # finite values, which the row search then clears).
     with np.errstate(over="ignore", invalid="ignore"):
@@ -176,14 +180,17 @@ def check_targets(targets, k: int, d: int) -> np.ndarray:
     return targets
 
 
-def check_problem(points, indices, targets, stage: str, min_samples: int = 2):
+def check_problem(points, indices, targets, stage: str, min_samples: int = 2, *,
+                  finite: bool = True):
     """Validate ``points (n, d)``, unique integer ``indices (k,)`` and ``targets (k, d)``,
     all finite and k >= 1; return them as arrays, negative indices counted from the end
     (:func:`sample_indices`).
 
-    ``stage`` names the caller in the "needs at least one constraint" message.
+    ``stage`` names the caller in the "needs at least one constraint" message;
+    ``finite=False``: the values of ``points`` are left to the caller
+    (:func:`check_points`).
     """
-    points = check_points(points, min_samples=min_samples)
+    points = check_points(points, min_samples=min_samples, finite=finite)
     indices = np.asarray(indices).ravel()
     if indices.size == 0:
         raise ConstraintError(f"{stage} needs at least one constraint, got none")

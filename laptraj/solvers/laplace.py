@@ -19,9 +19,12 @@ values ``rho_a`` and ``V_a = D`` at the k knots:
   system (bandwidth 3), equilibrated and solved by LU with partial pivoting
   plus one step of iterative refinement.
 
-Evaluating the cubics is O(n) in blocks (a ``(m, 4) @ (4, d)`` product per
-block, added to the reference in place): the solve costs about as much as
-reading the reference and writing the result. Only numpy is needed for up to
+Evaluating the cubics is O(n) in blocks: each run of samples inside one block
+and one stretch is one ``(d, 4) @ (4, m)`` product of the cubic, shifted to the
+run's start, with a fixed exact basis, written into the result and added to
+the reference while the block is in cache. The result's sum, taken in the same
+pass, checks that it and the reference are finite: the solve costs little more
+than reading the reference and writing the result. Only numpy is needed for up to
 :data:`DENSE_KNOTS` knots; larger knot systems use ``scipy.linalg.solve_banded``.
 
 :class:`LaplaceSystem` is the factor-once, solve-many interface for any
@@ -36,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from laptraj._validate import check_targets
+from laptraj._validate import check_points, check_targets
 from laptraj._validate import constraint_weights as check_constraint_weights
 from laptraj.errors import ConstraintError, InputError, SolverError
 from laptraj.solvers.banded import REFINE_FROM, BandedLaplace, ReducedLaplace, row_mask
@@ -47,8 +50,12 @@ METHODS = ("auto", "closed", "reduced", "banded")
 
 #: Knot systems of at most this many knots are solved densely with numpy.
 DENSE_KNOTS = 64
-#: Samples per block when evaluating the cubics (the block stays in cache).
+#: Samples per block when evaluating the cubics (the block stays in cache); a
+#: power of two, so the block's polynomial basis is exact.
 BLOCK = 8192
+#: Blocks meeting at most this many stretches are evaluated stretch by stretch
+#: (one small matrix product each), others per sample.
+BLOCK_RUNS = 8
 #: :class:`LaplaceSystem` keeps the (n, k) response matrix when n * k is at most
 #: this and k at most ``RESPONSE_KNOTS``.
 RESPONSE_LIMIT = 1_000_000
@@ -167,6 +174,17 @@ def _equilibrate(band: np.ndarray, u: int) -> tuple[np.ndarray, np.ndarray]:
     return col, rowmax
 
 
+def _equilibrate_dense(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_equilibrate` for a dense matrix: scaled in place, columns then rows."""
+    col = np.abs(matrix).max(axis=0)
+    col[col == 0] = 1.0
+    matrix /= col
+    row = np.abs(matrix).max(axis=1)
+    row[row == 0] = 1.0
+    matrix /= row[:, None]
+    return col, row
+
+
 class ClosedForm:
     """The uniform-weight optimum from its knot values (see the module docstring).
 
@@ -240,13 +258,18 @@ class ClosedForm:
         k, f = self.k, self.forced
         w2 = self.penalties**2
         N = 2 * k
-        # Unknowns interleaved: rho_a at 2a, x_a = V_a - shift_a at 2a + 1.
-        # band[u + i - j, j] holds A[i, j], u = l = 3.
-        band = np.zeros((7, N))
+        # Unknowns interleaved: rho_a at 2a, x_a = V_a - shift_a at 2a + 1. A small
+        # system is assembled dense; a large one as a band (band[u + i - j, j]
+        # holds A[i, j], u = l = 3).
         u = 3
+        small = N <= 2 * DENSE_KNOTS
+        matrix = np.zeros((N, N) if small else (7, N))
 
         def put(rows, cols, values):
-            band[u + rows - cols, cols] = values
+            if small:
+                matrix[rows, cols] = values
+            else:
+                matrix[u + rows - cols, cols] = values
 
         a = np.arange(k)
         rr = 2 * a  # row equations
@@ -266,12 +289,15 @@ class ClosedForm:
         put(cr, cr, -2.0 * w2)
         put(cr[:-1], cr[:-1] + 1, self.boff)  # rho_{a+1}
         put(cr[1:], cr[1:] - 3, self.boff)  # rho_{a-1}
-        col, rowmax = _equilibrate(band, u)
-        self.colscale, self.rowscale = col, rowmax
-        self.bands = band
         self.lower = self.upper = 3
         self.size = N
-        self._prepare()
+        if small:
+            self.colscale, self.rowscale = _equilibrate_dense(matrix)
+            self.dense, self.inverse = matrix, np.linalg.inv(matrix)
+        else:
+            self.colscale, self.rowscale = _equilibrate(matrix, u)
+            self.bands = matrix
+            self._prepare()
 
     def _prepare(self):
         size, u = self.size, self.upper
@@ -290,6 +316,8 @@ class ClosedForm:
             self.dense = None
 
     def _matvec(self, x):
+        if self.dense is not None:
+            return self.dense @ x
         size, u = self.size, self.upper
         width = self.lower + u + 1
         out = np.zeros_like(x)
@@ -394,54 +422,123 @@ class ClosedForm:
                         with_sum=True)
 
 
+def _block_basis() -> np.ndarray:
+    """Rows ``1, t, t^2, t^3`` at ``t = j / BLOCK``, ``j < BLOCK``, shape (4, BLOCK).
+
+    ``BLOCK`` is a power of two, so every entry is exact. Computed once.
+    """
+    basis = _BASES.get(BLOCK)
+    if basis is None:
+        t = np.arange(BLOCK) / BLOCK
+        basis = np.empty((4, BLOCK))
+        basis[0] = 1.0
+        basis[1] = t
+        np.multiply(t, t, out=basis[2])
+        np.multiply(basis[2], t, out=basis[3])
+        _BASES[BLOCK] = basis
+    return basis
+
+
+_BASES: dict[int, np.ndarray] = {}
+
+
+def _shifted(coefs, origins, lengths, lo):
+    """The cubics ``coefs`` (R, 4, d) of the runs of :func:`evaluate` in the run's variable.
+
+    Run ``r`` starts at sample ``lo[r]``; there ``u = (i - origin) / length
+    = a + s t`` with ``t = (i - lo) / BLOCK``, and ``sum_p c_p u^p = sum_q q_q t^q``
+    (a Taylor shift; ``a`` lies in [0, 1] and ``s t`` in [0, 1] on the run, so no
+    term is much larger than the cubic's coefficients). Returns the transposed
+    coefficients (R, d, 4), the left factor of each run's product.
+    """
+    a = ((lo - origins) / lengths)[:, None]
+    s = (BLOCK / lengths)[:, None]
+    c0, c1, c2, c3 = coefs[:, 0], coefs[:, 1], coefs[:, 2], coefs[:, 3]
+    q = np.empty((len(coefs), coefs.shape[2], 4))
+    q[:, :, 0] = c0 + a * (c1 + a * (c2 + a * c3))
+    q[:, :, 1] = s * (c1 + a * (2.0 * c2 + 3.0 * a * c3))
+    q[:, :, 2] = s * s * (c2 + 3.0 * a * c3)
+    q[:, :, 3] = s * s * s * c3
+    return q
+
+
 def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     """``base + sum_p c_p u^p`` per stretch, ``u = (i - origin) / length``.
 
     Stretch ``j`` covers samples ``starts[j] <= i < starts[j + 1]`` (the last
-    one to ``n``). Works in blocks of :data:`BLOCK` samples; a block inside one
-    stretch is one small matrix product, others gather per sample. With
-    ``with_sum``, also returns the sum of the result's values, added up block
-    by block while each block is in cache (a finite sum means finite values,
-    without another pass over the result).
+    one to ``n``). Works in blocks of :data:`BLOCK` samples. A block that meets
+    at most :data:`BLOCK_RUNS` stretches is written run by run, each run one
+    ``(d, 4) @ (4, m)`` product of its shifted cubic (:func:`_shifted`) with the
+    fixed basis of :func:`_block_basis`, straight into the output; a block that
+    meets more gathers per sample. With ``with_sum``, also returns the sum of
+    the result's values, added up block by block while each block is in cache
+    (a finite sum means finite values, without another pass over the result).
     """
     total = 0.0
     d = coefs.shape[2]
     out = np.empty((n, d))
-    basis = np.empty((4, BLOCK))  # rows 1, u, u^2, u^3 (contiguous rows)
-    basis[0] = 1.0
+    runs, blocks = _runs(n, starts)
+    shifted = _shifted(coefs[runs[:, 2]], origins[runs[:, 2]], lengths[runs[:, 2]],
+                       runs[:, 0].astype(float))
+    basis = _block_basis()
     flat = coefs.reshape(len(coefs), 4 * d)
-    for lo in range(0, n, BLOCK):
-        hi = min(lo + BLOCK, n)
-        m = hi - lo
-        first = int(np.searchsorted(starts, lo, side="right")) - 1
-        last = int(np.searchsorted(starts, hi - 1, side="right")) - 1
-        u = basis[1, :m]
-        u[:] = np.arange(lo, hi, dtype=float)
-        block = out[lo:hi]
-        if first == last:
-            u -= origins[first]
-            u /= lengths[first]
-            np.multiply(u, u, out=basis[2, :m])
-            np.multiply(basis[2, :m], u, out=basis[3, :m])
-            np.dot(basis[:, :m].T, coefs[first], out=block)
-        else:
-            seg = np.searchsorted(starts, np.arange(lo, hi), side="right") - 1
-            u -= origins[seg]
-            u /= lengths[seg]
-            c = flat[seg].reshape(m, 4, d)
-            uu = u[:, None]
-            np.multiply(c[:, 3], uu, out=block)
-            block += c[:, 2]
-            block *= uu
-            block += c[:, 1]
-            block *= uu
-            block += c[:, 0]
-        if base is not None:
-            block += base[lo:hi]
-        if with_sum:
-            with np.errstate(over="ignore", invalid="ignore"):
+    bounds = runs[:, :2].tolist()
+    with np.errstate(over="ignore", invalid="ignore"):  # the sum tells
+        for lo, first, stop in blocks.tolist():
+            hi = min(lo + BLOCK, n)
+            block = out[lo:hi]
+            if first < 0:
+                _gather(block, lo, hi, starts, origins, lengths, flat, d)
+            for r in range(first, stop):  # no runs for a gathered block
+                i, j = bounds[r]
+                np.matmul(shifted[r], basis[:, :j - i], out=out[i:j].T)
+            if base is not None:
+                block += base[lo:hi]
+            if with_sum:
                 total += float(np.add.reduce(block, axis=None))
     return (out, total) if with_sum else out
+
+
+def _runs(n: int, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The runs of samples inside one block and one stretch, for :func:`evaluate`.
+
+    Returns ``runs`` (R, 3): start, stop and stretch of each run, and
+    ``blocks`` (B, 3): each block's first sample and its runs
+    ``runs[first:stop]``, ``first = stop = -1`` for a block of more than
+    :data:`BLOCK_RUNS` stretches (evaluated per sample).
+    """
+    lo = np.arange(0, n, BLOCK)
+    hi = np.minimum(lo + BLOCK, n)
+    first = np.searchsorted(starts, lo, side="right") - 1
+    count = np.searchsorted(starts, hi - 1, side="right") - first
+    few = count <= BLOCK_RUNS
+    count = np.where(few, count, 0)
+    stop = np.cumsum(count)
+    begin = stop - count
+    owner = np.repeat(np.arange(len(lo)), count)
+    stretch = first[owner] + np.arange(len(owner)) - begin[owner]
+    ends = np.append(starts[1:], n)
+    runs = np.stack([np.maximum(lo[owner], starts[stretch]),
+                     np.minimum(hi[owner], ends[stretch]), stretch], axis=1)
+    blocks = np.stack([lo, np.where(few, begin, -1), np.where(few, stop, -1)], axis=1)
+    return runs, blocks
+
+
+def _gather(block, lo, hi, starts, origins, lengths, flat, d):
+    """One block that meets a knot: each sample's cubic, by Horner's rule."""
+    m = hi - lo
+    seg = np.searchsorted(starts, np.arange(lo, hi), side="right") - 1
+    u = np.arange(lo, hi, dtype=float)
+    u -= origins[seg]
+    u /= lengths[seg]
+    c = flat[seg].reshape(m, 4, d)
+    uu = u[:, None]
+    np.multiply(c[:, 3], uu, out=block)
+    block += c[:, 2]
+    block *= uu
+    block += c[:, 1]
+    block *= uu
+    block += c[:, 0]
 
 
 # ------------------------------------------------------- factor once, solve many
@@ -516,8 +613,12 @@ class LaplaceSystem:
     def __init__(self, points, indices, *, hard: bool = True, omega: float = 1.0,
                  weights: str = "uniform", ends: str = "keep", constraint_weights=None,
                  method: str = "auto", refine_from: int = REFINE_FROM,
-                 response: bool = True, _checked: bool = False):
-        points, indices = _checked_system(points, indices, ends, method, _checked)
+                 response: bool = True, _checked: bool | str = False):
+        points, indices = _checked_system(points, indices, ends, method, bool(_checked))
+        # _checked="shape": the values of ``points`` are not checked yet. The closed
+        # form's result is finite exactly when they are, so its own finiteness
+        # check covers them (no pass over the input); other paths check first.
+        self._finite = _checked != "shape"
         n = len(points)
         penalties = _penalties(hard, omega, constraint_weights, len(indices))
         self.weights = weights
@@ -535,6 +636,8 @@ class LaplaceSystem:
         self._banded: BandedLaplace | ReducedLaplace | None = None
         self.response: np.ndarray | None = None
         self._try_closed(method, response)
+        if self._closed is None:
+            self._require_finite()
         self._try_reduced(method)
         if self._closed is None and self._banded is None:
             self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties, ends,
@@ -609,7 +712,14 @@ class LaplaceSystem:
                 pass
         return self._banded_solve(shifts)
 
+    def _require_finite(self) -> None:
+        """Check the reference's values (InputError naming the row), once."""
+        if not self._finite:
+            check_points(self.points)
+            self._finite = True
+
     def _banded_solve(self, shifts):
+        self._require_finite()
         if self._banded is None:
             self._banded = BandedLaplace(*self.coefficients, self.knots, self.penalties,
                                          self.ends, refine_from=self.refine_from)
@@ -628,8 +738,10 @@ class LaplaceSystem:
             result = points + self.response @ shifts[self.order]
         elif self._closed is not None:
             try:
-                result, total = self._closed.displacement_and_sum(shifts[self.order],
-                                                                  base=points)
+                # Unchecked values: a non-finite one is reported below, without warnings.
+                with np.errstate(**({} if self._finite else {"all": "ignore"})):
+                    result, total = self._closed.displacement_and_sum(shifts[self.order],
+                                                                      base=points)
             except _Fallback:
                 result = points + self._banded_solve(shifts[self.order])
         else:
@@ -643,6 +755,7 @@ class LaplaceSystem:
             with np.errstate(over="ignore", invalid="ignore"):
                 total = np.add.reduce(result, axis=None)
         if not np.isfinite(total) and not np.isfinite(result).all():
+            self._require_finite()
             raise SolverError("the Laplacian solve produced non-finite values")
         return result
 

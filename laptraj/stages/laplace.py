@@ -118,10 +118,11 @@ def laplace(
         No constraint, an index out of range, duplicate indices, or too few
         constraints to fix the solution.
     """
-    points, indices, targets = check_problem(points, indices, targets, "laplace")
+    # The values of ``points`` are checked by the solve (see LaplaceSystem).
+    points, indices, targets = check_problem(points, indices, targets, "laplace", finite=False)
     system = LaplaceSystem(points, indices, hard=hard, omega=omega, weights=weights, ends=ends,
                            constraint_weights=constraint_weights, response=False,
-                           _checked=True)
+                           _checked="shape")
     return system.solve(targets)
 
 

@@ -6,12 +6,15 @@ parametrisation, exact arithmetic) and against each other.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from laptraj import InputError, LaplaceSystem, SolverError, laplace
+from laptraj.solvers import laplace as laplace_module
 from laptraj.solvers.banded import REFINE_FROM
 from laptraj.solvers.laplace import DENSE_KNOTS, ClosedForm
 from tests.exact import exact_laplace
@@ -361,3 +364,40 @@ def test_finiteness_checks_survive_sums_that_overflow():
     far = np.full((60, 2), -1.7e308)
     with pytest.raises(SolverError, match="non-finite values"):
         laplace(far, indices, np.full((2, 2), 1.7e308))
+
+
+@pytest.mark.parametrize(("block", "runs"), [(16, 8), (16, 1), (64, 0), (4, 8)])
+@pytest.mark.parametrize("hard", [True, False])
+def test_block_evaluation_matches_the_exact_optimum(block, runs, hard, monkeypatch):
+    # The cubics are evaluated in blocks, a block inside few stretches run by run
+    # (each run's cubic shifted to the run's start), others per sample. Small
+    # blocks put knots at, next to and between block boundaries.
+    monkeypatch.setattr(laplace_module, "BLOCK", block)
+    monkeypatch.setattr(laplace_module, "BLOCK_RUNS", runs)
+    n = 203
+    points = random_walk(n, 3, 9)
+    indices = np.array([0, 15, 16, 17, 40, 63, 64, 130, 131, 202])
+    targets = points[indices] + np.random.default_rng(3).normal(size=(len(indices), 3))
+    for ends in ("keep", "free"):
+        for subset in (indices, indices[1:-1], indices[[4]] if ends == "keep" else indices[4:6]):
+            options = dict(hard=hard, omega=20.0, ends=ends)
+            _, exact = exact_laplace(points, subset, targets[np.isin(indices, subset)],
+                                     **options)
+            result = laplace(points, subset, targets[np.isin(indices, subset)], **options)
+            assert relative(result, exact, points) < 1e-12
+
+
+@pytest.mark.parametrize("options", [{}, {"hard": False, "omega": 5.0}, {"weights": "scale"},
+                                     {"ends": "free"}], ids=["hard", "soft", "scale", "free"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("row", [0, 4, 5, 9])
+def test_a_non_finite_reference_is_named_without_warnings(options, bad, row):
+    # The closed form checks the reference's values through its result's sum
+    # (no pass over the input of its own); the message is the input check's.
+    points = random_walk(10, 2, 0)
+    points[row, 1] = bad
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        message = rf"^`points` contains a non-finite value in row {row}$"
+        with pytest.raises(InputError, match=message):
+            laplace(points, [0, 5, 9], np.zeros((3, 2)), **options)
