@@ -35,6 +35,7 @@ not depend on the targets.
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import numpy as np
@@ -199,6 +200,9 @@ class ClosedForm:
     ends : {"keep", "free"}
     """
 
+    #: The knot system as a dense matrix (small systems), else None.
+    dense: np.ndarray | None
+
     def __init__(self, n: int, knots: np.ndarray, penalties=None, ends: str = "keep"):
         self.n, self.knots, self.penalties, self.ends = n, knots, penalties, ends
         k = len(knots)
@@ -310,7 +314,7 @@ class ClosedForm:
                 rows = cols + o - u
                 ok = (rows >= 0) & (rows < size)
                 dense[rows[ok], cols[ok]] = self.bands[o, ok]
-            self.dense: np.ndarray | None = dense
+            self.dense = dense
             self.inverse = np.linalg.inv(dense)
         else:
             self.dense = None
@@ -739,7 +743,7 @@ class LaplaceSystem:
         elif self._closed is not None:
             try:
                 # Unchecked values: a non-finite one is reported below, without warnings.
-                with np.errstate(**({} if self._finite else {"all": "ignore"})):
+                with contextlib.nullcontext() if self._finite else np.errstate(all="ignore"):
                     result, total = self._closed.displacement_and_sum(shifts[self.order],
                                                                       base=points)
             except _Fallback:
