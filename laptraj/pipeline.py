@@ -12,7 +12,6 @@ the wrong type are errors. Command-line flags override the file.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -20,6 +19,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj._validate import check_points, check_targets, has_duplicates, sample_indices
 from laptraj._validate import constraint_weights as check_constraint_weights
 from laptraj.constraints import Resolved
@@ -31,7 +31,7 @@ from laptraj.stages import DEFAULT_STAGES, STAGES, EditState, Stage
 from laptraj.trajectory import Trajectory
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Pipeline:
     """An ordered list of stages with validated parameters."""
 
@@ -269,7 +269,7 @@ def run_stage(stage: Stage, params: Mapping[str, Any], state: EditState) -> Edit
     return out.replace(figures={}, reports=(*state.reports, report))
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class EditResult:
     """The result of :func:`edit`.
 

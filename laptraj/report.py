@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.errors import LaptrajWarning
 
 
@@ -62,7 +63,7 @@ def warning_text(message: Any) -> str:
     return " ".join(str(message).split())
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class StageReport:
     """What one stage did.
 

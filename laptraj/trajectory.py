@@ -13,6 +13,7 @@ import dataclasses
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.errors import InputError
 
 TIME_COLUMNS = ("t", "time")
@@ -94,7 +95,7 @@ def orientation_layout(columns, orientation=None, source: str = "input"):
     return tuple(names), False
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Trajectory:
     """An ordered list of samples.
 

@@ -9,18 +9,18 @@ own business (exact for hard constraints; soft ones are not met exactly).
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterator
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.errors import ConstraintError
 
 #: Relative slack of every check.
 RELATIVE = 1e-9
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Violation:
     """The worst miss of one kind: ``amount`` beyond the allowed, at ``sample``."""
 

@@ -12,8 +12,10 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+from laptraj._records import record
 
-@dataclasses.dataclass(frozen=True)
+
+@record(frozen=True)
 class Constraint:
     """One entry of ``constraints:``: a sample, and what holds there.
 
@@ -31,7 +33,7 @@ class Constraint:
     parts: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class ConstraintSet:
     """All constraints of one file, and the samples chosen for alignment."""
 

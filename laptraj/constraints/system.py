@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._records import record
+
 #: Kind names of the canonical blocks.
 POSITION = "position"
 BALL = "ball"
@@ -40,7 +42,7 @@ CANONICAL_KINDS = frozenset({POSITION, BALL, REGION, DIRECTION, BOUNDS, OBSTACLE
 GEOMETRIC_KINDS = CANONICAL_KINDS - {POSITION}
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Ball:
     """Sample ``index`` within ``radius`` of ``center``."""
 
@@ -50,7 +52,7 @@ class Ball:
     where: str
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Box:
     """A box ``lo <= p <= hi``: a region of sample ``index``, or the bounds (index -1)."""
 
@@ -60,7 +62,7 @@ class Box:
     where: str
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Direction:
     """``p[index+1] - p[index]`` is a non-negative multiple of the unit vector ``unit``."""
 
@@ -69,7 +71,7 @@ class Direction:
     where: str
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Obstacle:
     """A keep-out set: a sphere (``center``, ``radius``) or a box (``lo``, ``hi``)."""
 
@@ -112,7 +114,7 @@ class Obstacle:
         return float(self.distance(corner[None])[0])
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class System:
     """Constraints as arrays for one trajectory (the canonical form).
 

@@ -16,16 +16,16 @@ the line cap with it.
 
 from __future__ import annotations
 
-import dataclasses
 import io
 from typing import IO
 
+from laptraj._records import record
 from laptraj.errors import InputError
 
 CHUNK = 1 << 20
 
 
-@dataclasses.dataclass
+@record
 class Limits:
     """The caps for text inputs (module-wide; the command line may change them)."""
 

@@ -26,11 +26,12 @@ from typing import IO, Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.errors import InputError, MissingDependencyError
 from laptraj.trajectory import Trajectory
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class ReadOptions:
     """What a reader may need beyond the bytes.
 
@@ -61,7 +62,7 @@ class ReadOptions:
         return {"orientation": self.orientation, "normalize": self.normalize}
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
+@record(frozen=True, eq=False)
 class Loaded:
     """What a reader found: the trajectory, its format and what the writer needs."""
 
@@ -70,7 +71,7 @@ class Loaded:
     context: Any = None
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
+@record(frozen=True, eq=False)
 class Output:
     """What a writer writes.
 
@@ -140,7 +141,7 @@ Reader = Callable[[IO[bytes], str, ReadOptions], Loaded]
 Writer = Callable[[IO[bytes], Output, "int | None"], None]
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Format:
     """One registered file format.
 

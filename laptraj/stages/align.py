@@ -18,12 +18,12 @@ Degenerate correspondence sets never produce NaN:
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj._validate import check_points, sample_indices
 from laptraj.constraints.system import CANONICAL_KINDS
 from laptraj.errors import ConstraintError, InputError
@@ -33,7 +33,7 @@ from laptraj.stages.base import EditState, Param, Stage
 RANK_TOLERANCE = 1e-12
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Similarity:
     """A similarity transform ``p -> scale * rotation @ p + translation``.
 

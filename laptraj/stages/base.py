@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj._validate import check_fixed, check_problem  # noqa: F401 (re-exported)
 from laptraj.errors import InputError, excerpt
 from laptraj.report import StageReport
@@ -33,7 +34,7 @@ def _frozen(value: Any) -> np.ndarray:
     return array
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class EditState:
     """What flows from stage to stage.
 
@@ -131,7 +132,7 @@ class EditState:
         )
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Param:
     """One parameter of a stage.
 
@@ -203,7 +204,7 @@ class Param:
         return value
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Stage:
     """A named step of the edit pipeline."""
 

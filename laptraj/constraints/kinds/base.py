@@ -5,19 +5,19 @@ See :mod:`laptraj.constraints.kinds` for how to add one.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.constraints.spec import Constraint
 from laptraj.constraints.system import Builder, System
 from laptraj.constraints.values import check_dimension
 from laptraj.trajectory import Trajectory
 
 
-@dataclasses.dataclass
+@record
 class Context:
     """What a kind's ``compile`` sees while one file is resolved."""
 
@@ -36,7 +36,7 @@ class Context:
         return np.array(values, dtype=float)
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Kind:
     """One kind of constraint.
 

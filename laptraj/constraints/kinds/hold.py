@@ -15,11 +15,11 @@ the last pinned sample, and where the file says it).
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.constraints import values
 from laptraj.constraints.kinds.base import Context, Kind
 from laptraj.errors import ConstraintError, InputError
@@ -29,7 +29,7 @@ from laptraj.io.yamlfile import line_of
 JUNCTION = 2
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class Hold:
     """An executed prefix: samples ``0..until`` executed, ``0..pinned`` kept exactly."""
 
