@@ -19,7 +19,7 @@ from laptraj.batch import (
 )
 from laptraj.errors import InputError
 
-from .common import as_typed, check_not_same, command_errors, fail, one_line, pose_options
+from .common import Command, as_typed, check_not_same, command_errors, fail, one_line, pose_options
 from .ioopts import _columns, load_pipeline, precision_option
 from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
@@ -90,7 +90,7 @@ def check_summary_path(summary_path: str | None, input_dir: str, output_dir: str
                              f"{source}; choose another path")
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("input_dir", metavar="INPUT_DIR")
 @click.option("-o", "--output", "output_dir", metavar="OUTPUT_DIR", required=True,
               help="Output folder (created if needed); outputs keep their relative paths.")

@@ -35,6 +35,36 @@ def one_line(text: str) -> str:
 _CONTROL = re.compile(r"[\x00-\x1f\x7f]")
 
 
+class Command(click.Command):
+    """A command whose parser takes a short option (``-c``, ``-o``) straight to
+    the short-option matching.
+
+    click first looks every option up as a long one and, for a short one,
+    builds a "no such option" error with spelling suggestions (importing
+    difflib and the message catalogues, milliseconds of every run) before
+    matching it as a short option. The result is the same either way.
+    """
+
+    def make_parser(self, ctx: click.Context) -> Any:
+        parser = super().make_parser(ctx)
+        short = getattr(parser, "_short_opt", None)
+        long = getattr(parser, "_long_opt", None)
+        match_long = getattr(parser, "_match_long_opt", None)
+        match_short = getattr(parser, "_match_short_opt", None)
+        if not (isinstance(short, dict) and isinstance(long, dict) and callable(match_long)
+                and callable(match_short)):
+            return parser  # another click: its own matching
+
+        def match(opt: str, explicit_value: str | None, state: Any) -> None:
+            if opt in short and opt not in long:
+                match_short(opt if explicit_value is None else f"{opt}={explicit_value}", state)
+            else:
+                match_long(opt, explicit_value, state)
+
+        parser._match_long_opt = match
+        return parser
+
+
 def fail(message: str) -> click.ClickException:
     """A one-line ``Error: ...`` with exit status 1."""
     text = one_line(message)

@@ -18,7 +18,14 @@ from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
 from laptraj.stages import STAGES
 from laptraj.stages.align import Similarity
 
-from .common import check_named_scale, check_not_same, command_errors, format_value, source_name
+from .common import (
+    Command,
+    check_named_scale,
+    check_not_same,
+    command_errors,
+    format_value,
+    source_name,
+)
 from .ioopts import load_inputs, read_config_file
 from .stageopts import param_callback
 
@@ -216,7 +223,7 @@ def write_report(stream: IO[str], *, input_name: str, constraints_name: str, tra
     stream.write("\nRun times are wall-clock times of one run on this machine.\n")
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("trajectory", metavar="TRAJECTORY")
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE", required=True,
               help="Constraints file (YAML, or CSV with an 'index' column).")

@@ -9,6 +9,7 @@ import click
 from laptraj import job
 
 from .common import (
+    Command,
     check_not_same,
     check_report_path,
     command_errors,
@@ -22,7 +23,7 @@ from .ioopts import input_format_options, load_loaded, load_pipeline, precision_
 from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("trajectory", metavar="TRAJECTORY")
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",
               help="Constraints file (YAML, or CSV with an 'index' column).")

@@ -15,6 +15,7 @@ from laptraj.metrics import METRIC_KEYS, ORIGINAL_KEYS, compute_metrics
 from laptraj.pipeline import build_pipeline
 
 from .common import (
+    Command,
     check_named_scale,
     check_not_same,
     command_errors,
@@ -79,7 +80,7 @@ def write_metrics_json(stream: IO[str], metrics: dict[str, Any]) -> None:
 _KEYS_HELP = ", ".join(k for k in METRIC_KEYS if k not in ("duration", "derivatives"))
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("reference", metavar="REFERENCE")
 @click.argument("result", metavar="RESULT")
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",

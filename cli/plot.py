@@ -9,7 +9,7 @@ import click
 from laptraj.errors import InputError
 from laptraj.plot import figure_format, plot_trajectories, save_figure
 
-from .common import check_not_same, command_errors, hold_value, source_name
+from .common import Command, check_not_same, command_errors, hold_value, source_name
 from .ioopts import load_aligned, read_config_file, read_input, read_result
 from .stageopts import FloatList, param_callback
 
@@ -19,7 +19,7 @@ def result_label(path: str) -> str:
     return "stdin" if path == "-" else os.path.splitext(os.path.basename(path))[0]
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("reference", metavar="REFERENCE")
 @click.argument("results", metavar="RESULT [MORE ...]", nargs=-1, required=True)
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",

@@ -12,7 +12,7 @@ from laptraj.errors import ConstraintError, InputError, LaptrajError
 from laptraj.io.atomic import stdout_closed
 from laptraj.io.registry import Output
 
-from .common import command_errors, fail, source_name
+from .common import Command, command_errors, fail, source_name
 from .ioopts import load_loaded, load_pipeline, write_output
 from .stageopts import config_option, stage_options, stage_overrides, stages_option
 
@@ -20,7 +20,7 @@ from .stageopts import config_option, stage_options, stage_overrides, stages_opt
 REPLAN_KINDS = frozenset({"position", "hold"})
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("trajectory", metavar="TRAJECTORY")
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE", required=True,
               help="Constraints file: the constrained samples and their first targets "

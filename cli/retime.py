@@ -12,6 +12,7 @@ from laptraj.pipeline import build_pipeline
 from laptraj.retime import BOUNDARIES, METHODS
 
 from .common import (
+    Command,
     check_not_same,
     check_report_path,
     command_errors,
@@ -25,7 +26,7 @@ from .ioopts import input_format_options, load_loaded, precision_option, write_r
 from .stageopts import FloatList, check_effective, param_callback
 
 
-@click.command()
+@click.command(cls=Command)
 @click.argument("path", metavar="PATH")
 @click.option("-o", "--output", metavar="FILE", default="-", show_default=True,
               help="Output file; '-' writes to stdout.")
