@@ -91,3 +91,38 @@ def test_stage_choices_named_for_start_up_match_the_solvers():
 
     assert retime.METHODS == METHODS and retime.BOUNDARIES == BOUNDARIES
     assert arap.METHODS == ARAP_METHODS
+
+
+RECORDS_PROBE = """
+import dataclasses, json, sys
+from laptraj_cli.main import main
+sys.argv = ["laptraj", *{args!r}]
+try:
+    main()
+except SystemExit as exc:
+    code = exc.code or 0
+else:
+    code = 0
+compiled = sorted(
+    f"{{name}}.{{cls.__qualname__}}" for name, module in list(sys.modules.items())
+    if name.split(".")[0] in ("laptraj", "laptraj_cli")
+    for cls in vars(module).values()
+    if isinstance(cls, type) and dataclasses.is_dataclass(cls) and cls.__module__ == name
+    and not cls.__init__.__code__.co_filename.endswith("_records.py"))
+sys.stderr.write(json.dumps({{"code": code, "compiled": compiled,
+                             "difflib": "difflib" in sys.modules}}) + "\\n")
+"""
+
+
+def test_edit_defines_its_classes_without_compiling_methods(tmp_path):
+    # The dataclasses the command loads are laptraj._records records (methods
+    # shared, not compiled from source at import), and its short options (-c,
+    # -o) are matched without click's spelling suggestions (difflib).
+    probe = RECORDS_PROBE.format(args=[
+        "edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+        str(ROOT / "samples" / "jshape.constraints.yaml"), "--stages", "align,laplace",
+        "-o", str(tmp_path / "out.csv")])
+    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
+                          text=True, check=False, timeout=120)
+    result = json.loads(done.stderr.strip().splitlines()[-1])
+    assert result == {"code": 0, "compiled": [], "difflib": False}
