@@ -66,11 +66,7 @@ from laptraj.solvers.arap.lm import (
     _start,
     _stopped,
 )
-from laptraj.solvers.arap.normal import (
-    _MAX_DAMPING,
-    _damped_step,
-    _NormalEquations,
-)
+from laptraj.solvers.arap.normal import _MAX_DAMPING, _NormalEquations
 from laptraj.solvers.arap.objective import _reference_terms, _Report
 
 #: Relative cost decrease that counts as converged for a QP step (the
@@ -92,6 +88,7 @@ class _ConstrainedReport(_Report):
     """A constrained descent: :class:`_Report` plus the QP solves it made."""
 
     qp_solves: int = 0
+    clarabel_solves: int = 0
     constrained_steps: int = 0
 
 
@@ -143,17 +140,442 @@ def _jacobian(lin, cone=None, curvature=None):
     return J, r
 
 
-class _Stepper:
-    """The constrained QP step of the damped model at one iterate."""
+#: Changes of the working set an active-set solve may make before it gives
+#: the step to Clarabel instead.
+MAX_CHANGES = 60
 
-    def __init__(self, system, fixed: np.ndarray, clearance: float):
+@dataclasses.dataclass
+class _Rows:
+    """Linear rows ``vals . u[cols] >= rhs`` (``= rhs`` where ``equal``) in the step ``u``.
+
+    ``u`` is the step (n d,), sample-major; every row touches at most two
+    samples (``cols``, ``vals``: (m, 2 d); unused entries have value 0).
+    """
+
+    cols: np.ndarray
+    vals: np.ndarray
+    rhs: np.ndarray
+    equal: np.ndarray
+
+    @classmethod
+    def empty(cls, d: int) -> _Rows:
+        return cls(np.zeros((0, 2 * d), np.intp), np.zeros((0, 2 * d)), np.zeros(0),
+                   np.zeros(0, dtype=bool))
+
+    def join(self, *others: _Rows) -> _Rows:
+        parts = (self, *others)
+        return _Rows(*(np.concatenate([getattr(p, f) for p in parts])
+                       for f in ("cols", "vals", "rhs", "equal")))
+
+    def unique(self) -> _Rows:
+        """The rows without repeats (the same row once, with its largest right-hand side).
+
+        A segment's row with its nearest point at an end is that end's row.
+        """
+        if not len(self.rhs):
+            return self
+        zero = self.vals == 0
+        order = np.argsort(np.where(zero, np.iinfo(np.intp).max, self.cols), axis=1,
+                           kind="stable")
+        cols = np.take_along_axis(np.where(zero, 0, self.cols), order, axis=1)
+        vals = np.take_along_axis(self.vals, order, axis=1)
+        key = np.concatenate([cols.astype(float), vals, self.equal[:, None]], axis=1)
+        _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        rhs = np.full(len(first), -np.inf)
+        np.maximum.at(rhs, group.ravel(), self.rhs)
+        return _Rows(cols[first], vals[first], rhs, self.equal[first])
+
+    def values(self, u: np.ndarray) -> np.ndarray:
+        """``vals . u[cols]`` of every row."""
+        return np.einsum("mw,mw->m", self.vals, u[self.cols])
+
+
+def _pair_rows(i, j, a, b, rhs, d, held, equal=False) -> _Rows:
+    """Rows ``a[k] . u_{i[k]} + b[k] . u_{j[k]} >= rhs[k]``; held unknowns dropped (u = 0)."""
+    i, j = np.asarray(i, np.intp), np.asarray(j, np.intp)
+    c = np.arange(d)
+    cols = np.concatenate([i[:, None] * d + c, j[:, None] * d + c], axis=1)
+    vals = np.concatenate([np.asarray(a, float), np.asarray(b, float)], axis=1)
+    vals = np.where(held[cols], 0.0, vals)
+    return _Rows(cols, vals, np.asarray(rhs, float), np.full(len(rhs), equal))
+
+
+def _halfspace_rows(hs, points, held) -> _Rows:
+    """The half-spaces ``n . ((1 - t) p_i + t p_j) >= h`` as rows in the step from ``points``."""
+    d = points.shape[1]
+    other = hs.index if hs.other is None else hs.other
+    t = np.zeros(len(hs.index)) if hs.t is None else hs.t
+    rhs = hs.offsets - np.einsum("ij,ij->i", hs.normals, hs.points(points))
+    return _pair_rows(hs.index, other, (1 - t)[:, None] * hs.normals, t[:, None] * hs.normals,
+                      rhs, d, held)
+
+
+def _convex_rows(system, points, held) -> _Rows:
+    """Regions, bounds and directions as rows in the step from ``points`` (exact: linear)."""
+    n, d = points.shape
+    parts = [_Rows.empty(d)]
+    boxes = [(np.array([r.index]), r.lo, r.hi) for r in system.regions]
+    if system.bounds is not None:
+        boxes.append((np.arange(n), system.bounds.lo, system.bounds.hi))
+    eye = np.eye(d)
+    for idx, lo, hi in boxes:
+        i = np.repeat(idx, d)
+        e = np.tile(eye, (len(idx), 1))
+        p = points[idx].ravel()
+        zero = np.zeros_like(e)
+        parts.append(_pair_rows(i, i, e, zero, np.tile(lo, len(idx)) - p, d, held))
+        parts.append(_pair_rows(i, i, -e, zero, p - np.tile(hi, len(idx)), d, held))
+    for dr in system.directions:
+        i, j = dr.index, (dr.index + 1) % n
+        w = points[j] - points[i]
+        basis = _complement_of(dr.unit)  # (d, d - 1)
+        a = np.vstack([basis.T, dr.unit[None]])
+        ones = np.ones(d, np.intp)
+        rows = _pair_rows(i * ones, j * ones, -a, a, -(a @ w), d, held)
+        rows.equal[: d - 1] = True
+        parts.append(rows)
+    out = parts[0].join(*parts[1:])
+    keep = np.any(out.vals != 0, axis=1)  # a row on held samples only is met as it stands
+    return _Rows(out.cols[keep], out.vals[keep], out.rhs[keep], out.equal[keep])
+
+
+def _complement_of(u: np.ndarray) -> np.ndarray:
+    """An orthonormal basis ``(d, d - 1)`` of the directions perpendicular to ``u``."""
+    d = len(u)
+    q, _ = np.linalg.qr(np.column_stack([u, np.eye(d)]))
+    return q[:, 1:d]
+
+
+class _Factor:
+    """The damped model matrix's banded Cholesky factor, its solves cached by row."""
+
+    def __init__(self, factor: np.ndarray, step: np.ndarray):
+        self.factor, self.step = factor, step
+        self.columns: dict[bytes, np.ndarray] = {}
+
+    def unit_columns(self, index: int, d: int) -> np.ndarray:
+        """``H^-1 E^T`` (n d, d), ``E`` the coordinates of sample ``index``."""
+        from scipy.linalg import lapack
+
+        key = b"unit" + index.to_bytes(8, "little")
+        if key not in self.columns:
+            rhs = np.zeros((len(self.step), d), order="F")
+            rhs[index * d + np.arange(d), np.arange(d)] = 1.0
+            z, info = lapack.dpbtrs(self.factor, rhs)
+            if info != 0:
+                raise np.linalg.LinAlgError("dpbtrs failed")
+            self.columns[key] = z
+        return self.columns[key]
+
+    def solve_rows(self, rows: _Rows, which: np.ndarray) -> np.ndarray:
+        """``H^-1 c_k`` (n d, len(which)) for the rows ``which``."""
+        from scipy.linalg import lapack
+
+        keys = [rows.cols[k].tobytes() + rows.vals[k].tobytes() for k in which]
+        missing = [a for a, key in enumerate(keys) if key not in self.columns]
+        if missing:
+            rhs = np.zeros((len(self.step), len(missing)), order="F")
+            for col, a in enumerate(missing):
+                np.add.at(rhs[:, col], rows.cols[which[a]], rows.vals[which[a]])
+            z, info = lapack.dpbtrs(self.factor, rhs)
+            if info != 0:
+                raise np.linalg.LinAlgError("dpbtrs failed")
+            for col, a in enumerate(missing):
+                self.columns[keys[a]] = z[:, col]
+        return np.column_stack([self.columns[key] for key in keys]) if keys else \
+            np.zeros((len(self.step), 0))
+
+
+@dataclasses.dataclass(frozen=True)
+class _BallRow:
+    """A tolerance ball in the active set: its tangent row ``row`` (moved along), the
+    sample ``index``, ``offset = p_i - c`` at the iterate and the ``radius``."""
+
+    row: int
+    index: int
+    offset: np.ndarray
+    radius: float
+
+    def place(self, rows: _Rows, normal: np.ndarray) -> None:
+        """Make the row the tangent plane at the ball's point along ``normal`` (unit)."""
+        d = len(normal)
+        rows.vals[self.row, :d] = -normal
+        rows.vals[self.row, d:] = 0.0
+        rows.rhs[self.row] = float(normal @ self.offset) - self.radius
+
+
+def _equality_solve(factor: _Factor, rows: _Rows, work: np.ndarray, balls=()):
+    """The model's minimiser with the rows ``work`` held as equalities; ``(u, y)``.
+
+    ``u = u0 + Z y`` with ``Z = H^-1 C_W^T`` and ``(C_W Z) y = b_W - C_W u0``
+    (``u0`` the unconstrained step): the KKT conditions ``H u + g = C_W^T y``.
+    A ball whose tangent row is held is then held on its sphere exactly
+    (:func:`_on_spheres`). Raises LinAlgError when the rows are
+    (numerically) dependent.
+    """
+    u0 = factor.step
+    if not len(work):
+        return u0, np.zeros(0)
+    Z = factor.solve_rows(rows, work)
+    cols, vals = rows.cols[work], rows.vals[work]
+    S = np.einsum("aw,awb->ab", vals, Z[cols])
+    S = 0.5 * (S + S.T)
+    residual = rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols])
+    L = np.linalg.cholesky(S)
+    if np.min(np.diag(L)) ** 2 <= 1e-13 * np.max(np.diag(S)):
+        raise np.linalg.LinAlgError("dependent rows")
+    y = np.linalg.solve(L.T, np.linalg.solve(L, residual))
+    held = [b for b in balls if b.row in set(work.tolist())]
+    if held and min(y[np.searchsorted(work, b.row)] for b in held) > 0:
+        exact = _on_spheres(factor, rows, work, Z, y, held)
+        if exact is not None:
+            return exact
+    return u0 + Z @ y, y
+
+
+def _on_spheres(factor: _Factor, rows: _Rows, work, Z, y, held):
+    """The step with the linear rows of ``work`` tight and each ball of ``held`` on its sphere.
+
+    KKT: ``u = u0 + Z y + sum_b H^-1 E_b^T w_b`` (``E_b`` picks the ball's
+    sample, ``w_b = -nu_b n_b`` its force) with ``C u = b`` and
+    ``p + E_b u - c = -r w_b / |w_b|``: Newton's method on ``(y, w)`` from the
+    tangent rows' solution, quadratically convergent (the tangents' own
+    fixed point converges only linearly). The balls' rows are moved to the
+    tangents at the result. None if Newton does not converge.
+    """
+    u0 = factor.step
+    d = len(held[0].offset)
+    at = {int(k): a for a, k in enumerate(work)}
+    lin = [a for a, k in enumerate(work) if all(b.row != k for b in held)]
+    G = np.column_stack([Z[:, lin]] + [factor.unit_columns(b.index, d) for b in held])
+    cl, vl = rows.cols[work[lin]], rows.vals[work[lin]]
+    picks = [slice(b.index * d, (b.index + 1) * d) for b in held]
+    A = np.vstack([np.einsum("aw,awb->ab", vl, G[cl])] + [G[s] for s in picks])
+    r0 = np.concatenate([np.einsum("aw,aw->a", vl, u0[cl]) - rows.rhs[work[lin]]]
+                        + [b.offset + u0[s] for b, s in zip(held, picks, strict=True)])
+    linear = u0 + Z @ y
+    normals = []
+    for b, s in zip(held, picks, strict=True):
+        off = b.offset + linear[s]
+        normals.append(off / max(float(np.linalg.norm(off)), 1e-300))
+    z = np.concatenate([y[lin]] + [-y[at[b.row]] * v for b, v in zip(held, normals,
+                                                                       strict=True)])
+    z = _newton_on_spheres(A, r0, z, len(lin), [b.radius for b in held], d)
+    if z is None:
+        return None
+    k = len(lin)
+    y = y.copy()
+    y[lin] = z[:k]
+    for j, b in enumerate(held):
+        w = z[k + j * d: k + (j + 1) * d]
+        y[at[b.row]] = float(np.linalg.norm(w))
+        b.place(rows, -w / np.linalg.norm(w))
+    return u0 + G @ z, y
+
+
+def _sphere_residual(A, r0, z, k, radii, d):
+    """``F(z)`` of :func:`_on_spheres` and its Jacobian; None where a force vanishes."""
+    F = r0 + A @ z
+    J = A.copy()
+    for j, radius in enumerate(radii):
+        s = slice(k + j * d, k + (j + 1) * d)
+        w = z[s]
+        size = float(np.linalg.norm(w))
+        if size == 0:
+            return None
+        F[s] += radius * w / size
+        J[s, s] += (radius / size) * (np.eye(d) - np.outer(w, w) / size**2)
+    return F, J
+
+
+def _newton_on_spheres(A, r0, z, k, radii, d):
+    """Newton's method with backtracking on ``|F|`` for :func:`_on_spheres`; None: failed.
+
+    Converged: ``|F|`` at most 1e-15 of the problem's scale, or no longer
+    falling (rounding) below 1e-10 of it.
+    """
+    scale = max(float(np.abs(r0).max()), max(radii))
+    found = _sphere_residual(A, r0, z, k, radii, d)
+    for _ in range(40):
+        if found is None:
+            return None
+        F, J = found
+        size = float(np.abs(F).max())
+        if size <= 1e-15 * scale:
+            return z
+        try:
+            delta = np.linalg.solve(J, F)
+        except np.linalg.LinAlgError:
+            return None
+        t = 1.0
+        for _ in range(30):
+            trial = _sphere_residual(A, r0, z - t * delta, k, radii, d)
+            if trial is not None and float(np.abs(trial[0]).max()) < size:
+                break
+            if size <= 1e-10 * scale:  # at the rounding floor: Newton has converged
+                return z
+            t *= 0.5
+        else:
+            return None
+        z, found = z - t * delta, trial
+    return None
+
+
+def _balls_outside(rows: _Rows, u: np.ndarray, balls, work, tol: float) -> bool:
+    """Move each ball's row to the tangent at its sample where ``u`` takes that off the ball
+    (outside it; or off its sphere when the row is held). Whether a held row moved."""
+    moved = False
+    for b in balls:
+        d = len(b.offset)
+        off = b.offset + u[b.index * d: (b.index + 1) * d]
+        length = float(np.linalg.norm(off))
+        held = b.row in work
+        if length > b.radius + tol or (held and length < b.radius - tol):
+            b.place(rows, off / length)
+            moved = moved or held
+    return moved
+
+
+def _active_set(factor: _Factor, rows: _Rows, tol: float, start=(), balls=()):
+    """The exact minimiser of the damped model over the rows; ``(u, working set)`` or None.
+
+    A primal-dual active-set iteration: solve with the working set held as
+    equalities, drop the inequality with the most negative multiplier, else
+    add the most violated row, one change at a time. It ends at the QP's
+    KKT point (every row met to ``tol``, every multiplier non-negative,
+    the working rows tight), or gives up (None) after ``MAX_CHANGES``
+    changes or on dependent rows (degenerate corners; Clarabel takes over).
+    ``balls`` (:class:`_BallRow`): rows that stand for tolerance balls,
+    held on their spheres when in the working set and moved to the tangent
+    at the step's sample when it leaves the ball.
+    """
+    work = sorted(set(np.flatnonzero(rows.equal).tolist()) | set(start))
+    for _ in range(MAX_CHANGES):
+        idx = np.array(work, np.intp)
+        try:
+            u, y = _equality_solve(factor, rows, idx, balls)
+        except np.linalg.LinAlgError:
+            return None
+        free_sign = rows.equal[idx]
+        signed = np.where(free_sign, np.inf, y)
+        if len(idx) and signed.min() < -1e-12 * max(float(np.abs(y).max()), 1e-300):
+            work.remove(int(idx[int(np.argmin(signed))]))
+            continue
+        if _balls_outside(rows, u, balls, work, tol):
+            continue
+        slack = rows.values(u) - rows.rhs
+        slack[idx] = np.inf
+        worst = int(np.argmin(slack)) if len(slack) else -1
+        if worst < 0 or slack[worst] >= -tol:
+            return u, work
+        work = sorted(work + [worst])
+    return None
+
+
+class _Stepper:
+    """The constrained step of the damped model at one iterate (active set, or Clarabel)."""
+
+    def __init__(self, system, fixed: np.ndarray, clearance: float, n: int, d: int,
+                 extent: float):
         from laptraj.solvers import qp
 
         self.qp = qp
         self.system = system
+        self.convex = dataclasses.replace(system, obstacles=(), kinds=None)
         self.fixed = fixed
         self.clearance = clearance
+        self.held = np.zeros(n * d, dtype=bool)
+        self.held[(fixed[:, None] * d + np.arange(d)).ravel()] = True
+        self.tol = 1e-14 * extent
         self.active = [np.zeros(0, np.intp) for _ in system.obstacles]
+
+    def meets(self, points) -> bool:
+        """:func:`meets`, with exact segment distances only for segments that may be near."""
+        if not all(v.amount <= ACCEPT_SLACK * v.slack
+                   for v in worst(self.convex, points).values()):
+            return False
+        from laptraj.constraints.check import RELATIVE
+
+        clearance = self.system.clearance
+        for ob in self.system.obstacles:
+            near = np.flatnonzero(_lower_bounds(points, ob, self.system.closed) <= clearance)
+            if not len(near):
+                continue
+            dist = _segment_subset(points, ob, near, self.system.closed)[0]
+            slack = RELATIVE * max(clearance, _obstacle_size(ob))
+            if clearance - float(dist.min()) > ACCEPT_SLACK * slack:
+                return False
+        return True
+
+    def _halfspaces(self, at, last_step):
+        """The obstacles linearised at ``at`` (segments near them, and all linearised before)."""
+        from laptraj.solvers.obstacles import linearise
+
+        obstacles = self.system.obstacles
+        if not obstacles:
+            return None
+        n, d = at.shape
+        closed = self.system.closed
+        m = n if closed else n - 1
+        segments = []
+        for k, ob in enumerate(obstacles):
+            margin = self.clearance + max(_obstacle_size(ob), 4.0 * last_step)
+            near = np.union1d(np.flatnonzero(_lower_bounds(at, ob, closed) < margin),
+                              self.active[k])
+            dist, nearest, t = _segment_subset(at, ob, near, closed)
+            self.active[k] = np.union1d(self.active[k], near[dist < margin])
+            full = (np.full(m, np.inf), np.zeros((m, d)), np.zeros(m))
+            full[0][near], full[1][near], full[2][near] = dist, nearest, t
+            segments.append(full)
+        return linearise(at, obstacles, self.clearance, self.active, closed, segments)
+
+    def active_step(self, points, factor: _Factor, last_step):
+        """``(trial or None, QP solves, whether the active set decided)``.
+
+        The exact minimiser of the damped model under every constraint
+        (:func:`_active_set`), the obstacles linearised at ``points`` and,
+        when the result is not clear of them, again at the result (rows
+        added, at most ``RELINEARISE`` times), as :meth:`step` does.
+        """
+        n, d = points.shape
+        rows = _convex_rows(self.system, points, self.held)
+        balls = []
+        for ball in self.system.balls:
+            if self.held[ball.index * d]:
+                continue
+            off = points[ball.index] - ball.center
+            length = float(np.linalg.norm(off))
+            normal = off / length if length > 0 else np.eye(d)[0]
+            balls.append(_BallRow(len(rows.rhs), ball.index, off, ball.radius))
+            rows = rows.join(_Rows.empty(d).join(_pair_rows([ball.index], [ball.index],
+                                                            np.zeros((1, d)),
+                                                            np.zeros((1, d)), [0.0], d,
+                                                            self.held)))
+            balls[-1].place(rows, normal)
+        halfspaces = self._halfspaces(points, last_step)
+        if halfspaces is not None:
+            rows = rows.join(_halfspace_rows(halfspaces, points, self.held).unique())
+        work: list = []
+        for solves in range(1, RELINEARISE + 2):
+            found = _active_set(factor, rows, self.tol, work, balls)
+            if found is None:
+                return None, solves, False
+            u, work = found
+            trial = self._polished(points, points + u.reshape(n, d))
+            if self.meets(trial):
+                return trial, solves, True
+            if not self.system.obstacles:
+                return None, solves, True
+            rows = rows.join(_halfspace_rows(self._halfspaces(trial, last_step), points,
+                                             self.held).unique())
+        return None, RELINEARISE + 1, True
+
+    def _polished(self, points, trial):
+        from laptraj.solvers.constrained import polish
+
+        trial = polish(self.system, trial, self.fixed)
+        trial[self.fixed] = points[self.fixed]
+        return trial
 
     def _problem(self, points):
         qp, system = self.qp, self.system
@@ -163,22 +585,10 @@ class _Stepper:
                           balls=system.balls, regions=system.regions,
                           directions=system.directions, bounds=system.bounds)
 
-    def _halfspaces(self, at, last_step):
-        from laptraj.solvers.obstacles import _size, linearise, segment_distances
-
-        obstacles = self.system.obstacles
-        if not obstacles:
-            return None
-        for k, ob in enumerate(obstacles):
-            dist = segment_distances(at, ob, self.system.closed)[0]
-            margin = self.clearance + max(_size(ob), 4.0 * last_step)
-            self.active[k] = np.union1d(self.active[k], np.flatnonzero(dist < margin))
-        return linearise(at, obstacles, self.clearance, self.active, self.system.closed)
-
     def step(self, points, least_squares, last_step):
-        """A feasible trial point and the number of QP solves; None when none was found."""
+        """A feasible trial point from Clarabel and the number of QP solves; None when none
+        was found."""
         from laptraj.errors import ConstraintError, SolverError
-        from laptraj.solvers.constrained import polish
 
         problem = self._problem(points)
         at = points
@@ -191,14 +601,66 @@ class _Stepper:
             except (ConstraintError, SolverError):
                 return None, solves + 1
             solves += 1
-            trial = polish(self.system, trial, self.fixed)
-            trial[self.fixed] = points[self.fixed]
-            if meets(self.system, trial):
+            trial = self._polished(points, trial)
+            if self.meets(trial):
                 return trial, solves
             if not self.system.obstacles:
                 return None, solves
             at = trial
         return None, solves
+
+
+def _obstacle_size(ob) -> float:
+    """The radius of a ball around the obstacle's centre that contains it."""
+    if ob.shape == "sphere":
+        return float(ob.radius)
+    return 0.5 * float(np.linalg.norm(ob.hi - ob.lo))
+
+
+def _lower_bounds(points, ob, closed: bool) -> np.ndarray:
+    """A lower bound of every segment's distance to the obstacle (its enclosing ball's)."""
+    p1 = np.roll(points, -1, axis=0)
+    p0 = points
+    if not closed:
+        p0, p1 = p0[:-1], p1[:-1]
+    centre = ob.center if ob.shape == "sphere" else 0.5 * (ob.lo + ob.hi)
+    half = 0.5 * np.linalg.norm(p1 - p0, axis=1)
+    return np.linalg.norm(0.5 * (p0 + p1) - centre, axis=1) - half - _obstacle_size(ob)
+
+
+def _segment_subset(points, ob, idx, closed: bool):
+    """:func:`~laptraj.solvers.obstacles.segment_distances` of the segments ``idx`` only."""
+    from laptraj.solvers.obstacles import segment_distances
+
+    n, d = points.shape
+    if not len(idx):
+        return np.zeros(0), np.zeros((0, d)), np.zeros(0)
+    pairs = np.empty((2 * len(idx), d))
+    pairs[0::2] = points[idx]
+    pairs[1::2] = points[(idx + 1) % n]
+    dist, nearest, t = segment_distances(pairs, ob)
+    return dist[0::2], nearest[0::2], t[0::2]
+
+
+def _factored_step(band, grad, damping, u: int, work: np.ndarray):
+    """:func:`.normal._damped_step` keeping the factorization: ``(step, predicted, factor)``.
+
+    The same LAPACK calls as ``dpbsv`` (``dpbtrf``, ``dpbtrs``), so the same
+    step; ``(None, 0, None)`` when the damped matrix is not positive definite.
+    """
+    from scipy.linalg import lapack
+
+    np.copyto(work, band)
+    work[u] += damping.value * damping.weights
+    factor, info = lapack.dpbtrf(work, overwrite_ab=1)
+    if info != 0:
+        return None, 0.0, None
+    solution, info = lapack.dpbtrs(factor, -grad[:, None])
+    if info != 0 or not np.all(np.isfinite(solution)):
+        return None, 0.0, None
+    step = solution[:, 0]
+    predicted = float(-grad @ step + damping.value * (step * damping.weights) @ step)
+    return step, predicted, factor
 
 
 def _join(old, new):
@@ -218,7 +680,8 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
     terms = _reference_terms(reference)
     normal = _NormalEquations(n, d, free)
     margin = 1e-10 * max(system.clearance, 1e-300)
-    stepper = _Stepper(system, fixed, system.clearance + margin)
+    extent = max(float(np.max(np.ptp(start, axis=0))), 1e-300)
+    stepper = _Stepper(system, fixed, system.clearance + margin, n, d, extent)
     points = start.copy()  # (n, d)
     begin = _start(_columns(points), terms, sqrt_mu, normal)
     cost, fixed_part, floor = begin[0], begin[1], begin[5]
@@ -230,8 +693,9 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
     while report.iterations < max_iterations:
         lm.build()
         report.iterations += 1
-        step, predicted = _damped_step(lm.band, lm.grad, lm.damping, normal.u, normal.work)
-        trial, predicted, qp_step = lm.feasible_trial(step, predicted, report)
+        step, predicted, factor = _factored_step(lm.band, lm.grad, lm.damping, normal.u,
+                                                 normal.work)
+        trial, predicted, kind = lm.feasible_trial(step, predicted, factor, report)
         if trial is None:
             lm.damping.rejected()
             if lm.damping.value > _MAX_DAMPING:
@@ -239,7 +703,7 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
                 report.stop = "no feasible step lowers the cost beyond rounding"
                 break
             continue
-        if _stopped(report, lm.try_step(trial, predicted, qp_step, tolerance, report)):
+        if _stopped(report, lm.try_step(trial, predicted, kind, tolerance, report)):
             break
     report.cost = lm.cost
     return lm.points, report
@@ -278,35 +742,60 @@ class _ConstrainedDescent:
                                                                 None)
         self.damping.rescale(diag)
 
-    def feasible_trial(self, step, predicted, report):
-        """The model step if it meets the constraints, else the QP's; ``(trial or None,
-        predicted decrease, whether the QP made it)``."""
-        n, d = self.points.shape
-        points, damping = self.points, self.damping
-        trial = None
-        qp_step = False
-        if step is not None:
-            trial = points + step.reshape(n, d)
-            if not meets(self.system, trial):
-                trial = None
-        if trial is None:
-            # The unconstrained model step leaves the constraints: the QP.
-            cone = self.cone
-            J, r = _jacobian(self.lin, cone, self.curvature if cone is not None else None)
-            extent = self.extent
-            scale = extent * 1e-6 if step is None else float(np.abs(step).max())
-            ls = self.stepper.qp.LeastSquares(J, r, damping.value * damping.weights,
-                                              scale=max(scale, 1e-12 * extent))
-            trial, solves = self.stepper.step(points, ls, self.last_step)
-            report.qp_solves += solves
-            qp_step = True
-            if trial is not None:
-                move = trial - points
-                predicted = self.cost - ls.value(move) + float(
-                    (damping.value * damping.weights) @ (move.ravel() ** 2))
-        return trial, predicted, qp_step
+    def feasible_trial(self, step, predicted, factor, report):
+        """The model step if it meets the constraints, else the constrained model's minimiser.
 
-    def try_step(self, trial, predicted, qp_step, tolerance, report):
+        Returns ``(trial or None, predicted decrease, kind)``, ``kind`` the
+        step's maker: ``"model"`` (the unconstrained step), ``"active"`` (the
+        exact active-set QP) or ``"clarabel"`` (the interior-point QP, when
+        the active set gives up). No trial when the damped matrix is not
+        positive definite (in rounding; d >= 3 at tiny damping, where torsion
+        is free): the damping grows, as in :mod:`.lm`.
+        """
+        n, d = self.points.shape
+        points = self.points
+        if step is None:
+            return None, predicted, "model"
+        trial = points + step.reshape(n, d)
+        if self.stepper.meets(trial):
+            return trial, predicted, "model"
+        trial, solves, decided = self.stepper.active_step(points, _Factor(factor, step),
+                                                          self.last_step)
+        report.qp_solves += solves
+        if decided:
+            if trial is not None:
+                predicted = self._predicted(trial - points)
+            return trial, predicted, "active"
+        return self._clarabel_trial(step, report)
+
+    def _predicted(self, move):
+        """The decrease the undamped model predicts for ``move``: ``-2 g.u - u^T A u``."""
+        from scipy.linalg import blas
+
+        u = move.ravel()
+        Au = blas.dsbmv(self.normal.u, 1.0, self.band, u)
+        return float(-2.0 * (self.grad @ u) - u @ Au)
+
+    def _clarabel_trial(self, step, report):
+        """The constrained model's minimiser through Clarabel; as :meth:`feasible_trial`."""
+        points, damping = self.points, self.damping
+        cone = self.cone
+        J, r = _jacobian(self.lin, cone, self.curvature if cone is not None else None)
+        extent = self.extent
+        scale = extent * 1e-6 if step is None else float(np.abs(step).max())
+        ls = self.stepper.qp.LeastSquares(J, r, damping.value * damping.weights,
+                                          scale=max(scale, 1e-12 * extent))
+        trial, solves = self.stepper.step(points, ls, self.last_step)
+        report.qp_solves += solves
+        report.clarabel_solves += solves
+        predicted = 0.0
+        if trial is not None:
+            move = trial - points
+            predicted = self.cost - ls.value(move) + float(
+                (damping.value * damping.weights) @ (move.ravel() ** 2))
+        return trial, predicted, "clarabel"
+
+    def try_step(self, trial, predicted, kind, tolerance, report):
         """Take ``trial`` if it lowers the true cost; why the descent stops, or None."""
         move = trial - self.points
         parts = _cost_parts(_columns(trial), self.terms, self.sqrt_mu)[:3]
@@ -316,17 +805,17 @@ class _ConstrainedDescent:
             angle_rows = np.stack((-x[:1], x[:1] - y[:1], y[:1]), axis=1)
             shown = _cone_curvature(self.cone, self.terms, angle_rows, _columns(move))
         if parts[0] < self.cost:
-            return self._accept(trial, move, parts, predicted, qp_step, shown, tolerance,
+            return self._accept(trial, move, parts, predicted, kind, shown, tolerance,
                                 report)
-        return self._reject(predicted, qp_step, shown)
+        return self._reject(predicted, kind, shown)
 
-    def _accept(self, trial, move, parts, predicted, qp_step, shown, tolerance, report):
+    def _accept(self, trial, move, parts, predicted, kind, shown, tolerance, report):
         trial_cost, trial_fixed, trial_edges = parts
         decrease = self.cost - trial_cost
         self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
         self.points, self.cost, self.fixed_part, self.edges = (trial, trial_cost, trial_fixed,
                                                                trial_edges)
-        report.constrained_steps += qp_step
+        report.constrained_steps += kind != "model"
         self.last_step = float(np.abs(move).max())
         self.fresh = True
         if self.cone_on:
@@ -335,16 +824,16 @@ class _ConstrainedDescent:
         if variable <= 100.0 * self.floor:
             self.floor = float(np.sum(np.add(*_rounding(self.edges, self.terms, self.sqrt_mu,
                                                         self.magnitude))))
-        enough = max(tolerance, QP_TOLERANCE) if qp_step else tolerance
+        enough = max(tolerance, QP_TOLERANCE) if kind == "clarabel" else tolerance
         self.slow, _, stop = _accepted_stop(decrease, variable, self.floor, self.last_decrease,
                                             self.slow, enough)
         self.last_decrease = decrease
         return stop
 
-    def _reject(self, predicted, qp_step, shown):
+    def _reject(self, predicted, kind, shown):
         self.floor, noise = _cost_noise(self.edges, self.terms, self.sqrt_mu, self.magnitude,
                                         self.lin.r, self.cost)
-        if qp_step:
+        if kind == "clarabel":
             noise = max(noise, QP_TOLERANCE * self.cost)
         if predicted <= noise or self.damping.value > _MAX_DAMPING:
             return "no feasible step lowers the cost beyond rounding"
