@@ -247,11 +247,29 @@ def _complement_of(u: np.ndarray) -> np.ndarray:
 
 
 class _Factor:
-    """The damped model matrix's banded Cholesky factor, its solves cached by row."""
+    """The damped model ``H = A + lambda D`` (band ``band`` of bandwidth ``width``, the
+    damping ``shift``, gradient ``grad``), its banded Cholesky factor and the
+    unconstrained ``step``; solves with ``H`` cached by row."""
 
-    def __init__(self, factor: np.ndarray, step: np.ndarray):
+    def __init__(self, factor: np.ndarray, step: np.ndarray, band, width: int, shift, grad):
         self.factor, self.step = factor, step
+        self.band, self.width, self.shift, self.grad = band, width, shift, grad
         self.columns: dict[bytes, np.ndarray] = {}
+
+    def times(self, u: np.ndarray) -> np.ndarray:
+        """``H u`` (exact to rounding: the band itself, not the factor)."""
+        from scipy.linalg import blas
+
+        return blas.dsbmv(self.width, 1.0, self.band, u) + self.shift * u
+
+    def solve(self, v: np.ndarray) -> np.ndarray:
+        """``H^-1 v``."""
+        from scipy.linalg import lapack
+
+        z, info = lapack.dpbtrs(self.factor, v[:, None])
+        if info != 0:
+            raise np.linalg.LinAlgError("dpbtrs failed")
+        return z[:, 0]
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
         """``H^-1 E^T`` (n d, d), ``E`` the coordinates of sample ``index``."""
@@ -310,8 +328,11 @@ def _equality_solve(factor: _Factor, rows: _Rows, work: np.ndarray, balls=()):
     ``u = u0 + Z y`` with ``Z = H^-1 C_W^T`` and ``(C_W Z) y = b_W - C_W u0``
     (``u0`` the unconstrained step): the KKT conditions ``H u + g = C_W^T y``.
     A ball whose tangent row is held is then held on its sphere exactly
-    (:func:`_on_spheres`). Raises LinAlgError when the rows are
-    (numerically) dependent.
+    (:func:`_on_spheres`). At small damping ``H`` is nearly singular along
+    the similarity motions that eq 21 does not see, so ``u0`` and ``Z y``
+    cancel: the KKT residuals, computed with ``H`` itself, are corrected by
+    iterative refinement. Raises LinAlgError when the rows are (numerically)
+    dependent.
     """
     u0 = factor.step
     if not len(work):
@@ -320,17 +341,46 @@ def _equality_solve(factor: _Factor, rows: _Rows, work: np.ndarray, balls=()):
     cols, vals = rows.cols[work], rows.vals[work]
     S = np.einsum("aw,awb->ab", vals, Z[cols])
     S = 0.5 * (S + S.T)
-    residual = rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols])
     L = np.linalg.cholesky(S)
     if np.min(np.diag(L)) ** 2 <= 1e-13 * np.max(np.diag(S)):
         raise np.linalg.LinAlgError("dependent rows")
-    y = np.linalg.solve(L.T, np.linalg.solve(L, residual))
+
+    def schur(v):
+        return np.linalg.solve(L.T, np.linalg.solve(L, v))
+
+    y = schur(rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]))
+    u = u0 + Z @ y
     held = [b for b in balls if b.row in set(work.tolist())]
     if held and min(y[np.searchsorted(work, b.row)] for b in held) > 0:
         exact = _on_spheres(factor, rows, work, Z, y, held)
         if exact is not None:
-            return exact
-    return u0 + Z @ y, y
+            u, y = exact
+            vals = rows.vals[work]  # the balls' rows moved to their tangents
+            S = np.einsum("aw,awb->ab", vals, Z[cols])  # Z of the old rows: a preconditioner
+    return _refine(factor, rows, work, Z, u, y)
+
+
+def _refine(factor: _Factor, rows: _Rows, work, Z, u, y, rounds: int = 3):
+    """Iterative refinement of the KKT system ``H u - C^T y = -g``, ``C u = b`` of ``work``.
+
+    The residuals are computed with ``H`` itself (:meth:`_Factor.times`),
+    each correction with the factorization and the rows' current Schur
+    complement.
+    """
+    cols, vals = rows.cols[work], rows.vals[work]
+    Zw = factor.solve_rows(rows, work)
+    S = np.einsum("aw,awb->ab", vals, Zw[cols])
+    for _ in range(rounds):
+        Cty = np.zeros_like(u)
+        np.add.at(Cty, cols.ravel(), (vals * y[:, None]).ravel())
+        r1 = -factor.grad - factor.times(u) + Cty
+        r2 = rows.rhs[work] - np.einsum("aw,aw->a", vals, u[cols])
+        du0 = factor.solve(r1)
+        dy = np.linalg.solve(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
+        u = u + du0 + Zw @ dy
+        y = y + dy
+    del Z
+    return u, y
 
 
 def _on_spheres(factor: _Factor, rows: _Rows, work, Z, y, held):
@@ -436,40 +486,120 @@ def _balls_outside(rows: _Rows, u: np.ndarray, balls, work, tol: float) -> bool:
     return moved
 
 
+def _raise_row(factor: _Factor, rows: _Rows, u, work: list, y, p: int):
+    """Goldfarb and Idnani's step: add row ``p``, violated at the KKT point ``(u, work, y)``.
+
+    Its multiplier rises from 0 along the direction that keeps the working
+    rows tight and stationarity exact, until ``p`` is met (it joins the
+    working set) or an inequality's multiplier reaches 0 first (it leaves,
+    and the rise goes on). The dual objective rises at every step, so no
+    working set repeats. Returns ``(u, work, y, changes)``, or None when
+    ``p`` cannot be met (the rows are infeasible) or the rise takes
+    ``MAX_CHANGES`` changes.
+    """
+    zp = factor.solve_rows(rows, np.array([p]))[:, 0]
+    cp, vp = rows.cols[p], rows.vals[p]
+    cpp = float(vp @ zp[cp])
+    raised = 0.0
+    for changes in range(1, MAX_CHANGES + 1):
+        idx = np.array(work, np.intp)
+        r = np.zeros(0)
+        z = zp
+        if len(idx):
+            Z = factor.solve_rows(rows, idx)
+            S = np.einsum("aw,awb->ab", rows.vals[idx], Z[rows.cols[idx]])
+            r = np.linalg.solve(S, np.einsum("aw,aw->a", rows.vals[idx], zp[rows.cols[idx]]))
+            z = zp - Z @ r
+        cz = float(vp @ z[cp])
+        full = (rows.rhs[p] - float(vp @ u[cp])) / cz if cz > 1e-12 * cpp else np.inf
+        blocking = ~rows.equal[idx] & (r > 0)
+        ratios = np.where(blocking, y / np.where(blocking, r, 1.0), np.inf)
+        j = int(np.argmin(ratios)) if len(idx) else -1
+        partial = float(ratios[j]) if len(idx) else np.inf
+        t = min(full, partial)
+        if not np.isfinite(t):
+            return None
+        if np.isfinite(full):
+            u = u + t * z
+        y = y - t * r
+        raised += t
+        if full <= partial:
+            return u, work + [p], np.append(y, raised), changes
+        del work[j]
+        y = np.delete(y, j)
+    return None
+
+
 def _active_set(factor: _Factor, rows: _Rows, tol: float, start=(), balls=()):
     """The exact minimiser of the damped model over the rows; ``(u, working set)`` or None.
 
-    A primal-dual active-set iteration: solve with the working set held as
-    equalities, drop the inequality with the most negative multiplier, else
-    add the most violated row, one change at a time. It ends at the QP's
-    KKT point (every row met to ``tol``, every multiplier non-negative,
-    the working rows tight), or gives up (None) after ``MAX_CHANGES``
-    changes or on dependent rows (degenerate corners; Clarabel takes over).
+    Goldfarb and Idnani's dual active-set method (:func:`_raise_row`) from
+    the unconstrained step: the most violated row is added, one at a time,
+    until every row is met to ``tol``; equality rows join first and never
+    leave. It ends at the QP's KKT point (the working rows tight, every
+    inequality's multiplier non-negative), or gives up (None: Clarabel
+    takes over) on infeasible rows or after ``MAX_CHANGES`` changes.
     ``balls`` (:class:`_BallRow`): rows that stand for tolerance balls,
-    held on their spheres when in the working set and moved to the tangent
-    at the step's sample when it leaves the ball.
+    held on their spheres when in the working set (:func:`_on_spheres`, the
+    row moved to the tangent there) and moved to the tangent at the step's
+    sample when it leaves the ball; the method then goes on from the new
+    rows. ``start`` is unused (kept for the callers' warm starts).
     """
-    work = sorted(set(np.flatnonzero(rows.equal).tolist()) | set(start))
-    for _ in range(MAX_CHANGES):
+    del start
+    for k in np.flatnonzero(rows.equal):  # oriented so that each is added as violated
+        if float(rows.vals[k] @ factor.step[rows.cols[k]]) > rows.rhs[k]:
+            rows.vals[k], rows.rhs[k] = -rows.vals[k], -rows.rhs[k]
+    u, work, y = factor.step.copy(), [], np.zeros(0)
+    changes = 0
+    pending = list(np.flatnonzero(rows.equal))
+    while changes <= MAX_CHANGES:
+        if pending:
+            p = int(pending.pop(0))
+        else:
+            _balls_outside(rows, u, balls, work, tol)
+            slack = rows.values(u) - rows.rhs
+            slack[work] = np.inf
+            p = int(np.argmin(slack)) if len(slack) else -1
+            if p < 0 or slack[p] >= -tol:
+                found = _held_exactly(factor, rows, work, balls, tol)
+                if found is None:
+                    return None
+                if found[0] is not None:
+                    return found[0], work
+                u, y = found[1], found[2]
+                continue
+        step = _raise_row(factor, rows, u, list(work), y, p)
+        if step is None:
+            return None
+        u, work, y, made = step
+        changes += made
+    return None
+
+
+def _held_exactly(factor: _Factor, rows: _Rows, work: list, balls, tol: float):
+    """The working set's exact solution, balls on their spheres.
+
+    Returns ``(u, None, None)`` if it is the QP's optimum; ``(None, u, y)``
+    if the method goes on from there (the balls' rows moved, or rows left
+    whose multipliers turned negative once the balls sat on their spheres:
+    ``work`` shrinks in place); None if the rows are dependent.
+    """
+    while True:
         idx = np.array(work, np.intp)
         try:
             u, y = _equality_solve(factor, rows, idx, balls)
         except np.linalg.LinAlgError:
             return None
-        free_sign = rows.equal[idx]
-        signed = np.where(free_sign, np.inf, y)
-        if len(idx) and signed.min() < -1e-12 * max(float(np.abs(y).max()), 1e-300):
-            work.remove(int(idx[int(np.argmin(signed))]))
-            continue
-        if _balls_outside(rows, u, balls, work, tol):
-            continue
-        slack = rows.values(u) - rows.rhs
-        slack[idx] = np.inf
-        worst = int(np.argmin(slack)) if len(slack) else -1
-        if worst < 0 or slack[worst] >= -tol:
-            return u, work
-        work = sorted(work + [worst])
-    return None
+        signed = np.where(rows.equal[idx], np.inf, y) if len(idx) else y
+        if not len(idx) or signed.min() >= -1e-9 * max(float(np.abs(y).max()), 1e-300):
+            break
+        del work[int(np.argmin(signed))]
+    moved = _balls_outside(rows, u, balls, work, tol)
+    slack = rows.values(u) - rows.rhs
+    slack[idx] = np.inf
+    if not moved and (not len(slack) or slack.min() >= -tol):
+        return u, None, None
+    return None, u, np.where(rows.equal[idx], y, np.maximum(y, 0.0)) if len(y) else y
 
 
 class _Stepper:
@@ -759,8 +889,9 @@ class _ConstrainedDescent:
         trial = points + step.reshape(n, d)
         if self.stepper.meets(trial):
             return trial, predicted, "model"
-        trial, solves, decided = self.stepper.active_step(points, _Factor(factor, step),
-                                                          self.last_step)
+        model = _Factor(factor, step, self.band, self.normal.u,
+                        self.damping.value * self.damping.weights, self.grad)
+        trial, solves, decided = self.stepper.active_step(points, model, self.last_step)
         report.qp_solves += solves
         if decided:
             if trial is not None:
