@@ -350,17 +350,16 @@ def _equality_solve(factor: _Factor, rows: _Rows, work: np.ndarray, balls=()):
 
     y = schur(rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]))
     u = u0 + Z @ y
-    held = [b for b in balls if b.row in set(work.tolist())]
-    if held and min(y[np.searchsorted(work, b.row)] for b in held) > 0:
+    place = {int(k): a for a, k in enumerate(work)}
+    held = [b for b in balls if b.row in place]
+    if held and min(y[place[b.row]] for b in held) > 0:
         exact = _on_spheres(factor, rows, work, Z, y, held)
-        if exact is not None:
+        if exact is not None:  # the balls' rows are now their tangents there
             u, y = exact
-            vals = rows.vals[work]  # the balls' rows moved to their tangents
-            S = np.einsum("aw,awb->ab", vals, Z[cols])  # Z of the old rows: a preconditioner
-    return _refine(factor, rows, work, Z, u, y)
+    return _refine(factor, rows, work, u, y)
 
 
-def _refine(factor: _Factor, rows: _Rows, work, Z, u, y, rounds: int = 3):
+def _refine(factor: _Factor, rows: _Rows, work, u, y, rounds: int = 3):
     """Iterative refinement of the KKT system ``H u - C^T y = -g``, ``C u = b`` of ``work``.
 
     The residuals are computed with ``H`` itself (:meth:`_Factor.times`),
@@ -379,7 +378,6 @@ def _refine(factor: _Factor, rows: _Rows, work, Z, u, y, rounds: int = 3):
         dy = np.linalg.solve(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
         u = u + du0 + Zw @ dy
         y = y + dy
-    del Z
     return u, y
 
 
