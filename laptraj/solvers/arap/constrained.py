@@ -76,6 +76,12 @@ QP_TOLERANCE = 1e-9
 #: Re-linearisations of the obstacles at a step that is not clear.
 RELINEARISE = 3
 
+#: Damping (relative to Moré's scaling) below which an active-set solve that
+#: gives up is taken as a rejected step rather than handed to Clarabel: there
+#: the damped matrix's condition (similarity motions are free in eq 21) and
+#: not the rows is what stops it.
+ILL_CONDITIONED = 1e-12
+
 #: Fraction of the final check's slack that an accepted iterate may use.
 ACCEPT_SLACK = 0.1
 
@@ -143,6 +149,10 @@ def _jacobian(lin, cone=None, curvature=None):
 #: Changes of the working set an active-set solve may make before it gives
 #: the step to Clarabel instead.
 MAX_CHANGES = 60
+
+#: Rounds of moving the balls' rows to their tangents an active-set solve
+#: may make (each counts MAX_CHANGES // BALL_ROUNDS changes).
+BALL_ROUNDS = 6
 
 @dataclasses.dataclass
 class _Rows:
@@ -478,7 +488,8 @@ def _balls_outside(rows: _Rows, u: np.ndarray, balls, work, tol: float) -> bool:
         off = b.offset + u[b.index * d: (b.index + 1) * d]
         length = float(np.linalg.norm(off))
         held = b.row in work
-        if length > b.radius + tol or (held and length < b.radius - tol):
+        slack = tol + 1e-12 * b.radius  # the sphere's own rounding
+        if length > b.radius + slack or (held and length < b.radius - slack):
             b.place(rows, off / length)
             moved = moved or held
     return moved
@@ -565,6 +576,7 @@ def _active_set(factor: _Factor, rows: _Rows, tol: float, start=(), balls=()):
                 if found[0] is not None:
                     return found[0], work
                 u, y = found[1], found[2]
+                changes += MAX_CHANGES // BALL_ROUNDS
                 continue
         step = _raise_row(factor, rows, u, list(work), y, p)
         if step is None:
@@ -852,6 +864,7 @@ class _ConstrainedDescent:
         self.slow = 0
         self.last_decrease = math.inf
         self.last_step = 0.0
+        self.conditioned = 0.0  # a floor of the damping, see feasible_trial
         self.extent = max(float(np.max(np.ptp(points, axis=0))), 1e-300)
         self.lin: Any = None
         self.cone: Any = None
@@ -895,6 +908,13 @@ class _ConstrainedDescent:
             if trial is not None:
                 predicted = self._predicted(trial - points)
             return trial, predicted, "active"
+        if self.damping.value < ILL_CONDITIONED:
+            # The damped matrix is nearly singular along the similarity
+            # motions eq 21 does not see: the step is rejected and the
+            # damping grows, as for an indefinite matrix, and stays above
+            # this value for a while (halved at each accepted step).
+            self.conditioned = max(self.conditioned, 4.0 * self.damping.value)
+            return None, predicted, "model"
         return self._clarabel_trial(step, report)
 
     def _predicted(self, move):
@@ -942,6 +962,8 @@ class _ConstrainedDescent:
         trial_cost, trial_fixed, trial_edges = parts
         decrease = self.cost - trial_cost
         self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
+        self.damping.value = max(self.damping.value, self.conditioned)
+        self.conditioned *= 0.5
         self.points, self.cost, self.fixed_part, self.edges = (trial, trial_cost, trial_fixed,
                                                                trial_edges)
         report.constrained_steps += kind != "model"
