@@ -146,12 +146,12 @@ def _jacobian(lin, cone=None, curvature=None):
     return J, r
 
 
-#: Changes of the working set an active-set solve may make before it gives
-#: the step to Clarabel instead.
+#: Changes of the working set an active-set solve may make, beyond four per
+#: row the unconstrained step violates, before it gives the step up.
 MAX_CHANGES = 60
 
 #: Rounds of moving the balls' rows to their tangents an active-set solve
-#: may make (each counts MAX_CHANGES // BALL_ROUNDS changes).
+#: may make.
 BALL_ROUNDS = 6
 
 @dataclasses.dataclass
@@ -194,6 +194,13 @@ class _Rows:
         rhs = np.full(len(first), -np.inf)
         np.maximum.at(rhs, group.ravel(), self.rhs)
         return _Rows(cols[first], vals[first], rhs, self.equal[first])
+
+    def append(self, k: int) -> None:
+        """Append a copy of row ``k`` (in place)."""
+        self.cols = np.concatenate([self.cols, self.cols[k: k + 1]])
+        self.vals = np.concatenate([self.vals, self.vals[k: k + 1]])
+        self.rhs = np.concatenate([self.rhs, self.rhs[k: k + 1]])
+        self.equal = np.concatenate([self.equal, self.equal[k: k + 1]])
 
     def values(self, u: np.ndarray) -> np.ndarray:
         """``vals . u[cols]`` of every row."""
@@ -247,6 +254,30 @@ def _convex_rows(system, points, held) -> _Rows:
     out = parts[0].join(*parts[1:])
     keep = np.any(out.vals != 0, axis=1)  # a row on held samples only is met as it stands
     return _Rows(out.cols[keep], out.vals[keep], out.rhs[keep], out.equal[keep])
+
+
+def _step_rows(system, points, held, halfspaces=None):
+    """Every constraint's rows in the step from ``points`` and the balls' rows ``(rows, balls)``.
+
+    Regions, bounds and directions exactly (:func:`_convex_rows`), each
+    tolerance ball on a free sample by its tangent at ``points``
+    (:class:`_BallRow`), and the obstacles' ``halfspaces``, without repeats.
+    """
+    d = points.shape[1]
+    rows = _convex_rows(system, points, held)
+    balls = []
+    for ball in system.balls:
+        if held[ball.index * d]:
+            continue
+        off = points[ball.index] - ball.center
+        length = float(np.linalg.norm(off))
+        balls.append(_BallRow(len(rows.rhs), ball.index, off, ball.radius))
+        rows = rows.join(_pair_rows([ball.index], [ball.index], np.zeros((1, d)),
+                                    np.zeros((1, d)), [0.0], d, held))
+        balls[-1].place(rows, off / length if length > 0 else np.eye(d)[0])
+    if halfspaces is not None:
+        rows = rows.join(_halfspace_rows(halfspaces, points, held).unique())
+    return rows, balls
 
 
 def _complement_of(u: np.ndarray) -> np.ndarray:
@@ -481,7 +512,12 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
 
 def _balls_outside(rows: _Rows, u: np.ndarray, balls, work, tol: float) -> bool:
     """Move each ball's row to the tangent at its sample where ``u`` takes that off the ball
-    (outside it; or off its sphere when the row is held). Whether a held row moved."""
+    (outside it; or off its sphere when the row is held). Whether a held row moved.
+
+    A row not held keeps its old place as another row (a cut: every tangent
+    plane contains the ball), so that the rows only grow and the dual
+    active-set method keeps its monotone progress.
+    """
     moved = False
     for b in balls:
         d = len(b.offset)
@@ -490,6 +526,8 @@ def _balls_outside(rows: _Rows, u: np.ndarray, balls, work, tol: float) -> bool:
         held = b.row in work
         slack = tol + 1e-12 * b.radius  # the sphere's own rounding
         if length > b.radius + slack or (held and length < b.radius - slack):
+            if not held:  # the old tangent stays as a cut: the rows only grow
+                rows.append(b.row)
             b.place(rows, off / length)
             moved = moved or held
     return moved
@@ -559,9 +597,11 @@ def _active_set(factor: _Factor, rows: _Rows, tol: float, start=(), balls=()):
         if float(rows.vals[k] @ factor.step[rows.cols[k]]) > rows.rhs[k]:
             rows.vals[k], rows.rhs[k] = -rows.vals[k], -rows.rhs[k]
     u, work, y = factor.step.copy(), [], np.zeros(0)
-    changes = 0
+    changes = rounds = 0
     pending = list(np.flatnonzero(rows.equal))
-    while changes <= MAX_CHANGES:
+    # Each violated row joins about once; MAX_CHANGES more for the rest.
+    limit = MAX_CHANGES + 4 * int(np.count_nonzero(rows.values(u) < rows.rhs - tol))
+    while changes <= limit and rounds <= BALL_ROUNDS:
         if pending:
             p = int(pending.pop(0))
         else:
@@ -576,7 +616,7 @@ def _active_set(factor: _Factor, rows: _Rows, tol: float, start=(), balls=()):
                 if found[0] is not None:
                     return found[0], work
                 u, y = found[1], found[2]
-                changes += MAX_CHANGES // BALL_ROUNDS
+                rounds += 1
                 continue
         step = _raise_row(factor, rows, u, list(work), y, p)
         if step is None:
@@ -678,23 +718,8 @@ class _Stepper:
         added, at most ``RELINEARISE`` times), as :meth:`step` does.
         """
         n, d = points.shape
-        rows = _convex_rows(self.system, points, self.held)
-        balls = []
-        for ball in self.system.balls:
-            if self.held[ball.index * d]:
-                continue
-            off = points[ball.index] - ball.center
-            length = float(np.linalg.norm(off))
-            normal = off / length if length > 0 else np.eye(d)[0]
-            balls.append(_BallRow(len(rows.rhs), ball.index, off, ball.radius))
-            rows = rows.join(_Rows.empty(d).join(_pair_rows([ball.index], [ball.index],
-                                                            np.zeros((1, d)),
-                                                            np.zeros((1, d)), [0.0], d,
-                                                            self.held)))
-            balls[-1].place(rows, normal)
-        halfspaces = self._halfspaces(points, last_step)
-        if halfspaces is not None:
-            rows = rows.join(_halfspace_rows(halfspaces, points, self.held).unique())
+        rows, balls = _step_rows(self.system, points, self.held,
+                                 self._halfspaces(points, last_step))
         work: list = []
         for solves in range(1, RELINEARISE + 2):
             found = _active_set(factor, rows, self.tol, work, balls)
