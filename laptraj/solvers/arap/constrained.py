@@ -596,7 +596,8 @@ def _active_set(factor: _Factor, rows: _Rows, tol: float, start=(), balls=()):
     for k in np.flatnonzero(rows.equal):  # oriented so that each is added as violated
         if float(rows.vals[k] @ factor.step[rows.cols[k]]) > rows.rhs[k]:
             rows.vals[k], rows.rhs[k] = -rows.vals[k], -rows.rhs[k]
-    u, work, y = factor.step.copy(), [], np.zeros(0)
+    work: list[int] = []
+    u, y = factor.step.copy(), np.zeros(0)
     changes = rounds = 0
     pending = list(np.flatnonzero(rows.equal))
     # Each violated row joins about once; MAX_CHANGES more for the rest.
