@@ -7,6 +7,7 @@ for the imports of ``plot`` (matplotlib), ``retime`` (toppra) or ``batch``
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import errno
 import importlib
@@ -161,7 +162,36 @@ def main() -> None:  # pragma: no cover - console entry point (tested via subpro
             sys.stdout.flush()
     except OSError as exc:
         code = code or _stdout_failed(exc)
-    sys.exit(code)
+    exit_now(code)
+
+
+def exit_now(code: int | str | None) -> None:
+    """End the process as ``sys.exit(code)`` would, without tearing the interpreter down.
+
+    Freeing every module and object of numpy, click and laptraj at exit costs
+    about as much CPU as a sixth of the command's start-up, and a command has
+    nothing left to do then: its outputs are written and closed, stdout and
+    stderr are flushed here and the ``atexit`` handlers run here. While another
+    (non-daemon) thread runs, the normal exit waits for it.
+    """
+    threading = sys.modules.get("threading")
+    if threading is not None and any(
+            t.is_alive() and not t.daemon and t is not threading.main_thread()
+            for t in threading.enumerate()):
+        sys.exit(code)
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # sys.exit prints any other value and exits with status 1
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            print(code, file=sys.stderr)
+        status = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            stream.flush()
+    os._exit(status & 0xFF)
 
 
 if __name__ == "__main__":  # pragma: no cover

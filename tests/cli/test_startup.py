@@ -14,22 +14,22 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 HEAVY = ("scipy", "toppra", "matplotlib", "pyarrow", "dask", "clarabel", "rosbags", "numpy.ma")
 
+#: The command's own exit ends the process without tearing the interpreter down,
+#: after the atexit handlers: the probe reports from one.
 PROBE = """
-import json, sys
+import atexit, json, sys
 from laptraj_cli.main import main
 sys.argv = ["laptraj", *{args!r}]
-try:
-    main()
-except SystemExit as exc:
-    code = exc.code or 0  # click exits with None on success
-else:
-    code = 0
-heavy = sorted(m for m in sys.modules if m.split(".")[0] in {heavy!r} or m in {heavy!r})
-sys.stderr.write(json.dumps({{"code": code, "heavy": heavy}}) + "\\n")
+def report():
+    heavy = sorted(m for m in sys.modules if m.split(".")[0] in {heavy!r} or m in {heavy!r})
+    sys.stderr.write(json.dumps({{"heavy": heavy}}) + "\\n")
+atexit.register(report)
+main()
 """
 
 
@@ -37,7 +37,7 @@ def loaded(args, cwd) -> dict:
     probe = PROBE.format(args=list(args), heavy=HEAVY)
     done = subprocess.run([sys.executable, "-c", probe], cwd=cwd, capture_output=True,
                           text=True, check=False, timeout=120)
-    return json.loads(done.stderr.strip().splitlines()[-1])
+    return {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
 
 
 def test_edit_align_laplace_loads_no_scipy(tmp_path):
@@ -80,7 +80,7 @@ def test_edit_align_laplace_loads_only_what_it_runs(tmp_path):
               "-o", str(tmp_path / "out.csv")], heavy=DEFERRED)
     done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
                           text=True, check=False, timeout=120)
-    result = json.loads(done.stderr.strip().splitlines()[-1])
+    result = {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
     assert result == {"code": 0, "heavy": []}
 
 
@@ -94,23 +94,20 @@ def test_stage_choices_named_for_start_up_match_the_solvers():
 
 
 RECORDS_PROBE = """
-import dataclasses, json, sys
+import atexit, dataclasses, json, sys
 from laptraj_cli.main import main
 sys.argv = ["laptraj", *{args!r}]
-try:
-    main()
-except SystemExit as exc:
-    code = exc.code or 0
-else:
-    code = 0
-compiled = sorted(
-    f"{{name}}.{{cls.__qualname__}}" for name, module in list(sys.modules.items())
-    if name.split(".")[0] in ("laptraj", "laptraj_cli")
-    for cls in vars(module).values()
-    if isinstance(cls, type) and dataclasses.is_dataclass(cls) and cls.__module__ == name
-    and not cls.__init__.__code__.co_filename.endswith("_records.py"))
-sys.stderr.write(json.dumps({{"code": code, "compiled": compiled,
-                             "difflib": "difflib" in sys.modules}}) + "\\n")
+atexit.register(lambda: report())
+def report():
+    compiled = sorted(
+        f"{{name}}.{{cls.__qualname__}}" for name, module in list(sys.modules.items())
+        if name.split(".")[0] in ("laptraj", "laptraj_cli")
+        for cls in vars(module).values()
+        if isinstance(cls, type) and dataclasses.is_dataclass(cls) and cls.__module__ == name
+        and not cls.__init__.__code__.co_filename.endswith("_records.py"))
+    sys.stderr.write(json.dumps({{"compiled": compiled,
+                                 "difflib": "difflib" in sys.modules}}) + "\\n")
+main()
 """
 
 
@@ -124,5 +121,36 @@ def test_edit_defines_its_classes_without_compiling_methods(tmp_path):
         "-o", str(tmp_path / "out.csv")])
     done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
                           text=True, check=False, timeout=120)
-    result = json.loads(done.stderr.strip().splitlines()[-1])
+    result = {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
     assert result == {"code": 0, "compiled": [], "difflib": False}
+
+
+EXIT_PROBE = """
+import atexit, sys, threading, time
+from laptraj_cli.main import exit_now
+atexit.register(lambda: sys.stdout.write(" handler"))
+sys.stdout.write("pending")
+if {thread!r}:
+    def late():
+        time.sleep(0.2)
+        sys.stdout.write(" thread")
+    threading.Thread(target=late).start()
+exit_now({code!r})
+"""
+
+
+@pytest.mark.parametrize(("code", "status", "stderr"), [
+    (None, 0, ""), (0, 0, ""), (3, 3, ""), (True, 1, ""), (257, 1, ""), (-1, 255, ""),
+    ("Error: stop", 1, "Error: stop\n")])
+def test_exit_ends_as_sys_exit_would(code, status, stderr):
+    # Without tearing the interpreter down, but with the exit status, the message,
+    # the atexit handlers and the flushed output of sys.exit.
+    done = subprocess.run([sys.executable, "-c", EXIT_PROBE.format(code=code, thread=False)],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert (done.returncode, done.stdout, done.stderr) == (status, "pending handler", stderr)
+
+
+def test_exit_waits_for_a_running_thread():
+    done = subprocess.run([sys.executable, "-c", EXIT_PROBE.format(code=0, thread=True)],
+                          capture_output=True, text=True, timeout=60, check=False)
+    assert (done.returncode, done.stdout) == (0, "pending thread handler")
