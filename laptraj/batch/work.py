@@ -9,6 +9,7 @@ failure is in its :class:`~laptraj.batch.FileResult`.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import math
@@ -125,7 +126,14 @@ def _safe_output(job: Job) -> str:
     if not job.output_root:
         return job.output
     rel = os.path.relpath(job.output, job.output_root).replace(os.sep, "/")
-    return output_path(job.output_root, rel)
+    return output_path(job.output_root, rel, root_real=_real_root(job.output_root))
+
+
+@functools.lru_cache(maxsize=16)
+def _real_root(output_root: str) -> str:
+    """The resolved output folder, once per chunk of work (a batch locks it while it runs;
+    the entry points clear this cache, so a later batch resolves the folder anew)."""
+    return os.path.realpath(output_root)
 
 
 def _failed(job: Job, exc: BaseException | str, start: float) -> FileResult:
@@ -196,6 +204,7 @@ def process_file(
         return _failed(job, exc, time.perf_counter())
     options = {"precision": precision, "overwrite": overwrite, "orientation": orientation,
                "normalize": normalize}
+    _real_root.cache_clear()
     return _run_job(job, pipeline, options, {})
 
 
@@ -227,4 +236,5 @@ def process_chunk(jobs: Sequence[Job | tuple], config: Mapping[str, Any],
     except LaptrajError as exc:
         return [_failed(j, exc, time.perf_counter()) for j in todo]
     cache: dict[str, ConstraintSet] = {}
+    _real_root.cache_clear()
     return [_run_job(j, pipeline, options, cache) for j in todo]

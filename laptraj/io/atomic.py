@@ -82,7 +82,9 @@ def _straight_through(path: str) -> bool:
     return not stat.S_ISREG(mode) and not stat.S_ISDIR(mode)
 
 
+@functools.lru_cache(maxsize=64)
 def _name_max(folder: str) -> int:
+    """The file system's name length limit in ``folder`` (asked once per folder)."""
     try:
         return os.pathconf(folder, "PC_NAME_MAX")
     except (OSError, ValueError):

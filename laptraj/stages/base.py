@@ -97,8 +97,22 @@ class EditState:
                 object.__setattr__(self, name, _frozen(value))
 
     def replace(self, **changes: Any) -> EditState:
-        """Return a copy with some fields replaced."""
-        return dataclasses.replace(self, **changes)
+        """Return a copy with some fields replaced.
+
+        As :func:`dataclasses.replace`, but only the arrays given are frozen
+        again: the others are read-only already (a stage replaces fields
+        several times per run, thousands of times in a batch).
+        """
+        unknown = changes.keys() - _FIELDS
+        if unknown:
+            raise TypeError(f"EditState has no field {sorted(unknown)[0]!r}")
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        for name, value in changes.items():
+            if name in _ARRAY_FIELDS and value is not None:
+                value = _frozen(value)
+            object.__setattr__(new, name, value)
+        return new
 
     @classmethod
     def start(
@@ -235,3 +249,6 @@ class Stage:
             if p.name == name:
                 return p
         raise KeyError(name)
+
+
+_FIELDS = frozenset(f.name for f in dataclasses.fields(EditState))
