@@ -1,11 +1,12 @@
 """Laplacian editing under the whole constraint system.
 
 Convex kinds (tolerance balls, regions, bounds, directions) give the exact
-optimum of the Laplacian objective through :mod:`laptraj.solvers.qp`;
+optimum of the Laplacian objective through :mod:`laptraj.solvers.qp` (a
+banded interior-point method, Clarabel as its fallback);
 obstacles add sequential convex programming (:mod:`laptraj.solvers.obstacles`).
 ``closed`` uses the cycle Laplacian; a loop with position constraints only
 (exact or soft) is solved directly and exactly by
-:mod:`laptraj.solvers.cyclic_banded`, without Clarabel. A reference that already meets every
+:mod:`laptraj.solvers.cyclic_banded`. A reference that already meets every
 constraint is the optimum (objective 0) and is returned unchanged.
 """
 
@@ -82,7 +83,7 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
     if ends == "free" and system.closed:
         raise InputError("laplace: ends 'free' has no meaning on a closed path (closed: true)")
     fixed = system.indices if hard else np.zeros(0, np.intp)
-    figures: dict = {"solver": "clarabel (interior point)", "closed": bool(system.closed),
+    figures: dict = {"solver": "banded interior point", "closed": bool(system.closed),
                      "kinds": sorted(system.kinds)}
     meets = all(v.amount <= v.slack for v in worst(system, reference).values())
     if meets and np.array_equal(reference[system.indices], system.targets):
@@ -92,13 +93,13 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
     if system.closed and not (system.balls or system.regions or system.directions
                               or system.bounds is not None or system.obstacles):
         return _closed_positions(reference, system, a, b, hard, omega, figures)
-    qp.clarabel()
     problem = _problem(reference, system, a, b, hard, omega, ends)
     if system.obstacles:
         points = _solve_obstacles(problem, system, figures)
     else:
         points, info = qp.solve(problem)
-        figures.update(qp_iterations=info["iterations"], qp_status=info["status"])
+        figures.update(qp_iterations=info["iterations"], qp_status=info["status"],
+                       solver=info["solver"])
     points = polish(system, points, fixed)
     figures["objective"] = qp.objective(problem, points)
     if hard and len(fixed):

@@ -172,15 +172,14 @@ def test_all_samples_held_and_no_constraint():
     assert figures["unchanged"]
 
 
-def test_inequality_kinds_on_a_loop_stay_on_the_clarabel_path():
-    pytest.importorskip("clarabel")
+def test_inequality_kinds_on_a_loop_take_the_interior_point_path():
     P = loop(20)
     text = ("closed: true\nconstraints:\n  - {index: 2, position: [1.0, 1.0]}\n"
             "  - {index: 9, position: [0.0, 0.0], tolerance: 0.1}\n")
     system = resolve(read_constraints(io.StringIO(text), "c.yaml"),
                      Trajectory(("x", "y"), P, None))
     _, figures = laplace_constrained(P, system)
-    assert figures["solver"] == "clarabel (interior point)"
+    assert figures["solver"] == "banded interior point"
 
 
 def test_the_loop_edit_does_not_import_clarabel(tmp_path):

@@ -248,7 +248,7 @@ def test_accelerated_obstacle_iteration_reaches_the_plain_iterations_optimum(mon
         assert brute_clearance(X, ob) >= 0.1 - 1e-9 * 2
 
 
-def test_missing_solver_is_one_error_naming_the_install(monkeypatch):
+def test_convex_edit_needs_no_clarabel_and_its_fallback_names_the_install(monkeypatch):
     import sys
 
     from laptraj import InputError
@@ -256,8 +256,13 @@ def test_missing_solver_is_one_error_naming_the_install(monkeypatch):
     monkeypatch.setitem(sys.modules, "clarabel", None)
     P = wave()
     system = system_of(CONVEX, P)
+    points, figures = laplace_constrained(P, system)
+    assert figures["solver"] == "banded interior point"
+    assert all(v.amount <= v.slack for v in worst(system, points).values())
+    problem = qp.Problem(P, np.full(len(P), 0.5), np.full(len(P), 0.5),
+                         np.ones(len(P), dtype=bool), balls=system.balls)
     with pytest.raises(InputError, match=r"pip install 'laptraj\[constraints\]'"):
-        laplace_constrained(P, system)
+        qp.solve_clarabel(problem)
 
 
 def run_edit(tmp_path, constraints, stages, points=None):
