@@ -34,6 +34,11 @@ from laptraj.errors import ConstraintError, NotConvexError
 from laptraj.solvers import ipm
 
 INFEASIBLE = "the constraints cannot all be met at once"
+#: The normal equations (banded Cholesky, several times faster than the
+#: augmented LU) are used while ``eps * cond(M^T M)`` (estimated) is below
+#: this: each refinement step then gains three digits. With anchors only at
+#: the ends that is up to about 2500 samples.
+NORMAL_LIMIT = 1e-3
 
 
 @dataclasses.dataclass
@@ -294,15 +299,17 @@ def soft_rows(problem, cols: _Cols, c: float, scale: float) -> ipm.Rows:
 def ball_cones(problem, cols: _Cols, scale: float):
     """The balls' cones ``(cone columns (k, d), constants (k, d + 1))`` and equality rows.
 
-    A ball of radius 0 is the equality ``y_i = (c - P_i) / s``; a ball on a
-    held sample is checked and dropped.
+    A ball of radius 0 is the equality ``y_i = (c - P_i) / s`` (its row data
+    unscaled, as the other rows'); a ball on a held sample is checked and dropped.
     """
     P = problem.reference
     d = P.shape[1]
-    cone_cols, hc, eq = [], [], [[], [], [], []]
+    cone_cols: list = []
+    hc: list = []
+    eq: list = [[], [], [], []]
     for ball in problem.balls:
         i = ball.index
-        full = cols.sample_cols([i])[0]
+        full = cols.sample_cols(np.array([i]))[0]
         if not cols.free[full].any():
             miss = float(np.linalg.norm(P[i] + scale * cols.y_fixed[full] - ball.center))
             if miss > ball.radius + 1e-9 * max(ball.radius, scale):
@@ -310,7 +317,7 @@ def ball_cones(problem, cols: _Cols, scale: float):
                                       "tolerance ball)")
             continue
         if ball.radius <= 0:
-            for part, value in zip(eq, (full, np.ones(d), (ball.center - P[i]) / scale,
+            for part, value in zip(eq, (full, np.ones(d), ball.center - P[i],
                                         np.full(d, cols.pos[i])), strict=True):
                 part.append(value)
             continue
@@ -349,17 +356,48 @@ class Built:
     halfspace_kept: np.ndarray
 
 
-def build(problem, halfspaces=None, least_squares=None, sample_hessian=None,
-          order: np.ndarray | None = None) -> Built:
-    """The scaled banded cone QP of ``problem`` (see the module docstring)."""
-    from laptraj.solvers.banded import interleaved_order
-    from laptraj.solvers.qp import _length_scale, _ls_norm, g_norm
+def build(problem, halfspaces=None, least_squares=None, sample_hessian=None) -> Built:
+    """The scaled banded cone QP of ``problem`` (see the module docstring).
 
-    P = problem.reference
-    n = len(P)
+    Everything but the half-spaces is built once per Laplacian problem (kept
+    on the problem object, like :func:`laptraj.solvers.qp._rows`): every
+    right-hand side is proportional to ``1 / s``, so a solve with another
+    length scale ``s`` rescales them.
+    """
+    from laptraj.solvers.qp import _length_scale
+
     scale = _length_scale(problem, halfspaces)
     if least_squares is not None:
         scale = max(scale, float(least_squares.scale))
+    if least_squares is None and sample_hessian is None:
+        base = problem.__dict__.get("_banded")
+        if base is None:
+            base = problem.__dict__["_banded"] = _base(problem, None, None, scale)
+    else:
+        base = _base(problem, least_squares, sample_hessian, scale)
+    r = base.scale / scale
+    b = base.qp
+    cols = dataclasses.replace(base.cols, y_fixed=base.cols.y_fixed * r)
+    G = dataclasses.replace(b.G, rhs=b.G.rhs * r)
+    first, kept = len(G), np.zeros(0, dtype=bool)
+    if halfspaces is not None and len(halfspaces.index):
+        rows, kept = _reduce(cols, halfspace_rows(halfspaces, problem.reference, cols.pos),
+                             scale, "le")
+        G = _join([G, rows])
+    qp = dataclasses.replace(b, M=dataclasses.replace(b.M, rhs=b.M.rhs * r), q=b.q * r,
+                             E=dataclasses.replace(b.E, rhs=b.E.rhs * r), G=G, hc=b.hc * r,
+                             const=b.const * r * r)
+    return Built(qp, cols, scale, base.kappa * r * r, slice(first, len(G)), kept)
+
+
+def _base(problem, least_squares, sample_hessian, scale: float,
+          order: np.ndarray | None = None) -> Built:
+    """The cone QP of everything but the half-spaces at the length scale ``scale``."""
+    from laptraj.solvers.banded import interleaved_order
+    from laptraj.solvers.qp import _ls_norm, g_norm
+
+    P = problem.reference
+    n = len(P)
     if order is None and problem.closed:
         order = interleaved_order(n)
     cols = columns(problem, scale, order)
@@ -374,24 +412,20 @@ def build(problem, halfspaces=None, least_squares=None, sample_hessian=None,
         M, span = least_squares_rows(least_squares, cols, scale, np.sqrt(norm))
         if order is None and span.size and span.max() > 4:
             # Rows that wrap around a loop: its interleaved order makes them a band.
-            return build(problem, halfspaces, least_squares, sample_hessian,
-                         interleaved_order(n))
+            return _base(problem, least_squares, sample_hessian, scale, interleaved_order(n))
     Q, q, const = quadratic_terms(problem, cols, least_squares, sample_hessian, scale, kappa)
     cone_cols, hc, ball_zero = ball_cones(problem, cols, scale)
     dir_zero, dir_sign = direction_rows(problem.directions, P, cols.pos)
     box_zero, box_sign = box_rows(problem, cols.pos)
     E = _join([_reduce(cols, part, scale, "eq")[0] for part in (dir_zero, box_zero, ball_zero)])
-    signs = [_reduce(cols, part, scale, "le")[0] for part in (dir_sign, box_sign)]
-    first = sum(len(s) for s in signs)
-    kept = np.zeros(0, dtype=bool)
-    if halfspaces is not None and len(halfspaces.index):
-        rows, kept = _reduce(cols, halfspace_rows(halfspaces, P, cols.pos), scale, "le")
-        signs.append(rows)
-    G = _join(signs)
+    G = _join([_reduce(cols, part, scale, "le")[0] for part in (dir_sign, box_sign)])
     alpha = _alpha(problem, M, cols)
+    size = float(np.sqrt(np.mean(np.sum(M.vals**2, axis=1)))) if len(M) else 1.0
+    squared = np.finfo(float).eps * (2.0 * size / alpha) ** 2   # eps cond(M^T M)
     cone = ipm.ConeQP(cols.pos[np.flatnonzero(cols.free) // cols.d], M, Q, q, E, G,
-                      cone_cols, hc, alpha, const)
-    return Built(cone, cols, scale, kappa, slice(first, len(G)), kept)
+                      cone_cols, hc, alpha, const, normal=bool(squared <= NORMAL_LIMIT),
+                      refine=1 if squared <= 1e-4 else 2, cache={})
+    return Built(cone, cols, scale, kappa, slice(len(G), len(G)), np.zeros(0, dtype=bool))
 
 
 def _reduce(cols: _Cols, part, scale: float, kind: str):
@@ -448,7 +482,58 @@ def solve(problem, halfspaces=None, least_squares=None, sample_hessian=None):
 
 
 def check_convex(built: Built, sample_hessian) -> None:
-    """Raise :class:`NotConvexError` when the per-sample blocks make the objective non-convex."""
+    """Raise :class:`NotConvexError` when the per-sample blocks make the objective non-convex.
+
+    With the blocks' negative parts ``-U U^T`` split off (``U`` one column
+    per negative eigenvalue), the rest ``A = M^T M + Q + U U^T`` is positive
+    semidefinite, and ``A - U U^T`` is positive definite on the equality
+    rows' null space exactly when ``I - U^T X`` is, ``X`` the solution of
+    the equality-constrained system ``A X = U`` (the banded Newton system
+    without inequality terms, one right-hand side per column of ``U``):
+    a small dense test, with no normal equations.
+    """
+    cols, qpb = built.cols, built.qp
     blocks = np.asarray(sample_hessian[0], float)
-    if blocks.size and float(np.linalg.eigvalsh(blocks).min()) < 0:
-        raise NotConvexError("not yet")
+    n, d = cols.n, cols.d
+    idx = np.flatnonzero(cols.free.reshape(n, d).all(axis=1))
+    if not len(idx):
+        return
+    values, vectors = np.linalg.eigh(2.0 * built.kappa * built.scale**2 * blocks[idx])
+    tol = 1e-12 * max(float(np.abs(values).max()), 1e-300)
+    k_idx, e_idx = np.nonzero(values < -tol)
+    if not len(k_idx):
+        return
+    fc = cols.column[cols.sample_cols(idx)]
+    U = np.zeros((qpb.size, len(k_idx)))
+    U[fc[k_idx], np.arange(len(k_idx))[:, None]] = (
+        np.sqrt(-values[k_idx, e_idx])[:, None] * vectors[k_idx, :, e_idx])
+    X = _constrained_solve(qpb, U)
+    S = np.eye(len(k_idx)) - U.T @ X
+    smallest = float(np.linalg.eigvalsh(0.5 * (S + S.T)).min())
+    if not smallest > 1e-10:
+        raise NotConvexError(
+            "the quadratic objective is not convex: the per-sample curvature blocks outweigh "
+            f"the rest (the reduced Hessian's smallest relative eigenvalue is {smallest:.3g})")
+
+
+def _constrained_solve(qpb: ipm.ConeQP, U: np.ndarray) -> np.ndarray:
+    """``X`` with ``(M^T M + Q + U U^T) X + E^T Y = U``, ``E X = 0`` (banded, all columns)."""
+    qr, qc, qv = qpb.Q
+    k = U.shape[1]
+    nz = [np.flatnonzero(U[:, j]) for j in range(k)]
+    ur = np.concatenate([np.repeat(z, len(z)) for z in nz])
+    uc = np.concatenate([np.tile(z, len(z)) for z in nz])
+    uv = np.concatenate([np.outer(U[z, j], U[z, j]).ravel() for j, z in enumerate(nz)])
+    empty = ipm.Rows(np.zeros((0, 1), np.intp), np.zeros((0, 1)), np.zeros(0),
+                     np.zeros(0, np.intp))
+    plain = dataclasses.replace(qpb, Q=(np.concatenate([qr, ur]), np.concatenate([qc, uc]),
+                                        np.concatenate([qv, uv])),
+                                G=empty, cones=np.zeros((0, 1), np.intp),
+                                hc=np.zeros((0, 2)))
+    try:
+        kkt = ipm.NewtonSystem(plain)
+        kkt.factorise(np.zeros(0), np.zeros(0))
+    except ipm.BandedKKTError:
+        raise NotConvexError("the quadratic objective is not strictly convex (its Hessian "
+                             "without the constraints is singular)") from None
+    return kkt.solve(U, np.zeros((len(qpb.E), k)))[0]

@@ -34,6 +34,7 @@ O(n d^2) memory per iteration, with errors of the order of
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -41,7 +42,7 @@ from laptraj.errors import SolverError
 
 #: Feasibility and relative duality-gap tolerances of the scaled problem.
 FEAS_TOL = 1e-10
-GAP_TOL = 1e-11
+GAP_TOL = 1e-10
 MAX_ITERATIONS = 80
 #: Regularisation of the equality rows' block (relative), and refinement steps.
 DELTA = 1e-12
@@ -104,6 +105,12 @@ class ConeQP:
     hc: np.ndarray
     alpha: float
     const: float = 0.0
+    #: Use the normal equations (:class:`NormalSystem`) with this many refinement steps.
+    normal: bool = False
+    refine: int = 1
+    #: Parts of the Newton system that depend on ``M`` and ``Q`` only, kept
+    #: between solves of the same problem (shared by rescaled copies).
+    cache: dict | None = None
 
     @property
     def size(self) -> int:
@@ -189,7 +196,7 @@ class NewtonSystem:
         if len(cone_blocks):
             band += np.bincount(self.c_flat, cone_blocks.ravel(), minlength=size)
         self.band = band.reshape(self.shape)
-        work = self.band.copy()
+        work = band.reshape(self.shape).copy()
         work.flat[self.nu_diag] -= self.delta
         lu, piv, info = lapack.dgbtrf(work, self.kl, self.ku, overwrite_ab=1)
         if info != 0 or not np.isfinite(lu).all():
@@ -197,15 +204,16 @@ class NewtonSystem:
         self.lu, self.piv = lu, piv
 
     def solve(self, r_y: np.ndarray, r_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(dy, dnu)`` for the right-hand sides of the ``y`` and equality rows, refined."""
+        """``(dy, dnu)`` for the right-hand sides of the ``y`` and equality rows, refined
+        (one column each, or a matrix of columns)."""
         from scipy.linalg import lapack
 
-        b = np.zeros(self.m)
+        b = np.zeros((self.m,) + r_y.shape[1:])
         b[self.place[: self.N]] = r_y
         b[self.place[self.N + self.R:]] = r_e
         x, _ = lapack.dgbtrs(self.lu, self.kl, self.ku, b, self.piv)
         size = max(float(np.abs(b).max()), 1e-300)
-        for _ in range(REFINE if self.me else 1):
+        for _ in range(REFINE if self.me else 0):
             res = b - self.matvec(x)
             if float(np.abs(res).max()) <= 1e-15 * size:
                 break
@@ -216,12 +224,14 @@ class NewtonSystem:
 
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """The unregularised system times ``x`` (from its band)."""
-        out = np.zeros(self.m)
+        out = np.zeros(x.shape)
         m, off = self.m, self.kl + self.ku
+        band: np.ndarray = self.band  # type: ignore[assignment]
         for r in range(self.kl, self.shape[0]):
             o = r - off  # i - j
             lo, hi = max(0, -o), min(m, m - o)
-            out[lo + o:hi + o] += self.band[r, lo:hi] * x[lo:hi]
+            coef = band[r, lo:hi]
+            out[lo + o:hi + o] += coef[:, None] * x[lo:hi] if x.ndim == 2 else coef * x[lo:hi]
         return out
 
 
@@ -243,7 +253,7 @@ def _pairs(cols: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _jnorm2(u: np.ndarray) -> np.ndarray:
     """``u0^2 - ||u1||^2`` of every cone vector (factored: no cancellation near the boundary)."""
-    r = np.linalg.norm(u[:, 1:], axis=1)
+    r = np.sqrt(np.einsum("ij,ij->i", u[:, 1:], u[:, 1:]))
     return (u[:, 0] - r) * (u[:, 0] + r)
 
 
@@ -290,22 +300,28 @@ def _nt_scaling(s: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _cone_step(u: np.ndarray, du: np.ndarray) -> float:
-    """The largest ``t`` (up to inf) with ``u + t du`` in every cone (``u`` inside)."""
-    if not len(u):
-        return np.inf
-    a = _jnorm2(du)
-    b = 2.0 * (u[:, 0] * du[:, 0] - np.einsum("ij,ij->i", u[:, 1:], du[:, 1:]))
-    c = _jnorm2(u)
-    best = np.inf
-    for ak, bk, ck, u0, d0 in zip(a, b, c, u[:, 0], du[:, 0], strict=True):
-        roots = np.roots([ak, bk, ck]) if abs(ak) > 1e-300 else (
-            np.array([-ck / bk]) if bk < 0 else np.zeros(0))
-        roots = roots[np.isreal(roots)].real
-        roots = roots[roots > 0]
+    """The largest ``t`` (up to inf) with ``u + t du`` in every cone (``u`` inside).
+
+    The first positive root of ``f(t) = (u0 + t du0)^2 - ||u1 + t du1||^2``
+    (``f(0) > 0``), or where ``u0 + t du0`` reaches 0, in closed form (the
+    cones are few: plain floats).
+    """
+    best = math.inf
+    for ur, dr in zip(u.tolist(), du.tolist(), strict=True):
+        u0, d0 = ur[0], dr[0]
+        a = d0 * d0 - sum(x * x for x in dr[1:])
+        b = 2.0 * (u0 * d0 - sum(x * y for x, y in zip(ur[1:], dr[1:], strict=True)))
+        r = math.sqrt(sum(x * x for x in ur[1:]))
+        c = (u0 - r) * (u0 + r)
+        disc = b * b - 4.0 * a * c
         if d0 < 0:
-            roots = np.append(roots, -u0 / d0)
-        if len(roots):
-            best = min(best, float(roots.min()))
+            best = min(best, -u0 / d0)
+        if disc < 0:
+            continue
+        qv = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+        for root in (qv / a if a != 0 else math.inf, c / qv if qv != 0 else math.inf):
+            if root > 0:
+                best = min(best, root)
     return best
 
 
@@ -328,8 +344,12 @@ class Point:
     zc: np.ndarray
 
     def moved(self, step: Point, t: float) -> Point:
-        return Point(*(a + t * b for a, b in zip(dataclasses.astuple(self),
-                                                  dataclasses.astuple(step), strict=True)))
+        return Point(self.y + t * step.y, self.nu + t * step.nu, self.sl + t * step.sl,
+                     self.zl + t * step.zl, self.sc + t * step.sc, self.zc + t * step.zc)
+
+    def finite(self) -> bool:
+        return all(np.isfinite(v).all() for v in (self.y, self.nu, self.sl, self.zl, self.sc,
+                                                   self.zc))
 
 
 @dataclasses.dataclass
@@ -347,6 +367,8 @@ class _Scaling:
     def __init__(self, x: Point):
         self.wl = np.sqrt(x.sl / x.zl)
         self.laml = np.sqrt(x.sl * x.zl)
+        self.W: np.ndarray
+        self.Winv: np.ndarray
         self.W, self.Winv = _nt_scaling(x.sc, x.zc) if len(x.sc) else (
             np.zeros((0, 1, 1)), np.zeros((0, 1, 1)))
         self.lamc = np.einsum("kij,kj->ki", self.W, x.zc)
@@ -375,7 +397,7 @@ def _residuals(qp: ConeQP, x: Point):
     return (r_x, r_e, r_l, r_c), (dual, primal)
 
 
-def _newton(qp: ConeQP, kkt: NewtonSystem, sc: _Scaling, rhs) -> Point:
+def _newton(qp: ConeQP, kkt: NewtonSystem | NormalSystem, sc: _Scaling, rhs) -> Point:
     """The direction for right-hand sides ``(rx, re, rl, rc, rsl, rsc)``.
 
     Solves ``H dy + E^T dnu + G^T dz = rx``, ``E dy = re``, ``G dy + ds = rz``,
@@ -408,7 +430,7 @@ def _newton(qp: ConeQP, kkt: NewtonSystem, sc: _Scaling, rhs) -> Point:
     return Point(dy, dnu, dsl, dzl, dsc, dzc)
 
 
-def _start(qp: ConeQP, kkt: NewtonSystem) -> Point:
+def _start(qp: ConeQP, kkt: NewtonSystem | NormalSystem) -> Point:
     """CVXOPT's starting point: the Newton system with ``W = I``, slacks shifted inside.
 
     Solves ``H y + E^T nu + G^T z = -q_lin``, ``E y = e``, ``G y - z = h``
@@ -449,13 +471,24 @@ def _gap(x: Point) -> float:
 
 def _converged(qp: ConeQP, x: Point, res, sizes) -> bool:
     """Feasible to ``FEAS_TOL`` and the gap below ``GAP_TOL`` of the objective, each
-    relative to the size of the terms (as Clarabel measures them)."""
+    relative to the size of the terms (as Clarabel measures them).
+
+    The stationarity residual has a rounding floor of about ``eps |M^T| |M| |y|``
+    (a change of ``y`` in its last bit moves ``M^T M y`` by that much: for the
+    Laplacian ``||M||^2 ~ g^3``); at that floor it counts as met.
+    """
     r_x, r_e, r_l, r_c = res
     pres = max((float(np.abs(r).max()) for r in (r_e, r_l, r_c) if r.size), default=0.0)
+    if pres > FEAS_TOL * (1.0 + sizes[1]) or _gap(x) > GAP_TOL * max(1.0, abs(qp.value(x.y))):
+        return False
     dres = float(np.abs(r_x).max(initial=0.0))
-    value = abs(qp.value(x.y))
-    return (pres <= FEAS_TOL * (1.0 + sizes[1]) and dres <= FEAS_TOL * (1.0 + sizes[0])
-            and _gap(x) <= GAP_TOL * max(1.0, value))
+    if dres <= FEAS_TOL * (1.0 + sizes[0]):
+        return True
+    absM = np.abs(qp.M.vals)
+    terms = np.einsum("ij,ij->i", absM, np.abs(x.y)[qp.M.cols]) + np.abs(qp.M.rhs)
+    rounding = np.bincount(qp.M.cols.ravel(), (absM * terms[:, None]).ravel(),
+                           minlength=qp.size)
+    return bool(dres <= 10.0 * np.finfo(float).eps * float(rounding.max(initial=0.0)))
 
 
 def solve(qp: ConeQP) -> Result:
@@ -466,7 +499,8 @@ def solve(qp: ConeQP) -> Result:
     (iteration limit, a vanishing step, diverging multipliers: an infeasible
     or ill-posed problem).
     """
-    kkt = NewtonSystem(qp)
+    kkt: NewtonSystem | NormalSystem = (NormalSystem(qp) if qp.normal and not len(qp.E)
+                                        else NewtonSystem(qp))
     x = _start(qp, kkt)
     degree = len(x.sl) + len(x.sc)
     for iteration in range(1, MAX_ITERATIONS + 1):
@@ -474,19 +508,23 @@ def solve(qp: ConeQP) -> Result:
         if _converged(qp, x, res, sizes) or degree == 0 and iteration > 1:
             return Result(x, iteration - 1, "Solved")
         sc = _Scaling(x)
-        kkt.factorise(x.zl / x.sl, sc.cone_blocks())
-        step = _mehrotra(qp, kkt, sc, x, res, degree)
+        try:
+            kkt.factorise(x.zl / x.sl, sc.cone_blocks())
+            step = _mehrotra(qp, kkt, sc, x, res, degree)
+        except BandedKKTError:
+            return Result(x, iteration, "Singular")
         if step is None:
             return Result(x, iteration, "Stalled")
         x = step
-        if not all(np.isfinite(v).all() for v in dataclasses.astuple(x)):
+        if not x.finite():
             return Result(x, iteration, "NotFinite")
         if max(float(np.abs(x.zl).max(initial=0.0)), float(np.abs(x.zc).max(initial=0.0))) > 1e14:
             return Result(x, iteration, "Diverging")
     return Result(x, MAX_ITERATIONS, "MaxIterations")
 
 
-def _mehrotra(qp: ConeQP, kkt: NewtonSystem, sc: _Scaling, x: Point, res, degree: int):
+def _mehrotra(qp: ConeQP, kkt: NewtonSystem | NormalSystem, sc: _Scaling, x: Point, res,
+              degree: int):
     """One predictor-corrector step from ``x``; None when the step vanishes."""
     r_x, r_e, r_l, r_c = res
     if degree == 0:
@@ -520,7 +558,7 @@ def _mehrotra(qp: ConeQP, kkt: NewtonSystem, sc: _Scaling, x: Point, res, degree
 
 def _interior(x: Point) -> bool:
     """Every slack and dual strictly inside its cone."""
-    cones_in = all(float(np.min(u[:, 0] - np.linalg.norm(u[:, 1:], axis=1))) > 0
+    cones_in = all(float(np.min(u[:, 0])) > 0 and float(np.min(_jnorm2(u))) > 0
                    for u in (x.sc, x.zc) if len(u))
     return cones_in and bool(np.all(x.sl > 0) and np.all(x.zl > 0))
 
@@ -529,3 +567,111 @@ def _max_step(x: Point, d: Point) -> float:
     """The largest step keeping every slack and dual in its cone."""
     return min(_lin_step(x.sl, d.sl), _lin_step(x.zl, d.zl), _cone_step(x.sc, d.sc),
                _cone_step(x.zc, d.zc))
+
+
+def _normal_base(qp: ConeQP, place: np.ndarray):
+    """The lower band entries of ``M^T M + Q``: ``(offsets, columns, values, width)``."""
+    if qp.cache is not None and "normal" in qp.cache:
+        return qp.cache["normal"]
+    mi, mj = _pairs(qp.M.cols)
+    mv = (qp.M.vals[:, :, None] * qp.M.vals[:, None, :]).reshape(mi.shape)
+    qr, qc, qv = qp.Q
+    rows = place[np.concatenate([mi.ravel(), qr])]
+    cols = place[np.concatenate([mj.ravel(), qc])]
+    vals = np.concatenate([mv.ravel(), qv])
+    lower = rows >= cols
+    found = (rows[lower] - cols[lower], cols[lower], vals[lower],
+             int(np.max(np.abs(rows - cols), initial=0)))
+    if qp.cache is not None:
+        qp.cache["normal"] = found
+    return found
+
+
+class NormalSystem:
+    """The Newton system as normal equations ``(M^T M + Q + D) dy = r``, banded Cholesky.
+
+    Four times smaller and symmetric positive definite, so LAPACK's banded
+    Cholesky (``dpbtrf``) factorises it several times faster than the
+    augmented system's LU; but ``M^T M`` squares the condition number of
+    ``M``, so it is used only where ``eps * cond(M)^2`` is small
+    (:attr:`ConeQP.normal`), with iterative refinement against the
+    unsquared operator (products with ``M`` and ``M^T``). No equality rows.
+    """
+
+    def __init__(self, qp: ConeQP):
+        self.qp, self.N = qp, qp.size
+        order = np.argsort(qp.pos * (self.N + 1) + np.arange(self.N), kind="stable")
+        self.order = order
+        self.place = np.empty(self.N, dtype=np.intp)
+        self.place[order] = np.arange(self.N)
+        fixed = _normal_base(qp, self.place)
+        gi, gj = _pairs(qp.G.cols)
+        ci, cj = _pairs(qp.cones)
+        rows = self.place[np.concatenate([gi.ravel(), ci.ravel()])]
+        cols = self.place[np.concatenate([gj.ravel(), cj.ravel()])]
+        self.kd = int(max(np.max(np.abs(rows - cols), initial=0), fixed[3], 1))
+        if self.kd > MAX_BAND:
+            raise BandedKKTError(f"the normal equations are not banded (width {self.kd})")
+        lower = rows >= cols
+        flat = (rows - cols) * self.N + cols
+        size = (self.kd + 1) * self.N
+        self.base = np.bincount(fixed[0] * self.N + fixed[1], fixed[2], minlength=size)
+        k1 = gi.size
+        self.g_keep, self.c_keep = lower[:k1], lower[k1:]
+        self.g_flat, self.c_flat = flat[:k1][self.g_keep], flat[k1:][self.c_keep]
+        width = qp.G.vals.shape[1] if qp.G.vals.ndim == 2 else 0
+        self.g_prod = (qp.G.vals[:, :, None] * qp.G.vals[:, None, :]).reshape(
+            len(qp.G), width * width)
+        self.chol = None
+        self.d_lin = np.zeros(0)
+        self.blocks = np.zeros(0)
+
+    def factorise(self, d_lin: np.ndarray, cone_blocks: np.ndarray) -> None:
+        """Cholesky of ``M^T M + Q + G^T diag(d_lin) G`` plus the cones' blocks."""
+        from scipy.linalg import lapack
+
+        size = (self.kd + 1) * self.N
+        band = self.base.copy()
+        if len(d_lin):
+            band += np.bincount(self.g_flat, (self.g_prod * d_lin[:, None]).ravel()[self.g_keep],
+                                minlength=size)
+        if len(cone_blocks):
+            band += np.bincount(self.c_flat, cone_blocks.ravel()[self.c_keep], minlength=size)
+        chol, info = lapack.dpbtrf(band.reshape(self.kd + 1, self.N), lower=1, overwrite_ab=1)
+        if info != 0:
+            raise BandedKKTError(f"the normal equations are not positive definite "
+                                 f"(LAPACK dpbtrf info {info})")
+        self.chol, self.d_lin, self.blocks = chol, d_lin, cone_blocks
+
+    def operator(self, v: np.ndarray) -> np.ndarray:
+        """``(M^T M + Q + D) v`` without forming ``M^T M``."""
+        qp = self.qp
+        out = qp.M.transpose(qp.M.apply(v), self.N)
+        qr, qc, qv = qp.Q
+        if len(qv):
+            out += np.bincount(qr, qv * v[qc], minlength=self.N)
+        if len(self.d_lin):
+            out += qp.G.transpose(self.d_lin * qp.G.apply(v), self.N)
+        if len(self.blocks):
+            bv = np.einsum("kij,kj->ki", self.blocks, v[qp.cones])
+            out += np.bincount(qp.cones.ravel(), bv.ravel(), minlength=self.N)
+        return out
+
+    def solve(self, r_y: np.ndarray, r_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``dy`` for the right-hand side ``r_y``, with iterative refinement."""
+        from scipy.linalg import lapack
+
+        def back(r):
+            x, _ = lapack.dpbtrs(self.chol, r[self.order], lower=1)
+            return x[self.place]
+
+        x = back(r_y)
+        size = max(float(np.abs(r_y).max()), 1e-300)
+        for _ in range(self.qp.refine):
+            res = r_y - self.operator(x)
+            if float(np.abs(res).max()) <= 1e-14 * size:
+                break
+            x = x + back(res)
+        if not np.isfinite(x).all():
+            raise BandedKKTError("the normal equations' solution is not finite")
+        return x, np.zeros(0)
