@@ -35,10 +35,13 @@ from laptraj.solvers import ipm
 
 INFEASIBLE = "the constraints cannot all be met at once"
 #: The normal equations (banded Cholesky, several times faster than the
-#: augmented LU) are used while ``eps * cond(M^T M)`` (estimated) is below
-#: this: each refinement step then gains three digits. With anchors only at
-#: the ends that is up to about 2500 samples.
-NORMAL_LIMIT = 1e-3
+#: augmented LU) are used while ``eps * cond(M^T M)`` (estimated from the
+#: longest free stretch: pessimistic, the constraints' terms add to it) is
+#: below this, refined against the unsquared operator. Measured on the
+#: constraints benchmark's problem at n = 1e4 (estimate 0.37): the optimum
+#: agrees with Clarabel's to 1.9e-13 in objective (the augmented LU: 3.4e-12),
+#: 3x faster. Beyond it, or when the Cholesky fails, the augmented LU.
+NORMAL_LIMIT = 1.0
 
 
 @dataclasses.dataclass
@@ -424,7 +427,8 @@ def _base(problem, least_squares, sample_hessian, scale: float,
     squared = np.finfo(float).eps * (2.0 * size / alpha) ** 2   # eps cond(M^T M)
     cone = ipm.ConeQP(cols.pos[np.flatnonzero(cols.free) // cols.d], M, Q, q, E, G,
                       cone_cols, hc, alpha, const, normal=bool(squared <= NORMAL_LIMIT),
-                      refine=1 if squared <= 1e-4 else 2, cache={})
+                      refine=1 if squared <= 1e-4 else (2 if squared <= 1e-2 else 3),
+                      cache={})
     return Built(cone, cols, scale, kappa, slice(len(G), len(G)), np.zeros(0, dtype=bool))
 
 
@@ -458,10 +462,15 @@ def solve(problem, halfspaces=None, least_squares=None, sample_hessian=None):
     Raises :class:`ipm.BandedKKTError` when a Newton system cannot be used;
     ``info["status"]`` other than ``"Solved"`` says why the iteration stopped.
     """
+    from laptraj.solvers.blas_threads import one_blas_thread
+
     built = build(problem, halfspaces, least_squares, sample_hessian)
-    if sample_hessian is not None:
-        check_convex(built, sample_hessian)
-    result = ipm.solve(built.qp)
+    # The banded factorisations' tiny BLAS calls and the long dot products run
+    # far faster on one thread (laptraj.solvers.blas_threads).
+    with one_blas_thread():
+        if sample_hessian is not None:
+            check_convex(built, sample_hessian)
+        result = ipm.solve(built.qp)
     cols, s = built.cols, built.scale
     y = cols.y_fixed.copy()
     y[cols.free] = result.point.y

@@ -47,6 +47,8 @@ MAX_ITERATIONS = 80
 #: Regularisation of the equality rows' block (relative), and refinement steps.
 DELTA = 1e-12
 REFINE = 3
+#: Refine the normal equations' solves once the relative gap is below this.
+REFINE_GAP = 1e-4
 #: The widest band accepted (in unknowns): wider means the rows are not banded.
 MAX_BAND = 64
 
@@ -169,6 +171,7 @@ class NewtonSystem:
         self.delta = DELTA * max(float(np.abs(vals).max(initial=1.0)), 1.0)
         self.nu_diag = (self.kl + self.ku) * self.m + self.place[N + R:]
         self.lu = self.piv = self.band = None
+        self.refining = True
 
     def _constant(self, qp: ConeQP):
         """The entries that do not change: ``Q``, ``alpha M^T``, ``M``, ``-alpha I``, ``E``."""
@@ -281,22 +284,28 @@ def _nt_scaling(s: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     normalised scaling point (Vandenberghe 2010, section 4.2).
     """
     k, p = s.shape
-    ss, zz = np.sqrt(_jnorm2(s)), np.sqrt(_jnorm2(z))
-    sn, zn = s / ss[:, None], z / zz[:, None]
-    gamma = np.sqrt(0.5 * (1.0 + np.einsum("ij,ij->i", sn, zn)))
-    w = sn.copy()
-    w[:, 0] += zn[:, 0]
-    w[:, 1:] -= zn[:, 1:]
-    w /= 2.0 * gamma[:, None]
-    beta = np.sqrt(ss / zz)
-    outer = np.einsum("ki,kj->kij", w[:, 1:], w[:, 1:]) / (1.0 + w[:, 0])[:, None, None]
-    W = np.zeros((k, p, p))
-    W[:, 0, 0] = w[:, 0]
-    W[:, 0, 1:] = W[:, 1:, 0] = w[:, 1:]
-    W[:, 1:, 1:] = np.eye(p - 1) + outer
-    Winv = W.copy()
-    Winv[:, 0, 1:] = Winv[:, 1:, 0] = -w[:, 1:]
-    return W * beta[:, None, None], Winv / beta[:, None, None]
+    W = np.empty((k, p, p))
+    Winv = np.empty((k, p, p))
+    eye = np.eye(p - 1)
+    for j in range(k):
+        sj, zj = s[j], z[j]
+        ss = math.sqrt(float(_jnorm2(sj[None])[0]))
+        zz = math.sqrt(float(_jnorm2(zj[None])[0]))
+        sn, zn = sj / ss, zj / zz
+        gamma = math.sqrt(0.5 * (1.0 + float(sn @ zn)))
+        w = sn.copy()
+        w[0] += zn[0]
+        w[1:] -= zn[1:]
+        w /= 2.0 * gamma
+        beta = math.sqrt(ss / zz)
+        block = eye + np.outer(w[1:], w[1:]) / (1.0 + w[0])
+        W[j, 0, 0] = Winv[j, 0, 0] = w[0]
+        W[j, 0, 1:] = W[j, 1:, 0] = w[1:]
+        Winv[j, 0, 1:] = Winv[j, 1:, 0] = -w[1:]
+        W[j, 1:, 1:] = Winv[j, 1:, 1:] = block
+        W[j] *= beta
+        Winv[j] /= beta
+    return W, Winv
 
 
 def _cone_step(u: np.ndarray, du: np.ndarray) -> float:
@@ -494,13 +503,24 @@ def _converged(qp: ConeQP, x: Point, res, sizes) -> bool:
 def solve(qp: ConeQP) -> Result:
     """The optimum by Mehrotra's predictor-corrector (see the module docstring).
 
-    Raises :class:`BandedKKTError` when a Newton system cannot be factorised;
-    a result whose status is not ``Solved`` says why the iteration stopped
-    (iteration limit, a vanishing step, diverging multipliers: an infeasible
-    or ill-posed problem).
+    The normal equations first where :attr:`ConeQP.normal` allows them, the
+    augmented system when they fail. Raises :class:`BandedKKTError` when a
+    Newton system cannot be factorised; a result whose status is not
+    ``Solved`` says why the iteration stopped (iteration limit, a vanishing
+    step, diverging multipliers: an infeasible or ill-posed problem).
     """
-    kkt: NewtonSystem | NormalSystem = (NormalSystem(qp) if qp.normal and not len(qp.E)
-                                        else NewtonSystem(qp))
+    if qp.normal and not len(qp.E):
+        try:
+            result = _iterate(qp, NormalSystem(qp))
+        except BandedKKTError:
+            result = None
+        if result is not None and result.status == "Solved":
+            return result
+    return _iterate(qp, NewtonSystem(qp))
+
+
+def _iterate(qp: ConeQP, kkt: NewtonSystem | NormalSystem) -> Result:
+    """Mehrotra's iteration on the Newton systems ``kkt``."""
     x = _start(qp, kkt)
     degree = len(x.sl) + len(x.sc)
     for iteration in range(1, MAX_ITERATIONS + 1):
@@ -508,6 +528,8 @@ def solve(qp: ConeQP) -> Result:
         if _converged(qp, x, res, sizes) or degree == 0 and iteration > 1:
             return Result(x, iteration - 1, "Solved")
         sc = _Scaling(x)
+        # Early directions need no refinement: the residuals are recomputed exactly.
+        kkt.refining = _gap(x) <= REFINE_GAP * max(1.0, abs(qp.value(x.y)))
         try:
             kkt.factorise(x.zl / x.sl, sc.cone_blocks())
             step = _mehrotra(qp, kkt, sc, x, res, degree)
@@ -623,6 +645,8 @@ class NormalSystem:
         self.g_prod = (qp.G.vals[:, :, None] * qp.G.vals[:, None, :]).reshape(
             len(qp.G), width * width)
         self.chol = None
+        #: Refine the solves (the iteration turns it on as it nears the optimum).
+        self.refining = False
         self.d_lin = np.zeros(0)
         self.blocks = np.zeros(0)
 
@@ -667,7 +691,7 @@ class NormalSystem:
 
         x = back(r_y)
         size = max(float(np.abs(r_y).max()), 1e-300)
-        for _ in range(self.qp.refine):
+        for _ in range(self.qp.refine if self.refining else 0):
             res = r_y - self.operator(x)
             if float(np.abs(res).max()) <= 1e-14 * size:
                 break

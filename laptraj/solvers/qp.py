@@ -132,7 +132,43 @@ class Halfspaces:
         return (1 - self.t)[:, None] * P[self.index] + self.t[:, None] * P[self.other]
 
 
-def laplacian_operator(a, b, rows, closed: bool):
+class LaplacianOperator:
+    """The kept rows of the path or cycle Laplacian, applied with numpy (``L @ X``).
+
+    Row ``i`` is ``x_i - a_i x_{i-1} - b_i x_{i+1}`` (wrapped when
+    ``closed``; a missing neighbour at an open end has no term).
+    ``toarray()`` gives the dense matrix (for small checks). No sparse
+    matrices: the convex solves and their objectives need no scipy.sparse.
+    """
+
+    def __init__(self, a, b, rows, closed: bool):
+        self.a, self.b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        self.rows = np.flatnonzero(rows)
+        self.closed = closed
+        self.shape = (len(self.rows), len(self.a))
+
+    def __matmul__(self, x):
+        x = np.asarray(x, dtype=float)
+        n = len(self.a)
+        if self.closed:
+            prev, nxt = np.roll(x, 1, axis=0), np.roll(x, -1, axis=0)
+        else:
+            prev, nxt = np.zeros_like(x), np.zeros_like(x)
+            prev[1:], nxt[:-1] = x[:-1], x[1:]
+        shape = (n,) + (1,) * (x.ndim - 1)
+        out = x - self.a.reshape(shape) * prev - self.b.reshape(shape) * nxt
+        return out[self.rows]
+
+    def toarray(self) -> np.ndarray:
+        return self @ np.eye(len(self.a))
+
+
+def laplacian_operator(a, b, rows, closed: bool) -> LaplacianOperator:
+    """The (kept rows of the) path or cycle Laplacian as a :class:`LaplacianOperator`."""
+    return LaplacianOperator(a, b, rows, closed)
+
+
+def _laplacian_sparse(a, b, rows, closed: bool):
     """The (kept rows of the) path or cycle Laplacian as a sparse CSR matrix."""
     import scipy.sparse as sp
 
@@ -255,7 +291,7 @@ def _objective_rows(problem, least_squares, scale, norm_power, residual_power):
         M = sp.csr_matrix(least_squares.J) * (scale / root)
         return M, r / root, c_r, 1.0 / c_r**2, qdiag, q
     c_r = g**residual_power
-    L = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
+    L = _laplacian_sparse(problem.a, problem.b, problem.rows, problem.closed)
     LI = sp.kron(L, sp.identity(d), format="csr")
     w_r = g**norm_power / c_r**2
     if len(problem.soft):

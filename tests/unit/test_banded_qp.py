@@ -236,3 +236,17 @@ def test_sample_hessian_matches_clarabel_and_negative_curvature_is_refused():
         qp.solve(problem, sample_hessian=(strong, centers))
     with pytest.raises(NotConvexError):
         qp.solve_clarabel(problem, sample_hessian=(strong, centers))
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_laplacian_operator_matches_the_sparse_matrix(closed):
+    rng = np.random.default_rng(0)
+    n = 9
+    a = rng.uniform(0, 1, n)
+    rows = np.ones(n, dtype=bool)
+    rows[[0, 4]] = False
+    X = rng.standard_normal((n, 3))
+    dense = qp._laplacian_sparse(a, 1 - a, rows, closed).toarray()
+    L = qp.laplacian_operator(a, 1 - a, rows, closed)
+    np.testing.assert_allclose(L @ X, dense @ X, atol=1e-15)
+    np.testing.assert_array_equal(L.toarray(), dense)
