@@ -1,4 +1,9 @@
-"""The Laplacian objective under convex constraints, through Clarabel.
+"""The Laplacian objective under convex constraints.
+
+:func:`solve` uses laptraj's banded interior-point method
+(:mod:`laptraj.solvers.banded_qp`, :mod:`laptraj.solvers.ipm`); this module
+holds the problem's data types and, as its fallback, the same problem
+through Clarabel (:func:`solve_clarabel`), described below.
 
 Minimises ``||L (P' - P)||^2`` (over the kept rows; plus soft rows
 ``sum (omega w_c)^2 ||p'_c - c||^2``) subject to exact equality rows,
@@ -22,7 +27,7 @@ displacements, ``||J (P' - P) + r||^2 + sum diag (P' - P)^2`` (a
 solved under the same constraint rows by passing it to :func:`solve`.
 
 Clarabel is an optional dependency (``pip install 'laptraj[constraints]'``),
-imported only when a convex constraint is present.
+imported only when the banded method falls back to it.
 """
 
 from __future__ import annotations

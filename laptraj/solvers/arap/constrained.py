@@ -11,7 +11,7 @@ that keep every constraint:
   :mod:`.lm`: when ``x + u`` already meets every constraint (exactly,
   obstacles checked geometrically) it is also the constrained model's
   minimiser (to the obstacles' linearisation);
-- otherwise as a small sparse convex QP through Clarabel
+- otherwise as a small sparse convex QP (the banded interior-point method)
   (:func:`laptraj.solvers.qp.solve` with a :class:`~laptraj.solvers.qp.LeastSquares`
   objective): tolerance balls are second-order cones, regions and bounds
   boxes, directions exact rows, held samples eliminated, and every obstacle
