@@ -10,6 +10,7 @@ that are not active.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from laptraj.solvers import qp
 
@@ -84,20 +85,43 @@ def test_laplacian_halfspace_duals_satisfy_stationarity():
     check_stationarity(X, info, hs, lambda Y: qp.objective(problem, Y), free)
 
 
-def test_least_squares_halfspace_duals_satisfy_stationarity():
+@pytest.mark.parametrize("banded", [True, False])
+def test_least_squares_halfspace_duals_satisfy_stationarity(banded):
+    """A banded Jacobian by the banded solver, a scattered one by Clarabel."""
     import scipy.sparse as sp
 
     P, hs = halfspace_case()
     n, d = P.shape
     rng = np.random.default_rng(3)
-    J = sp.random(3 * n, n * d, density=0.05, random_state=4, format="csr")
-    J = J + sp.eye(3 * n, n * d)
-    r = rng.standard_normal(3 * n)
+    if banded:
+        offsets = range(-2 * d, 2 * d + 1)
+        J = sp.diags([rng.standard_normal(n * d) for _ in offsets], list(offsets),
+                     shape=(n * d, n * d), format="csr") + 3.0 * sp.eye(n * d)
+    else:
+        J = sp.random(3 * n, n * d, density=0.05, random_state=4, format="csr")
+        J = J + sp.eye(3 * n, n * d)
+    r = rng.standard_normal(J.shape[0])
     diag = rng.uniform(0.1, 1.0, n * d)
     ls = qp.LeastSquares(J, r, diag, scale=1.0)
     problem = qp.Problem(P, np.zeros(n), np.zeros(n), np.ones(n, dtype=bool))
-    X, info = qp.solve(problem, hs, least_squares=ls)
+    X, info = (qp.solve if banded else qp.solve_clarabel)(problem, hs, least_squares=ls)
+    assert info["solver"] == ("banded interior point" if banded else "clarabel")
     check_stationarity(X, info, hs, lambda Y: ls.value(Y - P), np.ones(n, dtype=bool))
+
+
+def test_clarabel_halfspace_duals_satisfy_stationarity():
+    P, hs = halfspace_case()
+    n = len(P)
+    a = np.full(n, 0.5)
+    a[0], a[-1] = 0.0, 1.0
+    fixed = np.array([0, n - 1])
+    problem = qp.Problem(P, a, 1 - a, np.ones(n, dtype=bool), fixed=fixed,
+                         fixed_targets=P[fixed] + [0.0, 0.5])
+    X, info = qp.solve_clarabel(problem, hs)
+    assert info["solver"] == "clarabel"
+    free = np.ones(n, dtype=bool)
+    free[fixed] = False
+    check_stationarity(X, info, hs, lambda Y: qp.objective(problem, Y), free)
 
 
 def test_no_halfspaces_gives_empty_duals():
