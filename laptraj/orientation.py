@@ -466,6 +466,7 @@ def _matrix_quaternion(m: np.ndarray) -> np.ndarray:
     trace = m[0, 0] + m[1, 1] + m[2, 2]
     pivots = (trace, m[0, 0], m[1, 1], m[2, 2])
     k = int(np.argmax(pivots))
+    q: tuple[float, ...]
     if k == 0:
         w = 0.5 * math.sqrt(1.0 + trace)
         f = 0.25 / w
