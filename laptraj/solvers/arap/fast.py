@@ -18,6 +18,7 @@ from laptraj.solvers.arap.geometry import (
     _columns,
     _dot,
     _Edges,
+    _edges,
     _perpendicular,
     _wrapped,
     _wrapped_columns,
@@ -31,7 +32,8 @@ from laptraj.solvers.arap.normal import (
     _Damping,
     _NormalEquations,
 )
-from laptraj.solvers.arap.objective import _cost_and_edges, _reference_terms, _Report, _Terms
+from laptraj.solvers.arap.objective import _reference_terms, _Report, _residuals, _Terms
+from laptraj.solvers.arap.planar import _planar_system
 
 #: relaxed-fast: a sample whose gradient, measured as the square root of its
 #: predicted cost decrease ``sqrt(sum g^2 / diag(J^T J))``, is below this
@@ -103,10 +105,12 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     gradient threshold that removes samples while the cost still falls
     freezes the chain's slow global modes (an absolute threshold of 1e-6
     ends at 5-230x the exact cost at the iteration limit; even 1e-8 of the
-    largest gradient doubles it on Worm), hence the tiny default. In vectorized form the active set
-    does not make an iteration cheaper; the savings are the single descent,
-    Gauss-Newton iterations and, for d >= 3, 2 unknowns per sample. The cost
-    gap to ``"relaxed"`` is reported by the tests and the benchmark.
+    largest gradient doubles it on Worm), hence the tiny default. In
+    vectorized form the active set does not make an iteration cheaper; the
+    savings are the single descent, Gauss-Newton iterations and, for d >= 3,
+    2 unknowns per sample. An iteration assembles the normal equations once,
+    from the residuals of the accepted trial (:func:`_restricted_system`).
+    The cost gap to ``"relaxed"`` is reported by the tests and the benchmark.
 
     With ``paper_rules=False`` only restriction 1 applies. ``closed``: a loop
     (terms at every sample, :mod:`laptraj.solvers.arap.cyclic`).
@@ -117,7 +121,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     k = 2 if reduce else d
     system = normal_equations(n, k, free, closed)
     points = _columns(start)
-    cost, edges = _cost_and_edges(system.columns(points), terms, sqrt_mu)
+    cost, edges, residuals = _cost_parts(system.columns(points), terms, sqrt_mu)
     report = _Report(cost=cost)
     if cost == 0.0 or not free.any():
         report.converged = True
@@ -129,8 +133,8 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     slow = 0
     while report.iterations < max_iterations:
         if fresh:
-            built = _restricted_system(system, edges, points, terms, sqrt_mu, reduce, closed,
-                                       free, active if paper_rules else None)
+            built = _restricted_system(system, (edges, residuals), points, terms, sqrt_mu,
+                                       reduce, closed, free, active if paper_rules else None)
             if built is None:
                 report.converged, report.stop = True, "no sample left to update"
                 break
@@ -146,11 +150,12 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
         if basis is not None:  # back from the 2 in-plane unknowns to d coordinates
             move = np.einsum("dkn,kn->dn", basis, move)
         trial = points + move
-        trial_cost, trial_edges = _cost_and_edges(system.columns(trial), terms, sqrt_mu)
+        trial_cost, trial_edges, trial_residuals = _cost_parts(system.columns(trial), terms,
+                                                               sqrt_mu)
         if trial_cost < cost:
             decrease = cost - trial_cost
             damping.accepted(decrease / predicted if predicted > 0 else 0.0)
-            points, cost, edges = trial, trial_cost, trial_edges
+            points, cost, edges, residuals = trial, trial_cost, trial_edges, trial_residuals
             fresh = True
             active = _moved_and_neighbours(updated, move, edges, closed)
             slow, stop = _fast_stop(decrease, cost, slow, tolerance)
@@ -167,16 +172,48 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     return points.T.copy(), report
 
 
-def _restricted_system(system, edges, points, terms, sqrt_mu, reduce, closed, free, active):
+def _cost_parts(columns: np.ndarray, terms: _Terms, sqrt_mu: float):
+    """The cost at ``columns``, its edges and its residuals (what :func:`_linearize`
+    reuses)."""
+    edges = _edges(columns, terms.tol)
+    residuals = _residuals(edges.units[:, :-1], edges.lengths[:-1], edges.units[:, 1:],
+                           edges.lengths[1:], terms, sqrt_mu)
+    theta, s, _ = residuals
+    return float(np.dot(theta, theta) + np.dot(s, s)), edges, residuals
+
+
+def _restricted_system(system, at, points, terms, sqrt_mu, reduce, closed, free, active):
     """The normal equations on the samples to update (restrictions 1-3), or None when
-    there are none: ``(updated, basis, band, grad, diag)``."""
-    lin, g, basis = _gradients(edges, points, terms, sqrt_mu, reduce, closed)
-    updated = _to_update(system, g, lin.r, free, active)
+    there are none: ``(updated, basis, band, grad, diag)``. ``at``: the edges and
+    residuals at ``points``."""
+    system.set_free(free)
+    basis, band, grad, diag = _gauss_newton(system, at, points, terms, sqrt_mu, reduce, closed)
+    updated = _to_update(system, grad, diag, free, active)
     if not updated.any():
         return None
-    system.set_free(updated)
-    band, grad, diag = system.assemble(g, lin.r)
+    if not np.array_equal(updated, free):
+        # The samples not updated are held: identity rows and columns in the
+        # same band (exactly the band assembled with only ``updated`` free).
+        system.set_free(updated)
+        system._hold_fixed(band, grad, diag)
     return updated, basis, band, grad, diag
+
+
+def _gauss_newton(system, at, points, terms, sqrt_mu, reduce, closed):
+    """``(basis, band, grad, diag)``: the Gauss-Newton system at ``points`` with the
+    system's free samples. Without the plane restriction (d <= 2) from the
+    gradients on the edges (:meth:`~._NormalEquations.assemble_edges`; 2-D open
+    paths straight from the residuals, :func:`._planar_system`); in d > 2 from
+    the gradients in the plane bases (``basis``, else None)."""
+    edges, residuals = at
+    if not reduce and system.open_path and system.k == 2:
+        _, band, grad, diag = _planar_system(edges, terms, sqrt_mu, False, system, residuals)
+        return None, band, grad, diag
+    if not reduce:
+        lin = _linearize(edges, terms, sqrt_mu, residuals=residuals)
+        return None, *system.assemble_edges(lin.x, lin.y, lin.r)
+    lin, g, basis = _gradients(at, points, terms, sqrt_mu, reduce, closed)
+    return basis, *system.assemble(g, lin.r)
 
 
 def _fast_stop(decrease: float, cost: float, slow: int, tolerance: float):
@@ -189,12 +226,13 @@ def _fast_stop(decrease: float, cost: float, slow: int, tolerance: float):
     return slow, None
 
 
-def _gradients(edges: _Edges, points: np.ndarray, terms: _Terms, sqrt_mu: float, reduce: bool,
+def _gradients(at: tuple, points: np.ndarray, terms: _Terms, sqrt_mu: float, reduce: bool,
                closed: bool = False):
-    """``(lin, g, basis)``: eq 21 linearized at ``points`` (d, n), its per-sample
-    gradient blocks and, when ``reduce`` (d > 2), the plane bases (restriction
-    1) that ``g`` is expressed in (else None)."""
-    lin = _linearize(edges, terms, sqrt_mu)
+    """``(lin, g, basis)``: eq 21 linearized at ``points`` (d, n) (``at``: its edges
+    and residuals), its per-sample gradient blocks and, when ``reduce`` (d > 2),
+    the plane bases (restriction 1) that ``g`` is expressed in (else None)."""
+    edges, residuals = at
+    lin = _linearize(edges, terms, sqrt_mu, residuals=residuals)
     g, _ = _sample_gradients(lin)
     if not reduce:
         return lin, g, None
@@ -206,16 +244,15 @@ def _gradients(edges: _Edges, points: np.ndarray, terms: _Terms, sqrt_mu: float,
     return lin, g, basis
 
 
-def _to_update(system: _NormalEquations, g, r, free: np.ndarray,
+def _to_update(system: _NormalEquations, grad, diag, free: np.ndarray,
                active: np.ndarray | None) -> np.ndarray:
     """The samples updated this step: the free ones, and with the paper's rules
     (``active`` given) only those ``active`` whose gradient is not negligible
-    (restrictions 2 and 3)."""
+    (restrictions 2 and 3). ``grad`` and ``diag`` are the gradient and the
+    Gauss-Newton diagonal with every ``free`` sample free."""
     updated = free.copy()
     if active is None:
         return updated
-    system.set_free(free)
-    _, grad, diag = system.assemble(g, r)
     # per sample, in the samples' own order (system.move: a loop's band is reordered)
     score = np.sum(system.move(grad) ** 2 / np.maximum(system.move(diag), 1e-300), 0)
     return updated & active & (score > FAST_GRADIENT_THRESHOLD**2 * score.max())
