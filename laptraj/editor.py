@@ -212,7 +212,8 @@ class Editor:
             return self.reference
         return self._aligner.apply(targets)
 
-    def _arap(self, laplace: np.ndarray, aligned: np.ndarray, every: np.ndarray) -> np.ndarray:
+    def _arap(self, laplace: np.ndarray, aligned: np.ndarray,
+              every: np.ndarray) -> tuple[np.ndarray, float | None]:
         from laptraj.solvers.arap import arap
 
         if self._previous is None:
