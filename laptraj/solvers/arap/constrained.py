@@ -11,17 +11,27 @@ that keep every constraint:
   :mod:`.lm`: when ``x + u`` already meets every constraint (exactly,
   obstacles checked geometrically) it is also the constrained model's
   minimiser (to the obstacles' linearisation);
-- otherwise as a small sparse convex QP (the banded interior-point method)
-  (:func:`laptraj.solvers.qp.solve` with a :class:`~laptraj.solvers.qp.LeastSquares`
-  objective): tolerance balls are second-order cones, regions and bounds
-  boxes, directions exact rows, held samples eliminated, and every obstacle
-  is linearised into half-spaces at ``x``, per sample and per segment near
-  it (:func:`laptraj.solvers.obstacles.linearise`), again at every
-  iteration. When the QP's step is not clear of an obstacle (the
-  linearisation's second-order error), the obstacles are linearised again
-  at that step, those half-spaces added to the earlier ones (each bounds
-  another point of a segment, so together they cover a segment that slides
-  along an obstacle), and the QP re-solved, at most ``RELINEARISE`` times.
+- otherwise as the exact solution of the convex QP over the constraints'
+  rows (:func:`_active_set`): Goldfarb and Idnani's dual active-set
+  method from that unconstrained step, on the same banded factorisation
+  (each row costs one banded solve, the working set stays a few rows), the
+  KKT solves refined with the damped matrix itself. Regions, bounds and
+  directions are exact rows, held samples eliminated, a tolerance ball a
+  tangent row held on its sphere by Newton's method once it is in the
+  working set, and every obstacle is linearised into half-spaces at ``x``,
+  per sample and per segment near it
+  (:func:`laptraj.solvers.obstacles.linearise`; segment distances only for
+  segments that may be near), again at every iteration. When the step is
+  not clear of an obstacle (the linearisation's second-order error), the
+  obstacles are linearised again at that step, those half-spaces added to
+  the earlier ones (each bounds another point of a segment, so together
+  they cover a segment that slides along an obstacle), and the QP solved
+  again, at most ``RELINEARISE`` times. Should the active set give up
+  (degenerate rows), the QP goes to :func:`laptraj.solvers.qp.solve` with
+  a :class:`~laptraj.solvers.qp.LeastSquares` objective instead; at tiny
+  damping, where the damped matrix is nearly singular along the
+  similarity motions eq 21 does not see, the step is rejected and the
+  damping grows instead.
 
 A step is accepted only if the true cost of eq 21 falls and the result
 meets every constraint (:func:`laptraj.constraints.check.worst`, a tenth
@@ -29,8 +39,8 @@ of the slack the final check allows), so the result is never worse than
 the start and always feasible. The damping follows :mod:`.lm` (Nielsen's
 update, Moré's scaling), and so do the convergence tests: the cost at its
 rounding floor, an accepted step lowering it by at most ``tolerance``
-(relative; for a QP step at least ``QP_TOLERANCE``, the interior-point
-method's noise), a stall, or no step lowering the cost beyond rounding. At
+(relative; for a step of the interior-point fallback at least
+``QP_TOLERANCE``, that method's noise), a stall, or no step lowering the cost beyond rounding. At
 a converged point the QP's step is zero, so its optimality conditions are
 the KKT conditions of eq 21 under the (linearised) constraints: a first-
 order point, checked in the tests by a finite-difference probe along
