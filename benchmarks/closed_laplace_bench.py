@@ -47,7 +47,7 @@ def _calls(reference, system, fixed, targets, problem) -> dict:
             reference, fixed, weights=w, response=False).solve(targets))
     if problem is not None:
         qp.clarabel()
-        fns["clarabel uniform"] = lambda: qp.solve(problem)
+        fns["clarabel uniform"] = lambda: qp.solve_clarabel(problem)
     return fns
 
 
@@ -89,7 +89,7 @@ def run(*, sizes=(1_000, 10_000, 100_000), budget: float = 1.0,
             else:
                 direct_times.append(closed_t.median)
         if with_clarabel:
-            points, _ = qp.solve(problem)
+            points, _ = qp.solve_clarabel(problem)
             points[system.indices] = system.targets
             diff = float(np.abs(points - direct).max()) / edit
             t = timings["clarabel uniform"]
