@@ -236,6 +236,13 @@ def solve(problem: Problem, halfspaces: Halfspaces | None = None,
         failed = f"{info['status']} after {info['iterations']} iterations"
     except ipm.BandedKKTError as exc:
         failed = str(exc)
+    try:
+        import clarabel  # noqa: F401
+    except ImportError:
+        raise ConstraintError(
+            f"the convex solver stopped without an optimum ({failed}): the constraints "
+            "probably cannot all be met at once; to decide it, install the Clarabel "
+            f"solver: {INSTALL}") from None
     points, info = solve_clarabel(problem, halfspaces, least_squares, sample_hessian)
     info["banded"] = failed
     return points, info

@@ -415,3 +415,31 @@ def test_generic_least_squares_objective_matches_cvxpy():
         (J.T @ J).toarray() + np.diag(diag), J.T @ r)))
     assert ref.value > 1.01 * free_value
     np.testing.assert_array_equal(X[system.indices], system.targets)
+
+
+INFEASIBLE = """constraints:
+  - {index: 0, position: [0, 0]}
+  - {index: 20, position: [4, 0], tolerance: 0.1}
+  - {index: 20, region: {min: [8, 5], max: [9, 6]}}
+"""
+
+
+@pytest.mark.parametrize("with_clarabel", [True, False])
+def test_infeasible_constraints_are_one_clear_error_with_or_without_clarabel(monkeypatch,
+                                                                            with_clarabel):
+    import sys
+
+    from laptraj import ConstraintError
+
+    P = np.column_stack([np.linspace(0, 10, 50), np.zeros(50)])
+    system = system_of(INFEASIBLE, P)
+    if with_clarabel:
+        # Clarabel proves it: the ball and the box of sample 20 are 5 apart.
+        with pytest.raises(ConstraintError, match="cannot all be met at once .*proved"):
+            laplace_constrained(P, system)
+        return
+    monkeypatch.setitem(sys.modules, "clarabel", None)
+    with pytest.raises(ConstraintError, match=r"probably cannot all be met at once; to decide "
+                                              r"it, install the Clarabel solver: pip install "
+                                              r"'laptraj\[constraints\]'"):
+        laplace_constrained(P, system)
