@@ -35,7 +35,6 @@ not depend on the targets.
 
 from __future__ import annotations
 
-import contextlib
 from typing import Any
 
 import numpy as np
@@ -736,14 +735,17 @@ class LaplaceSystem:
         """The edited trajectory ``P'`` (n, d) for targets (k, d) in the order of ``indices``."""
         targets = check_targets(targets, len(self.indices), self.points.shape[1])
         points = self.points
-        shifts = targets - points[self.indices]
+        with np.errstate(over="ignore", invalid="ignore"):  # reported below as one error
+            shifts = targets - points[self.indices]
         total = None
         if self.response is not None:
-            result = points + self.response @ shifts[self.order]
+            with np.errstate(over="ignore", invalid="ignore"):
+                result = points + self.response @ shifts[self.order]
         elif self._closed is not None:
             try:
-                # Unchecked values: a non-finite one is reported below, without warnings.
-                with contextlib.nullcontext() if self._finite else np.errstate(all="ignore"):
+                # A non-finite value (unchecked input, or an overflow near the float
+                # limit) is reported below as one error, without numpy's warnings.
+                with np.errstate(all="ignore"):
                     result, total = self._closed.displacement_and_sum(shifts[self.order],
                                                                       base=points)
             except _Fallback:

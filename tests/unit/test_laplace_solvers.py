@@ -401,3 +401,19 @@ def test_a_non_finite_reference_is_named_without_warnings(options, bad, row):
         message = rf"^`points` contains a non-finite value in row {row}$"
         with pytest.raises(InputError, match=message):
             laplace(points, [0, 5, 9], np.zeros((3, 2)), **options)
+
+
+def test_an_overflow_near_the_float_limit_is_one_error_without_numpy_warnings():
+    import warnings
+
+    import laptraj
+    from laptraj.errors import SolverError
+
+    P = np.column_stack([np.linspace(0.0, 1e308, 50), np.zeros(50)])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        with pytest.raises(SolverError, match="non-finite values"):
+            laptraj.edit(P, [0, 49], np.array([[0.0, 0.0], [1e300, 0.0]]), stages=["laplace"])
+        with pytest.raises(SolverError, match="non-finite values"):
+            laplace(np.full((60, 2), -1.7e308), np.array([0, 59]), np.full((2, 2), 1.7e308))
+    assert [str(w.message) for w in caught] == []
