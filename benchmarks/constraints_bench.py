@@ -211,10 +211,14 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
         # certifies laptraj's value to 1e-8). Default tolerances otherwise.
         prob = cp.Problem(cp.Minimize(weight * cp.sum_squares(L @ X - delta)), cons)
         prob.solve(solver="CLARABEL")
-        if prob.status != "optimal":
+        if prob.status not in ("optimal", "optimal_inaccurate"):
             raise RuntimeError(f"cvxpy: {prob.status}")
+        status.append(prob.status)
         return prob.value / weight
 
+    # "optimal_inaccurate" (cvxpy's Clarabel stopping at its reduced
+    # tolerances) is timed and compared too, its status in the row's note.
+    status: list[str] = []
     peer_value = peer()
     t_peer = time_call(peer, budget=budget, min_repeats=1, cap=60.0)
     agreement = abs(peer_value - ours_value) / abs(ours_value)
@@ -223,7 +227,8 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
                          "note": f"objective {ours_value:.10g}, largest miss {miss:.1e}"})
     section.rows.append({"case": "same problem in cvxpy (dense L, ELTE style)", "n": n,
                          "time": t_peer.as_dict(),
-                         "note": f"objective {peer_value:.10g} (rel. diff {agreement:.1e})"})
+                         "note": f"objective {peer_value:.10g} (rel. diff {agreement:.1e}); "
+                                 f"cvxpy status {status[0]}"})
     return agreement, ratio(t_peer.median, t_ours.median)
 
 
