@@ -71,7 +71,9 @@ def check_stationarity(X, info, hs, value, free):
     np.testing.assert_allclose(grad[free], combo[free], atol=1e-6 * np.abs(grad).max())
 
 
-def test_laplacian_halfspace_duals_satisfy_stationarity():
+@pytest.mark.parametrize("solver, name", [(qp.solve, "banded interior point"),
+                                          (qp.solve_clarabel, "clarabel")])
+def test_laplacian_halfspace_duals_satisfy_stationarity(solver, name):
     P, hs = halfspace_case()
     n = len(P)
     a = np.full(n, 0.5)
@@ -79,7 +81,8 @@ def test_laplacian_halfspace_duals_satisfy_stationarity():
     fixed = np.array([0, n - 1])
     problem = qp.Problem(P, a, 1 - a, np.ones(n, dtype=bool), fixed=fixed,
                          fixed_targets=P[fixed] + [0.0, 0.5])
-    X, info = qp.solve(problem, hs)
+    X, info = solver(problem, hs)
+    assert info["solver"] == name
     free = np.ones(n, dtype=bool)
     free[fixed] = False
     check_stationarity(X, info, hs, lambda Y: qp.objective(problem, Y), free)
@@ -107,22 +110,6 @@ def test_least_squares_halfspace_duals_satisfy_stationarity(banded):
     X, info = (qp.solve if banded else qp.solve_clarabel)(problem, hs, least_squares=ls)
     assert info["solver"] == ("banded interior point" if banded else "clarabel")
     check_stationarity(X, info, hs, lambda Y: ls.value(Y - P), np.ones(n, dtype=bool))
-
-
-def test_clarabel_halfspace_duals_satisfy_stationarity():
-    P, hs = halfspace_case()
-    n = len(P)
-    a = np.full(n, 0.5)
-    a[0], a[-1] = 0.0, 1.0
-    fixed = np.array([0, n - 1])
-    problem = qp.Problem(P, a, 1 - a, np.ones(n, dtype=bool), fixed=fixed,
-                         fixed_targets=P[fixed] + [0.0, 0.5])
-    X, info = qp.solve_clarabel(problem, hs)
-    assert info["solver"] == "clarabel"
-    free = np.ones(n, dtype=bool)
-    free[fixed] = False
-    check_stationarity(X, info, hs, lambda Y: qp.objective(problem, Y), free)
-
 
 def test_no_halfspaces_gives_empty_duals():
     P, _ = halfspace_case()
