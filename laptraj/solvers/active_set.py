@@ -1,0 +1,530 @@
+"""An exact dual active-set QP on a banded Cholesky factor (Goldfarb and Idnani).
+
+Minimises a strictly convex quadratic model ``1/2 u^T H u + g^T u`` (``H``
+banded, factored once: :class:`Factor`) over linear rows
+``c_k . u >= b_k`` (or ``= b_k``) that each touch at most two samples
+(:class:`Rows`), and over tolerance balls held on their spheres by Newton's
+method (:class:`BallRow`). :func:`solve` is Goldfarb and Idnani's dual
+method from the unconstrained step ``u0 = -H^-1 g``: the most violated row
+joins the working set, one at a time, each step keeping the working rows
+tight and stationarity exact (:func:`raise_row`), until every row is met;
+each row costs one banded solve and the working set stays small. It ends
+at the QP's KKT point or gives up (None) on infeasible or dependent rows,
+when the caller falls back to an interior-point method.
+
+:func:`step_rows` compiles a constraint system (tolerance balls, regions,
+bounds, directions and linearised obstacles) into such rows in the step
+from given points, held samples dropped.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+#: Changes of the working set an active-set solve may make, beyond four per
+#: row the unconstrained step violates, before it gives the step up.
+MAX_CHANGES = 60
+
+#: Rounds of moving the balls' rows to their tangents an active-set solve
+#: may make.
+BALL_ROUNDS = 6
+
+@dataclasses.dataclass
+class Rows:
+    """Linear rows ``vals . u[cols] >= rhs`` (``= rhs`` where ``equal``) in the step ``u``.
+
+    ``u`` is the step (n d,), sample-major; every row touches at most two
+    samples (``cols``, ``vals``: (m, 2 d); unused entries have value 0).
+    """
+
+    cols: np.ndarray
+    vals: np.ndarray
+    rhs: np.ndarray
+    equal: np.ndarray
+
+    @classmethod
+    def empty(cls, d: int) -> Rows:
+        return cls(np.zeros((0, 2 * d), np.intp), np.zeros((0, 2 * d)), np.zeros(0),
+                   np.zeros(0, dtype=bool))
+
+    def join(self, *others: Rows) -> Rows:
+        parts = (self, *others)
+        return Rows(*(np.concatenate([getattr(p, f) for p in parts])
+                       for f in ("cols", "vals", "rhs", "equal")))
+
+    def unique(self) -> Rows:
+        """The rows without repeats (the same row once, with its largest right-hand side).
+
+        A segment's row with its nearest point at an end is that end's row.
+        """
+        if not len(self.rhs):
+            return self
+        zero = self.vals == 0
+        order = np.argsort(np.where(zero, np.iinfo(np.intp).max, self.cols), axis=1,
+                           kind="stable")
+        cols = np.take_along_axis(np.where(zero, 0, self.cols), order, axis=1)
+        vals = np.take_along_axis(self.vals, order, axis=1)
+        key = np.concatenate([cols.astype(float), vals, self.equal[:, None]], axis=1)
+        _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        rhs = np.full(len(first), -np.inf)
+        np.maximum.at(rhs, group.ravel(), self.rhs)
+        return Rows(cols[first], vals[first], rhs, self.equal[first])
+
+    def append(self, k: int) -> None:
+        """Append a copy of row ``k`` (in place)."""
+        self.cols = np.concatenate([self.cols, self.cols[k: k + 1]])
+        self.vals = np.concatenate([self.vals, self.vals[k: k + 1]])
+        self.rhs = np.concatenate([self.rhs, self.rhs[k: k + 1]])
+        self.equal = np.concatenate([self.equal, self.equal[k: k + 1]])
+
+    def values(self, u: np.ndarray) -> np.ndarray:
+        """``vals . u[cols]`` of every row."""
+        return np.einsum("mw,mw->m", self.vals, u[self.cols])
+
+
+def pair_rows(i, j, a, b, rhs, d, held, equal=False) -> Rows:
+    """Rows ``a[k] . u_{i[k]} + b[k] . u_{j[k]} >= rhs[k]``; held unknowns dropped (u = 0)."""
+    i, j = np.asarray(i, np.intp), np.asarray(j, np.intp)
+    c = np.arange(d)
+    cols = np.concatenate([i[:, None] * d + c, j[:, None] * d + c], axis=1)
+    vals = np.concatenate([np.asarray(a, float), np.asarray(b, float)], axis=1)
+    vals = np.where(held[cols], 0.0, vals)
+    return Rows(cols, vals, np.asarray(rhs, float), np.full(len(rhs), equal))
+
+
+def halfspace_rows(hs, points, held) -> Rows:
+    """The half-spaces ``n . ((1 - t) p_i + t p_j) >= h`` as rows in the step from ``points``."""
+    d = points.shape[1]
+    other = hs.index if hs.other is None else hs.other
+    t = np.zeros(len(hs.index)) if hs.t is None else hs.t
+    rhs = hs.offsets - np.einsum("ij,ij->i", hs.normals, hs.points(points))
+    return pair_rows(hs.index, other, (1 - t)[:, None] * hs.normals, t[:, None] * hs.normals,
+                      rhs, d, held)
+
+
+def convex_rows(system, points, held) -> Rows:
+    """Regions, bounds and directions as rows in the step from ``points`` (exact: linear)."""
+    n, d = points.shape
+    parts = [Rows.empty(d)]
+    boxes = [(np.array([r.index]), r.lo, r.hi) for r in system.regions]
+    if system.bounds is not None:
+        boxes.append((np.arange(n), system.bounds.lo, system.bounds.hi))
+    eye = np.eye(d)
+    for idx, lo, hi in boxes:
+        i = np.repeat(idx, d)
+        e = np.tile(eye, (len(idx), 1))
+        p = points[idx].ravel()
+        zero = np.zeros_like(e)
+        parts.append(pair_rows(i, i, e, zero, np.tile(lo, len(idx)) - p, d, held))
+        parts.append(pair_rows(i, i, -e, zero, p - np.tile(hi, len(idx)), d, held))
+    for dr in system.directions:
+        i, j = dr.index, (dr.index + 1) % n
+        w = points[j] - points[i]
+        basis = complement_of(dr.unit)  # (d, d - 1)
+        a = np.vstack([basis.T, dr.unit[None]])
+        ones = np.ones(d, np.intp)
+        rows = pair_rows(i * ones, j * ones, -a, a, -(a @ w), d, held)
+        rows.equal[: d - 1] = True
+        parts.append(rows)
+    out = parts[0].join(*parts[1:])
+    keep = np.any(out.vals != 0, axis=1)  # a row on held samples only is met as it stands
+    return Rows(out.cols[keep], out.vals[keep], out.rhs[keep], out.equal[keep])
+
+
+def step_rows(system, points, held, halfspaces=None):
+    """Every constraint's rows in the step from ``points`` and the balls' rows ``(rows, balls)``.
+
+    Regions, bounds and directions exactly (:func:`convex_rows`), each
+    tolerance ball on a free sample by its tangent at ``points``
+    (:class:`BallRow`), and the obstacles' ``halfspaces``, without repeats.
+    """
+    d = points.shape[1]
+    rows = convex_rows(system, points, held)
+    balls = []
+    for ball in system.balls:
+        if held[ball.index * d]:
+            continue
+        off = points[ball.index] - ball.center
+        length = float(np.linalg.norm(off))
+        balls.append(BallRow(len(rows.rhs), ball.index, off, ball.radius))
+        rows = rows.join(pair_rows([ball.index], [ball.index], np.zeros((1, d)),
+                                    np.zeros((1, d)), [0.0], d, held))
+        balls[-1].place(rows, off / length if length > 0 else np.eye(d)[0])
+    if halfspaces is not None:
+        rows = rows.join(halfspace_rows(halfspaces, points, held).unique())
+    return rows, balls
+
+
+def complement_of(u: np.ndarray) -> np.ndarray:
+    """An orthonormal basis ``(d, d - 1)`` of the directions perpendicular to ``u``."""
+    d = len(u)
+    q, _ = np.linalg.qr(np.column_stack([u, np.eye(d)]))
+    return q[:, 1:d]
+
+
+class Factor:
+    """The damped model ``H = A + lambda D`` (band ``band`` of bandwidth ``width``, the
+    damping ``shift``, gradient ``grad``), its banded Cholesky factor and the
+    unconstrained ``step``; solves with ``H`` cached by row."""
+
+    def __init__(self, factor: np.ndarray, step: np.ndarray, band, width: int, shift, grad):
+        self.factor, self.step = factor, step
+        self.band, self.width, self.shift, self.grad = band, width, shift, grad
+        self.columns: dict[bytes, np.ndarray] = {}
+
+    def times(self, u: np.ndarray) -> np.ndarray:
+        """``H u`` (exact to rounding: the band itself, not the factor)."""
+        from scipy.linalg import blas
+
+        return blas.dsbmv(self.width, 1.0, self.band, u) + self.shift * u
+
+    def solve(self, v: np.ndarray) -> np.ndarray:
+        """``H^-1 v``."""
+        from scipy.linalg import lapack
+
+        z, info = lapack.dpbtrs(self.factor, v[:, None])
+        if info != 0:
+            raise np.linalg.LinAlgError("dpbtrs failed")
+        return z[:, 0]
+
+    def unit_columns(self, index: int, d: int) -> np.ndarray:
+        """``H^-1 E^T`` (n d, d), ``E`` the coordinates of sample ``index``."""
+        from scipy.linalg import lapack
+
+        key = b"unit" + index.to_bytes(8, "little")
+        if key not in self.columns:
+            rhs = np.zeros((len(self.step), d), order="F")
+            rhs[index * d + np.arange(d), np.arange(d)] = 1.0
+            z, info = lapack.dpbtrs(self.factor, rhs)
+            if info != 0:
+                raise np.linalg.LinAlgError("dpbtrs failed")
+            self.columns[key] = z
+        return self.columns[key]
+
+    def solve_rows(self, rows: Rows, which: np.ndarray) -> np.ndarray:
+        """``H^-1 c_k`` (n d, len(which)) for the rows ``which``."""
+        from scipy.linalg import lapack
+
+        keys = [rows.cols[k].tobytes() + rows.vals[k].tobytes() for k in which]
+        missing = [a for a, key in enumerate(keys) if key not in self.columns]
+        if missing:
+            rhs = np.zeros((len(self.step), len(missing)), order="F")
+            for col, a in enumerate(missing):
+                np.add.at(rhs[:, col], rows.cols[which[a]], rows.vals[which[a]])
+            z, info = lapack.dpbtrs(self.factor, rhs)
+            if info != 0:
+                raise np.linalg.LinAlgError("dpbtrs failed")
+            for col, a in enumerate(missing):
+                self.columns[keys[a]] = z[:, col]
+        return np.column_stack([self.columns[key] for key in keys]) if keys else \
+            np.zeros((len(self.step), 0))
+
+
+@dataclasses.dataclass(frozen=True)
+class BallRow:
+    """A tolerance ball in the active set: its tangent row ``row`` (moved along), the
+    sample ``index``, ``offset = p_i - c`` at the iterate and the ``radius``."""
+
+    row: int
+    index: int
+    offset: np.ndarray
+    radius: float
+
+    def place(self, rows: Rows, normal: np.ndarray) -> None:
+        """Make the row the tangent plane at the ball's point along ``normal`` (unit)."""
+        d = len(normal)
+        rows.vals[self.row, :d] = -normal
+        rows.vals[self.row, d:] = 0.0
+        rows.rhs[self.row] = float(normal @ self.offset) - self.radius
+
+
+def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=()):
+    """The model's minimiser with the rows ``work`` held as equalities; ``(u, y)``.
+
+    ``u = u0 + Z y`` with ``Z = H^-1 C_W^T`` and ``(C_W Z) y = b_W - C_W u0``
+    (``u0`` the unconstrained step): the KKT conditions ``H u + g = C_W^T y``.
+    A ball whose tangent row is held is then held on its sphere exactly
+    (:func:`on_spheres`). At small damping ``H`` is nearly singular along
+    the motions the objective does not see (relaxed ARAP, eq 21), so ``u0`` and ``Z y``
+    cancel: the KKT residuals, computed with ``H`` itself, are corrected by
+    iterative refinement. Raises LinAlgError when the rows are (numerically)
+    dependent.
+    """
+    u0 = factor.step
+    if not len(work):
+        return u0, np.zeros(0)
+    Z = factor.solve_rows(rows, work)
+    cols, vals = rows.cols[work], rows.vals[work]
+    S = np.einsum("aw,awb->ab", vals, Z[cols])
+    S = 0.5 * (S + S.T)
+    L = np.linalg.cholesky(S)
+    if np.min(np.diag(L)) ** 2 <= 1e-13 * np.max(np.diag(S)):
+        raise np.linalg.LinAlgError("dependent rows")
+
+    def schur(v):
+        return np.linalg.solve(L.T, np.linalg.solve(L, v))
+
+    y = schur(rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]))
+    u = u0 + Z @ y
+    place = {int(k): a for a, k in enumerate(work)}
+    held = [b for b in balls if b.row in place]
+    if held and min(y[place[b.row]] for b in held) > 0:
+        exact = on_spheres(factor, rows, work, Z, y, held)
+        if exact is not None:  # the balls' rows are now their tangents there
+            u, y = exact
+    return refine(factor, rows, work, u, y)
+
+
+def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
+    """Iterative refinement of the KKT system ``H u - C^T y = -g``, ``C u = b`` of ``work``.
+
+    The residuals are computed with ``H`` itself (:meth:`Factor.times`),
+    each correction with the factorization and the rows' current Schur
+    complement.
+    """
+    cols, vals = rows.cols[work], rows.vals[work]
+    Zw = factor.solve_rows(rows, work)
+    S = np.einsum("aw,awb->ab", vals, Zw[cols])
+    for _ in range(rounds):
+        Cty = np.zeros_like(u)
+        np.add.at(Cty, cols.ravel(), (vals * y[:, None]).ravel())
+        r1 = -factor.grad - factor.times(u) + Cty
+        r2 = rows.rhs[work] - np.einsum("aw,aw->a", vals, u[cols])
+        du0 = factor.solve(r1)
+        dy = np.linalg.solve(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
+        u = u + du0 + Zw @ dy
+        y = y + dy
+    return u, y
+
+
+def on_spheres(factor: Factor, rows: Rows, work, Z, y, held):
+    """The step with the linear rows of ``work`` tight and each ball of ``held`` on its sphere.
+
+    KKT: ``u = u0 + Z y + sum_b H^-1 E_b^T w_b`` (``E_b`` picks the ball's
+    sample, ``w_b = -nu_b n_b`` its force) with ``C u = b`` and
+    ``p + E_b u - c = -r w_b / |w_b|``: Newton's method on ``(y, w)`` from the
+    tangent rows' solution, quadratically convergent (the tangents' own
+    fixed point converges only linearly). The balls' rows are moved to the
+    tangents at the result. None if Newton does not converge.
+    """
+    u0 = factor.step
+    d = len(held[0].offset)
+    at = {int(k): a for a, k in enumerate(work)}
+    lin = [a for a, k in enumerate(work) if all(b.row != k for b in held)]
+    G = np.column_stack([Z[:, lin]] + [factor.unit_columns(b.index, d) for b in held])
+    cl, vl = rows.cols[work[lin]], rows.vals[work[lin]]
+    picks = [slice(b.index * d, (b.index + 1) * d) for b in held]
+    A = np.vstack([np.einsum("aw,awb->ab", vl, G[cl])] + [G[s] for s in picks])
+    r0 = np.concatenate([np.einsum("aw,aw->a", vl, u0[cl]) - rows.rhs[work[lin]]]
+                        + [b.offset + u0[s] for b, s in zip(held, picks, strict=True)])
+    linear = u0 + Z @ y
+    normals = []
+    for b, s in zip(held, picks, strict=True):
+        off = b.offset + linear[s]
+        normals.append(off / max(float(np.linalg.norm(off)), 1e-300))
+    z = np.concatenate([y[lin]] + [-y[at[b.row]] * v for b, v in zip(held, normals,
+                                                                       strict=True)])
+    z = _newton_on_spheres(A, r0, z, len(lin), [b.radius for b in held], d)
+    if z is None:
+        return None
+    k = len(lin)
+    y = y.copy()
+    y[lin] = z[:k]
+    for j, b in enumerate(held):
+        w = z[k + j * d: k + (j + 1) * d]
+        y[at[b.row]] = float(np.linalg.norm(w))
+        b.place(rows, -w / np.linalg.norm(w))
+    return u0 + G @ z, y
+
+
+def _sphere_residual(A, r0, z, k, radii, d):
+    """``F(z)`` of :func:`on_spheres` and its Jacobian; None where a force vanishes."""
+    F = r0 + A @ z
+    J = A.copy()
+    for j, radius in enumerate(radii):
+        s = slice(k + j * d, k + (j + 1) * d)
+        w = z[s]
+        size = float(np.linalg.norm(w))
+        if size == 0:
+            return None
+        F[s] += radius * w / size
+        J[s, s] += (radius / size) * (np.eye(d) - np.outer(w, w) / size**2)
+    return F, J
+
+
+def _newton_on_spheres(A, r0, z, k, radii, d):
+    """Newton's method with backtracking on ``|F|`` for :func:`on_spheres`; None: failed.
+
+    Converged: ``|F|`` at most 1e-15 of the problem's scale, or no longer
+    falling (rounding) below 1e-10 of it.
+    """
+    scale = max(float(np.abs(r0).max()), max(radii))
+    found = _sphere_residual(A, r0, z, k, radii, d)
+    for _ in range(40):
+        if found is None:
+            return None
+        F, J = found
+        size = float(np.abs(F).max())
+        if size <= 1e-15 * scale:
+            return z
+        try:
+            delta = np.linalg.solve(J, F)
+        except np.linalg.LinAlgError:
+            return None
+        t = 1.0
+        for _ in range(30):
+            trial = _sphere_residual(A, r0, z - t * delta, k, radii, d)
+            if trial is not None and float(np.abs(trial[0]).max()) < size:
+                break
+            if size <= 1e-10 * scale:  # at the rounding floor: Newton has converged
+                return z
+            t *= 0.5
+        else:
+            return None
+        z, found = z - t * delta, trial
+    return None
+
+
+def balls_outside(rows: Rows, u: np.ndarray, balls, work, tol: float) -> bool:
+    """Move each ball's row to the tangent at its sample where ``u`` takes that off the ball
+    (outside it; or off its sphere when the row is held). Whether a held row moved.
+
+    A row not held keeps its old place as another row (a cut: every tangent
+    plane contains the ball), so that the rows only grow and the dual
+    active-set method keeps its monotone progress.
+    """
+    moved = False
+    for b in balls:
+        d = len(b.offset)
+        off = b.offset + u[b.index * d: (b.index + 1) * d]
+        length = float(np.linalg.norm(off))
+        held = b.row in work
+        slack = tol + 1e-12 * b.radius  # the sphere's own rounding
+        if length > b.radius + slack or (held and length < b.radius - slack):
+            if not held:  # the old tangent stays as a cut: the rows only grow
+                rows.append(b.row)
+            b.place(rows, off / length)
+            moved = moved or held
+    return moved
+
+
+def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
+    """Goldfarb and Idnani's step: add row ``p``, violated at the KKT point ``(u, work, y)``.
+
+    Its multiplier rises from 0 along the direction that keeps the working
+    rows tight and stationarity exact, until ``p`` is met (it joins the
+    working set) or an inequality's multiplier reaches 0 first (it leaves,
+    and the rise goes on). The dual objective rises at every step, so no
+    working set repeats. Returns ``(u, work, y, changes)``, or None when
+    ``p`` cannot be met (the rows are infeasible) or the rise takes
+    ``MAX_CHANGES`` changes.
+    """
+    zp = factor.solve_rows(rows, np.array([p]))[:, 0]
+    cp, vp = rows.cols[p], rows.vals[p]
+    cpp = float(vp @ zp[cp])
+    raised = 0.0
+    for changes in range(1, MAX_CHANGES + 1):
+        idx = np.array(work, np.intp)
+        r = np.zeros(0)
+        z = zp
+        if len(idx):
+            Z = factor.solve_rows(rows, idx)
+            S = np.einsum("aw,awb->ab", rows.vals[idx], Z[rows.cols[idx]])
+            r = np.linalg.solve(S, np.einsum("aw,aw->a", rows.vals[idx], zp[rows.cols[idx]]))
+            z = zp - Z @ r
+        cz = float(vp @ z[cp])
+        full = (rows.rhs[p] - float(vp @ u[cp])) / cz if cz > 1e-12 * cpp else np.inf
+        blocking = ~rows.equal[idx] & (r > 0)
+        ratios = np.where(blocking, y / np.where(blocking, r, 1.0), np.inf)
+        j = int(np.argmin(ratios)) if len(idx) else -1
+        partial = float(ratios[j]) if len(idx) else np.inf
+        t = min(full, partial)
+        if not np.isfinite(t):
+            return None
+        if np.isfinite(full):
+            u = u + t * z
+        y = y - t * r
+        raised += t
+        if full <= partial:
+            return u, work + [p], np.append(y, raised), changes
+        del work[j]
+        y = np.delete(y, j)
+    return None
+
+
+def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
+    """The exact minimiser of the damped model over the rows; ``(u, working set)`` or None.
+
+    Goldfarb and Idnani's dual active-set method (:func:`raise_row`) from
+    the unconstrained step: the most violated row is added, one at a time,
+    until every row is met to ``tol``; equality rows join first and never
+    leave. It ends at the QP's KKT point (the working rows tight, every
+    inequality's multiplier non-negative), or gives up (None: Clarabel
+    takes over) on infeasible rows or after ``MAX_CHANGES`` changes.
+    ``balls`` (:class:`BallRow`): rows that stand for tolerance balls,
+    held on their spheres when in the working set (:func:`on_spheres`, the
+    row moved to the tangent there) and moved to the tangent at the step's
+    sample when it leaves the ball; the method then goes on from the new
+    rows. ``start`` is unused (kept for the callers' warm starts).
+    """
+    del start
+    for k in np.flatnonzero(rows.equal):  # oriented so that each is added as violated
+        if float(rows.vals[k] @ factor.step[rows.cols[k]]) > rows.rhs[k]:
+            rows.vals[k], rows.rhs[k] = -rows.vals[k], -rows.rhs[k]
+    work: list[int] = []
+    u, y = factor.step.copy(), np.zeros(0)
+    changes = rounds = 0
+    pending = list(np.flatnonzero(rows.equal))
+    # Each violated row joins about once; MAX_CHANGES more for the rest.
+    limit = MAX_CHANGES + 4 * int(np.count_nonzero(rows.values(u) < rows.rhs - tol))
+    while changes <= limit and rounds <= BALL_ROUNDS:
+        if pending:
+            p = int(pending.pop(0))
+        else:
+            balls_outside(rows, u, balls, work, tol)
+            slack = rows.values(u) - rows.rhs
+            slack[work] = np.inf
+            p = int(np.argmin(slack)) if len(slack) else -1
+            if p < 0 or slack[p] >= -tol:
+                found = held_exactly(factor, rows, work, balls, tol)
+                if found is None:
+                    return None
+                if found[0] is not None:
+                    return found[0], work
+                u, y = found[1], found[2]
+                rounds += 1
+                continue
+        step = raise_row(factor, rows, u, list(work), y, p)
+        if step is None:
+            return None
+        u, work, y, made = step
+        changes += made
+    return None
+
+
+def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
+    """The working set's exact solution, balls on their spheres.
+
+    Returns ``(u, None, None)`` if it is the QP's optimum; ``(None, u, y)``
+    if the method goes on from there (the balls' rows moved, or rows left
+    whose multipliers turned negative once the balls sat on their spheres:
+    ``work`` shrinks in place); None if the rows are dependent.
+    """
+    while True:
+        idx = np.array(work, np.intp)
+        try:
+            u, y = equality_solve(factor, rows, idx, balls)
+        except np.linalg.LinAlgError:
+            return None
+        signed = np.where(rows.equal[idx], np.inf, y) if len(idx) else y
+        if not len(idx) or signed.min() >= -1e-9 * max(float(np.abs(y).max()), 1e-300):
+            break
+        del work[int(np.argmin(signed))]
+    moved = balls_outside(rows, u, balls, work, tol)
+    slack = rows.values(u) - rows.rhs
+    slack[idx] = np.inf
+    if not moved and (not len(slack) or slack.min() >= -tol):
+        return u, None, None
+    return None, u, np.where(rows.equal[idx], y, np.maximum(y, 0.0)) if len(y) else y
