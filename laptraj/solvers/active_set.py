@@ -231,6 +231,8 @@ class BallRow:
     index: int
     offset: np.ndarray
     radius: float
+    #: Rows that are earlier tangents of this ball (cuts, :func:`balls_outside`).
+    cuts: list = dataclasses.field(default_factory=list, compare=False)
 
     def place(self, rows: Rows, normal: np.ndarray) -> None:
         """Make the row the tangent plane at the ball's point along ``normal`` (unit)."""
@@ -402,8 +404,16 @@ def balls_outside(rows: Rows, u: np.ndarray, balls, work, tol: float) -> bool:
         length = float(np.linalg.norm(off))
         held = b.row in work
         slack = tol + 1e-12 * b.radius  # the sphere's own rounding
+        if held:
+            # Held on its sphere, the sample is then moved along the tangent by the
+            # KKT refinement (:func:`refine`) by the sphere solve's own error: off the
+            # sphere by its square, a fraction of the slack that the final check allows
+            # (and that the caller's polish removes); moving the tangent for that would
+            # only repeat the same solve.
+            slack = max(slack, 1e-9 * b.radius)
         if length > b.radius + slack or (held and length < b.radius - slack):
             if not held:  # the old tangent stays as a cut: the rows only grow
+                b.cuts.append(len(rows.rhs))
                 rows.append(b.row)
             b.place(rows, off / length)
             moved = moved or held
@@ -467,9 +477,14 @@ def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     held on their spheres when in the working set (:func:`on_spheres`, the
     row moved to the tangent there) and moved to the tangent at the step's
     sample when it leaves the ball; the method then goes on from the new
-    rows. ``start`` is unused (kept for the callers' warm starts).
+    rows. ``start``: a warm start, rows expected in the working set (the
+    last solve's); the method then begins at the exact solution with those
+    rows and the equality rows held, less the inequalities whose
+    multipliers are negative there (:func:`held_exactly`): a dual-feasible
+    point, from which Goldfarb and Idnani's method reaches the same
+    optimum, usually in far fewer changes. Dependent rows there: a cold
+    start.
     """
-    del start
     for k in np.flatnonzero(rows.equal):  # oriented so that each is added as violated
         if float(rows.vals[k] @ factor.step[rows.cols[k]]) > rows.rhs[k]:
             rows.vals[k], rows.rhs[k] = -rows.vals[k], -rows.rhs[k]
@@ -479,6 +494,14 @@ def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     pending = list(np.flatnonzero(rows.equal))
     # Each violated row joins about once; MAX_CHANGES more for the rest.
     limit = MAX_CHANGES + 4 * int(np.count_nonzero(rows.values(u) < rows.rhs - tol))
+    if len(start):
+        warm = sorted({int(k) for k in start if 0 <= k < len(rows.rhs)}
+                      | {int(k) for k in pending})
+        found = held_exactly(factor, rows, warm, balls, tol)
+        if found is not None and found[0] is not None:
+            return found[0], warm
+        if found is not None:
+            work, u, y, pending, rounds = warm, found[1], found[2], [], 1
     while changes <= limit and rounds <= BALL_ROUNDS:
         if pending:
             p = int(pending.pop(0))
@@ -510,8 +533,14 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
     Returns ``(u, None, None)`` if it is the QP's optimum; ``(None, u, y)``
     if the method goes on from there (the balls' rows moved, or rows left
     whose multipliers turned negative once the balls sat on their spheres:
-    ``work`` shrinks in place); None if the rows are dependent.
+    ``work`` shrinks in place); None if the rows are dependent. A ball's
+    cuts leave the working set while the ball's own row is in it: on its
+    sphere the sample meets every tangent, and a cut held with the sphere
+    makes the conditions singular (the cut's multiplier is 0 there).
     """
+    cuts = {c for b in balls if b.row in work for c in b.cuts}
+    if cuts:
+        work[:] = [k for k in work if k not in cuts]
     while True:
         idx = np.array(work, np.intp)
         try:

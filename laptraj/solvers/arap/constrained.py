@@ -31,13 +31,20 @@ that keep every constraint:
   a :class:`~laptraj.solvers.qp.LeastSquares` objective instead; at tiny
   damping, where the damped matrix is nearly singular along the
   similarity motions eq 21 does not see, the step is rejected and the
-  damping grows instead.
+  damping grows instead. The working set of the last QP starts the next
+  one (:class:`_WorkingSet`: the re-linearised QP of the same step, and
+  the next step's, whose rows are matched by the samples they touch and
+  their direction); Goldfarb and Idnani's method reaches the same optimum
+  from it, mostly without a change.
 
 A step is accepted only if the true cost of eq 21 falls and the result
 meets every constraint (:func:`laptraj.constraints.check.worst`, a tenth
 of the slack the final check allows), so the result is never worse than
 the start and always feasible. The damping follows :mod:`.lm` (Nielsen's
-update, Moré's scaling), and so do the convergence tests: the cost at its
+update, Moré's scaling; after a rejected step that was not clear of the
+obstacles, or that the active set gave up at tiny damping, the damping
+stays above that value for a while instead of falling straight back to
+it), and so do the convergence tests: the cost at its
 rounding floor, an accepted step lowering it by at most ``tolerance``
 (relative; for a step of the interior-point fallback at least
 ``QP_TOLERANCE``, that method's noise), a stall, or no step lowering the cost beyond rounding. At
@@ -49,7 +56,8 @@ feasible directions.
 When the constraints are inactive at the unconstrained optimum, that
 optimum is the answer: :func:`arap_constrained` first runs the
 unconstrained exact solver and keeps its result if it meets every
-constraint.
+constraint. Above ``MULTILEVEL_SIZE`` samples the constrained descent runs
+coarse to fine as the unconstrained solver does (:func:`_descend_levels`).
 """
 
 from __future__ import annotations
@@ -70,6 +78,8 @@ from laptraj.solvers.arap.linearization import _linearize
 from laptraj.solvers.arap.lm import (
     _CONE_DECAY,
     _CONE_INITIAL,
+    COARSENING,
+    MULTILEVEL_SIZE,
     _accepted_stop,
     _cone,
     _cone_blocks,
@@ -162,6 +172,57 @@ def _jacobian(lin, cone=None, curvature=None):
 
 
 
+class _WorkingSet:
+    """The last QP's working set, carried to the next iterate's rows (a warm start).
+
+    Each row is known by the samples it touches and its direction: at the
+    next iterate the row on the same samples pointing the most the same way
+    (cosine above ``SAME_ROW``) stands for it, and a ball's row for the same
+    ball. Only a start: :func:`_active_set` reaches the exact optimum from any
+    working set (rows that do not belong leave it).
+    """
+
+    SAME_ROW = 0.9
+
+    def __init__(self) -> None:
+        self.keys = np.zeros(0, np.intp)
+        self.vals = np.zeros((0, 0))
+        self.balls: set[int] = set()
+
+    @staticmethod
+    def _keys(rows, d: int) -> np.ndarray:
+        samples = np.where(rows.vals != 0, rows.cols // d, -1)
+        high = samples.max(axis=1)
+        low = np.where(samples < 0, np.iinfo(np.intp).max, samples).min(axis=1)
+        return low * (1 << 32) + high
+
+    def keep(self, rows, work, balls, d: int) -> None:
+        """Remember the rows ``work`` of ``rows`` (balls by their sample)."""
+        special = {b.row for b in balls} | {c for b in balls for c in b.cuts}
+        plain = np.array([k for k in work if k not in special], np.intp)
+        self.keys = self._keys(rows, d)[plain] if len(plain) else np.zeros(0, np.intp)
+        self.vals = rows.vals[plain]
+        self.balls = {b.index for b in balls if b.row in work}
+
+    def among(self, rows, balls, d: int) -> list:
+        """The remembered rows' places among ``rows`` (a new iterate's)."""
+        found = [b.row for b in balls if b.index in self.balls]
+        if not len(self.keys) or not len(rows.rhs):
+            return found
+        keys = self._keys(rows, d)
+        norms = np.linalg.norm(rows.vals, axis=1)
+        for key, vals in zip(self.keys, self.vals, strict=True):
+            same = np.flatnonzero(keys == key)
+            if not len(same):
+                continue
+            cos = rows.vals[same] @ vals / np.maximum(norms[same] * np.linalg.norm(vals),
+                                                      1e-300)
+            best = int(np.argmax(cos))
+            if cos[best] > self.SAME_ROW:
+                found.append(int(same[best]))
+        return sorted(set(found))
+
+
 class _Stepper:
     """The constrained step of the damped model at one iterate (active set, or Clarabel)."""
 
@@ -178,6 +239,7 @@ class _Stepper:
         self.held[(fixed[:, None] * d + np.arange(d)).ravel()] = True
         self.tol = 1e-14 * extent
         self.active = [np.zeros(0, np.intp) for _ in system.obstacles]
+        self.warm = _WorkingSet()
 
     def meets(self, points) -> bool:
         """:func:`meets`, with exact segment distances only for segments that may be near."""
@@ -230,12 +292,15 @@ class _Stepper:
         n, d = points.shape
         rows, balls = _step_rows(self.system, points, self.held,
                                  self._halfspaces(points, last_step))
-        work: list = []
+        work = self.warm.among(rows, balls, d)
         for solves in range(1, RELINEARISE + 2):
             found = _active_set(factor, rows, self.tol, work, balls)
+            if found is None and len(work):  # the warm start gave up: from the step
+                found = _active_set(factor, rows, self.tol, [], balls)
             if found is None:
                 return None, solves, False
             u, work = found
+            self.warm.keep(rows, work, balls, d)
             trial = self._polished(points, points + u.reshape(n, d))
             if self.meets(trial):
                 return trial, solves, True
@@ -384,6 +449,92 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
     return lm.points, report
 
 
+def _coarse_samples(system, free: np.ndarray) -> np.ndarray:
+    """Every ``COARSENING``-th sample, the ends, the held ones and every sample a
+    constraint names (a direction's next sample too), sorted."""
+    n = len(free)
+    keep = np.zeros(n, dtype=bool)
+    keep[::COARSENING] = True
+    keep[-1] = True
+    keep[~free] = True
+    keep[np.asarray(system.indices, np.intp)] = True
+    for block in (*system.balls, *system.regions):
+        keep[block.index] = True
+    for dr in system.directions:
+        keep[[dr.index, (dr.index + 1) % n]] = True
+    return np.flatnonzero(keep)
+
+
+def _coarse_system(system, coarse: np.ndarray, start: np.ndarray):
+    """``system`` on the samples ``coarse`` of ``start`` (each named sample at its place
+    among them), the clearance raised by the sagitta of the longest coarse segment on
+    the smallest obstacle (so that the samples between stay clear once interpolated)."""
+    place = {int(i): k for k, i in enumerate(coarse)}
+    clearance = system.clearance
+    if system.obstacles:
+        chord = float(np.max(np.linalg.norm(np.diff(start[coarse], axis=0), axis=1)))
+        size = min(_obstacle_size(ob) for ob in system.obstacles)
+        clearance += chord * chord / (8.0 * max(size, chord))
+
+    def moved(blocks):
+        return tuple(dataclasses.replace(b, index=place[int(b.index)]) for b in blocks)
+
+    indices = np.array([place[int(i)] for i in system.indices], np.intp)
+    return dataclasses.replace(system, indices=indices, balls=moved(system.balls),
+                               regions=moved(system.regions),
+                               directions=moved(system.directions), clearance=clearance)
+
+
+def _descend_levels(start, reference, system, free, sqrt_mu, max_iterations, tolerance):
+    """:func:`_descend`, coarse to fine above ``MULTILEVEL_SIZE`` samples.
+
+    As :func:`.lm._relaxed_multilevel`: the constrained problem on every
+    ``COARSENING``-th sample (and every sample a constraint names), its
+    displacement interpolated by a cubic spline in the sample index, starts
+    the descent on the full problem, which then only fixes the
+    well-conditioned detail (the smooth modes, condition ~ stretch^4, are
+    what makes a full-resolution descent crawl). The guess is used only if
+    it meets every constraint (:meth:`_Stepper.meets`, the slack of an
+    accepted step) and costs less than ``start``; and if the descent from it
+    ends above ``start``'s cost the descent runs from ``start`` instead.
+    """
+    n, d = start.shape
+    coarse = _coarse_samples(system, free)
+    if n <= MULTILEVEL_SIZE or 2 * len(coarse) > n:
+        return _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
+    from scipy.interpolate import CubicSpline
+
+    coarse_result, coarse_report = _descend_levels(
+        start[coarse], reference[coarse], _coarse_system(system, coarse, start),
+        free[coarse], sqrt_mu, max_iterations, tolerance)
+    guess = start + CubicSpline(coarse, coarse_result - start[coarse])(np.arange(n))
+    guess[~free] = start[~free]
+    terms = _reference_terms(reference)
+    start_cost = _cost_parts(_columns(start), terms, sqrt_mu)[0]
+    extent = max(float(np.max(np.ptp(start, axis=0))), 1e-300)
+    margin = 1e-10 * max(system.clearance, 1e-300)
+    stepper = _Stepper(system, np.flatnonzero(~free), system.clearance + margin, n, d, extent)
+    if stepper.meets(guess) and _cost_parts(_columns(guess), terms, sqrt_mu)[0] < start_cost:
+        result, report = _descend(guess, reference, system, free, sqrt_mu, max_iterations,
+                                  tolerance)
+        if report.cost <= start_cost:
+            _add_counts(report, coarse_report)
+            return result, report
+        coarse_report = _add_counts(report, coarse_report)
+    result, report = _descend(start, reference, system, free, sqrt_mu, max_iterations,
+                              tolerance)
+    return result, _add_counts(report, coarse_report)
+
+
+def _add_counts(report, other):
+    """``report`` with the iterations and QP solves of ``other`` added."""
+    report.iterations += other.iterations
+    report.qp_solves += other.qp_solves
+    report.clarabel_solves += other.clarabel_solves
+    report.constrained_steps += other.constrained_steps
+    return report
+
+
 class _ConstrainedDescent:
     """The state of one :func:`_descend` between iterations (``fresh``: linearize again)."""
 
@@ -400,6 +551,8 @@ class _ConstrainedDescent:
         self.last_decrease = math.inf
         self.last_step = 0.0
         self.conditioned = 0.0  # a floor of the damping, see feasible_trial
+        self.sliding = 0.0  # another, see feasible_trial
+        self.relinearised = False  # the last active-set step's obstacles linearised again
         self.extent = max(float(np.max(np.ptp(points, axis=0))), 1e-300)
         self.lin: Any = None
         self.cone: Any = None
@@ -442,6 +595,14 @@ class _ConstrainedDescent:
         if decided:
             if trial is not None:
                 predicted = self._predicted(trial - points)
+            else:
+                # Not clear of the obstacles after RELINEARISE rounds: the step
+                # slides too far along them. Rejected, and the damping stays
+                # above this value while the accepted steps still need the
+                # obstacles linearised again (halved at each), rather than
+                # falling back to it at once and failing again.
+                self.sliding = max(self.sliding, 2.0 * self.damping.value)
+            self.relinearised = solves > 1
             return trial, predicted, "active"
         if self.damping.value < ILL_CONDITIONED:
             # The damped matrix is nearly singular along the similarity
@@ -497,8 +658,9 @@ class _ConstrainedDescent:
         trial_cost, trial_fixed, trial_edges = parts
         decrease = self.cost - trial_cost
         self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
-        self.damping.value = max(self.damping.value, self.conditioned)
+        self.damping.value = max(self.damping.value, self.conditioned, self.sliding)
         self.conditioned *= 0.5
+        self.sliding *= 0.5 if kind == "active" and self.relinearised else 0.0
         self.points, self.cost, self.fixed_part, self.edges = (trial, trial_cost, trial_fixed,
                                                                trial_edges)
         report.constrained_steps += kind != "model"
@@ -550,7 +712,7 @@ def arap_constrained(start, reference, system, fixed, sqrt_mu, max_iterations, t
         # Never expected after laplace; the final check names the constraint.
         return start.copy(), _ConstrainedReport(converged=True, stop="start outside the "
                                                 "constraints")
-    constrained, again = _descend(start, reference, system, free, sqrt_mu, max_iterations,
-                                  tolerance)
+    constrained, again = _descend_levels(start, reference, system, free, sqrt_mu,
+                                         max_iterations, tolerance)
     again.iterations += report.iterations
     return constrained, again
