@@ -24,6 +24,7 @@ from laptraj.solvers.arap.geometry import (
     _wrapped_columns,
 )
 from laptraj.solvers.arap.linearization import _linearize, _sample_gradients
+from laptraj.solvers.arap.lm import MULTILEVEL_SIZE, _coarse_to_fine
 from laptraj.solvers.arap.normal import (
     _MAX_DAMPING,
     STALL_DECREASE,
@@ -88,6 +89,38 @@ def _local_lengths(edges: _Edges, closed: bool = False) -> np.ndarray:
 
 def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, paper_rules=True,
                   closed=False):
+    """The paper's relaxed fast ARAP (:func:`_fast_descent`), coarse to fine on long
+    trajectories.
+
+    Above ``MULTILEVEL_SIZE`` samples (with the paper's rules), as the exact
+    solver does (:func:`~laptraj.solvers.arap.lm._coarse_to_fine`): the same
+    method on every ``COARSENING``-th sample finds the smooth modes, which a
+    descent on the full problem, whose Gauss-Newton matrix has a condition
+    number growing like ``(samples per stretch)^4``, would take many sweeps
+    to move (measured on the benchmark's edit at n = 1e5: a single descent
+    ends at 79x the exact solver's cost); one descent from the interpolated
+    result then fixes the detail.
+    """
+    if paper_rules and len(start) > MULTILEVEL_SIZE and free.any():
+
+        def solve(points, ref, mask, sm, iterations, tol, loop):
+            return _relaxed_fast(points, ref, mask, sm, iterations, tol, closed=loop)
+
+        def single(points, ref, mask, sm, iterations, tol, loop):
+            return _fast_descent(points, ref, mask, sm, iterations, tol, closed=loop)
+
+        def refine(guess, terms, damping):
+            return _fast_descent(guess, reference, free, sqrt_mu, max_iterations, tolerance,
+                                 closed=closed, damping0=damping)
+
+        return _coarse_to_fine(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                               closed, solve, single, refine)
+    return _fast_descent(start, reference, free, sqrt_mu, max_iterations, tolerance,
+                         paper_rules, closed)
+
+
+def _fast_descent(start, reference, free, sqrt_mu, max_iterations, tolerance, paper_rules=True,
+                  closed=False, damping0: float | None = None):
     """The paper's relaxed fast ARAP: Gauss-Newton on a restricted search space.
 
     The three restrictions of seed paper IV-C, applied at every iteration:
@@ -100,8 +133,8 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     3. a sample whose gradient is below ``FAST_GRADIENT_THRESHOLD`` of the
        largest one is not updated.
 
-    One damped Gauss-Newton descent, without second-order terms, the
-    signed stepping stone or coarse-to-fine solving. Measured on LASA: a
+    One damped Gauss-Newton descent, without second-order terms or the
+    signed stepping stone. Measured on LASA: a
     gradient threshold that removes samples while the cost still falls
     freezes the chain's slow global modes (an absolute threshold of 1e-6
     ends at 5-230x the exact cost at the iteration limit; even 1e-8 of the
@@ -113,7 +146,9 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
     The cost gap to ``"relaxed"`` is reported by the tests and the benchmark.
 
     With ``paper_rules=False`` only restriction 1 applies. ``closed``: a loop
-    (terms at every sample, :mod:`laptraj.solvers.arap.cyclic`).
+    (terms at every sample, :mod:`laptraj.solvers.arap.cyclic`). ``damping0``:
+    the initial ``lambda`` (default the cold start's); the report's ``damping``
+    is the one the descent ended with.
     """
     n, d = start.shape
     terms = _reference_terms(_wrapped(reference, closed))
@@ -129,6 +164,8 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
         return start.copy(), report
     active = free.copy()
     damping = _Damping(system.size, system.k)
+    if damping0 is not None:
+        damping.value = damping0
     fresh = True
     slow = 0
     while report.iterations < max_iterations:
@@ -168,7 +205,7 @@ def _relaxed_fast(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
                 report.stop = "no step lowers the cost beyond rounding"
                 break
             damping.rejected()
-    report.cost = cost
+    report.cost, report.damping = cost, damping.value
     return points.T.copy(), report
 
 

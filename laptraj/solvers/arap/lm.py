@@ -80,6 +80,7 @@ from laptraj.solvers.arap.normal import (
     STALL_RATIO,
     _damped_step,
     _Damping,
+    warm_damping,
 )
 from laptraj.solvers.arap.objective import (
     _cost_and_edges,
@@ -477,6 +478,19 @@ def _relaxed_exact(start, reference, free, sqrt_mu, max_iterations, tolerance,
 
 def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, tolerance,
                         closed: bool = False):
+    """:func:`_coarse_to_fine` with the exact solver on the coarse level and one
+    Levenberg-Marquardt descent (:func:`_descend`) on the fine one."""
+
+    def refine(guess, terms, damping):
+        return _descend(guess, reference, terms, free, sqrt_mu, max_iterations, tolerance,
+                        closed, damping=damping)
+
+    return _coarse_to_fine(start, reference, free, sqrt_mu, max_iterations, tolerance, closed,
+                           _relaxed_exact, _relaxed_two_paths, refine)
+
+
+def _coarse_to_fine(start, reference, free, sqrt_mu, max_iterations, tolerance, closed,
+                    solve, single, refine):
     """Coarse to fine: solve on every ``COARSENING``-th sample, then refine.
 
     Between two constrained samples the Gauss-Newton matrix behaves like a
@@ -484,11 +498,18 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
     ``(samples per stretch)^4``: at n = 1e5 the slow, smooth modes of a
     damped step are lost to rounding and Levenberg-Marquardt crawls. The
     coarse problem (constrained samples and endpoints always kept) finds
-    those modes accurately; its displacement, interpolated by a cubic
-    spline in the sample index, starts the descent on the full problem,
-    which then only has to fix the well-conditioned detail. The result is
-    never worse than ``start``. A loop (``closed``) is coarsened to a loop
-    and its displacement interpolated by a periodic spline.
+    those modes accurately (by ``solve``, with the arguments of this
+    function); its displacement, interpolated by a cubic spline in the
+    sample index, starts the descent on the full problem (``refine(guess,
+    terms, damping)``), which then only has to fix the well-conditioned
+    detail. The guess is near a minimum, so in d <= 2 the fine descent
+    continues with the damping the coarse one ended with
+    (:func:`~laptraj.solvers.arap.normal.warm_damping`; a cold start's
+    holds the smooth modes back for several solves). The result is never
+    worse than ``start``. A loop (``closed``) is coarsened to a loop and its
+    displacement interpolated by a periodic spline. When coarsening would
+    not halve the problem (mostly constrained samples), ``single`` solves it
+    as it is.
     """
     from scipy.interpolate import CubicSpline
 
@@ -499,12 +520,9 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
     keep[~free] = True
     coarse = np.flatnonzero(keep)
     if 2 * len(coarse) > n:  # mostly constrained samples: coarsening would not shrink it
-        return _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, tolerance,
-                                  closed)
-    coarse_result, coarse_report = _relaxed_exact(
-        start[coarse], reference[coarse], free[coarse], sqrt_mu, max_iterations, tolerance,
-        closed
-    )
+        return single(start, reference, free, sqrt_mu, max_iterations, tolerance, closed)
+    coarse_result, coarse_report = solve(start[coarse], reference[coarse], free[coarse],
+                                         sqrt_mu, max_iterations, tolerance, closed)
     change = coarse_result - start[coarse]
     if closed:
         shift = CubicSpline(np.append(coarse, n), np.vstack((change, change[:1])),
@@ -514,13 +532,11 @@ def _relaxed_multilevel(start, reference, free, sqrt_mu, max_iterations, toleran
     guess = start + shift
     guess[~free] = start[~free]
     terms = _reference_terms(_wrapped(reference, closed))
-    result, report = _descend(guess, reference, terms, free, sqrt_mu, max_iterations, tolerance,
-                              closed)
+    result, report = refine(guess, terms, warm_damping(coarse_report.damping) if d < 3 else None)
     report.iterations += coarse_report.iterations
     start_cost = _cost_and_edges(_columns(_wrapped(start, closed)), terms, sqrt_mu)[0]
     if report.cost > start_cost:  # the coarse guess led astray: descend from the start
-        result, again = _descend(start, reference, terms, free, sqrt_mu, max_iterations,
-                                 tolerance, closed)
+        result, again = refine(start, terms, None)
         again.iterations += report.iterations
         report = again
     return result, report
@@ -573,8 +589,10 @@ def _relaxed_two_paths(start, reference, free, sqrt_mu, max_iterations, toleranc
         guess, guess_report = _levenberg_marquardt(
             columns, signed, system, sqrt_mu, max_iterations, max(tolerance, SIGNED_TOLERANCE)
         )
+        # From near the signed minimum, with the damping that descent ended with.
         other, other_report = _levenberg_marquardt(
-            guess, terms, system, sqrt_mu, max_iterations, tolerance
+            guess, terms, system, sqrt_mu, max_iterations, tolerance,
+            warm_damping(guess_report.damping)
         )
         total = report.iterations + guess_report.iterations + other_report.iterations
         if other_report.cost < report.cost:

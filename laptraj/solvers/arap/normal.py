@@ -25,6 +25,14 @@ STALL_RATIO = 0.5
 
 _DAMPING0 = 1e-9  # initial damping, relative to the Gauss-Newton diagonal (2-D)
 
+#: A warm descent (near a minimum another descent has found: the fine level
+#: of coarse-to-fine solving, a replanning step) starts with the damping that
+#: descent ended with, but not below this (relative to the Gauss-Newton
+#: diagonal): a few ulps, below which ``lambda D`` is lost to rounding in
+#: ``A + lambda D`` and from which a run of accepted steps would drive it to
+#: 0, where a rejected step could no longer raise it.
+WARM_DAMPING_FLOOR = 1e-15
+
 _SHRINK = 0.1  # strongest damping decrease after a very good step (Nielsen)
 
 _MAX_DAMPING = 1e20
@@ -302,6 +310,12 @@ class _Damping:
         # would take dozens of wasted solves to have any effect.
         self.value = max(self.value * self.growth, self.floor)
         self.growth *= 2.0
+
+
+def warm_damping(ended: float | None) -> float | None:
+    """The initial ``lambda`` of a warm descent after one that ``ended`` with this
+    damping (None: a cold start's): within [``WARM_DAMPING_FLOOR``, ``_DAMPING0``]."""
+    return None if ended is None else min(max(ended, WARM_DAMPING_FLOOR), _DAMPING0)
 
 
 def _damped_step(band, grad, damping: _Damping, u: int, work: np.ndarray | None = None):

@@ -132,31 +132,35 @@ def _fill_band(band, hd, ho, n: int) -> None:
     """The samples' band of the normal equations from the edge blocks ``hd``, ``ho``."""
     # Samples: A_{s,s} = H_{s-1,s-1} + H_{s,s} - H_{s-1,s} - H_{s,s-1},
     # A_{s,s+1} = H_{s-1,s} - H_{s,s} + H_{s,s+1}, A_{s,s+2} = -H_{s,s+1};
-    # unknown (s, c) of band row 5 - dist is band[5 - dist, 2 s + c].
+    # unknown (s, c) of band row 5 - dist is band[5 - dist, 2 s + c], kept here as
+    # entries[c, 5 - dist, s]: rows written contiguously, then one transposing copy
+    # into the band (whose entries of one sample are 96 bytes apart).
     m = n - 2
-    band.fill(0.0)
-    view = band.T.reshape(n, 2, 6)
-    np.add(hd[0, :-1], hd[0, 1:], out=view[:, 0, 5])
-    view[:, 0, 5] -= 2.0 * ho[0]
-    np.add(hd[2, :-1], hd[2, 1:], out=view[:, 1, 5])
-    view[:, 1, 5] -= 2.0 * ho[3]
-    np.add(hd[1, :-1], hd[1, 1:], out=view[:, 1, 4])
-    view[:, 1, 4] -= ho[1]
-    view[:, 1, 4] -= ho[2]
+    entries = np.empty((2, 6, n))
+    entries[:, :, :2] = 0.0  # the couplings to samples before the first
+    entries[0, 0] = 0.0  # A_{s-3,s}[1, 0]: samples three apart are not coupled
+    np.add(hd[0, :-1], hd[0, 1:], out=entries[0, 5])
+    entries[0, 5] -= 2.0 * ho[0]
+    np.add(hd[2, :-1], hd[2, 1:], out=entries[1, 5])
+    entries[1, 5] -= 2.0 * ho[3]
+    np.add(hd[1, :-1], hd[1, 1:], out=entries[1, 4])
+    entries[1, 4] -= ho[1]
+    entries[1, 4] -= ho[2]
     # A_{s,s+1} for s = 0 .. n - 2, at column 2 (s + 1) + c2.
-    np.subtract(ho[0, :-1], hd[0, 1:-1], out=view[1:, 0, 3])
-    view[1:, 0, 3] += ho[0, 1:]
-    np.subtract(ho[3, :-1], hd[2, 1:-1], out=view[1:, 1, 3])
-    view[1:, 1, 3] += ho[3, 1:]
-    np.subtract(ho[1, :-1], hd[1, 1:-1], out=view[1:, 1, 2])  # (0, 1)
-    view[1:, 1, 2] += ho[1, 1:]
-    np.subtract(ho[2, :-1], hd[1, 1:-1], out=view[1:, 0, 4])  # (1, 0)
-    view[1:, 0, 4] += ho[2, 1:]
+    np.subtract(ho[0, :-1], hd[0, 1:-1], out=entries[0, 3, 1:])
+    entries[0, 3, 1:] += ho[0, 1:]
+    np.subtract(ho[3, :-1], hd[2, 1:-1], out=entries[1, 3, 1:])
+    entries[1, 3, 1:] += ho[3, 1:]
+    np.subtract(ho[1, :-1], hd[1, 1:-1], out=entries[1, 2, 1:])  # (0, 1)
+    entries[1, 2, 1:] += ho[1, 1:]
+    np.subtract(ho[2, :-1], hd[1, 1:-1], out=entries[0, 4, 1:])  # (1, 0)
+    entries[0, 4, 1:] += ho[2, 1:]
     # A_{s,s+2} for s = 0 .. n - 3, at column 2 (s + 2) + c2.
-    np.negative(ho[0, 1:m + 1], out=view[2:, 0, 1])
-    np.negative(ho[3, 1:m + 1], out=view[2:, 1, 1])
-    np.negative(ho[1, 1:m + 1], out=view[2:, 1, 0])
-    np.negative(ho[2, 1:m + 1], out=view[2:, 0, 2])
+    np.negative(ho[0, 1:m + 1], out=entries[0, 1, 2:])
+    np.negative(ho[3, 1:m + 1], out=entries[1, 1, 2:])
+    np.negative(ho[1, 1:m + 1], out=entries[1, 0, 2:])
+    np.negative(ho[2, 1:m + 1], out=entries[0, 2, 2:])
+    band.T.reshape(n, 2, 6)[...] = entries.transpose(2, 0, 1)
 
 
 def _sample_gradient(n: int, frame, theta, s, inv_a, inv_b, k, inv_la, inv_lb):
