@@ -33,13 +33,6 @@ from laptraj.stages.align import RANK_TOLERANCE, similarity_from_correspondences
 #: The stages an Editor runs, in this order.
 EDITOR_STAGES = ("align", "laplace", "arap")
 
-#: A warm ARAP descent starts with the damping the last committed one ended
-#: with, but not below this (relative to the Gauss-Newton diagonal): a few
-#: ulps, below which ``lambda D`` is lost to rounding in ``A + lambda D``
-#: and from which a run of accepted steps would drive it to 0, where a
-#: rejected step could no longer raise it.
-WARM_DAMPING_FLOOR = 1e-15
-
 
 class Editor:
     """An edit of one reference trajectory, set up once and solved many times.
@@ -111,12 +104,50 @@ class Editor:
         #: The damping the last committed warm descent ended with (None: a cold start's).
         self._damping: float | None = None
         self._pinned_points = self._held_positions(executed)
-        #: The (aligned) reference of the last committed solve.
-        self.last_reference = self.reference
+        #: The last committed solve's alignment, ``linear`` (d, d) on top of ``offset``
+        #: (:meth:`_Aligner.transform`; None: the reference as it is).
+        self._similarity: np.ndarray | None = None
         self._response = self._system.response
         aligns = "align" in names and self.hold is None and len(self.indices)
         self._aligner = _Aligner(self.reference, self.indices, **self.params["align"]) \
             if aligns else None
+        self._affine = self._affine_map() if self._response is not None else None
+        d = self.reference.shape[1]
+        self._identity = np.vstack([np.eye(d), np.zeros((1, d))])  # no alignment
+
+    def _affine_map(self) -> np.ndarray:
+        """``M`` (n, d + 1 + K) with ``plan = M @ [linear; offset; targets]``.
+
+        With the closed form's response ``R`` (n, K) to the constrained
+        samples, the aligned reference ``A = P C + 1 c^T`` (``C = (s Q)^T``,
+        ``c`` the offset; the reference ``P`` itself without align) and the
+        targets ``T`` (K, d), the plan ``A + R (T - A[idx])`` is
+        ``(P - R P[idx]) C + (1 - R 1) c^T + R T``: affine in the targets
+        for a fixed similarity, and a solve one ``(n, d + 1 + K) @ (d + 1 +
+        K, d)`` product. ``1 - R 1`` is 0 up to rounding (the Laplacian
+        keeps a constant shift), kept for exactness to the stages'
+        arithmetic.
+        """
+        response = np.empty_like(self._response)
+        response[:, self._system.order] = self._response
+        reference = np.asarray(self.reference)
+        base = reference - response @ reference[self._all]
+        constant = 1.0 - response.sum(axis=1)
+        return np.ascontiguousarray(np.column_stack([base, constant, response]))
+
+    @property
+    def last_reference(self) -> np.ndarray:
+        """The (aligned) reference of the last committed solve."""
+        return self._aligned_reference(self._similarity)
+
+    def _aligned_reference(self, similarity: np.ndarray | None) -> np.ndarray:
+        """The reference moved by ``similarity`` (:meth:`_Aligner.transform`; None: as it
+        is)."""
+        if similarity is None:
+            return self.reference
+        out = self.reference @ similarity[:-1]
+        out += similarity[-1]
+        return out
 
     def _held_positions(self, executed) -> np.ndarray:
         if executed is None or not len(self._pinned):
@@ -168,29 +199,35 @@ class Editor:
         if targets.shape != (len(self.indices), d):
             raise InputError(f"Expected targets with shape ({len(self.indices)}, {d}), "
                              f"got shape {targets.shape}")
-        if not np.all(np.isfinite(targets)):
+        if not math.isfinite(targets.sum()) and not np.all(np.isfinite(targets)):
             raise InputError("targets contain non-finite values")
-        aligned = self._aligned(targets)
-        every = np.concatenate([targets, self._pinned_points])
-        result = self._add_displacement(aligned, every - aligned[self._all])
+        similarity = self._aligner.transform(targets) if self._aligner is not None else None
+        every = np.concatenate([targets, self._pinned_points]) if len(self._pinned) \
+            else targets
+        if self._affine is not None:
+            head = similarity if similarity is not None else self._identity
+            result = self._affine @ np.concatenate([head, every])
+        else:
+            aligned = self._aligned_reference(similarity)
+            result = self._add_displacement(aligned, every - aligned[self._all])
         if self.params["laplace"]["hard"]:
             result[self._all] = every
-        if not np.all(np.isfinite(result)):
+        if not math.isfinite(result.sum()) and not np.all(np.isfinite(result)):
             raise SolverError("the Laplacian solve produced non-finite values")
         laplace = result
         damping = None
         if "arap" in self.stages:
-            result, damping = self._arap(result, aligned, every)
-        self._pending = (aligned, laplace, result, damping)
+            result, damping = self._arap(result, self._aligned_reference(similarity), every)
+        self._pending = (similarity, laplace, result, damping)
         if commit:
             self.commit()
         return result
 
+
     def commit(self) -> None:
         """Take the last solve's result as the one later solves warm-start from."""
         if self._pending is not None:
-            aligned, laplace, result, self._damping = self._pending
-            self.last_reference = aligned
+            self._similarity, laplace, result, self._damping = self._pending
             if self._previous is not None and "arap" in self.stages:
                 before, after = self._previous
                 self._secant = (laplace - before, (result - laplace) - (after - before))
@@ -206,11 +243,6 @@ class Editor:
         out = response @ shifts[self._system.order]
         out += aligned
         return out
-
-    def _aligned(self, targets: np.ndarray) -> np.ndarray:
-        if self._aligner is None:
-            return self.reference
-        return self._aligner.apply(targets)
 
     def _arap(self, laplace: np.ndarray, aligned: np.ndarray,
               every: np.ndarray) -> tuple[np.ndarray, float | None]:
@@ -259,14 +291,14 @@ class Editor:
         with the damping the last warm descent ended with (a cold start's
         ``1e-9`` holds back the smooth modes of a long stretch, whose
         curvature is about ``stretch^-4`` of the diagonal, for a few extra
-        iterations per solve), at least ``WARM_DAMPING_FLOOR`` and at most the
-        cold start's.
+        iterations per solve), within the bounds of
+        :func:`laptraj.solvers.arap.normal.warm_damping`.
         """
         import warnings
 
         from laptraj.errors import ConvergenceWarning
         from laptraj.solvers.arap.lm import _descend
-        from laptraj.solvers.arap.normal import _DAMPING0
+        from laptraj.solvers.arap.normal import warm_damping
         from laptraj.solvers.arap.objective import _reference_terms
         from laptraj.solvers.blas_threads import one_blas_thread
 
@@ -278,8 +310,7 @@ class Editor:
             n, d = start.shape
             self._descent = (free, _NormalEquations(n, d, free))
         free, system = self._descent
-        damping = None if self._damping is None else min(max(self._damping, WARM_DAMPING_FLOOR),
-                                                         _DAMPING0)
+        damping = warm_damping(self._damping)
         with one_blas_thread():  # the banded solves' tiny BLAS calls (see blas_threads)
             result, report = _descend(start, aligned, _reference_terms(aligned), free,
                                       math.sqrt(p["mu"]), p["max_iterations"],
@@ -308,40 +339,53 @@ class _Aligner:
         self.mean_s = self.sources.mean(axis=0)
         self.cs = self.sources - self.mean_s
         self.var_s = np.einsum("ij,ij->", self.cs, self.cs) / self.k
-        self.cs_flat = self.cs.ravel()
-        self.span_s = max(np.abs(self.sources).max(), 1.0)
+        self.cs_rows = self.cs.tolist()
+        self.mean_s_pair = tuple(self.mean_s.tolist())
+        self.span_s = max(float(np.abs(self.sources).max()), 1.0)
 
-    def apply(self, targets: np.ndarray) -> np.ndarray:
+    def transform(self, targets: np.ndarray) -> np.ndarray:
+        """The alignment to ``targets`` as one array ``(d + 1, d)``: ``linear`` on top
+        of ``offset``; the aligned reference is ``reference @ linear + offset``.
+        In 2-D the few sums over the k targets in Python floats (numpy's calls
+        cost more than the arithmetic of a handful of points)."""
         if self.d != 2 or not self.rotation:
-            t = similarity_from_correspondences(self.sources, targets, scale=self.scale,
-                                                rotation=self.rotation)
-            return t.apply(self.reference)
+            return self._general(targets)
         k = self.k
-        mean_d = np.add.reduce(targets, axis=0) / k  # ndarray.mean costs more than the sum
-        cd = targets - mean_d
-        flat = cd.ravel()
-        var_d = float(flat @ flat) / k
-        span = max(self.span_s, float(np.abs(targets).max()))
-        floor = np.float64(RANK_TOLERANCE * span) ** 2  # inf, never OverflowError
-        if self.var_s <= floor or var_d <= floor or not (np.isfinite(var_d) and
-                                                          np.isfinite(floor)):
-            t = similarity_from_correspondences(self.sources, targets, scale=self.scale,
-                                                rotation=self.rotation)
-            return t.apply(self.reference)
-        cs = self.cs
-        # Q = cd^T cs / k; only Q00 + Q11 and Q10 - Q01 matter in 2-D.
-        cos_part = float(flat @ self.cs_flat) / k
-        sin_part = float(cd[:, 1] @ cs[:, 0] - cd[:, 0] @ cs[:, 1]) / k
+        rows = targets.tolist()
+        sx = sy = 0.0
+        for x, y in rows:
+            sx += x
+            sy += y
+        mx, my = sx / k, sy / k
+        var = cos_part = sin_part = top = 0.0
+        for (x, y), (px, py) in zip(rows, self.cs_rows, strict=True):
+            dx, dy = x - mx, y - my
+            var += dx * dx + dy * dy
+            cos_part += dx * px + dy * py  # Q = cd^T cs / k: Q00 + Q11 and Q10 - Q01
+            sin_part += dy * px - dx * py
+            top = max(top, abs(x), abs(y))
+        var_d = var / k
+        tolerance = RANK_TOLERANCE * max(self.span_s, top)
+        floor = tolerance * tolerance  # inf on overflow, never OverflowError
+        if self.var_s <= floor or var_d <= floor or not (math.isfinite(var_d) and
+                                                          math.isfinite(floor)):
+            return self._general(targets)
+        cos_part, sin_part = cos_part / k, sin_part / k
         trace = math.hypot(cos_part, sin_part)
         angle = math.atan2(sin_part, cos_part)
         c = trace / self.var_s if self.scale else 1.0
         if not math.isfinite(c) or c <= 0:
             c = 1.0
         co, si = c * math.cos(angle), c * math.sin(angle)
-        linear = np.array([[co, si], [-si, co]])  # (c R)^T
-        out = self.reference @ linear
-        out += mean_d - self.mean_s @ linear
-        return out
+        msx, msy = self.mean_s_pair
+        # (c R)^T, then mean_d - mean_s @ (c R)^T
+        return np.array(((co, si), (-si, co), (mx - (msx * co - msy * si),
+                                                my - (msx * si + msy * co))))
+
+    def _general(self, targets: np.ndarray) -> np.ndarray:
+        t = similarity_from_correspondences(self.sources, targets, scale=self.scale,
+                                            rotation=self.rotation)
+        return np.vstack([t.scale * t.rotation.T, np.asarray(t.translation, dtype=float)])
 
 
 def _check_stages(names: Sequence[str]) -> None:

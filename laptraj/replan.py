@@ -185,13 +185,18 @@ def _is_number(value: Any) -> bool:
         return False
 
 
+def _refuse(token: str) -> Any:
+    raise InputError(f"{token} is not a JSON number")
+
+
+#: One decoder for every line (``json.loads`` with an option builds a new one per call).
+_DECODER = json.JSONDecoder(parse_constant=_refuse)
+
+
 def parse_update(line: str) -> Any:
     """One JSON line (NaN and Infinity, which are not JSON, are refused)."""
-    def refuse(token: str) -> Any:
-        raise InputError(f"{token} is not a JSON number")
-
     try:
-        return json.loads(line, parse_constant=refuse)
+        return _DECODER.decode(line)
     except json.JSONDecodeError as exc:
         raise InputError(f"not JSON: {exc.msg} at column {exc.colno}") from None
     except RecursionError:
@@ -239,6 +244,9 @@ def _json_array(table: np.ndarray, use_arrow: bool | None, rows: bool = True) ->
     if use_arrow is None:
         use_arrow = arrow_wanted(table.size, 0)
     if use_arrow and arrow_available():  # every number in one C formatting pass
+        text = _plain_json(table, rows)
+        if text is not None:
+            return text
         cells = _shortest_texts(table.ravel())
         if not rows:
             return "[" + ",".join(cells) + "]"
@@ -248,6 +256,39 @@ def _json_array(table: np.ndarray, use_arrow: bool | None, rows: bool = True) ->
     write_rows(stream, table, [True] * d, None, ",", use_arrow=False)
     text = stream.getvalue()[:-1].decode("ascii")
     return "[[" + text.replace("\n", "],[") + "]]" if rows else "[" + text.replace("\n", ",") + "]"
+
+
+_POINT, _EXPONENT = ord("."), ord("e")
+
+
+def _plain_json(table: np.ndarray, rows: bool) -> str | None:
+    """:func:`_json_array` of a finite table whose every number pyarrow writes as
+    ``repr`` does, or None when some may differ.
+
+    Inside repr's positional range (``1e-4 <= |v| < 1e16``), with a point in
+    every cell and no exponent, every cell pyarrow writes is ``digits.digits``,
+    which is repr's text (:func:`_shortest_texts`). Then the cells are joined
+    in pyarrow too (a row's with ``,``, the rows with ``],[``): no Python
+    string per number.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    magnitude = np.abs(table)
+    if not (magnitude.min() >= 1e-4 and magnitude.max() < 1e16):
+        return None
+    parts = table.T if rows else table.reshape(1, -1)
+    columns = [pc.cast(pa.array(part, type=pa.float64()), pa.string()) for part in parts]
+    for column in columns:
+        offsets = np.frombuffer(column.buffers()[1], np.int32, len(column) + 1)
+        data = np.frombuffer(column.buffers()[2], np.uint8, int(offsets[-1]))
+        if np.count_nonzero(data == _POINT) != len(column) or np.count_nonzero(
+                data == _EXPONENT):
+            return None
+    cells = pc.binary_join_element_wise(*columns, ",") if len(columns) > 1 else columns[0]
+    whole = pa.ListArray.from_arrays(pa.array([0, len(cells)], type=pa.int32()), cells)
+    body = pc.binary_join(whole, "],[" if rows else ",")[0].as_py()
+    return "[[" + body + "]]" if rows else "[" + body + "]"
 
 
 #: A positional decimal with digits on both sides of the point: where pyarrow's

@@ -287,3 +287,29 @@ def test_plan_lines_are_json_dumps_bytes(use_arrow):
                 assert json.loads(line)["points"] == plan.tolist()  # exact round trip
     with pytest.raises(ValueError, match="not JSON compliant"):
         plan_line(1, np.array([[0.0, np.nan]]), "xy", None, use_arrow=use_arrow)
+
+
+def test_plain_plan_lines_are_json_dumps_bytes():
+    # Plans of ordinary numbers take the buffer path (pyarrow's cells with the
+    # separators inserted in place); its bytes are json.dumps's, rows and the
+    # flat time list alike, and a number outside repr's positional layout
+    # (a whole number, an exponent) sends the table back to the cell path.
+    pytest.importorskip("pyarrow")
+    from laptraj.replan import _plain_json, plan_line
+
+    rng = np.random.default_rng(11)
+    for d in (1, 2, 3):
+        for n in (1, 2, 3, 57):
+            plan = rng.normal(scale=30.0, size=(n, d)) + 0.5
+            times = np.cumsum(rng.random(n) + 0.01)
+            assert _plain_json(plan, True) == json.dumps(plan.tolist(), separators=(",", ":"))
+            record = {"line": 3, "hold_until": None, "columns": list("xyz"[:d]),
+                      "t": times.tolist(), "points": plan.tolist()}
+            expected = json.dumps(record, allow_nan=False, separators=(",", ":"))
+            assert plan_line(3, plan, "xyz"[:d], None, times, use_arrow=True) == expected
+    for odd in (2.0, 1e-5, 1e16, -0.0):
+        plan = np.array([[1.5, odd], [0.25, -3.75]])
+        assert _plain_json(plan, True) is None
+        assert plan_line(1, plan, "xy", None, use_arrow=True) == json.dumps(
+            {"line": 1, "hold_until": None, "columns": ["x", "y"], "points": plan.tolist()},
+            separators=(",", ":"))

@@ -440,12 +440,22 @@ class _Descent:
         self.slow, relative, stop = _accepted_stop(decrease, variable, self.floor,
                                                    self.last_decrease, self.slow, tolerance)
         self.last_decrease = decrease
+        if stop is None and relative <= STALL_DECREASE and decrease <= self._noise():
+            # A crawl by less than the cost's rounding error (very long stretches,
+            # whose smooth modes the solves resolve only to rounding).
+            stop = "no step lowers the cost beyond rounding"
         if stop is not None:
             return stop
         self.slow_gauss_newton = self.slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
         if self.slow_gauss_newton >= self.patience and not self.second_order:
             self.second_order = True
         return None
+
+    def _noise(self) -> float:
+        """The rounding error of the cost at the current points (:func:`_cost_noise`)."""
+        theta, s = self.residuals[0], self.residuals[1]
+        return _cost_noise(self.edges, self.terms, self.sqrt_mu, self.magnitude,
+                           np.stack((theta, s)), self.cost)[1]
 
     def _reject(self, predicted, shown):
         self.floor, noise = _cost_noise(self.edges, self.terms, self.sqrt_mu, self.magnitude,
