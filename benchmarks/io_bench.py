@@ -15,13 +15,20 @@ every command alike:
 * on the 1000-sample sample file: whether the small-file path imports pyarrow.
 
 Peak memory is each process's maximum resident set size (``wait4``). The
-batch row runs :func:`benchmarks.batch_bench.measure` with one worker
-(1000 files x 1000 samples, ``align,laplace``), the method of the README's
-earlier figure (about 220 files/s): the target is twice that.
+batch rows run ``laptraj.batch.run_batch`` with one worker on the folder of
+:func:`benchmarks.batch_bench.make_folder` (1000 files x 1000 samples,
+``align,laplace``), the method of the README's earlier figure (219 files/s
+on 2026-12-12): a warm-up run, then timed runs. The code now and the code
+before this section's work (:data:`BEFORE_COMMIT`, extracted with ``git
+archive`` from this repository's history) each run in a process of their own
+(:mod:`benchmarks.batch_driver`), their timed runs alternating; the target
+is twice the files/s of the code before. Without the history (no git, a
+shallow clone) the row compares against the recorded 219 and says so.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import statistics
 import subprocess
@@ -39,8 +46,13 @@ TITLE = "io: CSV and NumPy of n x 3 samples, whole processes; batch files/s"
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLE = ROOT / "samples" / "jshape.csv"
 SAMPLE_CONSTRAINTS = ROOT / "samples" / "jshape.constraints.yaml"
-#: The batch figure before this section's work (README, 2026-12-12).
+#: The batch figure before this section's work (README, 2026-12-12, an earlier and faster
+#: machine): compared against only when the code before cannot be run here.
 BATCH_BEFORE = 219.0
+#: The code before this section's work: the parent of the first commit of the format registry
+#: (7a84612, "Format registry: one module per trajectory format, binary streams, ...").
+BEFORE_COMMIT = "1ff86d5cbb49facac2376370fc6a80ec9c460097"
+DRIVER = Path(__file__).resolve().parent / "batch_driver.py"
 
 COLUMNS = [
     Column.shared("command"),
@@ -131,6 +143,132 @@ def _solve_seconds(npy: str, constraints: str, repeats: int) -> float:
     return statistics.median(times)
 
 
+def _checkout_before(folder: str) -> tuple[str | None, str]:
+    """``laptraj/`` of :data:`BEFORE_COMMIT` extracted into ``folder``; or None and why not.
+
+    From the history of the repository this benchmark runs in (``git archive``).
+    """
+    import io
+    import tarfile
+
+    try:
+        done = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar",
+                               BEFORE_COMMIT, "laptraj"], capture_output=True, check=False)
+    except OSError as exc:
+        return None, f"git cannot run ({exc.strerror or exc})"
+    if done.returncode != 0:
+        reason = done.stderr.decode("utf-8", "replace").strip().splitlines() or ["no output"]
+        return None, f"repository history unavailable ({reason[0]})"
+    with tarfile.open(fileobj=io.BytesIO(done.stdout)) as archive:
+        if hasattr(tarfile, "data_filter"):
+            archive.extractall(folder, filter="data")
+        else:  # pragma: no cover - Python before 3.11.4; the archive is this repository's
+            archive.extractall(folder)
+    return folder, ""
+
+
+class _Driver:
+    """One :mod:`benchmarks.batch_driver` process, laptraj imported from ``root``."""
+
+    def __init__(self, root: str, args: list[str]):
+        env = dict(os.environ, PYTHONPATH=root)
+        self.process = subprocess.Popen([sys.executable, "-P", str(DRIVER), *args], env=env,
+                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                        text=True)
+        self.warm = self._result()
+        where = os.path.realpath(self.warm["laptraj"])
+        if not where.startswith(os.path.realpath(root) + os.sep):
+            self.close()
+            raise RuntimeError(f"batch driver imported laptraj from {where}, not from {root}")
+
+    def _result(self) -> dict:
+        assert self.process.stdout is not None
+        line = self.process.stdout.readline()
+        if not line:
+            self.close()
+            raise RuntimeError("batch driver failed (see its error output)")
+        return json.loads(line)
+
+    def run(self) -> dict:
+        """One timed batch run."""
+        assert self.process.stdin is not None
+        self.process.stdin.write("run\n")
+        self.process.stdin.flush()
+        return self._result()
+
+    def close(self) -> None:
+        if self.process.stdin is not None:
+            self.process.stdin.close()
+        self.process.wait()
+
+
+def _interleaved(roots: dict[str, str], args: list[str], out: str,
+                 repeats: int) -> dict[str, list[dict]]:
+    """Timed batch runs of each checkout in ``roots``, one after the other, ``repeats`` rounds."""
+    drivers: dict[str, _Driver] = {}
+    try:
+        for key, root in roots.items():  # warm-ups one at a time
+            drivers[key] = _Driver(root, [*args[:2], os.path.join(out, f"out-{key}"), args[2]])
+        runs: dict[str, list[dict]] = {key: [] for key in roots}
+        for _ in range(repeats):
+            for key, driver in drivers.items():
+                runs[key].append(driver.run())
+    finally:
+        for driver in drivers.values():
+            driver.close()
+    return runs
+
+
+def _batch_figures(runs: list[dict]) -> dict:
+    """Median files/s, CPU ms per file and the per-file split of some driver runs."""
+    per_file = [{k: r[k] / r["files"] for k in ("wall", "cpu", "read", "compute", "write")}
+                for r in runs]
+    for r in per_file:
+        r["rest"] = max(0.0, r["wall"] - r["read"] - r["compute"] - r["write"])
+    return {"rate": statistics.median(r["files"] / r["wall"] for r in runs),
+            "cpu_ms": statistics.median(r["cpu"] for r in per_file) * 1e3,
+            "split": "/".join(f"{statistics.median(r[k] for r in per_file) * 1e3:.2f}"
+                              for k in ("read", "compute", "write", "rest")),
+            "time": Timing.of([r["wall"] for r in runs]).as_dict()}
+
+
+def _batch_rows(section: Section, files: int, repeats: int) -> None:
+    """The batch rows: 1 worker, the code now and the code before, in the same run."""
+    try:
+        from benchmarks.batch_bench import CONFIG, make_folder
+    except ImportError as exc:  # pragma: no cover - the batch pieces are missing
+        section.notes.append(f"batch row not measured: {exc}")
+        return
+    with tempfile.TemporaryDirectory(prefix="laptraj-bench-batch-") as work:
+        source, constraints = make_folder(work, files, 1000)
+        before, why = _checkout_before(os.path.join(work, "before"))
+        roots = {"now": str(ROOT), **({"before": before} if before else {})}
+        runs = _interleaved(roots, [source, constraints, json.dumps(CONFIG)], work, repeats)
+    now = _batch_figures(runs["now"])
+    old = _batch_figures(runs["before"]) if "before" in runs else None
+    label = f"batch, 1 worker, {files} files x 1000 samples"
+    section.rows.append({
+        "command": f"{label} ({now['rate']:.0f} files/s, CPU {now['cpu_ms']:.2f} ms per file; "
+                   f"ms read/compute/write/rest {now['split']})",
+        "time": now["time"], "ratio": now["rate"] / (old["rate"] if old else BATCH_BEFORE),
+        "peak_mb": None})
+    if old is None:
+        note = (f"{why}: against the recorded {BATCH_BEFORE:.0f} files/s (2026-12-12, "
+                "another machine)")
+    else:
+        section.rows.append({
+            "command": f"{label}, the code before ({BEFORE_COMMIT[:7]}; {old['rate']:.0f} "
+                       f"files/s, CPU {old['cpu_ms']:.2f} ms per file; ms read/compute/write/"
+                       f"rest {old['split']})", "time": old["time"], "ratio": None,
+            "peak_mb": None})
+        note = (f"the code before ({BEFORE_COMMIT[:7]}) in the same run, alternating: "
+                f"{old['rate']:.0f} files/s; CPU per file {old['cpu_ms']:.2f} -> "
+                f"{now['cpu_ms']:.2f} ms ({old['cpu_ms'] / now['cpu_ms']:.2f}x less)")
+    section.targets.append(check("batch 1 worker files/s vs the code before",
+                                 now["rate"] / (old["rate"] if old else BATCH_BEFORE), 2.0,
+                                 op=">=", kind="ratio", note=note))
+
+
 def run(*, n: int = 1_000_000, repeats: int = 3, batch_files: int = 1000,
         batch_repeats: int = 2) -> Section:
     """Run the section."""
@@ -185,25 +323,7 @@ def run(*, n: int = 1_000_000, repeats: int = 3, batch_files: int = 1000,
               kind="ratio", note=f"solve {solve * 1e3:.0f} ms in-process"),
         check_flag("small file (1000 samples) does not import pyarrow", not small_arrow),
     ]
-    try:
-        from benchmarks import batch_bench
-
-        result = batch_bench.measure(files=batch_files, samples=1000, workers=(1,),
-                                     repeats=batch_repeats, config={"stages": ["align",
-                                                                               "laplace"]})
-        rate = result["runs"]["1"]["median_files_per_second"]
-        runs = result["runs"]["1"]["runs"]
-        split = "/".join(f"{statistics.median(r[k] for r in runs) * 1e3:.2f}"
-                         for k in ("read", "compute", "write", "scheduling"))
-        section.rows.append({"command": f"batch, 1 worker, {batch_files} files x 1000 samples "
-                                        f"({rate:.0f} files/s; ms read/compute/write/rest "
-                                        f"{split})",
-                             "time": Timing.of([r["wall"] for r in runs]).as_dict(),
-                             "ratio": rate / BATCH_BEFORE, "peak_mb": None})
-        section.targets.append(check("batch 1 worker files/s vs 219 before", rate / BATCH_BEFORE,
-                                     2.0, op=">=", kind="ratio"))
-    except ImportError as exc:  # pragma: no cover - the batch pieces are missing
-        section.notes.append(f"batch row not measured: {exc}")
+    _batch_rows(section, batch_files, batch_repeats)
     section.notes += [
         f"n = {n} x 3 (random walk, every 97th y zero); pyarrow "
         f"{'installed' if arrow_available() else 'not installed'}; 'no pyarrow' hides it "

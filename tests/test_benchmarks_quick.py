@@ -267,9 +267,13 @@ def test_main_writes_results_and_markdown(tmp_path, monkeypatch, capsys):
     assert "| mode | n | method |" in md.read_text()
 
 
-def test_io_section_runs_and_both_csv_paths_agree():
+def test_io_section_runs_and_both_csv_paths_agree(monkeypatch):
     from benchmarks import io_bench
 
+    # The code before in a driver of its own costs seconds: here the row's fallback, the
+    # recorded figure; the history's checkout is tested below.
+    monkeypatch.setattr(io_bench, "_checkout_before",
+                        lambda folder: (None, "repository history unavailable (test)"))
     section = io_bench.run(n=3000, repeats=1, batch_files=3, batch_repeats=1)
     labels = [r["command"] for r in section.rows]
     assert labels[:5] == ["loadtxt", "edit csv", "edit csv, no pyarrow", "import floor",
@@ -278,4 +282,35 @@ def test_io_section_runs_and_both_csv_paths_agree():
     assert flags["same output bytes with and without pyarrow"] is True
     assert flags["small file (1000 samples) does not import pyarrow"] is True
     assert all(r["peak_mb"] is None or r["peak_mb"] > 5 for r in section.rows)
+    batch = {t.label: t for t in section.targets}["batch 1 worker files/s vs the code before"]
+    assert batch.value.endswith("x") and batch.value != "not measured"
+    assert batch.note.startswith("repository history unavailable (test): against the "
+                                 "recorded 219 files/s")
+    assert section.rows[5]["command"].startswith("batch, 1 worker, 3 files x 1000 samples (")
     _serializable(section)
+
+
+def _history_has(commit: str) -> bool:
+    import subprocess
+
+    from benchmarks.io_bench import ROOT
+
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "cat-file", "-e", f"{commit}^{{commit}}"],
+                              capture_output=True, check=False).returncode == 0
+    except OSError:
+        return False
+
+
+def test_io_batch_code_before_from_the_history(tmp_path, monkeypatch):
+    from benchmarks import io_bench
+
+    if _history_has(io_bench.BEFORE_COMMIT):
+        root, why = io_bench._checkout_before(str(tmp_path / "before"))
+        assert root is not None and why == ""
+        text = (tmp_path / "before" / "laptraj" / "io" / "formats.py").read_text()
+        assert "_EXTENSIONS" in text  # the format tables the registry replaced
+        assert not (tmp_path / "before" / "laptraj" / "io" / "registry.py").exists()
+    monkeypatch.setattr(io_bench, "BEFORE_COMMIT", "0" * 40)
+    root, why = io_bench._checkout_before(str(tmp_path / "missing"))
+    assert root is None and why.startswith("repository history unavailable (")
