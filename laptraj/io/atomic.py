@@ -77,18 +77,27 @@ def _straight_through(path: str) -> bool:
         return True
     try:
         mode = os.stat(path).st_mode
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):  # nothing there (a file on the way)
         return False
     return not stat.S_ISREG(mode) and not stat.S_ISDIR(mode)
 
 
-@functools.lru_cache(maxsize=64)
+_NAME_MAX: dict[str, int] = {}
+
+
 def _name_max(folder: str) -> int:
-    """The file system's name length limit in ``folder`` (asked once per folder)."""
-    try:
-        return os.pathconf(folder, "PC_NAME_MAX")
-    except (OSError, ValueError):
-        return 255
+    """The file system's name length limit in ``folder`` (asked once per folder that
+    answers; 255 for one that does not, such as a folder that does not exist yet)."""
+    found = _NAME_MAX.get(folder)
+    if found is None:
+        try:
+            found = os.pathconf(folder, "PC_NAME_MAX")
+        except (OSError, ValueError):
+            return 255
+        if len(_NAME_MAX) >= 64:
+            _NAME_MAX.clear()
+        _NAME_MAX[folder] = found
+    return found
 
 
 def _temporary_name(folder: str, base: str) -> str:
@@ -153,11 +162,13 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], object], *,
         its place, no space left, ...); the message names ``path``.
     """
     path = os.fspath(path)
-    _check_path(path)
-    if _straight_through(path):
-        _write_through(path, write, binary)
-        return
-    tmp, target = _write_temporary(path, write, binary)
+    new = _new_name(path)
+    if not new:
+        _check_path(path)
+        if _straight_through(path):
+            _write_through(path, write, binary)
+            return
+    tmp, target = _write_temporary(path, write, binary, new)
     try:
         with _reported(path, "write"):
             os.replace(tmp, target)
@@ -169,36 +180,55 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], object], *,
         _LIVE.discard(tmp)
 
 
+def _new_name(path: str) -> bool:
+    """Whether ``path`` names nothing yet (not even a broken link) and no descriptor.
+
+    Such a name is a new regular file in an existing or missing folder: one
+    ``lstat`` decides what the other checks would (no folder, device, FIFO or
+    link in its place), and the name itself is the final target.
+    """
+    if not path or path.endswith(os.sep) or _DESCRIPTOR.match(os.path.abspath(path)):
+        return False
+    try:
+        os.lstat(path)
+    except FileNotFoundError:
+        return True
+    except OSError:  # a file on the way (ENOTDIR), a loop, ...: the general checks say
+        return False
+    return False
+
+
 def _check_path(path: str) -> None:
     if not path or path.endswith(os.sep) or os.path.isdir(path):
         raise OutputError(f"{path}: names a folder; give a file name for the output")
 
 
 def _write_temporary(path: str, write: Callable[[IO[Any]], object],
-                     binary: bool) -> tuple[str, str]:
+                     binary: bool, new: bool = False) -> tuple[str, str]:
     """Write the temporary file of a regular-file output; return it and the final target.
 
-    The temporary is registered in ``_LIVE`` (removed on SIGTERM); on any error
-    it is removed and the error propagates.
+    ``new``: ``path`` names nothing yet (:func:`_new_name`), so it is its own
+    target and has no mode to keep. The temporary is registered in ``_LIVE``
+    (removed on SIGTERM); on any error it is removed and the error propagates.
     """
-    target = os.path.realpath(path)  # a symbolic link: replace what it points to
+    # A symbolic link: replace what it points to (a new name is no link).
+    target = os.path.abspath(path) if new else os.path.realpath(path)
     folder = os.path.dirname(target)
-    if not os.path.isdir(folder):
-        raise OutputError(f"{path}: the folder {os.path.dirname(os.path.abspath(path))} "
-                          "does not exist")
-    with _reported(path, "write"):
+    try:
         tmp = os.path.join(folder, _temporary_name(folder, os.path.basename(target)))
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except OSError as exc:
+        if not os.path.isdir(folder):
+            raise OutputError(f"{path}: the folder {os.path.dirname(os.path.abspath(path))} "
+                              "does not exist") from None
+        raise OutputError(f"{path}: cannot write: {_message(exc)}") from None
     _LIVE.add(tmp)
     try:
         with _wrap(os.fdopen(fd, "wb"), binary) as stream, _reported(path, "write"):
             write(stream)
             stream.flush()
         with _reported(path, "write"):
-            try:
-                mode = os.stat(target).st_mode & 0o7777
-            except FileNotFoundError:
-                mode = 0o666 & ~_UMASK
+            mode = 0o666 & ~_UMASK if new else _mode_of(target)
             os.chmod(tmp, mode)
     except BaseException:
         with contextlib.suppress(OSError):
@@ -206,6 +236,14 @@ def _write_temporary(path: str, write: Callable[[IO[Any]], object],
         _LIVE.discard(tmp)
         raise
     return tmp, target
+
+
+def _mode_of(target: str) -> int:
+    """The permission bits an output keeps: the target's, else the umask's default."""
+    try:
+        return os.stat(target).st_mode & 0o7777
+    except FileNotFoundError:
+        return 0o666 & ~_UMASK
 
 
 def _render(write: Callable[[IO[Any]], object], binary: bool) -> bytes:

@@ -64,20 +64,30 @@ class BoundedReader(io.RawIOBase):
         self.source = source
         self.total = 0
         self.line = 0  # bytes since the last newline
-        self.newlines = 0
+        self.newlines: int | None = 0  # None: not counted (after a read to the end)
         self._ahead = b""
 
     def readable(self) -> bool:
         return True
 
-    def _check(self, chunk: bytes) -> bytes:
+    def _check(self, chunk: bytes, uncounted: list[bytes] | None = None) -> bytes:
+        """Check a chunk just read; its newlines are counted unless ``uncounted`` is given.
+
+        ``uncounted``: the chunks read since the count (kept by the caller, which
+        joins them); only a NUL byte's message needs their newlines.
+        """
         nul = chunk.find(b"\0")
         if nul >= 0:
-            line = self.newlines + chunk.count(b"\n", 0, nul) + 1
-            raise InputError(f"{self.source}:{line}: not UTF-8 text (a NUL byte at offset "
+            where = self.source
+            if self.newlines is not None:
+                before = sum(part.count(b"\n") for part in uncounted or ())
+                line = self.newlines + before + chunk.count(b"\n", 0, nul) + 1
+                where += f":{line}"
+            raise InputError(f"{where}: not UTF-8 text (a NUL byte at offset "
                              f"{self.total + nul}: a binary file?)")
         self.total += len(chunk)
-        self.newlines += chunk.count(b"\n")
+        if uncounted is None and self.newlines is not None:
+            self.newlines += chunk.count(b"\n")
         if self.total > limits.max_bytes:
             raise InputError(f"{self.source}: larger than {limits.max_bytes} bytes, the "
                              "limit for text inputs (raise it with laptraj "
@@ -98,9 +108,9 @@ class BoundedReader(io.RawIOBase):
                              "--max-input-size SIZE)")
         return chunk
 
-    def _raw_read(self, n: int) -> bytes:
+    def _raw_read(self, n: int, uncounted: list[bytes] | None = None) -> bytes:
         data = self.raw.read(min(n, CHUNK))
-        return self._check(data) if data else b""
+        return self._check(data, uncounted) if data else b""
 
     def peek(self, n: int = 1) -> bytes:
         while len(self._ahead) < n:
@@ -112,13 +122,7 @@ class BoundedReader(io.RawIOBase):
 
     def read(self, n: int = -1) -> bytes:
         if n is None or n < 0:
-            parts = [self._ahead]
-            self._ahead = b""
-            while True:
-                chunk = self._raw_read(CHUNK)
-                if not chunk:
-                    return b"".join(parts)
-                parts.append(chunk)
+            return self._read_all()
         parts = [self._ahead]
         have = len(self._ahead)
         while have < n:
@@ -130,6 +134,22 @@ class BoundedReader(io.RawIOBase):
         self._ahead = b"".join(parts)
         out, self._ahead = self._ahead[:n], self._ahead[n:]
         return out
+
+    def _read_all(self) -> bytes:
+        """The rest of the input, to its end. Its newlines are counted only for a NUL
+        byte's message (from the chunks held until they are joined)."""
+        parts = [self._ahead] if self._ahead else []
+        self._ahead = b""
+        fresh: list[bytes] = []
+        while True:
+            chunk = self._raw_read(CHUNK, fresh)
+            if not chunk:
+                break
+            fresh.append(chunk)
+        if fresh:  # a terminal may give more after an end: its lines are then not known
+            self.newlines = None
+        parts += fresh
+        return parts[0] if len(parts) == 1 else b"".join(parts)
 
     def readinto(self, buffer) -> int:  # type: ignore[no-untyped-def]
         data = self.read(len(buffer))

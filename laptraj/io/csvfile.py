@@ -237,13 +237,16 @@ def _parse_cells(data: bytes, start: int, width: int) -> np.ndarray | None:
     import pyarrow.compute as pc
 
     body = np.frombuffer(data, dtype=np.uint8, offset=start)
-    cut = (body == ord(",")) | (body == ord("\n"))
+    newline = body == ord("\n")
+    cut = body == ord(",")
+    cut |= newline
     ends = np.flatnonzero(cut)
     count = ends.size
     if count == 0 or count % width:
         return None
-    kinds = body[ends].reshape(-1, width)
-    if not (np.all(kinds[:, -1] == ord("\n")) and np.all(kinds[:, :-1] == ord(","))):
+    # Each row's last cut a newline and no other newline: the other cuts are commas.
+    if not (newline[ends[width - 1::width]].all()
+            and np.count_nonzero(newline) == count // width):
         return None
     offsets = np.empty(count + 1, dtype=np.int32)
     offsets[0] = 0

@@ -270,3 +270,31 @@ def test_write_all_atomic_replaces_nothing_unless_everything_was_written(tmp_pat
     assert (tmp_path / "a.csv").read_bytes() == b"new"
     assert (tmp_path / "c.png").read_bytes() == b"\x89new"
     assert listing(tmp_path) == ["a.csv", "b.csv", "c.png"]
+
+
+def test_a_new_name_gets_the_umask_mode_and_no_temporary_is_left(tmp_path):
+    old = os.umask(0o027)
+    os.umask(old)
+    import laptraj.io.atomic as atomic
+
+    write_atomic(tmp_path / "new.csv", lambda s: s.write(b"1\n"), binary=True)
+    assert (tmp_path / "new.csv").read_bytes() == b"1\n"
+    assert stat.S_IMODE(os.stat(tmp_path / "new.csv").st_mode) == 0o666 & ~atomic._UMASK
+    assert listing(tmp_path) == ["new.csv"]
+
+
+def test_a_new_name_under_a_linked_folder_is_written_in_the_linked_folder(tmp_path):
+    (tmp_path / "real").mkdir()
+    (tmp_path / "via").symlink_to(tmp_path / "real")
+    write_atomic(tmp_path / "via" / "out.csv", lambda s: s.write("x"))
+    assert (tmp_path / "real" / "out.csv").read_text() == "x"
+    assert listing(tmp_path / "real") == ["out.csv"]
+
+
+@pytest.mark.parametrize("where", ["missing/out.csv", "file.csv/out.csv"])
+def test_a_new_name_in_a_missing_folder_or_under_a_file_is_one_error(tmp_path, where):
+    (tmp_path / "file.csv").write_text("keep")
+    with pytest.raises(OutputError, match=r"out\.csv: (the folder .* does not exist|cannot)"):
+        write_atomic(tmp_path / where, lambda s: s.write("x"))
+    assert listing(tmp_path) == ["file.csv"]
+    assert (tmp_path / "file.csv").read_text() == "keep"

@@ -123,3 +123,36 @@ def test_the_command_line_option_sets_the_cap(tmp_path):
     bad = subprocess.run([*run, "--max-input-size", "lots", "edit", "big.csv"], cwd=tmp_path,
                          capture_output=True, timeout=60)
     assert bad.returncode == 2 and b"--max-input-size" in bad.stderr
+
+
+@pytest.mark.parametrize("offset", [CHUNK + 7, 2 * CHUNK + 1])
+def test_a_nul_byte_after_a_peek_and_partial_reads_has_its_line(offset):
+    data = bytearray((b"1,2\n" * (offset // 4 + CHUNK))[: offset + CHUNK])
+    data[offset] = 0
+    line = data.count(b"\n", 0, offset) + 1
+    reader = BoundedReader(io.BytesIO(bytes(data)), "f.csv")
+    assert reader.peek(2) == b"1,"
+    assert reader.read(2) == b"1,"
+    with pytest.raises(InputError, match=rf"^f\.csv:{line}: not UTF-8 text \(a NUL byte at "
+                                         rf"offset {offset}"):
+        reader.read()
+
+
+class MoreAfterEnd(io.RawIOBase):
+    """A terminal-like stream: an end of input, then more (with a NUL byte)."""
+
+    def __init__(self):
+        self.pieces = [b"t,x\n0,1\n", b"", b"1,\x002\n"]
+
+    def readable(self):
+        return True
+
+    def read(self, n=-1):
+        return self.pieces.pop(0) if self.pieces else b""
+
+
+def test_a_nul_byte_after_an_end_of_input_is_refused_without_a_line():
+    reader = BoundedReader(MoreAfterEnd(), "<stdin>")
+    assert reader.read() == b"t,x\n0,1\n"
+    with pytest.raises(InputError, match=r"^<stdin>: not UTF-8 text \(a NUL byte at offset 10"):
+        reader.read()

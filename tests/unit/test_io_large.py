@@ -171,6 +171,7 @@ def test_small_plain_bodies_read_by_one_cast_equal_every_other_reader():
 @pytest.mark.parametrize("body", [
     b"1,2\n\n3,4\n", b"1,2\r\n3,4\r\n", b" 1,2\n3,4\n", b"1,2\n3,4", b"1,\n3,4\n",
     b"1,2,3\n4\n", b"1,2\n3,inf\n", b"1,2\n3,1e400\n", b"+1,.5\n1.,-0\n", b"1,2\n3,4 \n",
+    b"1\n2,3,4\n", b"1,2\n3\n4\n", b"1\n2\n",
 ])
 def test_unusual_small_bodies_leave_the_cast_and_read_as_before(body):
     """The one-cast reader refuses what it does not know; parse's result is unchanged."""
