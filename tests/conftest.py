@@ -6,6 +6,11 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# One BLAS thread per test process (and the CLI processes the tests start): the suite runs
+# one process per core, where more BLAS threads only contend (an SVD of 156 x 231 took 6x
+# longer with two threads on two busy cores). Set before anything imports numpy.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
 try:
     from hypothesis import settings as _hypothesis_settings

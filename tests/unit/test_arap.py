@@ -327,9 +327,8 @@ def test_duplicates_and_straight_stretches_in_any_dimension(d):
 
 
 def least_squares_cost(start, reference, fixed, tolerance=1e-12):
-    """Eq-21 cost scipy's least_squares (trf, banded pattern) reaches on the smooth residual."""
+    """Eq-21 cost scipy's least_squares (trf, banded Jacobian) reaches on the smooth residual."""
     from scipy.optimize import least_squares
-    from scipy.sparse import lil_matrix
 
     n, d = reference.shape
     free = np.setdiff1d(np.arange(n), fixed)
@@ -344,14 +343,32 @@ def least_squares_cost(start, reference, fixed, tolerance=1e-12):
                                         math.sqrt(MU))
         return np.concatenate((theta, s))
 
-    column = np.full(n, -1)
-    column[free] = np.arange(free.size)
-    pattern = lil_matrix((2 * (n - 2), free.size * d))
-    for t in range(n - 2):
-        for sample in (t, t + 1, t + 2):
-            if column[sample] >= 0:
-                pattern[[t, n - 2 + t], column[sample] * d : column[sample] * d + d] = 1
-    fitted = least_squares(residuals, start[free].ravel(), jac_sparsity=pattern, method="trf",
+    # residual t (its angle row t and its length row n - 2 + t) depends on samples t, t + 1
+    # and t + 2 only: perturbing every third free sample at once gives the whole Jacobian in
+    # 3 d pairs of central differences; (row, free sample) pairs of each group, once
+    touched = []
+    for group in range(3):
+        members = np.flatnonzero(free % 3 == group)
+        pairs = [(r, m) for m in members for t in range(free[m] - 2, free[m] + 1)
+                 if 0 <= t < n - 2 for r in (t, n - 2 + t)]
+        rows, owners = np.array(pairs, dtype=int).reshape(-1, 2).T
+        touched.append((members, rows, owners))
+
+    def jacobian(x):
+        out = np.zeros((2 * (n - 2), x.size))
+        steps = np.cbrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(x))
+        for members, rows, owners in touched:
+            for axis in range(d):
+                cols = d * members + axis
+                up, down = x.copy(), x.copy()
+                up[cols] += steps[cols]
+                down[cols] -= steps[cols]
+                diff = residuals(up) - residuals(down)
+                owned = d * owners + axis
+                out[rows, owned] = diff[rows] / (2 * steps[owned])
+        return out
+
+    fitted = least_squares(residuals, start[free].ravel(), jac=jacobian, method="trf",
                            ftol=tolerance, xtol=tolerance, gtol=tolerance)
     return 2 * fitted.cost  # least_squares reports half the sum of squares
 
@@ -757,9 +774,15 @@ def test_one_blas_thread_sets_and_restores_openblas():
     controls = _controls()
     assert bool(controls) == loaded  # every loaded OpenBLAS is found (Linux wheels)
     before = [get() for get, _ in controls]
-    with one_blas_thread():
-        assert [get() for get, _ in controls] == [1] * len(controls)
-    assert [get() for get, _ in controls] == before
+    try:
+        for _, set_threads in controls:  # the suite runs with one thread: start from two
+            set_threads(2)
+        with one_blas_thread():
+            assert [get() for get, _ in controls] == [1] * len(controls)
+        assert [get() for get, _ in controls] == [2] * len(controls)
+    finally:
+        for (_, set_threads), threads in zip(controls, before, strict=True):
+            set_threads(threads)
 
 
 @pytest.mark.parametrize("signed", [False, True])

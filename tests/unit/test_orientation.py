@@ -90,8 +90,28 @@ def full_residual_solve(reference, indices, targets, start):
         r = rotations(x)
         return (a.inv() * (r[:-1].inv() * r[1:])).as_rotvec().ravel()
 
-    fit = least_squares(residual, np.zeros(3 * len(free)), xtol=1e-15, ftol=1e-15, gtol=1e-15,
-                        method="lm")
+    def jacobian(x):
+        # residual j depends on samples j and j + 1 only, so perturbing every third free
+        # sample at once gives the whole Jacobian in 9 pairs of central differences
+        x = np.asarray(x, dtype=float)
+        out = np.zeros((3 * (n - 1), x.size))
+        rows = np.arange(3 * (n - 1)).reshape(n - 1, 3)
+        for group in range(3):
+            members = np.flatnonzero(free % 3 == group)
+            for axis in range(3):
+                cols = 3 * members + axis
+                h = np.cbrt(np.finfo(float).eps) * np.maximum(1.0, np.abs(x[cols]))
+                up, down = x.copy(), x.copy()
+                up[cols] += h
+                down[cols] -= h
+                diff = (residual(up) - residual(down)).reshape(n - 1, 3)
+                for m, c, step in zip(members, cols, h, strict=True):
+                    near = [j for j in (free[m] - 1, free[m]) if 0 <= j < n - 1]
+                    out[rows[near].ravel(), c] = diff[near].ravel() / (2 * step)
+        return out
+
+    fit = least_squares(residual, np.zeros(3 * len(free)), jac=jacobian, xtol=1e-15,
+                        ftol=1e-15, gtol=1e-15, method="lm")
     return rotations(fit.x).as_quat(), 2 * fit.cost
 
 
