@@ -776,10 +776,11 @@ def test_one_blas_thread_sets_and_restores_openblas():
     before = [get() for get, _ in controls]
     try:
         for _, set_threads in controls:  # the suite runs with one thread: start from two
-            set_threads(2)
+            set_threads(2)  # (a library started with one thread may stay at one)
+        raised = [get() for get, _ in controls]
         with one_blas_thread():
             assert [get() for get, _ in controls] == [1] * len(controls)
-        assert [get() for get, _ in controls] == [2] * len(controls)
+        assert [get() for get, _ in controls] == raised
     finally:
         for (_, set_threads), threads in zip(controls, before, strict=True):
             set_threads(threads)
