@@ -173,12 +173,21 @@ class Factor:
         self.factor, self.step = factor, step
         self.band, self.width, self.shift, self.grad = band, width, shift, grad
         self.columns: dict[bytes, np.ndarray] = {}
+        self.abs_band: np.ndarray | None = None
 
     def times(self, u: np.ndarray) -> np.ndarray:
         """``H u`` (exact to rounding: the band itself, not the factor)."""
         from scipy.linalg import blas
 
         return blas.dsbmv(self.width, 1.0, self.band, u) + self.shift * u
+
+    def times_abs(self, u: np.ndarray) -> np.ndarray:
+        """``|H| u`` (entrywise absolute values of the band and the damping)."""
+        from scipy.linalg import blas
+
+        if self.abs_band is None:
+            self.abs_band = np.abs(self.band)
+        return blas.dsbmv(self.width, 1.0, self.abs_band, u) + np.abs(self.shift) * u
 
     def solve(self, v: np.ndarray) -> np.ndarray:
         """``H^-1 v``."""
@@ -284,7 +293,8 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
 
     The residuals are computed with ``H`` itself (:meth:`Factor.times`),
     each correction with the factorization and the rows' current Schur
-    complement.
+    complement; it stops early once both residuals are at the rounding
+    error of their own terms (a correction would be rounding).
     """
     cols, vals = rows.cols[work], rows.vals[work]
     Zw = factor.solve_rows(rows, work)
@@ -294,11 +304,26 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
         np.add.at(Cty, cols.ravel(), (vals * y[:, None]).ravel())
         r1 = -factor.grad - factor.times(u) + Cty
         r2 = rows.rhs[work] - np.einsum("aw,aw->a", vals, u[cols])
+        if _at_rounding(factor, cols, vals, u, y, r1, r2, rows.rhs[work]):
+            break
         du0 = factor.solve(r1)
         dy = np.linalg.solve(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
         u = u + du0 + Zw @ dy
         y = y + dy
     return u, y
+
+
+def _at_rounding(factor: Factor, cols, vals, u, y, r1, r2, rhs) -> bool:
+    """Both KKT residuals within twice the rounding error of computing them
+    (``eps (|g| + |H| |u| + |C|^T |y|)`` and ``eps (|b| + |C| |u|)``, entrywise)."""
+    eps = 2.0 * np.finfo(float).eps
+    bound = np.zeros_like(u)
+    np.add.at(bound, cols.ravel(), (np.abs(vals) * np.abs(y)[:, None]).ravel())
+    bound += np.abs(factor.grad) + factor.times_abs(np.abs(u))
+    if np.any(np.abs(r1) > eps * bound):
+        return False
+    size = np.abs(rhs) + np.einsum("aw,aw->a", np.abs(vals), np.abs(u[cols]))
+    return bool(np.all(np.abs(r2) <= eps * size))
 
 
 def on_spheres(factor: Factor, rows: Rows, work, Z, y, held):

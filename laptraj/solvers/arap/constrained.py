@@ -240,6 +240,7 @@ class _Stepper:
         self.tol = 1e-14 * extent
         self.active = [np.zeros(0, np.intp) for _ in system.obstacles]
         self.warm = _WorkingSet()
+        self.known: tuple = (None, {})  # see _geometry
 
     def meets(self, points) -> bool:
         """:func:`meets`, with exact segment distances only for segments that may be near."""
@@ -249,15 +250,47 @@ class _Stepper:
         from laptraj.constraints.check import RELATIVE
 
         clearance = self.system.clearance
-        for ob in self.system.obstacles:
-            near = np.flatnonzero(_lower_bounds(points, ob, self.system.closed) <= clearance)
+        for k, ob in enumerate(self.system.obstacles):
+            near = np.flatnonzero(self._bounds(points, k) <= clearance)
             if not len(near):
                 continue
-            dist = _segment_subset(points, ob, near, self.system.closed)[0]
+            dist = self._segments(points, k, near)[0]
             slack = RELATIVE * max(clearance, _obstacle_size(ob))
             if clearance - float(dist.min()) > ACCEPT_SLACK * slack:
                 return False
         return True
+
+    def _geometry(self, points) -> dict:
+        """What is known of the segments of ``points`` (the last points asked about):
+        per obstacle, the lower bounds and the exact distances computed so far."""
+        if self.known[0] is not points:
+            self.known = (points, {})
+        return self.known[1]
+
+    def _bounds(self, points, k: int) -> np.ndarray:
+        """:func:`_lower_bounds` of obstacle ``k``, once per points."""
+        known = self._geometry(points)
+        if ("bounds", k) not in known:
+            known["bounds", k] = _lower_bounds(points, self.system.obstacles[k],
+                                               self.system.closed)
+        return known["bounds", k]
+
+    def _segments(self, points, k: int, idx: np.ndarray):
+        """:func:`_segment_subset` of obstacle ``k``, each segment once per points."""
+        known = self._geometry(points)
+        if ("segments", k) not in known:
+            m = len(known["bounds", k]) if ("bounds", k) in known else len(
+                self._bounds(points, k))
+            known["segments", k] = (np.zeros(m), np.zeros((m, points.shape[1])),
+                                    np.zeros(m), np.zeros(m, dtype=bool))
+        dist, nearest, t, done = known["segments", k]
+        missing = idx[~done[idx]]
+        if len(missing):
+            found = _segment_subset(points, self.system.obstacles[k], missing,
+                                    self.system.closed)
+            dist[missing], nearest[missing], t[missing] = found
+            done[missing] = True
+        return dist[idx], nearest[idx], t[idx]
 
     def _halfspaces(self, at, last_step):
         """The obstacles linearised at ``at`` (segments near them, and all linearised before)."""
@@ -272,9 +305,8 @@ class _Stepper:
         segments = []
         for k, ob in enumerate(obstacles):
             margin = self.clearance + max(_obstacle_size(ob), 4.0 * last_step)
-            near = np.union1d(np.flatnonzero(_lower_bounds(at, ob, closed) < margin),
-                              self.active[k])
-            dist, nearest, t = _segment_subset(at, ob, near, closed)
+            near = np.union1d(np.flatnonzero(self._bounds(at, k) < margin), self.active[k])
+            dist, nearest, t = self._segments(at, k, near)
             self.active[k] = np.union1d(self.active[k], near[dist < margin])
             full = (np.full(m, np.inf), np.zeros((m, d)), np.zeros(m))
             full[0][near], full[1][near], full[2][near] = dist, nearest, t
@@ -413,8 +445,12 @@ def _join(old, new):
                         for f in ("index", "normals", "offsets", "other", "t")))
 
 
-def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance):
-    """Constrained Levenberg-Marquardt from a feasible ``start`` (n, d); ``(result, report)``."""
+def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance,
+             damping0=None):
+    """Constrained Levenberg-Marquardt from a feasible ``start`` (n, d); ``(result, report)``.
+
+    ``damping0``: the initial damping (default: the cold start's, as in :mod:`.lm`).
+    """
     n, d = start.shape
     fixed = np.flatnonzero(~free)
     terms = _reference_terms(reference)
@@ -423,7 +459,7 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
     extent = max(float(np.max(np.ptp(start, axis=0))), 1e-300)
     stepper = _Stepper(system, fixed, system.clearance + margin, n, d, extent)
     points = start.copy()  # (n, d)
-    begin = _start(_columns(points), terms, sqrt_mu, normal)
+    begin = _start(_columns(points), terms, sqrt_mu, normal, damping0)
     cost, fixed_part, floor = begin[0], begin[1], begin[5]
     report = _ConstrainedReport(cost=cost)
     if cost - fixed_part <= floor:
@@ -437,7 +473,12 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
                                                  normal.work)
         trial, predicted, kind = lm.feasible_trial(step, predicted, factor, report)
         if trial is None:
-            lm.damping.rejected()
+            if step is None and lm.damping.value < ILL_CONDITIONED:
+                # positive definite only in exact arithmetic (d >= 3: torsion is
+                # free): a little more damping, not the floor of a rejected step
+                lm.damping.value *= 4.0
+            else:
+                lm.damping.rejected()
             if lm.damping.value > _MAX_DAMPING:
                 report.converged = True
                 report.stop = "no feasible step lowers the cost beyond rounding"
@@ -445,7 +486,7 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance)
             continue
         if _stopped(report, lm.try_step(trial, predicted, kind, tolerance, report)):
             break
-    report.cost = lm.cost
+    report.cost, report.damping = lm.cost, lm.damping.value
     return lm.points, report
 
 
@@ -515,8 +556,11 @@ def _descend_levels(start, reference, system, free, sqrt_mu, max_iterations, tol
     margin = 1e-10 * max(system.clearance, 1e-300)
     stepper = _Stepper(system, np.flatnonzero(~free), system.clearance + margin, n, d, extent)
     if stepper.meets(guess) and _cost_parts(_columns(guess), terms, sqrt_mu)[0] < start_cost:
+        # near the coarse minimum: its damping, as .lm's warm starts continue with
+        # the damping the last descent ended with (not below where the active set
+        # stays reliable)
         result, report = _descend(guess, reference, system, free, sqrt_mu, max_iterations,
-                                  tolerance)
+                                  tolerance, max(coarse_report.damping or 0.0, ILL_CONDITIONED))
         if report.cost <= start_cost:
             _add_counts(report, coarse_report)
             return result, report
