@@ -17,6 +17,7 @@ is then skipped, as in the pipeline.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -29,6 +30,8 @@ from laptraj.pipeline import build_pipeline
 from laptraj.solvers.laplace import LaplaceSystem
 from laptraj.stages import DEFAULT_STAGES
 from laptraj.stages.align import RANK_TOLERANCE, similarity_from_correspondences
+
+_TINY = float(np.finfo(float).tiny)
 
 #: The stages an Editor runs, in this order.
 EDITOR_STAGES = ("align", "laplace", "arap")
@@ -217,7 +220,7 @@ class Editor:
         laplace = result
         damping = None
         if "arap" in self.stages:
-            result, damping = self._arap(result, self._aligned_reference(similarity), every)
+            result, damping = self._arap(result, similarity, every)
         self._pending = (similarity, laplace, result, damping)
         if commit:
             self.commit()
@@ -244,7 +247,7 @@ class Editor:
         out += aligned
         return out
 
-    def _arap(self, laplace: np.ndarray, aligned: np.ndarray,
+    def _arap(self, laplace: np.ndarray, similarity: np.ndarray | None,
               every: np.ndarray) -> tuple[np.ndarray, float | None]:
         from laptraj.solvers.arap import arap
 
@@ -257,8 +260,9 @@ class Editor:
             start += self._predicted(change)
         start[self._all] = every
         p = self.params["arap"]
-        if self._previous is not None and p["method"] == "relaxed" and aligned.shape[1] == 2:
-            return self._descend(start, aligned, p)
+        if self._previous is not None and p["method"] == "relaxed" and start.shape[1] == 2:
+            return self._descend(start, similarity, p)
+        aligned = self._aligned_reference(similarity)
         result = arap(start, aligned, self._all, method=p["method"], mu=p["mu"],
                       max_iterations=p["max_iterations"], tolerance=p["tolerance"])
         return result, None
@@ -281,7 +285,8 @@ class Editor:
         along = min(max(float(np.vdot(change, last)) / norm, 0.0), 2.0)
         return along * corrected
 
-    def _descend(self, start: np.ndarray, aligned: np.ndarray, p: Mapping[str, Any]):
+    def _descend(self, start: np.ndarray, similarity: np.ndarray | None,
+                 p: Mapping[str, Any]):
         """One Levenberg-Marquardt descent on eq 21 from the warm start; ``(result,
         the damping it ended with)``.
 
@@ -292,7 +297,10 @@ class Editor:
         ``1e-9`` holds back the smooth modes of a long stretch, whose
         curvature is about ``stretch^-4`` of the diagonal, for a few extra
         iterations per solve), within the bounds of
-        :func:`laptraj.solvers.arap.normal.warm_damping`.
+        :func:`laptraj.solvers.arap.normal.warm_damping`. The terms of eq 21
+        (turning angles, length ratios, the turns' sides) are those of the
+        reference for every alignment (a similarity without reflection): made
+        once, with the degenerate length scaled by the alignment's.
         """
         import warnings
 
@@ -308,11 +316,15 @@ class Editor:
             free = np.ones(len(start), dtype=bool)
             free[self._all] = False
             n, d = start.shape
-            self._descent = (free, _NormalEquations(n, d, free))
-        free, system = self._descent
+            self._descent = (free, _NormalEquations(n, d, free),
+                             _reference_terms(np.asarray(self.reference)))
+        free, system, terms = self._descent
+        if similarity is not None:
+            scale = math.sqrt(abs(float(np.linalg.det(similarity[:-1]))))
+            terms = dataclasses.replace(terms, tol=max(terms.tol * scale, _TINY))
         damping = warm_damping(self._damping)
         with one_blas_thread():  # the banded solves' tiny BLAS calls (see blas_threads)
-            result, report = _descend(start, aligned, _reference_terms(aligned), free,
+            result, report = _descend(start, None, terms, free,
                                       math.sqrt(p["mu"]), p["max_iterations"],
                                       p["tolerance"], system=system, damping=damping)
         if not report.converged:

@@ -64,6 +64,7 @@ class _Edges:
     units: np.ndarray  # (d, n-1), zero columns for degenerate segments
     lengths: np.ndarray  # (n-1,), floored at the degenerate length
     degenerate: np.ndarray  # (n-1,) bool
+    any_degenerate: bool = True  # False: no degenerate segment (the usual case)
 
 
 def _edges(columns: np.ndarray, tol: float) -> _Edges:
@@ -73,9 +74,10 @@ def _edges(columns: np.ndarray, tol: float) -> _Edges:
     degenerate = raw <= tol
     lengths = np.maximum(raw, tol)
     units = c / lengths
-    if degenerate.any():
+    some = bool(degenerate.any())
+    if some:
         units[:, degenerate] = 0.0
-    return _Edges(units, lengths, degenerate)
+    return _Edges(units, lengths, degenerate, some)
 
 
 def _turning(ua: np.ndarray, ub: np.ndarray):

@@ -331,8 +331,12 @@ def _damped_step(band, grad, damping: _Damping, u: int, work: np.ndarray | None 
     from scipy.linalg import lapack  # imported here: only arap needs scipy
 
     _, solution, info = lapack.dpbsv(damped, -grad[:, None], overwrite_ab=1, overwrite_b=1)
-    if info != 0 or not np.all(np.isfinite(solution)):
+    if info != 0:
         return None, 0.0
     step = solution[:, 0]
+    # Every entry of the step enters the second sum with a positive weight: a
+    # non-finite step gives a non-finite prediction.
     predicted = float(-grad @ step + damping.value * (step * damping.weights) @ step)
+    if not np.isfinite(predicted):
+        return None, 0.0
     return step, predicted

@@ -47,6 +47,7 @@ class _Terms:
     side: np.ndarray  # (m,) d == 2: sign of the reference's turn (+1 if straight)
     bend: np.ndarray  # (d, m) d >= 3: unit bending direction of the reference, or 0
     signed: bool = False
+    every: bool = False  # every term kept (``active`` all True)
 
 
 def _reference_terms(reference: np.ndarray, signed: bool = False) -> _Terms:
@@ -66,7 +67,8 @@ def _reference_terms(reference: np.ndarray, signed: bool = False) -> _Terms:
         sign = np.ones(len(phi))
         ok = sin > COLLINEAR_SINE
         bend = np.where(ok, side / np.where(ok, sin, 1.0), 0.0)
-    return _Terms(tol, phi, logs[1:] - logs[:-1], active, sign, bend, signed and d == 2)
+    return _Terms(tol, phi, logs[1:] - logs[:-1], active, sign, bend, signed and d == 2,
+                  bool(active.all()))
 
 
 def _residuals(ua, la, ub, lb, terms: _Terms, sqrt_mu: float):
@@ -83,8 +85,11 @@ def _residuals(ua, la, ub, lb, terms: _Terms, sqrt_mu: float):
     dl = np.log(lb / la) - terms.dlog
     # |l| is capped only to keep exp finite; such a term is astronomically large anyway.
     mag = np.minimum(np.abs(dl), 700.0)
-    theta = np.where(terms.active, theta, 0.0)
-    s = np.where(terms.active, sqrt_mu * np.copysign(np.expm1(mag), dl), 0.0)
+    s = np.copysign(np.expm1(mag), dl)
+    s *= sqrt_mu
+    if not terms.every:
+        theta = np.where(terms.active, theta, 0.0)
+        s = np.where(terms.active, s, 0.0)
     return theta, s, (cos, sin, side, dl, mag)
 
 

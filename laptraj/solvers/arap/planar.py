@@ -54,12 +54,15 @@ def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: b
         sine, w0, w1 = sin, -sign * a1, sign * a0
     v0 = sine * a0 - cos * w0
     v1 = sine * a1 - cos * w1
-    angle_ok = terms.active & ~edges.degenerate[:-1] & ~edges.degenerate[1:]
     inv_la, inv_lb = 1.0 / la, 1.0 / lb
-    inv_a = np.where(angle_ok, inv_la, 0.0)
-    inv_b = np.where(angle_ok, inv_lb, 0.0)
     grow = np.exp(mag)
-    k = np.where(terms.active, sqrt_mu * grow, 0.0)
+    if terms.every and not edges.any_degenerate:  # every term and angle kept
+        angle_ok, inv_a, inv_b, k = None, inv_la, inv_lb, sqrt_mu * grow
+    else:
+        angle_ok = terms.active & ~edges.degenerate[:-1] & ~edges.degenerate[1:]
+        inv_a = np.where(angle_ok, inv_la, 0.0)
+        inv_b = np.where(angle_ok, inv_lb, 0.0)
+        k = np.where(terms.active, sqrt_mu * grow, 0.0)
     big_k = k * k
     if second_order:
         big_k *= 2.0 - 1.0 / grow  # 1 + q
@@ -115,8 +118,12 @@ def _add_newton(hd, m: int, frame, theta, dl, grow, angle_ok, terms: _Terms, sqr
     """Newton's second-order terms added to the edge blocks ``hd`` (in place)."""
     a0, a1, b0, b1, w0, w1, v0, v1 = frame
     expm1 = grow - 1.0
-    kappa = np.where(terms.active, (sqrt_mu * sqrt_mu) * np.sign(dl) * expm1 * grow, 0.0)
-    coef = np.where(angle_ok, theta, 0.0)
+    kappa = (sqrt_mu * sqrt_mu) * np.sign(dl) * expm1 * grow
+    if angle_ok is None:  # every term and angle kept
+        coef = theta
+    else:
+        kappa = np.where(terms.active, kappa, 0.0)
+        coef = np.where(angle_ok, theta, 0.0)
     # haa = (-kappa R(ua) - coef S(ua, w)) / la^2; hbb = (kappa R(ub) - coef S(ub, v)) / lb^2
     ka, ca = -kappa * (inv_la * inv_la), coef * (inv_la * inv_la)
     kb, cb = kappa * (inv_lb * inv_lb), coef * (inv_lb * inv_lb)
