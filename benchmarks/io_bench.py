@@ -23,11 +23,13 @@ before this section's work (:data:`BEFORE_COMMIT`, extracted with ``git
 archive`` from this repository's history) each run in a process of their own
 (:mod:`benchmarks.batch_driver`), their timed runs alternating; the target
 is twice the files/s of the code before. Without the history (no git, a
-shallow clone) the row compares against the recorded 219 and says so.
+shallow clone), or when the code before cannot run with today's libraries,
+the row compares against the recorded 219 and says why.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import statistics
@@ -186,19 +188,26 @@ class _Driver:
         line = self.process.stdout.readline()
         if not line:
             self.close()
-            raise RuntimeError("batch driver failed (see its error output)")
+            raise RuntimeError(f"its batch driver ended with status {self.process.returncode}; "
+                               "its error output is above")
         return json.loads(line)
 
     def run(self) -> dict:
         """One timed batch run."""
         assert self.process.stdin is not None
-        self.process.stdin.write("run\n")
-        self.process.stdin.flush()
+        try:
+            self.process.stdin.write("run\n")
+            self.process.stdin.flush()
+        except BrokenPipeError:
+            self.close()
+            raise RuntimeError(f"its batch driver ended with status {self.process.returncode}; "
+                               "its error output is above") from None
         return self._result()
 
     def close(self) -> None:
         if self.process.stdin is not None:
-            self.process.stdin.close()
+            with contextlib.suppress(BrokenPipeError):
+                self.process.stdin.close()
         self.process.wait()
 
 
@@ -242,8 +251,15 @@ def _batch_rows(section: Section, files: int, repeats: int) -> None:
     with tempfile.TemporaryDirectory(prefix="laptraj-bench-batch-") as work:
         source, constraints = make_folder(work, files, 1000)
         before, why = _checkout_before(os.path.join(work, "before"))
-        roots = {"now": str(ROOT), **({"before": before} if before else {})}
-        runs = _interleaved(roots, [source, constraints, json.dumps(CONFIG)], work, repeats)
+        args = [source, constraints, json.dumps(CONFIG)]
+        runs = None
+        if before is not None:
+            try:  # the code before first: if it cannot run here, that shows at once
+                runs = _interleaved({"before": before, "now": str(ROOT)}, args, work, repeats)
+            except RuntimeError as exc:
+                why = f"the code before did not run here ({exc})"
+        if runs is None:
+            runs = _interleaved({"now": str(ROOT)}, args, work, repeats)
     now = _batch_figures(runs["now"])
     old = _batch_figures(runs["before"]) if "before" in runs else None
     label = f"batch, 1 worker, {files} files x 1000 samples"

@@ -267,13 +267,16 @@ def test_main_writes_results_and_markdown(tmp_path, monkeypatch, capsys):
     assert "| mode | n | method |" in md.read_text()
 
 
-def test_io_section_runs_and_both_csv_paths_agree(monkeypatch):
+def test_io_section_runs_and_both_csv_paths_agree(monkeypatch, tmp_path):
     from benchmarks import io_bench
 
-    # The code before in a driver of its own costs seconds: here the row's fallback, the
-    # recorded figure; the history's checkout is tested below.
-    monkeypatch.setattr(io_bench, "_checkout_before",
-                        lambda folder: (None, "repository history unavailable (test)"))
+    # The code before in a driver of its own costs seconds: here a checkout that cannot
+    # run, so the row falls back to the recorded figure; the history's checkout is tested
+    # below.
+    broken = tmp_path / "before"
+    (broken / "laptraj").mkdir(parents=True)
+    (broken / "laptraj" / "__init__.py").write_text("raise ImportError('not this one')\n")
+    monkeypatch.setattr(io_bench, "_checkout_before", lambda folder: (str(broken), ""))
     section = io_bench.run(n=3000, repeats=1, batch_files=3, batch_repeats=1)
     labels = [r["command"] for r in section.rows]
     assert labels[:5] == ["loadtxt", "edit csv", "edit csv, no pyarrow", "import floor",
@@ -284,7 +287,8 @@ def test_io_section_runs_and_both_csv_paths_agree(monkeypatch):
     assert all(r["peak_mb"] is None or r["peak_mb"] > 5 for r in section.rows)
     batch = {t.label: t for t in section.targets}["batch 1 worker files/s vs the code before"]
     assert batch.value.endswith("x") and batch.value != "not measured"
-    assert batch.note.startswith("repository history unavailable (test): against the "
+    assert batch.note.startswith("the code before did not run here (its batch driver ended "
+                                 "with status 1; its error output is above): against the "
                                  "recorded 219 files/s")
     assert section.rows[5]["command"].startswith("batch, 1 worker, 3 files x 1000 samples (")
     _serializable(section)
