@@ -534,16 +534,19 @@ class ReducedLaplace:
         coef_u[self.hasr] = self.a[self.indices[self.tr], None] * rk[self.tr]
         W, U = self.W, self.U
         if len(self.first) <= RUN_LOOP:
-            bounds = np.append(self.first, self.n)
-            tmp = np.empty(int(np.max(np.diff(bounds))))
+            # Stretch by stretch, in chunks that stay in cache for every column.
+            bounds = np.append(self.first, self.n).tolist()
+            tmp = np.empty(min(RESIDUAL_CHUNK, self.n))
             for s in range(len(self.first)):
-                lo, hi = bounds[s], bounds[s + 1]
-                t = tmp[:hi - lo]
-                for j in range(rk.shape[1]):
-                    np.multiply(W[lo:hi], coef_w[s, j], out=t)
-                    out[lo:hi, j] += t
-                    np.multiply(U[lo:hi], coef_u[s, j], out=t)
-                    out[lo:hi, j] += t
+                cw, cu = coef_w[s].tolist(), coef_u[s].tolist()
+                for lo in range(bounds[s], bounds[s + 1], RESIDUAL_CHUNK):
+                    hi = min(lo + RESIDUAL_CHUNK, bounds[s + 1])
+                    t, w, u = tmp[:hi - lo], W[lo:hi], U[lo:hi]
+                    for j in range(rk.shape[1]):
+                        np.multiply(w, cw[j], out=t)
+                        out[lo:hi, j] += t
+                        np.multiply(u, cu[j], out=t)
+                        out[lo:hi, j] += t
         else:
             bounds = np.append(self.first, self.n)
             runs = np.repeat(np.arange(len(self.first)), np.diff(bounds))
@@ -597,25 +600,31 @@ class ReducedLaplace:
         return out
 
     def _residuals(self, out, r):
-        """``L D - r`` and ``-(L^T r)`` (Fortran-ordered), column by column."""
+        """``L D - r`` and ``-(L^T r)`` (Fortran-ordered), column by column in chunks
+        of :data:`RESIDUAL_CHUNK` samples (each chunk's operands stay in cache)."""
         n, d = out.shape
         row = np.empty((n, d), order="F")
         col = np.empty((n, d), order="F")
-        tmp = np.empty(n - 1)
-        a1, b0 = self.a[1:], self.b[:-1]
-        for j in range(d):
-            x, s, rj, cj = out[:, j], r[:, j], row[:, j], col[:, j]
-            rj[:] = x  # L D, then - r: L D and r are small against D, which cancels first
-            np.multiply(a1, x[:-1], out=tmp)
-            rj[1:] -= tmp
-            np.multiply(b0, x[1:], out=tmp)
-            rj[:-1] -= tmp
-            rj -= s
-            np.negative(s, out=cj)  # -(L^T r)
-            np.multiply(a1, s[1:], out=tmp)
-            cj[:-1] += tmp
-            np.multiply(b0, s[:-1], out=tmp)
-            cj[1:] += tmp
+        tmp = np.empty(min(RESIDUAL_CHUNK, n))
+        a, b = self.a, self.b
+        for lo in range(0, n, RESIDUAL_CHUNK):
+            hi = min(lo + RESIDUAL_CHUNK, n)
+            lo1, hi1 = max(lo, 1), min(hi, n - 1)  # rows with a previous / a next sample
+            tp, tn = tmp[:hi - lo1], tmp[:hi1 - lo]
+            for j in range(d):
+                x, s, rj, cj = out[:, j], r[:, j], row[lo:hi, j], col[lo:hi, j]
+                # L D, then - r: L D and r are small against D, which cancels first.
+                rj[:] = x[lo:hi]
+                np.multiply(a[lo1:hi], x[lo1 - 1:hi - 1], out=tp)
+                rj[lo1 - lo:] -= tp
+                np.multiply(b[lo:hi1], x[lo + 1:hi1 + 1], out=tn)
+                rj[:hi1 - lo] -= tn
+                rj -= s[lo:hi]
+                np.negative(s[lo:hi], out=cj)  # -(L^T r)
+                np.multiply(a[lo + 1:hi1 + 1], s[lo + 1:hi1 + 1], out=tn)
+                cj[:hi1 - lo] += tn
+                np.multiply(b[lo1 - 1:hi - 1], s[lo1 - 1:hi - 1], out=tp)
+                cj[lo1 - lo:] += tp
         return row, col
 
     def _refine(self, out, r, shifts):
@@ -668,6 +677,8 @@ LONG_STRETCH = 100_000
 PIVOT_LIMIT = 1e-4
 #: Up to this many stretches, vectors on the stretches are built one slice each.
 RUN_LOOP = 64
+#: Samples per chunk of :meth:`ReducedLaplace._residuals`.
+RESIDUAL_CHUNK = 8192
 
 
 def _segment_dot(weights, values, starts):

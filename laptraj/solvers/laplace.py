@@ -125,7 +125,10 @@ def edge_weights(points: np.ndarray, weights: str = "uniform") -> np.ndarray:
     n = len(points)
     if weights != "scale" or n < 3:
         return np.ones(max(n - 1, 0))
-    lengths = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    steps = np.diff(points, axis=0)
+    lengths = np.einsum("ij,ij->i", steps, steps)  # one pass, no squared temporary
+    del steps
+    np.sqrt(lengths, out=lengths)
     total = lengths.sum()
     if not total > 0:
         return np.ones(n - 1)
@@ -252,10 +255,16 @@ class ClosedForm:
         # Forced rows: rho_a = 0 alone.
         upper[1:][f[:-1]] = 0.0
         lower[:-1][f[1:]] = 0.0
-        self.bands = np.vstack([upper, tdiag, lower])
         self.lower = self.upper = 1
         self.size = k
-        self._prepare()
+        if k <= DENSE_KNOTS:  # tridiagonal, assembled dense directly
+            dense = np.diag(tdiag)
+            inner = np.arange(k - 1)
+            dense[inner, inner + 1] = upper[1:]
+            dense[inner + 1, inner] = lower[:-1]
+            self.dense, self.inverse = dense, np.linalg.inv(dense)
+        else:
+            self.bands, self.dense = np.vstack([upper, tdiag, lower]), None
 
     def _build_soft(self, tdiag, toff):
         k, f = self.k, self.forced
@@ -299,24 +308,7 @@ class ClosedForm:
             self.dense, self.inverse = matrix, np.linalg.inv(matrix)
         else:
             self.colscale, self.rowscale = _equilibrate(matrix, u)
-            self.bands = matrix
-            self._prepare()
-
-    def _prepare(self):
-        size, u = self.size, self.upper
-        width = self.lower + u + 1
-        limit = (2 if self.soft else 1) * DENSE_KNOTS
-        if size <= limit:
-            dense = np.zeros((size, size))
-            for o in range(width):
-                cols = np.arange(size)
-                rows = cols + o - u
-                ok = (rows >= 0) & (rows < size)
-                dense[rows[ok], cols[ok]] = self.bands[o, ok]
-            self.dense = dense
-            self.inverse = np.linalg.inv(dense)
-        else:
-            self.dense = None
+            self.bands, self.dense = matrix, None
 
     def _matvec(self, x):
         if self.dense is not None:
@@ -480,11 +472,19 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     total = 0.0
     d = coefs.shape[2]
     out = np.empty((n, d))
+    flat = coefs.reshape(len(coefs), 4 * d)
+    if n <= BLOCK:  # one block: per sample, without the runs' set-up
+        with np.errstate(over="ignore", invalid="ignore"):
+            _gather(out, 0, n, starts, origins, lengths, flat, d)
+            if base is not None:
+                out += base
+            if with_sum:
+                total = float(np.add.reduce(out, axis=None))
+        return (out, total) if with_sum else out
     runs, blocks = _runs(n, starts)
     shifted = _shifted(coefs[runs[:, 2]], origins[runs[:, 2]], lengths[runs[:, 2]],
                        runs[:, 0].astype(float))
     basis = _block_basis()
-    flat = coefs.reshape(len(coefs), 4 * d)
     bounds = runs[:, :2].tolist()
     with np.errstate(over="ignore", invalid="ignore"):  # the sum tells
         for lo, first, stop in blocks.tolist():

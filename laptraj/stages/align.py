@@ -18,6 +18,7 @@ Degenerate correspondence sets never produce NaN:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -137,17 +138,19 @@ def similarity_from_correspondences(
             f"Expected sources and targets with the same shape (k, d), k >= 1, "
             f"got {src.shape} and {dst.shape}"
         )
-    if not (np.all(np.isfinite(src)) and np.all(np.isfinite(dst))):
-        raise InputError("alignment points and targets must be finite")
     k, d = src.shape
-    mean_s, mean_d = src.mean(axis=0), dst.mean(axis=0)  # eq 5
-    cs, cd = src - mean_s, dst - mean_d  # eq 6
+    # The finiteness of the points follows from that of the variances (any
+    # non-finite value makes them NaN or inf), checked below: no pass of its own.
     with np.errstate(over="ignore", invalid="ignore"):
-        var_s = np.einsum("ij,ij->", cs, cs) / k  # eq 8
-        var_d = np.einsum("ij,ij->", cd, cd) / k
-    if not (np.isfinite(var_s) and np.isfinite(var_d)):
+        mean_s, mean_d = np.add.reduce(src) / k, np.add.reduce(dst) / k  # eq 5
+        cs, cd = src - mean_s, dst - mean_d  # eq 6
+        var_s = float(np.einsum("ij,ij->", cs, cs)) / k  # eq 8
+        var_d = float(np.einsum("ij,ij->", cd, cd)) / k
+    if not (math.isfinite(var_s) and math.isfinite(var_d)):
+        if not (np.isfinite(src).all() and np.isfinite(dst).all()):
+            raise InputError("alignment points and targets must be finite")
         raise InputError(_overflow(src, dst))
-    span = max(np.abs(src).max(), np.abs(dst).max(), 1.0)
+    span = max(float(np.abs(src).max()), float(np.abs(dst).max()), 1.0)
     if var_s <= (RANK_TOLERANCE * span) ** 2 or var_d <= (RANK_TOLERANCE * span) ** 2:
         return Similarity(1.0, np.eye(d), mean_d - mean_s)
     # Q maps source directions to target directions: Q = U S V^T (eq 7 transposed
@@ -158,12 +161,12 @@ def similarity_from_correspondences(
     else:
         R, trace = np.eye(d), float(np.trace(Q))
     c = trace / var_s if scale else 1.0  # eq 10
-    if not np.isfinite(c) or c <= 0:
+    if not math.isfinite(c) or c <= 0:
         c = 1.0
-    transform = Similarity(float(c), R, mean_d - c * R @ mean_s)  # eq 11
-    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(transform.translation))):
+    translation = mean_d - c * R @ mean_s  # eq 11
+    if not (np.isfinite(R).all() and np.isfinite(translation).all()):
         raise InputError(_overflow(src, dst))
-    return transform
+    return Similarity(float(c), R, translation)
 
 
 def _overflow(src: np.ndarray, dst: np.ndarray) -> str:
@@ -184,12 +187,13 @@ def _rotation_from_covariance(Q: np.ndarray) -> tuple[np.ndarray, float]:
     """
     d = Q.shape[0]
     U, sv, Vt = np.linalg.svd(Q)
-    rank = int(np.sum(sv > sv[0] * RANK_TOLERANCE)) if sv[0] > 0 else 0
+    rank = int(np.count_nonzero(sv > sv[0] * RANK_TOLERANCE)) if sv[0] > 0 else 0
     if rank >= d - 1:
-        sign = np.ones(d)
-        if np.linalg.det(U) * np.linalg.det(Vt) < 0:  # eq 12
-            sign[-1] = -1.0
-        return (U * sign) @ Vt, float(np.dot(sv, sign))
+        dets = np.linalg.det(np.stack((U, Vt)))
+        if dets[0] * dets[1] < 0:  # eq 12
+            U[:, -1] *= -1.0
+            sv[-1] *= -1.0
+        return U @ Vt, float(sv.sum())
     V = Vt.T
     Ur, Uc, Vr, Vc = U[:, :rank], U[:, rank:], V[:, :rank], V[:, rank:]
     # W: the orthogonal map between the complements closest to the identity,

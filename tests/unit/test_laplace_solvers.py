@@ -366,12 +366,13 @@ def test_finiteness_checks_survive_sums_that_overflow():
         laplace(far, indices, np.full((2, 2), 1.7e308))
 
 
-@pytest.mark.parametrize(("block", "runs"), [(16, 8), (16, 1), (64, 0), (4, 8)])
+@pytest.mark.parametrize(("block", "runs"), [(16, 8), (16, 1), (64, 0), (4, 8), (256, 8)])
 @pytest.mark.parametrize("hard", [True, False])
 def test_block_evaluation_matches_the_exact_optimum(block, runs, hard, monkeypatch):
     # The cubics are evaluated in blocks, a block inside few stretches run by run
     # (each run's cubic shifted to the run's start), others per sample. Small
-    # blocks put knots at, next to and between block boundaries.
+    # blocks put knots at, next to and between block boundaries; a block longer
+    # than the path evaluates the whole path per sample.
     monkeypatch.setattr(laplace_module, "BLOCK", block)
     monkeypatch.setattr(laplace_module, "BLOCK_RUNS", runs)
     n = 203
