@@ -20,11 +20,12 @@ values ``rho_a`` and ``V_a = D`` at the k knots:
   plus one step of iterative refinement.
 
 Evaluating the cubics is O(n) in blocks: each run of samples inside one block
-and one stretch is one ``(d, 4) @ (4, m)`` product of the cubic, shifted to the
-run's start, with a fixed exact basis, written into the result and added to
-the reference while the block is in cache. The result's sum, taken in the same
-pass, checks that it and the reference are finite: the solve costs little more
-than reading the reference and writing the result. Only numpy is needed for up to
+and one stretch is one matrix product of a fixed exact basis with the cubic,
+shifted to the run's start (16 consecutive samples per row of the product),
+written into the result and added to the reference while the block is in
+cache. The result's sum, taken in the same pass, checks that it and the
+reference are finite: the solve costs little more than reading the reference
+and writing the result. Only numpy is needed for up to
 :data:`DENSE_KNOTS` knots; larger knot systems use ``scipy.linalg.solve_banded``.
 
 :class:`LaplaceSystem` is the factor-once, solve-many interface for any
@@ -53,6 +54,8 @@ DENSE_KNOTS = 64
 #: Samples per block when evaluating the cubics (the block stays in cache); a
 #: power of two, so the block's polynomial basis is exact.
 BLOCK = 8192
+#: Samples per row of a run's product (:func:`_grouped`); a power of two.
+GROUP = 16
 #: Blocks meeting at most this many stretches are evaluated stretch by stretch
 #: (one small matrix product each), others per sample.
 BLOCK_RUNS = 8
@@ -417,24 +420,24 @@ class ClosedForm:
                         with_sum=True)
 
 
-def _block_basis() -> np.ndarray:
-    """Rows ``1, t, t^2, t^3`` at ``t = j / BLOCK``, ``j < BLOCK``, shape (4, BLOCK).
+def _group_basis(group: int) -> np.ndarray:
+    """Rows ``1, t, t^2, t^3`` at ``t = group * r / BLOCK``, shape (BLOCK // group, 4).
 
-    ``BLOCK`` is a power of two, so every entry is exact. Computed once.
+    ``BLOCK`` and ``group`` are powers of two, so every entry is exact. Computed once.
     """
-    basis = _BASES.get(BLOCK)
+    basis = _BASES.get((BLOCK, group))
     if basis is None:
-        t = np.arange(BLOCK) / BLOCK
-        basis = np.empty((4, BLOCK))
-        basis[0] = 1.0
-        basis[1] = t
-        np.multiply(t, t, out=basis[2])
-        np.multiply(basis[2], t, out=basis[3])
-        _BASES[BLOCK] = basis
+        t = np.arange(0, BLOCK, group) / BLOCK
+        basis = np.empty((len(t), 4))
+        basis[:, 0] = 1.0
+        basis[:, 1] = t
+        np.multiply(t, t, out=basis[:, 2])
+        np.multiply(basis[:, 2], t, out=basis[:, 3])
+        _BASES[(BLOCK, group)] = basis
     return basis
 
 
-_BASES: dict[int, np.ndarray] = {}
+_BASES: dict[tuple[int, int], np.ndarray] = {}
 
 
 def _shifted(coefs, origins, lengths, lo):
@@ -457,14 +460,35 @@ def _shifted(coefs, origins, lengths, lo):
     return q
 
 
+def _grouped(q, group: int) -> np.ndarray:
+    """The shifted cubics ``q`` (R, d, 4) as right factors (R, 4, group * d).
+
+    Sample ``group * r + s`` of a run has ``t = tau + sigma``, ``tau = group * r /
+    BLOCK``, ``sigma = s / BLOCK``; expanding ``sum_q q_q (tau + sigma)^q`` in
+    powers of ``tau`` gives, per ``s`` and coordinate, the coefficients of the
+    basis of :func:`_group_basis`: one row of the product is ``group``
+    consecutive samples (a product with ``group * d`` columns, which BLAS runs
+    much faster than one with ``d``).
+    """
+    sigma = (np.arange(group) / BLOCK)[None, :, None]
+    q0, q1, q2, q3 = (q[:, None, :, p] for p in range(4))
+    m = np.empty((len(q), 4, group, q.shape[1]))
+    m[:, 0] = q0 + sigma * (q1 + sigma * (q2 + sigma * q3))
+    m[:, 1] = q1 + sigma * (2.0 * q2 + 3.0 * sigma * q3)
+    m[:, 2] = q2 + 3.0 * sigma * q3
+    m[:, 3] = q3
+    return m.reshape(len(q), 4, group * q.shape[1])
+
+
 def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     """``base + sum_p c_p u^p`` per stretch, ``u = (i - origin) / length``.
 
     Stretch ``j`` covers samples ``starts[j] <= i < starts[j + 1]`` (the last
     one to ``n``). Works in blocks of :data:`BLOCK` samples. A block that meets
     at most :data:`BLOCK_RUNS` stretches is written run by run, each run one
-    ``(d, 4) @ (4, m)`` product of its shifted cubic (:func:`_shifted`) with the
-    fixed basis of :func:`_block_basis`, straight into the output; a block that
+    ``(m / g, 4) @ (4, g d)`` product of the fixed basis of :func:`_group_basis`
+    with its shifted cubic (:func:`_shifted`, :func:`_grouped`; ``g`` =
+    :data:`GROUP` samples per row), straight into the output; a block that
     meets more gathers per sample. With ``with_sum``, also returns the sum of
     the result's values, added up block by block while each block is in cache
     (a finite sum means finite values, without another pass over the result).
@@ -484,7 +508,9 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     runs, blocks = _runs(n, starts)
     shifted = _shifted(coefs[runs[:, 2]], origins[runs[:, 2]], lengths[runs[:, 2]],
                        runs[:, 0].astype(float))
-    basis = _block_basis()
+    group = min(GROUP, BLOCK)
+    right = _grouped(shifted, group)
+    basis = _group_basis(group)
     bounds = runs[:, :2].tolist()
     with np.errstate(over="ignore", invalid="ignore"):  # the sum tells
         for lo, first, stop in blocks.tolist():
@@ -494,7 +520,12 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
                 _gather(block, lo, hi, starts, origins, lengths, flat, d)
             for r in range(first, stop):  # no runs for a gathered block
                 i, j = bounds[r]
-                np.matmul(shifted[r], basis[:, :j - i], out=out[i:j].T)
+                rows, rest = divmod(j - i, group)
+                mid = i + rows * group
+                if rows:
+                    np.matmul(basis[:rows], right[r], out=out[i:mid].reshape(rows, group * d))
+                if rest:
+                    out[mid:j] = (basis[rows] @ right[r])[:rest * d].reshape(rest, d)
             if base is not None:
                 block += base[lo:hi]
             if with_sum:

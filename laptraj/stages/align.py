@@ -150,8 +150,10 @@ def similarity_from_correspondences(
         if not (np.isfinite(src).all() and np.isfinite(dst).all()):
             raise InputError("alignment points and targets must be finite")
         raise InputError(_overflow(src, dst))
-    span = max(float(np.abs(src).max()), float(np.abs(dst).max()), 1.0)
-    if var_s <= (RANK_TOLERANCE * span) ** 2 or var_d <= (RANK_TOLERANCE * span) ** 2:
+    # Spreads below RANK_TOLERANCE of the largest coordinate count as a single point
+    # (compared as standard deviations: the squared bound overflows for huge spans).
+    bound = RANK_TOLERANCE * max(float(np.abs(src).max()), float(np.abs(dst).max()), 1.0)
+    if math.sqrt(var_s) <= bound or math.sqrt(var_d) <= bound:
         return Similarity(1.0, np.eye(d), mean_d - mean_s)
     # Q maps source directions to target directions: Q = U S V^T (eq 7 transposed
     # so that R = U S' V^T acts on column vectors p_s).
