@@ -221,18 +221,20 @@ class ClosedForm:
         # interior sample, rho / 2 + d = 0 at a path end (one side only).
         interior = (knots > 0) & (knots < n - 1)
         tdiag = np.where(interior, 2.0, 0.5)
-        tdiag[1:] += _alpha(g)
-        tdiag[:-1] += _alpha(g)
+        alpha = _alpha(g)
+        tdiag[1:] += alpha
+        tdiag[:-1] += alpha
         if not free:
             if self.head > 0:
                 tdiag[0] += 2.0 * self.head - 1.5
             if self.tail > 0:
                 tdiag[-1] += 2.0 * self.tail - 1.5
         toff = _beta(g)
+        inverse_gaps = 1.0 / g
         bdiag = np.zeros(k)
-        bdiag[1:] -= 1.0 / g
-        bdiag[:-1] -= 1.0 / g
-        self.bdiag, self.boff = bdiag, 1.0 / g
+        bdiag[1:] -= inverse_gaps
+        bdiag[:-1] -= inverse_gaps
+        self.bdiag, self.boff = bdiag, inverse_gaps
         self.forced = np.zeros(k, dtype=bool)
         if free:
             # No endpoint row, or a free slope beyond the outer knots: rho = 0 there.
@@ -496,10 +498,10 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     total = 0.0
     d = coefs.shape[2]
     out = np.empty((n, d))
-    flat = coefs.reshape(len(coefs), 4 * d)
+    by_power = np.ascontiguousarray(coefs.transpose(1, 0, 2))
     if n <= BLOCK:  # one block: per sample, without the runs' set-up
         with np.errstate(over="ignore", invalid="ignore"):
-            _gather(out, 0, n, starts, origins, lengths, flat, d)
+            _gather(out, 0, n, starts, origins, lengths, by_power)
             if base is not None:
                 out += base
             if with_sum:
@@ -517,7 +519,7 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
             hi = min(lo + BLOCK, n)
             block = out[lo:hi]
             if first < 0:
-                _gather(block, lo, hi, starts, origins, lengths, flat, d)
+                _gather(block, lo, hi, starts, origins, lengths, by_power)
             for r in range(first, stop):  # no runs for a gathered block
                 i, j = bounds[r]
                 rows, rest = divmod(j - i, group)
@@ -558,21 +560,25 @@ def _runs(n: int, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return runs, blocks
 
 
-def _gather(block, lo, hi, starts, origins, lengths, flat, d):
-    """One block that meets a knot: each sample's cubic, by Horner's rule."""
-    m = hi - lo
+def _gather(block, lo, hi, starts, origins, lengths, by_power):
+    """One block that meets a knot: each sample's cubic, by Horner's rule.
+
+    ``by_power`` (4, S, d): the coefficients power by power. Every operand is
+    gathered or repeated to the block's flat layout, so each step is one
+    contiguous pass (no inner loops of length d).
+    """
+    d = block.shape[1]
     seg = np.searchsorted(starts, np.arange(lo, hi), side="right") - 1
     u = np.arange(lo, hi, dtype=float)
-    u -= origins[seg]
-    u /= lengths[seg]
-    c = flat[seg].reshape(m, 4, d)
-    uu = u[:, None]
-    np.multiply(c[:, 3], uu, out=block)
-    block += c[:, 2]
-    block *= uu
-    block += c[:, 1]
-    block *= uu
-    block += c[:, 0]
+    u -= origins.take(seg)
+    u /= lengths.take(seg)
+    uu = np.repeat(u, d)
+    flat = block.reshape(-1)
+    np.multiply(by_power[3].take(seg, axis=0).reshape(-1), uu, out=flat)
+    for p in (2, 1, 0):
+        flat += by_power[p].take(seg, axis=0).reshape(-1)
+        if p:
+            flat *= uu
 
 
 # ------------------------------------------------------- factor once, solve many
