@@ -22,6 +22,7 @@ runs through both, clearance 0.1.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 import subprocess
@@ -112,9 +113,14 @@ def _in_process(section: Section, case: str, points: np.ndarray, budget: float) 
            "qp_iterations": figures.get("qp_iterations"),
            "clearance": float(clearances(state.points, system.obstacles).min()),
            "note": ("converged" if figures.get("scp_converged") else "iteration limit")
+           + f"; QP solves {_solvers(figures.get('qp_solvers'))}"
            + f"; CPU time median {_seconds(float(np.median(cpu)))} (this process, all threads)"}
     section.rows.append(row)
     return row
+
+
+def _solvers(counts) -> str:
+    return ", ".join(f"{k} {v}" for k, v in sorted((counts or {}).items())) or "none"
 
 
 def _seconds(value: float) -> str:
@@ -178,7 +184,12 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
     start, _ = qp.solve(problem)
     active = [np.flatnonzero(segment_distances(start, ob)[0] < 2.5) for ob in system.obstacles]
     halfspaces = linearise(start, system.obstacles, system.clearance, active)
-    ours, _ = qp.solve(problem, halfspaces)
+
+    def solve():
+        # a fresh problem each time: the factorisation is timed too
+        return qp.solve_laplacian(dataclasses.replace(problem), halfspaces)
+
+    ours, info = solve()
     ours_value = qp.objective(problem, ours)
     miss = max(
         float(np.max(halfspaces.offsets - np.einsum("ij,ij->i", halfspaces.normals,
@@ -186,7 +197,7 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
         float(np.linalg.norm(ours[system.balls[0].index] - system.balls[0].center)
               - system.balls[0].radius),
         float(np.max(np.maximum(region.lo - ours[region.index], ours[region.index] - region.hi))))
-    t_ours = time_call(lambda: qp.solve(problem, halfspaces), budget=budget, min_repeats=3)
+    t_ours = time_call(solve, budget=budget, min_repeats=3)
 
     L = qp.laplacian_operator(a, b, np.ones(n, dtype=bool), False).toarray()
     delta = L @ points
@@ -224,7 +235,8 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
     agreement = abs(peer_value - ours_value) / abs(ours_value)
     section.rows.append({"case": "one linearisation (convex QP): laptraj", "n": n,
                          "time": t_ours.as_dict(),
-                         "note": f"objective {ours_value:.10g}, largest miss {miss:.1e}"})
+                         "note": f"objective {ours_value:.10g}, largest miss {miss:.1e}; "
+                                 f"{info['solver']}, factorisation included"})
     section.rows.append({"case": "same problem in cvxpy (dense L, ELTE style)", "n": n,
                          "time": t_peer.as_dict(),
                          "note": f"objective {peer_value:.10g} (rel. diff {agreement:.1e}); "

@@ -59,8 +59,12 @@ class Rows:
 
         A segment's row with its nearest point at an end is that end's row.
         """
+        return self.unique_groups()[0]
+
+    def unique_groups(self) -> tuple[Rows, np.ndarray]:
+        """:meth:`unique` and the unique row of each row (``group``, (m,))."""
         if not len(self.rhs):
-            return self
+            return self, np.zeros(0, np.intp)
         zero = self.vals == 0
         order = np.argsort(np.where(zero, np.iinfo(np.intp).max, self.cols), axis=1,
                            kind="stable")
@@ -68,9 +72,10 @@ class Rows:
         vals = np.take_along_axis(self.vals, order, axis=1)
         key = np.concatenate([cols.astype(float), vals, self.equal[:, None]], axis=1)
         _, first, group = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        group = group.ravel()
         rhs = np.full(len(first), -np.inf)
-        np.maximum.at(rhs, group.ravel(), self.rhs)
-        return Rows(cols[first], vals[first], rhs, self.equal[first])
+        np.maximum.at(rhs, group, self.rhs)
+        return Rows(cols[first], vals[first], rhs, self.equal[first]), group
 
     def append(self, k: int) -> None:
         """Append a copy of row ``k`` (in place)."""
@@ -167,7 +172,12 @@ def complement_of(u: np.ndarray) -> np.ndarray:
 class Factor:
     """The damped model ``H = A + lambda D`` (band ``band`` of bandwidth ``width``, the
     damping ``shift``, gradient ``grad``), its banded Cholesky factor and the
-    unconstrained ``step``; solves with ``H`` cached by row."""
+    unconstrained ``step``; solves with ``H`` cached by row.
+
+    ``settle``: a relative size of a refinement correction below which
+    :func:`refine` stops early (0: it makes all its rounds)."""
+
+    settle = 0.0
 
     def __init__(self, factor: np.ndarray, step: np.ndarray, band, width: int, shift, grad):
         self.factor, self.step = factor, step
@@ -189,46 +199,45 @@ class Factor:
             self.abs_band = np.abs(self.band)
         return blas.dsbmv(self.width, 1.0, self.abs_band, u) + np.abs(self.shift) * u
 
-    def solve(self, v: np.ndarray) -> np.ndarray:
-        """``H^-1 v``."""
+    def solve_many(self, rhs: np.ndarray) -> np.ndarray:
+        """``H^-1 R`` for the columns of ``R`` (n d, k), Fortran order."""
         from scipy.linalg import lapack
 
-        z, info = lapack.dpbtrs(self.factor, v[:, None])
+        z, info = lapack.dpbtrs(self.factor, rhs)
         if info != 0:
             raise np.linalg.LinAlgError("dpbtrs failed")
-        return z[:, 0]
+        return z
+
+    def solve(self, v: np.ndarray) -> np.ndarray:
+        """``H^-1 v``."""
+        return self.solve_many(v[:, None])[:, 0]
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
         """``H^-1 E^T`` (n d, d), ``E`` the coordinates of sample ``index``."""
-        from scipy.linalg import lapack
-
         key = b"unit" + index.to_bytes(8, "little")
         if key not in self.columns:
             rhs = np.zeros((len(self.step), d), order="F")
             rhs[index * d + np.arange(d), np.arange(d)] = 1.0
-            z, info = lapack.dpbtrs(self.factor, rhs)
-            if info != 0:
-                raise np.linalg.LinAlgError("dpbtrs failed")
-            self.columns[key] = z
+            self.columns[key] = self.solve_many(rhs)
         return self.columns[key]
 
     def solve_rows(self, rows: Rows, which: np.ndarray) -> np.ndarray:
-        """``H^-1 c_k`` (n d, len(which)) for the rows ``which``."""
-        from scipy.linalg import lapack
-
+        """``H^-1 c_k`` (n d, len(which)) for the rows ``which`` (cached by row)."""
         keys = [rows.cols[k].tobytes() + rows.vals[k].tobytes() for k in which]
         missing = [a for a, key in enumerate(keys) if key not in self.columns]
         if missing:
-            rhs = np.zeros((len(self.step), len(missing)), order="F")
-            for col, a in enumerate(missing):
-                np.add.at(rhs[:, col], rows.cols[which[a]], rows.vals[which[a]])
-            z, info = lapack.dpbtrs(self.factor, rhs)
-            if info != 0:
-                raise np.linalg.LinAlgError("dpbtrs failed")
+            z = self.row_columns(rows, np.asarray(which, np.intp)[missing])
             for col, a in enumerate(missing):
                 self.columns[keys[a]] = z[:, col]
         return np.column_stack([self.columns[key] for key in keys]) if keys else \
             np.zeros((len(self.step), 0))
+
+    def row_columns(self, rows: Rows, which: np.ndarray) -> np.ndarray:
+        """``H^-1 c_k`` (n d, len(which)) computed afresh."""
+        rhs = np.zeros((len(self.step), len(which)), order="F")
+        for col, k in enumerate(which):
+            np.add.at(rhs[:, col], rows.cols[k], rows.vals[k])
+        return self.solve_many(rhs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -294,7 +303,8 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
     The residuals are computed with ``H`` itself (:meth:`Factor.times`),
     each correction with the factorization and the rows' current Schur
     complement; it stops early once both residuals are at the rounding
-    error of their own terms (a correction would be rounding).
+    error of their own terms (a correction would be rounding), or once a
+    correction is below ``factor.settle`` of the step.
     """
     cols, vals = rows.cols[work], rows.vals[work]
     Zw = factor.solve_rows(rows, work)
@@ -308,8 +318,11 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
             break
         du0 = factor.solve(r1)
         dy = np.linalg.solve(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
-        u = u + du0 + Zw @ dy
+        du = du0 + Zw @ dy
+        u = u + du
         y = y + dy
+        if float(np.abs(du).max()) <= factor.settle * float(np.abs(u).max()):
+            break
     return u, y
 
 
@@ -490,25 +503,35 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
 
 
 def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
-    """The exact minimiser of the damped model over the rows; ``(u, working set)`` or None.
+    """The exact minimiser of the model over the rows; ``(u, working set)`` or None.
 
     Goldfarb and Idnani's dual active-set method (:func:`raise_row`) from
     the unconstrained step: the most violated row is added, one at a time,
     until every row is met to ``tol``; equality rows join first and never
     leave. It ends at the QP's KKT point (the working rows tight, every
-    inequality's multiplier non-negative), or gives up (None: Clarabel
-    takes over) on infeasible rows or after ``MAX_CHANGES`` changes.
-    ``balls`` (:class:`BallRow`): rows that stand for tolerance balls,
-    held on their spheres when in the working set (:func:`on_spheres`, the
-    row moved to the tangent there) and moved to the tangent at the step's
-    sample when it leaves the ball; the method then goes on from the new
-    rows. ``start``: a warm start, rows expected in the working set (the
-    last solve's); the method then begins at the exact solution with those
-    rows and the equality rows held, less the inequalities whose
-    multipliers are negative there (:func:`held_exactly`): a dual-feasible
-    point, from which Goldfarb and Idnani's method reaches the same
-    optimum, usually in far fewer changes. Dependent rows there: a cold
-    start.
+    inequality's multiplier non-negative), or gives up (None: the caller's
+    interior-point method takes over) on infeasible rows or after
+    ``MAX_CHANGES`` changes. ``balls`` (:class:`BallRow`): rows that stand
+    for tolerance balls, held on their spheres when in the working set
+    (:func:`on_spheres`, the row moved to the tangent there) and moved to
+    the tangent at the step's sample when it leaves the ball; the method
+    then goes on from the new rows. ``start``: a warm start, rows expected
+    in the working set (the last solve's); the method then begins at the
+    exact solution with those rows and the equality rows held, less the
+    inequalities whose multipliers are negative there
+    (:func:`held_exactly`): a dual-feasible point, from which Goldfarb and
+    Idnani's method reaches the same optimum, usually in far fewer changes.
+    Dependent rows there: a cold start.
+    """
+    found = kkt(factor, rows, tol, start, balls)
+    return None if found is None else found[:2]
+
+
+def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
+    """:func:`solve` with the multipliers: ``(u, working set, y)`` or None.
+
+    ``H u + g = sum_{k in work} y_k c_k``, ``y_k >= 0`` for the inequality
+    rows (to rounding).
     """
     for k in np.flatnonzero(rows.equal):  # oriented so that each is added as violated
         if float(rows.vals[k] @ factor.step[rows.cols[k]]) > rows.rhs[k]:
@@ -524,7 +547,7 @@ def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
                       | {int(k) for k in pending})
         found = held_exactly(factor, rows, warm, balls, tol)
         if found is not None and found[0] is not None:
-            return found[0], warm
+            return found[0], warm, found[2]
         if found is not None:
             work, u, y, pending, rounds = warm, found[1], found[2], [], 1
     while changes <= limit and rounds <= BALL_ROUNDS:
@@ -540,7 +563,7 @@ def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
                 if found is None:
                     return None
                 if found[0] is not None:
-                    return found[0], work
+                    return found[0], work, found[2]
                 u, y = found[1], found[2]
                 rounds += 1
                 continue
@@ -555,7 +578,7 @@ def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
 def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
     """The working set's exact solution, balls on their spheres.
 
-    Returns ``(u, None, None)`` if it is the QP's optimum; ``(None, u, y)``
+    Returns ``(u, None, y)`` if it is the QP's optimum; ``(None, u, y)``
     if the method goes on from there (the balls' rows moved, or rows left
     whose multipliers turned negative once the balls sat on their spheres:
     ``work`` shrinks in place); None if the rows are dependent. A ball's
@@ -580,5 +603,5 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
     slack = rows.values(u) - rows.rhs
     slack[idx] = np.inf
     if not moved and (not len(slack) or slack.min() >= -tol):
-        return u, None, None
+        return u, None, y
     return None, u, np.where(rows.equal[idx], y, np.maximum(y, 0.0)) if len(y) else y

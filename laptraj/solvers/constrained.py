@@ -97,7 +97,7 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
     if system.obstacles:
         points = _solve_obstacles(problem, system, figures)
     else:
-        points, info = qp.solve(problem)
+        points, info = qp.solve_laplacian(problem)
         figures.update(qp_iterations=info["iterations"], qp_status=info["status"],
                        solver=info["solver"])
     points = polish(system, points, fixed)
@@ -143,6 +143,7 @@ def _solve_obstacles(problem, system, figures: dict):
                                          system.clearance + margin, closed=system.closed,
                                          accept=accept)
     figures.update(found)
+    figures["solver"] = " + ".join(sorted(found["qp_solvers"]))
     if not found["scp_converged"]:
         # stacklevel 3: the caller of laplace_constrained.
         warnings.warn(

@@ -42,7 +42,7 @@ from __future__ import annotations
 import numpy as np
 
 from laptraj.errors import SolverError
-from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objective, solve
+from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objective, solve_laplacian
 
 #: Relative objective change, and largest step in units of the edit's size,
 #: that count as converged: a little above the noise floor of the inner
@@ -309,6 +309,16 @@ class _Loop:
         self.operator = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
         self.active = [np.zeros(0, np.intp) for _ in obstacles]
         self.qp_iterations = 0
+        self.solvers: dict[str, int] = {}
+        self.warm = None
+
+    def solve(self, halfspaces=None):
+        """The QP with these half-spaces, warm-started from the last working set."""
+        points, info = solve_laplacian(self.problem, halfspaces, self.warm)
+        self.warm = info["working"]
+        self.qp_iterations += info["iterations"]
+        self.solvers[info["solver"]] = self.solvers.get(info["solver"], 0) + 1
+        return points
 
     def margins(self, step: float) -> list[float]:
         """How near a segment must come to an obstacle to be linearised, after ``step``."""
@@ -355,8 +365,7 @@ class _Loop:
             self.active[k] = np.union1d(self.active[k], near)
         halfspaces = linearise(at.points, self.obstacles, self.clearance, self.active,
                                self.closed, at.segments)
-        new, info = solve(self.problem, halfspaces)
-        self.qp_iterations += info["iterations"]
+        new = self.solve(halfspaces)
         found = self.iterate(new, [self.clearance] * len(self.obstacles))
         if self.accept is not None:
             found = self.extrapolate(at.points, found)
@@ -454,13 +463,13 @@ def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, close
     """
     memory = MEMORY if memory is None else memory
     loop = _Loop(problem, obstacles, clearance, closed, accept)
-    points, info = solve(problem)
-    loop.qp_iterations = info["iterations"]
+    points = loop.solve()
     figures: dict = {"scp_iterations": 0, "scp_converged": True, "scp_objective_change": 0.0}
     current = loop.iterate(points, loop.margins(0.0))
     if current.clearance >= clearance:
         # The convex optimum is clear: it is the global optimum.
-        figures.update(objective=current.value, qp_iterations=loop.qp_iterations)
+        figures.update(objective=current.value, qp_iterations=loop.qp_iterations,
+                       qp_solvers=dict(loop.solvers))
         return points, figures
     scale = max(float(np.max(np.ptp(problem.reference, axis=0))), 1e-300)
     accelerator = _Accelerator(memory) if memory else None
@@ -490,5 +499,6 @@ def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, close
                               "iterations of the obstacle linearisation")
         points, figures["objective"] = best
     figures["qp_iterations"] = loop.qp_iterations
+    figures["qp_solvers"] = dict(loop.solvers)
     figures["scp_history"] = [float(v) for v in history]
     return points, figures

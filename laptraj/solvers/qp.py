@@ -248,6 +248,26 @@ def solve(problem: Problem, halfspaces: Halfspaces | None = None,
     return points, info
 
 
+def solve_laplacian(problem: Problem, halfspaces: Halfspaces | None = None,
+                    warm=None) -> tuple[np.ndarray, dict]:
+    """:func:`solve` of the Laplacian objective, first by the exact active-set method.
+
+    :mod:`laptraj.solvers.active_laplace` (the objective factored once per
+    problem, ``warm`` the ``info["working"]`` of an earlier solve with
+    other half-spaces); where it does not apply or gives up, :func:`solve`
+    (the banded interior-point method, then Clarabel). ``info["solver"]``
+    names the method that solved it.
+    """
+    from laptraj.solvers import active_laplace
+
+    found = active_laplace.solve(problem, halfspaces, warm)
+    if found is not None:
+        return found
+    points, info = solve(problem, halfspaces)
+    info["working"] = None
+    return points, info
+
+
 def solve_clarabel(problem: Problem, halfspaces: Halfspaces | None = None,
                    least_squares: LeastSquares | None = None,
                    sample_hessian: tuple | None = None) -> tuple[np.ndarray, dict]:

@@ -257,7 +257,7 @@ def test_convex_edit_needs_no_clarabel_and_its_fallback_names_the_install(monkey
     P = wave()
     system = system_of(CONVEX, P)
     points, figures = laplace_constrained(P, system)
-    assert figures["solver"] == "banded interior point"
+    assert figures["solver"] == "active set"
     assert all(v.amount <= v.slack for v in worst(system, points).values())
     problem = qp.Problem(P, np.full(len(P), 0.5), np.full(len(P), 0.5),
                          np.ones(len(P), dtype=bool), balls=system.balls)

@@ -1,0 +1,344 @@
+"""The Laplacian objective's convex QP by the exact active-set method.
+
+A :class:`laptraj.solvers.qp.Problem` on an open path (the Laplacian
+objective ``||L (P' - P)||^2`` over the kept rows, soft targets, the held
+samples eliminated) under its tolerance balls, regions, bounds, directions
+and any half-spaces, in the step ``u = P' - B`` from the base ``B`` (the
+reference with the held samples at their targets). The objective's Hessian
+``H = 2 (L^T L + W) (x) I_d`` is factored once per problem, not squared:
+each coordinate's ``(L^T L + W) z = c`` is the banded augmented system
+``[alpha I, L; L^T, -W / alpha] [s; z] = [0; -alpha c]`` (Bjorck's, as in
+:mod:`laptraj.solvers.banded`), factored by LAPACK's banded LU, so a solve
+with ``H`` has the error of ``eps cond(L)``, not ``eps cond(L)^2``
+(:class:`LaplacianFactor`).
+
+:func:`solve` then runs the dual active-set method of
+:mod:`laptraj.solvers.active_set` (Goldfarb and Idnani; the balls held on
+their spheres by Newton's method), optionally warm-started from the
+working set of an earlier solve (the obstacle loop's previous
+linearisation): a solve costs one banded solve per row that enters, and
+the KKT residuals are refined with ``H`` itself. It returns None, for the
+caller's interior-point method, on what it does not take: a closed path, a
+Hessian that is singular without the constraints (no held or soft
+sample), a convex block on held samples only, or a working set the method
+gives up on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from laptraj.solvers import active_set
+
+SOLVER = "active set"
+
+
+def _apply_l(a, b, rows, x):
+    """``L x`` (rows not kept give 0) for the open path's coefficients; ``x`` (n, ...)."""
+    shape = (len(a),) + (1,) * (x.ndim - 1)
+    out = x.copy()
+    out[1:] -= a[1:].reshape((-1,) + shape[1:]) * x[:-1]
+    out[:-1] -= b[:-1].reshape((-1,) + shape[1:]) * x[1:]
+    out[~rows] = 0.0
+    return out
+
+
+def _apply_lt(a, b, rows, s):
+    """``L^T s`` for the open path's coefficients (rows not kept ignored)."""
+    s = np.where(rows.reshape((-1,) + (1,) * (s.ndim - 1)), s, 0.0)
+    shape = (-1,) + (1,) * (s.ndim - 1)
+    out = s.copy()
+    out[:-1] -= a[1:].reshape(shape) * s[1:]
+    out[1:] -= b[:-1].reshape(shape) * s[:-1]
+    return out
+
+
+def _alpha(n: int, anchors: np.ndarray) -> float:
+    """Bjorck's scale: about the smallest singular value of ``L`` with ``anchors`` held."""
+    from laptraj.solvers.banded import _alpha as estimate
+
+    return estimate(n, np.unique(anchors))
+
+
+class LaplacianFactor(active_set.Factor):
+    """``H = 2 (L^T L + W) (x) I_d`` on the free samples (the identity on the held ones),
+    factored by the banded augmented LU; the gradient ``grad`` and unconstrained ``step``
+    at the base.
+
+    ``H^-1`` of a row is ``1/2`` the columns of ``A^-1 = (L^T L + W)^-1`` (the
+    Green's function of the path) at the row's samples, one per coordinate:
+    they are solved for once per sample and kept (:meth:`green`), so a row
+    re-linearised on the same samples costs no banded solve.
+    """
+
+    settle = 1e-9
+
+    def __init__(self, problem, base: np.ndarray, held: np.ndarray):
+        from scipy.linalg import lapack
+
+        n, d = base.shape
+        self.n, self.d = n, d
+        self.a = np.where(np.arange(n) > 0, problem.a, 0.0)
+        self.b = np.where(np.arange(n) < n - 1, problem.b, 0.0)
+        self.rows = np.asarray(problem.rows, dtype=bool)
+        self.held = held                      # (n,) samples held
+        self.w = np.zeros(n)                  # soft weights squared
+        if len(problem.soft):
+            np.add.at(self.w, problem.soft, np.asarray(problem.soft_penalties, float) ** 2)
+        self.w[held] = 0.0
+        anchors = np.concatenate([np.flatnonzero(held), np.asarray(problem.soft, np.intp)])
+        self.alpha = _alpha(n, anchors)
+        ab, self.kl, self.ku = self._band()
+        self.lu, self.piv, info = lapack.dgbtrf(ab, self.kl, self.ku, overwrite_ab=True)
+        if info != 0:
+            raise np.linalg.LinAlgError("the augmented Laplacian system is singular")
+        move = base - problem.reference
+        grad = 2.0 * self._free(_apply_lt(self.a, self.b, self.rows,
+                                          _apply_l(self.a, self.b, self.rows, move)))
+        if len(problem.soft):
+            miss = np.zeros_like(base)
+            miss[problem.soft] = base[problem.soft] - problem.soft_targets
+            grad += 2.0 * self._free(self.w[:, None] * miss)
+        self.grad = grad.ravel()
+        self.step = -self.solve(self.grad)
+        self.columns: dict[bytes, np.ndarray] = {}
+        self._green = np.zeros((n, 0))
+        self._slot = np.full(n, -1, np.intp)
+
+    def _free(self, x):
+        x[self.held] = 0.0
+        return x
+
+    def _band(self):
+        """The augmented matrix (unknowns ``s_j, z_j`` at ``2 j, 2 j + 1``) in LAPACK's layout."""
+        n, a, b, rows, held = self.n, self.a, self.b, self.rows, self.held
+        free = ~held
+        kl = ku = 3
+        ab = np.zeros((2 * kl + ku + 1, 2 * n), order="F")
+
+        def diag(offset):  # K[i, j] at ab[kl + ku + i - j, j]; diag(o)[j] is K[j + o, j]
+            return ab[kl + ku + offset]
+
+        ra, rb = np.where(rows, a, 0.0), np.where(rows, b, 0.0)
+        # s-rows 2i: alpha s_i + z_i - a_i z_{i-1} - b_i z_{i+1} (free z only); s_i = 0
+        # for a row not kept.
+        diag(0)[0::2] = np.where(rows, self.alpha, 1.0)
+        diag(-1)[1::2] = rows & free                          # K[2i, 2i+1]
+        diag(1)[1:-2:2] = np.where(free[:-1], -ra[1:], 0.0)   # K[2i, 2i-1]
+        diag(-3)[3::2] = np.where(free[1:], -rb[:-1], 0.0)    # K[2i, 2i+3]
+        # z-rows 2j+1: sum_i L_ij s_i - (w_j / alpha) z_j for free j; z_j for held j.
+        diag(0)[1::2] = np.where(held, 1.0, -self.w / self.alpha)
+        diag(1)[0::2] = free & rows                           # K[2j+1, 2j]
+        diag(-1)[2::2] = np.where(free[:-1], -ra[1:], 0.0)    # K[2j+1, 2j+2]
+        diag(3)[0:-2:2] = np.where(free[1:], -rb[:-1], 0.0)   # K[2j+1, 2j-2]
+        return ab, kl, ku
+
+    def solve_many(self, rhs: np.ndarray) -> np.ndarray:
+        """``H^-1 R`` for the columns of ``R`` (n d, k)."""
+        from scipy.linalg import lapack
+
+        n, d = self.n, self.d
+        k = rhs.shape[1]
+        R = rhs.reshape(n, d * k)
+        aug = np.zeros((2 * n, d * k), order="F")
+        # K [s; z] = [0; -c / alpha] gives (L^T L + W) z = c, here c = R / 2.
+        aug[1::2] = np.where(self.held[:, None], R, (-0.5 / self.alpha) * R)
+        x, info = lapack.dgbtrs(self.lu, self.kl, self.ku, aug, self.piv)
+        if info != 0:
+            raise np.linalg.LinAlgError("dgbtrs failed")
+        return np.ascontiguousarray(x[1::2]).reshape(n * d, k)
+
+    def green(self, samples: np.ndarray) -> np.ndarray:
+        """The columns ``A^-1 e_s`` (n, len(samples)) of the free ``samples``."""
+        samples = np.asarray(samples, np.intp)
+        missing = self._slot[samples] < 0
+        if missing.any():
+            self._add_green(np.unique(samples[missing]))
+        return self._green[:, self._slot[samples]]
+
+    def _add_green(self, new: np.ndarray) -> None:
+        from scipy.linalg import lapack
+
+        aug = np.zeros((2 * self.n, len(new)), order="F")
+        aug[2 * new + 1, np.arange(len(new))] = -1.0 / self.alpha
+        x, info = lapack.dgbtrs(self.lu, self.kl, self.ku, aug, self.piv)
+        if info != 0:
+            raise np.linalg.LinAlgError("dgbtrs failed")
+        self._slot[new] = self._green.shape[1] + np.arange(len(new))
+        self._green = np.concatenate([self._green, x[1::2]], axis=1)
+
+    def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
+        """``H^-1 c_k`` from the Green's columns of the rows' samples."""
+        n, d = self.n, self.d
+        cols, vals = rows.cols[which], rows.vals[which]
+        on = vals != 0
+        if not on.any():
+            return np.zeros((n * d, len(which)))
+        samples = np.where(on, cols // d, (cols[on] // d)[0])
+        G = self.green(samples.ravel()).reshape(n, *samples.shape)    # (n, K, W)
+        K, W = cols.shape
+        M = np.zeros((K, W, d))
+        k, w = np.meshgrid(np.arange(K), np.arange(W), indexing="ij")
+        M[k, w, cols % d] = 0.5 * vals
+        return np.einsum("nkw,kwc->nck", G, M).reshape(n * d, K)
+
+    def unit_columns(self, index: int, d: int) -> np.ndarray:
+        """``H^-1 E^T`` (n d, d), ``E`` the coordinates of the free sample ``index``."""
+        g = 0.5 * self.green(np.array([index]))[:, 0]
+        out = np.zeros((self.n, d, d))
+        out[:, np.arange(d), np.arange(d)] = g[:, None]
+        return out.reshape(self.n * d, d)
+
+    def times_abs(self, u: np.ndarray) -> np.ndarray:
+        """``2 (|L|^T |L| + W) u`` (the identity on the held samples): a bound of the
+        rounding of :meth:`times` in units of eps, for ``u >= 0``."""
+        U = u.reshape(self.n, self.d)
+        Z = self._free(U.copy())
+        a, b = -np.abs(self.a), -np.abs(self.b)
+        out = 2.0 * (_apply_lt(a, b, self.rows, _apply_l(a, b, self.rows, Z))
+                     + self.w[:, None] * Z)
+        out[self.held] = U[self.held]
+        return out.ravel()
+
+    def times(self, u: np.ndarray) -> np.ndarray:
+        """``H u`` with the operator itself."""
+        U = u.reshape(self.n, self.d)
+        Z = self._free(U.copy())
+        out = 2.0 * (_apply_lt(self.a, self.b, self.rows, _apply_l(self.a, self.b, self.rows, Z))
+                     + self.w[:, None] * Z)
+        out[self.held] = U[self.held]
+        return out.ravel()
+
+
+def _codes(halfspaces) -> np.ndarray:
+    """A code per half-space row that names it across linearisations.
+
+    ``2 i`` for a row on sample ``i`` (or on a segment at its end ``i``),
+    ``2 i + 1`` for one inside the segment ``i -> i + 1``.
+    """
+    index = np.asarray(halfspaces.index, np.intp)
+    t = np.zeros(len(index)) if halfspaces.t is None else halfspaces.t
+    other = index if halfspaces.other is None else np.asarray(halfspaces.other, np.intp)
+    sample = (t == 0) | (other == index) | (t == 1)
+    at = np.where((t == 1) & (other != index), other, index)
+    return np.where(sample, 2 * at, 2 * index + 1)
+
+
+class LaplacianQP:
+    """One problem's factor and convex rows, built once; :meth:`solve` per set of half-spaces."""
+
+    def __init__(self, problem):
+        n, d = problem.reference.shape
+        self.problem = problem
+        self.n, self.d = n, d
+        held = np.zeros(n, dtype=bool)
+        held[np.asarray(problem.fixed, np.intp)] = True
+        self.held_samples = held
+        self.held = np.repeat(held, d)
+        self.base = np.array(problem.reference, dtype=float)
+        if len(problem.fixed):
+            self.base[problem.fixed] = problem.fixed_targets
+        self.factor = LaplacianFactor(problem, self.base, held)
+        self.convex, self.balls = active_set.step_rows(problem, self.base, self.held)
+        extent = float(np.max(np.ptp(self.base, axis=0))) if n > 1 else 1.0
+        self.tol = 1e-14 * max(extent, 1e-300)
+        self.normals: dict[int, np.ndarray] = {}  # each ball's tangent at the last optimum
+
+    def solve(self, halfspaces=None, warm=None):
+        """``(points, info)`` or None when the active set gives up.
+
+        ``warm``: the ``info["working"]`` of an earlier solve (row codes: a
+        convex row ``k`` is ``-1 - k``, a half-space row :func:`_codes`).
+        """
+        convex = self.convex
+        first = len(convex.rhs)
+        rows = active_set.Rows(convex.cols.copy(), convex.vals.copy(), convex.rhs.copy(),
+                               convex.equal.copy())
+        codes = -1 - np.arange(first)
+        if halfspaces is not None and len(halfspaces.index):
+            # No repeats to remove: a repeated row is met once its twin is tight.
+            rows = rows.join(active_set.halfspace_rows(halfspaces, self.base, self.held))
+            codes = np.concatenate([codes, _codes(halfspaces)])
+        balls = [dataclasses.replace(b, cuts=[]) for b in self.balls]
+        start: list = []
+        if warm is not None and len(warm):
+            _, once = np.unique(codes, return_index=True)
+            start = once[np.isin(codes[once], warm)].tolist()
+        for b in balls:
+            if b.row in start and b.row in self.normals:
+                b.place(rows, self.normals[b.row])
+        found = active_set.kkt(self.factor, rows, self.tol, start, balls)
+        if found is None:
+            return None
+        u, work, y = found
+        d = self.d
+        self.normals = {b.row: -rows.vals[b.row, :d].copy() for b in balls
+                        if np.any(rows.vals[b.row, :d])}
+        points = self.base + u.reshape(self.n, d)
+        if len(self.problem.fixed):
+            points[self.problem.fixed] = self.problem.fixed_targets
+        if not np.all(np.isfinite(points)):
+            return None
+        return points, self._info(rows, work, y, codes, first)
+
+    def _info(self, rows, work, y, codes, first):
+        work = np.asarray(work, np.intp)
+        m = len(codes) - first
+        duals = np.zeros(m)
+        hs = (work >= first) & (work < first + m)  # (beyond: the balls' old tangents)
+        duals[work[hs] - first] = np.maximum(y[hs], 0.0)
+        working = codes[work[work < first + m]]
+        return {"iterations": 0, "status": "Solved", "solver": SOLVER,
+                "halfspace_duals": duals, "working": working, "rows": len(rows.rhs),
+                "unknowns": int(np.count_nonzero(~self.held))}
+
+
+def supported(problem) -> bool:
+    """Whether :func:`solve` takes the problem (else the interior-point method does)."""
+    n = len(problem.reference)
+    if problem.closed or n < 3:
+        return False
+    held = np.zeros(n, dtype=bool)
+    held[np.asarray(problem.fixed, np.intp)] = True
+    anchors = np.union1d(np.flatnonzero(held), np.asarray(problem.soft, np.intp))
+    rows = np.asarray(problem.rows, dtype=bool)
+    if len(anchors) < (1 if rows[0] and rows[-1] else 2):
+        return False  # L^T L is singular without the constraints
+    if any(held[b.index] for b in problem.balls) or any(held[r.index]
+                                                         for r in problem.regions):
+        return False
+    if any(b.radius <= 0 for b in problem.balls) or any(
+            np.any(r.lo >= r.hi) for r in problem.regions):
+        return False  # no interior: the interior-point method's equality rows
+    if any(held[dr.index] and held[(dr.index + 1) % n] for dr in problem.directions):
+        return False
+    bounds = problem.bounds
+    if bounds is None:
+        return True
+    targets = np.asarray(problem.fixed_targets if len(problem.fixed) else np.zeros((0, 1)))
+    return not (np.any(bounds.lo >= bounds.hi) or np.any(targets < bounds.lo)
+                or np.any(targets > bounds.hi))
+
+
+def solve(problem, halfspaces=None, warm=None):
+    """``(points, info)`` of the problem by the active-set method, or None (see the module).
+
+    ``warm``: the ``info["working"]`` of an earlier solve of the same
+    problem with other half-spaces. The factor and the convex rows are kept
+    on the problem object (not to be changed in place once solved).
+    """
+    qp = problem.__dict__.get("_active")
+    if qp is None:
+        if not supported(problem):
+            return None
+        try:
+            qp = LaplacianQP(problem)
+        except np.linalg.LinAlgError:
+            return None
+        problem.__dict__["_active"] = qp
+    try:
+        return qp.solve(halfspaces, warm)
+    except np.linalg.LinAlgError:
+        return None

@@ -1,0 +1,292 @@
+"""The Laplacian QP by the exact active-set method (:mod:`laptraj.solvers.active_laplace`).
+
+Checked against independent computations: the factor against the dense
+Hessian; the optimum against the banded interior-point method and Clarabel
+(objective to 1e-9 relative) on random cases with degenerate rows (regions
+and half-spaces one sample apart, active tolerance balls, directions); the
+KKT conditions by a finite-difference gradient (stationarity on every free
+sample, multipliers non-negative, working rows tight); warm starts against
+cold ones; and the obstacle loop against the same loop on the
+interior-point method.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from laptraj import Trajectory, read_constraints, resolve
+from laptraj.errors import ConstraintError, SolverError
+from laptraj.solvers import active_laplace, active_set, qp
+from laptraj.solvers.constrained import laplace_constrained
+
+
+def wave(n=40):
+    s = np.linspace(0.0, 1.0, n)
+    return np.column_stack([20.0 * s, 3.0 * np.sin(5.0 * s)])
+
+
+def system_of(text, points):
+    t = Trajectory(tuple("xyz"[: points.shape[1]]), points, None)
+    return resolve(read_constraints(io.StringIO(text), "c.yaml"), t)
+
+
+def coefficients(n):
+    a = np.full(n, 0.5)
+    a[0], a[-1] = 0.0, 1.0
+    return a, 1.0 - a
+
+
+def dense_hessian(problem):
+    """``2 (L^T L + W) (x) I`` on the free samples, the identity on the held ones."""
+    n, d = problem.reference.shape
+    L = qp.laplacian_operator(problem.a, problem.b, problem.rows, False).toarray()
+    A = L.T @ L
+    if len(problem.soft):
+        A[problem.soft, problem.soft] += problem.soft_penalties**2
+    H = np.kron(2.0 * A, np.eye(d))
+    held = np.zeros(n * d, dtype=bool)
+    for i in problem.fixed:
+        held[i * d:(i + 1) * d] = True
+    H[held], H[:, held] = 0.0, 0.0
+    H[held, held] = 1.0
+    return H, held
+
+
+@pytest.mark.parametrize("ends, soft", [("keep", False), ("keep", True), ("free", False)])
+def test_factor_solves_with_the_dense_hessian(ends, soft):
+    P = wave(14)
+    n, d = P.shape
+    a, b = coefficients(n)
+    rows = np.ones(n, dtype=bool)
+    fixed = np.array([0]) if ends == "keep" else np.array([0, 9])
+    if ends == "free":
+        rows[0] = rows[-1] = False
+    extra = dict(soft=np.array([5, 11]), soft_targets=P[[5, 11]] + 1.0,
+                 soft_penalties=np.array([3.0, 0.5])) if soft else {}
+    problem = qp.Problem(P, a, b, rows, fixed=fixed, fixed_targets=P[fixed] + 0.5, **extra)
+    base = P.copy()
+    base[fixed] = problem.fixed_targets
+    held = np.zeros(n, dtype=bool)
+    held[fixed] = True
+    factor = active_laplace.LaplacianFactor(problem, base, held)
+    H, held_cols = dense_hessian(problem)
+    rng = np.random.default_rng(1)
+    v = rng.standard_normal(n * d)
+    np.testing.assert_allclose(factor.times(v), H @ v, rtol=1e-12, atol=1e-12)
+    # the rounding bound of times: 2 (|L|^T |L| + W) (x) I, at least |H| entrywise
+    L = np.abs(qp.laplacian_operator(problem.a, problem.b, problem.rows, False).toarray())
+    W = np.zeros(n)
+    if soft:
+        W[problem.soft] = problem.soft_penalties**2
+    B = np.kron(2.0 * (L.T @ L + np.diag(W)), np.eye(d))
+    B[held_cols], B[:, held_cols] = 0.0, 0.0
+    B[held_cols, held_cols] = 1.0
+    np.testing.assert_allclose(factor.times_abs(np.abs(v)), B @ np.abs(v), rtol=1e-12)
+    assert np.all(B - np.abs(H) >= -1e-12)
+    np.testing.assert_allclose(factor.solve(v), np.linalg.solve(H, v), rtol=1e-9, atol=1e-12)
+    # the gradient at the base (finite differences of the objective) and the step
+    def value(u):
+        return qp.objective(problem, base + u.reshape(n, d))
+
+    h = 1e-6
+    grad = np.array([(value(h * e) - value(-h * e)) / (2 * h) for e in np.eye(n * d)])
+    grad[held_cols] = 0.0
+    np.testing.assert_allclose(factor.grad, grad, atol=1e-6 * np.abs(grad).max())
+    np.testing.assert_allclose(factor.step, -np.linalg.solve(H, factor.grad), rtol=1e-9,
+                               atol=1e-12)
+    # rows through the Green's columns, and a ball's sample columns
+    hs = qp.Halfspaces(np.array([3, 6]), np.array([[0.6, 0.8], [0.0, 1.0]]), np.zeros(2),
+                       np.array([4, 6]), np.array([0.25, 0.0]))
+    r = active_set.halfspace_rows(hs, base, np.repeat(held, d))
+    C = np.zeros((2, n * d))
+    for k in range(2):
+        np.add.at(C[k], r.cols[k], r.vals[k])
+    np.testing.assert_allclose(factor.solve_rows(r, np.arange(2)), np.linalg.solve(H, C.T),
+                               rtol=1e-9, atol=1e-12)
+    E = np.zeros((n * d, d))
+    E[3 * d + np.arange(d), np.arange(d)] = 1.0
+    np.testing.assert_allclose(factor.unit_columns(3, d), np.linalg.solve(H, E), rtol=1e-9,
+                               atol=1e-12)
+
+
+def random_case(seed, n=40):
+    """Held start, a tolerance goal, regions (two one sample apart), bounds, a direction and
+    half-spaces on samples and segments (some one sample apart, some active)."""
+    rng = np.random.default_rng(seed)
+    P = wave(n)
+    a, b = coefficients(n)
+    from laptraj.constraints.system import Ball, Box, Direction
+
+    goal = P[-1] + [1.0, 2.0]
+    balls = (Ball(n - 1, goal, 0.5, "tolerance"),)
+    k = int(rng.integers(8, 25))
+    regions = (Box(k, P[k] + [0.2, 0.4], P[k] + [0.8, 1.0], "region"),
+               Box(k + 1, P[k + 1] + [0.0, 0.3], P[k + 1] + [0.6, 0.9], "region"))
+    directions = ((Direction(0, np.array([1.0, 1.0]) / np.sqrt(2.0), "direction"),)
+                  if seed % 2 else ())
+    bounds = Box(-1, np.array([-1.0, -3.0]), np.array([30.0, 4.0]), "bounds")
+    problem = qp.Problem(P, a, b, np.ones(n, dtype=bool), fixed=np.array([0]),
+                         fixed_targets=P[:1], balls=balls, regions=regions,
+                         directions=directions, bounds=bounds)
+    m = 12
+    index = np.sort(rng.choice(np.arange(3, n - 4), m, replace=False))
+    index[1] = index[0] + 1  # one sample apart
+    other = np.where(rng.random(m) < 0.5, index, index + 1)
+    t = np.where(other == index, 0.0, rng.uniform(0.1, 0.9, m))
+    normals = rng.standard_normal((m, 2)) + [0.0, 2.0]
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    hs = qp.Halfspaces(index, normals, np.zeros(m), other, t)
+    lift = np.concatenate([rng.uniform(0.3, 1.0, m // 2), rng.uniform(-0.3, 0.3, m - m // 2)])
+    hs.offsets = np.einsum("ij,ij->i", normals, hs.points(P)) + rng.permutation(lift)
+    return problem, hs
+
+
+def check_feasible(problem, hs, X, slack=1e-10):
+    gap = np.einsum("ij,ij->i", hs.normals, hs.points(X)) - hs.offsets
+    assert gap.min() >= -slack
+    for ball in problem.balls:
+        assert np.linalg.norm(X[ball.index] - ball.center) <= ball.radius * (1 + 1e-12) + slack
+    for box in problem.regions:
+        assert np.all(X[box.index] >= box.lo - slack) and np.all(X[box.index] <= box.hi + slack)
+    bounds = problem.bounds
+    assert np.all(X - bounds.lo >= -slack) and np.all(bounds.hi - X >= -slack)
+    for dr in problem.directions:
+        w = X[dr.index + 1] - X[dr.index]
+        assert np.linalg.norm(w - (w @ dr.unit) * dr.unit) <= 1e-10 * np.linalg.norm(w)
+        assert w @ dr.unit > 0
+    np.testing.assert_array_equal(X[problem.fixed], problem.fixed_targets)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_optimum_is_the_interior_point_methods_and_clarabels(seed):
+    pytest.importorskip("clarabel")
+    problem, hs = random_case(seed)
+    found = active_laplace.solve(problem, hs)
+    assert found is not None
+    X, info = found
+    assert info["solver"] == "active set"
+    check_feasible(problem, hs, X)
+    value = qp.objective(problem, X)
+    for other in (qp.solve, qp.solve_clarabel):
+        Y, _ = other(dataclasses_copy(problem), hs)
+        assert value == pytest.approx(qp.objective(problem, Y), rel=1e-9)
+    assert info["halfspace_duals"].min() >= 0.0
+    assert np.any(info["halfspace_duals"] > 0)  # some half-spaces are active
+
+
+def dataclasses_copy(problem):
+    import dataclasses
+
+    return dataclasses.replace(problem)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_kkt_conditions_hold_at_the_optimum(seed):
+    check_kkt(seed)
+
+
+def check_kkt(seed) -> bool:
+    """Stationarity by central differences of the objective, on every free sample; whether
+    the ball is held."""
+    problem, hs = random_case(seed)
+    n, d = problem.reference.shape
+    qpo = active_laplace.LaplacianQP(problem)
+    convex = qpo.convex
+    rows = active_set.Rows(convex.cols.copy(), convex.vals.copy(), convex.rhs.copy(),
+                           convex.equal.copy())
+    rows = rows.join(active_set.halfspace_rows(hs, qpo.base, qpo.held))
+    balls = [active_set.BallRow(b.row, b.index, b.offset, b.radius) for b in qpo.balls]
+    u, work, y = active_set.kkt(qpo.factor, rows, qpo.tol, (), balls)
+    X = qpo.base + u.reshape(n, d)
+    inequality = ~rows.equal[work]
+    assert np.all(y[inequality] >= -1e-9 * np.abs(y).max())
+    assert np.abs(rows.values(u)[work] - rows.rhs[work]).max() <= 1e-9
+    assert np.all(rows.values(u) - rows.rhs >= -1e-9)
+    combo = np.zeros(n * d)
+    for k, yk in zip(work, y, strict=True):
+        np.add.at(combo, rows.cols[k], yk * rows.vals[k])
+    h = 1e-5
+    grad = np.zeros(n * d)
+    for j in range(n * d):
+        E = np.zeros(n * d)
+        E[j] = h
+        grad[j] = (qp.objective(problem, X + E.reshape(n, d))
+                   - qp.objective(problem, X - E.reshape(n, d))) / (2 * h)
+    free = ~qpo.held
+    np.testing.assert_allclose(grad[free], combo[free], atol=1e-7 * np.abs(grad).max())
+    # the goal's tolerance ball: on its sphere with a positive multiplier when it is held
+    ball = qpo.balls[0]
+    distance = np.linalg.norm(X[-1] - problem.balls[0].center)
+    if ball.row in work:
+        assert y[work.index(ball.row)] > 0
+        assert distance == pytest.approx(0.5, rel=1e-12)
+    else:
+        assert distance <= 0.5
+    return ball.row in work
+
+
+def test_the_kkt_cases_hold_the_ball_on_its_sphere():
+    assert sum(check_kkt(seed) for seed in range(4)) >= 2
+
+
+def test_warm_start_gives_the_cold_starts_optimum():
+    problem, hs = random_case(2)
+    cold, info = active_laplace.solve(problem, hs)
+    moved = qp.Halfspaces(hs.index, hs.normals, hs.offsets + 0.05, hs.other, hs.t)
+    warm, info2 = active_laplace.solve(problem, moved, info["working"])
+    again, _ = active_laplace.solve(dataclasses_copy(problem), moved)
+    np.testing.assert_allclose(warm, again, rtol=0, atol=1e-10)
+    assert len(info2["working"])
+    # and a warm start from a useless working set too
+    bad = np.concatenate([[2 * 999 + 1, -1, -2], info["working"]])
+    other, _ = active_laplace.solve(problem, moved, bad)
+    np.testing.assert_allclose(other, again, rtol=0, atol=1e-10)
+
+
+def test_problems_the_active_set_does_not_take_go_to_the_interior_point_method():
+    n = 20
+    s = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    P = np.column_stack([np.cos(s), np.sin(s)])
+    from laptraj.constraints.system import Ball
+
+    loop = qp.Problem(P, np.full(n, 0.5), np.full(n, 0.5), np.ones(n, dtype=bool),
+                      closed=True, fixed=np.array([0]), fixed_targets=P[:1] + 0.1,
+                      balls=(Ball(9, P[9] + 0.5, 0.1, "tolerance"),))
+    assert active_laplace.solve(loop) is None
+    _, info = qp.solve_laplacian(loop)
+    assert info["solver"] == "banded interior point"
+    # contradictory half-spaces: the active set gives up, the fallback says why
+    problem, _ = random_case(0)
+    hs = qp.Halfspaces(np.array([10, 10]), np.array([[0.0, 1.0], [0.0, -1.0]]),
+                       np.array([5.0, 5.0]))
+    assert active_laplace.solve(problem, hs) is None
+    with pytest.raises((ConstraintError, SolverError)):
+        qp.solve_laplacian(problem, hs)
+
+
+OBSTACLES = """\
+constraints:
+  - {index: 0, position: [0, 0]}
+  - {index: -1, position: [20, 0.5], tolerance: 0.3}
+  - {index: 12, region: {min: [5, -1], max: [7, 0.2]}}
+obstacles:
+  - sphere: {center: [10, 0], radius: 2}
+  - box: {min: [14, -0.5], max: [15, 1.5]}
+clearance: 0.25
+"""
+
+
+def test_obstacle_loop_reaches_the_interior_point_loops_optimum(monkeypatch):
+    """Sample 20 at the sphere's exact centre; the same fixed point with either QP method."""
+    P = np.column_stack([np.linspace(0.0, 20.0, 41), np.zeros(41)])
+    system = system_of(OBSTACLES, P)
+    X, figures = laplace_constrained(P, system)
+    assert figures["solver"] == "active set" and figures["scp_converged"]
+    monkeypatch.setattr(active_laplace, "solve", lambda *args, **kwargs: None)
+    Y, reference = laplace_constrained(P, system)
+    assert reference["solver"] == "banded interior point" and reference["scp_converged"]
+    assert figures["objective"] == pytest.approx(reference["objective"], rel=1e-8)
+    np.testing.assert_allclose(X, Y, atol=1e-5)
