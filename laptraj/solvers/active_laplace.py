@@ -34,6 +34,53 @@ from laptraj.solvers import active_set
 
 SOLVER = "active set"
 
+_LAPACK: list = []
+
+
+def _lapack():
+    """LAPACK's banded LU (``dgbtrf``, ``dgbtrs``): scipy's compiled wrapper module.
+
+    ``scipy.linalg.lapack`` is that module (``_flapack``) re-exported, but
+    importing it runs the whole ``scipy.linalg`` package (about half a
+    second here, more than an obstacle edit's solve); the extension module
+    itself loads in milliseconds and needs only numpy. Loaded directly when
+    it is found, else (another layout of scipy) through ``scipy.linalg``.
+    """
+    if not _LAPACK:
+        _LAPACK.append(_flapack())
+    return _LAPACK[0]
+
+
+def _flapack():
+    import importlib.machinery
+    import importlib.util
+    import os
+    import sys
+
+    loaded = sys.modules.get("scipy.linalg._flapack")
+    if loaded is not None:
+        return loaded
+    try:
+        import scipy
+
+        folder = os.path.join(os.path.dirname(scipy.__file__), "linalg")
+        suffixes = importlib.machinery.EXTENSION_SUFFIXES
+        path = next(os.path.join(folder, "_flapack" + s) for s in suffixes
+                    if os.path.exists(os.path.join(folder, "_flapack" + s)))
+        loader = importlib.machinery.ExtensionFileLoader("scipy.linalg._flapack", path)
+        spec = importlib.util.spec_from_loader(loader.name, loader)
+        if spec is None:
+            raise ImportError("no module spec")
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+        module.dgbtrf, module.dgbtrs  # noqa: B018 (the two routines used here)
+        return module
+    except (ImportError, OSError, StopIteration, AttributeError):
+        lapack = _lapack()
+
+        return lapack
+
+
 
 def _apply_l(a, b, rows, x):
     """``L x`` (rows not kept give 0) for the open path's coefficients; ``x`` (n, ...)."""
@@ -76,7 +123,7 @@ class LaplacianFactor(active_set.Factor):
     settle = 1e-9
 
     def __init__(self, problem, base: np.ndarray, held: np.ndarray):
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         n, d = base.shape
         self.n, self.d = n, d
@@ -137,7 +184,7 @@ class LaplacianFactor(active_set.Factor):
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
         """``H^-1 R`` for the columns of ``R`` (n d, k)."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         n, d = self.n, self.d
         k = rhs.shape[1]
@@ -159,7 +206,7 @@ class LaplacianFactor(active_set.Factor):
         return self._green[:, self._slot[samples]]
 
     def _add_green(self, new: np.ndarray) -> None:
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         aug = np.zeros((2 * self.n, len(new)), order="F")
         aug[2 * new + 1, np.arange(len(new))] = -1.0 / self.alpha

@@ -290,3 +290,26 @@ def test_obstacle_loop_reaches_the_interior_point_loops_optimum(monkeypatch):
     assert reference["solver"] == "banded interior point" and reference["scp_converged"]
     assert figures["objective"] == pytest.approx(reference["objective"], rel=1e-8)
     np.testing.assert_allclose(X, Y, atol=1e-5)
+
+
+def test_the_obstacle_edit_loads_lapack_without_the_scipy_linalg_package():
+    """The banded LU comes from scipy's compiled LAPACK module, loaded on its own."""
+    import subprocess
+    import sys
+
+    code = (
+        "import io, sys, numpy as np\n"
+        "from laptraj import Trajectory, read_constraints, resolve\n"
+        "from laptraj.solvers.constrained import laplace_constrained\n"
+        "P = np.column_stack([np.linspace(0.0, 20.0, 41), np.zeros(41)])\n"
+        f"text = {OBSTACLES!r}\n"
+        "system = resolve(read_constraints(io.StringIO(text), 'c.yaml'),\n"
+        "                 Trajectory(('x', 'y'), P, None))\n"
+        "X, figures = laplace_constrained(P, system)\n"
+        "print(figures['solver'], figures['scp_converged'], 'scipy.linalg' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.split() == ["active", "set", "True", "False"]
+    from scipy.linalg import lapack
+
+    assert active_laplace._lapack().dgbtrs is lapack.dgbtrs
