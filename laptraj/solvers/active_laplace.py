@@ -34,6 +34,13 @@ from laptraj.solvers import active_set
 
 SOLVER = "active set"
 
+#: Unknowns (n d) above which the interior-point method solves instead: the
+#: active set keeps a dense column of n d numbers per working row.
+MAX_UNKNOWNS = 60_000
+#: Numbers the Green's columns may hold before they are dropped and
+#: recomputed as needed (a bound on the memory they take, 160 MB).
+GREEN_BUDGET = 20_000_000
+
 _LAPACK: list = []
 
 
@@ -202,7 +209,13 @@ class LaplacianFactor(active_set.Factor):
         samples = np.asarray(samples, np.intp)
         missing = self._slot[samples] < 0
         if missing.any():
-            self._add_green(np.unique(samples[missing]))
+            new = np.unique(samples[missing])
+            if (self._green.shape[1] + len(new)) * self.n > GREEN_BUDGET:
+                self._green, self._slot[:] = np.zeros((self.n, 0)), -1
+                new = np.unique(samples)
+                if len(new) * self.n > GREEN_BUDGET:
+                    raise np.linalg.LinAlgError("too many Green's columns at once")
+            self._add_green(new)
         return self._green[:, self._slot[samples]]
 
     def _add_green(self, new: np.ndarray) -> None:
@@ -301,6 +314,7 @@ class LaplacianQP:
         """
         convex = self.convex
         first = len(convex.rhs)
+        self.factor.columns.clear()  # the last solve's rows (re-linearised since)
         rows = active_set.Rows(convex.cols.copy(), convex.vals.copy(), convex.rhs.copy(),
                                convex.equal.copy())
         codes = -1 - np.arange(first)
@@ -345,7 +359,7 @@ class LaplacianQP:
 def supported(problem) -> bool:
     """Whether :func:`solve` takes the problem (else the interior-point method does)."""
     n = len(problem.reference)
-    if problem.closed or n < 3:
+    if problem.closed or n < 3 or problem.reference.size > MAX_UNKNOWNS:
         return False
     held = np.zeros(n, dtype=bool)
     held[np.asarray(problem.fixed, np.intp)] = True

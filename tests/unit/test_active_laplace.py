@@ -313,3 +313,19 @@ def test_the_obstacle_edit_loads_lapack_without_the_scipy_linalg_package():
     from scipy.linalg import lapack
 
     assert active_laplace._lapack().dgbtrs is lapack.dgbtrs
+
+
+def test_memory_bounds_keep_the_optimum(monkeypatch):
+    """Green's columns dropped and recomputed under a small budget: the same optimum; a
+    problem above the size limit goes to the interior-point method."""
+    problem, hs = random_case(4)
+    X, _ = active_laplace.solve(problem, hs)
+    monkeypatch.setattr(active_laplace, "GREEN_BUDGET", 6 * len(problem.reference))
+    fresh = dataclasses_copy(problem)
+    Y, _ = active_laplace.solve(fresh, hs)
+    assert fresh.__dict__["_active"].factor._green.shape[1] <= 6
+    np.testing.assert_allclose(Y, X, rtol=0, atol=1e-10)
+    monkeypatch.setattr(active_laplace, "MAX_UNKNOWNS", problem.reference.size - 1)
+    assert active_laplace.solve(dataclasses_copy(problem), hs) is None
+    _, info = qp.solve_laplacian(dataclasses_copy(problem), hs)
+    assert info["solver"] == "banded interior point"
