@@ -83,10 +83,9 @@ def _flapack():
         module.dgbtrf, module.dgbtrs  # noqa: B018 (the two routines used here)
         return module
     except (ImportError, OSError, StopIteration, AttributeError):
-        lapack = _lapack()
+        from scipy.linalg import lapack
 
         return lapack
-
 
 
 def _apply_l(a, b, rows, x):

@@ -329,3 +329,14 @@ def test_memory_bounds_keep_the_optimum(monkeypatch):
     assert active_laplace.solve(dataclasses_copy(problem), hs) is None
     _, info = qp.solve_laplacian(dataclasses_copy(problem), hs)
     assert info["solver"] == "banded interior point"
+
+
+def test_lapack_comes_through_scipy_linalg_when_the_module_file_is_not_found(monkeypatch):
+    import importlib.machinery
+    import sys
+
+    from scipy.linalg import lapack
+
+    monkeypatch.delitem(sys.modules, "scipy.linalg._flapack", raising=False)
+    monkeypatch.setattr(importlib.machinery, "EXTENSION_SUFFIXES", [".not-a-suffix"])
+    assert active_laplace._flapack() is lapack
