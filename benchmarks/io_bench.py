@@ -285,7 +285,7 @@ def _batch_rows(section: Section, files: int, repeats: int) -> None:
                                  op=">=", kind="ratio", note=note))
 
 
-def run(*, n: int = 1_000_000, repeats: int = 3, batch_files: int = 1000,
+def run(*, n: int = 1_000_000, repeats: int = 7, batch_files: int = 1000,
         batch_repeats: int = 2) -> Section:
     """Run the section."""
     from benchmarks.cli_bench import laptraj_command
