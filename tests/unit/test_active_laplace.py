@@ -12,25 +12,13 @@ interior-point method.
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 import pytest
 
-from laptraj import Trajectory, read_constraints, resolve
 from laptraj.errors import ConstraintError, SolverError
 from laptraj.solvers import active_laplace, active_set, qp
 from laptraj.solvers.constrained import laplace_constrained
-
-
-def wave(n=40):
-    s = np.linspace(0.0, 1.0, n)
-    return np.column_stack([20.0 * s, 3.0 * np.sin(5.0 * s)])
-
-
-def system_of(text, points):
-    t = Trajectory(tuple("xyz"[: points.shape[1]]), points, None)
-    return resolve(read_constraints(io.StringIO(text), "c.yaml"), t)
+from tests.constraint_problems import system_of, wave
 
 
 def coefficients(n):

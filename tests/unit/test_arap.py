@@ -395,12 +395,17 @@ def test_fast_method_cost_gap_to_exact():
         assert fast <= 1.2 * exact
 
 
-def test_long_trajectory_is_solved_coarse_to_fine():
+def long_cshape_edit():
+    """LASA CShape resampled to 6000 samples, its compressing edit and Laplace start."""
     reference = lasa_demo("CShape", 0)[0]
     index = np.linspace(0, 999, 6000)
     reference = np.column_stack([np.interp(index, np.arange(1000), c) for c in reference.T])
     fixed, targets = compressing_edit(reference)
-    start = laplace(reference, fixed, targets)
+    return reference, fixed, laplace(reference, fixed, targets)
+
+
+def test_long_trajectory_is_solved_coarse_to_fine():
+    reference, fixed, start = long_cshape_edit()
     with warnings.catch_warnings():
         warnings.simplefilter("error", RuntimeWarning)
         result = arap(start, reference, fixed)
@@ -417,11 +422,7 @@ def test_long_trajectory_fast_method_is_solved_coarse_to_fine():
     from laptraj.solvers.arap.fast import _fast_descent
     from laptraj.solvers.arap.lm import MULTILEVEL_SIZE
 
-    reference = lasa_demo("CShape", 0)[0]
-    index = np.linspace(0, 999, 6000)
-    reference = np.column_stack([np.interp(index, np.arange(1000), c) for c in reference.T])
-    fixed, targets = compressing_edit(reference)
-    start = laplace(reference, fixed, targets)
+    reference, fixed, start = long_cshape_edit()
     assert len(start) > MULTILEVEL_SIZE
     exact = arap_cost(arap(start, reference, fixed), reference)
     fast, report = arap(start, reference, fixed, method="relaxed-fast", full_output=True)

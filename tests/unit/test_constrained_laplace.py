@@ -20,18 +20,9 @@ from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.solvers import qp
 from laptraj.solvers.constrained import laplace_constrained
 from laptraj.solvers.obstacles import segment_distances
+from tests.constraint_problems import system_of, wave
 
 cp = pytest.importorskip("cvxpy", reason="cvxpy is a test dependency (the 'test' extra)")
-
-
-def wave(n=40):
-    s = np.linspace(0.0, 1.0, n)
-    return np.column_stack([20.0 * s, 3.0 * np.sin(5.0 * s)])
-
-
-def system_of(text, points):
-    t = Trajectory(tuple("xyz"[: points.shape[1]]), points, None)
-    return resolve(read_constraints(io.StringIO(text), "c.yaml"), t)
 
 
 def cvxpy_optimum(points, system, closed=False, soft=None):
