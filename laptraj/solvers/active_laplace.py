@@ -31,6 +31,7 @@ import dataclasses
 import numpy as np
 
 from laptraj.solvers import active_set
+from laptraj.solvers.lapack import lapack as _lapack
 
 SOLVER = "active set"
 
@@ -40,53 +41,6 @@ MAX_UNKNOWNS = 60_000
 #: Numbers the Green's columns may hold before they are dropped and
 #: recomputed as needed (a bound on the memory they take, 160 MB).
 GREEN_BUDGET = 20_000_000
-
-_LAPACK: list = []
-
-
-def _lapack():
-    """LAPACK's banded LU (``dgbtrf``, ``dgbtrs``): scipy's compiled wrapper module.
-
-    ``scipy.linalg.lapack`` is that module (``_flapack``) re-exported, but
-    importing it runs the whole ``scipy.linalg`` package (about half a
-    second here, more than an obstacle edit's solve); the extension module
-    itself loads in milliseconds and needs only numpy. Loaded directly when
-    it is found, else (another layout of scipy) through ``scipy.linalg``.
-    """
-    if not _LAPACK:
-        _LAPACK.append(_flapack())
-    return _LAPACK[0]
-
-
-def _flapack():
-    import importlib.machinery
-    import importlib.util
-    import os
-    import sys
-
-    loaded = sys.modules.get("scipy.linalg._flapack")
-    if loaded is not None:
-        return loaded
-    try:
-        import scipy
-
-        folder = os.path.join(os.path.dirname(scipy.__file__), "linalg")
-        suffixes = importlib.machinery.EXTENSION_SUFFIXES
-        path = next(os.path.join(folder, "_flapack" + s) for s in suffixes
-                    if os.path.exists(os.path.join(folder, "_flapack" + s)))
-        loader = importlib.machinery.ExtensionFileLoader("scipy.linalg._flapack", path)
-        spec = importlib.util.spec_from_loader(loader.name, loader)
-        if spec is None:
-            raise ImportError("no module spec")
-        module = importlib.util.module_from_spec(spec)
-        loader.exec_module(module)
-        module.dgbtrf, module.dgbtrs  # noqa: B018 (the two routines used here)
-        return module
-    except (ImportError, OSError, StopIteration, AttributeError):
-        from scipy.linalg import lapack
-
-        return lapack
-
 
 def _apply_l(a, b, rows, x):
     """``L x`` (rows not kept give 0) for the open path's coefficients; ``x`` (n, ...)."""

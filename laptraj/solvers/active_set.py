@@ -23,6 +23,9 @@ import dataclasses
 
 import numpy as np
 
+from laptraj.solvers.lapack import blas as _blas
+from laptraj.solvers.lapack import lapack as _lapack
+
 #: Changes of the working set an active-set solve may make, beyond four per
 #: row the unconstrained step violates, before it gives the step up.
 MAX_CHANGES = 60
@@ -187,13 +190,13 @@ class Factor:
 
     def times(self, u: np.ndarray) -> np.ndarray:
         """``H u`` (exact to rounding: the band itself, not the factor)."""
-        from scipy.linalg import blas
+        blas = _blas()
 
         return blas.dsbmv(self.width, 1.0, self.band, u) + self.shift * u
 
     def times_abs(self, u: np.ndarray) -> np.ndarray:
         """``|H| u`` (entrywise absolute values of the band and the damping)."""
-        from scipy.linalg import blas
+        blas = _blas()
 
         if self.abs_band is None:
             self.abs_band = np.abs(self.band)
@@ -201,7 +204,7 @@ class Factor:
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
         """``H^-1 R`` for the columns of ``R`` (n d, k), Fortran order."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         z, info = lapack.dpbtrs(self.factor, rhs)
         if info != 0:

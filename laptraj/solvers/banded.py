@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from laptraj.errors import SolverError
+from laptraj.solvers.lapack import lapack as _lapack
 
 
 def interleaved_order(n: int) -> np.ndarray:
@@ -222,7 +223,7 @@ class BandedLaplace:
         self.shift_slot = sq
 
     def _factor(self):
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         lu, piv, info = lapack.dgbtrf(self.ab, self.kl, self.ku, overwrite_ab=True)
         del self.ab
@@ -256,7 +257,7 @@ class BandedLaplace:
 
     def solve(self, shifts: np.ndarray) -> np.ndarray:
         """The displacement ``D`` (n, d) for constraint shifts (k, d), in sorted order."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         if self.trivial:
             return np.array(shifts, dtype=float)
@@ -358,7 +359,7 @@ class ReducedLaplace:
 
     def _factor_free(self, edges, fixed) -> None:
         """Factor ``T`` (identity rows at the constrained samples) by ``dpttrf``."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         n = self.n
         joined = ~(fixed[1:] | fixed[:-1])  # both neighbours free: coupled in L_FF
@@ -474,7 +475,7 @@ class ReducedLaplace:
     def _solve(self, rhs, trans="N"):
         """``T^-1 rhs = K^-1 (diag(K) rhs)`` (or ``T^-T rhs = diag(K) K^-1 rhs``), in place
         for a Fortran-ordered ``rhs``."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         if trans == "N":
             rhs *= self._dk

@@ -24,6 +24,7 @@ import numpy as np
 
 from laptraj.errors import SolverError
 from laptraj.solvers.banded import interleaved_order
+from laptraj.solvers.lapack import lapack as _lapack
 
 
 def _alpha(n: int, indices: np.ndarray) -> float:
@@ -122,7 +123,7 @@ class CyclicBandedLaplace:
 
     def _factor(self, r, c, vals, size: int) -> None:
         """Store the matrix of the entries ``(r, c, vals)`` as a band and factor it (LU)."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         offsets = r - c  # every (row, column) pair occurs once
         kl, ku = int(max(offsets.max(), 0)), int(max(-offsets.min(), 0))
@@ -149,7 +150,7 @@ class CyclicBandedLaplace:
 
     def solve(self, shifts: np.ndarray) -> np.ndarray:
         """The displacement ``D`` (n, d) for constraint shifts (k, d), in sorted order."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         shifts = np.asarray(shifts, dtype=float)
         if self.trivial:

@@ -39,6 +39,7 @@ import math
 import numpy as np
 
 from laptraj.errors import SolverError
+from laptraj.solvers.lapack import lapack as _lapack
 
 #: Feasibility and relative duality-gap tolerances of the scaled problem.
 FEAS_TOL = 1e-10
@@ -189,7 +190,7 @@ class NewtonSystem:
 
     def factorise(self, d_lin: np.ndarray, cone_blocks: np.ndarray) -> None:
         """LU of the system with ``D = G^T diag(d_lin) G`` plus the cones' ``(k, d, d)`` blocks."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         size = self.shape[0] * self.m
         band = self.base.copy()
@@ -209,7 +210,7 @@ class NewtonSystem:
     def solve(self, r_y: np.ndarray, r_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(dy, dnu)`` for the right-hand sides of the ``y`` and equality rows, refined
         (one column each, or a matrix of columns)."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         b = np.zeros((self.m,) + r_y.shape[1:])
         b[self.place[: self.N]] = r_y
@@ -652,7 +653,7 @@ class NormalSystem:
 
     def factorise(self, d_lin: np.ndarray, cone_blocks: np.ndarray) -> None:
         """Cholesky of ``M^T M + Q + G^T diag(d_lin) G`` plus the cones' blocks."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         size = (self.kd + 1) * self.N
         band = self.base.copy()
@@ -683,7 +684,7 @@ class NormalSystem:
 
     def solve(self, r_y: np.ndarray, r_e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``dy`` for the right-hand side ``r_y``, with iterative refinement."""
-        from scipy.linalg import lapack
+        lapack = _lapack()
 
         def back(r):
             x, _ = lapack.dpbtrs(self.chol, r[self.order], lower=1)

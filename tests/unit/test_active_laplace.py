@@ -17,6 +17,7 @@ import pytest
 
 from laptraj.errors import ConstraintError, SolverError
 from laptraj.solvers import active_laplace, active_set, qp
+from laptraj.solvers import lapack as lapack_module
 from laptraj.solvers.constrained import laplace_constrained
 from tests.constraint_problems import system_of, wave
 
@@ -300,7 +301,7 @@ def test_the_obstacle_edit_loads_lapack_without_the_scipy_linalg_package():
     assert done.stdout.split() == ["active", "set", "True", "False"]
     from scipy.linalg import lapack
 
-    assert active_laplace._lapack().dgbtrs is lapack.dgbtrs
+    assert lapack_module.lapack().dgbtrs is lapack.dgbtrs
 
 
 def test_memory_bounds_keep_the_optimum(monkeypatch):
@@ -323,8 +324,28 @@ def test_lapack_comes_through_scipy_linalg_when_the_module_file_is_not_found(mon
     import importlib.machinery
     import sys
 
-    from scipy.linalg import lapack
+    from scipy.linalg import blas, lapack
 
-    monkeypatch.delitem(sys.modules, "scipy.linalg._flapack", raising=False)
+    for extension in ("_flapack", "_fblas"):
+        monkeypatch.delitem(sys.modules, "scipy.linalg." + extension, raising=False)
     monkeypatch.setattr(importlib.machinery, "EXTENSION_SUFFIXES", [".not-a-suffix"])
-    assert active_laplace._flapack() is lapack
+    assert lapack_module.load(lapack_module._LAPACK) is lapack
+    assert lapack_module.load(lapack_module._BLAS) is blas
+
+
+def test_the_wrappers_loaded_from_file_are_scipys_routines():
+    """Loaded without scipy.linalg in a fresh process: the same results as scipy.linalg's."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from laptraj.solvers.lapack import blas, lapack\n"
+        "band = np.array([[0.0, -1.0, -1.0], [4.0, 4.0, 4.0]])\n"
+        "factor, info = lapack().dpbtrf(band)\n"
+        "x, info2 = lapack().dpbtrs(factor, np.array([[1.0], [2.0], [3.0]]))\n"
+        "y = blas().dsbmv(1, 1.0, band, x[:, 0])\n"
+        "print('scipy.linalg' in sys.modules, info, info2, *np.round(y, 12))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.split() == ["False", "0", "0", "1.0", "2.0", "3.0"]

@@ -92,6 +92,8 @@ from laptraj.solvers.arap.lm import (
 )
 from laptraj.solvers.arap.normal import _MAX_DAMPING, _NormalEquations
 from laptraj.solvers.arap.objective import _reference_terms, _Report
+from laptraj.solvers.lapack import blas as _blas
+from laptraj.solvers.lapack import lapack as _lapack
 
 #: Relative cost decrease that counts as converged for a QP step (the
 #: interior-point method's steps carry noise of about 1e-10 of their scale).
@@ -420,7 +422,7 @@ def _factored_step(band, grad, damping, u: int, work: np.ndarray):
     The same LAPACK calls as ``dpbsv`` (``dpbtrf``, ``dpbtrs``), so the same
     step; ``(None, 0, None)`` when the damped matrix is not positive definite.
     """
-    from scipy.linalg import lapack
+    lapack = _lapack()
 
     np.copyto(work, band)
     work[u] += damping.value * damping.weights
@@ -659,7 +661,7 @@ class _ConstrainedDescent:
 
     def _predicted(self, move):
         """The decrease the undamped model predicts for ``move``: ``-2 g.u - u^T A u``."""
-        from scipy.linalg import blas
+        blas = _blas()
 
         u = move.ravel()
         Au = blas.dsbmv(self.normal.u, 1.0, self.band, u)

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from laptraj.solvers.lapack import lapack as _lapack
+
 #: relaxed: a run of this many accepted steps each lowering the cost by at
 #: most STALL_DECREASE (relative) and by more than STALL_RATIO times the step
 #: before (a crawl, not a fast linear convergence) counts as converged.
@@ -328,7 +330,7 @@ def _damped_step(band, grad, damping: _Damping, u: int, work: np.ndarray | None 
     if work is not None:
         np.copyto(damped, band)
     damped[u] += damping.value * damping.weights
-    from scipy.linalg import lapack  # imported here: only arap needs scipy
+    lapack = _lapack()
 
     _, solution, info = lapack.dpbsv(damped, -grad[:, None], overwrite_ab=1, overwrite_b=1)
     if info != 0:

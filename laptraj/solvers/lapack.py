@@ -1,0 +1,75 @@
+"""scipy's compiled LAPACK and BLAS wrappers, loaded without ``scipy.linalg``.
+
+``scipy.linalg.lapack`` and ``scipy.linalg.blas`` re-export two extension
+modules (``_flapack``, ``_fblas``), but importing either runs the whole
+``scipy.linalg`` package: about half a second here, more than an edit's
+solve. The extension modules themselves load in milliseconds and need only
+numpy, so :func:`lapack` and :func:`blas` load them directly from scipy's
+folder, once per process, and fall back to the public modules when the
+files are not found (another layout of scipy). The routines are the same
+objects either way; the solvers call only the plain wrappers (``dgbtrf``,
+``dgbtrs``, ``dpbtrf``, ``dpbtrs``, ``dpbsv``, ``dpttrf``, ``dpttrs``,
+``dsbmv``), not the Python functions the public modules add.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.machinery
+import importlib.util
+import os
+import sys
+from types import ModuleType
+
+_MODULES: dict[str, ModuleType] = {}
+
+#: (extension module, public module, a routine the extension must have)
+_LAPACK = ("_flapack", "lapack", "dgbtrf")
+_BLAS = ("_fblas", "blas", "dsbmv")
+
+
+def lapack() -> ModuleType:
+    """scipy's LAPACK wrappers (the routines of ``scipy.linalg.lapack``)."""
+    return _cached(_LAPACK)
+
+
+def blas() -> ModuleType:
+    """scipy's BLAS wrappers (the routines of ``scipy.linalg.blas``)."""
+    return _cached(_BLAS)
+
+
+def _cached(which: tuple[str, str, str]) -> ModuleType:
+    module = _MODULES.get(which[0])
+    if module is None:
+        module = _MODULES[which[0]] = load(which)
+    return module
+
+
+def load(which: tuple[str, str, str]) -> ModuleType:
+    """``scipy.linalg.<extension>`` loaded from its file, else ``scipy.linalg.<public>``."""
+    extension, public, routine = which
+    loaded = sys.modules.get("scipy.linalg." + extension)
+    if loaded is not None:
+        return loaded
+    try:
+        module = _from_file(extension)
+        getattr(module, routine)
+        return module
+    except (ImportError, OSError, StopIteration, AttributeError):
+        return importlib.import_module("scipy.linalg." + public)
+
+
+def _from_file(extension: str) -> ModuleType:
+    import scipy
+
+    folder = os.path.join(os.path.dirname(scipy.__file__), "linalg")
+    path = next(os.path.join(folder, extension + suffix)
+                for suffix in importlib.machinery.EXTENSION_SUFFIXES
+                if os.path.exists(os.path.join(folder, extension + suffix)))
+    loader = importlib.machinery.ExtensionFileLoader("scipy.linalg." + extension, path)
+    spec = importlib.util.spec_from_loader(loader.name, loader)
+    if spec is None:
+        raise ImportError("no module spec for " + path)
+    module = importlib.util.module_from_spec(spec)
+    loader.exec_module(module)
+    return module
