@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import unique_sorted
 from laptraj.errors import InputError, LaptrajWarning, SolverError
 
 #: A limit counts as exceeded when a peak is more than this fraction above it.
@@ -319,7 +320,7 @@ def segment_peaks(
         vpeaks, apeaks = _coarse_peaks(evaluate, breaks, left_limits)
     else:
         vpeaks, apeaks = (np.array(peaks, dtype=float) for peaks in coarse)
-    candidates = np.union1d(_candidates(vpeaks), _candidates(apeaks))
+    candidates = unique_sorted(np.concatenate([_candidates(vpeaks), _candidates(apeaks)]))
     vfine, afine = _probe(evaluate, starts[candidates], widths[candidates], FINE_FRACTIONS)
     vpeaks[candidates] = np.maximum(vpeaks[candidates], vfine)
     apeaks[candidates] = np.maximum(apeaks[candidates], afine)
@@ -348,7 +349,7 @@ def _candidates(peaks: np.ndarray) -> np.ndarray:
     count = min(MAX_CANDIDATES, len(peaks))
     top = np.argpartition(peaks, len(peaks) - count, axis=0)[-count:]  # (count, d)
     near = np.take_along_axis(peaks, top, axis=0) >= CANDIDATE_FRACTION * peaks.max(axis=0)
-    return np.unique(top[near])
+    return unique_sorted(top[near])
 
 
 def _probe(evaluate, starts, widths, fractions) -> tuple[np.ndarray, np.ndarray]:

@@ -30,6 +30,7 @@ import dataclasses
 
 import numpy as np
 
+from laptraj._validate import unique_sorted
 from laptraj.solvers import active_set
 from laptraj.solvers.lapack import lapack as _lapack
 
@@ -66,7 +67,7 @@ def _alpha(n: int, anchors: np.ndarray) -> float:
     """Bjorck's scale: about the smallest singular value of ``L`` with ``anchors`` held."""
     from laptraj.solvers.banded import _alpha as estimate
 
-    return estimate(n, np.unique(anchors))
+    return estimate(n, unique_sorted(np.asarray(anchors)))
 
 
 class LaplacianFactor(active_set.Factor):
@@ -162,10 +163,10 @@ class LaplacianFactor(active_set.Factor):
         samples = np.asarray(samples, np.intp)
         missing = self._slot[samples] < 0
         if missing.any():
-            new = np.unique(samples[missing])
+            new = unique_sorted(samples[missing])
             if (self._green.shape[1] + len(new)) * self.n > GREEN_BUDGET:
                 self._green, self._slot[:] = np.zeros((self.n, 0)), -1
-                new = np.unique(samples)
+                new = unique_sorted(samples)
                 if len(new) * self.n > GREEN_BUDGET:
                     raise np.linalg.LinAlgError("too many Green's columns at once")
             self._add_green(new)
@@ -316,7 +317,8 @@ def supported(problem) -> bool:
         return False
     held = np.zeros(n, dtype=bool)
     held[np.asarray(problem.fixed, np.intp)] = True
-    anchors = np.union1d(np.flatnonzero(held), np.asarray(problem.soft, np.intp))
+    anchors = unique_sorted(np.concatenate([np.flatnonzero(held),
+                                           np.asarray(problem.soft, np.intp)]))
     rows = np.asarray(problem.rows, dtype=bool)
     if len(anchors) < (1 if rows[0] and rows[-1] else 2):
         return False  # L^T L is singular without the constraints

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from laptraj._validate import unique_sorted
 from laptraj.errors import SolverError
 from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objective, solve_laplacian
 
@@ -216,7 +217,7 @@ def linearise(points: np.ndarray, obstacles, clearance: float, active: list[np.n
             normal[inside] = _sides(points, segs, inside, ob, n, closed)
             t = np.where(inside, 0.5, t)
         offset = ob.support(normal) + clearance
-        ends = np.unique(np.concatenate([segs, (segs + 1) % n]))
+        ends = unique_sorted(np.concatenate([segs, (segs + 1) % n]))
         end_normal = _normals(points[ends], ob)
         end_inside = (ob.distance(points[ends]) <= 0) | (np.linalg.norm(end_normal, axis=1) == 0)
         # Samples inside take the side of a segment they end.
@@ -362,7 +363,7 @@ class _Loop:
         for k, margin in enumerate(self.margins(step)):
             at.widen(k, margin)
             near = np.flatnonzero(at.segments[k][0] < margin)
-            self.active[k] = np.union1d(self.active[k], near)
+            self.active[k] = unique_sorted(np.concatenate([self.active[k], near]))
         halfspaces = linearise(at.points, self.obstacles, self.clearance, self.active,
                                self.closed, at.segments)
         new = self.solve(halfspaces)

@@ -13,11 +13,7 @@ import numpy as np
 import pytest
 
 from laptraj.solvers import qp
-
-
-def wave(n=30):
-    s = np.linspace(0.0, 1.0, n)
-    return np.column_stack([20.0 * s, 3.0 * np.sin(5.0 * s)])
+from tests.constraint_problems import wave
 
 
 def halfspace_case(n=30):

@@ -68,6 +68,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._validate import unique_sorted
 from laptraj.constraints.check import worst
 from laptraj.solvers.active_set import Factor as _Factor
 from laptraj.solvers.active_set import halfspace_rows as _halfspace_rows
@@ -307,9 +308,10 @@ class _Stepper:
         segments = []
         for k, ob in enumerate(obstacles):
             margin = self.clearance + max(_obstacle_size(ob), 4.0 * last_step)
-            near = np.union1d(np.flatnonzero(self._bounds(at, k) < margin), self.active[k])
+            near = unique_sorted(np.concatenate([np.flatnonzero(self._bounds(at, k) < margin),
+                                                 self.active[k]]))
             dist, nearest, t = self._segments(at, k, near)
-            self.active[k] = np.union1d(self.active[k], near[dist < margin])
+            self.active[k] = unique_sorted(np.concatenate([self.active[k], near[dist < margin]]))
             full = (np.full(m, np.inf), np.zeros((m, d)), np.zeros(m))
             full[0][near], full[1][near], full[2][near] = dist, nearest, t
             segments.append(full)
