@@ -123,6 +123,9 @@ class _ConstrainedReport(_Report):
     qp_solves: int = 0
     clarabel_solves: int = 0
     constrained_steps: int = 0
+    #: The last step computed was the active set's with a row held (a constraint
+    #: holds the descent where it ended).
+    held: bool = False
 
 
 def meets(system, points: np.ndarray, fraction: float = ACCEPT_SLACK) -> bool:
@@ -243,6 +246,7 @@ class _Stepper:
         self.tol = 1e-14 * extent
         self.active = [np.zeros(0, np.intp) for _ in system.obstacles]
         self.warm = _WorkingSet()
+        self.work: list = []
         self.known: tuple = (None, {})  # see _geometry
 
     def meets(self, points) -> bool:
@@ -317,13 +321,15 @@ class _Stepper:
             segments.append(full)
         return linearise(at, obstacles, self.clearance, self.active, closed, segments)
 
-    def active_step(self, points, factor: _Factor, last_step):
+    def active_step(self, points, factor: _Factor, last_step, retry: bool = True):
         """``(trial or None, QP solves, whether the active set decided)``.
 
         The exact minimiser of the damped model under every constraint
         (:func:`_active_set`), the obstacles linearised at ``points`` and,
         when the result is not clear of them, again at the result (rows
-        added, at most ``RELINEARISE`` times), as :meth:`step` does.
+        added, at most ``RELINEARISE`` times), as :meth:`step` does. When a
+        warm-started solve gives up, a cold one is tried only if ``retry``.
+        :attr:`work` is the last solve's working set.
         """
         n, d = points.shape
         rows, balls = _step_rows(self.system, points, self.held,
@@ -331,20 +337,60 @@ class _Stepper:
         work = self.warm.among(rows, balls, d)
         for solves in range(1, RELINEARISE + 2):
             found = _active_set(factor, rows, self.tol, work, balls)
-            if found is None and len(work):  # the warm start gave up: from the step
+            if found is None and len(work) and retry:  # the warm start gave up: from the step
                 found = _active_set(factor, rows, self.tol, [], balls)
             if found is None:
                 return None, solves, False
             u, work = found
+            self.work = work
             self.warm.keep(rows, work, balls, d)
             trial = self._polished(points, points + u.reshape(n, d))
             if self.meets(trial):
                 return trial, solves, True
             if not self.system.obstacles:
                 return None, solves, True
+            pushed = self.pushed(trial)
+            if pushed is not None and self.meets(pushed):
+                return pushed, solves, True
             rows = rows.join(_halfspace_rows(self._halfspaces(trial, last_step), points,
                                              self.held).unique())
         return None, RELINEARISE + 1, True
+
+    def pushed(self, trial):
+        """``trial`` with every segment short of the clearance moved out of it, or None.
+
+        Each such segment (both its samples) is translated along the normal
+        of its distance at its nearest point, by what it lacks: for a convex
+        obstacle every point of the segment then keeps the clearance (the
+        segment lies on the far side of the obstacle's supporting plane
+        there). A step of the QP slides a segment touching an obstacle
+        along it and misses by the second order of the step; this repairs
+        that without linearising again. None when a segment is inside an
+        obstacle or has a held sample; the caller checks the result
+        (:meth:`meets`: a pushed sample may take a neighbour's segment or
+        another constraint out of its slack).
+        """
+        n, d = trial.shape
+        out = trial.copy()
+        held = np.zeros(n, dtype=bool)
+        held[self.fixed] = True
+        target = self.clearance
+        for k, ob in enumerate(self.system.obstacles):
+            near = np.flatnonzero(self._bounds(trial, k) <= target)
+            dist, nearest, _ = self._segments(trial, k, near)
+            short = dist < target
+            if not np.any(short):
+                continue
+            idx, q, dist = near[short], nearest[short], dist[short]
+            foot = ob.center if ob.shape == "sphere" else np.clip(q, ob.lo, ob.hi)
+            normal = q - foot
+            size = np.linalg.norm(normal, axis=1)
+            ends = np.concatenate([idx, (idx + 1) % n])
+            if np.any(dist <= 0) or np.any(size == 0) or np.any(held[ends]):
+                return None
+            push = ((target - dist) / size)[:, None] * normal
+            np.add.at(out, ends, np.concatenate([push, push]))
+        return out
 
     def _polished(self, points, trial):
         from laptraj.solvers.constrained import polish
@@ -635,12 +681,18 @@ class _ConstrainedDescent:
             return None, predicted, "model"
         trial = points + step.reshape(n, d)
         if self.stepper.meets(trial):
+            report.held = False
             return trial, predicted, "model"
         model = _Factor(factor, step, self.band, self.normal.u,
                         self.damping.value * self.damping.weights, self.grad)
-        trial, solves, decided = self.stepper.active_step(points, model, self.last_step)
+        # Below ILL_CONDITIONED a warm start that gives up is not retried cold: the
+        # cold start gives up there too, at many times the cost, and either way
+        # the step is rejected and the damping grows.
+        trial, solves, decided = self.stepper.active_step(
+            points, model, self.last_step, retry=self.damping.value >= ILL_CONDITIONED)
         report.qp_solves += solves
         if decided:
+            report.held = bool(len(self.stepper.work))
             if trial is not None:
                 predicted = self._predicted(trial - points)
             else:
@@ -686,6 +738,7 @@ class _ConstrainedDescent:
             move = trial - points
             predicted = self.cost - ls.value(move) + float(
                 (damping.value * damping.weights) @ (move.ravel() ** 2))
+        report.held = False
         return trial, predicted, "clarabel"
 
     def try_step(self, trial, predicted, kind, tolerance, report):
@@ -746,21 +799,47 @@ def arap_constrained(start, reference, system, fixed, sqrt_mu, max_iterations, t
     ``unconstrained(start)`` is the exact solver without the inequality
     constraints, ``(result, report)``; its result is kept when it meets
     every constraint (the constraints are then inactive at a local
-    optimum). Otherwise the constrained descent runs from ``start``. Returns
-    ``(result, report)``; the result meets every constraint and its cost is
-    never above the start's.
+    optimum). Otherwise the constrained descent's result is returned. When
+    ``start`` already touches a constraint (:func:`_touches`: ``laplace``
+    pressed it against one) the constrained descent runs first, and the
+    unconstrained solve only if the descent ended with no constraint held
+    (:attr:`_ConstrainedReport.held`); a descent that ended held by one is
+    at a first-order point of the constrained problem and is the result.
+    Returns ``(result, report)``; the result meets every constraint and its
+    cost is never above the start's.
     """
     n = len(start)
     free = np.ones(n, dtype=bool)
     free[fixed] = False
-    result, report = unconstrained(start)
-    if meets(system, result):
-        return result, report
-    if not meets(system, start):
-        # Never expected after laplace; the final check names the constraint.
-        return start.copy(), _ConstrainedReport(converged=True, stop="start outside the "
-                                                "constraints")
+    if not meets(system, start) or not _touches(system, start):
+        result, report = unconstrained(start)
+        if meets(system, result):
+            return result, report
+        if not meets(system, start):
+            # Never expected after laplace; the final check names the constraint.
+            return start.copy(), _ConstrainedReport(converged=True, stop="start outside the "
+                                                    "constraints")
+        constrained, again = _descend_levels(start, reference, system, free, sqrt_mu,
+                                             max_iterations, tolerance)
+        again.iterations += report.iterations
+        return constrained, again
     constrained, again = _descend_levels(start, reference, system, free, sqrt_mu,
                                          max_iterations, tolerance)
+    if again.held:
+        return constrained, again
+    result, report = unconstrained(start)
+    if meets(system, result):
+        report.iterations += again.iterations
+        return result, report
     again.iterations += report.iterations
     return constrained, again
+
+
+#: A constraint within this fraction of the path's extent of its limit is touched.
+TOUCHING = 1e-6
+
+
+def _touches(system, points) -> bool:
+    """Whether some constraint of ``system`` is within ``TOUCHING`` of its limit at ``points``."""
+    extent = max(float(np.max(np.ptp(points, axis=0))), 1e-300)
+    return any(v.amount >= -TOUCHING * extent for v in worst(system, points).values())
