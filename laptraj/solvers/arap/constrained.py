@@ -22,7 +22,11 @@ that keep every constraint:
   per sample and per segment near it
   (:func:`laptraj.solvers.obstacles.linearise`; segment distances only for
   segments that may be near), again at every iteration. When the step is
-  not clear of an obstacle (the linearisation's second-order error), the
+  not clear of an obstacle (the linearisation's second-order error: a
+  segment slid along it), the segments short of the clearance are first
+  pushed out along the obstacle's normal by what they lack
+  (:meth:`_Stepper.pushed`, a move of the second order of the step, exact
+  for convex obstacles); when that does not clear every constraint, the
   obstacles are linearised again at that step, those half-spaces added to
   the earlier ones (each bounds another point of a segment, so together
   they cover a segment that slides along an obstacle), and the QP solved
@@ -54,10 +58,12 @@ order point, checked in the tests by a finite-difference probe along
 feasible directions.
 
 When the constraints are inactive at the unconstrained optimum, that
-optimum is the answer: :func:`arap_constrained` first runs the
-unconstrained exact solver and keeps its result if it meets every
-constraint. Above ``MULTILEVEL_SIZE`` samples the constrained descent runs
-coarse to fine as the unconstrained solver does (:func:`_descend_levels`).
+optimum is the answer: :func:`arap_constrained` runs the unconstrained
+exact solver and keeps its result if it meets every constraint; first
+when the start touches no constraint, after the constrained descent (and
+only if that descent ended with no row held) when it does. Above
+``MULTILEVEL_SIZE`` samples the constrained descent runs coarse to fine as
+the unconstrained solver does (:func:`_descend_levels`).
 """
 
 from __future__ import annotations
