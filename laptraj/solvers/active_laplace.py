@@ -191,12 +191,12 @@ class LaplacianFactor(active_set.Factor):
         if not on.any():
             return np.zeros((n * d, len(which)))
         samples = np.where(on, cols // d, (cols[on] // d)[0])
-        G = self.green(samples.ravel()).reshape(n, *samples.shape)    # (n, K, W)
+        G = self.green(samples.ravel())                                # (n, K W)
         K, W = cols.shape
-        M = np.zeros((K, W, d))
-        k, w = np.meshgrid(np.arange(K), np.arange(W), indexing="ij")
-        M[k, w, cols % d] = 0.5 * vals
-        return np.einsum("nkw,kwc->nck", G, M).reshape(n * d, K)
+        # M[(k, w), (c, k)] = vals[k, w] / 2 for the coordinate c of cols[k, w].
+        M = np.zeros((K * W, d * K))
+        M[np.arange(K * W), ((cols % d) * K + np.arange(K)[:, None]).ravel()] = 0.5 * vals.ravel()
+        return (G @ M).reshape(n * d, K)
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
         """``H^-1 E^T`` (n d, d), ``E`` the coordinates of the free sample ``index``."""
