@@ -205,23 +205,66 @@ class LaplacianFactor(active_set.Factor):
         out[:, np.arange(d), np.arange(d)] = g[:, None]
         return out.reshape(self.n * d, d)
 
+    def _hessian_band(self, absolute: bool) -> np.ndarray:
+        """``H`` (or ``2 (|L|^T |L| + W)`` on the free samples) as a symmetric band of the
+        sample-major unknowns, BLAS's upper storage: bandwidth ``2 d`` (samples two apart).
+
+        ``(L^T L)_{jj} = [j] + a_{j+1}^2 [j+1] + b_{j-1}^2 [j-1]``, ``(L^T L)_{j,j+1} =
+        -b_j [j] - a_{j+1} [j+1]``, ``(L^T L)_{j,j+2} = a_{j+1} b_{j+1} [j+1]`` (``[r]``: row
+        ``r`` kept), each entry between free samples; the identity on the held ones.
+        """
+        n, d = self.n, self.d
+        kept = self.rows.astype(float)
+        a, b = self.a, self.b
+        sign = -1.0
+        if absolute:
+            a, b, sign = np.abs(a), np.abs(b), 1.0
+        free = (~self.held).astype(float)
+        diag = kept.copy()
+        diag[:-1] += a[1:] ** 2 * kept[1:]
+        diag[1:] += b[:-1] ** 2 * kept[:-1]
+        one = sign * (b[:-1] * kept[:-1] + a[1:] * kept[1:]) * free[:-1] * free[1:]
+        two = (a[1:-1] * b[1:-1] * kept[1:-1]) * free[:-2] * free[2:]
+        diag = np.where(self.held, 0.5, free * (diag + self.w))
+        k = 2 * d
+        band = np.zeros((k + 1, n * d))
+        # H[i, j] (i <= j) at band[k + i - j, j]; sample offsets 0, 1, 2 at rows k, d, 0.
+        band[k] = np.repeat(2.0 * diag, d)
+        band[d, d:] = np.repeat(2.0 * one, d)
+        band[0, k:] = np.repeat(2.0 * two, d)
+        return band
+
+    def _banded_times(self, u: np.ndarray, absolute: bool) -> np.ndarray:
+        key = "_abs_band" if absolute else "_h_band"
+        band = self.__dict__.get(key)
+        if band is None:
+            band = self.__dict__[key] = self._hessian_band(absolute)
+        from laptraj.solvers.lapack import blas
+
+        return blas().dsbmv(2 * self.d, 1.0, band, u)
+
     def times_abs(self, u: np.ndarray) -> np.ndarray:
         """``2 (|L|^T |L| + W) u`` (the identity on the held samples): a bound of the
         rounding of :meth:`times` in units of eps, for ``u >= 0``."""
-        U = u.reshape(self.n, self.d)
-        Z = self._free(U.copy())
-        a, b = -np.abs(self.a), -np.abs(self.b)
-        out = 2.0 * (_apply_lt(a, b, self.rows, _apply_l(a, b, self.rows, Z))
-                     + self.w[:, None] * Z)
-        out[self.held] = U[self.held]
-        return out.ravel()
+        return self._banded_times(u, True)
 
     def times(self, u: np.ndarray) -> np.ndarray:
-        """``H u`` with the operator itself."""
+        """``H u`` with the operator itself: ``2 (L^T (L z) + W z)``, ``z`` the step on the
+        free samples (the residuals of the KKT refinement: ``L z`` is a second difference,
+        computed before the products that cancel), the identity on the held ones."""
         U = u.reshape(self.n, self.d)
-        Z = self._free(U.copy())
-        out = 2.0 * (_apply_lt(self.a, self.b, self.rows, _apply_l(self.a, self.b, self.rows, Z))
-                     + self.w[:, None] * Z)
+        a1, b0 = self.a[1:, None], self.b[:-1, None]
+        Z = U.copy()
+        Z[self.held] = 0.0
+        s = Z.copy()                      # L z (rows not kept: 0)
+        s[1:] -= a1 * Z[:-1]
+        s[:-1] -= b0 * Z[1:]
+        s[~self.rows] = 0.0
+        out = s.copy()                    # L^T s
+        out[:-1] -= a1 * s[1:]
+        out[1:] -= b0 * s[:-1]
+        out += self.w[:, None] * Z
+        out *= 2.0
         out[self.held] = U[self.held]
         return out.ravel()
 

@@ -20,6 +20,7 @@ from given points, held samples dropped.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -33,6 +34,24 @@ MAX_CHANGES = 60
 #: Rounds of moving the balls' rows to their tangents an active-set solve
 #: may make.
 BALL_ROUNDS = 6
+
+
+def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A^-1 b`` for a small dense ``A`` (LAPACK's ``dgesv``: LU with partial pivoting,
+    as ``np.linalg.solve``, without its per-call overhead); LinAlgError if singular."""
+    _, _, x, info = _lapack().dgesv(A, b)
+    if info != 0:
+        raise np.linalg.LinAlgError("singular matrix")
+    return x
+
+
+def cholesky_small(S: np.ndarray) -> np.ndarray:
+    """The lower Cholesky factor of a small dense ``S`` (``dpotrf``); LinAlgError if
+    ``S`` is not positive definite."""
+    L, info = _lapack().dpotrf(S, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError("matrix is not positive definite")
+    return L
 
 @dataclasses.dataclass
 class Rows:
@@ -232,8 +251,10 @@ class Factor:
             z = self.row_columns(rows, np.asarray(which, np.intp)[missing])
             for col, a in enumerate(missing):
                 self.columns[keys[a]] = z[:, col]
-        return np.column_stack([self.columns[key] for key in keys]) if keys else \
-            np.zeros((len(self.step), 0))
+        out = np.empty((len(self.step), len(keys)))
+        for col, key in enumerate(keys):
+            out[:, col] = self.columns[key]
+        return out
 
     def row_columns(self, rows: Rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` (n d, len(which)) computed afresh."""
@@ -282,14 +303,10 @@ def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=()):
     cols, vals = rows.cols[work], rows.vals[work]
     S = np.einsum("aw,awb->ab", vals, Z[cols])
     S = 0.5 * (S + S.T)
-    L = np.linalg.cholesky(S)
+    L = cholesky_small(S)
     if np.min(np.diag(L)) ** 2 <= 1e-13 * np.max(np.diag(S)):
         raise np.linalg.LinAlgError("dependent rows")
-
-    def schur(v):
-        return np.linalg.solve(L.T, np.linalg.solve(L, v))
-
-    y = schur(rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]))
+    y, _ = _lapack().dpotrs(L, rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]), lower=1)
     u = u0 + Z @ y
     place = {int(k): a for a, k in enumerate(work)}
     held = [b for b in balls if b.row in place]
@@ -320,7 +337,7 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
         if _at_rounding(factor, cols, vals, u, y, r1, r2, rows.rhs[work]):
             break
         du0 = factor.solve(r1)
-        dy = np.linalg.solve(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
+        dy = solve_small(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
         du = du0 + Zw @ dy
         u = u + du
         y = y + dy
@@ -386,14 +403,15 @@ def _sphere_residual(A, r0, z, k, radii, d):
     """``F(z)`` of :func:`on_spheres` and its Jacobian; None where a force vanishes."""
     F = r0 + A @ z
     J = A.copy()
+    eye = np.eye(d)
     for j, radius in enumerate(radii):
         s = slice(k + j * d, k + (j + 1) * d)
         w = z[s]
-        size = float(np.linalg.norm(w))
+        size = math.sqrt(float(w @ w))
         if size == 0:
             return None
         F[s] += radius * w / size
-        J[s, s] += (radius / size) * (np.eye(d) - np.outer(w, w) / size**2)
+        J[s, s] += (radius / size) * (eye - w[:, None] * w / size**2)
     return F, J
 
 
@@ -413,7 +431,7 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
         if size <= 1e-15 * scale:
             return z
         try:
-            delta = np.linalg.solve(J, F)
+            delta = solve_small(J, F)
         except np.linalg.LinAlgError:
             return None
         t = 1.0
@@ -483,7 +501,7 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
         if len(idx):
             Z = factor.solve_rows(rows, idx)
             S = np.einsum("aw,awb->ab", rows.vals[idx], Z[rows.cols[idx]])
-            r = np.linalg.solve(S, np.einsum("aw,aw->a", rows.vals[idx], zp[rows.cols[idx]]))
+            r = solve_small(S, np.einsum("aw,aw->a", rows.vals[idx], zp[rows.cols[idx]]))
             z = zp - Z @ r
         cz = float(vp @ z[cp])
         full = (rows.rhs[p] - float(vp @ u[cp])) / cz if cz > 1e-12 * cpp else np.inf
