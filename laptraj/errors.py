@@ -77,7 +77,3 @@ class _Excerpt:
     def repr(self, value: object) -> str:
         text = self.short.repr(value)
         return text if len(text) <= self.limit + 20 else text[:self.limit] + "..."
-
-
-class NotConvexError(SolverError):
-    """A quadratic objective that is not convex (negative curvature outweighs the rest)."""

@@ -112,7 +112,8 @@ class LaplacianFactor(active_set.Factor):
         self.grad = grad.ravel()
         self.step = -self.solve(self.grad)
         self.columns: dict[bytes, np.ndarray] = {}
-        self._green = np.zeros((n, 0))
+        self._store = np.zeros((0, n))     # the Green's columns, one per row
+        self.stored = 0                    # how many are kept
         self._slot = np.full(n, -1, np.intp)
 
     def _free(self, x):
@@ -160,17 +161,22 @@ class LaplacianFactor(active_set.Factor):
 
     def green(self, samples: np.ndarray) -> np.ndarray:
         """The columns ``A^-1 e_s`` (n, len(samples)) of the free ``samples``."""
+        return self.green_rows(samples).T
+
+    def green_rows(self, samples: np.ndarray) -> np.ndarray:
+        """:meth:`green` transposed, (len(samples), n): each column kept as a row."""
         samples = np.asarray(samples, np.intp)
-        missing = self._slot[samples] < 0
-        if missing.any():
-            new = unique_sorted(samples[missing])
-            if (self._green.shape[1] + len(new)) * self.n > GREEN_BUDGET:
-                self._green, self._slot[:] = np.zeros((self.n, 0)), -1
+        slots = self._slot[samples]
+        if np.any(slots < 0):
+            new = unique_sorted(samples[slots < 0])
+            if (self.stored + len(new)) * self.n > GREEN_BUDGET:
+                self.stored, self._slot[:] = 0, -1
                 new = unique_sorted(samples)
                 if len(new) * self.n > GREEN_BUDGET:
                     raise np.linalg.LinAlgError("too many Green's columns at once")
             self._add_green(new)
-        return self._green[:, self._slot[samples]]
+            slots = self._slot[samples]
+        return self._store[slots]
 
     def _add_green(self, new: np.ndarray) -> None:
         lapack = _lapack()
@@ -180,8 +186,15 @@ class LaplacianFactor(active_set.Factor):
         x, info = lapack.dgbtrs(self.lu, self.kl, self.ku, aug, self.piv)
         if info != 0:
             raise np.linalg.LinAlgError("dgbtrs failed")
-        self._slot[new] = self._green.shape[1] + np.arange(len(new))
-        self._green = np.concatenate([self._green, x[1::2]], axis=1)
+        need = self.stored + len(new)
+        if need > len(self._store):  # room for twice as many, within the budget
+            room = max(need, min(2 * len(self._store), GREEN_BUDGET // self.n), 8)
+            grown = np.empty((room, self.n))
+            grown[: self.stored] = self._store[: self.stored]
+            self._store = grown
+        self._store[self.stored: need] = x[1::2].T
+        self._slot[new] = self.stored + np.arange(len(new))
+        self.stored = need
 
     def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` from the Green's columns of the rows' samples."""
@@ -191,16 +204,16 @@ class LaplacianFactor(active_set.Factor):
         if not on.any():
             return np.zeros((n * d, len(which)))
         samples = np.where(on, cols // d, (cols[on] // d)[0])
-        G = self.green(samples.ravel())                                # (n, K W)
+        G = self.green_rows(samples.ravel())                           # (K W, n)
         K, W = cols.shape
         # M[(k, w), (c, k)] = vals[k, w] / 2 for the coordinate c of cols[k, w].
         M = np.zeros((K * W, d * K))
         M[np.arange(K * W), ((cols % d) * K + np.arange(K)[:, None]).ravel()] = 0.5 * vals.ravel()
-        return (G @ M).reshape(n * d, K)
+        return (G.T @ M).reshape(n * d, K)
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
         """``H^-1 E^T`` (n d, d), ``E`` the coordinates of the free sample ``index``."""
-        g = 0.5 * self.green(np.array([index]))[:, 0]
+        g = 0.5 * self.green_rows(np.array([index]))[0]
         out = np.zeros((self.n, d, d))
         out[:, np.arange(d), np.arange(d)] = g[:, None]
         return out.reshape(self.n * d, d)

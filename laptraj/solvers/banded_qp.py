@@ -1,8 +1,8 @@
 """laptraj's convex problems as banded cone QPs, solved by :mod:`laptraj.solvers.ipm`.
 
 A :class:`laptraj.solvers.qp.Problem` (the Laplacian objective, or a
-:class:`~laptraj.solvers.qp.LeastSquares` one, plus an optional per-sample
-quadratic term) under its fixed samples, directions, regions, bounds,
+:class:`~laptraj.solvers.qp.LeastSquares` one, with its diagonal term)
+under its fixed samples, directions, regions, bounds,
 tolerance balls and half-spaces becomes, in the scaled displacements
 ``y = (P' - P) / s`` of the free samples (``s`` the problem's length scale,
 the held samples eliminated)::
@@ -30,7 +30,7 @@ import dataclasses
 
 import numpy as np
 
-from laptraj.errors import ConstraintError, NotConvexError
+from laptraj.errors import ConstraintError
 from laptraj.solvers import ipm
 
 INFEASIBLE = "the constraints cannot all be met at once"
@@ -246,39 +246,18 @@ def least_squares_rows(least_squares, cols: _Cols, scale: float, root: float):
     return reduced, samples.max(axis=1) - samples.min(axis=1)
 
 
-def quadratic_terms(problem, cols: _Cols, least_squares, sample_hessian, scale: float,
-                    kappa: float):
+def quadratic_terms(problem, cols: _Cols, least_squares, scale: float, kappa: float):
     """``Q`` as ``(rows, cols, vals)``, ``q`` over the free unknowns and a constant.
 
-    A least-squares objective's ``diag`` and the per-sample term
-    ``(x_i - c_i)^T B_i (x_i - c_i)``, each times ``kappa`` in the scaled
+    A least-squares objective's ``diag`` times ``kappa`` in the scaled
     unknowns (soft targets are rows of ``M``: :func:`soft_rows`).
     """
-    P = problem.reference
-    n, d = P.shape
-    q = np.zeros(cols.nfree)
-    diag = np.zeros(n * d)
-    const = 0.0
+    diag = np.zeros(problem.reference.size)
     if least_squares is not None and least_squares.diag is not None:
         diag = 2.0 * kappa * scale**2 * np.asarray(least_squares.diag, float)
     on = np.flatnonzero(cols.free & (diag != 0))
-    r = [cols.column[on]]
-    c = [cols.column[on]]
-    v = [diag[on]]
-    if sample_hessian is not None:
-        blocks, centers = (np.asarray(x, float) for x in sample_hessian)
-        idx = np.flatnonzero(cols.free.reshape(n, d).all(axis=1))
-        fc = cols.column[cols.sample_cols(idx)]                      # (k, d)
-        H = 2.0 * kappa * scale**2 * blocks[idx]
-        r.append(np.repeat(fc, d, axis=1).ravel())
-        c.append(np.tile(fc, (1, d)).ravel())
-        v.append(H.ravel())
-        lin = 2.0 * kappa * scale * np.einsum("kij,kj->ki", blocks[idx], P[idx] - centers[idx])
-        np.add.at(q, fc.ravel(), lin.ravel())
-        off = P[idx] - centers[idx]
-        const = kappa * float(np.einsum("ki,kij,kj->", off, blocks[idx], off))
-    return (np.concatenate(r).astype(np.intp), np.concatenate(c).astype(np.intp),
-            np.concatenate(v)), q, const
+    at = cols.column[on].astype(np.intp)
+    return (at, at.copy(), diag[on]), np.zeros(cols.nfree), 0.0
 
 
 def soft_rows(problem, cols: _Cols, c: float, scale: float) -> ipm.Rows:
@@ -359,7 +338,7 @@ class Built:
     halfspace_kept: np.ndarray
 
 
-def build(problem, halfspaces=None, least_squares=None, sample_hessian=None) -> Built:
+def build(problem, halfspaces=None, least_squares=None) -> Built:
     """The scaled banded cone QP of ``problem`` (see the module docstring).
 
     Everything but the half-spaces is built once per Laplacian problem (kept
@@ -372,12 +351,12 @@ def build(problem, halfspaces=None, least_squares=None, sample_hessian=None) -> 
     scale = _length_scale(problem, halfspaces)
     if least_squares is not None:
         scale = max(scale, float(least_squares.scale))
-    if least_squares is None and sample_hessian is None:
+    if least_squares is None:
         base = problem.__dict__.get("_banded")
         if base is None:
-            base = problem.__dict__["_banded"] = _base(problem, None, None, scale)
+            base = problem.__dict__["_banded"] = _base(problem, None, scale)
     else:
-        base = _base(problem, least_squares, sample_hessian, scale)
+        base = _base(problem, least_squares, scale)
     r = base.scale / scale
     b = base.qp
     cols = dataclasses.replace(base.cols, y_fixed=base.cols.y_fixed * r)
@@ -393,8 +372,7 @@ def build(problem, halfspaces=None, least_squares=None, sample_hessian=None) -> 
     return Built(qp, cols, scale, base.kappa * r * r, slice(first, len(G)), kept)
 
 
-def _base(problem, least_squares, sample_hessian, scale: float,
-          order: np.ndarray | None = None) -> Built:
+def _base(problem, least_squares, scale: float, order: np.ndarray | None = None) -> Built:
     """The cone QP of everything but the half-spaces at the length scale ``scale``."""
     from laptraj.solvers.banded import interleaved_order
     from laptraj.solvers.qp import _ls_norm, g_norm
@@ -415,8 +393,8 @@ def _base(problem, least_squares, sample_hessian, scale: float,
         M, span = least_squares_rows(least_squares, cols, scale, np.sqrt(norm))
         if order is None and span.size and span.max() > 4:
             # Rows that wrap around a loop: its interleaved order makes them a band.
-            return _base(problem, least_squares, sample_hessian, scale, interleaved_order(n))
-    Q, q, const = quadratic_terms(problem, cols, least_squares, sample_hessian, scale, kappa)
+            return _base(problem, least_squares, scale, interleaved_order(n))
+    Q, q, const = quadratic_terms(problem, cols, least_squares, scale, kappa)
     cone_cols, hc, ball_zero = ball_cones(problem, cols, scale)
     dir_zero, dir_sign = direction_rows(problem.directions, P, cols.pos)
     box_zero, box_sign = box_rows(problem, cols.pos)
@@ -456,7 +434,7 @@ def _alpha(problem, M: ipm.Rows, cols: _Cols) -> float:
     return max(size * stretch(cols.n, idx), 1e-300)
 
 
-def solve(problem, halfspaces=None, least_squares=None, sample_hessian=None):
+def solve(problem, halfspaces=None, least_squares=None):
     """``(points, info)`` by the banded interior-point method.
 
     Raises :class:`ipm.BandedKKTError` when a Newton system cannot be used;
@@ -464,12 +442,10 @@ def solve(problem, halfspaces=None, least_squares=None, sample_hessian=None):
     """
     from laptraj.solvers.blas_threads import one_blas_thread
 
-    built = build(problem, halfspaces, least_squares, sample_hessian)
+    built = build(problem, halfspaces, least_squares)
     # The banded factorisations' tiny BLAS calls and the long dot products run
     # far faster on one thread (laptraj.solvers.blas_threads).
     with one_blas_thread():
-        if sample_hessian is not None:
-            check_convex(built, sample_hessian)
         result = ipm.solve(built.qp)
     cols, s = built.cols, built.scale
     y = cols.y_fixed.copy()
@@ -488,61 +464,3 @@ def solve(problem, halfspaces=None, least_squares=None, sample_hessian=None):
             "rows": len(built.qp.E) + len(built.qp.G) + built.qp.hc.size,
             "unknowns": built.qp.size}
     return points, info
-
-
-def check_convex(built: Built, sample_hessian) -> None:
-    """Raise :class:`NotConvexError` when the per-sample blocks make the objective non-convex.
-
-    With the blocks' negative parts ``-U U^T`` split off (``U`` one column
-    per negative eigenvalue), the rest ``A = M^T M + Q + U U^T`` is positive
-    semidefinite, and ``A - U U^T`` is positive definite on the equality
-    rows' null space exactly when ``I - U^T X`` is, ``X`` the solution of
-    the equality-constrained system ``A X = U`` (the banded Newton system
-    without inequality terms, one right-hand side per column of ``U``):
-    a small dense test, with no normal equations.
-    """
-    cols, qpb = built.cols, built.qp
-    blocks = np.asarray(sample_hessian[0], float)
-    n, d = cols.n, cols.d
-    idx = np.flatnonzero(cols.free.reshape(n, d).all(axis=1))
-    if not len(idx):
-        return
-    values, vectors = np.linalg.eigh(2.0 * built.kappa * built.scale**2 * blocks[idx])
-    tol = 1e-12 * max(float(np.abs(values).max()), 1e-300)
-    k_idx, e_idx = np.nonzero(values < -tol)
-    if not len(k_idx):
-        return
-    fc = cols.column[cols.sample_cols(idx)]
-    U = np.zeros((qpb.size, len(k_idx)))
-    U[fc[k_idx], np.arange(len(k_idx))[:, None]] = (
-        np.sqrt(-values[k_idx, e_idx])[:, None] * vectors[k_idx, :, e_idx])
-    X = _constrained_solve(qpb, U)
-    S = np.eye(len(k_idx)) - U.T @ X
-    smallest = float(np.linalg.eigvalsh(0.5 * (S + S.T)).min())
-    if not smallest > 1e-10:
-        raise NotConvexError(
-            "the quadratic objective is not convex: the per-sample curvature blocks outweigh "
-            f"the rest (the reduced Hessian's smallest relative eigenvalue is {smallest:.3g})")
-
-
-def _constrained_solve(qpb: ipm.ConeQP, U: np.ndarray) -> np.ndarray:
-    """``X`` with ``(M^T M + Q + U U^T) X + E^T Y = U``, ``E X = 0`` (banded, all columns)."""
-    qr, qc, qv = qpb.Q
-    k = U.shape[1]
-    nz = [np.flatnonzero(U[:, j]) for j in range(k)]
-    ur = np.concatenate([np.repeat(z, len(z)) for z in nz])
-    uc = np.concatenate([np.tile(z, len(z)) for z in nz])
-    uv = np.concatenate([np.outer(U[z, j], U[z, j]).ravel() for j, z in enumerate(nz)])
-    empty = ipm.Rows(np.zeros((0, 1), np.intp), np.zeros((0, 1)), np.zeros(0),
-                     np.zeros(0, np.intp))
-    plain = dataclasses.replace(qpb, Q=(np.concatenate([qr, ur]), np.concatenate([qc, uc]),
-                                        np.concatenate([qv, uv])),
-                                G=empty, cones=np.zeros((0, 1), np.intp),
-                                hc=np.zeros((0, 2)))
-    try:
-        kkt = ipm.NewtonSystem(plain)
-        kkt.factorise(np.zeros(0), np.zeros(0))
-    except ipm.BandedKKTError:
-        raise NotConvexError("the quadratic objective is not strictly convex (its Hessian "
-                             "without the constraints is singular)") from None
-    return kkt.solve(U, np.zeros((len(qpb.E), k)))[0]

@@ -77,13 +77,23 @@ def segment_distances(points: np.ndarray, obstacle, closed: bool = False,
     :func:`_segment_bounds`), its first sample as nearest point and ``t =
     0``.
     """
-    p0 = points
-    p1 = np.roll(points, -1, axis=0)
-    if not closed:
-        p0, p1 = p0[:-1], p1[:-1]
+    p0, p1 = _segment_ends(points, closed)
     if within is None:
         return _exact_segments(p0, p1, obstacle)
-    dist = _segment_bounds(p0, p1, obstacle)
+    return _segments_within(p0, p1, None, obstacle, within)
+
+
+def _segment_ends(points: np.ndarray, closed: bool):
+    """The segments' first and second samples ``(p0, p1)`` (views when open)."""
+    if closed:
+        return points, np.roll(points, -1, axis=0)
+    return points[:-1], points[1:]
+
+
+def _segments_within(p0, p1, box, obstacle, within: float):
+    """:func:`segment_distances` with ``within``; ``box``: the segments' bounding boxes
+    ``(lo, hi)`` when known."""
+    dist = _segment_bounds(p0, p1, obstacle, box)
     near = np.flatnonzero(dist <= within)
     nearest, t = p0.copy(), np.zeros(len(p0))
     if len(near):
@@ -104,14 +114,14 @@ def _exact_segments(p0: np.ndarray, p1: np.ndarray, obstacle):
     return obstacle.distance(nearest), nearest, t
 
 
-def _segment_bounds(p0: np.ndarray, p1: np.ndarray, obstacle) -> np.ndarray:
+def _segment_bounds(p0: np.ndarray, p1: np.ndarray, obstacle, box=None) -> np.ndarray:
     """A lower bound of each segment's distance: its bounding box's distance.
 
     The segment lies in the box spanned by its ends, so it is no closer than
     that box: to a sphere, the centre's distance from the box less the
     radius; to a box, the gap between the two boxes.
     """
-    lo, hi = np.minimum(p0, p1), np.maximum(p0, p1)
+    lo, hi = (np.minimum(p0, p1), np.maximum(p0, p1)) if box is None else box
     if obstacle.shape == "sphere":
         gap = np.maximum(np.maximum(lo - obstacle.center, obstacle.center - hi), 0.0)
         return np.sqrt(np.einsum("ij,ij->i", gap, gap)) - obstacle.radius
@@ -287,17 +297,20 @@ class _Iterate:
 
     def __init__(self, points, value, obstacles, closed, reach: list[float]):
         self.points, self.value = points, value
-        self._obstacles, self._closed = obstacles, closed
+        self._obstacles = obstacles
+        self._ends = _segment_ends(points, closed)
+        p0, p1 = self._ends
+        self._box = np.minimum(p0, p1), np.maximum(p0, p1)
         self.reach = list(reach)
-        self.segments = [segment_distances(points, ob, closed, within=r)
+        self.segments = [_segments_within(p0, p1, self._box, ob, r)
                          for ob, r in zip(obstacles, reach, strict=True)]
         self.clearance = min(float(found[0].min()) for found in self.segments)
 
     def widen(self, k: int, reach: float) -> None:
         """Exact distances to obstacle ``k`` for every segment within ``reach``."""
         if reach > self.reach[k]:
-            self.segments[k] = segment_distances(self.points, self._obstacles[k], self._closed,
-                                                 within=reach)
+            p0, p1 = self._ends
+            self.segments[k] = _segments_within(p0, p1, self._box, self._obstacles[k], reach)
             self.reach[k] = reach
 
 

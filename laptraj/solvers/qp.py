@@ -208,14 +208,11 @@ def objective(problem: Problem, points: np.ndarray, operator=None) -> float:
 
 
 def solve(problem: Problem, halfspaces: Halfspaces | None = None,
-          least_squares: LeastSquares | None = None,
-          sample_hessian: tuple | None = None) -> tuple[np.ndarray, dict]:
+          least_squares: LeastSquares | None = None) -> tuple[np.ndarray, dict]:
     """The exact optimum and a few solver figures.
 
     The objective is the problem's Laplacian one, or ``least_squares`` when
-    given (then the problem's ``a``, ``b``, ``rows`` and soft rows are unused),
-    plus ``sum_i (p_i - c_i)^T B_i (p_i - c_i)`` when ``sample_hessian =
-    (B (n, d, d) symmetric, c (n, d))`` is given.
+    given (then the problem's ``a``, ``b``, ``rows`` and soft rows are unused).
 
     Solved by the banded interior-point method (:mod:`laptraj.solvers.banded_qp`);
     Clarabel (:func:`solve_clarabel`) only when that one does not converge, which
@@ -223,14 +220,12 @@ def solve(problem: Problem, halfspaces: Halfspaces | None = None,
     (:class:`ConstraintError`). ``info``: ``iterations``, ``status``,
     ``solver`` and ``halfspace_duals``, one multiplier per half-space row in
     the objective's own units (``grad objective = sum_k dual_k grad row_k``
-    plus the other constraints' terms). Raises
-    :class:`laptraj.errors.NotConvexError` when ``B`` makes the objective
-    non-convex.
+    plus the other constraints' terms).
     """
     from laptraj.solvers import banded_qp, ipm
 
     try:
-        points, info = banded_qp.solve(problem, halfspaces, least_squares, sample_hessian)
+        points, info = banded_qp.solve(problem, halfspaces, least_squares)
         if info["status"] == "Solved":
             return points, info
         failed = f"{info['status']} after {info['iterations']} iterations"
@@ -243,7 +238,7 @@ def solve(problem: Problem, halfspaces: Halfspaces | None = None,
             f"the convex solver stopped without an optimum ({failed}): the constraints "
             "probably cannot all be met at once; to decide it, install the Clarabel "
             f"solver: {INSTALL}") from None
-    points, info = solve_clarabel(problem, halfspaces, least_squares, sample_hessian)
+    points, info = solve_clarabel(problem, halfspaces, least_squares)
     info["banded"] = failed
     return points, info
 
@@ -269,8 +264,7 @@ def solve_laplacian(problem: Problem, halfspaces: Halfspaces | None = None,
 
 
 def solve_clarabel(problem: Problem, halfspaces: Halfspaces | None = None,
-                   least_squares: LeastSquares | None = None,
-                   sample_hessian: tuple | None = None) -> tuple[np.ndarray, dict]:
+                   least_squares: LeastSquares | None = None) -> tuple[np.ndarray, dict]:
     """The exact optimum (to Clarabel's tolerance) and a few solver figures.
 
     The interior-point method occasionally stalls short of its tolerance on
@@ -278,15 +272,13 @@ def solve_clarabel(problem: Problem, halfspaces: Halfspaces | None = None,
     iterative refinement and then with other scalings of the residual
     unknowns (``SCALINGS``), and a result
     that met only Clarabel's reduced tolerances is used when no scaling
-    reaches the full ones (the figures say so). ``sample_hessian``'s blocks
-    must be positive semidefinite here.
+    reaches the full ones (the figures say so).
     """
-    _check_psd(sample_hessian)
     almost = None
     failed = ""
     for attempt, (norm_power, residual_power, refine) in enumerate(SCALINGS):
         points, info = _solve(problem, halfspaces, norm_power, residual_power, least_squares,
-                              refine, sample_hessian)
+                              refine)
         info["attempts"] = attempt + 1
         if info["status"] == "Solved":
             return points, info
@@ -518,23 +510,8 @@ def _pad(A, width: int):
     return sp.csc_matrix((A.data, A.indices, indptr), shape=(A.shape[0], width))
 
 
-def _check_psd(sample_hessian) -> None:
-    """:class:`NotConvexError` unless every block of ``sample_hessian`` is positive semidefinite."""
-    if sample_hessian is None:
-        return
-    from laptraj.errors import NotConvexError
-
-    blocks = np.asarray(sample_hessian[0], dtype=float)
-    if not np.isfinite(blocks).all() or not np.isfinite(np.asarray(sample_hessian[1])).all():
-        raise InputError("the per-sample quadratic term has non-finite values")
-    if blocks.size and float(np.linalg.eigvalsh(blocks).min()) < -1e-12 * max(
-            float(np.abs(blocks).max()), 1e-300):
-        raise NotConvexError("the per-sample quadratic term has a negative curvature block: "
-                             "Clarabel takes convex terms only")
-
-
 def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
-           refine=False, sample_hessian=None):
+           refine=False):
     cl = clarabel()
     P = problem.reference
     n, d = P.shape
@@ -547,8 +524,6 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
                                           residual_power)
     kappa = (g_norm(n) ** norm_power / scale**2 if least_squares is None
              else 1.0 / _ls_norm(least_squares))
-    if sample_hessian is not None:
-        Q, q = _add_sample_hessian(Q, q, sample_hessian, P, rows, kappa, scale)
     A_all, b_all, cones, first = _constraint_blocks(cl, rows, head, head_b, halfspaces, P)
     b_all = b_all / scale
     solution = _clarabel_solve(cl, Q, q / scale, A_all, b_all, cones, refine)
@@ -571,28 +546,6 @@ def _solve(problem, halfspaces, norm_power, residual_power, least_squares=None,
             "rows": int(A_all.shape[0]), "unknowns": nfree, "solver": "clarabel",
             "halfspace_duals": duals}
     return points, info
-
-
-def _add_sample_hessian(Q, q, sample_hessian, P, rows, kappa: float, scale: float):
-    """``Q``, ``q`` with ``kappa (p_i - c_i)^T B_i (p_i - c_i)`` added (free samples).
-
-    In the unknowns ``y = (p - P) / s``: ``1/2 y^T (2 kappa s^2 B) y + y^T 2 kappa
-    s B (P - c)``; the held samples' part is a constant.
-    """
-    import scipy.sparse as sp
-
-    n, d = P.shape
-    blocks, centers = (np.asarray(x, dtype=float) for x in sample_hessian)
-    idx = np.flatnonzero(rows.free.reshape(n, d).all(axis=1))
-    fc = rows.column[idx[:, None] * d + np.arange(d)]
-    r, c = np.repeat(fc, d, axis=1).ravel(), np.tile(fc, (1, d)).ravel()
-    vals = (2.0 * kappa * scale**2 * blocks[idx]).ravel()
-    upper = r <= c
-    extra = sp.csc_matrix((vals[upper], (r[upper], c[upper])), shape=Q.shape)
-    q = q.copy()
-    lin = 2.0 * kappa * scale * np.einsum("kij,kj->ki", blocks[idx], P[idx] - centers[idx])
-    np.add.at(q, fc.ravel(), lin.ravel() * scale)  # the caller divides q by s
-    return (Q + extra).tocsc(), q
 
 
 def g_norm(n: int) -> float:

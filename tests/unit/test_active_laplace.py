@@ -312,7 +312,7 @@ def test_memory_bounds_keep_the_optimum(monkeypatch):
     monkeypatch.setattr(active_laplace, "GREEN_BUDGET", 6 * len(problem.reference))
     fresh = dataclasses_copy(problem)
     Y, _ = active_laplace.solve(fresh, hs)
-    assert fresh.__dict__["_active"].factor._green.shape[1] <= 6
+    assert fresh.__dict__["_active"].factor.stored <= 6
     np.testing.assert_allclose(Y, X, rtol=0, atol=1e-10)
     monkeypatch.setattr(active_laplace, "MAX_UNKNOWNS", problem.reference.size - 1)
     assert active_laplace.solve(dataclasses_copy(problem), hs) is None

@@ -16,7 +16,6 @@ import pytest
 
 from laptraj import ConstraintError
 from laptraj.constraints.system import Ball, Box, Direction
-from laptraj.errors import NotConvexError
 from laptraj.solvers import banded_qp, qp
 
 pytest.importorskip("clarabel", reason="clarabel is the oracle here (the 'test' extra)")
@@ -214,28 +213,6 @@ def test_infeasible_constraints_are_the_usual_error():
                          regions=(Box(1, P[0] - 1.0, P[0] + 1.0, "r"),))
     with pytest.raises(ConstraintError, match="cannot all be met at once"):
         qp.solve(problem)
-
-
-def test_sample_hessian_matches_clarabel_and_negative_curvature_is_refused():
-    P = wave(30)
-    n, d = P.shape
-    rng = np.random.default_rng(9)
-    problem = every_kind(P, False, 7)
-    R = rng.standard_normal((n, d, d))
-    blocks = 1e-3 * np.einsum("kij,klj->kil", R, R)
-    centers = P + rng.standard_normal((n, d))
-    X, info = banded_qp.solve(problem, sample_hessian=(blocks, centers))
-    Y, _ = qp.solve_clarabel(problem, sample_hessian=(blocks, centers))
-    extra = lambda Z: float(np.einsum("ki,kij,kj->", Z - centers, blocks, Z - centers))  # noqa: E731
-    assert info["status"] == "Solved"
-    fx, fy = objective_of(problem, X) + extra(X), objective_of(problem, Y) + extra(Y)
-    assert fx == pytest.approx(fy, rel=1e-7)
-    strong = blocks.copy()
-    strong[10:20] = -10.0 * np.eye(d)
-    with pytest.raises(NotConvexError, match="not convex"):
-        qp.solve(problem, sample_hessian=(strong, centers))
-    with pytest.raises(NotConvexError):
-        qp.solve_clarabel(problem, sample_hessian=(strong, centers))
 
 
 @pytest.mark.parametrize("closed", [False, True])
