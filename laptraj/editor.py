@@ -106,6 +106,8 @@ class Editor:
         self._descent: tuple | None = None  # the warm descents' free mask and normal equations
         #: The damping the last committed warm descent ended with (None: a cold start's).
         self._damping: float | None = None
+        #: The last committed descent's last factorization (a copy), for chord steps.
+        self._factor: tuple | None = None
         self._pinned_points = self._held_positions(executed)
         #: The last committed solve's alignment, ``linear`` (d, d) on top of ``offset``
         #: (:meth:`_Aligner.transform`; None: the reference as it is).
@@ -218,10 +220,10 @@ class Editor:
         if not math.isfinite(result.sum()) and not np.all(np.isfinite(result)):
             raise SolverError("the Laplacian solve produced non-finite values")
         laplace = result
-        damping = None
+        damping = factor = None
         if "arap" in self.stages:
-            result, damping = self._arap(result, similarity, every)
-        self._pending = (similarity, laplace, result, damping)
+            result, damping, factor = self._arap(result, similarity, every)
+        self._pending = (similarity, laplace, result, damping, factor)
         if commit:
             self.commit()
         return result
@@ -230,7 +232,9 @@ class Editor:
     def commit(self) -> None:
         """Take the last solve's result as the one later solves warm-start from."""
         if self._pending is not None:
-            self._similarity, laplace, result, self._damping = self._pending
+            self._similarity, laplace, result, self._damping, factor = self._pending
+            if factor is not None:
+                self._factor = factor
             if self._previous is not None and "arap" in self.stages:
                 before, after = self._previous
                 self._secant = (laplace - before, (result - laplace) - (after - before))
@@ -248,7 +252,7 @@ class Editor:
         return out
 
     def _arap(self, laplace: np.ndarray, similarity: np.ndarray | None,
-              every: np.ndarray) -> tuple[np.ndarray, float | None]:
+              every: np.ndarray) -> tuple[np.ndarray, float | None, tuple | None]:
         from laptraj.solvers.arap import arap
 
         if self._previous is None:
@@ -265,7 +269,7 @@ class Editor:
         aligned = self._aligned_reference(similarity)
         result = arap(start, aligned, self._all, method=p["method"], mu=p["mu"],
                       max_iterations=p["max_iterations"], tolerance=p["tolerance"])
-        return result, None
+        return result, None, None
 
     def _predicted(self, change: np.ndarray) -> np.ndarray:
         """How much the ARAP correction (plan minus Laplacian solution) should change.
@@ -288,7 +292,7 @@ class Editor:
     def _descend(self, start: np.ndarray, similarity: np.ndarray | None,
                  p: Mapping[str, Any]):
         """One Levenberg-Marquardt descent on eq 21 from the warm start; ``(result,
-        the damping it ended with)``.
+        the damping it ended with, a copy of its last factorization or None)``.
 
         A cold 2-D solve also descends from the mirror-free signed-angle
         objective and keeps the better minimum; from a warm start the
@@ -297,7 +301,12 @@ class Editor:
         ``1e-9`` holds back the smooth modes of a long stretch, whose
         curvature is about ``stretch^-4`` of the diagonal, for a few extra
         iterations per solve), within the bounds of
-        :func:`laptraj.solvers.arap.normal.warm_damping`. The terms of eq 21
+        :func:`laptraj.solvers.arap.normal.warm_damping`, and with chord steps
+        from the last committed descent's last factorization while they make
+        good progress (:func:`laptraj.solvers.arap.lm._levenberg_marquardt`:
+        the matrix hardly changes when the goal moves a little, and a step
+        then costs a back-substitution, not a new system and its
+        factorization). The terms of eq 21
         (turning angles, length ratios, the turns' sides) are those of the
         reference for every alignment (a similarity without reflection): made
         once, with the degenerate length scaled by the alignment's.
@@ -326,12 +335,17 @@ class Editor:
         with one_blas_thread():  # the banded solves' tiny BLAS calls (see blas_threads)
             result, report = _descend(start, None, terms, free,
                                       math.sqrt(p["mu"]), p["max_iterations"],
-                                      p["tolerance"], system=system, damping=damping)
+                                      p["tolerance"], system=system, damping=damping,
+                                      factor=self._factor, warm=True)
         if not report.converged:
             warnings.warn(f"arap (relaxed) did not converge in {p['max_iterations']} "
                           "iterations; returning the best iterate", ConvergenceWarning,
                           stacklevel=3)
-        return result, report.damping
+        factor = None
+        if report.factor is not None:
+            matrix, value, weights = report.factor
+            factor = (matrix.copy(order="F"), value, weights)
+        return result, report.damping, factor
 
 
 class _Aligner:

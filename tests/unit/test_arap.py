@@ -815,3 +815,38 @@ def test_planar_system_is_the_edge_assembly(second_order, signed):
     np.testing.assert_array_equal(r, lin.r)
     for got, want in zip(ours, expected, strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())
+
+
+@pytest.mark.parametrize("closed", [False, True])
+def test_damped_step_from_the_lower_band_view_is_the_dense_solve(closed):
+    # The band's lower-storage view (what the damped step factorizes) holds the same
+    # matrix as the upper band, and the step from it solves (A + lambda D) s = -g as a
+    # dense solve does, as does the upper band's.
+    from laptraj.solvers.arap.cyclic import normal_equations
+
+    rng = np.random.default_rng(5)
+    n, k = 11, 2
+    system = normal_equations(n, k, np.ones(n, dtype=bool), closed)
+    u, size = system.u, system.size
+    dense = np.zeros((size, size))
+    for dist in range(u + 1):
+        values = rng.normal(size=size - dist)
+        dense += np.diag(values, dist) + (np.diag(values, -dist) if dist else 0.0)
+    dense += (2.0 * u + 2.0) * np.eye(size)  # diagonally dominant: positive definite
+    for j in range(size):
+        for i in range(max(0, j - u), j + 1):
+            system.band[u + i - j, j] = dense[i, j]
+    for j in range(size):
+        for i in range(j, min(size, j + u + 1)):
+            assert system.lower[i - j, j] == dense[i, j]
+    damping = normal._Damping(size, k)
+    damping.value, damping.weights = 0.3, rng.uniform(0.5, 2.0, size)
+    grad = rng.normal(size=size)
+    expected = np.linalg.solve(dense + damping.value * np.diag(damping.weights), -grad)
+    for lower in (system.lower, None):
+        step, predicted = normal._damped_step(system.band, grad, damping, u, system.work,
+                                              lower)
+        np.testing.assert_allclose(step, expected, rtol=1e-12, atol=1e-12)
+        assert predicted == pytest.approx(
+            -grad @ expected + damping.value * expected @ (damping.weights * expected),
+            rel=1e-12)

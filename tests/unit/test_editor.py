@@ -254,3 +254,44 @@ def test_solve_checks_targets():
         editor.solve(np.zeros((3, 2)))
     with pytest.raises(InputError, match="non-finite"):
         editor.solve([[0, 0], [np.nan, 1]])
+
+
+def test_warm_solves_take_chord_steps_and_end_at_local_minima(monkeypatch):
+    # On a replanning loop most warm solves take one chord step from the last
+    # committed descent's factorization and end on its confirmation, without a
+    # factorization of their own; each plan is still a local minimum of eq 21 to the
+    # tolerance: a cold descent from it (its own systems and factorizations) gains
+    # at most the tolerance.
+    import math
+
+    from laptraj.solvers.arap import lm
+    from laptraj.solvers.arap.objective import _reference_terms
+
+    factorizations = []
+    damped_step = lm._damped_step
+
+    def counted(*args, **kwargs):
+        factorizations.append(1)
+        return damped_step(*args, **kwargs)
+
+    monkeypatch.setattr(lm, "_damped_step", counted)
+    p, _ = lasa_demo("GShape", 0)
+    idx = [0, 600, -1]
+    start, via = p[0], p[600] + [0.0, -3.0]
+    editor = Editor(p, idx)
+    editor.solve([start, via, p[-1] + [0.002, 0.5 * np.sin(1 / 50.0)]])
+    factorizations.clear()
+    plans = []
+    for step in range(2, 32):
+        goal = p[-1] + [0.002 * step, 0.5 * np.sin(step / 50.0)]
+        plans.append((editor.solve([start, via, goal]), editor.last_reference))
+    assert len(factorizations) <= 15, len(factorizations)
+    free = np.ones(len(p), dtype=bool)
+    free[editor.indices] = False
+    for plan, reference in plans[::6]:
+        terms = _reference_terms(reference)
+        _, report = lm._descend(plan, reference, terms, free, math.sqrt(0.1), 100, 1e-10)
+        before = arap_cost(plan, reference)
+        assert report.converged and before - report.cost <= 1e-9 * before
+        cold = laptraj.edit(p, idx, [start, via, plan[-1]])
+        assert before <= arap_cost(cold.points, cold.reference) * (1 + 1e-9) + 1e-14

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from laptraj.solvers.arap.geometry import _wrapped_columns
-from laptraj.solvers.arap.normal import _NormalEquations
+from laptraj.solvers.arap.normal import _band_buffers, _NormalEquations
 from laptraj.solvers.banded import interleaved_order
 
 
@@ -42,8 +42,7 @@ class _CyclicNormalEquations(_NormalEquations):
         wrapped = np.concatenate(([n - 1], np.arange(n), [0]))
         self.places = self.position[wrapped] * k  # first unknown of each wrapped sample
         self._run_cache: dict = {}
-        self.band = np.zeros((self.u + 1, self.size))
-        self.work = np.empty_like(self.band)
+        self.band, self.lower, self.work = _band_buffers(self.u, self.size)
         self.set_free(free)
 
     def set_free(self, free: np.ndarray) -> None:

@@ -179,7 +179,8 @@ def _fast_descent(start, reference, free, sqrt_mu, max_iterations, tolerance, pa
             damping.rescale(diag)
             fresh = False
         report.iterations += 1
-        step, predicted = _damped_step(band, grad, damping, system.u, system.work)
+        step, predicted = _damped_step(band, grad, damping, system.u, system.work,
+                                       system.lower)
         if step is None:
             damping.rejected()
             continue

@@ -89,7 +89,8 @@ from laptraj.solvers.arap.objective import (
     _residuals,
     _Terms,
 )
-from laptraj.solvers.arap.planar import _planar_system
+from laptraj.solvers.arap.planar import _planar_gradient, _planar_pieces, _planar_system
+from laptraj.solvers.lapack import lapack as _lapack
 
 #: relaxed: switch from Gauss-Newton to Newton steps once an accepted step
 #: lowers the cost by less than this fraction (d <= 2), or NEWTON_PATIENCE
@@ -114,6 +115,30 @@ _CONE_INITIAL = 1.0  # the cone curvature K at the start (the majorizer)
 _CONE_DECAY = 0.5  # K falls by at most this factor per accepted step
 
 _DAMPING_FLOOR = 1e-8  # d >= 3: lambda after a rejected or poor step is at least this
+
+#: relaxed, 2-D open paths: after an accepted step that lowered the cost by at
+#: most CONFIRM_AFTER (relative), with a damping of at most CONFIRM_DAMPING,
+#: the descent ends when the next step, predicted with the factorization of
+#: the last one, would lower the cost by no more than its rounding error, or
+#: in a warm descent (near a minimum found before) by at most CONFIRM_FRACTION
+#: of the tolerance (relative): see :meth:`_Descent._confirmed`.
+CONFIRM_FRACTION = 0.1
+
+CONFIRM_AFTER = 1e-3
+
+CONFIRM_DAMPING = 1e-12
+
+#: relaxed, 2-D open paths: a descent given a nearby descent's factorization
+#: takes at most CHORD_STEPS chord steps from it (:meth:`_Descent.try_chord`),
+#: each lowering the cost by its model's prediction to within CHORD_RATIO;
+#: then it factorizes its own systems (a factorization that a later descent
+#: starts from). Measured on a replanning loop (LASA, n = 1000, the goal moving
+#: a little every step): one chord step and its confirmation end 86% of the
+#: solves; allowing more chord steps lets the factorization age, and solves
+#: then take 2-3 of them.
+CHORD_RATIO = 0.25
+
+CHORD_STEPS = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -271,7 +296,8 @@ def _cost_noise(edges, terms, sqrt_mu, magnitude, r, cost):
 
 
 def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, tolerance,
-                         damping0: float | None = None):
+                         damping0: float | None = None, factor: tuple | None = None,
+                         warm: bool = False):
     """Damped (Gauss-)Newton on eq 21, component-major points (d, n), any d.
 
     Every iteration is one banded Cholesky solve of ``(A + lambda D) step =
@@ -291,8 +317,11 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
 
     Converged: the cost is at its rounding floor (:func:`_rounding`; the
     usual end in d >= 3, where the minimum is mostly 0); a rejected step's
-    predicted decrease is below the rounding error of the cost; an
-    accepted step lowers the cost by at most ``tolerance`` (relative); or
+    predicted decrease, or a step's actual one (that step is then not
+    taken), is below the rounding error of the cost; an accepted step
+    lowers the cost by at most ``tolerance`` (relative), or (2-D open
+    paths) the next step, predicted with the last factorization, would
+    (:meth:`_Descent._confirmed`); or
     ``STALL_ITERATIONS`` accepted steps in a row each lower it by at most
     ``STALL_DECREASE`` without shrinking fast (the rounding-limited crawl of
     very long stretches, condition ~ stretch length^4), or one such step
@@ -301,6 +330,16 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
     lower the cost. In 1-D the angles
     (0 or pi) cannot change continuously: the tests see the length-ratio
     part of the cost only.
+
+    ``warm``: the start is near a minimum a nearby descent found (a
+    replanning step): on a 2-D open path the descent ends once the next
+    step's predicted decrease is at most ``CONFIRM_FRACTION`` of the
+    tolerance (:meth:`_Descent._confirmed`), and ``factor``, ``(factorization,
+    lambda, D)`` of that descent's last damped matrix (lower band storage,
+    the one ``_damped_step`` leaves in ``system.work``), gives it chord steps
+    (:meth:`_Descent.try_chord`) before it factorizes its own. The report's
+    ``factor`` is this descent's last (the factorization in
+    ``system.work``), or None.
     """
     points = start.copy()
     begin = _start(system.columns(points), terms, sqrt_mu, system, damping0)
@@ -310,16 +349,28 @@ def _levenberg_marquardt(start, terms, system, sqrt_mu, max_iterations, toleranc
         report.converged, report.stop = True, "cost at its rounding floor"
         return points, report
     lm = _Descent(points, begin, terms, system, sqrt_mu)
+    lm.warm = warm
+    if warm and factor is not None and lm.planar:
+        lm.chords, lm.factored = True, factor
+        lm.chord = lm.chord_step()
     while report.iterations < max_iterations:
-        lm.build()
         report.iterations += 1
-        step, predicted = _damped_step(lm.band, lm.grad, lm.damping, system.u, system.work)
+        if lm.chord is not None:
+            if _stopped(report, lm.try_chord(tolerance)):
+                break
+            continue
+        lm.build()
+        step, predicted = _damped_step(lm.band, lm.grad, lm.damping, system.u, system.work,
+                                       system.lower)
         if step is None:
             lm.indefinite()
             continue
+        lm.factored = (system.work, lm.damping.value, lm.damping.weights)
         if _stopped(report, lm.try_step(step, predicted, tolerance)):
             break
     report.cost, report.damping = lm.cost, lm.damping.value
+    report.factor = lm.factored if lm.factored is not None and \
+        lm.factored[0] is system.work else None
     return lm.points, report
 
 
@@ -358,13 +409,26 @@ class _Descent:
         self.r: Any = None
         self.band: Any = None
         self.grad: Any = None
+        #: (factorization, damping, scaling) of the last damped matrix factorized
+        #: (system.work, or a nearby descent's: see ``chords``).
+        self.factored: Any = None
+        #: What :meth:`_confirmed` computed at the current points (reused by build).
+        self.ahead: Any = None
+        #: Chord steps: while the factorization in hand (a nearby descent's) makes
+        #: good progress, take its steps rather than factorizing (:meth:`try_chord`).
+        self.chords = False
+        self.warm = False  # see _levenberg_marquardt
+        self.chord: Any = None  # (step, predicted) from ``factored`` at the current points
+        self.chord_steps = 0
 
     def build(self) -> None:
         """The damped system's band, gradient and scaling, rebuilt as far as needed."""
         if self.fresh and self.planar:  # the same system, straight from the residuals
+            pieces, grad = self.ahead if self.ahead is not None else (None, None)
             self.r, self.band, self.grad, diag = _planar_system(
                 self.edges, self.terms, self.sqrt_mu, self.second_order, self.system,
-                self.residuals)
+                self.residuals, pieces, grad)
+            self.ahead = None
             self.damping.rescale(diag)
             self.fresh = self.stale = False
         if self.fresh:
@@ -423,14 +487,25 @@ class _Descent:
             return self._accept(trial, parts, predicted, shown, tolerance)
         return self._reject(predicted, shown)
 
-    def _accept(self, trial, parts, predicted, shown, tolerance):
+    def _accept(self, trial, parts, predicted, shown, tolerance, chord: bool = False):
         trial_cost, trial_fixed, trial_edges, trial_residuals = parts
         decrease = self.cost - trial_cost
-        self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
+        if decrease <= STALL_DECREASE * (trial_cost - trial_fixed + decrease) and \
+                decrease <= self._noise():
+            # Lower by less than the cost's rounding error: not known to be better.
+            # A crawl of very long stretches (whose smooth modes the solves resolve
+            # only to rounding), or the last step of a converged descent, which
+            # would make the result depend on the rounding of the start (taking
+            # such a step moved a flat valley's minimum by 2.5e-8 of the edit).
+            # The descent ends where it is.
+            return "no step lowers the cost beyond rounding"
+        if not chord:  # a chord step's damping is the factorization's
+            self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
         self.points, self.cost, self.fixed_part, self.edges = (trial, trial_cost, trial_fixed,
                                                                trial_edges)
         self.residuals = trial_residuals
         self.fresh = True
+        self.ahead = None
         if self.cone_on:
             self.curvature = np.maximum(shown, _CONE_DECAY * self.curvature)
         variable = self.cost - self.fixed_part
@@ -440,15 +515,79 @@ class _Descent:
         self.slow, relative, stop = _accepted_stop(decrease, variable, self.floor,
                                                    self.last_decrease, self.slow, tolerance)
         self.last_decrease = decrease
-        if stop is None and relative <= STALL_DECREASE and decrease <= self._noise():
-            # A crawl by less than the cost's rounding error (very long stretches,
-            # whose smooth modes the solves resolve only to rounding).
-            stop = "no step lowers the cost beyond rounding"
+        if (stop is None and self.planar and relative <= CONFIRM_AFTER
+                and self.factored is not None and self.factored[1] <= CONFIRM_DAMPING):
+            stop = self._confirmed(tolerance * CONFIRM_FRACTION * variable if self.warm
+                                   else None)
         if stop is not None:
             return stop
         self.slow_gauss_newton = self.slow_gauss_newton + 1 if relative < NEWTON_SWITCH else 0
         if self.slow_gauss_newton >= self.patience and not self.second_order:
             self.second_order = True
+        return None
+
+    def chord_step(self):
+        """``(step, predicted)`` of the model ``factored`` at the current points (its
+        gradient kept for the next system), or None."""
+        if self.ahead is None:
+            pieces = _planar_pieces(self.edges, self.terms, self.sqrt_mu, self.residuals)
+            self.ahead = (pieces, _planar_gradient(pieces, self.system))
+        grad = self.ahead[1]
+        matrix, value, weights = self.factored
+        solution, info = _lapack().dpbtrs(matrix, -grad[:, None], lower=1)
+        if info != 0:
+            return None
+        step = solution[:, 0]
+        predicted = float(-grad @ step + value * (step * weights) @ step)
+        return (step, predicted) if math.isfinite(predicted) and predicted > 0 else None
+
+    def try_chord(self, tolerance):
+        """Take the chord step (:attr:`chord`) if it lowers the cost.
+
+        A chord step reuses a nearby descent's factorization (a replanning
+        step's, whose start is near the last minimum): it leaves the damping
+        as it is. After ``CHORD_STEPS`` of them, or once one is rejected or
+        falls short of its model by more than ``CHORD_RATIO``, the descent
+        factorizes its own systems. Why the descent stops, or None.
+        """
+        step, predicted = self.chord
+        self.chord = None
+        system = self.system
+        trial = self.points + system.move(step)
+        parts = _cost_parts(system.columns(trial), self.terms, self.sqrt_mu)
+        decrease = self.cost - parts[0]
+        if not decrease > 0:
+            self.chords, self.factored = False, None
+            return None
+        self.chord_steps += 1
+        if abs(decrease / predicted - 1.0) > CHORD_RATIO or self.chord_steps >= CHORD_STEPS:
+            self.chords = False
+        return self._accept(trial, parts, predicted, None, tolerance, chord=True)
+
+    def _confirmed(self, enough: float | None) -> str | None:
+        """Whether the next step would lower the cost by at most ``enough`` (None: the
+        cost's rounding error), predicted with the factorization of the step just
+        taken (2-D open paths).
+
+        Near a minimum (the step just taken was tiny and hardly damped) the
+        model's matrix hardly changes from one step to the next, so the
+        model decrease ``-g^T s + lambda s^T D s`` of ``s = -(A + lambda D)^-1
+        g``, with the new gradient ``g`` and the last step's ``A + lambda D``,
+        is the next step's predicted decrease: one banded back-substitution
+        instead of a new system, its factorization and a trial (the
+        confirming step of a warm-started solve, or the last of a converged
+        descent). The gradient is kept for the next system. Ending when no
+        step can gain more than the cost's rounding error is what a rejected
+        step's test would conclude an iteration later (:meth:`_reject`).
+        """
+        chord = self.chord_step()
+        if chord is not None and enough is None:
+            if chord[1] <= self._noise():
+                return "no step lowers the cost beyond rounding"
+        elif chord is not None and chord[1] <= enough:
+            return "the next step's predicted decrease at most the tolerance"
+        if self.chords:
+            self.chord = chord
         return None
 
     def _noise(self) -> float:
@@ -553,21 +692,23 @@ def _coarse_to_fine(start, reference, free, sqrt_mu, max_iterations, tolerance, 
 
 
 def _descend(start, reference, terms, free, sqrt_mu, max_iterations, tolerance,
-             closed: bool = False, system=None, damping: float | None = None):
+             closed: bool = False, system=None, damping: float | None = None,
+             factor: tuple | None = None, warm: bool = False):
     """One descent on eq 21 from ``start`` (n, d), in the full space.
 
     ``system``: the normal equations of ``free`` (and ``closed``) to reuse
     (made here when None). ``damping``: the initial ``lambda`` (default the
     cold start's, ``_DAMPING0``); a warm start near the last minimum
     continues with the damping that descent ended with (its
-    ``report.damping``).
+    ``report.damping``); ``warm`` and ``factor`` (a copy of that descent's
+    ``report.factor``): see :func:`_levenberg_marquardt`.
     """
     n, d = start.shape
     if system is None:
         system = normal_equations(n, d, free, closed)
     result, report = _levenberg_marquardt(
-        _columns(start), terms, system, sqrt_mu, max_iterations, tolerance, damping
-    )
+        _columns(start), terms, system, sqrt_mu, max_iterations, tolerance, damping, factor,
+        warm)
     return result.T.copy(), report
 
 

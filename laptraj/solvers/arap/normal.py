@@ -51,7 +51,10 @@ class _NormalEquations:
     (:meth:`_fill`); fixed samples get identity rows and columns, which is
     the same as removing them. The band and the copy a damped solve
     factorizes are allocated once and reused (at n = 1e6 they are 100 MB
-    each).
+    each). The band is the head of a buffer ``u`` columns longer, so that
+    the same matrix in LAPACK's lower band storage is a strided view of it
+    (:attr:`lower`, :func:`_band_buffers`): a damped solve factorizes that,
+    about 1.7x faster (:func:`_damped_step`).
 
     Extra terms of the objective (constraints) enter as more curvature
     blocks ``{(j, l): (k, k, m)}`` between a term's samples ``t + j`` and
@@ -67,9 +70,7 @@ class _NormalEquations:
         self.n, self.k = n, k
         self.u = 3 * k - 1
         self.size = n * k
-        # Fortran order: what LAPACK factorizes in place, without a copy.
-        self.band = np.zeros((self.u + 1, self.size), order="F")
-        self.work = np.empty_like(self.band)
+        self.band, self.lower, self.work = _band_buffers(self.u, self.size)
         self.set_free(free)
 
     def set_free(self, free: np.ndarray) -> None:
@@ -264,6 +265,30 @@ class _NormalEquations:
                         row -= block[c1, c2]
 
 
+def _band_buffers(u: int, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(band, lower, work)`` for a symmetric band of upper bandwidth ``u``, (u + 1, size) each.
+
+    ``band`` holds the matrix in LAPACK's upper band storage (``band[u + i -
+    j, j] = A[i, j]``, ``i <= j``), in Fortran order (what LAPACK factorizes
+    in place), at the head of a zeroed buffer ``u`` columns longer. ``lower``
+    is a read-only view of the same memory in lower band storage
+    (``lower[i - j, j] = A[i, j]``, ``i >= j``): ``A[j + t, j]`` is
+    ``band[u - t, j + t]``, at ``t u`` places after ``band[u, j]`` in the
+    buffer, so ``lower`` is the buffer from place ``u`` with strides ``(u,
+    u + 1)``. Its entries past the matrix (``j + t >= size``) read the zero
+    padding; LAPACK does not use them. ``work`` receives a factorization.
+    """
+    from numpy.lib.stride_tricks import as_strided
+
+    buffer = np.zeros((u + 1, size + u), order="F")
+    band = buffer[:, :size]
+    item = buffer.itemsize
+    flat = buffer.reshape(-1, order="F")
+    lower = as_strided(flat[u:], shape=(u + 1, size), strides=(u * item, (u + 1) * item),
+                       writeable=False)
+    return band, lower, np.empty((u + 1, size), order="F")
+
+
 def _signed(curvature: dict | None) -> list:
     """Curvature blocks ``{(i, j): block}`` as ``[(i, j, block, +1)]``."""
     return [] if not curvature else [(i, j, block, 1.0) for (i, j), block in curvature.items()]
@@ -320,19 +345,27 @@ def warm_damping(ended: float | None) -> float | None:
     return None if ended is None else min(max(ended, WARM_DAMPING_FLOOR), _DAMPING0)
 
 
-def _damped_step(band, grad, damping: _Damping, u: int, work: np.ndarray | None = None):
+def _damped_step(band, grad, damping: _Damping, u: int, work: np.ndarray | None = None,
+                 lower: np.ndarray | None = None):
     """Solve ``(A + lambda D) step = -grad``; None if not positive definite.
 
     ``work`` (the band's shape) receives the factorization; a new array
-    when omitted.
+    when omitted. ``lower``: the same matrix in lower band storage (the
+    system's :attr:`_NormalEquations.lower`), which is factorized instead:
+    LAPACK's banded Cholesky of a band this narrow works column by column,
+    and its lower form's column updates (contiguous vectors) cost about
+    half as much as the upper form's (strided): measured at 2 unknowns per
+    sample, 0.24 ms against 0.40 ms at n = 1000 and 261 ms against 444 ms
+    at n = 1e6, the change of storage included.
     """
-    damped = band.copy() if work is None else work
-    if work is not None:
-        np.copyto(damped, band)
-    damped[u] += damping.value * damping.weights
     lapack = _lapack()
-
-    _, solution, info = lapack.dpbsv(damped, -grad[:, None], overwrite_ab=1, overwrite_b=1)
+    source = band if lower is None else lower
+    damped = np.array(source, order="F") if work is None else work
+    if work is not None:
+        np.copyto(damped, source)
+    damped[0 if lower is not None else u] += damping.value * damping.weights
+    _, solution, info = lapack.dpbsv(damped, -grad[:, None], lower=int(lower is not None),
+                                     overwrite_ab=1, overwrite_b=1)
     if info != 0:
         return None, 0.0
     step = solution[:, 0]

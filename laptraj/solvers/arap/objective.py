@@ -220,3 +220,6 @@ class _Report:
     #: a warm-started descent from a nearby start can begin
     #: (:func:`laptraj.solvers.arap.lm._descend`).
     damping: float | None = None
+    #: The last damped matrix's factorization ``(lower band, lambda, D)`` when a
+    #: descent leaves it in its system's work array (2-D open paths), else None.
+    factor: tuple | None = None

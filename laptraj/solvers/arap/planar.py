@@ -27,6 +27,8 @@ are those of :func:`~laptraj.solvers.arap.linearization._linearize`, 2-D:
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from laptraj.solvers.arap.geometry import _Edges
@@ -34,13 +36,54 @@ from laptraj.solvers.arap.objective import _residuals, _Terms
 
 
 def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool,
-                   system, residuals: tuple | None = None):
+                   system, residuals: tuple | None = None, pieces: _Pieces | None = None,
+                   grad: np.ndarray | None = None):
     """Residuals (2, m), and the band, gradient and Gauss-Newton diagonal (2-D).
 
     ``system`` is the :class:`~laptraj.solvers.arap.normal._NormalEquations`
     of an open path (k = 2) whose band is filled; ``residuals`` as for
-    ``_linearize``.
+    ``_linearize``; ``pieces`` and ``grad``: :func:`_planar_pieces` and
+    :func:`_planar_gradient` at these edges, when already computed.
     """
+    if pieces is None:
+        pieces = _planar_pieces(edges, terms, sqrt_mu, residuals)
+    frame, theta, s, dl, grow, angle_ok, inv_a, inv_b, inv_la, inv_lb, k = pieces
+    big_k = k * k
+    if second_order:
+        big_k *= 2.0 - 1.0 / grow  # 1 + q
+    n = system.n
+    m = n - 2
+    hd, ho, diag = _edge_blocks(n, frame, inv_a, inv_b, inv_la, inv_lb, big_k)
+    if second_order:
+        _add_newton(hd, m, frame, theta, dl, grow, angle_ok, terms, sqrt_mu, inv_la, inv_lb)
+    band = system.band
+    _fill_band(band, hd, ho, n)
+    if grad is None:
+        grad = _sample_gradient(n, frame, theta, s, inv_a, inv_b, k, inv_la, inv_lb)
+    diag = diag.ravel()
+    system._hold_fixed(band, grad, diag)
+    return np.stack((theta, s)), band, grad, diag
+
+
+class _Pieces(NamedTuple):
+    """What the 2-D system and gradient are made of, per term (:func:`_planar_pieces`)."""
+
+    frame: tuple  # a0, a1, b0, b1, w0, w1, v0, v1: the unit edges and their normals
+    theta: np.ndarray
+    s: np.ndarray
+    dl: np.ndarray
+    grow: np.ndarray  # e^|l|
+    angle_ok: np.ndarray | None  # None: every term and angle kept
+    inv_a: np.ndarray  # 1 / |a| where the angle is kept, else 0
+    inv_b: np.ndarray
+    inv_la: np.ndarray
+    inv_lb: np.ndarray
+    k: np.ndarray  # sqrt(mu) e^|l| where the term is kept, else 0
+
+
+def _planar_pieces(edges: _Edges, terms: _Terms, sqrt_mu: float,
+                   residuals: tuple | None = None) -> _Pieces:
+    """The residuals, the frame ``ua, ub, w, v`` and the scales of every term (2-D)."""
     ua, ub = edges.units[:, :-1], edges.units[:, 1:]
     la, lb = edges.lengths[:-1], edges.lengths[1:]
     if residuals is None:
@@ -63,21 +106,17 @@ def _planar_system(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: b
         inv_a = np.where(angle_ok, inv_la, 0.0)
         inv_b = np.where(angle_ok, inv_lb, 0.0)
         k = np.where(terms.active, sqrt_mu * grow, 0.0)
-    big_k = k * k
-    if second_order:
-        big_k *= 2.0 - 1.0 / grow  # 1 + q
-    n = system.n
-    m = n - 2
-    frame = (a0, a1, b0, b1, w0, w1, v0, v1)
-    hd, ho, diag = _edge_blocks(n, frame, inv_a, inv_b, inv_la, inv_lb, big_k)
-    if second_order:
-        _add_newton(hd, m, frame, theta, dl, grow, angle_ok, terms, sqrt_mu, inv_la, inv_lb)
-    band = system.band
-    _fill_band(band, hd, ho, n)
-    grad = _sample_gradient(n, frame, theta, s, inv_a, inv_b, k, inv_la, inv_lb)
-    diag = diag.ravel()
-    system._hold_fixed(band, grad, diag)
-    return np.stack((theta, s)), band, grad, diag
+    return _Pieces((a0, a1, b0, b1, w0, w1, v0, v1), theta, s, dl, grow, angle_ok, inv_a,
+                   inv_b, inv_la, inv_lb, k)
+
+
+def _planar_gradient(pieces: _Pieces, system) -> np.ndarray:
+    """``J^T r`` on the samples, ``(2 n,)``, 0 at the fixed samples of ``system``."""
+    p = pieces
+    grad = _sample_gradient(system.n, p.frame, p.theta, p.s, p.inv_a, p.inv_b, p.k, p.inv_la,
+                            p.inv_lb)
+    grad[system.fixed_unknowns] = 0.0
+    return grad
 
 
 def _edge_blocks(n: int, frame, inv_a, inv_b, inv_la, inv_lb, big_k):
