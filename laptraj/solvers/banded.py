@@ -305,9 +305,11 @@ class ReducedLaplace:
     1: well conditioned whatever the stretches' lengths. Soft rows
     ``w (v - c)`` make the constrained values ``v`` unknowns with
     ``G^T r_K + W^2 (v - c) = 0``, i.e. ``(I + M M^T + G W^-2 G^T) r_K = G c``
-    (pentadiagonal). One or :data:`REDUCED_STEPS` steps of iterative refinement
-    on the full optimality conditions follow (one solve with ``T`` and one with
-    ``T^T`` each). O(n) time and memory.
+    (pentadiagonal). :data:`REDUCED_STEPS` step of iterative refinement on the
+    full optimality conditions follows (one solve with ``T`` and one with
+    ``T^T``). The pivots of ``K`` on long stretches come from the stretch's
+    resistance to its constrained neighbour (:func:`grounded_pivots`), which
+    keeps the solves accurate however long the stretch. O(n) time and memory.
 
     Parameters
     ----------
@@ -321,8 +323,7 @@ class ReducedLaplace:
     penalties : ndarray, shape (k,), optional
         Soft-row weights ``omega * w_c``; ``None`` for hard constraints.
     steps : int, optional
-        Refinement steps (default: :data:`REDUCED_STEPS` with a stretch longer
-        than :data:`LONG_STRETCH`, else 1).
+        Refinement steps (default :data:`REDUCED_STEPS`).
 
     Raises
     ------
@@ -338,11 +339,8 @@ class ReducedLaplace:
         self.indices, self.penalties = indices, penalties
         if n - k < 3:
             raise ValueError("fewer than 3 free samples")
-        if steps is None:  # see REDUCED_STEPS
-            gaps = np.diff(np.concatenate(([-1], indices, [n])))
-            steps = REDUCED_STEPS if int(gaps.max()) > LONG_STRETCH else 1
-        self.steps = steps
-        self.refined = steps > 0
+        self.steps = REDUCED_STEPS if steps is None else steps
+        self.refined = self.steps > 0
         self.size = k
         fixed = np.zeros(n, dtype=bool)
         fixed[indices] = True
@@ -358,7 +356,8 @@ class ReducedLaplace:
     # ---------------------------------------------------------------- set-up
 
     def _factor_free(self, edges, fixed) -> None:
-        """Factor ``T`` (identity rows at the constrained samples) by ``dpttrf``."""
+        """Factor ``T`` (identity rows at the constrained samples) by ``dpttrf``; the
+        pivots of the long stretches again, without cancellation (:func:`grounded_pivots`)."""
         lapack = _lapack()
 
         n = self.n
@@ -374,6 +373,7 @@ class ReducedLaplace:
         if info != 0:
             raise SolverError("the Laplacian system is singular: the constraints do not fix "
                               "the trajectory")
+        grounded_pivots(dk, ek, edges, fixed)
         self._factors = (dk, ek)
 
     def _find_stretches(self, fixed) -> None:
@@ -666,20 +666,51 @@ class ReducedLaplace:
         out += self._solve(row)
 
 
-#: Refinement steps of :class:`ReducedLaplace` when a stretch between constrained
-#: samples is longer than :data:`LONG_STRETCH` (one step otherwise). Three
-#: constraints, against the exact references of the tests: n = 1e5 (stretches of
-#: 5e4): plain 1.7e-10, one step 6.8e-12; n = 1e6: plain 1.5e-7, one step 4.6e-9,
-#: two steps 6e-12 (the error of a tridiagonal solve grows with the stretch).
-REDUCED_STEPS = 2
-LONG_STRETCH = 100_000
+#: Refinement steps of :class:`ReducedLaplace`. Three constraints, uniform
+#: weights, against the exact references of the tests, n = 1e6 (stretches of
+#: 5e5): with ``dpttrf``'s pivots plain 1.5e-7, one step 4.6e-9, two steps
+#: 4.5e-12; with :func:`grounded_pivots` plain 1.6e-11, one step 5.9e-12
+#: (n = 1e5: 7.1e-13 and 2.0e-13).
+REDUCED_STEPS = 1
+#: Stretches of at least this many free samples get :func:`grounded_pivots`
+#: (``dpttrf``'s pivots lose about ``g^2 eps`` over a stretch of g samples).
+GROUNDED_FROM = 4096
 #: Smallest pivot of the equilibrated knot system (unit diagonal) the reduction
 #: accepts; below it the augmented solve is used.
 PIVOT_LIMIT = 1e-4
 #: Up to this many stretches, vectors on the stretches are built one slice each.
 RUN_LOOP = 64
 #: Samples per chunk of :meth:`ReducedLaplace._residuals`.
-RESIDUAL_CHUNK = 8192
+RESIDUAL_CHUNK = 16384
+
+
+def grounded_pivots(dk, ek, edges, fixed) -> None:
+    """Replace ``dpttrf``'s factors of ``K`` on the long stretches, in place.
+
+    On a stretch of free samples ``f..l`` eliminated from the left, the pivot
+    is ``d_i = w_{i,i+1} + s_i`` (no right edge at ``i = n - 1``), where
+    ``s_i`` is the conductance from sample ``i`` to the constrained sample
+    before the stretch through the edges in between: ``1 / s_i = sum_{j=f-1}
+    ^{i-1} 1 / w_{j,j+1}`` (resistances in series; ``s = 0`` on a stretch that
+    starts the path). ``dpttrf`` forms the same pivot as ``w_{i-1,i} +
+    w_{i,i+1} - w_{i-1,i}^2 / d_{i-1}``, a difference that cancels more as
+    ``s_i`` shrinks along the stretch. The multipliers are ``-w_{i,i+1} / d_i``.
+    """
+    n = len(fixed)
+    free = ~fixed
+    firsts = np.flatnonzero(free & np.concatenate(([True], fixed[:-1])))
+    lasts = np.flatnonzero(free & np.concatenate((fixed[1:], [True])))
+    long = lasts - firsts + 1 >= GROUNDED_FROM
+    for f, last in zip(firsts[long].tolist(), lasts[long].tolist(), strict=True):
+        stop = min(last + 1, n - 1)  # the edges to the right of f..last
+        pivots = np.zeros(last + 1 - f)
+        pivots[:stop - f] = edges[f:stop]
+        if f > 0:
+            resistance = np.cumsum(np.reciprocal(edges[f - 1:last]))
+            pivots += np.reciprocal(resistance, out=resistance)
+        dk[f:last + 1] = pivots
+        np.divide(edges[f:last], pivots[:-1], out=ek[f:last])
+        np.negative(ek[f:last], out=ek[f:last])
 
 
 def _segment_dot(weights, values, starts):

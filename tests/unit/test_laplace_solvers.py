@@ -242,6 +242,58 @@ def test_reduced_solve_matches_the_exact_optimum(hard, knots):
     assert relative(system.solve(targets), exact, points) < 1e-12
 
 
+@pytest.mark.parametrize("ends_free", [False, True], ids=["knots at both ends", "free ends"])
+def test_grounded_pivots_match_dense_elimination(ends_free, monkeypatch):
+    # The resistance form of the pivots against Gaussian elimination of the dense
+    # matrix K (every stretch long enough to get them), with scale-like weights.
+    from laptraj.solvers import banded
+
+    monkeypatch.setattr(banded, "GROUNDED_FROM", 2)
+    rng = np.random.default_rng(8)
+    n = 40
+    edges = 1.0 / rng.uniform(0.2, 3.0, n - 1)
+    fixed = np.zeros(n, dtype=bool)
+    fixed[[7, 8, 25] if ends_free else [0, 7, 8, 25, n - 1]] = True
+    joined = ~(fixed[1:] | fixed[:-1])
+    diag = np.zeros(n)
+    diag[:-1] += edges
+    diag[1:] += edges
+    diag[fixed] = 1.0
+    off = np.where(joined, -edges, 0.0)
+    dk, ek = np.ones(n), np.zeros(n - 1)
+    banded.grounded_pivots(dk, ek, edges, fixed)
+    K = np.diag(diag) + np.diag(off, 1) + np.diag(off, -1)
+    pivots = np.empty(n)  # elimination without pivoting, one row at a time
+    work = K.copy()
+    for i in range(n):
+        pivots[i] = work[i, i]
+        if i + 1 < n:
+            work[i + 1, i + 1] -= work[i + 1, i] * work[i, i + 1] / work[i, i]
+    free = ~fixed
+    np.testing.assert_allclose(dk[free], pivots[free], rtol=1e-13)
+    np.testing.assert_allclose(ek[joined], off[joined] / pivots[:-1][joined], rtol=1e-13)
+    # The factors solve K: L D L^T = K on the free samples.
+    L = np.eye(n) + np.diag(np.where(joined, ek, 0.0), -1)
+    dense = L @ np.diag(np.where(free, dk, 1.0)) @ L.T
+    np.testing.assert_allclose(dense[np.ix_(free, free)], K[np.ix_(free, free)], atol=1e-13)
+
+
+def test_reduced_solve_is_exact_without_refinement_on_long_stretches():
+    # Stretches of 5e4 samples: with dpttrf's pivots the plain reduced solve is off
+    # by 1.5e-10 of the edit (measured), with the grounded pivots by 1.4e-12.
+    n = 100_000
+    points = random_walk(n, 3, 4) * 0.003
+    indices = np.array([0, n // 2, n - 1])
+    targets = points[indices] + np.array([[0.5, -1.0, 0.2], [1.0, 0.3, -0.4], [-0.2, 0.8, 1.1]])
+    samples = np.unique(np.concatenate([np.arange(0, n, 997), [1, n // 2 + 1, n - 2]]))
+    for options in (dict(hard=True), dict(hard=False, omega=30.0)):
+        _, exact = exact_laplace(points, indices, targets, samples=samples, **options)
+        system = LaplaceSystem(points, indices, **options, method="reduced", response=False)
+        system._banded.steps = 0
+        result = system.solve(targets)
+        assert relative(result[samples], exact, points[samples]) < 1e-11
+
+
 def test_reduced_solve_falls_back_where_it_is_not_accurate():
     points = random_walk(200, 2, 3)
     indices = np.array([0, 100, 199])
