@@ -333,6 +333,9 @@ class ReducedLaplace:
         system (see :data:`PIVOT_LIMIT`): use :class:`BandedLaplace`.
     """
 
+    #: A loop (see :class:`laptraj.solvers.cyclic_banded.CyclicReducedLaplace`).
+    cyclic = False
+
     def __init__(self, a, b, edges, indices, penalties=None, *, steps: int | None = None):
         n, k = len(a), len(indices)
         self.n, self.k, self.a, self.b = n, k, a, b
@@ -364,12 +367,15 @@ class ReducedLaplace:
         joined = ~(fixed[1:] | fixed[:-1])  # both neighbours free: coupled in L_FF
         # T = Phi K: K the weighted graph Laplacian restricted to the free samples
         # (symmetric positive definite, tridiagonal), Phi = 1 / diag(K).
+        inner = edges[:n - 1]
         diag = np.zeros(n)
-        diag[:-1] += edges
-        diag[1:] += edges
+        diag[:-1] += inner
+        diag[1:] += inner
+        if len(edges) == n:  # a loop (sample 0 constrained): the edge from n - 1 to 0
+            diag[-1] += edges[-1]
         diag[fixed] = 1.0
         self._dk = diag[:, None]
-        dk, ek, info = lapack.dpttrf(diag, np.where(joined, -edges, 0.0))
+        dk, ek, info = lapack.dpttrf(diag, np.where(joined, -inner, 0.0))
         if info != 0:
             raise SolverError("the Laplacian system is singular: the constraints do not fix "
                               "the trajectory")
@@ -388,6 +394,8 @@ class ReducedLaplace:
         self.first, self.last = first, last
         slot = np.full(n + 1, -1)  # slot[-1] and slot[n] stay -1 (no sample)
         slot[self.indices] = np.arange(k)
+        if self.cyclic:  # after sample n - 1 comes sample 0
+            slot[n] = slot[0]
         self.left, self.right = slot[first - 1], slot[last + 1]
         if first[0] == 0:
             self.left[0] = -1
@@ -490,6 +498,15 @@ class ReducedLaplace:
         return self._scale * cho_solve_banded((self._cho, False), self._scale * rhs,
                                               check_finite=False)
 
+    def _l_kk(self, v):
+        """``L_KK v`` (k, d): the constrained rows' terms in the constrained samples."""
+        a, b, indices = self.a, self.b, self.indices
+        out = v.copy()
+        adjacent = np.diff(indices) == 1
+        out[1:][adjacent] -= a[indices[1:][adjacent], None] * v[:-1][adjacent]
+        out[:-1][adjacent] -= b[indices[:-1][adjacent], None] * v[1:][adjacent]
+        return out
+
     def _g(self, v, transpose=False):
         """``G v`` (or ``G^T v``) for v (k, d)."""
         g_lo, g_diag, g_up = self.G
@@ -567,7 +584,7 @@ class ReducedLaplace:
 
     def solve(self, shifts: np.ndarray) -> np.ndarray:
         """The displacement ``D`` (n, d) for constraint shifts (k, d), in sorted order."""
-        a, b, indices = self.a, self.b, self.indices
+        indices = self.indices
         shifts = np.asarray(shifts, dtype=float)
         n, d = self.n, shifts.shape[1]
         soft = self.penalties is not None
@@ -581,11 +598,7 @@ class ReducedLaplace:
             g_last[self.hasr] = -self.bl[self.hasr, None] * shifts[self.tr]
             y_first = self.wf[:, None] * g_first + self.wl[:, None] * g_last
             y_last = self.uf[:, None] * g_first + self.ul[:, None] * g_last
-            known = shifts.copy()  # L_KK c
-            adjacent = np.diff(indices) == 1
-            known[1:][adjacent] -= a[indices[1:][adjacent], None] * shifts[:-1][adjacent]
-            known[:-1][adjacent] -= b[indices[:-1][adjacent], None] * shifts[1:][adjacent]
-            h = known - self._m_ends(y_first, y_last)
+            h = self._l_kk(shifts) - self._m_ends(y_first, y_last)
         rk, v = self._knots(h, shifts if soft else None)
         if v is None:
             v = shifts
@@ -695,14 +708,15 @@ def grounded_pivots(dk, ek, edges, fixed) -> None:
     starts the path). ``dpttrf`` forms the same pivot as ``w_{i-1,i} +
     w_{i,i+1} - w_{i-1,i}^2 / d_{i-1}``, a difference that cancels more as
     ``s_i`` shrinks along the stretch. The multipliers are ``-w_{i,i+1} / d_i``.
+    ``edges`` has n - 1 entries, or n on a loop (sample 0 constrained).
     """
-    n = len(fixed)
     free = ~fixed
     firsts = np.flatnonzero(free & np.concatenate(([True], fixed[:-1])))
     lasts = np.flatnonzero(free & np.concatenate((fixed[1:], [True])))
     long = lasts - firsts + 1 >= GROUNDED_FROM
     for f, last in zip(firsts[long].tolist(), lasts[long].tolist(), strict=True):
-        stop = min(last + 1, n - 1)  # the edges to the right of f..last
+        # The edges to the right of f..last (on a loop, n edges: one after n - 1).
+        stop = min(last + 1, len(edges))
         pivots = np.zeros(last + 1 - f)
         pivots[:stop - f] = edges[f:stop]
         if f > 0:

@@ -92,7 +92,7 @@ def laplace_constrained(reference, system, *, hard: bool = True, omega: float = 
     a, b = coefficients(reference, weights, system.closed)
     if system.closed and not (system.balls or system.regions or system.directions
                               or system.bounds is not None or system.obstacles):
-        return _closed_positions(reference, system, a, b, hard, omega, figures)
+        return _closed_positions(reference, system, a, b, hard, omega, weights, figures)
     problem = _problem(reference, system, a, b, hard, omega, ends)
     if system.obstacles:
         points = _solve_obstacles(problem, system, figures)
@@ -155,13 +155,13 @@ def _solve_obstacles(problem, system, figures: dict):
     return points
 
 
-def _closed_positions(reference, system, a, b, hard, omega, figures):
-    """A loop under position constraints only: the direct banded solve, no Clarabel."""
+def _closed_positions(reference, system, a, b, hard, omega, weights, figures):
+    """A loop under position constraints only: a direct solve, no Clarabel."""
     from laptraj.solvers import qp
-    from laptraj.solvers.cyclic_banded import CyclicBandedLaplace
+    from laptraj.solvers.cyclic_banded import CyclicReducedLaplace, loop_edges, loop_solver
 
     penalties = None if hard else omega * system.weights
-    solver = CyclicBandedLaplace(a, b, system.indices, penalties)
+    solver = loop_solver(a, b, loop_edges(reference, weights), system.indices, penalties)
     points = reference + solver.solve(system.targets - reference[system.indices])
     if hard:
         points[system.indices] = system.targets
@@ -171,6 +171,8 @@ def _closed_positions(reference, system, a, b, hard, omega, figures):
                          soft=np.zeros(0, np.intp) if hard else system.indices,
                          soft_targets=None if hard else system.targets,
                          soft_penalties=penalties)
-    figures.update(solver="cyclic banded (direct)", objective=qp.objective(problem, points),
+    reduced = isinstance(solver, CyclicReducedLaplace)
+    figures.update(solver=f"cyclic {'reduced' if reduced else 'banded'} (direct)",
+                   objective=qp.objective(problem, points),
                    largest_move=float(np.linalg.norm(points - reference, axis=1).max()))
     return points, figures

@@ -16,6 +16,15 @@ banded LU with partial pivoting (``dgbtrf``) for all ``d`` coordinates at
 once, followed by one step of iterative refinement: O(n) time and memory, any
 weights (uniform or scale-dependent), no convex solver. Soft rows use the
 same ``q_c`` unknowns as the open path (weights up to 1e9 stay accurate).
+
+With at most :data:`REDUCED_KNOTS` constrained samples (and 3 free ones) the
+loop is instead cut at its first constrained sample and reduced to the
+constrained samples as the open path is (:class:`CyclicReducedLaplace`): the
+free samples form stretches between constrained ones, the last one wrapping
+around to the first, so the same tridiagonal solves apply and only the knot
+system (dense, k unknowns) couples the ends. About the open path's time
+instead of a banded LU of 2n unknowns with bandwidth 5 (:func:`loop_solver`
+chooses).
 """
 
 from __future__ import annotations
@@ -23,8 +32,54 @@ from __future__ import annotations
 import numpy as np
 
 from laptraj.errors import SolverError
-from laptraj.solvers.banded import interleaved_order
+from laptraj.solvers.banded import (
+    PIVOT_LIMIT,
+    SOFT_RATIO_LIMIT,
+    ReducedLaplace,
+    interleaved_order,
+)
 from laptraj.solvers.lapack import lapack as _lapack
+
+#: Loops with at most this many constrained samples (and at least 3 free ones)
+#: are reduced to them (:class:`CyclicReducedLaplace`, a dense knot system);
+#: others take the banded solve (:class:`CyclicBandedLaplace`).
+REDUCED_KNOTS = 64
+
+
+def loop_edges(points: np.ndarray, weights: str) -> np.ndarray:
+    """The umbrella weights ``w_{i,i+1}`` of a loop's n edges (``w_{n-1,0}`` last).
+
+    1 for uniform weights, ``1 / l`` for scale-dependent ones (the lengths of
+    ``laptraj.solvers.constrained.coefficients``, short segments counted as
+    :data:`laptraj.solvers.laplace.MIN_SEGMENT_FRACTION` of the loop).
+    """
+    from laptraj.solvers.laplace import MIN_SEGMENT_FRACTION
+
+    n = len(points)
+    if weights != "scale":
+        return np.ones(n)
+    lengths = np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1)
+    total = lengths.sum()
+    if not total > 0:
+        return np.ones(n)
+    return 1.0 / np.maximum(lengths, MIN_SEGMENT_FRACTION * total)
+
+
+def loop_solver(a, b, edges, indices, penalties=None):
+    """The factor-once solve of eq 14 on a loop: the reduction when it applies.
+
+    ``edges`` (n,): the umbrella weights ``w_{i,i+1}`` (``w_{n-1,0}`` last) that
+    ``a, b`` come from. The reduction is used for at most
+    :data:`REDUCED_KNOTS` constrained samples with at least 3 free ones, when its
+    knot system is well conditioned; the banded solve otherwise.
+    """
+    n, k = len(a), len(indices)
+    if 1 <= k <= REDUCED_KNOTS and n - k >= 3:
+        try:
+            return CyclicReducedLaplace(a, b, edges, indices, penalties)
+        except ValueError:
+            pass
+    return CyclicBandedLaplace(a, b, indices, penalties)
 
 
 def _alpha(n: int, indices: np.ndarray) -> float:
@@ -163,3 +218,128 @@ class CyclicBandedLaplace:
                                  overwrite_b=True)
         y += dy
         return y[self.x_slot]
+
+
+class CyclicReducedLaplace:
+    """Eq 14 on a loop reduced to its k constrained samples (position constraints).
+
+    The loop is cut at its first constrained sample ``c_0``: in the order
+    ``c_0, c_0 + 1, ..., c_0 - 1`` every free sample lies on a stretch between two
+    constrained ones (the last stretch ends next to ``c_0`` again), so the
+    reduction of :class:`laptraj.solvers.banded.ReducedLaplace` applies with the
+    wrapping edge and rows added (:class:`_LoopReduction`); its knot system is
+    cyclic and small, assembled dense. O(n) time and memory.
+
+    Raises
+    ------
+    ValueError
+        The knot system is ill conditioned, or soft weights too weak for it.
+    """
+
+    def __init__(self, a, b, edges, indices, penalties=None):
+        n = len(a)
+        self.n, self.indices, self.trivial = n, indices, False
+        self.start = int(indices[0])
+        turn = -self.start
+        self._reduced = _LoopReduction(np.roll(a, turn), np.roll(b, turn), np.roll(edges, turn),
+                                       indices - self.start, penalties)
+        self.refined, self.size = self._reduced.refined, self._reduced.size
+
+    def solve(self, shifts: np.ndarray) -> np.ndarray:
+        """The displacement ``D`` (n, d) for constraint shifts (k, d), in sorted order."""
+        moved = self._reduced.solve(np.asarray(shifts, dtype=float))
+        return np.roll(moved, self.start, axis=0)
+
+
+class _LoopReduction(ReducedLaplace):
+    """:class:`ReducedLaplace` on a loop cut at a constrained sample (sample 0).
+
+    ``edges`` has n entries (the last from n - 1 to 0), row 0 has the term
+    ``-a_0 D_{n-1}`` and row n - 1 the term ``-b_{n-1} D_0``. ``M M^T`` and ``G``
+    couple the first and last constrained samples through the wrapping stretch,
+    so the knot system is assembled and factored dense (k is small).
+    """
+
+    cyclic = True
+
+    def _knot_band(self):
+        """``S = I + M M^T`` (k, k) dense and its diagonal; sets ``G`` (dense, ``_dense_g``)."""
+        indices, k, first = self.indices, self.k, self.first
+        ak, bk = self.a[indices], self.b[indices]
+        ww = np.add.reduceat(self.W * self.W, first)
+        uu = np.add.reduceat(self.U * self.U, first)
+        wu_cross = np.add.reduceat(self.W * self.U, first)
+        hasl, hasr, tl, tr = self.hasl, self.hasr, self.tl, self.tr
+        both = hasl & hasr
+        bl_, br_ = self.left[both], self.right[both]
+        S = np.eye(k)
+        np.add.at(S, (tr, tr), ak[tr] ** 2 * uu[hasr])
+        np.add.at(S, (tl, tl), bk[tl] ** 2 * ww[hasl])
+        cross = bk[bl_] * ak[br_] * wu_cross[both]
+        np.add.at(S, (bl_, br_), cross)
+        np.add.at(S, (br_, bl_), cross)
+        self._lkk = self._lkk_matrix()
+        G = self._lkk.copy()
+        np.add.at(G, (tr, tr), -ak[tr] * self.bl[hasr] * self.ul[hasr])
+        np.add.at(G, (tl, tl), -bk[tl] * self.af[hasl] * self.wf[hasl])
+        np.add.at(G, (br_, bl_), -ak[br_] * self.af[both] * self.uf[both])
+        np.add.at(G, (bl_, br_), -bk[bl_] * self.bl[both] * self.wl[both])
+        self._dense_g = G
+        return S, np.diag(S).copy()
+
+    def _lkk_matrix(self):
+        """``L_KK`` (k, k): neighbouring constrained samples, across the cut too."""
+        n, k, indices = self.n, self.k, self.indices
+        slot = np.full(n, -1)
+        slot[indices] = np.arange(k)
+        lkk = np.eye(k)
+        rows = np.arange(k)
+        for step, coef in ((-1, self.a), (1, self.b)):
+            other = slot[(indices + step) % n]
+            near = other >= 0
+            np.add.at(lkk, (rows[near], other[near]), -coef[indices[near]])
+        return lkk
+
+    def _add_soft_rows(self, band, s_diag, penalties) -> None:
+        """``G W^-2 G^T`` added to the dense knot matrix, in place."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            h = self._dense_g / penalties
+            hh = h @ h.T
+            ratio = float(np.max(np.diag(hh) / s_diag))
+        if not ratio <= SOFT_RATIO_LIMIT:
+            raise ValueError("soft weights too weak for the reduced system")
+        band += hh
+        self.w2 = (penalties**2)[:, None]
+
+    def _factor_knots(self, band) -> None:
+        """Equilibrate the knot matrix to a unit diagonal and factor it (Cholesky)."""
+        scale = 1.0 / np.sqrt(np.diag(band))
+        band *= scale[:, None] * scale
+        self._scale = scale[:, None]
+        cho, info = _lapack().dpotrf(band, lower=1)
+        if info != 0 or not float(np.min(np.diag(cho))) ** 2 >= PIVOT_LIMIT:
+            raise ValueError("ill-conditioned knot system")
+        self._cho = cho
+
+    def _knot_solve(self, rhs):
+        x, _ = _lapack().dpotrs(self._cho, self._scale * rhs, lower=1)
+        return self._scale * x
+
+    def _l_kk(self, v):
+        return self._lkk @ v
+
+    def _g(self, v, transpose=False):
+        return (self._dense_g.T if transpose else self._dense_g) @ v
+
+    def _residuals(self, out, r):
+        """:meth:`ReducedLaplace._residuals` with the wrapping terms of rows and
+        columns 0 and n - 1."""
+        row, col = super()._residuals(out, r)
+        a, b, n = self.a, self.b, self.n
+        for j in range(out.shape[1]):
+            x, s = out[:, j], r[:, j]
+            row[0, j] = x[0] - a[0] * x[n - 1] - b[0] * x[1] - s[0]
+            row[n - 1, j] = x[n - 1] - a[n - 1] * x[n - 2] - b[n - 1] * x[0] - s[n - 1]
+            col[0, j] = -s[0] + a[1] * s[1] + b[n - 1] * s[n - 1]
+            col[n - 1, j] = -s[n - 1] + a[0] * s[0] + b[n - 2] * s[n - 2]
+        return row, col

@@ -101,7 +101,9 @@ def test_direct_loop_solve_is_the_exact_optimum(case, hard, weights):
     penalties = None if hard else rng.uniform(0.3, 3.0, len(indices))
     system = system_of(P, indices, targets, penalties)
     points, figures = laplace_constrained(P, system, hard=hard, weights=weights)
-    assert figures["solver"] == "cyclic banded (direct)"
+    # The reduction to the constrained samples needs 3 free ones ("all but one" has 1).
+    path = "banded" if n - len(indices) < 3 else "reduced"
+    assert figures["solver"] == f"cyclic {path} (direct)"
     a, b = coefficients(P, weights, True)
     exact = exact_optimum(P, a, b, system.indices, system.targets,
                           None if hard else system.weights)
@@ -138,6 +140,40 @@ def test_direct_loop_solve_with_a_long_stretch_and_a_stiff_soft_row():
         exact = exact_optimum(P, a, b, system.indices, system.targets,
                               None if hard else system.weights)
         assert np.abs(points - exact).max() <= 1e-10 * np.abs(exact - P).max()
+
+
+@pytest.mark.parametrize("weights", ["uniform", "scale"])
+@pytest.mark.parametrize("hard", [True, False])
+@pytest.mark.parametrize("indices", [[0, 1, 1700, 4999], [300, 2500, 2501]],
+                         ids=["neighbours across the seam", "cut inside"])
+def test_loop_reduction_matches_the_banded_solve(indices, hard, weights):
+    # Stretches of up to 3300 samples; the two direct solves share no step.
+    from laptraj.solvers.cyclic_banded import (
+        CyclicBandedLaplace,
+        CyclicReducedLaplace,
+        loop_edges,
+        loop_solver,
+    )
+
+    n = 5000
+    rng = np.random.default_rng(7)
+    t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False) + (0.5 / n) * rng.random(n)
+    P = np.column_stack([5.0 * np.cos(t), 2.0 * np.sin(2.0 * t)])  # uneven spacing
+    indices = np.array(indices)
+    rng = np.random.default_rng(len(indices))
+    shifts = rng.normal(scale=0.5, size=(len(indices), 2))
+    penalties = None if hard else rng.uniform(0.5, 50.0, len(indices))
+    a, b = coefficients(P, weights, True)
+    edges = loop_edges(P, weights)
+    solver = loop_solver(a, b, edges, indices, penalties)
+    assert isinstance(solver, CyclicReducedLaplace)
+    reduced = solver.solve(shifts)
+    banded = CyclicBandedLaplace(a, b, indices, penalties).solve(shifts)
+    assert np.abs(banded).max() > 0.1
+    assert np.abs(reduced - banded).max() <= 1e-11 * np.abs(banded).max()
+    # Many constrained samples: the banded solve.
+    many = np.arange(0, n, n // 70)
+    assert isinstance(loop_solver(a, b, edges, many), CyclicBandedLaplace)
 
 
 def test_direct_loop_solve_agrees_with_the_clarabel_path():
@@ -197,7 +233,7 @@ with open({str(tmp_path / "c.yaml")!r}) as f:
 for hard in (True, False):
     pipeline = build_pipeline(stages=["laplace"], overrides={{"laplace": {{"hard": hard}}}})
     state = run_pipeline(pipeline, traj, system)
-    assert state.reports[-1].figures["solver"] == "cyclic banded (direct)"
+    assert state.reports[-1].figures["solver"] == "cyclic reduced (direct)"
     assert np.isfinite(state.points).all()
 print(any(name.split(".")[0] == "clarabel" for name in sys.modules))
 """
