@@ -115,3 +115,24 @@ def test_start_pressed_against_the_bounds_that_relaxes_away_is_todays_arap():
     X, report, figures = arap_constrained(start, P, system.indices, system, mu=MU)
     assert figures["constraints_active"] is False
     np.testing.assert_array_equal(X, arap(start, P, system.indices, mu=MU))
+
+
+@pytest.mark.parametrize("setting, value", [("COARSE_TOLERANCE", 1e-10), ("PUSH_KEEPS", 2.0)])
+def test_loose_coarse_level_and_pushes_reach_the_same_optimum(monkeypatch, setting, value):
+    """Coarse to fine (above 60 samples here) on a 121-sample edit past two obstacles: the
+    coarse level ended at the fine tolerance instead, or no step pushed out of an obstacle
+    (PUSH_KEEPS 2: every such step linearised again), reach the same eq-21 cost."""
+    from laptraj.solvers.arap import arap_cost
+    from tests.unit.test_arap_constrained import edit
+
+    P = straight(121)
+    monkeypatch.setattr(module, "MULTILEVEL_SIZE", 60)
+    state, system = edit(P, OBSTACLES)
+    assert state.reports[-1].figures["converged"]
+    monkeypatch.setattr(module, setting, value)
+    other, _ = edit(P, OBSTACLES)
+    assert other.reports[-1].figures["converged"]
+    assert_meets(system, state.points)
+    assert_meets(system, other.points)
+    cost, other_cost = arap_cost(state.points, P, MU), arap_cost(other.points, P, MU)
+    assert cost == pytest.approx(other_cost, rel=1e-9)

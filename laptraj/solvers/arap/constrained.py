@@ -118,6 +118,15 @@ ILL_CONDITIONED = 1e-12
 #: Fraction of the final check's slack that an accepted iterate may use.
 ACCEPT_SLACK = 0.1
 
+#: The relative decrease that ends the coarse level of :func:`_descend_levels`
+#: (at most the caller's tolerance ends the fine one): the coarse result only
+#: starts the fine descent.
+COARSE_TOLERANCE = 1e-4
+
+#: The fraction of a step's model decrease that a push out of an obstacle must keep
+#: (:meth:`_Stepper.active_step`).
+PUSH_KEEPS = 0.5
+
 #: Kinds solved here (``closed`` is not).
 KINDS = frozenset({"ball", "region", "direction", "bounds", "obstacle"})
 
@@ -284,8 +293,9 @@ class _Stepper:
         """:func:`_lower_bounds` of obstacle ``k``, once per points."""
         known = self._geometry(points)
         if ("bounds", k) not in known:
-            known["bounds", k] = _lower_bounds(points, self.system.obstacles[k],
-                                               self.system.closed)
+            if "chords" not in known:
+                known["chords"] = _chords(points, self.system.closed)
+            known["bounds", k] = _lower_bounds(known["chords"], self.system.obstacles[k])
         return known["bounds", k]
 
     def _segments(self, points, k: int, idx: np.ndarray):
@@ -327,7 +337,8 @@ class _Stepper:
             segments.append(full)
         return linearise(at, obstacles, self.clearance, self.active, closed, segments)
 
-    def active_step(self, points, factor: _Factor, last_step, retry: bool = True):
+    def active_step(self, points, factor: _Factor, last_step, retry: bool = True,
+                    decrease=None):
         """``(trial or None, QP solves, whether the active set decided)``.
 
         The exact minimiser of the damped model under every constraint
@@ -335,6 +346,11 @@ class _Stepper:
         when the result is not clear of them, again at the result (rows
         added, at most ``RELINEARISE`` times), as :meth:`step` does. When a
         warm-started solve gives up, a cold one is tried only if ``retry``.
+        A step short of the obstacles is pushed out (:meth:`pushed`) when
+        that keeps at least ``PUSH_KEEPS`` of the model decrease
+        (``decrease(move)``) of the step; the push works against the
+        multipliers of the obstacles' rows, and near a constrained optimum
+        both are of the second order of the step.
         :attr:`work` is the last solve's working set.
         """
         n, d = points.shape
@@ -356,7 +372,9 @@ class _Stepper:
             if not self.system.obstacles:
                 return None, solves, True
             pushed = self.pushed(trial)
-            if pushed is not None and self.meets(pushed):
+            if pushed is not None and self.meets(pushed) and (
+                    decrease is None or decrease(pushed - points)
+                    >= PUSH_KEEPS * decrease(trial - points)):
                 return pushed, solves, True
             rows = rows.join(_halfspace_rows(self._halfspaces(trial, last_step), points,
                                              self.held).unique())
@@ -445,29 +463,31 @@ def _obstacle_size(ob) -> float:
     return 0.5 * float(np.linalg.norm(ob.hi - ob.lo))
 
 
-def _lower_bounds(points, ob, closed: bool) -> np.ndarray:
-    """A lower bound of every segment's distance to the obstacle (its enclosing ball's)."""
-    p1 = np.roll(points, -1, axis=0)
-    p0 = points
-    if not closed:
-        p0, p1 = p0[:-1], p1[:-1]
+def _chords(points, closed: bool):
+    """Every segment's midpoint and half length, ``(mid (m, d), half (m,))``."""
+    p0, p1 = (points, np.roll(points, -1, axis=0)) if closed else (points[:-1], points[1:])
+    e = p1 - p0
+    return 0.5 * (p0 + p1), 0.5 * np.sqrt(np.einsum("ij,ij->i", e, e))
+
+
+def _lower_bounds(chords, ob) -> np.ndarray:
+    """A lower bound of every segment's distance to the obstacle (its enclosing ball's),
+    from the segments' :func:`_chords`."""
+    mid, half = chords
     centre = ob.center if ob.shape == "sphere" else 0.5 * (ob.lo + ob.hi)
-    half = 0.5 * np.linalg.norm(p1 - p0, axis=1)
-    return np.linalg.norm(0.5 * (p0 + p1) - centre, axis=1) - half - _obstacle_size(ob)
+    off = mid - centre
+    return np.sqrt(np.einsum("ij,ij->i", off, off)) - half - _obstacle_size(ob)
 
 
 def _segment_subset(points, ob, idx, closed: bool):
-    """:func:`~laptraj.solvers.obstacles.segment_distances` of the segments ``idx`` only."""
-    from laptraj.solvers.obstacles import segment_distances
+    """:func:`~laptraj.solvers.obstacles.segment_distances` of the segments ``idx`` only
+    (``closed``: the last one wraps to the first sample)."""
+    from laptraj.solvers.obstacles import _exact_segments
 
     n, d = points.shape
     if not len(idx):
         return np.zeros(0), np.zeros((0, d)), np.zeros(0)
-    pairs = np.empty((2 * len(idx), d))
-    pairs[0::2] = points[idx]
-    pairs[1::2] = points[(idx + 1) % n]
-    dist, nearest, t = segment_distances(pairs, ob)
-    return dist[0::2], nearest[0::2], t[0::2]
+    return _exact_segments(points[idx], points[(idx + 1) % n], ob)
 
 
 def _factored_step(band, grad, damping, u: int, work: np.ndarray):
@@ -590,7 +610,10 @@ def _descend_levels(start, reference, system, free, sqrt_mu, max_iterations, tol
     displacement interpolated by a cubic spline in the sample index, starts
     the descent on the full problem, which then only fixes the
     well-conditioned detail (the smooth modes, condition ~ stretch^4, are
-    what makes a full-resolution descent crawl). The guess is used only if
+    what makes a full-resolution descent crawl). The coarse level stops at a
+    relative decrease of ``COARSE_TOLERANCE`` (its optimum is not the fine
+    one's: converging it further only moves the guess by less than the fine
+    descent's first step). The guess is used only if
     it meets every constraint (:meth:`_Stepper.meets`, the slack of an
     accepted step) and costs less than ``start``; and if the descent from it
     ends above ``start``'s cost the descent runs from ``start`` instead.
@@ -603,7 +626,7 @@ def _descend_levels(start, reference, system, free, sqrt_mu, max_iterations, tol
 
     coarse_result, coarse_report = _descend_levels(
         start[coarse], reference[coarse], _coarse_system(system, coarse, start),
-        free[coarse], sqrt_mu, max_iterations, tolerance)
+        free[coarse], sqrt_mu, max_iterations, max(tolerance, COARSE_TOLERANCE))
     guess = start + CubicSpline(coarse, coarse_result - start[coarse])(np.arange(n))
     guess[~free] = start[~free]
     terms = _reference_terms(reference)
@@ -695,7 +718,8 @@ class _ConstrainedDescent:
         # cold start gives up there too, at many times the cost, and either way
         # the step is rejected and the damping grows.
         trial, solves, decided = self.stepper.active_step(
-            points, model, self.last_step, retry=self.damping.value >= ILL_CONDITIONED)
+            points, model, self.last_step, retry=self.damping.value >= ILL_CONDITIONED,
+            decrease=lambda move: self._predicted(move))
         report.qp_solves += solves
         if decided:
             report.held = bool(len(self.stepper.work))
@@ -817,11 +841,12 @@ def arap_constrained(start, reference, system, fixed, sqrt_mu, max_iterations, t
     n = len(start)
     free = np.ones(n, dtype=bool)
     free[fixed] = False
-    if not meets(system, start) or not _touches(system, start):
+    met, touching = _start_state(system, start)
+    if not met or not touching:
         result, report = unconstrained(start)
         if meets(system, result):
             return result, report
-        if not meets(system, start):
+        if not met:
             # Never expected after laplace; the final check names the constraint.
             return start.copy(), _ConstrainedReport(converged=True, stop="start outside the "
                                                     "constraints")
@@ -847,5 +872,12 @@ TOUCHING = 1e-6
 
 def _touches(system, points) -> bool:
     """Whether some constraint of ``system`` is within ``TOUCHING`` of its limit at ``points``."""
+    return _start_state(system, points)[1]
+
+
+def _start_state(system, points) -> tuple[bool, bool]:
+    """:func:`meets` and :func:`_touches` of ``points``, from one :func:`worst`."""
     extent = max(float(np.max(np.ptp(points, axis=0))), 1e-300)
-    return any(v.amount >= -TOUCHING * extent for v in worst(system, points).values())
+    found = worst(system, points).values()
+    return (all(v.amount <= ACCEPT_SLACK * v.slack for v in found),
+            any(v.amount >= -TOUCHING * extent for v in found))
