@@ -82,6 +82,7 @@ class LaplacianFactor(active_set.Factor):
     """
 
     settle = 1e-9
+    rough_signs = True  # the augmented factor: solves to eps cond(L)
 
     def __init__(self, problem, base: np.ndarray, held: np.ndarray):
         lapack = _lapack()
@@ -115,6 +116,7 @@ class LaplacianFactor(active_set.Factor):
         self._store = np.zeros((0, n))     # the Green's columns, one per row
         self.stored = 0                    # how many are kept
         self._slot = np.full(n, -1, np.intp)
+        self._units: dict[int, np.ndarray] = {}
 
     def _free(self, x):
         x[self.held] = 0.0
@@ -212,11 +214,15 @@ class LaplacianFactor(active_set.Factor):
         return (G.T @ M).reshape(n * d, K)
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
-        """``H^-1 E^T`` (n d, d), ``E`` the coordinates of the free sample ``index``."""
-        g = 0.5 * self.green_rows(np.array([index]))[0]
-        out = np.zeros((self.n, d, d))
-        out[:, np.arange(d), np.arange(d)] = g[:, None]
-        return out.reshape(self.n * d, d)
+        """``H^-1 E^T`` (n d, d), ``E`` the coordinates of the free sample ``index``
+        (kept: they depend on the factor only; not to be changed in place)."""
+        out = self._units.get(index)
+        if out is None:
+            g = 0.5 * self.green_rows(np.array([index]))[0]
+            full = np.zeros((self.n, d, d))
+            full[:, np.arange(d), np.arange(d)] = g[:, None]
+            out = self._units[index] = full.reshape(self.n * d, d)
+        return out
 
     def _hessian_band(self, absolute: bool) -> np.ndarray:
         """``H`` (or ``2 (|L|^T |L| + W)`` on the free samples) as a symmetric band of the
@@ -335,8 +341,11 @@ class LaplacianQP:
         balls = [dataclasses.replace(b, cuts=[]) for b in self.balls]
         start: list = []
         if warm is not None and len(warm):
-            _, once = np.unique(codes, return_index=True)
-            start = once[np.isin(codes[once], warm)].tolist()
+            # the first row of each code the last working set held
+            for code in sorted({int(c) for c in warm}):
+                found = np.flatnonzero(codes == code)
+                if len(found):
+                    start.append(int(found[0]))
         for b in balls:
             if b.row in start and b.row in self.normals:
                 b.place(rows, self.normals[b.row])

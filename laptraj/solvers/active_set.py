@@ -35,6 +35,12 @@ MAX_CHANGES = 60
 #: may make.
 BALL_ROUNDS = 6
 
+#: A working row's multiplier below ``-ROUGH`` times the largest one before
+#: the KKT refinement leaves the working set without it (a factor with
+#: ``rough_signs``: well conditioned, the refinement's corrections are at
+#: rounding level); nearer 0, the sign is judged after refinement.
+ROUGH = 1e-6
+
 
 def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``A^-1 b`` for a small dense ``A`` (LAPACK's ``dgesv``: LU with partial pivoting,
@@ -197,9 +203,12 @@ class Factor:
     unconstrained ``step``; solves with ``H`` cached by row.
 
     ``settle``: a relative size of a refinement correction below which
-    :func:`refine` stops early (0: it makes all its rounds)."""
+    :func:`refine` stops early (0: it makes all its rounds). ``rough_signs``:
+    whether :func:`held_exactly` may drop a clearly negative multiplier's row
+    before refining (``ROUGH``)."""
 
     settle = 0.0
+    rough_signs = False
 
     def __init__(self, factor: np.ndarray, step: np.ndarray, band, width: int, shift, grad):
         self.factor, self.step = factor, step
@@ -284,7 +293,7 @@ class BallRow:
         rows.rhs[self.row] = float(normal @ self.offset) - self.radius
 
 
-def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=()):
+def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=(), refined=True):
     """The model's minimiser with the rows ``work`` held as equalities; ``(u, y)``.
 
     ``u = u0 + Z y`` with ``Z = H^-1 C_W^T`` and ``(C_W Z) y = b_W - C_W u0``
@@ -293,8 +302,8 @@ def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=()):
     (:func:`on_spheres`). At small damping ``H`` is nearly singular along
     the motions the objective does not see (relaxed ARAP, eq 21), so ``u0`` and ``Z y``
     cancel: the KKT residuals, computed with ``H`` itself, are corrected by
-    iterative refinement. Raises LinAlgError when the rows are (numerically)
-    dependent.
+    iterative refinement (``refined``; else :func:`refine` is the caller's).
+    Raises LinAlgError when the rows are (numerically) dependent.
     """
     u0 = factor.step
     if not len(work):
@@ -314,7 +323,7 @@ def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=()):
         exact = on_spheres(factor, rows, work, Z, y, held)
         if exact is not None:  # the balls' rows are now their tangents there
             u, y = exact
-    return refine(factor, rows, work, u, y)
+    return refine(factor, rows, work, u, y) if refined else (u, y)
 
 
 def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
@@ -612,11 +621,19 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
         work[:] = [k for k in work if k not in cuts]
     while True:
         idx = np.array(work, np.intp)
+        rough = factor.rough_signs and len(idx) > 0
         try:
-            u, y = equality_solve(factor, rows, idx, balls)
+            u, y = equality_solve(factor, rows, idx, balls, refined=not rough)
+            signed = np.where(rows.equal[idx], np.inf, y) if len(idx) else y
+            if rough and signed.min() < -ROUGH * max(float(np.abs(y).max()), 1e-300):
+                # clearly negative before refinement: it leaves, no refinement needed
+                del work[int(np.argmin(signed))]
+                continue
+            if rough:
+                u, y = refine(factor, rows, idx, u, y)
+                signed = np.where(rows.equal[idx], np.inf, y)
         except np.linalg.LinAlgError:
             return None
-        signed = np.where(rows.equal[idx], np.inf, y) if len(idx) else y
         if not len(idx) or signed.min() >= -1e-9 * max(float(np.abs(y).max()), 1e-300):
             break
         del work[int(np.argmin(signed))]

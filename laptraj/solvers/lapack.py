@@ -5,7 +5,8 @@ modules (``_flapack``, ``_fblas``), but importing either runs the whole
 ``scipy.linalg`` package: about half a second here, more than an edit's
 solve. The extension modules themselves load in milliseconds and need only
 numpy, so :func:`lapack` and :func:`blas` load them directly from scipy's
-folder, once per process, and fall back to the public modules when the
+folder (found from its import spec: the ``scipy`` package itself is not
+imported either), once per process, and fall back to the public modules when the
 files are not found (another layout of scipy). The routines are the same
 objects either way; the solvers call only the plain wrappers (``dgbtrf``,
 ``dgbtrs``, ``dpbtrf``, ``dpbtrs``, ``dpbsv``, ``dpttrf``, ``dpttrs``,
@@ -60,9 +61,12 @@ def load(which: tuple[str, str, str]) -> ModuleType:
 
 
 def _from_file(extension: str) -> ModuleType:
-    import scipy
-
-    folder = os.path.join(os.path.dirname(scipy.__file__), "linalg")
+    # scipy's folder from its spec: importing the package would run its
+    # __init__ (about 60 ms here: version parsing, test utilities, subprocess).
+    found = importlib.util.find_spec("scipy")
+    if found is None or not found.submodule_search_locations:
+        raise ImportError("scipy is not installed")
+    folder = os.path.join(list(found.submodule_search_locations)[0], "linalg")
     path = next(os.path.join(folder, extension + suffix)
                 for suffix in importlib.machinery.EXTENSION_SUFFIXES
                 if os.path.exists(os.path.join(folder, extension + suffix)))

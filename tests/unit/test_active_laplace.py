@@ -349,3 +349,48 @@ def test_the_wrappers_loaded_from_file_are_scipys_routines():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True)
     assert done.stdout.split() == ["False", "0", "0", "1.0", "2.0", "3.0"]
+
+
+def test_small_dense_solves_match_numpy_and_refuse_singular_matrices():
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((5, 5))
+    b = rng.standard_normal(5)
+    np.testing.assert_allclose(active_set.solve_small(A, b), np.linalg.solve(A, b),
+                               rtol=1e-12, atol=1e-14)
+    B = rng.standard_normal((5, 2))
+    np.testing.assert_allclose(active_set.solve_small(A, B), np.linalg.solve(A, B),
+                               rtol=1e-12, atol=1e-14)
+    S = A @ A.T + np.eye(5)
+    L = active_set.cholesky_small(S)
+    np.testing.assert_allclose(np.tril(L), L)
+    np.testing.assert_allclose(L @ L.T, S, rtol=1e-13, atol=1e-13)
+    with pytest.raises(np.linalg.LinAlgError):
+        active_set.solve_small(np.zeros((2, 2)), np.ones(2))
+    with pytest.raises(np.linalg.LinAlgError):
+        active_set.cholesky_small(-np.eye(3))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_multipliers_judged_before_refinement_give_the_same_optimum(seed, monkeypatch):
+    """A working row whose multiplier is clearly negative leaves before the KKT refinement
+    (rough_signs): the same optimum, to rounding, as judging every sign after it."""
+    problem, hs = random_case(seed)
+    X, info = active_laplace.solve(problem, hs)
+    monkeypatch.setattr(active_laplace.LaplacianFactor, "rough_signs", False)
+    Y, other = active_laplace.solve(dataclasses_copy(problem), hs)
+    np.testing.assert_allclose(X, Y, rtol=0, atol=1e-11)
+    assert sorted(info["working"]) == sorted(other["working"])
+
+
+def test_the_wrappers_load_without_running_the_scipy_package():
+    """scipy's folder comes from its import spec: its __init__ (and what it imports) is not run."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from laptraj.solvers.lapack import blas, lapack\n"
+            "lapack().dgbtrs, blas().dsbmv\n"
+            "print('scipy' in sys.modules, 'scipy.linalg' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.split() == ["False", "False"]
