@@ -26,6 +26,10 @@ from .stageopts import config_option, stage_options, stage_overrides, stages_opt
 #: Exit status when some files failed and others were processed.
 SOME_FAILED = 3
 
+#: The most local worker processes ``--workers`` starts (each one imports numpy and
+#: the solvers; beyond a machine's cores they only cost memory).
+MAX_WORKERS = 1024
+
 
 class _Progress:
     """A progress bar on stderr, only when stderr is a terminal."""
@@ -98,8 +102,9 @@ def check_summary_path(summary_path: str | None, input_dir: str, output_dir: str
 @click.option("-c", "--constraints", "constraints_path", metavar="FILE",
               help="Shared constraints for files without their own <stem>.constraints.yaml.")
 @stages_option
-@click.option("--workers", type=click.IntRange(min=1), metavar="N",
-              help="Local worker processes (default: the number of CPUs).")
+@click.option("--workers", type=click.IntRange(min=1, max=MAX_WORKERS), metavar="N",
+              help=f"Local worker processes (default: the number of CPUs), at most "
+                   f"{MAX_WORKERS}; never more than the files to do.")
 @click.option("--scheduler", metavar="ADDRESS",
               help="Run on a Dask distributed cluster (e.g. tcp://host:8786); needs "
                    "laptraj[dask].")

@@ -16,7 +16,7 @@ import numpy as np
 
 from laptraj import job
 from laptraj.constraints import Resolved, empty, resolve
-from laptraj.errors import InputError
+from laptraj.errors import ConstraintError, InputError, LaptrajError
 from laptraj.io import registry
 from laptraj.io.registry import Loaded, Output
 from laptraj.pipeline import build_pipeline, read_config, run_pipeline
@@ -193,8 +193,16 @@ def load_aligned(reference_path: str, constraints_path: str | None,
     if not align or resolved.count == 0:
         return (trajectory, resolved, trajectory.points, trajectory.orientation,
                 Similarity.identity(trajectory.d))
-    state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved,
-                         check=False)
+    try:
+        state = run_pipeline(build_pipeline(config, stages=["align"]), trajectory, resolved,
+                             check=False)
+    except LaptrajError as exc:  # named as laptraj edit names it: constraints or trajectory
+        where = source_name(constraints_path if isinstance(exc, ConstraintError)
+                            and constraints_path else reference_path)
+        if str(exc).startswith(f"{where}:"):
+            raise
+        exc.args = (f"{where}: {exc}",)
+        raise exc.with_traceback(None) from None
     orientation = None if state.orientation is None else state.orientation.reference
     transform = Similarity.from_figures(state.reports[-1].figures, trajectory.d)
     return trajectory, resolved, state.reference, orientation, transform

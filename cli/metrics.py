@@ -77,6 +77,17 @@ def write_metrics_json(stream: IO[str], metrics: dict[str, Any]) -> None:
     stream.write(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
 
 
+def check_finite(values: dict[str, Any], name: str) -> None:
+    """Refuse a metric that overflowed (an obstacle near 1e308: its distance squared), in
+    one error naming the file it comes from, rather than print ``inf`` or fail in JSON."""
+    for key, value in values.items():
+        numbers = value if isinstance(value, list) else [value]
+        if any(isinstance(v, float) and not np.isfinite(v) for v in numbers):
+            raise InputError(f"{name}: {key} is not finite: the coordinates, targets or "
+                             "obstacles are too large to measure; measuring accepts "
+                             "coordinates within +-1e+100: rescale the units")
+
+
 _KEYS_HELP = ", ".join(k for k in METRIC_KEYS if k not in ("duration", "derivatives"))
 
 
@@ -124,6 +135,8 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
     points, times, velocities, accelerations = read_result(result, trajectory)
     for path, coordinates in ((reference, trajectory.points), (result, points)):
         check_named_scale(path, coordinates, "measured", "measuring")
+    if aligned is not trajectory.points:  # moved by the alignment onto the targets
+        check_named_scale(constraints_path or reference, aligned, "measured", "measuring")
     values = compute_metrics(
         aligned, points, resolved.indices, resolved.targets, mu=mu, times=times,
         velocities=velocities, accelerations=accelerations,
@@ -133,7 +146,10 @@ def metrics(reference: str, result: str, constraints_path: str | None, mu: float
     if aligned_q is not None:
         values.update(pose_metrics(result, aligned_q, resolved))
     if resolved.kinds & GEOMETRIC_KINDS:
-        values.update(constraint_metrics(resolved, points, len(points) == trajectory.n))
+        kinds = constraint_metrics(resolved, points, len(points) == trajectory.n)
+        check_finite(kinds, source_name(constraints_path or "constraints"))
+        values.update(kinds)
+    check_finite(values, source_name(result))
     writer = write_metrics_json if out_format == "json" else write_metrics_table
     emit(output, lambda stream: writer(stream, values))
 

@@ -93,6 +93,9 @@ def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -
     columns = traj.coordinate_columns
     use_arrow = output_dir is None and arrow_available()  # plans' numbers formatted in C
     for number, line in enumerate(_lines(), start=1):
+        if line is None:
+            click.echo(f"Error: <stdin>:{number}: {_too_long()}; the update is skipped", err=True)
+            continue
         if not line.strip():
             continue
         try:
@@ -119,9 +122,30 @@ def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -
 
 
 def _lines():
+    """The lines of stdin, decoded; ``None`` for a line longer than the line cap.
+
+    A line is read at most to the cap (``laptraj --max-input-size``), and the
+    rest of a longer one is skipped in chunks, so an endless line costs bounded
+    memory and the session goes on with the next line.
+    """
+    from laptraj.io.bounded import CHUNK, limits
+
     stream = sys.stdin.buffer
-    for raw in stream:
-        yield raw.decode("utf-8", errors="replace")
+    cap = limits.max_line
+    while raw := stream.readline(cap + 1):
+        if len(raw) > cap and not raw.endswith(b"\n"):
+            while raw and not raw.endswith(b"\n"):
+                raw = stream.readline(CHUNK)
+            yield None
+        else:
+            yield raw.decode("utf-8", errors="replace")
+
+
+def _too_long() -> str:
+    from laptraj.io.bounded import limits
+
+    return (f"a line longer than {limits.max_line} bytes, the limit for text inputs "
+            "(raise it with laptraj --max-input-size SIZE)")
 
 
 def _write_plan(output_dir: str, number: int, plan, traj, loaded, out_fmt: str | None) -> str:

@@ -302,7 +302,7 @@ def _edit_files(dataset: lerobot.Dataset, built: str, own_named, shared, config,
     number of workers used.
     """
     results: list[FileResult] = []
-    with open_executor(*executor_options) as (executor, used):
+    with open_executor(*executor_options, tasks=len(dataset.data_files)) as (executor, used):
         futures = []
         for rel in dataset.data_files:
             out = os.path.join(built, *rel.split("/"))

@@ -89,8 +89,8 @@ def exit_with_parent(parent: int, interval: float = 0.25) -> None:
 
 
 @contextlib.contextmanager
-def open_executor(workers: int | None = None,
-                  scheduler: str | None = None) -> Iterator[tuple[cf.Executor, int]]:
+def open_executor(workers: int | None = None, scheduler: str | None = None, *,
+                  tasks: int | None = None) -> Iterator[tuple[cf.Executor, int]]:
     """An executor and its number of parallel workers, closed on exit.
 
     Parameters
@@ -102,6 +102,10 @@ def open_executor(workers: int | None = None,
         Address of a Dask distributed scheduler (``tcp://host:8786``); the
         work goes to its workers instead (needs ``laptraj[dask]``; the input
         and output folders must be reachable there under the same paths).
+    tasks : int, optional
+        The number of files (or other units of work) to do: never more local
+        workers than that (``--workers 100000`` on three files starts three
+        worker processes, not a hundred thousand).
 
     Yields
     ------
@@ -132,6 +136,8 @@ def open_executor(workers: int | None = None,
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise InputError(f"workers must be at least 1, got {n}")
+    if tasks is not None:
+        n = max(1, min(n, tasks))
     if n == 1:
         yield InlineExecutor(), 1
         return

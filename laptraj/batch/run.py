@@ -146,7 +146,7 @@ def _run_plan(jobs, plain: Mapping[str, Any], options: Mapping[str, Any],
     """Run the planned jobs; their results and the number of workers used (0: none)."""
     if not jobs:
         return [], 0
-    with open_executor(*executor_options) as (executor, used):
+    with open_executor(*executor_options, tasks=len(jobs)) as (executor, used):
         ran = run_jobs(jobs, plain, options, executor, workers=used,
                        chunk_size=chunk_size, on_results=on_results)
     return ran, used

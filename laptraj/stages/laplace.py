@@ -167,7 +167,10 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     if kinds & GEOMETRIC_KINDS:
         from laptraj.solvers.constrained import laplace_constrained
 
-        points, figures = laplace_constrained(state.reference, state.system, **options)
+        try:
+            points, figures = laplace_constrained(state.reference, state.system, **options)
+        except (OverflowError, FloatingPointError):
+            raise ConstraintError(OVERFLOW) from None
         return edit_stage_state(state.replace(points=points, figures=figures))
     if len(state.indices) == 0:  # orientation constraints only: positions keep the reference
         return edit_stage_state(state.replace(points=state.reference))
@@ -177,6 +180,13 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     points = system.solve(state.targets)
     state = state.replace(points=points, figures=solve_figures(state, points, system))
     return edit_stage_state(state)
+
+
+#: What a constrained solve whose numbers overflowed says (a region or an obstacle
+#: near 1e300: the solver squares the problem's size).
+OVERFLOW = ("the constrained Laplacian solve overflowed: a target, region, bound or "
+            "obstacle lies too far out; the solve accepts coordinates within +-1e+100 "
+            "(squared distances overflow beyond): rescale the units")
 
 
 def _check_hold(state: EditState, params: Mapping[str, Any]) -> None:
