@@ -250,6 +250,7 @@ def run_dataset(
         raise InputError(f"{input_dir}: the retime stage changes an episode's frames; a "
                          "LeRobot dataset keeps them (fps in meta/info.json): leave retime out")
     check_folders(input_dir, output_dir)
+    _check_total(dataset)
     own = _episode_constraints(dataset)
     shared = (os.path.abspath(shared_constraints), shared_constraints) \
         if shared_constraints else None
@@ -283,6 +284,27 @@ def run_dataset(
         shutil.rmtree(temp, ignore_errors=True)
     results.sort(key=lambda r: order.get(r.path, -1))
     return BatchReport(tuple(results), time.perf_counter() - started, used, "episodes")
+
+
+def _check_total(dataset: lerobot.Dataset) -> None:
+    """Refuse more episodes than the data files have frames (each episode has one at
+    least): one error, where a ``total_episodes`` of 10**18 would name every episode.
+
+    The frames are counted from the files' footers; a file whose footer cannot be read
+    counts none here (it fails on its own when it is read).
+    """
+    import pyarrow.parquet as pq
+
+    frames = 0
+    for rel in dataset.data_files:
+        try:
+            frames += pq.read_metadata(dataset.path(rel)).num_rows
+        except (OSError, ValueError):
+            continue
+    if dataset.total_episodes > frames:
+        raise InputError(f"{dataset.path(lerobot.INFO)}: total_episodes "
+                         f"{dataset.total_episodes} is more than the {frames} frames of the "
+                         "data files (an episode has at least one)")
 
 
 def _skipped(output_dir: str, names: Sequence[str], on_results, started: float) -> BatchReport:

@@ -7,7 +7,9 @@
 - ``metrics``: a clearance that overflows (an obstacle near 1e308) is refused, not
   printed as ``inf`` (or a ValueError traceback in JSON); an alignment error names
   its file;
-- ``batch``: ``--workers`` never starts more processes than there are files.
+- ``batch``: ``--workers`` never starts more processes than there are files, and a
+  LeRobot dataset with more episodes than frames is refused at once (a
+  ``total_episodes`` of 10**18 listed every episode: MemoryError).
 """
 
 from __future__ import annotations
@@ -143,3 +145,21 @@ def test_batch_workers_have_a_bound(tmp_path, monkeypatch):
     out = _invoke(tmp_path, monkeypatch, ["batch", ".", "-o", "edited", "--workers", "1025"])
     assert check_failure(out, 2) == (
         "Error: Invalid value for '--workers': 1025 is not in the range 1<=x<=1024.")
+
+
+@pytest.mark.parametrize("total", [96, 10**18])
+def test_a_dataset_with_more_episodes_than_frames_is_one_error(tmp_path, monkeypatch, total):
+    pytest.importorskip("pyarrow")
+    from tests.cli.test_lerobot_dataset import SHARED, make_dataset
+
+    make_dataset(tmp_path / "ds")  # 95 frames
+    info = json.loads((tmp_path / "ds/meta/info.json").read_text())
+    (tmp_path / "ds/meta/info.json").write_text(json.dumps({**info, "total_episodes": total}))
+    (tmp_path / "moves.yaml").write_text(SHARED)
+    out = _invoke(tmp_path, monkeypatch,
+                  ["batch", "ds", "-o", "out", "-c", "moves.yaml", "--stages", "align,laplace",
+                   "--columns", "observation.state", "--workers", "1"])
+    assert check_failure(out, 1) == (
+        f"Error: ds/meta/info.json: total_episodes {total} is more than the 95 frames of the "
+        "data files (an episode has at least one)")
+    assert not (tmp_path / "out").exists()
