@@ -422,6 +422,131 @@ class ClosedForm:
                         with_sum=True)
 
 
+#: Hard constraints on at most this many knots use :class:`TinyClosedForm`.
+TINY_KNOTS = 8
+
+
+class TinyClosedForm(ClosedForm):
+    """:class:`ClosedForm` for hard constraints on a few knots, in Python numbers.
+
+    The same knot rows ``T rho = -B V`` (tridiagonal and diagonally dominant,
+    solved by elimination without pivoting) and the same cubics, with the
+    per-knot quantities as Python floats: for a few knots every numpy call
+    costs more than its arithmetic. Only the evaluation (:func:`evaluate`) is
+    numpy.
+    """
+
+    def __init__(self, n: int, knots: np.ndarray, ends: str = "keep"):
+        self.n, self.knots, self.penalties, self.ends = n, knots, None, ends
+        self.soft, self.dense = False, None
+        ks = knots.tolist()
+        k = self.k = self.size = len(ks)
+        g = self._g = [float(b - a) for a, b in zip(ks[:-1], ks[1:], strict=True)]
+        self.head, self.tail = float(ks[0]), float(n - 1 - ks[-1])
+        free = ends == "free"
+        diag = [2.0 if 0 < i < n - 1 else 0.5 for i in ks]
+        for j, gap in enumerate(g):
+            alpha = (gap - 1.0) * (2.0 * gap - 1.0) / (3.0 * gap)
+            diag[j] += alpha
+            diag[j + 1] += alpha
+        if not free:
+            if self.head > 0:
+                diag[0] += 2.0 * self.head - 1.5
+            if self.tail > 0:
+                diag[-1] += 2.0 * self.tail - 1.5
+        beta = [(gap - 1.0) * (gap + 1.0) / (3.0 * gap) for gap in g]
+        self._inv = [1.0 / gap for gap in g]
+        # Free ends: rho = 0 at the outer knots (identity rows).
+        self._forced = [free and j in (0, k - 1) for j in range(k)]
+        up = [0.0 if self._forced[j] else beta[j] for j in range(k - 1)]  # T[j, j+1]
+        self._lo = [0.0 if self._forced[j + 1] else beta[j] for j in range(k - 1)]
+        if free:
+            diag[0] = diag[-1] = 1.0
+        pivots, ratios = [diag[0]], []
+        for j in range(k - 1):
+            ratios.append(up[j] / pivots[j])
+            pivots.append(diag[j + 1] - self._lo[j] * ratios[j])
+        self._pivots, self._ratios = pivots, ratios
+
+    def _rho(self, values: list) -> list:
+        """``rho`` per knot (lists of d) from ``T rho = -B V``."""
+        k, inv, lo, pivots, ratios = self.k, self._inv, self._lo, self._pivots, self._ratios
+        rows = []
+        for j in range(k):
+            if self._forced[j]:
+                rows.append([0.0] * len(values[j]))
+                continue
+            bdiag = -(inv[j - 1] if j else 0.0) - (inv[j] if j < k - 1 else 0.0)
+            row = [bdiag * v for v in values[j]]
+            if j:
+                row = [r + inv[j - 1] * v for r, v in zip(row, values[j - 1], strict=True)]
+            if j < k - 1:
+                row = [r + inv[j] * v for r, v in zip(row, values[j + 1], strict=True)]
+            rows.append([-r for r in row])
+        y = [[r / pivots[0] for r in rows[0]]]
+        for j in range(1, k):
+            y.append([(r - lo[j - 1] * p) / pivots[j]
+                      for r, p in zip(rows[j], y[j - 1], strict=True)])
+        for j in range(k - 2, -1, -1):
+            y[j] = [a - ratios[j] * b for a, b in zip(y[j], y[j + 1], strict=True)]
+        return y
+
+    def _pieces(self, rho: list, values: list):
+        """:meth:`ClosedForm.coefficients` from Python lists."""
+        ks, g, k = self.knots.tolist(), self._g, self.k
+        d = len(values[0])
+        zero = [0.0] * d
+        starts, origins, lengths, coefs = [], [], [], []
+        if self.head > 0:
+            starts.append(0)
+            origins.append(ks[0])
+            lengths.append(-self.head)
+            coefs.append(self._end(rho, values, 0, self.head, zero))
+        for j, gap in enumerate(g):
+            g2 = gap * gap
+            r0, r1, v0, v1 = rho[j], rho[j + 1], values[j], values[j + 1]
+            coefs.append([v0,
+                          [b - a + g2 / 3.0 * (2.0 * p + q)
+                           for a, b, p, q in zip(v0, v1, r0, r1, strict=True)],
+                          [-g2 * p for p in r0],
+                          [g2 / 3.0 * (p - q) for p, q in zip(r0, r1, strict=True)]])
+            starts.append(ks[j])
+            origins.append(ks[j])
+            lengths.append(gap)
+        starts.append(ks[-1])
+        origins.append(ks[-1])
+        lengths.append(max(self.tail, 1.0))
+        coefs.append(self._end(rho, values, k - 1, self.tail, zero))
+        return (np.array(starts, dtype=np.intp), np.array(origins, dtype=float),
+                np.array(lengths), np.array(coefs))
+
+    def _end(self, rho, values, end: int, h: float, zero: list) -> list:
+        """The cubic beyond the first (``end`` 0) or last knot (:meth:`ClosedForm._end_cubic`)."""
+        if h <= 0:
+            return [values[end], zero, zero, zero]
+        if self.ends == "free":
+            inner, gap = (1, self._g[0]) if end == 0 else (end - 1, self._g[-1])
+            beta = (gap - 1.0) * (gap + 1.0) / (3.0 * gap)
+            slope = [(a - b) / gap + r * beta
+                     for a, b, r in zip(values[inner], values[end], rho[inner], strict=True)]
+            return [values[end], [-h * s for s in slope], zero, zero]
+        r = rho[end]
+        return [values[end], [p * (2.0 * h * h - 0.5 * h) for p in r],
+                [-p * h * h for p in r], zero]
+
+    def displacement_and_sum(self, shifts: np.ndarray, base: np.ndarray | None = None):
+        values = np.asarray(shifts, dtype=float).tolist()
+        starts, origins, lengths, coefs = self._pieces(self._rho(values), values)
+        return evaluate(self.n, starts, origins, lengths, coefs, base, with_sum=True)
+
+
+def closed_form(n: int, knots: np.ndarray, penalties=None, ends: str = "keep") -> ClosedForm:
+    """The closed form for these knots: :class:`TinyClosedForm` for a few hard ones."""
+    if penalties is None and len(knots) <= TINY_KNOTS:
+        return TinyClosedForm(n, knots, ends)
+    return ClosedForm(n, knots, penalties, ends)
+
+
 def _group_basis(group: int) -> np.ndarray:
     """Rows ``1, t, t^2, t^3`` at ``t = group * r / BLOCK``, shape (BLOCK // group, 4).
 
@@ -692,7 +817,7 @@ class LaplaceSystem:
             raise InputError("the closed form needs uniform weights and n >= 3")
         if method in ("auto", "closed") and can_close:
             try:
-                self._closed = ClosedForm(n, self.knots, self.penalties, self.ends)
+                self._closed = closed_form(n, self.knots, self.penalties, self.ends)
                 if response and k <= RESPONSE_KNOTS and n * k <= RESPONSE_LIMIT:
                     self.response = self._closed.displacement(np.eye(k))
             except _Fallback:

@@ -191,11 +191,12 @@ def _rotation_from_covariance(Q: np.ndarray) -> tuple[np.ndarray, float]:
     U, sv, Vt = np.linalg.svd(Q)
     rank = int(np.count_nonzero(sv > sv[0] * RANK_TOLERANCE)) if sv[0] > 0 else 0
     if rank >= d - 1:
-        dets = np.linalg.det(np.stack((U, Vt)))
-        if dets[0] * dets[1] < 0:  # eq 12
+        R = U @ Vt
+        if np.linalg.det(R) < 0:  # eq 12: det(U) det(V) = -1
             U[:, -1] *= -1.0
             sv[-1] *= -1.0
-        return U @ Vt, float(sv.sum())
+            R = U @ Vt
+        return R, float(sv.sum())
     V = Vt.T
     Ur, Uc, Vr, Vc = U[:, :rank], U[:, rank:], V[:, :rank], V[:, rank:]
     # W: the orthogonal map between the complements closest to the identity,

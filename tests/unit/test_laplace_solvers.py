@@ -390,6 +390,36 @@ def test_two_samples_use_the_banded_solve():
     np.testing.assert_allclose(system.solve([[3.0]]), [[2.0], [3.0]])
 
 
+@pytest.mark.parametrize("ends", ["keep", "free"])
+@pytest.mark.parametrize(("n", "knots"), [
+    (3, [1]), (3, [0, 2]), (7, [0, 1, 2, 3, 4, 5, 6]), (40, [5, 6, 30]), (40, [0, 39]),
+    (1000, [17]), (1000, [0, 1, 500, 998, 999]), (20_000, [3, 90, 91, 5000, 12000, 15000,
+                                                         19990, 19999]),
+], ids=lambda v: str(v)[:12])
+def test_tiny_closed_form_matches_the_numpy_one_and_the_exact_optimum(n, knots, ends):
+    # The Python-number set-up of a few hard knots against the numpy closed form
+    # (explicit inverse of the knot system, numpy cubics) and the exact reference.
+    from laptraj.solvers.laplace import TINY_KNOTS, TinyClosedForm, closed_form
+
+    knots = np.array(knots)
+    if ends == "free" and len(knots) < 2:
+        pytest.skip("ends 'free' needs two constraints")
+    assert len(knots) <= TINY_KNOTS and isinstance(closed_form(n, knots, None, ends),
+                                                   TinyClosedForm)
+    rng = np.random.default_rng(n + len(knots))
+    points = random_walk(n, 3, n) * 0.01
+    shifts = rng.normal(size=(len(knots), 3))
+    tiny = TinyClosedForm(n, knots, ends).displacement(shifts, base=points)
+    numpy_form = ClosedForm(n, knots, None, ends).displacement(shifts, base=points)
+    edit = np.abs(numpy_form - points).max()
+    assert edit > 0.1
+    assert np.abs(tiny - numpy_form).max() <= 1e-13 * edit
+    if n <= 1000:
+        samples, exact = exact_laplace(points, knots, points[knots] + shifts, ends=ends,
+                                       samples=np.unique(np.r_[0:n:7, knots, n - 1]))
+        assert relative(tiny[samples], exact, points[samples]) < 1e-13
+
+
 def test_closed_form_knot_system_is_diagonally_dominant():
     # The hard knot system (moment equations) is symmetric and strictly
     # diagonally dominant for any gaps: no pivoting needed, well conditioned.
