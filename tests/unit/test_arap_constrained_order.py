@@ -117,22 +117,66 @@ def test_start_pressed_against_the_bounds_that_relaxes_away_is_todays_arap():
     np.testing.assert_array_equal(X, arap(start, P, system.indices, mu=MU))
 
 
-@pytest.mark.parametrize("setting, value", [("COARSE_TOLERANCE", 1e-10), ("PUSH_KEEPS", 2.0)])
-def test_loose_coarse_level_and_pushes_reach_the_same_optimum(monkeypatch, setting, value):
-    """Coarse to fine (above 60 samples here) on a 121-sample edit past two obstacles: the
+def test_loose_coarse_level_and_pushes_reach_the_same_optimum(monkeypatch):
+    """Coarse to fine (above 60 samples here) on a 91-sample edit past two obstacles: the
     coarse level ended at the fine tolerance instead, or no step pushed out of an obstacle
     (PUSH_KEEPS 2: every such step linearised again), reach the same eq-21 cost."""
     from laptraj.solvers.arap import arap_cost
     from tests.unit.test_arap_constrained import edit
 
-    P = straight(121)
+    P = straight(91)
     monkeypatch.setattr(module, "MULTILEVEL_SIZE", 60)
-    state, system = edit(P, OBSTACLES)
-    assert state.reports[-1].figures["converged"]
-    monkeypatch.setattr(module, setting, value)
-    other, _ = edit(P, OBSTACLES)
-    assert other.reports[-1].figures["converged"]
-    assert_meets(system, state.points)
-    assert_meets(system, other.points)
-    cost, other_cost = arap_cost(state.points, P, MU), arap_cost(other.points, P, MU)
-    assert cost == pytest.approx(other_cost, rel=1e-9)
+    levels = module._descend
+    sizes = []
+
+    def counted(start, *args):
+        sizes.append(len(start))
+        return levels(start, *args)
+
+    monkeypatch.setattr(module, "_descend", counted)
+    costs = []
+    for setting, value in [(None, None), ("COARSE_TOLERANCE", 1e-10), ("PUSH_KEEPS", 2.0)]:
+        if setting is not None:
+            monkeypatch.setattr(module, setting, value)
+        state, system = edit(P, OBSTACLES)
+        assert state.reports[-1].figures["converged"]
+        assert_meets(system, state.points)
+        costs.append(arap_cost(state.points, P, MU))
+    assert sizes[:2] == [sizes[0], 91] and sizes[0] < 91 // 2  # coarse, then fine
+    assert costs[1] == pytest.approx(costs[0], rel=1e-9)
+    assert costs[2] == pytest.approx(costs[0], rel=1e-9)
+
+
+@pytest.mark.parametrize("retry", [True, False])
+def test_warm_start_that_gives_up_is_retried_cold_only_when_asked(monkeypatch, retry):
+    """Below ILL_CONDITIONED damping the descent asks for no cold retry: the step is then
+    rejected (not decided) after one solve; with a retry the cold solve's step is the
+    active set's own cold optimum."""
+    from tests.unit.test_arap_constrained_warm import _model
+
+    P, system, J, r, diag, factor, halfspaces, rows_and_balls = _model(0, 1e-3)
+    n, d = P.shape
+    extent = float(np.ptp(P))
+    stepper = module._Stepper(system, system.indices, system.clearance * (1 + 1e-10), n, d,
+                              extent)
+    first, _, decided = stepper.active_step(P, factor, 0.0)
+    assert decided and stepper.warm.among(*stepper_rows(stepper, P), d)
+    solve = module._active_set
+    calls = []
+
+    def warm_gives_up(factor, rows, tol, start=(), balls=()):
+        calls.append(len(start))
+        return None if len(start) else solve(factor, rows, tol, start, balls)
+
+    monkeypatch.setattr(module, "_active_set", warm_gives_up)
+    trial, solves, decided = stepper.active_step(P, factor, 0.0, retry=retry)
+    if not retry:
+        assert (trial, solves, decided) == (None, 1, False) and len(calls) == 1
+        return
+    assert decided and calls[:2] == [calls[0], 0] and calls[0] > 0
+    np.testing.assert_allclose(trial, first, atol=1e-9 * extent)
+
+
+def stepper_rows(stepper, P):
+    """The rows and balls the stepper builds at ``P`` (its obstacles linearised there)."""
+    return module._step_rows(stepper.system, P, stepper.held, stepper._halfspaces(P, 0.0))
