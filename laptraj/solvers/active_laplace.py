@@ -206,12 +206,12 @@ class LaplacianFactor(active_set.Factor):
         if not on.any():
             return np.zeros((n * d, len(which)))
         samples = np.where(on, cols // d, (cols[on] // d)[0])
-        G = self.green_rows(samples.ravel())                           # (K W, n)
         K, W = cols.shape
-        # M[(k, w), (c, k)] = vals[k, w] / 2 for the coordinate c of cols[k, w].
-        M = np.zeros((K * W, d * K))
-        M[np.arange(K * W), ((cols % d) * K + np.arange(K)[:, None]).ravel()] = 0.5 * vals.ravel()
-        return (G.T @ M).reshape(n * d, K)
+        G = self.green_rows(samples.ravel()).reshape(K, W, n)
+        M = np.zeros((K, W, d))
+        M[np.arange(K)[:, None], np.arange(W), cols % d] = 0.5 * vals
+        # numpy's own loops, not BLAS: a product this thin gains nothing from its threads
+        return np.einsum("kwn,kwc->nck", G, M).reshape(n * d, K)
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
         """``H^-1 E^T`` (n d, d), ``E`` the coordinates of the free sample ``index``
@@ -246,7 +246,7 @@ class LaplacianFactor(active_set.Factor):
         two = (a[1:-1] * b[1:-1] * kept[1:-1]) * free[:-2] * free[2:]
         diag = np.where(self.held, 0.5, free * (diag + self.w))
         k = 2 * d
-        band = np.zeros((k + 1, n * d))
+        band = np.zeros((k + 1, n * d), order="F")  # BLAS takes it without a copy
         # H[i, j] (i <= j) at band[k + i - j, j]; sample offsets 0, 1, 2 at rows k, d, 0.
         band[k] = np.repeat(2.0 * diag, d)
         band[d, d:] = np.repeat(2.0 * one, d)
@@ -408,8 +408,16 @@ def solve(problem, halfspaces=None, warm=None):
 
     ``warm``: the ``info["working"]`` of an earlier solve of the same
     problem with other half-spaces. The factor and the convex rows are kept
-    on the problem object (not to be changed in place once solved).
+    on the problem object (not to be changed in place once solved). On one
+    BLAS thread (:mod:`laptraj.solvers.blas_threads`).
     """
+    from laptraj.solvers.blas_threads import one_blas_thread
+
+    with one_blas_thread():
+        return _solve(problem, halfspaces, warm)
+
+
+def _solve(problem, halfspaces, warm):
     qp = problem.__dict__.get("_active")
     if qp is None:
         if not supported(problem):

@@ -473,9 +473,20 @@ def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, close
     """Local optimum of the convex problem plus keep-out sets; (points, figures).
 
     ``memory``: how many earlier iterations the acceleration combines (0:
-    none; default ``MEMORY``).
+    none; default ``MEMORY``). Runs on one BLAS thread (the QPs' and the
+    distances' products are thin: a threaded OpenBLAS only wakes its workers,
+    see :mod:`laptraj.solvers.blas_threads`).
     """
-    memory = MEMORY if memory is None else memory
+    from laptraj.solvers.blas_threads import one_blas_thread
+
+    with one_blas_thread():
+        return _solve_with_obstacles(problem, obstacles, clearance, closed, accept, tol,
+                                     step_tol, max_iterations,
+                                     MEMORY if memory is None else memory)
+
+
+def _solve_with_obstacles(problem, obstacles, clearance, closed, accept, tol, step_tol,
+                          max_iterations, memory):
     loop = _Loop(problem, obstacles, clearance, closed, accept)
     points = loop.solve()
     figures: dict = {"scp_iterations": 0, "scp_converged": True, "scp_objective_change": 0.0}
