@@ -106,12 +106,17 @@ def _exact_segments(p0: np.ndarray, p1: np.ndarray, obstacle):
     e = p1 - p0
     if obstacle.shape == "sphere":
         ee = np.einsum("ij,ij->i", e, e)
-        t = np.clip(np.einsum("ij,ij->i", obstacle.center - p0, e) / np.where(ee > 0, ee, 1.0),
-                    0.0, 1.0)
+        t = _clamp(np.einsum("ij,ij->i", obstacle.center - p0, e) / np.where(ee > 0, ee, 1.0),
+                   0.0, 1.0)
     else:
         t = _box_segment_t(p0, e, obstacle.lo, obstacle.hi)
     nearest = p0 + t[:, None] * e
     return obstacle.distance(nearest), nearest, t
+
+
+def _clamp(x, lo, hi):
+    """``np.clip(x, lo, hi)`` for ``lo <= hi`` (two ufuncs, without clip's Python wrapper)."""
+    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _segment_bounds(p0: np.ndarray, p1: np.ndarray, obstacle, box=None) -> np.ndarray:
@@ -144,7 +149,7 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
     m, d = p0.shape
     with np.errstate(divide="ignore", invalid="ignore"):
         cross = np.concatenate([(lo - p0) / e, (hi - p0) / e], axis=1)      # (m, 2d)
-    cross = np.clip(np.where(np.isfinite(cross), cross, 0.0), 0.0, 1.0)
+    cross = _clamp(np.where(np.isfinite(cross), cross, 0.0), 0.0, 1.0)
     knots = np.sort(np.concatenate([np.zeros((m, 1)), cross, np.ones((m, 1))], axis=1))
     left, right = knots[:, :-1], knots[:, 1:]                               # (m, 2d+1)
     x_mid = p0[:, None] + (0.5 * (left + right))[..., None] * e[:, None]   # (m, 2d+1, d)
@@ -153,7 +158,7 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
     ee = np.where(outside, e[:, None] ** 2, 0.0).sum(axis=-1)
     ge = np.where(outside, (p0[:, None] - bound) * e[:, None], 0.0).sum(axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.clip(np.where(ee > 0, -ge / ee, left), left, right)
+        t = _clamp(np.where(ee > 0, -ge / ee, left), left, right)
     x = p0[:, None] + t[..., None] * e[:, None]
     gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
     best = np.argmin(np.einsum("mkd,mkd->mk", gap, gap), axis=1)
@@ -167,7 +172,7 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
         k1, k2 = np.triu_indices(2 * d, 1)
         with np.errstate(divide="ignore", invalid="ignore"):
             meet = (alpha[:, k1] - alpha[:, k2]) / (beta[:, k2] - beta[:, k1])
-        meet = np.clip(np.where(np.isfinite(meet), meet, 0.0), 0.0, 1.0)
+        meet = _clamp(np.where(np.isfinite(meet), meet, 0.0), 0.0, 1.0)
         cand = np.concatenate([np.zeros((len(reach), 1)), np.ones((len(reach), 1)), meet], axis=1)
         depth = np.min(alpha[:, None] + cand[..., None] * beta[:, None], axis=-1)
         t[reach] = cand[np.arange(len(reach)), np.argmax(depth, axis=1)]
@@ -247,7 +252,7 @@ def linearise(points: np.ndarray, obstacles, clearance: float, active: list[np.n
 
 def _normals(x: np.ndarray, ob) -> np.ndarray:
     """Unit vectors from the obstacle's nearest point towards ``x`` (0 at its centre/inside)."""
-    toward = x - ob.center if ob.shape == "sphere" else x - np.clip(x, ob.lo, ob.hi)
+    toward = x - ob.center if ob.shape == "sphere" else x - _clamp(x, ob.lo, ob.hi)
     length = np.linalg.norm(toward, axis=1)
     ok = length > 1e-12 * max(_size(ob), 1e-300)
     out = np.zeros_like(toward)
