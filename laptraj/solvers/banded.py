@@ -375,11 +375,15 @@ class ReducedLaplace:
             diag[-1] += edges[-1]
         diag[fixed] = 1.0
         self._dk = diag[:, None]
-        dk, ek, info = lapack.dpttrf(diag, np.where(joined, -inner, 0.0))
-        if info != 0:
-            raise SolverError("the Laplacian system is singular: the constraints do not fix "
-                              "the trajectory")
-        grounded_pivots(dk, ek, edges, fixed)
+        firsts, lasts = stretch_bounds(fixed)
+        if np.all(lasts - firsts + 1 >= GROUNDED_FROM):  # every pivot grounded: no dpttrf
+            dk, ek = np.ones(n), np.zeros(n - 1)
+        else:
+            dk, ek, info = lapack.dpttrf(diag, np.where(joined, -inner, 0.0))
+            if info != 0:
+                raise SolverError("the Laplacian system is singular: the constraints do not "
+                                  "fix the trajectory")
+        grounded_pivots(dk, ek, edges, fixed, (firsts, lasts))
         self._factors = (dk, ek)
 
     def _find_stretches(self, fixed) -> None:
@@ -697,7 +701,15 @@ RUN_LOOP = 64
 RESIDUAL_CHUNK = 16384
 
 
-def grounded_pivots(dk, ek, edges, fixed) -> None:
+def stretch_bounds(fixed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last sample of every run of free samples."""
+    free = ~fixed
+    firsts = np.flatnonzero(free & np.concatenate(([True], fixed[:-1])))
+    lasts = np.flatnonzero(free & np.concatenate((fixed[1:], [True])))
+    return firsts, lasts
+
+
+def grounded_pivots(dk, ek, edges, fixed, bounds=None) -> None:
     """Replace ``dpttrf``'s factors of ``K`` on the long stretches, in place.
 
     On a stretch of free samples ``f..l`` eliminated from the left, the pivot
@@ -708,22 +720,24 @@ def grounded_pivots(dk, ek, edges, fixed) -> None:
     starts the path). ``dpttrf`` forms the same pivot as ``w_{i-1,i} +
     w_{i,i+1} - w_{i-1,i}^2 / d_{i-1}``, a difference that cancels more as
     ``s_i`` shrinks along the stretch. The multipliers are ``-w_{i,i+1} / d_i``.
-    ``edges`` has n - 1 entries, or n on a loop (sample 0 constrained).
+    ``edges`` has n - 1 entries, or n on a loop (sample 0 constrained);
+    ``bounds``: the stretches' :func:`stretch_bounds`, when known.
     """
-    free = ~fixed
-    firsts = np.flatnonzero(free & np.concatenate(([True], fixed[:-1])))
-    lasts = np.flatnonzero(free & np.concatenate((fixed[1:], [True])))
+    firsts, lasts = stretch_bounds(fixed) if bounds is None else bounds
     long = lasts - firsts + 1 >= GROUNDED_FROM
     for f, last in zip(firsts[long].tolist(), lasts[long].tolist(), strict=True):
         # The edges to the right of f..last (on a loop, n edges: one after n - 1).
         stop = min(last + 1, len(edges))
-        pivots = np.zeros(last + 1 - f)
-        pivots[:stop - f] = edges[f:stop]
-        if f > 0:
-            resistance = np.cumsum(np.reciprocal(edges[f - 1:last]))
-            pivots += np.reciprocal(resistance, out=resistance)
-        dk[f:last + 1] = pivots
-        np.divide(edges[f:last], pivots[:-1], out=ek[f:last])
+        if f == 0:  # no constrained sample before the stretch (it ends at one: k >= 1)
+            dk[f:stop] = edges[f:stop]
+        else:
+            s = np.reciprocal(edges[f - 1:last])  # resistances in series...
+            np.cumsum(s, out=s)
+            np.reciprocal(s, out=s)  # ... their conductance s_i
+            np.add(edges[f:stop], s[:stop - f], out=dk[f:stop])
+            if stop <= last:  # the path's last sample: no edge to its right
+                dk[last] = s[-1]
+        np.divide(edges[f:last], dk[f:last], out=ek[f:last])
         np.negative(ek[f:last], out=ek[f:last])
 
 

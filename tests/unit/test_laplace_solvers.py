@@ -292,6 +292,15 @@ def test_reduced_solve_is_exact_without_refinement_on_long_stretches():
         system._banded.steps = 0
         result = system.solve(targets)
         assert relative(result[samples], exact, points[samples]) < 1e-11
+    # Short stretches (dpttrf's pivots) beside a long one (grounded pivots).
+    n = 12_000
+    indices = np.array([3, 9, 11_000])
+    points = points[:n]
+    targets = points[indices] + np.array([[0.5, -1.0, 0.2], [1.0, 0.3, -0.4], [-0.2, 0.8, 1.1]])
+    _, exact = exact_laplace(points, indices, targets, samples=np.arange(0, n, 7))
+    system = LaplaceSystem(points, indices, method="reduced", response=False)
+    system._banded.steps = 0
+    assert relative(system.solve(targets)[::7], exact, points[::7]) < 1e-12
 
 
 def test_reduced_solve_falls_back_where_it_is_not_accurate():
