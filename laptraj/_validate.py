@@ -106,8 +106,10 @@ def sample_indices(values, n: int, name: str) -> np.ndarray:
     index = np.asarray(values).ravel()
     if index.size == 0:
         return np.zeros(0, dtype=np.intp)
-    if not np.issubdtype(index.dtype, np.integer):
+    if index.dtype.kind not in "iu":  # np.issubdtype(dtype, np.integer), without its cost
         raise InputError(f"{name} indices must be integers, got dtype {index.dtype}")
+    if int(index.min()) >= 0 and int(index.max()) < n:  # the usual case: one copy
+        return index.astype(np.intp)
     bad = index[(index < -n) | (index >= n)]
     if bad.size:
         raise ConstraintError(
