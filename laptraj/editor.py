@@ -329,7 +329,8 @@ class Editor:
                              _reference_terms(np.asarray(self.reference)))
         free, system, terms = self._descent
         if similarity is not None:
-            scale = math.sqrt(abs(float(np.linalg.det(similarity[:-1]))))
+            (a, b), (c, e) = similarity[:2].tolist()  # 2-D: c R^T, whose determinant is c^2
+            scale = math.sqrt(abs(a * e - b * c))
             terms = dataclasses.replace(terms, tol=max(terms.tol * scale, _TINY))
         damping = warm_damping(self._damping)
         with one_blas_thread():  # the banded solves' tiny BLAS calls (see blas_threads)

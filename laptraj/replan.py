@@ -214,104 +214,17 @@ def plan_line(number: int, plan: np.ndarray, columns: Sequence[str],
 
     Numbers are the shortest text that reads back to the same float: the
     bytes of ``json.dumps(..., separators=(",", ":"))``, with the numbers
-    formatted in C (:func:`laptraj.io.text.write_rows`, by pyarrow when
+    formatted in C (:func:`laptraj.io.text.json_table`, by pyarrow when
     ``use_arrow`` is True or None and it is installed; the bytes are the
     same either way). A non-finite number is a ValueError, as for
     ``json.dumps(..., allow_nan=False)``.
     """
+    from laptraj.io.text import json_table
+
     head = json.dumps({"line": number, "hold_until": hold, "columns": list(columns)},
                       separators=(",", ":"))
     parts = [head[:-1]]
     if times is not None:
-        parts.append(',"t":' + _json_array(np.reshape(times, (-1, 1)), use_arrow, rows=False))
-    parts.append(',"points":' + _json_array(plan, use_arrow) + "}")
+        parts.append(',"t":' + json_table(np.reshape(times, (-1, 1)), False, use_arrow))
+    parts.append(',"points":' + json_table(plan, True, use_arrow) + "}")
     return "".join(parts)
-
-
-def _json_array(table: np.ndarray, use_arrow: bool | None, rows: bool = True) -> str:
-    """``json.dumps(table.tolist())`` (compact) for a float table (n, d): a list of
-    rows, or with ``rows=False`` (d == 1) a flat list."""
-    import io
-
-    from laptraj.io.text import arrow_available, arrow_wanted, write_rows
-
-    table = np.asarray(table, dtype=float)
-    if not np.all(np.isfinite(table)):
-        raise ValueError("Out of range float values are not JSON compliant")
-    if not table.size:
-        return "[" + ",".join(["[]"] * len(table) if rows else []) + "]"
-    n, d = table.shape
-    if use_arrow is None:
-        use_arrow = arrow_wanted(table.size, 0)
-    if use_arrow and arrow_available():  # every number in one C formatting pass
-        text = _plain_json(table, rows)
-        if text is not None:
-            return text
-        cells = _shortest_texts(table.ravel())
-        if not rows:
-            return "[" + ",".join(cells) + "]"
-        columns = (cells[c::d] for c in range(d))
-        return "[[" + "],[".join(map(",".join, zip(*columns, strict=True))) + "]]"
-    stream = io.BytesIO()
-    write_rows(stream, table, [True] * d, None, ",", use_arrow=False)
-    text = stream.getvalue()[:-1].decode("ascii")
-    return "[[" + text.replace("\n", "],[") + "]]" if rows else "[" + text.replace("\n", ",") + "]"
-
-
-_POINT, _EXPONENT = ord("."), ord("e")
-
-
-def _plain_json(table: np.ndarray, rows: bool) -> str | None:
-    """:func:`_json_array` of a finite table whose every number pyarrow writes as
-    ``repr`` does, or None when some may differ.
-
-    Inside repr's positional range (``1e-4 <= |v| < 1e16``), with a point in
-    every cell and no exponent, every cell pyarrow writes is ``digits.digits``,
-    which is repr's text (:func:`_shortest_texts`). Then the cells are joined
-    in pyarrow too (a row's with ``,``, the rows with ``],[``): no Python
-    string per number.
-    """
-    import pyarrow as pa
-    import pyarrow.compute as pc
-
-    magnitude = np.abs(table)
-    if not (magnitude.min() >= 1e-4 and magnitude.max() < 1e16):
-        return None
-    parts = table.T if rows else table.reshape(1, -1)
-    columns = [pc.cast(pa.array(part, type=pa.float64()), pa.string()) for part in parts]
-    for column in columns:
-        offsets = np.frombuffer(column.buffers()[1], np.int32, len(column) + 1)
-        data = np.frombuffer(column.buffers()[2], np.uint8, int(offsets[-1]))
-        if np.count_nonzero(data == _POINT) != len(column) or np.count_nonzero(
-                data == _EXPONENT):
-            return None
-    cells = pc.binary_join_element_wise(*columns, ",") if len(columns) > 1 else columns[0]
-    whole = pa.ListArray.from_arrays(pa.array([0, len(cells)], type=pa.int32()), cells)
-    body = pc.binary_join(whole, "],[" if rows else ",")[0].as_py()
-    return "[[" + body + "]]" if rows else "[" + body + "]"
-
-
-#: A positional decimal with digits on both sides of the point: where pyarrow's
-#: shortest form and ``repr`` agree inside repr's positional range.
-_PLAIN = "^-?[0-9]+\\.[0-9]+$"
-
-
-def _shortest_texts(values: np.ndarray) -> list[str]:
-    """``[repr(v) for v in values]``, formatted by pyarrow in C.
-
-    pyarrow's shortest digits are repr's (:func:`laptraj.io.text.arrow_strings`);
-    where its layout may differ (outside repr's positional range
-    ``1e-4 <= |v| < 1e16``, or not a plain ``digits.digits`` text: whole
-    numbers, exponents) the cell is repr's. One regular-expression pass
-    instead of arrow_strings' three: a plan line is short, the calls count.
-    """
-    import pyarrow as pa
-    import pyarrow.compute as pc
-
-    strings = pc.cast(pa.array(values, type=pa.float64()), pa.string())
-    plain = pc.match_substring_regex(strings, _PLAIN).to_numpy(zero_copy_only=False)
-    magnitude = np.abs(values)
-    cells = strings.to_pylist()
-    for i in np.flatnonzero(~(plain & (magnitude >= 1e-4) & (magnitude < 1e16))).tolist():
-        cells[i] = repr(float(values[i]))
-    return cells

@@ -172,6 +172,42 @@ def arrow_strings(values: np.ndarray):
     return pa.concat_arrays(pieces)
 
 
+def json_table(table: np.ndarray, rows: bool = True, use_arrow: bool | None = None) -> str:
+    """``json.dumps(table.tolist(), separators=(",", ":"))`` of a float table (n, k).
+
+    A list of rows, or with ``rows=False`` (k == 1) a flat list of the
+    numbers: the lines :func:`write_rows` writes (the canonical forms,
+    joined by ``,``), each row in brackets. ``use_arrow`` as for
+    :func:`write_rows`, but None takes pyarrow for any size when it is
+    installed (a replanning session's plans: a few thousand numbers each).
+    The bytes are the same either way. A non-finite number is a ValueError,
+    as for ``json.dumps(..., allow_nan=False)``.
+    """
+    import io
+
+    table = np.asarray(table, dtype=float)
+    if not np.all(np.isfinite(table)):
+        raise ValueError("Out of range float values are not JSON compliant")
+    if not table.size:
+        return "[" + ",".join(["[]"] * len(table) if rows else []) + "]"
+    arrow = (arrow_wanted(table.size, 0) if use_arrow is None else use_arrow) and \
+        arrow_available()
+    exact = [True] * table.shape[1]
+    if arrow:
+        import pyarrow as pa
+
+        sink = pa.BufferOutputStream()  # pyarrow's writer fills it without Python calls
+        write_rows(sink, table, exact, None, ",", use_arrow=True)
+        text = sink.getvalue().to_pybytes()[:-1]
+    else:
+        stream = io.BytesIO()
+        write_rows(stream, table, exact, None, ",", use_arrow=False)
+        text = stream.getvalue()[:-1]
+    if rows:
+        return "[[" + text.replace(b"\n", b"],[").decode("ascii") + "]]"
+    return "[" + text.replace(b"\n", b",").decode("ascii") + "]"
+
+
 #: Up to this many re-formatted cells are joined in between pyarrow's, not masked in.
 FEW_CELLS = 8
 
@@ -187,6 +223,17 @@ def _differs(values: np.ndarray) -> np.ndarray:
             inside &= values != np.trunc(values)
         agree |= inside
     return ~agree
+
+
+def _agrees(values: np.ndarray) -> bool:
+    """Whether pyarrow's text of every value is ``repr``'s (``not _differs(values).any()``),
+    in a few passes when every magnitude lies in one band (an edit's coordinates)."""
+    magnitude = np.abs(values)
+    smallest, largest = float(magnitude.min()), float(magnitude.max())
+    for low, high, fractional in agreeing_bands():
+        if (smallest > low if low == 0.0 else smallest >= low) and largest < high:
+            return not fractional or not np.any(values == np.trunc(values))
+    return not _differs(values).any()
 
 
 #: Magnitude bands where pyarrow's layout may equal ``repr``'s, with probes of each:
@@ -251,9 +298,13 @@ def _arrow_rows(stream: IO[bytes], table: np.ndarray, sep: str) -> None:
     options = pcsv.WriteOptions(include_header=False, quoting_style="none", delimiter=sep)
     if len(table) < CHUNK_ROWS:  # small: threads cost more than they save
         n = len(table)
-        cells = arrow_strings(table.T.ravel())  # every column in one pass, column after column
-        strings = [cells.slice(j * n, n) for j in range(len(names))]
-        pcsv.write_csv(pa.table(strings, names=names), stream, options)
+        values = table.T.ravel()  # every column in one pass, column after column
+        if _agrees(values):  # pyarrow's text is the canonical one: the writer formats
+            columns = [pa.array(values[j * n:(j + 1) * n]) for j in range(len(names))]
+        else:
+            cells = arrow_strings(values)
+            columns = [cells.slice(j * n, n) for j in range(len(names))]
+        pcsv.write_csv(pa.table(columns, names=names), stream, options)
         return
     with ThreadPoolExecutor(max_workers=2) as pool:  # pyarrow releases the GIL
         for i in range(0, len(table), ARROW_CHUNK_ROWS):

@@ -290,26 +290,32 @@ def test_plan_lines_are_json_dumps_bytes(use_arrow):
 
 
 def test_plain_plan_lines_are_json_dumps_bytes():
-    # Plans of ordinary numbers take the buffer path (pyarrow's cells with the
-    # separators inserted in place); its bytes are json.dumps's, rows and the
-    # flat time list alike, and a number outside repr's positional layout
-    # (a whole number, an exponent) sends the table back to the cell path.
+    # Plans of ordinary numbers take the float-column path (pyarrow's CSV writer
+    # formats them, no string column); a number whose layout differs from repr's
+    # (a whole number, an exponent below 1e-4, -0.0) sends the table to the string
+    # cells re-formatted by repr. Both give json.dumps's bytes, rows and the flat time
+    # list alike.
     pytest.importorskip("pyarrow")
-    from laptraj.replan import _plain_json, plan_line
+    from laptraj.io.text import _differs, json_table
+    from laptraj.replan import plan_line
 
     rng = np.random.default_rng(11)
     for d in (1, 2, 3):
         for n in (1, 2, 3, 57):
             plan = rng.normal(scale=30.0, size=(n, d)) + 0.5
+            assert not _differs(plan.ravel()).any()  # the float-column path
             times = np.cumsum(rng.random(n) + 0.01)
-            assert _plain_json(plan, True) == json.dumps(plan.tolist(), separators=(",", ":"))
+            assert json_table(plan, True, True) == json.dumps(plan.tolist(),
+                                                              separators=(",", ":"))
             record = {"line": 3, "hold_until": None, "columns": list("xyz"[:d]),
                       "t": times.tolist(), "points": plan.tolist()}
             expected = json.dumps(record, allow_nan=False, separators=(",", ":"))
             assert plan_line(3, plan, "xyz"[:d], None, times, use_arrow=True) == expected
-    for odd in (2.0, 1e-5, 1e16, -0.0):
+    # 1e16: scientific in both layouts (the float-column path), the others repr's cells
+    for odd, cells in ((2.0, True), (1e-5, True), (1e16, False), (-0.0, True)):
         plan = np.array([[1.5, odd], [0.25, -3.75]])
-        assert _plain_json(plan, True) is None
+        assert bool(_differs(plan.ravel()).any()) is cells
+        assert json_table(plan, True, True) == json.dumps(plan.tolist(), separators=(",", ":"))
         assert plan_line(1, plan, "xy", None, use_arrow=True) == json.dumps(
             {"line": 1, "hold_until": None, "columns": ["x", "y"], "points": plan.tolist()},
             separators=(",", ":"))

@@ -189,3 +189,26 @@ def test_unusual_small_bodies_leave_the_cast_and_read_as_before(body):
         except InputError as exc:
             results.append(str(exc))
     assert results[0] == results[1]
+
+
+def test_one_band_tables_written_as_float_columns_give_repr():
+    """Tables whose every magnitude lies in one agreeing band go to pyarrow's CSV writer as
+    float columns (no string cast of their own); its text is repr's, in every band, and a
+    table that leaves its band (a whole number, a magnitude outside) is still repr's."""
+    pytest.importorskip("pyarrow")
+    rng = np.random.default_rng(17)
+    for low, high, fractional in text.agreeing_bands():
+        top = min(high, 1e300)
+        bottom = max(low, 1e-300)
+        exponents = rng.uniform(np.log10(bottom), np.log10(top), size=(300, 3))
+        table = np.clip(10.0**exponents * (1.0 + 1e-9), bottom, np.nextafter(top, 0.0))
+        table *= rng.choice([1.0, -1.0], size=table.shape)
+        if fractional:
+            table[np.trunc(table) == table] += 0.5
+        assert text._agrees(table.T.ravel())
+        assert _written(table, True) == _expected(table)
+        for odd in (0.0, 2.0, 1e-320, 3e20):
+            mixed = table.copy()
+            mixed[7, 1] = odd
+            assert text._agrees(mixed.T.ravel()) == (not text._differs(mixed.T.ravel()).any())
+            assert _written(mixed, True) == _expected(mixed)
