@@ -8,8 +8,10 @@ spin between calls: measured on relaxed ARAP at n = 1e5 (2 cores, shared),
 and 4.2 s on one thread (n = 12 502: 8x less CPU), with identical results;
 numpy's own OpenBLAS does the same for the dot products of long vectors.
 :func:`one_blas_thread` sets every loaded OpenBLAS (numpy's and scipy's)
-to one thread for the duration of a block and restores the previous count.
-Other BLAS libraries, or platforms without ``/proc/self/maps``, are left
+to one thread for the duration of a block and restores the previous count;
+the libraries are looked up again whenever a module was imported since the
+last look (scipy's OpenBLAS loads with ``scipy.linalg``'s wrappers, after
+numpy's). Other BLAS libraries, or platforms without ``/proc/self/maps``, are left
 as they are.
 """
 
@@ -17,7 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
-import functools
+import sys
 from collections.abc import Iterator
 
 #: How OpenBLAS builds name their thread controls: prefix + get/set + suffix
@@ -27,9 +29,19 @@ _NAMES = tuple((prefix, suffix) for prefix in ("scipy_openblas_", "openblas_")
                for suffix in ("", "64_"))
 
 
-@functools.cache
+#: ``[len(sys.modules) at the last look, its controls]``: reading
+#: ``/proc/self/maps`` takes about a millisecond, a length check nothing.
+_FOUND: list = [-1, ()]
+
+
 def _controls() -> tuple[tuple, ...]:
     """``(get, set)`` ctypes functions of every loaded OpenBLAS."""
+    if _FOUND[0] != len(sys.modules):
+        _FOUND[:] = [len(sys.modules), _look_up()]
+    return _FOUND[1]
+
+
+def _look_up() -> tuple[tuple, ...]:
     try:
         with open("/proc/self/maps") as maps:
             paths = {line.split()[-1] for line in maps if "openblas" in line.lower()}

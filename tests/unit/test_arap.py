@@ -787,6 +787,22 @@ def test_one_blas_thread_sets_and_restores_openblas():
             set_threads(threads)
 
 
+def test_an_openblas_loaded_after_the_first_look_is_found(monkeypatch):
+    """The controls are looked up again once a module was imported since the last look."""
+    import sys
+
+    from laptraj.solvers import blas_threads
+
+    monkeypatch.setattr(blas_threads, "_FOUND", [-1, ()])
+    looks = []
+    monkeypatch.setattr(blas_threads, "_look_up", lambda: looks.append(1) or (len(looks),))
+    assert blas_threads._controls() == (1,)
+    assert blas_threads._controls() == (1,)  # nothing imported: no second look
+    monkeypatch.setitem(sys.modules, "laptraj_test_stand_in_module", object())
+    assert blas_threads._controls() == (2,)
+    assert len(looks) == 2
+
+
 @pytest.mark.parametrize("signed", [False, True])
 @pytest.mark.parametrize("second_order", [False, True])
 def test_planar_system_is_the_edge_assembly(second_order, signed):
