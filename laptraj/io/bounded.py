@@ -56,6 +56,26 @@ def parse_size(text: str) -> int:
     return value
 
 
+def read_capped(stream: IO[bytes], source: str) -> bytes:
+    """The whole of a binary input that is not a regular file (stdin, a FIFO, a device).
+
+    Read in chunks and refused with one error past :data:`limits.max_bytes`:
+    ``/dev/zero`` or ``/dev/urandom`` given as ``--format npy`` (or ``parquet``)
+    would otherwise be read until memory runs out. A regular file is bounded by its
+    size and left to its format's reader.
+    """
+    chunks: list[bytes] = []
+    total = 0
+    while chunk := stream.read(CHUNK):
+        total += len(chunk)
+        if total > limits.max_bytes:
+            raise InputError(f"{source}: larger than {limits.max_bytes} bytes, the limit for "
+                             "inputs that are not regular files (raise it with laptraj "
+                             "--max-input-size SIZE)")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
 class BoundedReader(io.RawIOBase):
     """A binary input stream that enforces :data:`limits` while it is read."""
 

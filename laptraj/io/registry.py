@@ -364,7 +364,21 @@ def load(stream: IO[bytes] | IO[str], source: str, fmt: str | None = None,
         from laptraj.io.bounded import BoundedReader
 
         binary = BoundedReader(binary, source)  # type: ignore[assignment]
+    elif not _regular(binary):  # stdin, a FIFO, a device: read within the size cap
+        from laptraj.io.bounded import read_capped
+
+        binary = io.BytesIO(read_capped(binary, source))
     return chosen.read(binary, source, options)
+
+
+def _regular(stream: IO[bytes]) -> bool:
+    """Whether a stream reads a regular file (or memory): bounded by its size."""
+    import stat
+
+    try:
+        return stat.S_ISREG(os.fstat(stream.fileno()).st_mode)
+    except (AttributeError, OSError, ValueError):  # no descriptor: an in-memory stream
+        return True
 
 
 def _peek(stream: IO[bytes]) -> bytes:
