@@ -15,12 +15,13 @@ Pickled (object) arrays are never loaded (``allow_pickle`` stays off).
 from __future__ import annotations
 
 import io
+import math
 import zipfile
 from typing import IO
 
 import numpy as np
 
-from laptraj.errors import InputError
+from laptraj.errors import InputError, excerpt
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.trajectory import TIME_COLUMNS, Trajectory
 
@@ -30,8 +31,19 @@ _LAYOUT_POINTS, _LAYOUT_COLUMNS = "points", "columns"
 def _load(data: bytes, source: str):
     if not data:
         raise InputError(f"{source}: the file is empty")
+    if data.startswith(b"\x93NUMPY"):
+        _check_size(io.BytesIO(data), len(data), source, "")
     try:
-        return np.load(io.BytesIO(data), allow_pickle=False)
+        loaded = np.load(io.BytesIO(data), allow_pickle=False)
+        if not isinstance(loaded, np.ndarray):
+            for info in loaded.zip.infolist():
+                if info.filename.endswith(".npy"):
+                    with loaded.zip.open(info) as member:
+                        _check_size(member, info.file_size, source,
+                                    f"{info.filename.removesuffix('.npy')!r}: ")
+        return loaded
+    except InputError:
+        raise
     except ValueError as exc:
         text = str(exc)
         if "allow_pickle" in text or "pickle" in text.lower():
@@ -41,6 +53,34 @@ def _load(data: bytes, source: str):
             from None
     except (OSError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(f"{source}: not a readable NumPy file ({exc})") from None
+
+
+def _check_size(stream: IO[bytes], size: int, source: str, what: str) -> None:
+    """Refuse an array whose header promises more data than the file holds.
+
+    A truncated file, or a forged header: numpy allocates the array before it
+    reads the data (1.46 TiB for a 1 kB file whose header says shape (1e11, 2)).
+    ``size``: the bytes of the file or archive member that ``stream`` reads.
+    """
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(stream)
+        if version not in ((1, 0), (2, 0)):
+            return  # numpy's own reader decides
+        read_header = fmt.read_array_header_1_0 if version == (1, 0) else \
+            fmt.read_array_header_2_0
+        shape, _, dtype = read_header(stream)
+    except (ValueError, EOFError) as exc:
+        raise InputError(f"{source}: {what}not a readable NumPy file: "
+                         f"{excerpt(str(exc) or 'a short header', 80)}") from None
+    if dtype.hasobject:
+        return  # refused on loading (allow_pickle stays off)
+    need = math.prod(shape) * dtype.itemsize
+    have = size - stream.tell()
+    if need > have:
+        raise InputError(f"{source}: {what}not a readable NumPy file: truncated: the header "
+                         f"gives shape {shape} "
+                         f"({need} bytes of data), the file holds {max(have, 0)}")
 
 
 def _numbers(array: np.ndarray, source: str, what: str) -> np.ndarray:

@@ -1,9 +1,13 @@
-"""A binary input that is not a regular file (a pipe, a device) is read within the size cap.
+"""Binary inputs read within bounds: one error, never a MemoryError.
 
-``laptraj edit /dev/zero --format npy`` read until memory ran out (a MemoryError
-traceback); now the input is refused with one error once it passes
-``--max-input-size`` (1 GiB by default), while a regular file is left to its
-format's reader and a pipe within the cap reads as before.
+- A NumPy or Parquet input that is not a regular file (a pipe, a device) is read
+  within the size cap: ``laptraj edit /dev/zero --format npy`` read until memory
+  ran out; now it is refused once it passes ``--max-input-size`` (1 GiB by
+  default), while a regular file is left to its format's reader and a pipe
+  within the cap reads as before.
+- An ``.npy`` (or ``.npz`` member) whose header promises more data than the file
+  holds is refused before numpy allocates the array (a 1 kB file claiming shape
+  (1e11, 2) was a 1.46 TiB allocation and a MemoryError traceback).
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import contextlib
 import io
 import os
 import threading
+import zipfile
 
 import numpy as np
 import pytest
@@ -70,3 +75,41 @@ def test_a_regular_file_is_not_held_to_the_cap(monkeypatch, tmp_path):
     (tmp_path / "a.npy").write_bytes(_npy(1000))
     with open(tmp_path / "a.npy", "rb") as stream:
         assert registry.load(stream, "a.npy", "npy").trajectory.n == 1000
+
+
+def _forged(shape, payload: bytes) -> bytes:
+    """An .npy whose header claims ``shape`` (float64) over ``payload``."""
+    out = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        out, {"descr": "<f8", "fortran_order": False, "shape": shape})
+    return out.getvalue() + payload
+
+
+def _load(data: bytes):
+    return registry.load(io.BytesIO(data), "a.npy", "npy")
+
+
+def test_a_forged_shape_is_refused_before_anything_is_allocated():
+    with pytest.raises(InputError) as caught:
+        _load(_forged((10**11, 2), b"\0" * 1000))  # numpy would allocate 1.46 TiB
+    assert str(caught.value) == ("a.npy: not a readable NumPy file: truncated: the header "
+                                 "gives shape (100000000000, 2) (1600000000000 bytes of "
+                                 "data), the file holds 1000")
+
+
+def test_a_truncated_npy_and_an_npz_member_name_what_is_missing():
+    whole = _npy(50)
+    with pytest.raises(InputError) as caught:
+        _load(whole[:-8])
+    assert str(caught.value) == ("a.npy: not a readable NumPy file: truncated: the header "
+                                 "gives shape (50, 2) (800 bytes of data), the file holds 792")
+    archive = io.BytesIO()
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("x.npy", _forged((10**11,), b"\0" * 80))
+        z.writestr("y.npy", _forged((10,), b"\0" * 80))
+    with pytest.raises(InputError) as caught:
+        registry.load(io.BytesIO(archive.getvalue()), "a.npz", "npz")
+    assert str(caught.value) == ("a.npz: 'x': not a readable NumPy file: truncated: the "
+                                 "header gives shape (100000000000,) (800000000000 bytes of "
+                                 "data), the file holds 80")
+    assert _load(whole).trajectory.n == 50  # the whole file reads
