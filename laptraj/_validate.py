@@ -136,6 +136,18 @@ def check_fixed(fixed, n: int) -> np.ndarray:
     return unique_sorted(sample_indices(fixed, n, "`fixed`"))
 
 
+def real_array(value, name: str, copy: bool = False) -> np.ndarray:
+    """``value`` as a float array; text, objects or complex numbers are an InputError
+    (a cast would raise a bare ValueError or TypeError, or drop an imaginary part)."""
+    if getattr(getattr(value, "dtype", None), "kind", "") == "c":
+        raise InputError(f"{name} must hold real numbers, got dtype {value.dtype}")
+    try:
+        return np.array(value, dtype=float) if copy else np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must hold real numbers ({str(exc).splitlines()[0][:80]})") \
+            from None
+
+
 def check_points(value, name: str = "points", *, min_samples: int = 0,
                  copy: bool = False, finite: bool = True) -> np.ndarray:
     """``value`` as a float array of shape ``(n, d)``, ``n >= min_samples``, ``d >= 1``,
@@ -146,7 +158,7 @@ def check_points(value, name: str = "points", *, min_samples: int = 0,
     leaves the values to a caller that checks them later (the closed-form
     Laplacian solve checks its result, which is finite exactly when the input is).
     """
-    array = np.array(value, dtype=float) if copy else np.asarray(value, dtype=float)
+    array = real_array(value, f"`{name}`", copy)
     no_columns = array.ndim == 2 and array.shape[1] < 1
     if array.ndim != 2 or no_columns or len(array) < min_samples:
         need = f", n >= {min_samples}" if min_samples else ""
@@ -174,7 +186,7 @@ def check_like(value: np.ndarray, like: np.ndarray, name: str, like_name: str) -
 
 def check_targets(targets, k: int, d: int) -> np.ndarray:
     """Target positions ``(k, d)`` as a finite float array."""
-    targets = np.asarray(targets, dtype=float)
+    targets = real_array(targets, "targets")
     if targets.shape != (k, d):
         raise InputError(f"Expected targets with shape ({k}, {d}), got shape {targets.shape}")
     if not np.all(np.isfinite(targets)):

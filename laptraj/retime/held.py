@@ -96,7 +96,10 @@ def _executed(points: np.ndarray, times, hold: int, recorded: np.ndarray):
     n = len(points)
     if times is None:
         raise InputError("retiming with a hold needs the time column of the executed motion")
-    if not 0 <= hold <= n - 2:
+    if hold < 0:
+        raise InputError(f"a hold until sample {hold} is out of range for {n} samples "
+                         f"(valid: 0..{n - 2}, leaving a sample to time)")
+    if hold > n - 2:
         raise InputError(f"a hold until sample {hold} leaves nothing to time ({n} samples)")
     states = recorded_states(times, recorded)
     return quintic_spline(times, recorded, *states), float(times[hold]), states[1]
