@@ -72,7 +72,7 @@ def parse_stage_list(text: str) -> list[str]:
 def build_pipeline(
     config: Mapping[str, Any] | None = None,
     *,
-    stages: Sequence[str] | None = None,
+    stages: Sequence[str] | str | None = None,
     overrides: Mapping[str, Mapping[str, Any]] | None = None,
     append: str | None = None,
 ) -> Pipeline:
@@ -82,8 +82,9 @@ def build_pipeline(
     ----------
     config : mapping, optional
         As read by :func:`read_config` (or built in code).
-    stages : sequence of str, optional
-        Stage names; override the config's ``stages``.
+    stages : sequence of str, or str, optional
+        Stage names (or one comma-separated text, ``"align,laplace"``);
+        override the config's ``stages``.
     overrides : mapping, optional
         ``{stage: {param: value}}`` from the command line; win over the config.
     append : str, optional
@@ -99,7 +100,10 @@ def build_pipeline(
                 f"{where}: unknown key {key!r} "
                 f"(expected 'stages' or a stage name: {', '.join(sorted(STAGES))})"
             )
-    names = list(stages) if stages is not None else _config_stages(config, where)
+    if isinstance(stages, str):
+        names = parse_stage_list(stages)
+    else:
+        names = list(stages) if stages is not None else _config_stages(config, where)
     if append is not None and append not in names:
         names.append(append)
     _check_stage_list(names, source)
@@ -337,7 +341,7 @@ def edit(
     indices,
     targets,
     *,
-    stages: Sequence[str] = DEFAULT_STAGES,
+    stages: Sequence[str] | str = DEFAULT_STAGES,
     params: Mapping[str, Mapping[str, Any]] | None = None,
     constraint_weights=None,
     times=None,
@@ -351,8 +355,9 @@ def edit(
     indices : array-like of int, shape (k,)
         Constrained samples (negative values count from the end).
     targets : array-like, shape (k, d)
-    stages : sequence of str
-        Stage names, default ``("align", "laplace", "arap")``.
+    stages : sequence of str, or str
+        Stage names, default ``("align", "laplace", "arap")``; or one
+        comma-separated text (``"align,laplace"``).
     params : mapping, optional
         ``{stage: {param: value}}``.
     constraint_weights : array-like, shape (k,), optional

@@ -128,7 +128,11 @@ class Session:
         targets = self.targets.copy()
         moved: dict[str, int] = {}
         for key, value in given.items():
-            sample = moved[key] = self._sample(key)
+            sample = self._sample(key)
+            twin = next((k for k, other in moved.items() if other == sample), None)
+            if twin is not None:
+                raise ConstraintError(f"targets: {twin!r} and {key!r} both name sample {sample}")
+            moved[key] = sample
             where = f"targets[{key!r}]"
             if (not isinstance(value, list) or len(value) != self.d
                     or not all(_is_number(v) for v in value)):
@@ -189,8 +193,20 @@ def _refuse(token: str) -> Any:
     raise InputError(f"{token} is not a JSON number")
 
 
+def _object(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are distinct (JSON itself keeps the last of repeated keys)."""
+    found = dict(pairs)
+    if len(found) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise InputError(f"key {excerpt(key)} is given twice")
+            seen.add(key)
+    return found
+
+
 #: One decoder for every line (``json.loads`` with an option builds a new one per call).
-_DECODER = json.JSONDecoder(parse_constant=_refuse)
+_DECODER = json.JSONDecoder(parse_constant=_refuse, object_pairs_hook=_object)
 
 
 def parse_update(line: str) -> Any:

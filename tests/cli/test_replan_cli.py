@@ -223,6 +223,9 @@ def test_plot_draws_the_executed_part(tmp_path):
     ('{"hold_until": "%s"}' % ("a" * 100000), "expected a sample index or null"),
     ('{"targets": {"0": [5, 5]}, "hold_until": 20}', "sample 0 is held"),
     ('{"hold_until_time": 1e9}', "after the last sample's time"),
+    ('{"targets": {"-1": [11, 1], "-1": [12, 1]}}', "key '-1' is given twice"),
+    ('{"targets": {"-1": [11, 1], "39": [12, 1]}}', "'-1' and '39' both name sample 39"),
+    ('{"targets": {"end": [11, 1], "-1": [12, 1]}}', "'end' and '-1' both name sample 39"),
 ])
 def test_session_survives_hostile_updates(tmp_path, line, message):
     _write_inputs(tmp_path)

@@ -193,3 +193,14 @@ def test_edit_command_refuses_unsupported_kinds_in_one_error_line(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("Error: ")
     assert "c.yaml:4: obstacles[0]: stage 'shear' does not support obstacle" in lines[0]
     assert not (tmp_path / "out.csv").exists()
+
+
+@pytest.mark.parametrize("given, unit", [
+    ("[1e308, 1e308]", [0.5 ** 0.5, 0.5 ** 0.5]),  # the squares overflow
+    ("[1e-300, 0]", [1.0, 0.0]),  # the squares underflow
+    ("[5e-324, -5e-324]", [0.5 ** 0.5, -(0.5 ** 0.5)]),
+])
+def test_directions_of_extreme_magnitude_are_directions(given, unit):
+    s = resolve(load(f"constraints:\n- {{index: 1, direction: {given}}}\n"), traj())
+    (direction,) = s.directions
+    np.testing.assert_allclose(direction.unit, unit, rtol=1e-15)

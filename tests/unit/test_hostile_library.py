@@ -54,3 +54,13 @@ def test_a_negative_hold_is_out_of_range():
         laptraj.retime(P, times, hold_until=-3)
     assert str(caught.value) == ("a hold until sample -3 is out of range for 12 samples "
                                  "(valid: 0..10, leaving a sample to time)")
+
+
+def test_a_stage_list_as_one_text_is_split_at_commas():
+    """``stages="align,laplace"`` runs those two stages (it was split into letters)."""
+    as_text = laptraj.edit(P, [0, -1], [[0.0, 0.0], [10.0, 2.0]], stages="align, laplace")
+    as_list = laptraj.edit(P, [0, -1], [[0.0, 0.0], [10.0, 2.0]], stages=["align", "laplace"])
+    np.testing.assert_array_equal(as_text.points, as_list.points)
+    with pytest.raises(InputError) as caught:
+        laptraj.edit(P, [0], [[0.0, 0.0]], stages="foo")
+    assert str(caught.value).startswith("pipeline: unknown stage 'foo' (expected one of ")

@@ -73,3 +73,23 @@ def test_conflicting_orientations():
     with pytest.raises(ConstraintError, match=r"both constrain the orientation of sample 0"):
         compile_("constraints:\n  - index: 0\n    orientation: keep\n"
                  "  - index: start\n    rotate: {axis: [1, 0, 0], angle: 0.1}\n")
+
+
+@pytest.mark.parametrize("axis, angle, same_as", [
+    ("[0, 0, 1e-300]", "0.5", [0, 0, 0.5]),  # the axis' squares underflow
+    ("[0, 1e308, 1e308]", "0.5", [0, 0.5 * 0.5 ** 0.5, 0.5 * 0.5 ** 0.5]),  # they overflow
+    ("[0, 0, 1]", "6.783185307179586", [0, 0, 0.5]),  # 2 pi + 0.5: the same rotation
+])
+def test_rotations_of_extreme_axes_and_angles(axis, angle, same_as):
+    _, system = compile_(f"constraints:\n  - index: 1\n    rotate: {{axis: {axis}, "
+                         f"angle: {angle}}}\n")
+    _, targets = orientation_constraints(system)
+    assert ori.angle_between(targets[0], ori.exp(same_as)) < 1e-14
+
+
+def test_a_huge_angle_is_a_unit_rotation():
+    _, system = compile_("constraints:\n  - index: 1\n    rotate: {axis: [0, 0, 1], "
+                         "angle: 1e300}\n")
+    _, targets = orientation_constraints(system)
+    assert np.all(np.isfinite(targets)) and np.linalg.norm(targets[0]) == pytest.approx(1.0)
+    assert targets[0][:2].tolist() == [0.0, 0.0]  # about z

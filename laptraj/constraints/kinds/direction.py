@@ -6,7 +6,6 @@ sample of a closed path, ``p[0] - p[n-1]``).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from laptraj.constraints import values
@@ -17,8 +16,7 @@ from laptraj.errors import ConstraintError, InputError
 
 def _read(entry: dict[str, Any], where: str) -> tuple[float, ...]:
     u = values.vector(entry["direction"], f"{where}: direction")
-    norm = math.sqrt(sum(v * v for v in u))
-    if not norm > 0 or not math.isfinite(norm):
+    if not any(u):  # compared, not normed: 1e-300 or 1e308 components are a direction
         raise InputError(f"{where}: direction must not be the zero vector, got {list(u)!r}")
     return u
 

@@ -39,9 +39,14 @@ def _read(entry: dict[str, Any], where: str) -> tuple[str, Any]:
         if len(axis) != 3:
             raise InputError(f"{where}: rotate: axis must have 3 components, got {len(axis)}")
         norm = math.sqrt(sum(a * a for a in axis))
+        largest = max(abs(a) for a in axis)
+        if largest and not 0 < norm < math.inf:  # squares under- or overflowed
+            norm = largest * math.sqrt(sum((a / largest) ** 2 for a in axis))
         if not norm > 0:
             raise InputError(f"{where}: rotate: axis must not be the zero vector")
         angle = values.number(spec["angle"], f"{where}: rotate: angle")
+        if abs(angle) > math.tau:  # the same rotation; 1e300 rad would overflow below
+            angle = math.remainder(angle, math.tau)
         return "rotate", tuple(angle * a / norm for a in axis)
     value = entry["orientation"]
     if value == "keep":
