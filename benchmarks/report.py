@@ -52,7 +52,8 @@ def text_report(sections: Iterable[Section], header: str) -> str:
     sections = list(sections)
     parts = [header] + [text_table(s) for s in sections]
     targets = [t for s in sections for t in s.targets]
-    counts = {k: sum(t.passed is v for t in targets)
+    results = [None if t.passed is None else bool(t.passed) for t in targets]  # numpy's bool too
+    counts = {k: sum(r is v for r in results)
               for k, v in (("PASS", True), ("FAIL", False), ("n/a", None))}
     parts.append(RULE)
     parts.append("targets: " + ", ".join(f"{v} {k}" for k, v in counts.items()))

@@ -318,3 +318,13 @@ def test_io_batch_code_before_from_the_history(tmp_path, monkeypatch):
     monkeypatch.setattr(io_bench, "BEFORE_COMMIT", "0" * 40)
     root, why = io_bench._checkout_before(str(tmp_path / "missing"))
     assert root is None and why.startswith("repository history unavailable (")
+
+
+def test_the_report_counts_numpy_booleans_as_results():
+    from benchmarks.common import Section, Target
+    from benchmarks.report import text_report
+
+    section = Section("s", "title", targets=[
+        Target("a", "< 1", "0.5", True), Target("b", "< 1", "0.5", np.bool_(True)),
+        Target("c", "< 1", "2", np.bool_(False)), Target("d", "< 1", "-", None)])
+    assert text_report([section], "header").splitlines()[-1] == "targets: 2 PASS, 1 FAIL, 1 n/a"
