@@ -399,11 +399,16 @@ def test_two_samples_use_the_banded_solve():
     np.testing.assert_allclose(system.solve([[3.0]]), [[2.0], [3.0]])
 
 
-@pytest.mark.parametrize("ends", ["keep", "free"])
-@pytest.mark.parametrize(("n", "knots"), [
+TINY_CASES = [
     (3, [1]), (3, [0, 2]), (7, [0, 1, 2, 3, 4, 5, 6]), (40, [5, 6, 30]), (40, [0, 39]),
     (1000, [17]), (1000, [0, 1, 500, 998, 999]), (20_000, [3, 90, 91, 5000, 12000, 15000,
                                                          19990, 19999]),
+]
+
+
+@pytest.mark.parametrize(("n", "knots", "ends"), [
+    (n, knots, ends) for ends in ("keep", "free") for n, knots in TINY_CASES
+    if ends == "keep" or len(knots) >= 2  # ends 'free' needs two constraints
 ], ids=lambda v: str(v)[:12])
 def test_tiny_closed_form_matches_the_numpy_one_and_the_exact_optimum(n, knots, ends):
     # The Python-number set-up of a few hard knots against the numpy closed form
@@ -411,8 +416,6 @@ def test_tiny_closed_form_matches_the_numpy_one_and_the_exact_optimum(n, knots, 
     from laptraj.solvers.laplace import TINY_KNOTS, TinyClosedForm, closed_form
 
     knots = np.array(knots)
-    if ends == "free" and len(knots) < 2:
-        pytest.skip("ends 'free' needs two constraints")
     assert len(knots) <= TINY_KNOTS and isinstance(closed_form(n, knots, None, ends),
                                                    TinyClosedForm)
     rng = np.random.default_rng(n + len(knots))
