@@ -420,9 +420,16 @@ class ReducedLaplace:
         self.hasl, self.hasr = hasl, hasr
         self.tl, self.tr = self.left[hasl], self.right[hasr]
 
-    def _knot_band(self):
-        """``S = I + M M^T`` in upper band storage ``(3, k)``, its diagonal; sets ``G``."""
-        indices, k, first = self.indices, self.k, self.first
+    def _stretch_terms(self):
+        """The stretches' terms of ``S = I + M M^T`` and ``G = L_KK - M L_FC``.
+
+        Knot ``tr`` ends a stretch on its right, ``tl`` starts one on its
+        left; ``(bl_, br_)`` are the two ends of a stretch between knots.
+        Returns the knots, ``S``'s terms (at ``tl``, at ``tr``, between
+        ``bl_`` and ``br_``, symmetric) and ``G``'s (at ``tl``, at ``tr``,
+        ``G[br_, bl_]``, ``G[bl_, br_]``).
+        """
+        indices, first = self.indices, self.first
         ak, bk = self.a[indices], self.b[indices]
         ww = np.add.reduceat(self.W * self.W, first)
         uu = np.add.reduceat(self.U * self.U, first)
@@ -430,21 +437,35 @@ class ReducedLaplace:
         hasl, hasr, tl, tr = self.hasl, self.hasr, self.tl, self.tr
         both = hasl & hasr
         bl_, br_ = self.left[both], self.right[both]
+        s_terms = (bk[tl] ** 2 * ww[hasl], ak[tr] ** 2 * uu[hasr],
+                   bk[bl_] * ak[br_] * wu_cross[both])
+        g_terms = (-(bk[tl] * self.af[hasl] * self.wf[hasl]),
+                   -(ak[tr] * self.bl[hasr] * self.ul[hasr]),
+                   -(ak[br_] * self.af[both] * self.uf[both]),
+                   -(bk[bl_] * self.bl[both] * self.wl[both]))
+        return (tl, tr, bl_, br_), s_terms, g_terms
+
+    def _knot_band(self):
+        """``S = I + M M^T`` in upper band storage ``(3, k)``, its diagonal; sets ``G``."""
+        indices, k = self.indices, self.k
+        ak, bk = self.a[indices], self.b[indices]
+        (tl, tr, bl_, br_), (s_left, s_right, s_cross), g_terms = self._stretch_terms()
         # S = I + M M^T (tridiagonal), in upper band storage.
         s_diag = np.ones(k)
-        s_diag[tr] += ak[tr] ** 2 * uu[hasr]
-        s_diag[tl] += bk[tl] ** 2 * ww[hasl]
+        s_diag[tr] += s_right
+        s_diag[tl] += s_left
         s_off = np.zeros(k)  # s_off[t] = S[t-1, t]
-        s_off[br_] = bk[bl_] * ak[br_] * wu_cross[both]
+        s_off[br_] = s_cross
         # G = L_KK - M L_FC (tridiagonal): g_lo[t] = G[t, t-1], g_up[t] = G[t, t+1].
         g_diag, g_lo, g_up = np.ones(k), np.zeros(k), np.zeros(k)
         adjacent = np.diff(indices) == 1
         g_up[:-1][adjacent] -= bk[:-1][adjacent]
         g_lo[1:][adjacent] -= ak[1:][adjacent]
-        g_diag[tr] -= ak[tr] * self.bl[hasr] * self.ul[hasr]
-        g_diag[tl] -= bk[tl] * self.af[hasl] * self.wf[hasl]
-        g_lo[br_] -= ak[br_] * self.af[both] * self.uf[both]
-        g_up[bl_] -= bk[bl_] * self.bl[both] * self.wl[both]
+        g_left, g_right, g_lower, g_upper = g_terms
+        g_diag[tr] += g_right
+        g_diag[tl] += g_left
+        g_lo[br_] += g_lower
+        g_up[bl_] += g_upper
         self.G = (g_lo, g_diag, g_up)
         band = np.zeros((3, k))
         band[2] = s_diag

@@ -264,26 +264,19 @@ class _LoopReduction(ReducedLaplace):
 
     def _knot_band(self):
         """``S = I + M M^T`` (k, k) dense and its diagonal; sets ``G`` (dense, ``_dense_g``)."""
-        indices, k, first = self.indices, self.k, self.first
-        ak, bk = self.a[indices], self.b[indices]
-        ww = np.add.reduceat(self.W * self.W, first)
-        uu = np.add.reduceat(self.U * self.U, first)
-        wu_cross = np.add.reduceat(self.W * self.U, first)
-        hasl, hasr, tl, tr = self.hasl, self.hasr, self.tl, self.tr
-        both = hasl & hasr
-        bl_, br_ = self.left[both], self.right[both]
-        S = np.eye(k)
-        np.add.at(S, (tr, tr), ak[tr] ** 2 * uu[hasr])
-        np.add.at(S, (tl, tl), bk[tl] ** 2 * ww[hasl])
-        cross = bk[bl_] * ak[br_] * wu_cross[both]
+        (tl, tr, bl_, br_), (s_left, s_right, cross), g_terms = self._stretch_terms()
+        S = np.eye(self.k)
+        np.add.at(S, (tr, tr), s_right)
+        np.add.at(S, (tl, tl), s_left)
         np.add.at(S, (bl_, br_), cross)
         np.add.at(S, (br_, bl_), cross)
         self._lkk = self._lkk_matrix()
         G = self._lkk.copy()
-        np.add.at(G, (tr, tr), -ak[tr] * self.bl[hasr] * self.ul[hasr])
-        np.add.at(G, (tl, tl), -bk[tl] * self.af[hasl] * self.wf[hasl])
-        np.add.at(G, (br_, bl_), -ak[br_] * self.af[both] * self.uf[both])
-        np.add.at(G, (bl_, br_), -bk[bl_] * self.bl[both] * self.wl[both])
+        g_left, g_right, g_lower, g_upper = g_terms
+        np.add.at(G, (tr, tr), g_right)
+        np.add.at(G, (tl, tl), g_left)
+        np.add.at(G, (br_, bl_), g_lower)
+        np.add.at(G, (bl_, br_), g_upper)
         self._dense_g = G
         return S, np.diag(S).copy()
 

@@ -22,6 +22,16 @@ from laptraj.solvers.constrained import laplace_constrained
 from tests.constraint_problems import system_of, wave
 
 
+def fresh_process_says(code: str) -> list[str]:
+    """The words ``code`` prints, run by a new Python process (nothing imported before)."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    return done.stdout.split()
+
+
 def coefficients(n):
     a = np.full(n, 0.5)
     a[0], a[-1] = 0.0, 1.0
@@ -283,9 +293,6 @@ def test_obstacle_loop_reaches_the_interior_point_loops_optimum(monkeypatch):
 
 def test_the_obstacle_edit_loads_lapack_without_the_scipy_linalg_package():
     """The banded LU comes from scipy's compiled LAPACK module, loaded on its own."""
-    import subprocess
-    import sys
-
     code = (
         "import io, sys, numpy as np\n"
         "from laptraj import Trajectory, read_constraints, resolve\n"
@@ -296,9 +303,7 @@ def test_the_obstacle_edit_loads_lapack_without_the_scipy_linalg_package():
         "                 Trajectory(('x', 'y'), P, None))\n"
         "X, figures = laplace_constrained(P, system)\n"
         "print(figures['solver'], figures['scp_converged'], 'scipy.linalg' in sys.modules)\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
-    assert done.stdout.split() == ["active", "set", "True", "False"]
+    assert fresh_process_says(code) == ["active", "set", "True", "False"]
     from scipy.linalg import lapack
 
     assert lapack_module.lapack().dgbtrs is lapack.dgbtrs
@@ -335,8 +340,6 @@ def test_lapack_comes_through_scipy_linalg_when_the_module_file_is_not_found(mon
 
 def test_the_wrappers_loaded_from_file_are_scipys_routines():
     """Loaded without scipy.linalg in a fresh process: the same results as scipy.linalg's."""
-    import subprocess
-    import sys
 
     code = (
         "import sys, numpy as np\n"
@@ -346,9 +349,7 @@ def test_the_wrappers_loaded_from_file_are_scipys_routines():
         "x, info2 = lapack().dpbtrs(factor, np.array([[1.0], [2.0], [3.0]]))\n"
         "y = blas().dsbmv(1, 1.0, band, x[:, 0])\n"
         "print('scipy.linalg' in sys.modules, info, info2, *np.round(y, 12))\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
-    assert done.stdout.split() == ["False", "0", "0", "1.0", "2.0", "3.0"]
+    assert fresh_process_says(code) == ["False", "0", "0", "1.0", "2.0", "3.0"]
 
 
 def test_small_dense_solves_match_numpy_and_refuse_singular_matrices():
@@ -384,13 +385,8 @@ def test_multipliers_judged_before_refinement_give_the_same_optimum(seed, monkey
 
 def test_the_wrappers_load_without_running_the_scipy_package():
     """scipy's folder comes from its import spec: its __init__ (and what it imports) is not run."""
-    import subprocess
-    import sys
-
     code = ("import sys\n"
             "from laptraj.solvers.lapack import blas, lapack\n"
             "lapack().dgbtrs, blas().dsbmv\n"
             "print('scipy' in sys.modules, 'scipy.linalg' in sys.modules)\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          check=True)
-    assert done.stdout.split() == ["False", "False"]
+    assert fresh_process_says(code) == ["False", "False"]
