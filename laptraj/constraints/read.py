@@ -147,6 +147,8 @@ def _csv_value(cell: str, where: str, name: str) -> Any:
         raise InputError(f"{where}: column {name!r}: not a number: {excerpt(cell)}")
     if not math.isfinite(value):
         raise InputError(f"{where}: column {name!r}: not a finite number: {excerpt(cell)}")
+    if name not in ("index", "weight"):
+        values.beyond(value, f"{where}: column {name!r}")
     if name == "index":
         if not value.is_integer():
             raise InputError(f"{where}: index must be a whole number, got {excerpt(cell)}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from laptraj._validate import number
+from laptraj._validate import MAX_COORDINATE, number
 from laptraj.errors import InputError, excerpt
 
 ALIASES = {"start": 0, "end": -1, "first": 0, "last": -1}
@@ -42,6 +42,34 @@ def vector(value: Any, where: str) -> tuple[float, ...]:
     return tuple(number(v, f"{where}[{j}]") for j, v in enumerate(value))
 
 
+def coordinates(value: Any, where: str) -> tuple[float, ...]:
+    """A point of the file: a :func:`vector` within +-:data:`MAX_COORDINATE`.
+
+    Larger coordinates overflow the solvers' squared distances; they are
+    refused here, naming the entry, rather than when a stage meets them.
+    """
+    out = vector(value, where)
+    for j, v in enumerate(out):
+        beyond(v, f"{where}[{j}]")
+    return out
+
+
+def length(value: Any, where: str) -> float:
+    """A distance of the file (a radius, a tolerance, a clearance): a number >= 0 within
+    :data:`MAX_COORDINATE`."""
+    out = nonnegative(value, where)
+    beyond(out, where)
+    return out
+
+
+def beyond(value: float, where: str) -> None:
+    """Refuse a coordinate or distance larger than :data:`MAX_COORDINATE` in magnitude."""
+    if abs(value) > MAX_COORDINATE:
+        raise InputError(f"{where}: {value!r} is out of range: coordinates and distances within "
+                         f"+-{MAX_COORDINATE:.0e} are accepted (squared distances overflow "
+                         "beyond): rescale the units")
+
+
 def known_keys(value: dict[str, Any], keys: Sequence[str], where: str = "") -> None:
     """Refuse a key of ``value`` that is not in ``keys``, naming the first (sorted)."""
     unknown = sorted(set(value) - set(keys))
@@ -65,8 +93,8 @@ def mapping(value: Any, keys: tuple[str, ...], where: str) -> dict[str, Any]:
 def box(value: Any, where: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """``{min: [...], max: [...]}`` with equal lengths and min <= max."""
     value = mapping(value, ("min", "max"), where)
-    lo = vector(value["min"], f"{where}: min")
-    hi = vector(value["max"], f"{where}: max")
+    lo = coordinates(value["min"], f"{where}: min")
+    hi = coordinates(value["max"], f"{where}: max")
     if len(lo) != len(hi):
         raise InputError(f"{where}: min has {len(lo)} coordinates but max has {len(hi)}")
     for j, (a, b) in enumerate(zip(lo, hi, strict=True)):

@@ -36,6 +36,7 @@ def _load(data: bytes, source: str):
     try:
         loaded = np.load(io.BytesIO(data), allow_pickle=False)
         if not isinstance(loaded, np.ndarray):
+            _check_unpacked(loaded.zip.infolist(), source)
             for info in loaded.zip.infolist():
                 if info.filename.endswith(".npy"):
                     with loaded.zip.open(info) as member:
@@ -53,6 +54,22 @@ def _load(data: bytes, source: str):
             from None
     except (OSError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(f"{source}: not a readable NumPy file ({exc})") from None
+
+
+def _check_unpacked(members: list[zipfile.ZipInfo], source: str) -> None:
+    """Refuse an archive that unpacks to more than :data:`bounded.limits.max_bytes`.
+
+    A few kilobytes of deflated zeros unpack to gigabytes (a compression bomb);
+    the sizes the archive declares bound what its members can unpack to, so
+    they are checked before any member is read.
+    """
+    from laptraj.io.bounded import limits
+
+    total = sum(info.file_size for info in members)
+    if total > limits.max_bytes:
+        raise InputError(f"{source}: the archive unpacks to {total} bytes, more than "
+                         f"{limits.max_bytes}, the limit for inputs (raise it with laptraj "
+                         "--max-input-size SIZE)")
 
 
 def _check_size(stream: IO[bytes], size: int, source: str, what: str) -> None:

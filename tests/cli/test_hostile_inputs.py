@@ -2,11 +2,11 @@
 
 - ``replan``: an update line longer than the line cap is refused and skipped in
   bounded memory (it used to be read whole: an endless line ended in MemoryError);
-- ``edit``: a region or obstacle near 1e300 overflows the constrained solve (it used
-  to end in an OverflowError traceback);
-- ``metrics``: a clearance that overflows (an obstacle near 1e308) is refused, not
-  printed as ``inf`` (or a ValueError traceback in JSON); an alignment error names
-  its file;
+- ``edit``: a region or obstacle near 1e300 is refused when the constraints are read,
+  naming the line and entry (it used to end in an OverflowError traceback);
+- ``metrics``: an obstacle near 1e308 is refused when the constraints are read (its
+  clearance was printed as ``inf``, or a ValueError traceback in JSON), and so is a
+  target near 1e200 (the alignment overflowed);
 - ``batch``: ``--workers`` never starts more processes than there are files, and a
   LeRobot dataset with more episodes than frames is refused at once (a
   ``total_episodes`` of 10**18 listed every episode: MemoryError).
@@ -75,10 +75,9 @@ def test_a_replan_line_at_the_cap_is_read(tmp_path, monkeypatch):
     assert [json.loads(line)["line"] for line in out.stdout.splitlines()] == [1, 2]
 
 
-OVERFLOW = ("the constrained Laplacian solve overflowed: a target, region, bound or "
-            "obstacle lies too far out; the solve accepts coordinates within +-1e+100 "
-            "(squared distances overflow beyond): rescale the units")
-
+#: A coordinate beyond the solvers' range, refused when the constraints are read.
+FAR = ("1e+200 is out of range: coordinates and distances within +-1e+100 are accepted "
+       "(squared distances overflow beyond): rescale the units")
 
 @pytest.mark.parametrize("stages", ["laplace", "align,laplace,arap"])
 @pytest.mark.parametrize("extra", ["", "closed: true\n"])
@@ -91,41 +90,30 @@ def test_a_region_too_far_out_is_one_error_naming_the_constraints(tmp_path, monk
     before = snapshot(tmp_path)
     out = _invoke(tmp_path, monkeypatch,
                   ["edit", "line.csv", "-c", "far.yaml", "--stages", stages, "-o", "out.csv"])
-    assert check_failure(out, 1) == f"Error: far.yaml: {OVERFLOW}"
+    assert check_failure(out, 1) == f"Error: far.yaml:3: constraints[1]: region: min[0]: {FAR}"
     assert snapshot(tmp_path) == before
 
 
 @pytest.mark.parametrize("fmt", ["table", "json"])
-def test_metrics_refuse_a_clearance_that_overflows(tmp_path, monkeypatch, fmt):
+def test_metrics_refuse_an_obstacle_too_far_out_when_reading(tmp_path, monkeypatch, fmt):
     _line(tmp_path)
     (tmp_path / "far.yaml").write_text(
         MOVES + "obstacles:\n  - sphere: {center: [1e308, 0], radius: 1}\n")
     out = _invoke(tmp_path, monkeypatch,
                   ["metrics", "line.csv", "line.csv", "-c", "far.yaml", "--format", fmt])
     assert check_failure(out, 1) == (
-        "Error: far.yaml: clearance_min is not finite: the coordinates, targets or obstacles "
-        "are too large to measure; measuring accepts coordinates within +-1e+100: rescale "
-        "the units")
+        "Error: far.yaml:5: obstacles[0]: sphere: center[0]: "
+        + FAR.replace("1e+200", "1e+308"))
 
 
-def test_metrics_name_the_file_of_an_alignment_that_overflows(tmp_path, monkeypatch):
+@pytest.mark.parametrize("extra", ["", ", tolerance: 1"])
+def test_metrics_refuse_a_target_too_far_out_when_reading(tmp_path, monkeypatch, extra):
     _line(tmp_path)
     (tmp_path / "far.yaml").write_text(
-        "constraints:\n  - {index: 0, position: [0, 0]}\n"
-        "  - {index: -1, position: [1e200, 0], tolerance: 1}\n")
+        "constraints:\n  - {index: 0, direction: [1, 1]}\n"
+        f"  - {{index: -1, position: [1e200, 0]{extra}}}\n")
     out = _invoke(tmp_path, monkeypatch, ["metrics", "line.csv", "line.csv", "-c", "far.yaml"])
-    assert check_failure(out, 1).startswith("Error: line.csv: the alignment overflowed: ")
-
-
-def test_metrics_name_the_constraints_that_move_the_reference_out_of_range(tmp_path,
-                                                                           monkeypatch):
-    _line(tmp_path)
-    (tmp_path / "far.yaml").write_text(
-        "constraints:\n  - {index: 0, direction: [1, 1]}\n  - {index: -1, position: [1e200, 0]}\n")
-    out = _invoke(tmp_path, monkeypatch, ["metrics", "line.csv", "line.csv", "-c", "far.yaml"])
-    assert check_failure(out, 1) == (
-        "Error: far.yaml: coordinates as large as 1e+200 cannot be measured (squared "
-        "distances overflow); measuring accepts coordinates within +-1e+100: rescale the units")
+    assert check_failure(out, 1) == f"Error: far.yaml:3: constraints[1]: position[0]: {FAR}"
 
 
 def test_batch_starts_no_more_workers_than_files(tmp_path, monkeypatch):

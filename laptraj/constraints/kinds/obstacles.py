@@ -20,7 +20,7 @@ def _read(data: dict[str, Any], source: str) -> dict[str, Any]:
     out: dict[str, Any] = {"obstacles": [], "clearance": 0.0}
     at = line_of(data, source)
     if "clearance" in data:
-        out["clearance"] = values.nonnegative(data["clearance"], f"{at}: clearance")
+        out["clearance"] = values.length(data["clearance"], f"{at}: clearance")
     raw = data.get("obstacles")
     if raw is None:
         return out
@@ -38,8 +38,9 @@ def _read(data: dict[str, Any], source: str) -> dict[str, Any]:
         shape, body = next(iter(entry.items()))
         if shape == "sphere":
             body = values.mapping(body, ("center", "radius"), f"{where}: sphere")
-            center = values.vector(body["center"], f"{where}: sphere: center")
+            center = values.coordinates(body["center"], f"{where}: sphere: center")
             radius = values.number(body["radius"], f"{where}: sphere: radius")
+            values.beyond(radius, f"{where}: sphere: radius")
             if radius <= 0:
                 raise InputError(f"{where}: sphere: radius must be positive, got {radius!r}")
             out["obstacles"].append(("sphere", where, center, radius))

@@ -21,7 +21,7 @@ def _read(entry: dict[str, Any], where: str) -> dict[str, Any]:
         key = "weight" if "weight" in entry else "tolerance"
         raise InputError(f"{where}: '{key}' needs a 'position' or an 'offset'")
     key = "position" if "position" in entry else "offset"
-    out: dict[str, Any] = {key: values.vector(entry[key], f"{where}: {key}"), "weight": 1.0,
+    out: dict[str, Any] = {key: values.coordinates(entry[key], f"{where}: {key}"), "weight": 1.0,
                            "tolerance": 0.0}
     if "weight" in entry:
         weight = values.number(entry["weight"], f"{where}: weight")
@@ -32,6 +32,7 @@ def _read(entry: dict[str, Any], where: str) -> dict[str, Any]:
         tolerance = values.number(entry["tolerance"], f"{where}: tolerance")
         if tolerance < 0:
             raise InputError(f"{where}: tolerance must be at least 0, got {tolerance!r}")
+        values.beyond(tolerance, f"{where}: tolerance")
         if "weight" in entry and tolerance > 0:
             raise InputError(f"{where}: give 'weight' (a soft target) or 'tolerance' "
                              "(a ball), not both")
