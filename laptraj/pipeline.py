@@ -52,10 +52,15 @@ class Pipeline:
 
 
 def read_config(stream: IO[str], source: str) -> dict[str, Any]:
-    """Read a pipeline file; structure is checked by :func:`build_pipeline`."""
+    """Read a pipeline file; structure is checked by :func:`build_pipeline`.
+
+    A file without content (empty, blanks or comments only, or ``null``) is
+    refused: it would run the default pipeline, which a file given on
+    purpose hardly means.
+    """
     data = load_yaml(stream, source)
     if data is None:
-        return {}
+        raise InputError(f"{source}: the pipeline file is empty")
     if not isinstance(data, dict):
         raise InputError(f"{source}: expected a mapping with 'stages' and stage parameters")
     copy = Located(data)

@@ -2,7 +2,9 @@
 
 An optional time column is named ``t`` or ``time``. Lines starting with ``#``
 and blank lines are skipped, as is anything after a ``#`` on a line; a UTF-8
-byte-order mark is accepted. Header cells may be quoted (``"x,1"``): a
+byte-order mark is accepted. Lines end with a newline (LF or CR LF) or, in
+old Mac files, a carriage return (CR) alone; a file mixing lone CRs with
+newlines is an error. Header cells may be quoted (``"x,1"``): a
 quoted name is a name even when it reads as a number (``"1e3"``), may hold a
 comma, a quote (doubled) or a line break, and keeps its blanks. The writer
 quotes exactly the names that need it, so every file laptraj writes reads
@@ -58,6 +60,8 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
         data = data[len(_BOM):]
     if not data.isascii():
         _check_utf8(data, source)
+    if b"\r" in data:
+        data = _line_ends(data, source)
     start, line = _header_start(data, source)
     columns, end, header_lines = parse_header(data, start, source, line)
     _check_header(columns, source, line)
@@ -88,6 +92,26 @@ def parse(data: bytes, source: str, use_arrow: bool | None = None, **layout) -> 
         return f"{source}:{_row_line(data, end, first, i)}"
 
     return Trajectory.from_table(names, table, source, row_source=row_source, **layout)
+
+
+def _line_ends(data: bytes, source: str) -> bytes:
+    """The lines of a file that ends lines with carriage returns (CR).
+
+    CR LF ends a line as LF does (the CR is stripped from the last cell). A
+    file whose lines all end in a CR alone (old Mac files) is read with those
+    as line ends; one mixing lone CRs with LFs is refused, naming the line:
+    neither reading of it is safe.
+    """
+    if b"\n" not in data:
+        return data.replace(b"\r", b"\n")
+    if data.count(b"\r") == data.count(b"\r\n"):
+        return data
+    lone = re.search(rb"\r(?!\n)", data)
+    assert lone is not None
+    line = data.count(b"\n", 0, lone.start()) + 1
+    raise InputError(f"{source}:{line}: a carriage return alone ends a line (old Mac line "
+                     "endings) in a file whose other lines end with a newline: use one kind "
+                     "of line ending")
 
 
 def _lines(data: bytes, start: int = 0):
