@@ -225,7 +225,7 @@ def emit(output: str | None, write: Callable[[IO[Any]], None], *, binary: bool =
 
 
 def report_options(func: Callable[..., Any]) -> Callable[..., Any]:
-    """Add ``--report FILE`` and ``-v/--verbose`` (see :func:`emit_reports`)."""
+    """Add ``--report FILE`` and ``-v/--verbose`` (see :func:`reports_around`)."""
     func = click.option("-v", "--verbose", is_flag=True,
                         help="Print one line per stage on stderr: its time and figures.")(func)
     return click.option("--report", "report_path", metavar="FILE",
@@ -243,21 +243,31 @@ def check_report_path(report_path: str | None, *inputs: str | None) -> None:
         raise InputError(f"{report_path}: the folder {folder} does not exist")
 
 
-def emit_reports(report_path: str | None, verbose: bool, reports, **extra: Any) -> None:
-    """Print one summary line per stage (``verbose``) and write the JSON report."""
-    from laptraj.io import write_atomic
+@contextlib.contextmanager
+def reports_around(report_path: str | None, verbose: bool, reports,
+                   **extra: Any) -> Iterator[None]:
+    """Write the JSON report around the body (which writes the result), all or nothing.
+
+    The report is written first, to its temporary file (a device such as
+    ``/dev/full`` straight through), so a report that cannot be written
+    stops the command before the result is; it is put in place only when the
+    body succeeded. The ``verbose`` summary lines and a report to stderr
+    (``-``) follow the body.
+    """
+    from laptraj.io.atomic import written_before
     from laptraj.report import reports_json
 
+    text = reports_json(reports, **extra) if report_path is not None else ""
+    if report_path is None or report_path == STDIO:
+        yield
+    else:
+        with written_before(report_path, lambda stream: stream.write(text)):
+            yield
     if verbose:
         for report in reports:
             click.echo(report.summary(), err=True)
-    if report_path is None:
-        return
-    text = reports_json(reports, **extra)
     if report_path == STDIO:
         click.echo(text, err=True, nl=False)
-    else:
-        write_atomic(report_path, lambda stream: stream.write(text))
 
 
 def pose_options(func: Callable[..., Any]) -> Callable[..., Any]:

@@ -13,10 +13,10 @@ from .common import (
     check_not_same,
     check_report_path,
     command_errors,
-    emit_reports,
     hold_option,
     pose_options,
     report_options,
+    reports_around,
     source_name,
 )
 from .ioopts import input_format_options, load_loaded, load_pipeline, precision_option, write_result
@@ -63,7 +63,6 @@ def edit(trajectory: str, constraints_path: str | None, output: str, config_path
     constraints_name = source_name(constraints_path) if constraints_path else None
     state = job.run(pipeline, loaded.trajectory, resolved, trajectory_name=source_name(trajectory),
                     constraints_name=constraints_name)
-    write_result(output, state, loaded, out_fmt, precision)
-    emit_reports(report_path, verbose, state.reports, input=source_name(trajectory),
-                 constraints=constraints_name,
-                 output=source_name(output))
+    with reports_around(report_path, verbose, state.reports, input=source_name(trajectory),
+                        constraints=constraints_name, output=source_name(output)):
+        write_result(output, state, loaded, out_fmt, precision)

@@ -16,10 +16,10 @@ from .common import (
     check_not_same,
     check_report_path,
     command_errors,
-    emit_reports,
     name_options,
     pose_options,
     report_options,
+    reports_around,
     source_name,
 )
 from .ioopts import input_format_options, load_loaded, precision_option, write_result
@@ -104,6 +104,6 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
     if closed:  # as `closed: true` in a constraints file
         resolved = dataclasses.replace(resolved, closed=True, kinds=None)
     state = job.run(pipeline, loaded.trajectory, resolved, trajectory_name=source_name(path))
-    write_result(output, state, loaded, out_fmt, precision)
-    emit_reports(report_path, verbose, state.reports, input=source_name(path),
-                 output=source_name(output))
+    with reports_around(report_path, verbose, state.reports, input=source_name(path),
+                        output=source_name(output)):
+        write_result(output, state, loaded, out_fmt, precision)

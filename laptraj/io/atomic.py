@@ -161,15 +161,35 @@ def write_atomic(path: str | os.PathLike, write: Callable[[IO[Any]], object], *,
         The output cannot be created or written (missing folder, a folder in
         its place, no space left, ...); the message names ``path``.
     """
+    with written_before(path, write, binary=binary):
+        pass
+
+
+@contextlib.contextmanager
+def written_before(path: str | os.PathLike, write: Callable[[IO[Any]], object], *,
+                   binary: bool = False) -> Iterator[None]:
+    """Write ``path`` before the body runs; put it in place only if the body succeeds.
+
+    For an output that must not outlive another one (a report beside the
+    result it describes): a regular file (or a new name) is written whole to
+    its temporary file before the body runs, so a write error (no space, a
+    missing folder) stops the command before anything else is written; it is
+    renamed over ``path`` when the body returns and removed when it raises. A
+    device, FIFO or descriptor cannot be held back: it is written straight
+    through before the body (a ``/dev/full`` fails there, never replaced).
+    Errors as :func:`write_atomic`.
+    """
     path = os.fspath(path)
     new = _new_name(path)
     if not new:
         _check_path(path)
         if _straight_through(path):
             _write_through(path, write, binary)
+            yield
             return
     tmp, target = _write_temporary(path, write, binary, new)
     try:
+        yield
         with _reported(path, "write"):
             os.replace(tmp, target)
     except BaseException:
@@ -322,7 +342,8 @@ def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any
     written to its temporary file first; only when all of them succeeded are
     they renamed into place (a rename needs no space, so a full disk or a
     failing writer leaves every old file as it was). Devices and FIFOs among
-    the outputs are written after the renames, straight through.
+    the outputs are written straight through before the renames, so one that
+    fails (``/dev/full``) leaves every file as it was too.
     """
     staged: list[tuple[str, str, str]] = []  # (user's path, temporary, target)
     through: list[tuple[str, bytes]] = []
@@ -335,6 +356,8 @@ def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any
                 continue
             tmp, target = _write_temporary(path, write, binary)
             staged.append((path, tmp, target))
+        for path, data in through:
+            _write_through(path, functools.partial(_put, data=data), True)
         for path, tmp, target in staged:
             with _reported(path, "write"):
                 os.replace(tmp, target)
@@ -345,8 +368,6 @@ def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any
                 os.unlink(tmp)
             _LIVE.discard(tmp)
         raise
-    for path, data in through:
-        _write_through(path, functools.partial(_put, data=data), True)
 
 
 def _put(stream: IO[bytes], data: bytes) -> None:
