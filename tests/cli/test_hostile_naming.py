@@ -9,8 +9,9 @@ from laptraj_cli.main import cli
 from tests.cli.test_edit_errors import check_failure, csv_text, populate, snapshot
 
 HUGE = csv_text([[i * 1e200, (i % 3) * 1e200] for i in range(20)], ["x", "y"])
-HUGE_MOVES = ("constraints:\n  - index: 0\n    position: [1.0e+200, 1.0e+200]\n"
-              "  - index: -1\n    position: [9.0e+200, 0.0]\n")
+# Targets within the range a constraints file may give; the recording beyond it.
+HUGE_MOVES = ("constraints:\n  - index: 0\n    position: [1.0e+100, 1.0e+100]\n"
+              "  - index: -1\n    position: [9.0e+99, 0.0]\n")
 TINY_WEIGHT = ("constraints:\n  - index: 0\n    position: [1.0, 1.0]\n"
                "  - index: 5\n    position: [3.0, 1.0]\n    weight: 1.0e-120\n"
                "  - index: -1\n    position: [9.0, 2.0]\n")
