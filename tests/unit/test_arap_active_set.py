@@ -132,3 +132,37 @@ def test_unconstrained_step_is_kept_when_it_meets_every_row():
                           balls)
     assert work == []
     np.testing.assert_array_equal(u, step)
+
+
+def test_unique_rows_are_numpys_unique_of_the_canonical_rows():
+    """:meth:`Rows.unique_groups` (a stable lexicographic sort) against ``np.unique(axis=0)``
+    of the same canonical rows (each row's entries ordered by column, unused ones last):
+    the same first rows, groups and largest right-hand sides, also with repeats whose
+    entries come in another order and with signed zeros."""
+    from laptraj.solvers.active_set import Rows
+
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        m, w = int(rng.integers(1, 60)), 4
+        cols = rng.integers(0, 12, (m, w))
+        vals = rng.choice([0.0, -0.0, 1.0, -1.5, 0.25, 1e-300], (m, w))
+        equal = rng.random(m) < 0.2
+        rhs = rng.standard_normal(m)
+        twins = rng.integers(0, m, m // 3)
+        swap = rng.permutation(w)
+        cols[m - len(twins):] = cols[twins][:, swap]
+        vals[m - len(twins):] = vals[twins][:, swap]
+        equal[m - len(twins):] = equal[twins]
+        found, group = Rows(cols, vals, rhs, equal).unique_groups()
+        zero = vals == 0
+        order = np.argsort(np.where(zero, np.iinfo(np.intp).max, cols), axis=1, kind="stable")
+        canon_cols = np.take_along_axis(np.where(zero, 0, cols), order, axis=1)
+        canon_vals = np.take_along_axis(vals, order, axis=1)
+        key = np.concatenate([canon_cols.astype(float), canon_vals, equal[:, None]], axis=1)
+        _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+        np.testing.assert_array_equal(group, inverse.ravel())
+        np.testing.assert_array_equal(found.cols, canon_cols[first])
+        np.testing.assert_array_equal(found.vals, canon_vals[first])
+        np.testing.assert_array_equal(found.equal, equal[first])
+        for g in range(len(first)):
+            assert found.rhs[g] == rhs[inverse.ravel() == g].max()

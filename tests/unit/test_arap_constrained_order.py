@@ -180,3 +180,44 @@ def test_warm_start_that_gives_up_is_retried_cold_only_when_asked(monkeypatch, r
 def stepper_rows(stepper, P):
     """The rows and balls the stepper builds at ``P`` (its obstacles linearised there)."""
     return module._step_rows(stepper.system, P, stepper.held, stepper._halfspaces(P, 0.0))
+
+
+@pytest.mark.parametrize("delta", [-0.05, -1e-7, 0.0, 1e-12, 1e-9, 1e-7, 1e-5, 0.5])
+def test_start_state_is_that_of_every_constraint_checked_in_full(delta):
+    """:func:`_start_state` measures obstacle segments only where they may touch: the same
+    (met, touching) as the full check (:func:`worst`, every segment exactly), for a zigzag
+    of long segments whose nearest one is ``delta`` beyond the clearance of a sphere."""
+    from laptraj.constraints.check import worst
+    from laptraj.solvers.obstacles import segment_distances
+
+    rng = np.random.default_rng(3)
+    X = np.column_stack([np.linspace(0.0, 20.0, 9), rng.uniform(-3.0, 3.0, 9)])
+    centre = np.array([10.3, 0.7])
+    point = system_of("obstacles:\n- sphere: {center: [10.3, 0.7], radius: 1e-3}\n", X)
+    reach = float(segment_distances(X, point.obstacles[0])[0].min()) + 1e-3
+    radius = reach - 0.25 - delta
+    text = (f"constraints:\n  - {{index: 0, position: {X[0].tolist()}}}\n"
+            f"obstacles:\n- sphere: {{center: {centre.tolist()}, radius: {radius!r}}}\n"
+            "clearance: 0.25\n")
+    system = system_of(text, X)
+    extent = float(np.max(np.ptp(X, axis=0)))
+    found = worst(system, X).values()
+    expected = (all(v.amount <= module.ACCEPT_SLACK * v.slack for v in found),
+                any(v.amount >= -module.TOUCHING * extent for v in found))
+    assert module._start_state(system, X) == expected
+
+
+def test_segment_geometry_of_several_point_sets_is_kept_apart():
+    """The stepper keeps the geometry of its last few point arrays (by identity): asked
+    about them in turn, each answer is that of a fresh stepper."""
+    P = straight()
+    system = system_of(OBSTACLES, P)
+    arrays = [P + np.array([0.0, y]) for y in (2.3, 2.26, 1.0, 2.4, 2.3 + 1e-6)]
+    stepper = _stepper(system, len(P), 2)
+    for X in arrays + arrays[::-1] + arrays:
+        fresh = _stepper(system, len(P), 2)
+        assert stepper.meets(X) == fresh.meets(X)
+        near = np.arange(len(P) - 1)
+        for k in range(len(system.obstacles)):
+            np.testing.assert_array_equal(stepper._segments(X, k, near)[0],
+                                          fresh._segments(X, k, near)[0])

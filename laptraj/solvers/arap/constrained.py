@@ -247,6 +247,9 @@ class _WorkingSet:
 class _Stepper:
     """The constrained step of the damped model at one iterate (active set, or Clarabel)."""
 
+    #: Point arrays whose segment geometry is kept (:meth:`_geometry`).
+    KNOWN = 4
+
     def __init__(self, system, fixed: np.ndarray, clearance: float, n: int, d: int,
                  extent: float):
         from laptraj.solvers import qp
@@ -262,7 +265,7 @@ class _Stepper:
         self.active = [np.zeros(0, np.intp) for _ in system.obstacles]
         self.warm = _WorkingSet()
         self.work: list = []
-        self.known: tuple = (None, {})  # see _geometry
+        self.known: list = []  # see _geometry
 
     def meets(self, points) -> bool:
         """:func:`meets`, with exact segment distances only for segments that may be near."""
@@ -273,9 +276,14 @@ class _Stepper:
 
         clearance = self.system.clearance
         for k, ob in enumerate(self.system.obstacles):
-            near = np.flatnonzero(self._bounds(points, k) <= clearance)
+            bounds = self._bounds(points, k)
+            near = np.flatnonzero(bounds <= clearance)
             if not len(near):
                 continue
+            # the segments :meth:`_halfspaces` linearises at these points if they are
+            # taken, measured in the same pass (one call per obstacle instead of two)
+            self._segments(points, k, unique_sorted(np.concatenate([
+                np.flatnonzero(bounds < self.clearance + _obstacle_size(ob)), self.active[k]])))
             dist = self._segments(points, k, near)[0]
             slack = RELATIVE * max(clearance, _obstacle_size(ob))
             if clearance - float(dist.min()) > ACCEPT_SLACK * slack:
@@ -283,11 +291,14 @@ class _Stepper:
         return True
 
     def _geometry(self, points) -> dict:
-        """What is known of the segments of ``points`` (the last points asked about):
-        per obstacle, the lower bounds and the exact distances computed so far."""
-        if self.known[0] is not points:
-            self.known = (points, {})
-        return self.known[1]
+        """What is known of the segments of ``points`` (one of the last ``KNOWN`` point
+        arrays asked about, by identity: the iterate, its trials): per obstacle, the
+        lower bounds and the exact distances computed so far."""
+        for at, known in self.known:
+            if at is points:
+                return known
+        self.known = [(points, {}), *self.known[: self.KNOWN - 1]]
+        return self.known[0][1]
 
     def _bounds(self, points, k: int) -> np.ndarray:
         """:func:`_lower_bounds` of obstacle ``k``, once per points."""
@@ -877,7 +888,20 @@ def _touches(system, points) -> bool:
 
 def _start_state(system, points) -> tuple[bool, bool]:
     """:func:`meets` and :func:`_touches` of ``points``, from one :func:`worst`."""
+    from laptraj.constraints.check import RELATIVE
+    from laptraj.solvers.obstacles import segment_distances
+
     extent = max(float(np.max(np.ptp(points, axis=0))), 1e-300)
-    found = worst(system, points).values()
-    return (all(v.amount <= ACCEPT_SLACK * v.slack for v in found),
-            any(v.amount >= -TOUCHING * extent for v in found))
+    convex = dataclasses.replace(system, obstacles=(), kinds=None)
+    # (amount, slack) of each kind; an obstacle's segments are measured exactly
+    # only where they may touch it (every other distance is a lower bound above
+    # that, so neither touching nor short: the same answer as worst())
+    found = [(v.amount, v.slack) for v in worst(convex, points).values()]
+    within = system.clearance + TOUCHING * extent
+    for ob in system.obstacles:
+        dist = (ob.distance(points) if len(points) == 1
+                else segment_distances(points, ob, system.closed, within)[0])
+        found.append((system.clearance - float(dist.min()),
+                      RELATIVE * max(system.clearance, _obstacle_size(ob))))
+    return (all(amount <= ACCEPT_SLACK * slack for amount, slack in found),
+            any(amount >= -TOUCHING * extent for amount, _ in found))
