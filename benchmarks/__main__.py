@@ -48,7 +48,7 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
     ),
     "cli": ("benchmarks.cli_bench", {}, {"repeats": 5}),
     "constraints": ("benchmarks.constraints_bench", {},
-                    {"budget": 0.3, "big": 3_000, "process_repeats": 2}),
+                    {"budget": 0.3, "big": 3_000, "process_repeats": 2, "large": ()}),
     "constraints-arap": ("benchmarks.constraints_arap_bench", {},
                          {"budget": 0.3, "big": 3_000}),
     "orientation": (

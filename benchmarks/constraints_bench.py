@@ -8,6 +8,10 @@ runs through both, clearance 0.1.
 * in-process, ``align,laplace`` (the default pipeline with ``arap``: the
   ``constraints-arap`` section): n = 1000; n = 1e4 (the demo resampled); a 3-D lift (z = 4 sin) with
   three spheres across the path;
+* large n (the demo resampled to 1e5 and 1e6 samples, the same edit): one timed
+  run each (wall and CPU time), a size skipped when the trend of the smaller
+  ones says it would not fit the section's time budget; the time exponent
+  from n = 1e4 to the largest size run;
 * whole process: ``laptraj edit`` with the obstacles and the tolerance
   against the same command with the exact goal and no obstacles (the
   equality-only path, which does not import the convex solver);
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import math
 import os
 import subprocess
 import sys
@@ -32,7 +37,7 @@ import time
 
 import numpy as np
 
-from benchmarks.common import Column, Section, Timing, check, ratio, time_call
+from benchmarks.common import Column, Section, Timing, check, ratio, size_label, time_call
 
 NAME = "constraints"
 TITLE = "constraints: tolerance ball + obstacles across a LASA demo (align,laplace)"
@@ -117,6 +122,55 @@ def _in_process(section: Section, case: str, points: np.ndarray, budget: float) 
            + f"; CPU time median {_seconds(float(np.median(cpu)))} (this process, all threads)"}
     section.rows.append(row)
     return row
+
+
+def _large(section: Section, sizes, budget: float, small: dict) -> dict:
+    """One timed run per size (large n: no repeats), in increasing order.
+
+    A size runs when the trend of the sizes before it (their time exponent,
+    at least 1) predicts it within what is left of ``budget`` seconds;
+    otherwise its row says so and its figures are not measured.
+    """
+    from laptraj.pipeline import build_pipeline, run_pipeline
+    from laptraj.solvers.obstacles import clearances
+
+    pipeline = build_pipeline(stages=["align", "laplace"])
+    measured = {small["n"]: small["time"]["median"]}
+    left = budget
+    for n in sizes:
+        (n0, t0), (n1, t1) = sorted(measured.items())[-2:] if len(measured) > 1 else (
+            (1, 0.0), next(iter(measured.items())))
+        slope = max(1.0, math.log(t1 / t0) / math.log(n1 / n0)) if t0 > 0 else 1.0
+        predicted = t1 * (n / n1) ** slope
+        if predicted > left:
+            section.rows.append({"case": "the same, resampled (not run)", "n": n,
+                                 "note": f"predicted {_seconds(predicted)} from the smaller "
+                                         f"sizes, over the {_seconds(left)} left of the "
+                                         "budget"})
+            continue
+        traj, system = _problem(_demo(n), _constraints(_demo(n)))
+        began, cpu = time.perf_counter(), time.process_time()
+        state = run_pipeline(pipeline, traj, system)
+        wall, cpu = time.perf_counter() - began, time.process_time() - cpu
+        left -= wall
+        measured[n] = wall
+        figures = state.reports[-1].figures
+        section.rows.append({
+            "case": "the same, resampled (one run)", "n": n, "time": Timing.of([wall]).as_dict(),
+            "scp_iterations": figures.get("scp_iterations"),
+            "qp_iterations": figures.get("qp_iterations"),
+            "clearance": float(clearances(state.points, system.obstacles).min()),
+            "note": ("converged" if figures.get("scp_converged") else "iteration limit")
+            + f"; QP solves {_solvers(figures.get('qp_solvers'))}"
+            + f"; CPU time {_seconds(cpu)} (this process, all threads)"})
+    return measured
+
+
+def _exponent(measured: dict, n0: int, n1: int) -> float | None:
+    """The time exponent ``log(t1 / t0) / log(n1 / n0)``, None when a size was not run."""
+    if n0 not in measured or n1 not in measured or n1 == n0:
+        return None
+    return math.log(measured[n1] / measured[n0]) / math.log(n1 / n0)
 
 
 def _solvers(counts) -> str:
@@ -245,11 +299,13 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
 
 
 def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
-        peer: bool = True) -> Section:
+        peer: bool = True, large: tuple = (100_000, 1_000_000),
+        large_budget: float = 90.0) -> Section:
     """Run the section."""
     section = Section(NAME, TITLE, columns=COLUMNS)
     r1000 = _in_process(section, "LASA Angle, disc + box + tolerance (2-D)", _demo(), budget)
     rbig = _in_process(section, "the same, resampled", _demo(big), budget)
+    measured = _large(section, large, large_budget, rbig) if large else {}
     r3d = _in_process(section, "3-D lift, 3 spheres + tolerance", _demo(1000, 3), budget)
     process = _whole_process(section, process_repeats)
     agreement, speedup = None, None
@@ -262,6 +318,14 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
         check("n = 1000, 2-D, align,laplace", r1000["time"]["median"], 0.05, kind="time"),
         check(f"n = {big}, 2-D", rbig["time"]["median"], 1.0, kind="time"),
         check("n = 1000, 3-D, 3 spheres", r3d["time"]["median"], 0.1, kind="time"),
+    ]
+    if large:
+        top = max(large)
+        section.targets += [
+            check(f"n = {size_label(top)}, 2-D (one run)", measured.get(top), 60.0, kind="time"),
+            check(f"time exponent n = {size_label(big)} .. {size_label(top)}",
+                  _exponent(measured, big, top), 1.15, op="<=", kind="float")]
+    section.targets += [
         check("process with / without obstacles", process, 1.5, kind="ratio"),
         check("peer objective agreement (relative)", agreement, 1e-6, op="<=", kind="sci"),
         check("speed-up over the cvxpy peer", speedup, 20.0, op=">=", kind="ratio"),

@@ -37,8 +37,14 @@ from laptraj.solvers.lapack import lapack as _lapack
 SOLVER = "active set"
 
 #: Unknowns (n d) above which the interior-point method solves instead: the
-#: active set keeps a dense column of n d numbers per working row.
-MAX_UNKNOWNS = 60_000
+#: active set keeps a dense column of n d numbers per working row (32 MB at
+#: this limit) and its Green's columns within ``GREEN_BUDGET``. Obstacle
+#: contacts are points (two to four working rows on the constraints
+#: benchmark's edit at every n), so a solve takes a few banded solves and
+#: products of n d numbers: at n = 5e4 (2-D), 20 obstacle linearisations took
+#: 88.6 s by the interior-point method (about 26 Newton systems each) and
+#: 7.9 s by this method.
+MAX_UNKNOWNS = 4_000_000
 #: Numbers the Green's columns may hold before they are dropped and
 #: recomputed as needed (a bound on the memory they take, 160 MB).
 GREEN_BUDGET = 20_000_000
