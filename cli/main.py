@@ -63,9 +63,9 @@ def _max_input_size(ctx: click.Context, param: click.Parameter, value: str | Non
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="laptraj")
 @click.option("--max-input-size", metavar="SIZE", callback=_max_input_size, expose_value=False,
-              is_eager=True, help="Largest text input (CSV, YAML) read, and the most an .npz "
-                                  "archive may unpack to, e.g. 4G (default 1G; lines up to 16M, "
-                                  "or SIZE/64 when larger).")
+              is_eager=True, help="Largest text input (CSV, YAML) read, e.g. 4G (default 1G; "
+                                  "lines up to 16M, or SIZE/64 when larger; a compressed .npz "
+                                  "or Parquet input unpacks to at most SIZE/4).")
 def cli() -> None:
     """Edit recorded robot trajectories while keeping their shape.
 

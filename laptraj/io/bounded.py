@@ -9,6 +9,8 @@ with one :class:`~laptraj.errors.InputError` naming the file as soon as
 - the input is larger than :data:`limits.max_bytes` (``/dev/urandom``, an
   endless pipe),
 
+(and a compressed binary input may unpack to at most ``limits.max_unpacked``),
+
 so bounded memory and time are spent before the error, never the whole
 stream. ``laptraj --max-input-size SIZE`` raises (or lowers) the size cap and
 the line cap with it.
@@ -31,6 +33,14 @@ class Limits:
 
     max_bytes: int = 1 << 30      # 1 GiB: a CSV of about 15 million 3-D samples
     max_line: int = 16 << 20      # 16 MiB: any real row or YAML line is far shorter
+
+    @property
+    def max_unpacked(self) -> int:
+        """The most a compressed binary input (an ``.npz`` archive, a Parquet table) may
+        unpack to: a quarter of the size cap (256 MiB, 3.4e7 float64 values by default,
+        about the numbers of a CSV file at the size cap). Compression and run-length
+        encoding store millions of equal numbers in a few kilobytes."""
+        return self.max_bytes // 4
 
     def set_size(self, size: int) -> None:
         """Set the size cap; the line cap follows (it never exceeds the size)."""

@@ -57,7 +57,7 @@ def _load(data: bytes, source: str):
 
 
 def _check_unpacked(members: list[zipfile.ZipInfo], source: str) -> None:
-    """Refuse an archive that unpacks to more than :data:`bounded.limits.max_bytes`.
+    """Refuse an archive that unpacks to more than ``bounded.limits.max_unpacked``.
 
     A few kilobytes of deflated zeros unpack to gigabytes (a compression bomb);
     the sizes the archive declares bound what its members can unpack to, so
@@ -66,10 +66,10 @@ def _check_unpacked(members: list[zipfile.ZipInfo], source: str) -> None:
     from laptraj.io.bounded import limits
 
     total = sum(info.file_size for info in members)
-    if total > limits.max_bytes:
+    if total > limits.max_unpacked:
         raise InputError(f"{source}: the archive unpacks to {total} bytes, more than "
-                         f"{limits.max_bytes}, the limit for inputs (raise it with laptraj "
-                         "--max-input-size SIZE)")
+                         f"{limits.max_unpacked}, the limit for compressed inputs (a quarter "
+                         "of laptraj --max-input-size SIZE, which raises it)")
 
 
 def _check_size(stream: IO[bytes], size: int, source: str, what: str) -> None:

@@ -47,10 +47,30 @@ def _read_table(stream: IO[bytes], source: str):
     if not data:
         raise InputError(f"{source}: the file is empty")
     try:
+        _check_unpacked(pq.read_metadata(pa.BufferReader(data)), source)
         return pq.read_table(pa.BufferReader(data))
     except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
         raise InputError(f"{source}: not a readable Parquet file: {str(exc).splitlines()[0]}") \
             from None
+
+
+def _check_unpacked(meta, source: str) -> None:
+    """Refuse a table that holds more values than ``bounded.limits.max_unpacked`` allows.
+
+    Parquet's run-length and dictionary encodings and its compression store a
+    column of 5e7 equal numbers in a few hundred kilobytes (the sizes its
+    footer gives are of the encoded data); read, they are 400 MB. Every value
+    is counted at 8 bytes (a float64), from the footer, before any is decoded.
+    """
+    from laptraj.io.bounded import limits
+
+    values = sum(meta.row_group(i).column(j).num_values
+                 for i in range(meta.num_row_groups) for j in range(meta.num_columns))
+    if values * 8 > limits.max_unpacked:
+        raise InputError(f"{source}: the table holds {values} values ({values * 8} bytes "
+                         f"as numbers), more than {limits.max_unpacked}, the limit for "
+                         "compressed inputs (a quarter of laptraj --max-input-size SIZE, which "
+                         "raises it)")
 
 
 def _list_width(column, name: str, source: str) -> int | None:
