@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from laptraj.constraints.kinds.hold import JUNCTION, last_executed
-from laptraj.constraints.values import ALIASES, known_keys
+from laptraj.constraints.values import ALIASES, beyond, known_keys
 from laptraj.editor import Editor
 from laptraj.errors import ConstraintError, InputError, excerpt
 
@@ -137,6 +137,8 @@ class Session:
             if (not isinstance(value, list) or len(value) != self.d
                     or not all(_is_number(v) for v in value)):
                 raise InputError(f"{where}: expected a list of {self.d} finite numbers")
+            for j, v in enumerate(value):  # as in a constraints file
+                beyond(float(v), f"{where}[{j}]")
             targets[self._slot[sample]] = value
         return targets, moved
 

@@ -33,6 +33,10 @@ def _load(data: bytes, source: str):
         raise InputError(f"{source}: the file is empty")
     if data.startswith(b"\x93NUMPY"):
         _check_size(io.BytesIO(data), len(data), source, "")
+    elif not data.startswith((b"PK\x03\x04", b"PK\x05\x06")):
+        # numpy would take it for a pickle and say so, even of a CSV or Parquet file
+        raise InputError(f"{source}: not a NumPy file (neither an .npy array nor an .npz "
+                         "archive: it starts with neither's signature)")
     try:
         loaded = np.load(io.BytesIO(data), allow_pickle=False)
         if not isinstance(loaded, np.ndarray):

@@ -46,8 +46,19 @@ def _read(data: dict[str, Any], source: str) -> dict[str, Any]:
             out["obstacles"].append(("sphere", where, center, radius))
         else:
             lo, hi = values.box(body, f"{where}: box")
+            _check_thickness(lo, hi, out["clearance"], where)
             out["obstacles"].append(("box", where, lo, hi))
     return out
+
+
+def _check_thickness(lo, hi, clearance: float, where: str) -> None:
+    """A box with no thickness along an axis keeps nothing out unless a clearance does:
+    a path touching it only at distance 0 may cross it (as a sphere of radius 0)."""
+    flat = next((j for j, (a, b) in enumerate(zip(lo, hi, strict=True)) if a == b), None)
+    if flat is not None and clearance == 0:
+        raise InputError(f"{where}: box: min[{flat}] = max[{flat}] = {lo[flat]!r}: a box of no "
+                         "thickness keeps nothing out (a path may cross it); give it a "
+                         "thickness, or a clearance")
 
 
 def _compile(part: dict[str, Any], ctx: Context) -> None:
