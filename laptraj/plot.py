@@ -318,6 +318,7 @@ def _draw_constraints(ax, system, a: int, b: int) -> None:
     def box(lo, hi, **style):
         return Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b], **style)
 
+    data = ax.dataLim.frozen()  # the paths and targets, drawn before
     first = True
     for ob in system.obstacles:
         style = {"facecolor": (0.85, 0.2, 0.2, 0.35), "edgecolor": (0.6, 0.0, 0.0),
@@ -338,6 +339,32 @@ def _draw_constraints(ax, system, a: int, b: int) -> None:
         ax.add_patch(box(system.bounds.lo, system.bounds.hi, fill=False, edgecolor="0.3",
                          linestyle="--", linewidth=1.0, zorder=1, label="bounds"))
     ax.autoscale_view()
+    _frame_data(ax, data)
+
+
+#: Constraint shapes widen a panel's view by at most this many times the data's extent.
+VIEW_REACH = 1.5
+
+
+def _frame_data(ax, data) -> None:
+    """Keep the paths readable when a shape lies far out (an obstacle 1e6 away drew the
+    paths as a dot): the view reaches :data:`VIEW_REACH` times the data's extent beyond
+    the data at most, and says that shapes go on beyond it."""
+    lo, hi = np.array([data.x0, data.y0]), np.array([data.x1, data.y1])
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return
+    span = float(np.max(hi - lo)) or max(float(np.max(np.abs(hi))), 1.0)
+    room_lo, room_hi = lo - VIEW_REACH * span, hi + VIEW_REACH * span
+    shown = ax.viewLim
+    view_lo, view_hi = np.array([shown.x0, shown.y0]), np.array([shown.x1, shown.y1])
+    if np.all(view_lo >= room_lo) and np.all(view_hi <= room_hi):
+        return
+    view_lo, view_hi = np.maximum(view_lo, room_lo), np.minimum(view_hi, room_hi)
+    # Through the data limits, so an equal aspect still adjusts them.
+    ax.dataLim.set_points(np.array([view_lo, view_hi]))
+    ax.autoscale_view()
+    ax.text(0.01, 0.01, "constraint shapes reach beyond the view", transform=ax.transAxes,
+            fontsize="x-small", color="0.35", ha="left", va="bottom")
 
 
 def _panels(d: int) -> list[tuple[int | None, int]]:
