@@ -217,7 +217,7 @@ def test_plot_draws_the_executed_part(tmp_path):
 @pytest.mark.parametrize("line, message", [
     ('{"hold_until": %s}' % ("1" * 5000), "a number has too many digits"),
     ('{"targets": {"-1": [%s, 1]}}' % ("1" * 400), "expected a list of 2 finite numbers"),
-    ('{"targets": {"-1": [1e200, -1e200]}}', "overflowed"),
+    ('{"targets": {"-1": [1e200, -1e200]}}', "targets['-1'][0]: 1e+200 is out of range"),
     ('{"targets": {" 5": [1, 1]}}', "is not a sample index"),
     ('{"targets": {"0_0": [1, 1]}}', "is not a sample index"),
     ('{"hold_until": "%s"}' % ("a" * 100000), "expected a sample index or null"),
