@@ -75,7 +75,7 @@ def test_the_command_line_refuses_the_archive_and_writes_nothing(tmp_path, monke
 def test_the_default_cap_is_a_quarter_of_the_size_cap():
     assert bounded.Limits().max_unpacked == 1 << 28  # 256 MiB: 3.4e7 float64 values
     # 5e7 two-column samples (800 MB unpacked) are refused by default
-    assert 5e7 * 2 * 8 > bounded.Limits().max_unpacked
+    assert bounded.Limits().max_unpacked < 5e7 * 2 * 8
 
 
 def _equal_numbers_table(rows: int) -> bytes:
