@@ -79,28 +79,30 @@ def _directions(system, points: np.ndarray) -> Iterator[Violation]:
 
 
 def _obstacles(system, points: np.ndarray) -> Iterator[Violation]:
+    """The obstacle whose clearance is shortest beyond its slack (one violation).
+
+    Only the obstacles nearest to the path are measured exactly
+    (:func:`laptraj.solvers.obstacles.closest`): the one short by the most
+    beyond its slack is within the largest slack of the nearest one.
+    """
     n = len(points)
     if not (system.obstacles and n):
         return
-    from laptraj.solvers.obstacles import segment_distances
+    from laptraj.solvers.obstacle_field import field_of
+    from laptraj.solvers.obstacles import closest
 
-    for ob in system.obstacles:
-        if n == 1:
-            dist, k = ob.distance(points), 0
-            dist = float(dist[0])
-        else:
-            d_all = segment_distances(points, ob, system.closed)[0]
-            k = int(np.argmin(d_all))
-            dist = float(d_all[k])
-        miss = system.clearance - dist
-        yield Violation("obstacle", miss, k, ob.where,
-                        f"segment {k}-{(k + 1) % n} comes within {dist:.6g} of it "
-                        f"(clearance {system.clearance:g}, short by {miss:.3g})",
-                        RELATIVE * max(system.clearance, _size(ob)))
-
-
-def _size(ob) -> float:
-    return ob.radius if ob.shape == "sphere" else 0.5 * float(np.linalg.norm(ob.hi - ob.lo))
+    size = field_of(system.obstacles).size
+    slack = RELATIVE * np.maximum(system.clearance, size)
+    ob, dist, seg = closest(points, system.obstacles, system.closed,
+                            within=2.0 * float(slack.max()), start=system.clearance)
+    excess = system.clearance - dist - slack[ob]
+    j = int(np.argmax(excess))
+    k, dist_k, miss = int(seg[j]), float(dist[j]), float(system.clearance - dist[j])
+    where = system.obstacles[int(ob[j])].where
+    yield Violation("obstacle", miss, k, where,
+                    f"segment {k}-{(k + 1) % n} comes within {dist_k:.6g} of it "
+                    f"(clearance {system.clearance:g}, short by {miss:.3g})",
+                    float(slack[ob[j]]))
 
 
 def check_result(system, points: np.ndarray, stage: str | None = None) -> None:
@@ -134,7 +136,7 @@ def constraint_metrics(system, points: np.ndarray, same_samples: bool = True) ->
     a retimed output) only the path-wide kinds (obstacles, bounds) are
     measured; the per-sample ones need the samples they name.
     """
-    from laptraj.solvers.obstacles import clearances
+    from laptraj.solvers.obstacles import closest
 
     points = np.asarray(points, dtype=float)
     if not same_samples:
@@ -143,7 +145,8 @@ def constraint_metrics(system, points: np.ndarray, same_samples: bool = True) ->
         system = dataclasses.replace(system, balls=(), regions=(), directions=())
     out: dict = {}
     if system.obstacles:
-        out["clearance_min"] = float(clearances(points, system.obstacles, system.closed).min())
+        out["clearance_min"] = float(closest(points, system.obstacles, system.closed,
+                                             start=system.clearance)[1].min())
     for kind, v in sorted(worst(system, points).items()):
         out[f"violation_{kind}"] = max(float(v.amount), 0.0)
     return out

@@ -41,8 +41,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from laptraj._validate import unique_sorted
-from laptraj.errors import SolverError
+from laptraj.errors import ConstraintError, SolverError
+from laptraj.solvers.obstacle_field import FEW
 from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objective, solve_laplacian
 
 #: Relative objective change, and largest step in units of the edit's size,
@@ -56,6 +56,9 @@ EXTRAPOLATIONS = 10
 #: Segments linearised: those within the clearance plus this fraction of
 #: the obstacle's size (or four times the last step, when larger).
 MARGIN = 0.25
+#: Depth (in units of the smallest obstacle's size) of a point the loop may
+#: linearise at when it started from a clear path.
+SHALLOW = 1e-3
 #: Earlier iterations combined by the acceleration of the linearisation point.
 MEMORY = 2
 #: The accelerated point's largest distance from the plain one, in units of
@@ -137,6 +140,7 @@ def _segment_bounds(p0: np.ndarray, p1: np.ndarray, obstacle, box=None) -> np.nd
 def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The point ``t`` in [0, 1] of each segment ``p0 + t e`` nearest to the box (deepest inside).
 
+    ``lo``/``hi``: one box (d,) or one per segment (m, d).
     The signed distance along a segment is convex in ``t``. Outside the box
     its square is piecewise quadratic between the at most ``2 d`` slab
     crossings (each coordinate below, inside or above its slab), so its
@@ -147,27 +151,29 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
     with no iteration.
     """
     m, d = p0.shape
+    lo, hi = np.broadcast_to(lo, (m, d)), np.broadcast_to(hi, (m, d))  # one box or one per row
+    lo3, hi3 = lo[:, None], hi[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         cross = np.concatenate([(lo - p0) / e, (hi - p0) / e], axis=1)      # (m, 2d)
     cross = _clamp(np.where(np.isfinite(cross), cross, 0.0), 0.0, 1.0)
     knots = np.sort(np.concatenate([np.zeros((m, 1)), cross, np.ones((m, 1))], axis=1))
     left, right = knots[:, :-1], knots[:, 1:]                               # (m, 2d+1)
     x_mid = p0[:, None] + (0.5 * (left + right))[..., None] * e[:, None]   # (m, 2d+1, d)
-    bound = np.where(x_mid < lo, lo, np.where(x_mid > hi, hi, x_mid))
+    bound = np.where(x_mid < lo3, lo3, np.where(x_mid > hi3, hi3, x_mid))
     outside = bound != x_mid
     ee = np.where(outside, e[:, None] ** 2, 0.0).sum(axis=-1)
     ge = np.where(outside, (p0[:, None] - bound) * e[:, None], 0.0).sum(axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = _clamp(np.where(ee > 0, -ge / ee, left), left, right)
     x = p0[:, None] + t[..., None] * e[:, None]
-    gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+    gap = np.maximum(np.maximum(lo3 - x, x - hi3), 0.0)
     best = np.argmin(np.einsum("mkd,mkd->mk", gap, gap), axis=1)
     t = t[np.arange(m), best]
     reach = np.flatnonzero(~outside.any(axis=-1).all(axis=1))       # a piece inside
     if len(reach):
         # Inside: face distances f_k(t) = alpha_k + beta_k t; ends and crossings.
         q, f = p0[reach], e[reach]
-        alpha = np.concatenate([q - lo, hi - q], axis=1)                    # (r, 2d)
+        alpha = np.concatenate([q - lo[reach], hi[reach] - q], axis=1)      # (r, 2d)
         beta = np.concatenate([f, -f], axis=1)
         k1, k2 = np.triu_indices(2 * d, 1)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -177,16 +183,6 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
         depth = np.min(alpha[:, None] + cand[..., None] * beta[:, None], axis=-1)
         t[reach] = cand[np.arange(len(reach)), np.argmax(depth, axis=1)]
     return t
-
-
-def _centre(obstacle) -> np.ndarray:
-    return obstacle.center if obstacle.shape == "sphere" else 0.5 * (obstacle.lo + obstacle.hi)
-
-
-def _size(obstacle) -> float:
-    if obstacle.shape == "sphere":
-        return obstacle.radius
-    return 0.5 * float(np.linalg.norm(obstacle.hi - obstacle.lo))
 
 
 def _perpendicular(e: np.ndarray) -> np.ndarray:
@@ -216,71 +212,157 @@ def linearise(points: np.ndarray, obstacles, clearance: float, active: list[np.n
     tangent half-space. A segment inside the obstacle gets the side of its
     run (see :func:`_sides`) on both end samples. ``segments``: the
     :func:`segment_distances` of every obstacle at ``points``, when known.
+    ``active[k]``: the (sorted, distinct) active segments of obstacle ``k``.
+    """
+    from laptraj.solvers.obstacle_field import field_of
+
+    field = field_of(obstacles)
+    n = len(points)
+    m = n if closed else n - 1
+    seg = np.concatenate([np.asarray(a, np.intp) for a in active]) if len(active) else \
+        np.zeros(0, np.intp)
+    ob = np.repeat(np.arange(len(active)), [len(a) for a in active])
+    if segments is None:
+        p0, p1 = _segment_ends(points, closed)
+        dist, nearest, t = field.exact(p0[seg], p1[seg], ob)
+    else:
+        known = [(segments[k][0][a], segments[k][1][a], segments[k][2][a])
+                 for k, a in enumerate(active) if len(a)]
+        dist, nearest, t = (np.concatenate(part) for part in zip(*known, strict=True)) \
+            if known else (np.zeros(0), np.zeros((0, points.shape[1])), np.zeros(0))
+    codes = ob.astype(np.int64) * max(m, 1) + seg
+    order = np.argsort(codes, kind="stable")
+    return _linearise_pairs(points, field, clearance, codes[order],
+                            (dist[order], nearest[order], t[order]), closed)
+
+
+def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
+                     closed: bool, shallow: bool = False) -> Halfspaces:
+    """:func:`linearise` of the active pairs ``codes`` (obstacle * m + segment, sorted)
+    with their ``found = (distance, nearest point, t)``; the rows obstacle by obstacle,
+    each one's segment rows then its sample rows (as :func:`linearise` orders them).
+
+    ``shallow``: a segment less than half a radius inside a sphere keeps the
+    exact expansion at its nearest point (the signed distance is smooth
+    there) instead of its run's side, so the iteration near a fixed point
+    that grazes a sphere does not switch between two linearisations.
     """
     n, d = points.shape
-    if segments is None:
-        segments = [segment_distances(points, ob, closed) for ob in obstacles]
-    idx, other, ts, normals, offsets = [], [], [], [], []
-    for ob, segs, found in zip(obstacles, active, segments, strict=True):
-        if not len(segs):
-            continue
-        dist, nearest, t = found
-        dist, nearest, t = dist[segs], nearest[segs], t[segs]
-        normal = _normals(nearest, ob)
-        inside = (dist <= 0) | (np.linalg.norm(normal, axis=1) == 0)
-        if inside.any():
-            normal[inside] = _sides(points, segs, inside, ob, n, closed)
-            t = np.where(inside, 0.5, t)
-        offset = ob.support(normal) + clearance
-        ends = unique_sorted(np.concatenate([segs, (segs + 1) % n]))
-        end_normal = _normals(points[ends], ob)
-        end_inside = (ob.distance(points[ends]) <= 0) | (np.linalg.norm(end_normal, axis=1) == 0)
-        # Samples inside take the side of a segment they end.
-        for k in np.flatnonzero(end_inside):
-            owner = np.flatnonzero((segs == ends[k]) | ((segs + 1) % n == ends[k]))[0]
-            end_normal[k] = normal[owner]
-        idx += [segs, ends]
-        other += [(segs + 1) % n, ends]
-        ts += [t, np.zeros(len(ends))]
-        normals += [normal, end_normal]
-        offsets += [offset, ob.support(end_normal) + clearance]
-    if not idx:
+    if not len(codes):
         return Halfspaces(np.zeros(0, np.intp), np.zeros((0, d)), np.zeros(0))
-    return Halfspaces(np.concatenate(idx), np.concatenate(normals), np.concatenate(offsets),
-                      np.concatenate(other), np.concatenate(ts))
+    m = n if closed else n - 1
+    ob, seg = (part.astype(np.intp) for part in np.divmod(codes, m))
+    dist, nearest, t = found
+    normal = field.normals(nearest, ob)
+    deep = dist <= 0
+    if shallow:
+        deep &= ~field.sphere[ob] | (dist <= -0.5 * field.size[ob])
+    inside = deep | (np.linalg.norm(normal, axis=1) == 0)
+    chosen = np.zeros(len(codes), dtype=bool)
+    if inside.any():
+        chosen = _cluster_sides(points, field, clearance, seg, ob, inside, normal)
+        single = inside & ~chosen
+        if single.any():
+            normal[single] = _sides(points, seg[single], ob[single], field, n)
+        t = np.where(inside | chosen, 0.5, t)
+    offset = field.support(normal, ob) + clearance
+    ends = np.unique(np.concatenate([ob * n + seg, ob * n + (seg + 1) % n]))
+    e_ob, e_at = (part.astype(np.intp) for part in np.divmod(ends, n))
+    end_normal = field.normals(points[e_at], e_ob)
+    end_inside = (field.distance(points[e_at], e_ob) <= 0) | (
+        np.linalg.norm(end_normal, axis=1) == 0)
+    if end_inside.any() or chosen.any():
+        # Samples inside take the side of the first active segment they end
+        # (as do the ends of a crossing of a cluster, see _cluster_sides).
+        owners = _owners(codes, e_ob, e_at, n, m)
+        take = end_inside | chosen[owners]
+        end_normal[take] = normal[owners[take]]
+    order = np.argsort(np.concatenate([ob, e_ob]), kind="stable")
+    return Halfspaces(np.concatenate([seg, e_at])[order],
+                      np.concatenate([normal, end_normal])[order],
+                      np.concatenate([offset, field.support(end_normal, e_ob) + clearance])[order],
+                      np.concatenate([(seg + 1) % n, e_at])[order],
+                      np.concatenate([t, np.zeros(len(e_at))])[order])
 
 
-def _normals(x: np.ndarray, ob) -> np.ndarray:
-    """Unit vectors from the obstacle's nearest point towards ``x`` (0 at its centre/inside)."""
-    toward = x - ob.center if ob.shape == "sphere" else x - _clamp(x, ob.lo, ob.hi)
-    length = np.linalg.norm(toward, axis=1)
-    ok = length > 1e-12 * max(_size(ob), 1e-300)
-    out = np.zeros_like(toward)
-    out[ok] = toward[ok] / length[ok, None]
+def _owners(codes, ob, at, n: int, m: int) -> np.ndarray:
+    """For samples ``at`` of obstacles ``ob``: the row (in ``codes``) of the first active
+    segment of that obstacle that ends at the sample (its segment ``at - 1`` or ``at``)."""
+    before, after = (at - 1) % n, at
+    out = np.zeros(len(at), np.intp)
+    best = np.full(len(at), n + 1)
+    for s in (before, after):
+        c = ob.astype(np.int64) * m + s
+        pos = np.minimum(np.searchsorted(codes, c), len(codes) - 1)
+        hit = (s < m) & (codes[pos] == c) & (s < best)
+        out[hit], best[hit] = pos[hit], s[hit]
     return out
 
 
-def _sides(points, segs, inside, ob, n, closed) -> np.ndarray:
-    """One push direction per run of consecutive segments inside an obstacle."""
+def _cluster_sides(points, field, clearance: float, seg, ob, inside, normal) -> np.ndarray:
+    """One side per crossing of a cluster of obstacles too close to pass between.
+
+    Obstacles whose bodies come within ``2 clearance`` plus a quarter of the
+    smaller one's size of each other form a cluster (see
+    :meth:`~laptraj.solvers.obstacle_field.Field.clusters`). Per obstacle,
+    the side of a run inside it would depend on that obstacle's centre, so
+    two overlapping obstacles could push the same samples to opposite sides
+    (a wedge of half-spaces far from the path, or none at all). Instead
+    every run of consecutive segments inside a cluster of two or more gets
+    one push direction (:func:`_side`, from the centres of the obstacles
+    it is inside), and every active pair of the run's segments with any
+    obstacle of the cluster takes it: their half-spaces are parallel, so
+    always jointly feasible. Sets ``normal`` of those pairs; returns them.
+    """
+    chosen = np.zeros(len(seg), dtype=bool)
+    label, size = field.clusters(np.unique(ob[inside]), ob, clearance)
+    multi = inside & (size[ob] > 1)
+    if not multi.any():
+        return chosen
+    lab, bad = label[ob[multi]], seg[multi]
+    order = np.lexsort((bad, lab))
+    lab, bad, obs = lab[order], bad[order], ob[multi][order]
+    uniq = np.concatenate([[True], (np.diff(bad) != 0) | (np.diff(lab) != 0)])
+    breaks = np.flatnonzero((np.diff(bad[uniq]) != 1) | (np.diff(lab[uniq]) != 0)) + 1
+    rows = np.flatnonzero(uniq)
+    n = len(points)
+    for run in np.split(np.arange(len(rows)), breaks):
+        first, last = bad[rows[run[0]]], bad[rows[run[-1]]]
+        members = obs[(lab == lab[rows[run[0]]]) & (bad >= first) & (bad <= last)]
+        centre = field.centre[members].mean(axis=0)
+        side = _side(points, first, last, centre, float(field.size[members].max()), n)
+        take = (label[ob] == lab[rows[run[0]]]) & (seg >= first) & (seg <= last)
+        normal[take] = side
+        chosen |= take
+    return chosen
+
+
+def _side(points, first: int, last: int, centre, scale: float, n: int) -> np.ndarray:
+    """The push direction of the run of segments ``first .. last`` around ``centre``:
+    the mean offset of its samples from ``centre`` across its chord, or a fixed
+    perpendicular of the chord when that vanishes (samples centred on it)."""
+    samples = np.arange(first, last + 2) % n
+    chord = points[samples[-1]] - points[samples[0]]
+    if np.linalg.norm(chord) == 0:
+        chord = points[(last + 2) % n] - points[first - 1]
+    u = chord / max(np.linalg.norm(chord), 1e-300)
+    offsets = points[samples] - centre
+    offsets -= np.outer(offsets @ u, u)
+    side = offsets.mean(axis=0)
+    if np.linalg.norm(side) <= 1e-9 * max(scale, 1e-300):
+        side = _perpendicular(chord)
+    return side / np.linalg.norm(side)
+
+
+def _sides(points, seg, ob, field, n) -> np.ndarray:
+    """One push direction per run of consecutive segments inside one obstacle
+    (``seg``/``ob``: the pairs inside, sorted by obstacle then segment)."""
     d = points.shape[1]
-    centre = _centre(ob)
-    out = np.zeros((int(inside.sum()), d))
-    bad = segs[inside]
-    runs = np.split(np.arange(len(bad)), np.flatnonzero(np.diff(bad) != 1) + 1)
-    for run in runs:
-        first, last = bad[run[0]], bad[run[-1]]
-        samples = np.arange(first, last + 2) % n
-        chord = points[samples[-1]] - points[samples[0]]
-        if np.linalg.norm(chord) == 0:
-            chord = points[(last + 2) % n] - points[first - 1]
-        u = chord / max(np.linalg.norm(chord), 1e-300)
-        offsets = points[samples] - centre
-        offsets -= np.outer(offsets @ u, u)
-        side = offsets.mean(axis=0)
-        scale = max(_size(ob), 1e-300)
-        if np.linalg.norm(side) <= 1e-9 * scale:
-            side = _perpendicular(chord)
-        out[run] = side / np.linalg.norm(side)
+    out = np.zeros((len(seg), d))
+    breaks = np.flatnonzero((np.diff(seg) != 1) | (np.diff(ob) != 0)) + 1
+    for run in np.split(np.arange(len(seg)), breaks):
+        first, last, k = seg[run[0]], seg[run[-1]], ob[run[0]]
+        out[run] = _side(points, first, last, field.centre[k], float(field.size[k]), n)
     return out
 
 
@@ -291,62 +373,180 @@ def clearances(points: np.ndarray, obstacles, closed: bool = False) -> np.ndarra
     return np.array([float(segment_distances(points, ob, closed)[0].min()) for ob in obstacles])
 
 
-class _Iterate:
-    """A candidate path with its objective and its segment distances.
+def closest(points: np.ndarray, obstacles, closed: bool = False, within: float = 0.0,
+            start: float = 0.0):
+    """The obstacles nearest to the path, exactly, without measuring every pair.
 
-    The distances of obstacle ``k`` are exact for the segments within
-    ``reach[k]`` of it (a lower bound for the others, see
-    :func:`segment_distances`), and so is ``clearance`` when it is below
+    Returns ``(obstacle, distance, segment)`` (sorted by obstacle) for every
+    obstacle whose smallest segment distance is within ``within`` of the
+    smallest of all (``segment``: the first segment at that distance; with one
+    sample, its distance and segment 0). The pairs are found within a reach
+    that starts at ``start`` (with few obstacles, at least the smallest lower
+    bound of any pair; with many, a thousandth of the scene) and doubles
+    until a pair is inside it; the smallest exact distance found is then a
+    reach that holds the nearest obstacle. So only the pairs near the path
+    are measured.
+    """
+    from laptraj.solvers.obstacle_field import field_of
+
+    field = field_of(obstacles)
+    points = np.asarray(points, dtype=float)
+    if len(points) == 1:
+        dist = field.distance(np.repeat(points, field.k, axis=0), np.arange(field.k))
+        keep = np.flatnonzero(dist <= dist.min() + within)
+        return keep, dist[keep], np.zeros(len(keep), np.intp)
+    p0, p1 = _segment_ends(points, closed)
+    lo, hi = np.minimum(p0, p1), np.maximum(p0, p1)
+    scene = max(float(np.max(np.maximum(hi.max(axis=0), field.hi.max(axis=0))
+                             - np.minimum(lo.min(axis=0), field.lo.min(axis=0)))), 1e-300)
+    if field.k <= FEW:
+        reach = max(start, float(field.pairs(lo, hi, np.full(field.k, np.inf))[2].min()))
+    else:
+        reach = max(start, 1e-3 * scene)
+    while True:
+        if not np.isfinite(reach):
+            # (coordinates beyond measure: every pair, its distance as it comes out)
+            seg, ob, _ = field._each(lo, hi, np.full(field.k, np.inf))
+        else:
+            seg, ob, _ = field.pairs(lo, hi, np.full(field.k, reach))
+        dist = field.exact(p0[seg], p1[seg], ob)[0] if len(seg) else np.zeros(0)
+        best = float(dist.min()) if len(dist) else np.inf
+        if best + within <= reach or not np.isfinite(reach):
+            break
+        reach = best + within if np.isfinite(best) else 2.0 * reach
+    keep = (dist <= best + within) | ~np.isfinite(best)
+    seg, ob, dist = seg[keep], ob[keep], dist[keep]
+    order = np.lexsort((seg, dist, ob))
+    first = order[np.concatenate([[True], np.diff(ob[order]) != 0])]
+    return ob[first], dist[first], seg[first]
+
+
+class _Iterate:
+    """A candidate path with its objective and its segments near the obstacles.
+
+    The pairs (segment, obstacle) within ``reach[k]`` of obstacle ``k`` (by
+    the segments' bounding boxes) are measured exactly: ``codes`` (obstacle *
+    m + segment, sorted), ``dist``, ``nearest``, ``t``. Every other pair is
+    farther than its reach, so ``clearance`` (the smallest exact distance, or
+    the smallest reach when that is lower) is exact whenever it is below
     every reach; :meth:`widen` measures further when needed.
     """
 
-    def __init__(self, points, value, obstacles, closed, reach: list[float]):
+    def __init__(self, points, value, field, closed, reach):
         self.points, self.value = points, value
-        self._obstacles = obstacles
+        self._field = field
         self._ends = _segment_ends(points, closed)
         p0, p1 = self._ends
         self._box = np.minimum(p0, p1), np.maximum(p0, p1)
-        self.reach = list(reach)
-        self.segments = [_segments_within(p0, p1, self._box, ob, r)
-                         for ob, r in zip(obstacles, reach, strict=True)]
-        self.clearance = min(float(found[0].min()) for found in self.segments)
+        self.m = len(p0)
+        self.reach = np.array(reach[0], dtype=float)
+        self.seg_reach = None if reach[1] is None else np.array(reach[1], dtype=float)
+        self._measure()
 
-    def widen(self, k: int, reach: float) -> None:
-        """Exact distances to obstacle ``k`` for every segment within ``reach``."""
-        if reach > self.reach[k]:
-            p0, p1 = self._ends
-            self.segments[k] = _segments_within(p0, p1, self._box, self._obstacles[k], reach)
-            self.reach[k] = reach
+    def _measure(self) -> None:
+        p0, p1 = self._ends
+        seg, ob, _ = self._field.pairs(*self._box, self.reach, self.seg_reach)
+        self.ob, self.seg = ob, seg
+        self.codes = ob.astype(np.int64) * self.m + seg
+        self.dist, self.nearest, self.t = self._field.exact(p0[seg], p1[seg], ob)
+        low = float(self.reach.min()) if len(self.reach) else np.inf
+        self.clearance = min(float(self.dist.min()), low) if len(self.dist) else low
+
+    def margin(self, reach) -> np.ndarray:
+        """Each measured pair's reach in ``reach`` (see :meth:`_Loop.margins`)."""
+        out = reach[0][self.ob]
+        return out if reach[1] is None else np.maximum(out, reach[1][self.seg])
+
+    def widen(self, reach) -> None:
+        """Exact distances for every pair within ``reach`` too."""
+        ob_reach, seg_reach = reach
+        wider = bool(np.any(ob_reach > self.reach))
+        if seg_reach is not None:
+            wider |= self.seg_reach is None or bool(np.any(seg_reach > self.seg_reach))
+            self.seg_reach = seg_reach if self.seg_reach is None else np.maximum(
+                self.seg_reach, seg_reach)
+        if wider:
+            self.reach = np.maximum(self.reach, ob_reach)
+            self._measure()
+
+    def found(self, codes):
+        """``(distance, nearest, t)`` of the pairs ``codes``: measured, or (beyond the
+        reach) infinity, the segment's first sample and 0."""
+        pos = np.minimum(np.searchsorted(self.codes, codes), max(len(self.codes) - 1, 0))
+        hit = self.codes[pos] == codes if len(self.codes) else np.zeros(len(codes), bool)
+        seg = (codes % self.m).astype(np.intp)
+        dist = np.where(hit, self.dist[pos] if len(self.codes) else 0.0, np.inf)
+        nearest = self._ends[0][seg]
+        t = np.zeros(len(codes))
+        if hit.any():
+            nearest[hit], t[hit] = self.nearest[pos[hit]], self.t[pos[hit]]
+        return dist, nearest, t
+
+
+class _Infeasible(Exception):
+    """A linearised QP has no solution (its half-spaces contradict each other)."""
 
 
 class _Loop:
     """What every iteration shares: the problem, the obstacles and the feasibility test."""
 
     def __init__(self, problem: Problem, obstacles, clearance: float, closed: bool, accept):
+        from laptraj.solvers.obstacle_field import field_of
+
         self.problem, self.obstacles = problem, obstacles
+        self.field = field_of(obstacles)
         self.clearance, self.closed, self.accept = clearance, closed, accept
         self.operator = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
-        self.active = [np.zeros(0, np.intp) for _ in obstacles]
+        #: The pairs linearised so far (obstacle * m + segment, sorted).
+        self.active = np.zeros(0, np.int64)
+        #: How far inside the clearance a point may be to be linearised at, from a clear
+        #: path (see :func:`_iterate`): a thousandth of the smallest obstacle.
+        self.tolerated = clearance - SHALLOW * float(self.field.size.min())
+        #: Whether the iteration runs from a clear path (see :func:`_iterate`).
+        self.safe = False
         self.qp_iterations = 0
         self.solvers: dict[str, int] = {}
         self.warm = None
 
     def solve(self, halfspaces=None):
-        """The QP with these half-spaces, warm-started from the last working set."""
-        points, info = solve_laplacian(self.problem, halfspaces, self.warm)
+        """The QP with these half-spaces, warm-started from the last working set.
+
+        With half-spaces, a QP the convex solver proves infeasible raises
+        :class:`_Infeasible` (the linearisation, not the convex constraints,
+        which were solved alone first).
+        """
+        try:
+            points, info = solve_laplacian(self.problem, halfspaces, self.warm)
+        except ConstraintError:
+            if halfspaces is None:
+                raise
+            raise _Infeasible from None
         self.warm = info["working"]
         self.qp_iterations += info["iterations"]
         self.solvers[info["solver"]] = self.solvers.get(info["solver"], 0) + 1
         return points
 
-    def margins(self, step: float) -> list[float]:
-        """How near a segment must come to an obstacle to be linearised, after ``step``."""
-        return [self.clearance + max(MARGIN * _size(ob), 4.0 * step) for ob in self.obstacles]
+    def margins(self, moves):
+        """How near a segment must come to an obstacle to be linearised, after the last
+        iteration moved the samples by ``moves`` (max norm, (n,) or one number).
 
-    def iterate(self, points, reach: list[float], value=None) -> _Iterate:
+        ``(per obstacle (k,), per segment (m,) or None)``, a pair's margin the
+        larger of its two: the clearance plus a quarter of the obstacle's
+        size or four times the largest move, or, with more than a few
+        obstacles, four times the segment's own largest end move (so that a
+        large move elsewhere does not linearise every obstacle near the path).
+        """
+        moves = np.asarray(moves, dtype=float)
+        size = MARGIN * self.field.size
+        if self.field.k <= FEW or moves.ndim == 0:
+            return self.clearance + np.maximum(size, 4.0 * float(moves.max())), None
+        ends = _segment_ends(moves[:, None], self.closed)
+        return self.clearance + size, self.clearance + 4.0 * np.maximum(ends[0], ends[1])[:, 0]
+
+    def iterate(self, points, reach, value=None) -> _Iterate:
         if value is None:
             value = objective(self.problem, points, self.operator)
-        return _Iterate(points, value, self.obstacles, self.closed, reach)
+        return _Iterate(points, value, self.field, self.closed, reach)
 
     def extrapolate(self, old, new: _Iterate) -> _Iterate:
         """Longer steps along the last one while they stay feasible and lower the objective.
@@ -365,27 +565,27 @@ class _Loop:
             trial_value = objective(self.problem, trial, self.operator)
             if trial_value >= best.value:
                 break
-            candidate = self.iterate(trial, best.reach, trial_value)
+            candidate = self.iterate(trial, (best.reach, best.seg_reach), trial_value)
             if not (candidate.clearance >= self.clearance and self.accept(trial)):
                 break
             best = candidate
             factor *= 2.0
         return best
 
-    def step(self, at: _Iterate, step: float) -> _Iterate:
+    def step(self, at: _Iterate, moves) -> _Iterate:
         """Linearise at ``at`` (widening the active segments), solve the QP, extrapolate.
 
         An active segment beyond ``at``'s reach (from an earlier iterate) is
         linearised at its first sample: a valid half-space, inactive there.
         """
-        for k, margin in enumerate(self.margins(step)):
-            at.widen(k, margin)
-            near = np.flatnonzero(at.segments[k][0] < margin)
-            self.active[k] = unique_sorted(np.concatenate([self.active[k], near]))
-        halfspaces = linearise(at.points, self.obstacles, self.clearance, self.active,
-                               self.closed, at.segments)
+        margins = self.margins(moves)
+        at.widen(margins)
+        near = at.codes[at.dist < at.margin(margins)]
+        self.active = np.union1d(self.active, near)
+        halfspaces = _linearise_pairs(at.points, self.field, self.clearance, self.active,
+                                      at.found(self.active), self.closed, self.safe)
         new = self.solve(halfspaces)
-        found = self.iterate(new, [self.clearance] * len(self.obstacles))
+        found = self.iterate(new, (np.full(self.field.k, self.clearance), None))
         if self.accept is not None:
             found = self.extrapolate(at.points, found)
         return found
@@ -432,7 +632,8 @@ class _Accelerator:
         self.g.clear()
 
 
-def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate) -> _Iterate:
+def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate,
+                         safe: bool = False) -> _Iterate:
     """Where to linearise next: the accelerated point, pulled back while it is unsafe.
 
     The accelerated point is kept within ``REACH`` plain steps of ``found``
@@ -445,12 +646,13 @@ def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate
         return found
     target = accelerator.next(at.points, found.points)
     plain = float(np.abs(found.points - at.points).max())
-    reach = loop.margins(plain)
+    reach = loop.margins(np.abs(found.points - at.points).max(axis=1))
     jump = float(np.abs(target - found.points).max())
     theta = min(1.0, REACH * plain / jump) if jump > 0 else 1.0
     for _ in range(4):
         candidate = loop.iterate(found.points + theta * (target - found.points), reach)
-        if candidate.clearance > 0 and _same_sides(loop, at, candidate):
+        clear = candidate.clearance >= loop.tolerated if safe else candidate.clearance > 0
+        if clear and _same_sides(loop, at, candidate):
             return candidate
         theta *= 0.5
     accelerator.restart()
@@ -462,14 +664,13 @@ def _same_sides(loop: _Loop, a: _Iterate, b: _Iterate) -> bool:
 
     (A segment beyond the reach is represented by its first sample.)
     """
-    for k, ob in enumerate(loop.obstacles):
-        segs = loop.active[k]
-        if not len(segs):
-            continue
-        na, nb = _normals(a.segments[k][1][segs], ob), _normals(b.segments[k][1][segs], ob)
-        if np.any(np.einsum("ij,ij->i", na, nb) < 0):
-            return False
-    return True
+    codes = loop.active
+    if not len(codes):
+        return True
+    ob = (codes // a.m).astype(np.intp)
+    na = loop.field.normals(a.found(codes)[1], ob)
+    nb = loop.field.normals(b.found(codes)[1], ob)
+    return not np.any(np.einsum("ij,ij->i", na, nb) < 0)
 
 
 def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, closed: bool = False,
@@ -501,34 +702,79 @@ def _solve_with_obstacles(problem, obstacles, clearance, closed, accept, tol, st
         figures.update(objective=current.value, qp_iterations=loop.qp_iterations,
                        qp_solvers=dict(loop.solvers))
         return points, figures
+    # Few obstacles: linearised where the convex optimum runs through them.
+    # Many (or when that linearisation contradicts itself): from a clear path.
+    safe = loop.field.k > FEW
+    if not safe:
+        try:
+            return _iterate(loop, current, False, figures, tol, step_tol, max_iterations,
+                            memory)
+        except _Infeasible:
+            loop.active = np.zeros(0, np.int64)
+    from laptraj.solvers.obstacle_homotopy import restore
+
+    return _iterate(loop, restore(loop, current), True, figures, tol, step_tol,
+                    max_iterations, memory)
+
+
+def _iterate(loop, at, safe: bool, figures, tol, step_tol, max_iterations, memory):
+    """The obstacle iteration from ``at``; ``safe``: ``at`` is clear, and so is every
+    point linearised at (a step that is not is shortened until it is, see :func:`_clear_step`)."""
+    problem, clearance = loop.problem, loop.clearance
+    loop.safe = safe
     scale = max(float(np.max(np.ptp(problem.reference, axis=0))), 1e-300)
     accelerator = _Accelerator(memory) if memory else None
-    best = None
+    best = (at.points, at.value) if safe else None
     history: list[float] = []
-    at, step = current, 0.0
+    moves = np.zeros(len(at.points))
+    converged = False
     for iteration in range(1, max_iterations + 1):
-        found = loop.step(at, step)
-        new, value = found.points, found.value
+        try:
+            found, full = loop.step(at, moves), True
+        except _Infeasible:
+            if not safe:
+                raise
+            break   # (a rounding-level contradiction at a clear point: keep the best)
+        if safe and found.clearance < loop.tolerated:
+            found, full = _clear_step(loop, at, found)
+            if found is None:
+                break
+        value = found.value
         clear = bool(found.clearance >= clearance * (1 - 1e-12) - 1e-12 * scale)
-        step = float(np.abs(new - at.points).max())
-        edit = max(float(np.abs(new - problem.reference).max()), 1e-300)
+        moves = np.abs(found.points - at.points).max(axis=1)
+        step = float(moves.max())
+        edit = max(float(np.abs(found.points - problem.reference).max()), 1e-300)
         change = abs(history[-1] - value) / max(value, 1e-300) if history else np.inf
         history.append(value)
         figures.update(scp_iterations=iteration, scp_objective_change=float(change),
                        scp_step=step / edit, objective=value)
         if clear and (best is None or value <= best[1]):
-            best = new, value
-        if clear and change <= tol and step <= step_tol * edit:
-            points = new
+            best = found.points, value
+        if clear and full and change <= tol and step <= step_tol * edit:
+            converged = True
             break
-        at = _linearisation_point(loop, accelerator, at, found)
+        at = _linearisation_point(loop, accelerator, at, found, safe)
+    figures["scp_converged"] = converged
+    if converged:
+        points = found.points
+    elif best is None:
+        raise SolverError(f"no path clear of every obstacle was found in {max_iterations} "
+                          "iterations of the obstacle linearisation")
     else:
-        figures["scp_converged"] = False
-        if best is None:
-            raise SolverError(f"no path clear of every obstacle was found in {max_iterations} "
-                              "iterations of the obstacle linearisation")
         points, figures["objective"] = best
     figures["qp_iterations"] = loop.qp_iterations
     figures["qp_solvers"] = dict(loop.solvers)
     figures["scp_history"] = [float(v) for v in history]
     return points, figures
+
+
+def _clear_step(loop, at, found):
+    """``(point, whole step)``: ``found``, or the longest of ``at + 2^-j (found - at)`` clear
+    of every obstacle (``at`` is clear; the convex constraints and the objective's
+    decrease hold along the way, both being convex)."""
+    step = found.points - at.points
+    for j in range(1, 11):
+        trial = loop.iterate(at.points + 0.5**j * step, (at.reach, at.seg_reach))
+        if trial.clearance >= loop.tolerated:
+            return trial, False
+    return None, False
