@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from scipy.linalg import lapack
 
 from laptraj.solvers import qp
-from laptraj.solvers.arap.constrained import _active_set, _Factor, _step_rows
+from laptraj.solvers.arap.constrained import _active_set, _Factor, _step_rows, _StepFactor
 from laptraj.solvers.obstacles import linearise, segment_distances
 from tests.unit.test_constrained_laplace import CONVEX, system_of, wave
 
@@ -70,8 +70,21 @@ def upper_band(H, width):
     return band
 
 
+def lower_band(H, width):
+    """``H`` in LAPACK lower band storage (``band[i - j, j] = H[i, j]``, ``i >= j``)."""
+    N = len(H)
+    band = np.zeros((width + 1, N), order="F")
+    for j in range(N):
+        for i in range(j, min(N, j + width + 1)):
+            band[i - j, j] = H[i, j]
+    return band
+
+
+@pytest.mark.parametrize("lower", [False, True])
 @pytest.mark.parametrize("seed, damping", [(0, 1e-2), (1, 1e-1), (2, 1e-3)])
-def test_active_set_step_is_the_interior_point_optimum(seed, damping):
+def test_active_set_step_is_the_interior_point_optimum(seed, damping, lower):
+    """``lower``: the factorization in lower band storage (:class:`_StepFactor`, what the
+    constrained descent factorizes), the band for products upper as before."""
     P = wave()
     system = system_of(CONVEX + SPHERE, P)
     n, d = P.shape
@@ -81,11 +94,19 @@ def test_active_set_step_is_the_interior_point_optimum(seed, damping):
     width = 3 * d - 1
     band, factor = factorised(H, diag, width)
     step = lapack.dpbtrs(factor, -g[:, None])[0][:, 0]
+    make = _Factor
+    if lower:
+        damped = lower_band(H, width)
+        damped[0] += diag
+        factor, info = lapack.dpbtrf(damped, lower=1)
+        assert info == 0
+        step = lapack.dpbtrs(factor, -g[:, None], lower=1)[0][:, 0]
+        make = _StepFactor
     ob = system.obstacles[0]
     active = [np.flatnonzero(segment_distances(P, ob)[0] < 3.0)]
     halfspaces = linearise(P, system.obstacles, system.clearance, active)
     rows, balls = _step_rows(system, P, held, halfspaces)
-    found = _active_set(_Factor(factor, step, band, width, diag, g), rows, 1e-14 * np.ptp(P),
+    found = _active_set(make(factor, step, band, width, diag, g), rows, 1e-14 * np.ptp(P),
                         (), balls)
     assert found is not None
     u, work = found

@@ -221,3 +221,34 @@ def test_segment_geometry_of_several_point_sets_is_kept_apart():
         for k in range(len(system.obstacles)):
             np.testing.assert_array_equal(stepper._segments(X, k, near)[0],
                                           fresh._segments(X, k, near)[0])
+
+
+def test_planar_system_of_the_descent_is_the_generic_one():
+    """2-D open paths: the descent's damped system straight from the residuals (as the
+    unconstrained solver builds it) is the one assembled from the linearization, to
+    rounding: the same band, gradient and scaling."""
+    from laptraj.solvers.arap.geometry import _columns
+    from laptraj.solvers.arap.lm import _start
+    from laptraj.solvers.arap.normal import _NormalEquations
+    from laptraj.solvers.arap.objective import _reference_terms
+
+    P = wave()
+    X = P + 0.05 * np.sin(np.arange(len(P)))[:, None] * np.array([0.3, 1.0])
+    system = system_of(OBSTACLES, P)
+    free = np.ones(len(P), dtype=bool)
+    free[system.indices] = False
+    found = []
+    for planar in (True, False):
+        terms = _reference_terms(P)
+        normal = _NormalEquations(len(P), 2, free)
+        begin = _start(_columns(X), terms, np.sqrt(MU), normal)
+        descent = module._ConstrainedDescent(X, begin, terms, normal,
+                                             _stepper(system, len(P), 2, system.indices),
+                                             np.sqrt(MU))
+        assert descent.planar
+        descent.planar = planar
+        descent.build()
+        found.append((np.array(descent.band), descent.grad.copy(),
+                      descent.damping.weights.copy(), descent.r.copy()))
+    for a, b in zip(*found, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max())

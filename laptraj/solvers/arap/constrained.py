@@ -57,6 +57,11 @@ the KKT conditions of eq 21 under the (linearised) constraints: a first-
 order point, checked in the tests by a finite-difference probe along
 feasible directions.
 
+The damped system is built as :mod:`.lm` builds it (2-D open paths straight
+from the residuals, :func:`.planar._planar_system`), again only when the
+points or the cone curvature changed, and factorized in lower band storage
+(:func:`_factored_step`; :class:`_StepFactor` solves with that factor).
+
 When the constraints are inactive at the unconstrained optimum, that
 optimum is the answer: :func:`arap_constrained` runs the unconstrained
 exact solver and keeps its result if it meets every constraint; first
@@ -99,6 +104,7 @@ from laptraj.solvers.arap.lm import (
 )
 from laptraj.solvers.arap.normal import _MAX_DAMPING, _NormalEquations
 from laptraj.solvers.arap.objective import _reference_terms, _Report
+from laptraj.solvers.arap.planar import _planar_system
 from laptraj.solvers.lapack import blas as _blas
 from laptraj.solvers.lapack import lapack as _lapack
 
@@ -191,6 +197,17 @@ def _jacobian(lin, cone=None, curvature=None):
     return J, r
 
 
+
+
+class _StepFactor(_Factor):
+    """:class:`~laptraj.solvers.active_set.Factor` of a factorization in lower band
+    storage (:func:`_factored_step`); the band itself (for products) stays upper."""
+
+    def solve_many(self, rhs: np.ndarray) -> np.ndarray:
+        z, info = _lapack().dpbtrs(self.factor, rhs, lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("dpbtrs failed")
+        return z
 
 
 class _WorkingSet:
@@ -501,20 +518,24 @@ def _segment_subset(points, ob, idx, closed: bool):
     return _exact_segments(points[idx], points[(idx + 1) % n], ob)
 
 
-def _factored_step(band, grad, damping, u: int, work: np.ndarray):
+def _factored_step(band, grad, damping, u: int, work: np.ndarray, lower=None):
     """:func:`.normal._damped_step` keeping the factorization: ``(step, predicted, factor)``.
 
     The same LAPACK calls as ``dpbsv`` (``dpbtrf``, ``dpbtrs``), so the same
     step; ``(None, 0, None)`` when the damped matrix is not positive definite.
+    ``lower``: the same matrix in lower band storage (the system's
+    :attr:`~.normal._NormalEquations.lower`), factorized instead, as
+    :func:`.normal._damped_step` does (about half the cost of the upper form);
+    the factor is then lower (:class:`_StepFactor` solves with it).
     """
     lapack = _lapack()
 
-    np.copyto(work, band)
-    work[u] += damping.value * damping.weights
-    factor, info = lapack.dpbtrf(work, overwrite_ab=1)
+    np.copyto(work, band if lower is None else lower)
+    work[u if lower is None else 0] += damping.value * damping.weights
+    factor, info = lapack.dpbtrf(work, lower=int(lower is not None), overwrite_ab=1)
     if info != 0:
         return None, 0.0, None
-    solution, info = lapack.dpbtrs(factor, -grad[:, None])
+    solution, info = lapack.dpbtrs(factor, -grad[:, None], lower=int(lower is not None))
     if info != 0 or not np.all(np.isfinite(solution)):
         return None, 0.0, None
     step = solution[:, 0]
@@ -557,7 +578,7 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance,
         lm.build()
         report.iterations += 1
         step, predicted, factor = _factored_step(lm.band, lm.grad, lm.damping, normal.u,
-                                                 normal.work)
+                                                 normal.work, normal.lower)
         trial, predicted, kind = lm.feasible_trial(step, predicted, factor, report)
         if trial is None:
             if step is None and lm.damping.value < ILL_CONDITIONED:
@@ -674,13 +695,16 @@ class _ConstrainedDescent:
 
     def __init__(self, points, begin, terms, normal, stepper, sqrt_mu):
         n, d = points.shape
-        (self.cost, self.fixed_part, self.edges, _, self.magnitude, self.floor,
+        (self.cost, self.fixed_part, self.edges, self.residuals, self.magnitude, self.floor,
          self.damping) = begin
         self.points, self.terms, self.normal, self.sqrt_mu = points, terms, normal, sqrt_mu
         self.stepper, self.system = stepper, stepper.system
         self.cone_on = d > 2
+        # 2-D open paths: the system straight from the residuals (as :mod:`.lm`)
+        self.planar = d == 2 and normal.k == 2 and normal.open_path
         self.curvature = np.full(n - 2, _CONE_INITIAL)
         self.fresh = True
+        self.stale = True  # the damped system's band no longer that of the points and curvature
         self.slow = 0
         self.last_decrease = math.inf
         self.last_step = 0.0
@@ -688,22 +712,43 @@ class _ConstrainedDescent:
         self.sliding = 0.0  # another, see feasible_trial
         self.relinearised = False  # the last active-set step's obstacles linearised again
         self.extent = max(float(np.max(np.ptp(points, axis=0))), 1e-300)
-        self.lin: Any = None
+        self.lin: Any = None  # the linearization (on demand in 2-D: see linearization)
+        self.r: Any = None  # the residuals at the points
         self.cone: Any = None
         self.band: Any = None
         self.grad: Any = None
 
     def build(self) -> None:
-        """The damped system at the current points (the cone curvature as it stands)."""
+        """The damped system at the current points (the cone curvature as it stands);
+        assembled again only when either changed (not after a step that was not taken
+        for another reason: the damping is added when the system is factorized)."""
+        if self.fresh and self.planar:
+            self.r, self.band, self.grad, diag = _planar_system(
+                self.edges, self.terms, self.sqrt_mu, False, self.normal, self.residuals)
+            self.lin, self.fresh, self.stale = None, False, False
+            self.damping.rescale(diag)
+            return
         if self.fresh:
-            self.lin = _linearize(self.edges, self.terms, self.sqrt_mu)
+            self.lin = _linearize(self.edges, self.terms, self.sqrt_mu,
+                                  residuals=self.residuals)
+            self.r = self.lin.r
             self.cone = _cone(self.edges, self.terms) if self.cone_on else None
-            self.fresh = False
+            self.fresh, self.stale = False, True
+        if not self.stale:
+            return
+        self.stale = False
         lin, cone = self.lin, self.cone
         extra = _cone_blocks(cone, self.curvature) if cone is not None else None
         self.band, self.grad, diag = self.normal.assemble_edges(lin.x, lin.y, lin.r, extra,
                                                                 None)
         self.damping.rescale(diag)
+
+    def linearization(self):
+        """The residuals' linearization at the points (2-D: made when first asked for)."""
+        if self.lin is None:
+            self.lin = _linearize(self.edges, self.terms, self.sqrt_mu,
+                                  residuals=self.residuals)
+        return self.lin
 
     def feasible_trial(self, step, predicted, factor, report):
         """The model step if it meets the constraints, else the constrained model's minimiser.
@@ -723,8 +768,8 @@ class _ConstrainedDescent:
         if self.stepper.meets(trial):
             report.held = False
             return trial, predicted, "model"
-        model = _Factor(factor, step, self.band, self.normal.u,
-                        self.damping.value * self.damping.weights, self.grad)
+        model = _StepFactor(factor, step, self.band, self.normal.u,
+                            self.damping.value * self.damping.weights, self.grad)
         # Below ILL_CONDITIONED a warm start that gives up is not retried cold: the
         # cold start gives up there too, at many times the cost, and either way
         # the step is rejected and the damping grows.
@@ -766,7 +811,8 @@ class _ConstrainedDescent:
         """The constrained model's minimiser through Clarabel; as :meth:`feasible_trial`."""
         points, damping = self.points, self.damping
         cone = self.cone
-        J, r = _jacobian(self.lin, cone, self.curvature if cone is not None else None)
+        J, r = _jacobian(self.linearization(), cone,
+                         self.curvature if cone is not None else None)
         extent = self.extent
         scale = extent * 1e-6 if step is None else float(np.abs(step).max())
         ls = self.stepper.qp.LeastSquares(J, r, damping.value * damping.weights,
@@ -785,7 +831,7 @@ class _ConstrainedDescent:
     def try_step(self, trial, predicted, kind, tolerance, report):
         """Take ``trial`` if it lowers the true cost; why the descent stops, or None."""
         move = trial - self.points
-        parts = _cost_parts(_columns(trial), self.terms, self.sqrt_mu)[:3]
+        parts = _cost_parts(_columns(trial), self.terms, self.sqrt_mu)
         shown: Any = None
         if self.cone is not None:
             x, y = self.lin.x, self.lin.y
@@ -797,7 +843,7 @@ class _ConstrainedDescent:
         return self._reject(predicted, kind, shown)
 
     def _accept(self, trial, move, parts, predicted, kind, shown, tolerance, report):
-        trial_cost, trial_fixed, trial_edges = parts
+        trial_cost, trial_fixed, trial_edges, self.residuals = parts
         decrease = self.cost - trial_cost
         self.damping.accepted(decrease / predicted if predicted > 0 else 0.0)
         self.damping.value = max(self.damping.value, self.conditioned, self.sliding)
@@ -822,13 +868,14 @@ class _ConstrainedDescent:
 
     def _reject(self, predicted, kind, shown):
         self.floor, noise = _cost_noise(self.edges, self.terms, self.sqrt_mu, self.magnitude,
-                                        self.lin.r, self.cost)
+                                        self.r, self.cost)
         if kind == "clarabel":
             noise = max(noise, QP_TOLERANCE * self.cost)
         if predicted <= noise or self.damping.value > _MAX_DAMPING:
             return "no feasible step lowers the cost beyond rounding"
         if self.cone_on and np.any(shown > self.curvature):
             self.curvature = np.maximum(shown, self.curvature)
+            self.stale = True
         self.damping.rejected()
         return None
 
