@@ -205,19 +205,24 @@ class LaplacianFactor(active_set.Factor):
         self.stored = need
 
     def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
-        """``H^-1 c_k`` from the Green's columns of the rows' samples."""
+        """``H^-1 c_k`` from the Green's columns of the rows' samples.
+
+        Every row here is laid out as :func:`active_set.pair_rows` lays it
+        (sample ``i``'s coordinates, then sample ``j``'s; :class:`LaplacianQP`
+        builds no other), so ``H^-1 c = 1/2 (A^-1 e_i v_i^T + A^-1 e_j v_j^T)``.
+        A half of a row that is all zero (a held sample) takes the other
+        half's sample: no Green's column of a held sample is solved for.
+        """
         n, d = self.n, self.d
         cols, vals = rows.cols[which], rows.vals[which]
-        on = vals != 0
-        if not on.any():
-            return np.zeros((n * d, len(which)))
-        samples = np.where(on, cols // d, (cols[on] // d)[0])
-        K, W = cols.shape
-        G = self.green_rows(samples.ravel()).reshape(K, W, n)
-        M = np.zeros((K, W, d))
-        M[np.arange(K)[:, None], np.arange(W), cols % d] = 0.5 * vals
-        # numpy's own loops, not BLAS: a product this thin gains nothing from its threads
-        return np.einsum("kwn,kwc->nck", G, M).reshape(n * d, K)
+        K = len(cols)
+        samples = cols[:, ::d] // d                        # (K, 2): i, j
+        on = (vals != 0).reshape(K, 2, d).any(axis=2)
+        G = self.green_rows(np.where(on, samples, samples[:, ::-1]).ravel()).reshape(K, 2, n)
+        # (K, n, 2) @ (K, 2, d): one batched product (broadcast products and sums over
+        # arrays of n d numbers cost several times more)
+        out = np.matmul(G.transpose(0, 2, 1), (0.5 * vals).reshape(K, 2, d))
+        return out.reshape(K, n * d).T
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
         """``H^-1 E^T`` (n d, d), ``E`` the coordinates of the free sample ``index``

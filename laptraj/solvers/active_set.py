@@ -35,6 +35,9 @@ MAX_CHANGES = 60
 #: may make.
 BALL_ROUNDS = 6
 
+#: The unit roundoff of float64 (numpy's ``finfo`` looked up once).
+EPS = float(np.finfo(float).eps)
+
 #: A working row's multiplier below ``-ROUGH`` times the largest one before
 #: the KKT refinement leaves the working set without it (a factor with
 #: ``rough_signs``: well conditioned, the refinement's corrections are at
@@ -262,16 +265,19 @@ class Factor:
 
     def solve_rows(self, rows: Rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` (n d, len(which)) for the rows ``which`` (cached by row)."""
-        keys = [rows.cols[k].tobytes() + rows.vals[k].tobytes() for k in which]
-        missing = [a for a, key in enumerate(keys) if key not in self.columns]
+        keys = row_keys(rows, which)
+        columns = self.columns
+        missing = [a for a, key in enumerate(keys) if key not in columns]
         if missing:
             z = self.row_columns(rows, np.asarray(which, np.intp)[missing])
             for col, a in enumerate(missing):
-                self.columns[keys[a]] = z[:, col]
-        out = np.empty((len(self.step), len(keys)))
+                columns[keys[a]] = z[:, col]
+        if len(keys) == 1:
+            return columns[keys[0]][:, None]
+        out = np.empty((len(keys), len(self.step)))
         for col, key in enumerate(keys):
-            out[:, col] = self.columns[key]
-        return out
+            out[col] = columns[key]
+        return out.T
 
     def row_columns(self, rows: Rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` (n d, len(which)) computed afresh."""
@@ -279,6 +285,14 @@ class Factor:
         for col, k in enumerate(which):
             np.add.at(rhs[:, col], rows.cols[k], rows.vals[k])
         return self.solve_many(rhs)
+
+
+def row_keys(rows: Rows, which) -> list[bytes]:
+    """One bytes key per row of ``which``: its columns and values."""
+    which = np.asarray(which, np.intp)
+    raw = np.concatenate([rows.cols[which], rows.vals[which].view(np.intp)], axis=1).tobytes()
+    width = len(raw) // max(len(which), 1)
+    return [raw[a * width: (a + 1) * width] for a in range(len(which))]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -321,14 +335,14 @@ def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=(), refin
     S = np.einsum("aw,awb->ab", vals, Z[cols])
     S = 0.5 * (S + S.T)
     L = cholesky_small(S)
-    if np.min(np.diag(L)) ** 2 <= 1e-13 * np.max(np.diag(S)):
+    if float(L.diagonal().min()) ** 2 <= 1e-13 * float(S.diagonal().max()):
         raise np.linalg.LinAlgError("dependent rows")
     y, _ = _lapack().dpotrs(L, rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]), lower=1)
     u = u0 + Z @ y
-    place = {int(k): a for a, k in enumerate(work)}
+    place = {int(k): a for a, k in enumerate(work)} if balls else {}
     held = [b for b in balls if b.row in place]
-    if held and min(y[place[b.row]] for b in held) > 0:
-        exact = on_spheres(factor, rows, work, Z, y, held)
+    if held and min(float(y[place[b.row]]) for b in held) > 0:
+        exact = on_spheres(factor, rows, work, Z, y, held, u)
         if exact is not None:  # the balls' rows are now their tangents there
             u, y = exact
     return refine(factor, rows, work, u, y) if refined else (u, y)
@@ -346,19 +360,19 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
     cols, vals = rows.cols[work], rows.vals[work]
     Zw = factor.solve_rows(rows, work)
     S = np.einsum("aw,awb->ab", vals, Zw[cols])
+    flat, rhs, N = cols.ravel(), rows.rhs[work], len(u)
     for _ in range(rounds):
-        Cty = np.zeros_like(u)
-        np.add.at(Cty, cols.ravel(), (vals * y[:, None]).ravel())
+        Cty = np.bincount(flat, (vals * y[:, None]).ravel(), N)
         r1 = -factor.grad - factor.times(u) + Cty
-        r2 = rows.rhs[work] - np.einsum("aw,aw->a", vals, u[cols])
-        if _at_rounding(factor, cols, vals, u, y, r1, r2, rows.rhs[work]):
+        r2 = rhs - np.einsum("aw,aw->a", vals, u[cols])
+        if _at_rounding(factor, cols, vals, u, y, r1, r2, rhs):
             break
         du0 = factor.solve(r1)
         dy = solve_small(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
         du = du0 + Zw @ dy
         u = u + du
         y = y + dy
-        if float(np.abs(du).max()) <= factor.settle * float(np.abs(u).max()):
+        if float(abs(du).max()) <= factor.settle * float(abs(u).max()):
             break
     return u, y
 
@@ -366,17 +380,16 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
 def _at_rounding(factor: Factor, cols, vals, u, y, r1, r2, rhs) -> bool:
     """Both KKT residuals within twice the rounding error of computing them
     (``eps (|g| + |H| |u| + |C|^T |y|)`` and ``eps (|b| + |C| |u|)``, entrywise)."""
-    eps = 2.0 * np.finfo(float).eps
-    bound = np.zeros_like(u)
-    np.add.at(bound, cols.ravel(), (np.abs(vals) * np.abs(y)[:, None]).ravel())
-    bound += np.abs(factor.grad) + factor.times_abs(np.abs(u))
-    if np.any(np.abs(r1) > eps * bound):
+    eps = 2.0 * EPS
+    bound = np.bincount(cols.ravel(), (abs(vals) * abs(y)[:, None]).ravel(), len(u))
+    bound += abs(factor.grad) + factor.times_abs(abs(u))
+    if (abs(r1) > eps * bound).any():
         return False
-    size = np.abs(rhs) + np.einsum("aw,aw->a", np.abs(vals), np.abs(u[cols]))
-    return bool(np.all(np.abs(r2) <= eps * size))
+    size = abs(rhs) + np.einsum("aw,aw->a", abs(vals), abs(u[cols]))
+    return bool((abs(r2) <= eps * size).all())
 
 
-def on_spheres(factor: Factor, rows: Rows, work, Z, y, held):
+def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
     """The step with the linear rows of ``work`` tight and each ball of ``held`` on its sphere.
 
     KKT: ``u = u0 + Z y + sum_b H^-1 E_b^T w_b`` (``E_b`` picks the ball's
@@ -388,39 +401,42 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held):
     """
     u0 = factor.step
     d = len(held[0].offset)
+    ball_rows = {b.row for b in held}
     at = {int(k): a for a, k in enumerate(work)}
-    lin = [a for a, k in enumerate(work) if all(b.row != k for b in held)]
-    G = np.column_stack([Z[:, lin]] + [factor.unit_columns(b.index, d) for b in held])
-    cl, vl = rows.cols[work[lin]], rows.vals[work[lin]]
-    picks = [slice(b.index * d, (b.index + 1) * d) for b in held]
-    A = np.vstack([np.einsum("aw,awb->ab", vl, G[cl])] + [G[s] for s in picks])
-    r0 = np.concatenate([np.einsum("aw,aw->a", vl, u0[cl]) - rows.rhs[work[lin]]]
-                        + [b.offset + u0[s] for b, s in zip(held, picks, strict=True)])
-    linear = u0 + Z @ y
-    normals = []
-    for b, s in zip(held, picks, strict=True):
-        off = b.offset + linear[s]
-        normals.append(off / max(float(np.linalg.norm(off)), 1e-300))
-    z = np.concatenate([y[lin]] + [-y[at[b.row]] * v for b, v in zip(held, normals,
-                                                                       strict=True)])
-    z = _newton_on_spheres(A, r0, z, len(lin), [b.radius for b in held], d)
+    lin = [a for a, k in enumerate(work) if int(k) not in ball_rows]
+    k = len(lin)
+    own = work[lin]
+    G = np.concatenate([Z[:, lin]] + [factor.unit_columns(b.index, d) for b in held], axis=1)
+    cl, vl = rows.cols[own], rows.vals[own]
+    pick = (np.array([b.index for b in held])[:, None] * d + np.arange(d)).ravel()
+    offsets = np.concatenate([b.offset for b in held])
+    A = np.concatenate([np.einsum("aw,awb->ab", vl, G[cl]), G[pick]])
+    r0 = np.concatenate([np.einsum("aw,aw->a", vl, u0[cl]) - rows.rhs[own], offsets + u0[pick]])
+    if linear is None:
+        linear = u0 + Z @ y
+    off = offsets + linear[pick]
+    z = np.empty(k + d * len(held))
+    z[:k] = y[lin]
+    for j, b in enumerate(held):
+        o = off[j * d: (j + 1) * d]
+        z[k + j * d: k + (j + 1) * d] = -y[at[b.row]] * (o / max(math.sqrt(float(o @ o)), 1e-300))
+    z = _newton_on_spheres(A, r0, z, k, [b.radius for b in held], d)
     if z is None:
         return None
-    k = len(lin)
     y = y.copy()
     y[lin] = z[:k]
     for j, b in enumerate(held):
         w = z[k + j * d: k + (j + 1) * d]
-        y[at[b.row]] = float(np.linalg.norm(w))
-        b.place(rows, -w / np.linalg.norm(w))
+        size = math.sqrt(float(w @ w))
+        y[at[b.row]] = size
+        b.place(rows, -w / size)
     return u0 + G @ z, y
 
 
-def _sphere_residual(A, r0, z, k, radii, d):
+def _sphere_residual(A, r0, z, k, radii, d, eye):
     """``F(z)`` of :func:`on_spheres` and its Jacobian; None where a force vanishes."""
     F = r0 + A @ z
     J = A.copy()
-    eye = np.eye(d)
     for j, radius in enumerate(radii):
         s = slice(k + j * d, k + (j + 1) * d)
         w = z[s]
@@ -438,13 +454,14 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
     Converged: ``|F|`` at most 1e-15 of the problem's scale, or no longer
     falling (rounding) below 1e-10 of it.
     """
-    scale = max(float(np.abs(r0).max()), max(radii))
-    found = _sphere_residual(A, r0, z, k, radii, d)
+    scale = max(float(abs(r0).max()), max(radii))
+    eye = np.eye(d)
+    found = _sphere_residual(A, r0, z, k, radii, d, eye)
     for _ in range(40):
         if found is None:
             return None
         F, J = found
-        size = float(np.abs(F).max())
+        size = float(abs(F).max())
         if size <= 1e-15 * scale:
             return z
         try:
@@ -453,8 +470,8 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
             return None
         t = 1.0
         for _ in range(30):
-            trial = _sphere_residual(A, r0, z - t * delta, k, radii, d)
-            if trial is not None and float(np.abs(trial[0]).max()) < size:
+            trial = _sphere_residual(A, r0, z - t * delta, k, radii, d, eye)
+            if trial is not None and float(abs(trial[0]).max()) < size:
                 break
             if size <= 1e-10 * scale:  # at the rounding floor: Newton has converged
                 return z
@@ -477,7 +494,7 @@ def balls_outside(rows: Rows, u: np.ndarray, balls, work, tol: float) -> bool:
     for b in balls:
         d = len(b.offset)
         off = b.offset + u[b.index * d: (b.index + 1) * d]
-        length = float(np.linalg.norm(off))
+        length = math.sqrt(float(off @ off))
         held = b.row in work
         slack = tol + 1e-12 * b.radius  # the sphere's own rounding
         if held:
@@ -507,31 +524,35 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
     ``p`` cannot be met (the rows are infeasible) or the rise takes
     ``MAX_CHANGES`` changes.
     """
-    zp = factor.solve_rows(rows, np.array([p]))[:, 0]
+    zp = factor.solve_rows(rows, [p])[:, 0]
     cp, vp = rows.cols[p], rows.vals[p]
     cpp = float(vp @ zp[cp])
+    rhs_p = float(rows.rhs[p])
     raised = 0.0
     for changes in range(1, MAX_CHANGES + 1):
-        idx = np.array(work, np.intp)
-        r = np.zeros(0)
         z = zp
-        if len(idx):
+        j, partial = -1, math.inf
+        if work:
+            idx = np.array(work, np.intp)
             Z = factor.solve_rows(rows, idx)
-            S = np.einsum("aw,awb->ab", rows.vals[idx], Z[rows.cols[idx]])
-            r = solve_small(S, np.einsum("aw,aw->a", rows.vals[idx], zp[rows.cols[idx]]))
+            vals, cols = rows.vals[idx], rows.cols[idx]
+            S = np.einsum("aw,awb->ab", vals, Z[cols])
+            r = solve_small(S, np.einsum("aw,aw->a", vals, zp[cols]))
             z = zp - Z @ r
+            blocking = ~rows.equal[idx] & (r > 0)
+            if blocking.any():
+                ratios = np.where(blocking, y / np.where(blocking, r, 1.0), np.inf)
+                j = int(ratios.argmin())
+                partial = float(ratios[j])
         cz = float(vp @ z[cp])
-        full = (rows.rhs[p] - float(vp @ u[cp])) / cz if cz > 1e-12 * cpp else np.inf
-        blocking = ~rows.equal[idx] & (r > 0)
-        ratios = np.where(blocking, y / np.where(blocking, r, 1.0), np.inf)
-        j = int(np.argmin(ratios)) if len(idx) else -1
-        partial = float(ratios[j]) if len(idx) else np.inf
+        full = (rhs_p - float(vp @ u[cp])) / cz if cz > 1e-12 * cpp else math.inf
         t = min(full, partial)
-        if not np.isfinite(t):
+        if not math.isfinite(t):
             return None
-        if np.isfinite(full):
+        if math.isfinite(full):
             u = u + t * z
-        y = y - t * r
+        if work:
+            y = y - t * r
         raised += t
         if full <= partial:
             return u, work + [p], np.append(y, raised), changes

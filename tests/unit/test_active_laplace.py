@@ -111,6 +111,53 @@ def test_factor_solves_with_the_dense_hessian(ends, soft):
                                atol=1e-12)
 
 
+@pytest.mark.parametrize("ends", ["keep", "free"])
+def test_row_columns_match_the_dense_hessian_for_every_kind_of_row(ends):
+    """Rows on a held end (one half all zero), on one sample, on a segment, with a zero
+    normal component, repeated, and a ball's tangent row: each ``H^-1 c`` against the
+    dense solve, computed afresh, from the cache, alone and with others."""
+    P = wave(16)
+    n, d = P.shape
+    a, b = coefficients(n)
+    rows = np.ones(n, dtype=bool)
+    fixed = np.array([0]) if ends == "keep" else np.array([0, 9])
+    if ends == "free":
+        rows[0] = rows[-1] = False
+    problem = qp.Problem(P, a, b, rows, fixed=fixed, fixed_targets=P[fixed] + 0.5)
+    base = P.copy()
+    base[fixed] = problem.fixed_targets
+    held = np.zeros(n, dtype=bool)
+    held[fixed] = True
+    factor = active_laplace.LaplacianFactor(problem, base, held)
+    H, _ = dense_hessian(problem)
+    hs = qp.Halfspaces(np.array([0, 3, 8, 5, 5, 12]),
+                       np.array([[0.6, 0.8], [0.0, 1.0], [-1.0, 0.0], [0.28, -0.96],
+                                 [0.28, -0.96], [0.8, 0.6]]),
+                       np.zeros(6), np.array([1, 4, 9, 5, 5, 13]),
+                       np.array([0.5, 0.25, 0.75, 0.0, 0.0, 1.0]))
+    r = active_set.halfspace_rows(hs, base, np.repeat(held, d))
+    ball = active_set.pair_rows([7], [7], np.array([[-0.6, -0.8]]), np.zeros((1, d)), [0.0],
+                                d, np.repeat(held, d))
+    r = r.join(ball)
+    C = np.zeros((len(r.rhs), n * d))
+    for k in range(len(r.rhs)):
+        np.add.at(C[k], r.cols[k], r.vals[k])
+    want = np.linalg.solve(H, C.T)
+    everything = np.arange(len(r.rhs))
+    np.testing.assert_allclose(factor.row_columns(r, everything), want, rtol=1e-9, atol=1e-12)
+    for which in ([2], [6, 0], everything, [4, 3, 1]):  # afresh, then from the cache
+        np.testing.assert_allclose(factor.solve_rows(r, np.array(which)), want[:, which],
+                                   rtol=1e-9, atol=1e-12)
+    # a row changed in place (a ball's tangent moved) is solved again, not taken from the cache
+    r.vals[6, :d] = [0.0, -1.0]
+    C6 = np.zeros(n * d)
+    np.add.at(C6, r.cols[6], r.vals[6])
+    np.testing.assert_allclose(factor.solve_rows(r, np.array([6]))[:, 0],
+                               np.linalg.solve(H, C6), rtol=1e-9, atol=1e-12)
+    if ends == "keep":
+        assert not np.any(factor._slot[fixed] >= 0)  # no Green's column of a held sample
+
+
 def random_case(seed, n=40):
     """Held start, a tolerance goal, regions (two one sample apart), bounds, a direction and
     half-spaces on samples and segments (some one sample apart, some active)."""
