@@ -151,18 +151,24 @@ class LaplacianOperator:
         self.rows = np.flatnonzero(rows)
         self.closed = closed
         self.shape = (len(self.rows), len(self.a))
+        self.every_row = len(self.rows) == len(self.a)
+        self._shaped: dict[int, tuple] = {}
 
     def __matmul__(self, x):
         x = np.asarray(x, dtype=float)
-        n = len(self.a)
+        coefficients = self._shaped.get(x.ndim)
+        if coefficients is None:
+            shape = (len(self.a),) + (1,) * (x.ndim - 1)
+            coefficients = self._shaped[x.ndim] = (self.a.reshape(shape),
+                                                   self.b.reshape(shape))
+        a, b = coefficients
         if self.closed:
-            prev, nxt = np.roll(x, 1, axis=0), np.roll(x, -1, axis=0)
-        else:
-            prev, nxt = np.zeros_like(x), np.zeros_like(x)
-            prev[1:], nxt[:-1] = x[:-1], x[1:]
-        shape = (n,) + (1,) * (x.ndim - 1)
-        out = x - self.a.reshape(shape) * prev - self.b.reshape(shape) * nxt
-        return out[self.rows]
+            out = x - a * np.roll(x, 1, axis=0) - b * np.roll(x, -1, axis=0)
+        else:  # a missing neighbour has no term (the same sums, without its zero)
+            out = x.copy()
+            out[1:] -= a[1:] * x[:-1]
+            out[:-1] -= b[:-1] * x[1:]
+        return out if self.every_row else out[self.rows]
 
     def toarray(self) -> np.ndarray:
         return self @ np.eye(len(self.a))
