@@ -35,6 +35,10 @@ MAX_CHANGES = 60
 #: may make.
 BALL_ROUNDS = 6
 
+#: A row violated by more than this fraction of its terms' size is violated whatever the
+#: KKT refinement changes (:func:`_far_outside`).
+FAR = 1e-6
+
 #: The unit roundoff of float64 (numpy's ``finfo`` looked up once).
 EPS = float(np.finfo(float).eps)
 
@@ -634,6 +638,22 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     return None
 
 
+def _far_outside(rows: Rows, work, u) -> bool:
+    """Whether ``u`` violates a row outside ``work`` by far more than a refinement moves it.
+
+    The refinement's corrections are at the rounding level of the factor
+    (``FAR`` of the row's own terms at most): such a point is not the
+    optimum either way, and the method goes on from it unrefined (its
+    last solve is refined).
+    """
+    values = rows.values(u)
+    miss = rows.rhs - values
+    miss[work] = -np.inf
+    k = int(miss.argmax())
+    size = abs(float(rows.rhs[k])) + float(abs(rows.vals[k]) @ abs(u[rows.cols[k]]))
+    return bool(miss[k] > FAR * size)
+
+
 def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
     """The working set's exact solution, balls on their spheres.
 
@@ -658,7 +678,7 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
                 # clearly negative before refinement: it leaves, no refinement needed
                 del work[int(np.argmin(signed))]
                 continue
-            if rough:
+            if rough and not _far_outside(rows, idx, u):
                 u, y = refine(factor, rows, idx, u, y)
                 signed = np.where(rows.equal[idx], np.inf, y)
         except np.linalg.LinAlgError:

@@ -12,6 +12,8 @@ interior-point method.
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -290,6 +292,38 @@ def test_warm_start_gives_the_cold_starts_optimum():
     bad = np.concatenate([[2 * 999 + 1, -1, -2], info["working"]])
     other, _ = active_laplace.solve(problem, moved, bad)
     np.testing.assert_allclose(other, again, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_warm_start_far_from_the_optimum_goes_on_unrefined_to_the_same_optimum(seed,
+                                                                                  monkeypatch):
+    """The working set of other half-spaces (raised by 0.2): the warm
+    start's solve violates rows by far more than its refinement would move it, so the method
+    goes on from it unrefined (:func:`active_set._far_outside`); the optimum is still the
+    cold start's, the interior-point method's and Clarabel's, and its KKT residuals are
+    refined (the last solve)."""
+    problem, hs = random_case(seed)
+    _, info = active_laplace.solve(problem, hs)
+    raised = qp.Halfspaces(hs.index, hs.normals, hs.offsets + 0.2, hs.other, hs.t)
+    far = []
+    real = active_set._far_outside
+
+    def spy(rows, work, u):
+        far.append(real(rows, work, u))
+        return far[-1]
+
+    monkeypatch.setattr(active_set, "_far_outside", spy)
+    warm, _ = active_laplace.solve(problem, raised, info["working"])
+    assert any(far)
+    cold, _ = active_laplace.solve(dataclasses_copy(problem), raised)
+    np.testing.assert_allclose(warm, cold, rtol=0, atol=1e-10)
+    check_feasible(problem, raised, warm)
+    value = qp.objective(problem, warm)
+    assert value == pytest.approx(qp.objective(problem, qp.solve(dataclasses_copy(problem),
+                                                                 raised)[0]), rel=1e-9)
+    if importlib.util.find_spec("clarabel") is not None:
+        Y, _ = qp.solve_clarabel(dataclasses_copy(problem), raised)
+        assert value == pytest.approx(qp.objective(problem, Y), rel=1e-9)
 
 
 def test_problems_the_active_set_does_not_take_go_to_the_interior_point_method():
