@@ -204,6 +204,27 @@ class LaplacianFactor(active_set.Factor):
         self._slot[new] = self.stored + np.arange(len(new))
         self.stored = need
 
+    def prefetch(self, rows, which: np.ndarray) -> None:
+        """The Green's columns of the rows' samples, solved for in one banded solve
+        (a solve's cost is mostly per column of the band, not per right-hand side), the
+        first rows' first, as many as the budget holds without dropping any kept."""
+        if not len(which):
+            return
+        samples = self._row_samples(rows, which).ravel()
+        _, first = np.unique(samples, return_index=True)
+        samples = samples[np.sort(first)]
+        new = samples[self._slot[samples] < 0][: max(GREEN_BUDGET // self.n - self.stored, 0)]
+        if len(new):
+            self._add_green(unique_sorted(new))
+
+    def _row_samples(self, rows, which):
+        """The two samples ``(K, 2)`` of each row, an all-zero half on its other half's."""
+        d = self.d
+        cols, vals = rows.cols[which], rows.vals[which]
+        samples = cols[:, ::d] // d
+        on = (vals != 0).reshape(len(cols), 2, d).any(axis=2)
+        return np.where(on, samples, samples[:, ::-1])
+
     def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` from the Green's columns of the rows' samples.
 
@@ -214,11 +235,9 @@ class LaplacianFactor(active_set.Factor):
         half's sample: no Green's column of a held sample is solved for.
         """
         n, d = self.n, self.d
-        cols, vals = rows.cols[which], rows.vals[which]
-        K = len(cols)
-        samples = cols[:, ::d] // d                        # (K, 2): i, j
-        on = (vals != 0).reshape(K, 2, d).any(axis=2)
-        G = self.green_rows(np.where(on, samples, samples[:, ::-1]).ravel()).reshape(K, 2, n)
+        vals = rows.vals[which]
+        K = len(vals)
+        G = self.green_rows(self._row_samples(rows, which).ravel()).reshape(K, 2, n)
         # (K, n, 2) @ (K, 2, d): one batched product (broadcast products and sums over
         # arrays of n d numbers cost several times more)
         out = np.matmul(G.transpose(0, 2, 1), (0.5 * vals).reshape(K, 2, d))
@@ -278,24 +297,36 @@ class LaplacianFactor(active_set.Factor):
         rounding of :meth:`times` in units of eps, for ``u >= 0``."""
         return self._banded_times(u, True)
 
+    def _times_terms(self):
+        """What :meth:`times` uses, computed once: the coefficient columns, the held
+        samples and the rows not kept (as indices), the soft weights (None: all 0)."""
+        terms = self.__dict__.get("_terms")
+        if terms is None:
+            soft = self.w[:, None] if np.any(self.w) else None
+            terms = self._terms = (self.a[1:, None], self.b[:-1, None],
+                                   np.flatnonzero(self.held), np.flatnonzero(~self.rows), soft)
+        return terms
+
     def times(self, u: np.ndarray) -> np.ndarray:
         """``H u`` with the operator itself: ``2 (L^T (L z) + W z)``, ``z`` the step on the
         free samples (the residuals of the KKT refinement: ``L z`` is a second difference,
         computed before the products that cancel), the identity on the held ones."""
         U = u.reshape(self.n, self.d)
-        a1, b0 = self.a[1:, None], self.b[:-1, None]
+        a1, b0, held, dropped, soft = self._times_terms()
         Z = U.copy()
-        Z[self.held] = 0.0
+        Z[held] = 0.0
         s = Z.copy()                      # L z (rows not kept: 0)
         s[1:] -= a1 * Z[:-1]
         s[:-1] -= b0 * Z[1:]
-        s[~self.rows] = 0.0
+        if len(dropped):
+            s[dropped] = 0.0
         out = s.copy()                    # L^T s
         out[:-1] -= a1 * s[1:]
         out[1:] -= b0 * s[:-1]
-        out += self.w[:, None] * Z
+        if soft is not None:
+            out += soft * Z
         out *= 2.0
-        out[self.held] = U[self.held]
+        out[held] = U[held]
         return out.ravel()
 
 

@@ -31,6 +31,9 @@ from laptraj.solvers.lapack import lapack as _lapack
 #: row the unconstrained step violates, before it gives the step up.
 MAX_CHANGES = 60
 
+#: Rows whose columns a cold start prepares at once (:meth:`Factor.prefetch`).
+PREFETCH = 16
+
 #: Rounds of moving the balls' rows to their tangents an active-set solve
 #: may make.
 BALL_ROUNDS = 6
@@ -244,6 +247,9 @@ class Factor:
         if self.abs_band is None:
             self.abs_band = np.abs(self.band)
         return blas.dsbmv(self.width, 1.0, self.abs_band, u) + np.abs(self.shift) * u
+
+    def prefetch(self, rows: Rows, which: np.ndarray) -> None:
+        """Prepare for :meth:`solve_rows` of the rows ``which`` (here: nothing)."""
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
         """``H^-1 R`` for the columns of ``R`` (n d, k), Fortran order."""
@@ -528,7 +534,7 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
     ``p`` cannot be met (the rows are infeasible) or the rise takes
     ``MAX_CHANGES`` changes.
     """
-    zp = factor.solve_rows(rows, [p])[:, 0]
+    zp = factor.solve_rows(rows, np.array([p]))[:, 0]
     cp, vp = rows.cols[p], rows.vals[p]
     cpp = float(vp @ zp[cp])
     rhs_p = float(rows.rhs[p])
@@ -604,7 +610,13 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     changes = rounds = 0
     pending = list(np.flatnonzero(rows.equal))
     # Each violated row joins about once; MAX_CHANGES more for the rest.
-    limit = MAX_CHANGES + 4 * int(np.count_nonzero(rows.values(u) < rows.rhs - tol))
+    values = rows.values(u)
+    violated = values < rows.rhs - tol
+    limit = MAX_CHANGES + 4 * int(np.count_nonzero(violated))
+    if not len(start) and violated.any():
+        # the rows likely to join first (the most violated), prepared at once
+        slack = values - rows.rhs
+        factor.prefetch(rows, np.argsort(slack, kind="stable")[:PREFETCH])
     if len(start):
         warm = sorted({int(k) for k in start if 0 <= k < len(rows.rhs)}
                       | {int(k) for k in pending})
