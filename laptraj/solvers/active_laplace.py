@@ -48,6 +48,9 @@ MAX_UNKNOWNS = 4_000_000
 #: Numbers the Green's columns may hold before they are dropped and
 #: recomputed as needed (a bound on the memory they take, 160 MB).
 GREEN_BUDGET = 20_000_000
+#: Numbers a cold start's prefetched Green's columns may hold (:meth:`LaplacianFactor.prefetch`):
+#: 32 columns at n = 1e4, none from n = 3.2e5 on, where each column costs its own O(n) pass.
+PREFETCH_NUMBERS = 320_000
 
 def _apply_l(a, b, rows, x):
     """``L x`` (rows not kept give 0) for the open path's coefficients; ``x`` (n, ...)."""
@@ -213,7 +216,8 @@ class LaplacianFactor(active_set.Factor):
         samples = self._row_samples(rows, which).ravel()
         _, first = np.unique(samples, return_index=True)
         samples = samples[np.sort(first)]
-        new = samples[self._slot[samples] < 0][: max(GREEN_BUDGET // self.n - self.stored, 0)]
+        room = min(GREEN_BUDGET // self.n - self.stored, PREFETCH_NUMBERS // self.n)
+        new = samples[self._slot[samples] < 0][: max(room, 0)]
         if len(new):
             self._add_green(unique_sorted(new))
 
