@@ -31,7 +31,7 @@ import dataclasses
 import numpy as np
 
 from laptraj._validate import unique_sorted
-from laptraj.solvers import active_set
+from laptraj.solvers import active_set, green
 from laptraj.solvers.lapack import lapack as _lapack
 
 SOLVER = "active set"
@@ -51,6 +51,10 @@ GREEN_BUDGET = 20_000_000
 #: Numbers a cold start's prefetched Green's columns may hold (:meth:`LaplacianFactor.prefetch`):
 #: 32 columns at n = 1e4, none from n = 3.2e5 on, where each column costs its own O(n) pass.
 PREFETCH_NUMBERS = 320_000
+#: Samples from which the Green's columns and the KKT refinement's solves go
+#: through the free samples' tridiagonal rows (:mod:`laptraj.solvers.green`,
+#: a third of the banded augmented solve's cost) where they apply.
+TRIDIAGONAL_FROM = 20_000
 
 def _apply_l(a, b, rows, x):
     """``L x`` (rows not kept give 0) for the open path's coefficients; ``x`` (n, ...)."""
@@ -120,7 +124,11 @@ class LaplacianFactor(active_set.Factor):
             miss[problem.soft] = base[problem.soft] - problem.soft_targets
             grad += 2.0 * self._free(self.w[:, None] * miss)
         self.grad = grad.ravel()
+        self.tri = None
         self.step = -self.solve(self.grad)
+        if n >= TRIDIAGONAL_FROM:
+            self.tri = green.build(self.a, self.b, self.rows, held, self.w,
+                                   lambda s: self._augmented_green(np.array([s]))[:, 0])
         self.columns: dict[bytes, np.ndarray] = {}
         self._store = np.zeros((0, n))     # the Green's columns, one per row
         self.stored = 0                    # how many are kept
@@ -162,6 +170,10 @@ class LaplacianFactor(active_set.Factor):
         n, d = self.n, self.d
         k = rhs.shape[1]
         R = rhs.reshape(n, d * k)
+        if self.tri is not None:
+            out = R.copy()
+            out[self.tri.free] = self.tri.solve(0.5 * R[self.tri.free])
+            return out.reshape(n * d, k)
         aug = np.zeros((2 * n, d * k), order="F")
         # K [s; z] = [0; -c / alpha] gives (L^T L + W) z = c, here c = R / 2.
         aug[1::2] = np.where(self.held[:, None], R, (-0.5 / self.alpha) * R)
@@ -189,7 +201,8 @@ class LaplacianFactor(active_set.Factor):
             slots = self._slot[samples]
         return self._store[slots]
 
-    def _add_green(self, new: np.ndarray) -> None:
+    def _augmented_green(self, new: np.ndarray) -> np.ndarray:
+        """The Green's columns (n, len(new)) of the free samples ``new`` by the banded LU."""
         lapack = _lapack()
 
         aug = np.zeros((2 * self.n, len(new)), order="F")
@@ -197,13 +210,23 @@ class LaplacianFactor(active_set.Factor):
         x, info = lapack.dgbtrs(self.lu, self.kl, self.ku, aug, self.piv)
         if info != 0:
             raise np.linalg.LinAlgError("dgbtrs failed")
+        return x[1::2]
+
+    def _add_green(self, new: np.ndarray) -> None:
+        if self.tri is not None:
+            x = np.zeros((self.n, len(new)))
+            unit = np.zeros((len(self.tri.free), len(new)))
+            unit[self.tri.place[new], np.arange(len(new))] = 1.0
+            x[self.tri.free] = self.tri.solve(unit)
+        else:
+            x = self._augmented_green(new)
         need = self.stored + len(new)
         if need > len(self._store):  # room for twice as many, within the budget
             room = max(need, min(2 * len(self._store), GREEN_BUDGET // self.n), 8)
             grown = np.empty((room, self.n))
             grown[: self.stored] = self._store[: self.stored]
             self._store = grown
-        self._store[self.stored: need] = x[1::2].T
+        self._store[self.stored: need] = x.T
         self._slot[new] = self.stored + np.arange(len(new))
         self.stored = need
 
