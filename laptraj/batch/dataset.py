@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import stat
 import tempfile
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -250,6 +251,7 @@ def run_dataset(
         raise InputError(f"{input_dir}: the retime stage changes an episode's frames; a "
                          "LeRobot dataset keeps them (fps in meta/info.json): leave retime out")
     check_folders(input_dir, output_dir)
+    _check_data_files(dataset)
     _check_total(dataset)
     own = _episode_constraints(dataset)
     shared = (os.path.abspath(shared_constraints), shared_constraints) \
@@ -284,6 +286,22 @@ def run_dataset(
         shutil.rmtree(temp, ignore_errors=True)
     results.sort(key=lambda r: order.get(r.path, -1))
     return BatchReport(tuple(results), time.perf_counter() - started, used, "episodes")
+
+
+def _check_data_files(dataset: lerobot.Dataset) -> None:
+    """Refuse a data file that is a link out of the dataset or not a regular file: a link
+    to ``/dev/zero`` was read until memory ran out."""
+    root_real = os.path.realpath(dataset.root)
+    for rel in dataset.data_files:
+        path = dataset.path(rel)
+        _check_input_link(path, path, root_real)
+        try:
+            regular = stat.S_ISREG(os.stat(path).st_mode)
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read it: {exc.strerror or exc}") from None
+        if not regular:
+            raise InputError(f"{path}: not a regular file (a device, a pipe or a folder); "
+                             "refusing to read it")
 
 
 def _check_total(dataset: lerobot.Dataset) -> None:

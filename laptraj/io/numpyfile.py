@@ -151,7 +151,7 @@ def _from_archive(archive, source: str, options: ReadOptions) -> Loaded:
         return _from_points_archive(archive, keys, source, options)
     arrays: list[np.ndarray] = []
     for key in keys:
-        array = archive[key]
+        array = _member(archive, key, source)
         if array.ndim != 1:
             raise InputError(f"{source}: {key!r}: expected a 1-D array (one value per "
                              f"sample), got shape {array.shape}")
@@ -163,19 +163,29 @@ def _from_archive(archive, source: str, options: ReadOptions) -> Loaded:
     return Loaded(trajectory, "npz", _LAYOUT_COLUMNS)
 
 
+def _member(archive, key: str, source: str) -> np.ndarray:
+    """One array of an archive; a member that is not an ``.npy`` array is an error
+    (numpy gives its bytes)."""
+    array = archive[key]
+    if not isinstance(array, np.ndarray):
+        raise InputError(f"{source}: {key!r}: not a NumPy array (the archive's member is "
+                         "not an .npy file)")
+    return array
+
+
 def _from_points_archive(archive, keys: list, source: str, options: ReadOptions) -> Loaded:
     """An archive holding ``points`` (n, k), optional ``columns`` and ``t`` or ``time``."""
     unknown = sorted(set(keys) - {"points", "columns", "t", "time"})
     if unknown:
         raise InputError(f"{source}: unexpected array {unknown[0]!r} beside 'points' "
                          "(expected columns, t)")
-    points = archive["points"]
+    points = _member(archive, "points", source)
     if points.ndim != 2:
         raise InputError(f"{source}: 'points': expected a 2-D array, got shape "
                          f"{points.shape}")
     table = _numbers(points, source, "'points'")
     if "columns" in keys:
-        names = archive["columns"]
+        names = _member(archive, "columns", source)
         if names.dtype.kind not in "US" or names.shape != (table.shape[1],):
             raise InputError(f"{source}: 'columns': expected {table.shape[1]} names, got "
                              f"dtype {names.dtype}, shape {names.shape}")
@@ -186,7 +196,7 @@ def _from_points_archive(archive, keys: list, source: str, options: ReadOptions)
     if len(time_keys) > 1:
         raise InputError(f"{source}: give times as 't' or 'time', not both")
     if time_keys:
-        times = archive[time_keys[0]]
+        times = _member(archive, time_keys[0], source)
         if times.shape != (table.shape[0],):
             raise InputError(f"{source}: '{time_keys[0]}': expected {table.shape[0]} "
                              f"times, got shape {times.shape}")

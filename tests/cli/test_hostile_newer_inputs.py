@@ -6,7 +6,11 @@
 - a file named ``.npy``/``.npz`` that is neither (a CSV, a Parquet file) was said
   to "hold Python objects"; it is "not a NumPy file";
 - an obstacle box of no thickness with clearance 0 kept nothing out (the path
-  crossed the wall and the edit succeeded); it is refused, naming the entry.
+  crossed the wall and the edit succeeded); it is refused, naming the entry;
+- an ``.npz`` holding a member that is not ``.npy`` (numpy gives its bytes) ended
+  in an AttributeError traceback; it is one error naming the member;
+- ``batch`` of a LeRobot dataset whose data file is a link to ``/dev/zero`` (or a
+  pipe) read it until memory ran out; it is refused before anything is read.
 """
 
 from __future__ import annotations
@@ -108,3 +112,53 @@ def test_a_thin_wall_is_kept_out(tmp_path, extra):
     y = a[1] + (b[1] - a[1]) * (3 - a[0]) / (b[0] - a[0])
     # the path passes the wall's end (by the clearance, if one is given), not through it
     assert abs(y) >= 1 + (0.1 if extra else 0) - 1e-9
+
+
+@pytest.mark.parametrize("layout", ["columns", "points"])
+def test_an_archive_member_that_is_not_an_array_is_one_error(layout):
+    import zipfile
+
+    def npy(array):
+        buffer = io.BytesIO()
+        np.save(buffer, array)
+        return buffer.getvalue()
+
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        if layout == "points":
+            archive.writestr("points.npy", npy(np.zeros((3, 2))))
+            archive.writestr("columns", b"x,y")
+        else:
+            archive.writestr("notes.txt", b"recorded on Tuesday")
+            archive.writestr("y.npy", npy(np.zeros(3)))
+    member = "columns" if layout == "points" else "notes.txt"
+    with pytest.raises(InputError) as info:
+        load(io.BytesIO(buffer.getvalue()), "demo.npz", None, ReadOptions())
+    assert str(info.value) == (f"demo.npz: {member!r}: not a NumPy array (the archive's "
+                               "member is not an .npy file)")
+
+
+@pytest.mark.parametrize("kind", ["link", "fifo"])
+def test_a_dataset_data_file_that_is_not_a_regular_file_is_refused(tmp_path, kind):
+    import os
+
+    pytest.importorskip("pyarrow")
+    from tests.cli.test_lerobot_dataset import DATA, SHARED, make_dataset
+
+    make_dataset(tmp_path / "ds")
+    data = tmp_path / "ds" / DATA[1]
+    data.unlink()
+    if kind == "link":
+        os.symlink("/dev/zero", data)
+        reason = "is a symbolic link to /dev/zero, outside the input folder; refusing to read it"
+    else:
+        os.mkfifo(data)
+        reason = "not a regular file (a device, a pipe or a folder); refusing to read it"
+    (tmp_path / "moves.yaml").write_text(SHARED)
+    before = sorted(os.listdir(tmp_path))  # (a snapshot would read the pipe)
+    result = invoke_in(tmp_path, ["batch", "ds", "-o", "out", "-c", "moves.yaml", "--stages",
+                                  "align,laplace", "--columns", "observation.state",
+                                  "--workers", "1"])
+    assert (result.exit_code, result.stdout) == (1, "")
+    assert result.stderr == f"Error: ds/{DATA[1]}: {reason}\n"
+    assert sorted(os.listdir(tmp_path)) == before  # no output, no temporary folder
