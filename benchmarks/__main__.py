@@ -48,7 +48,8 @@ SECTIONS: dict[str, tuple[str, dict, dict]] = {
     ),
     "cli": ("benchmarks.cli_bench", {}, {"repeats": 5}),
     "constraints": ("benchmarks.constraints_bench", {},
-                    {"budget": 0.3, "big": 3_000, "process_repeats": 2, "large": ()}),
+                    {"budget": 0.3, "big": 3_000, "process_repeats": 2, "large": (),
+                     "field_sizes": (1_000,)}),
     "constraints-arap": ("benchmarks.constraints_arap_bench", {},
                          {"budget": 0.3, "big": 3_000}),
     "orientation": (

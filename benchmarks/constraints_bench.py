@@ -12,6 +12,9 @@ runs through both, clearance 0.1.
   run each (wall and CPU time), a size skipped when the trend of the smaller
   ones says it would not fit the section's time budget; the time exponent
   from n = 1e4 to the largest size run;
+* many obstacles (:mod:`benchmarks.obstacle_field_bench`): the n = 1000 edit through
+  fields of 1000 and 10000 random discs around a known clear path, and the final
+  check of 20000 discs;
 * whole process: ``laptraj edit`` with the obstacles and the tolerance
   against the same command with the exact goal and no obstacles (the
   equality-only path, which does not import the convex solver);
@@ -37,7 +40,16 @@ import time
 
 import numpy as np
 
-from benchmarks.common import Column, Section, Timing, check, ratio, size_label, time_call
+from benchmarks.common import (
+    Column,
+    Section,
+    Timing,
+    check,
+    check_flag,
+    ratio,
+    size_label,
+    time_call,
+)
 
 NAME = "constraints"
 TITLE = "constraints: tolerance ball + obstacles across a LASA demo (align,laplace)"
@@ -300,13 +312,18 @@ def _peer(section: Section, budget: float) -> tuple[float | None, float | None]:
 
 def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
         peer: bool = True, large: tuple = (100_000, 1_000_000),
-        large_budget: float = 90.0) -> Section:
+        large_budget: float = 90.0, field_sizes: tuple = (1_000, 10_000)) -> Section:
     """Run the section."""
+    from benchmarks.obstacle_field_bench import check_row, field_row
+
     section = Section(NAME, TITLE, columns=COLUMNS)
     r1000 = _in_process(section, "LASA Angle, disc + box + tolerance (2-D)", _demo(), budget)
     rbig = _in_process(section, "the same, resampled", _demo(big), budget)
     measured = _large(section, large, large_budget, rbig) if large else {}
     r3d = _in_process(section, "3-D lift, 3 spheres + tolerance", _demo(1000, 3), budget)
+    fields = {K: field_row(section, K, budget) for K in field_sizes}
+    if field_sizes:
+        check_row(section, max(field_sizes) * 2, budget)
     process = _whole_process(section, process_repeats)
     agreement, speedup = None, None
     if peer:
@@ -325,6 +342,17 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
             check(f"n = {size_label(top)}, 2-D (one run)", measured.get(top), 60.0, kind="time"),
             check(f"time exponent n = {size_label(big)} .. {size_label(top)}",
                   _exponent(measured, big, top), 1.15, op="<=", kind="float")]
+    if field_sizes:
+        top, low = max(field_sizes), min(field_sizes)
+        done = all(fields[K]["ok"] for K in field_sizes)
+        section.targets += [
+            check_flag(f"K = {', '.join(map(str, field_sizes))} discs: a clear local optimum",
+                       done),
+            check(f"n = 1000, K = {top} discs", fields[top]["time"]["median"]
+                  if fields[top]["ok"] else None, 5.0, kind="time"),
+            check(f"time K = {top} / K = {low} (about linear)",
+                  ratio(fields[top]["time"]["median"], fields[low]["time"]["median"])
+                  if done else None, 1.5 * top / low, op="<=", kind="ratio")]
     section.targets += [
         check("process with / without obstacles", process, 1.5, kind="ratio"),
         check("peer objective agreement (relative)", agreement, 1e-6, op="<=", kind="sci"),

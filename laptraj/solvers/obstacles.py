@@ -724,7 +724,9 @@ def _iterate(loop, at, safe: bool, figures, tol, step_tol, max_iterations, memor
     loop.safe = safe
     scale = max(float(np.max(np.ptp(problem.reference, axis=0))), 1e-300)
     accelerator = _Accelerator(memory) if memory else None
-    best = (at.points, at.value) if safe else None
+    best = None
+    if safe and at.clearance >= clearance * (1 - 1e-12) - 1e-12 * scale:
+        best = at.points, at.value
     history: list[float] = []
     moves = np.zeros(len(at.points))
     converged = False
