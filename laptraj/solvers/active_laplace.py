@@ -252,6 +252,12 @@ class LaplacianFactor(active_set.Factor):
         on = (vals != 0).reshape(len(cols), 2, d).any(axis=2)
         return np.where(on, samples, samples[:, ::-1])
 
+    def solve_rows(self, rows, which) -> np.ndarray:
+        """``H^-1 c_k`` (n d, len(which)) for the rows ``which``, from the kept Green's
+        columns each time (a gather and a small batched product: cheaper than keying a
+        cache by the rows' bytes, and the same bits)."""
+        return self.row_columns(rows, np.asarray(which, np.intp))
+
     def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` from the Green's columns of the rows' samples.
 

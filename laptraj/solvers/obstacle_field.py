@@ -70,6 +70,13 @@ class Field:
                 self.size[j] = _box_size(ob)
         self.spheres = np.flatnonzero(self.sphere)
         self.boxes = np.flatnonzero(~self.sphere)
+        self._index()
+
+    def _index(self) -> None:
+        """Each obstacle's data as :meth:`_groups` yields it, gathered once."""
+        self._probe = np.arange(self.k + 1)
+        self._one = [(bool(self.sphere[j]), self.centre[j], self.radius[j], self.lo[j],
+                      self.hi[j]) for j in range(self.k)]
 
     def scaled(self, factor: float) -> Field:
         """The obstacles shrunk (``factor`` < 1) about their centres, the same order."""
@@ -78,6 +85,7 @@ class Field:
         out.radius, out.size = self.radius * factor, self.size * factor
         out.lo = self.centre - factor * (self.centre - self.lo)
         out.hi = self.centre + factor * (self.hi - self.centre)
+        out._index()
         return out
 
     def gauge(self, x, ob, clearance: float) -> np.ndarray:
@@ -101,12 +109,11 @@ class Field:
         """The pairs ``ob`` (obstacle of each) in groups of one shape:
         ``(rows, sphere, centre, radius, lo, hi)``, the data either one obstacle's
         (few obstacles, ``ob`` sorted: each one's contiguous rows) or one row's each."""
-        if self.k <= FEW and (len(ob) < 2 or bool(np.all(ob[1:] >= ob[:-1]))):
-            edges = np.searchsorted(ob, np.arange(self.k + 1))
-            for j in range(self.k):
+        if self.k <= FEW and (len(ob) < 2 or (ob[1:] >= ob[:-1]).all()):
+            edges = ob.searchsorted(self._probe).tolist()
+            for j, one in enumerate(self._one):
                 if edges[j] < edges[j + 1]:
-                    yield (slice(edges[j], edges[j + 1]), bool(self.sphere[j]), self.centre[j],
-                           self.radius[j], self.lo[j], self.hi[j])
+                    yield (slice(edges[j], edges[j + 1]), *one)
             return
         sphere = self.sphere[ob]
         for rows, is_sphere in ((sphere, True), (~sphere, False)):
@@ -232,6 +239,9 @@ class Field:
                 ee = np.einsum("ij,ij->i", es, es)
                 t[rows] = _clamp(np.einsum("ij,ij->i", c - p0[rows], es)
                                  / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+                continue
+            if lo.ndim == 1 and isinstance(rows, slice) and rows.stop - rows.start <= step:
+                t[rows] = _box_segment_t(p0[rows], e[rows], lo, hi)  # one box, one chunk
                 continue
             idx = np.arange(len(ob))[rows]
             shape = (len(idx), self.d)

@@ -151,8 +151,8 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
     with no iteration.
     """
     m, d = p0.shape
-    lo, hi = np.broadcast_to(lo, (m, d)), np.broadcast_to(hi, (m, d))  # one box or one per row
-    lo3, hi3 = lo[:, None], hi[:, None]
+    one = np.ndim(lo) == 1  # one box (d,), broadcast against every row; else one per row
+    lo3, hi3 = (lo, hi) if one else (lo[:, None], hi[:, None])
     with np.errstate(divide="ignore", invalid="ignore"):
         cross = np.concatenate([(lo - p0) / e, (hi - p0) / e], axis=1)      # (m, 2d)
     cross = _clamp(np.where(np.isfinite(cross), cross, 0.0), 0.0, 1.0)
@@ -173,9 +173,10 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
     if len(reach):
         # Inside: face distances f_k(t) = alpha_k + beta_k t; ends and crossings.
         q, f = p0[reach], e[reach]
-        alpha = np.concatenate([q - lo[reach], hi[reach] - q], axis=1)      # (r, 2d)
+        alpha = np.concatenate([q - (lo if one else lo[reach]),
+                                (hi if one else hi[reach]) - q], axis=1)  # (r, 2d)
         beta = np.concatenate([f, -f], axis=1)
-        k1, k2 = np.triu_indices(2 * d, 1)
+        k1, k2 = _pairs_of(2 * d)
         with np.errstate(divide="ignore", invalid="ignore"):
             meet = (alpha[:, k1] - alpha[:, k2]) / (beta[:, k2] - beta[:, k1])
         meet = _clamp(np.where(np.isfinite(meet), meet, 0.0), 0.0, 1.0)
@@ -183,6 +184,17 @@ def _box_segment_t(p0: np.ndarray, e: np.ndarray, lo: np.ndarray, hi: np.ndarray
         depth = np.min(alpha[:, None] + cand[..., None] * beta[:, None], axis=-1)
         t[reach] = cand[np.arange(len(reach)), np.argmax(depth, axis=1)]
     return t
+
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _pairs_of(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(k, 1)``, computed once per ``k``."""
+    found = _PAIRS.get(k)
+    if found is None:
+        found = _PAIRS[k] = np.triu_indices(k, 1)
+    return found
 
 
 def _perpendicular(e: np.ndarray) -> np.ndarray:
