@@ -539,14 +539,15 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
     cpp = float(vp @ zp[cp])
     rhs_p = float(rows.rhs[p])
     raised = 0.0
+    if work:  # the working rows' columns and Schur complement, shrunk as rows leave
+        idx = np.array(work, np.intp)
+        Z = factor.solve_rows(rows, idx)
+        vals, cols = rows.vals[idx], rows.cols[idx]
+        S = np.einsum("aw,awb->ab", vals, Z[cols])
     for changes in range(1, MAX_CHANGES + 1):
         z = zp
         j, partial = -1, math.inf
         if work:
-            idx = np.array(work, np.intp)
-            Z = factor.solve_rows(rows, idx)
-            vals, cols = rows.vals[idx], rows.cols[idx]
-            S = np.einsum("aw,awb->ab", vals, Z[cols])
             r = solve_small(S, np.einsum("aw,aw->a", vals, zp[cols]))
             z = zp - Z @ r
             blocking = ~rows.equal[idx] & (r > 0)
@@ -568,6 +569,9 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
             return u, work + [p], np.append(y, raised), changes
         del work[j]
         y = np.delete(y, j)
+        keep = np.arange(len(idx)) != j
+        idx, Z, vals, cols = idx[keep], Z.T[keep].T, vals[keep], cols[keep]
+        S = S[np.ix_(keep, keep)]
     return None
 
 

@@ -37,6 +37,12 @@ def _clamp(x, lo, hi):
     return np.minimum(np.maximum(x, lo), hi)
 
 
+def _norms(x: np.ndarray) -> np.ndarray:
+    """The Euclidean norm of each row of ``x`` (P, d): ``np.linalg.norm(x, axis=-1)``
+    without its Python wrapper (the same sums, the same bits)."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def _box_size(ob) -> float:
     return 0.5 * float(np.linalg.norm(ob.hi - ob.lo))
 
@@ -258,10 +264,10 @@ class Field:
         out = np.empty(len(ob))
         for rows, is_sphere, c, r, lo, hi in self._groups(ob):
             if is_sphere:
-                out[rows] = np.linalg.norm(x[rows] - c, axis=-1) - r
+                out[rows] = _norms(x[rows] - c) - r
                 continue
             below, above = lo - x[rows], x[rows] - hi
-            outside = np.linalg.norm(np.maximum(np.maximum(below, above), 0.0), axis=-1)
+            outside = _norms(np.maximum(np.maximum(below, above), 0.0))
             depth = np.min(np.minimum(-below, -above), axis=-1)
             out[rows] = np.where(outside > 0, outside, -np.maximum(depth, 0.0))
         return out
@@ -271,7 +277,7 @@ class Field:
         toward = np.empty_like(x)
         for rows, is_sphere, c, _, lo, hi in self._groups(ob):
             toward[rows] = x[rows] - c if is_sphere else x[rows] - _clamp(x[rows], lo, hi)
-        length = np.linalg.norm(toward, axis=1)
+        length = _norms(toward)
         ok = length > 1e-12 * np.maximum(self.size[ob], 1e-300)
         out = np.zeros_like(toward)
         out[ok] = toward[ok] / length[ok, None]
@@ -284,7 +290,7 @@ class Field:
             nrm = normal[rows]
             if is_sphere:
                 out[rows] = (nrm @ c if c.ndim == 1 else np.einsum("ij,ij->i", nrm, c)) \
-                    + r * np.linalg.norm(nrm, axis=-1)
+                    + r * _norms(nrm)
             else:
                 out[rows] = np.sum(np.maximum(nrm * lo, nrm * hi), axis=-1)
         return out
