@@ -461,12 +461,15 @@ def _sphere_residual(A, r0, z, k, radii, d, eye):
 def _newton_on_spheres(A, r0, z, k, radii, d):
     """Newton's method with backtracking on ``|F|`` for :func:`on_spheres`; None: failed.
 
-    Converged: ``|F|`` at most 1e-15 of the problem's scale, or no longer
-    falling (rounding) below 1e-10 of it.
+    Converged: ``|F|`` at most 1e-15 of the problem's scale or at the rounding
+    error of computing it (``8 eps (|r0| + |A| |z| + radius)``, looked at once
+    below 1e-12 of the scale: a further step would only move ``z`` by rounding),
+    or no longer falling (rounding) below 1e-10 of it.
     """
     scale = max(float(abs(r0).max()), max(radii))
     eye = np.eye(d)
     found = _sphere_residual(A, r0, z, k, radii, d, eye)
+    terms = None
     for _ in range(40):
         if found is None:
             return None
@@ -474,6 +477,12 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
         size = float(abs(F).max())
         if size <= 1e-15 * scale:
             return z
+        if size <= 1e-12 * scale:
+            if terms is None:
+                terms = abs(r0) + np.repeat(np.concatenate([np.zeros(k), radii]),
+                                            [1] * k + [d] * len(radii))
+            if size <= 8.0 * EPS * float((terms + abs(A) @ abs(z)).max()):
+                return z
         try:
             delta = solve_small(J, F)
         except np.linalg.LinAlgError:
