@@ -287,48 +287,37 @@ class LaplacianFactor(active_set.Factor):
             out = self._units[index] = full.reshape(self.n * d, d)
         return out
 
-    def _hessian_band(self, absolute: bool) -> np.ndarray:
-        """``H`` (or ``2 (|L|^T |L| + W)`` on the free samples) as a symmetric band of the
-        sample-major unknowns, BLAS's upper storage: bandwidth ``2 d`` (samples two apart).
-
-        ``(L^T L)_{jj} = [j] + a_{j+1}^2 [j+1] + b_{j-1}^2 [j-1]``, ``(L^T L)_{j,j+1} =
-        -b_j [j] - a_{j+1} [j+1]``, ``(L^T L)_{j,j+2} = a_{j+1} b_{j+1} [j+1]`` (``[r]``: row
-        ``r`` kept), each entry between free samples; the identity on the held ones.
-        """
-        n, d = self.n, self.d
-        kept = self.rows.astype(float)
-        a, b = self.a, self.b
-        sign = -1.0
-        if absolute:
-            a, b, sign = np.abs(a), np.abs(b), 1.0
-        free = (~self.held).astype(float)
-        diag = kept.copy()
-        diag[:-1] += a[1:] ** 2 * kept[1:]
-        diag[1:] += b[:-1] ** 2 * kept[:-1]
-        one = sign * (b[:-1] * kept[:-1] + a[1:] * kept[1:]) * free[:-1] * free[1:]
-        two = (a[1:-1] * b[1:-1] * kept[1:-1]) * free[:-2] * free[2:]
-        diag = np.where(self.held, 0.5, free * (diag + self.w))
-        k = 2 * d
-        band = np.zeros((k + 1, n * d), order="F")  # BLAS takes it without a copy
-        # H[i, j] (i <= j) at band[k + i - j, j]; sample offsets 0, 1, 2 at rows k, d, 0.
-        band[k] = np.repeat(2.0 * diag, d)
-        band[d, d:] = np.repeat(2.0 * one, d)
-        band[0, k:] = np.repeat(2.0 * two, d)
-        return band
-
-    def _banded_times(self, u: np.ndarray, absolute: bool) -> np.ndarray:
-        key = "_abs_band" if absolute else "_h_band"
-        band = self.__dict__.get(key)
-        if band is None:
-            band = self.__dict__[key] = self._hessian_band(absolute)
-        from laptraj.solvers.lapack import blas
-
-        return blas().dsbmv(2 * self.d, 1.0, band, u)
-
     def times_abs(self, u: np.ndarray) -> np.ndarray:
         """``2 (|L|^T |L| + W) u`` (the identity on the held samples): a bound of the
-        rounding of :meth:`times` in units of eps, for ``u >= 0``."""
-        return self._banded_times(u, True)
+        rounding of :meth:`times` in units of eps, for ``u >= 0``; computed as :meth:`times`
+        computes ``H u``, with the coefficients' absolute values (numpy only: no BLAS
+        module is loaded for it)."""
+        U = u.reshape(self.n, self.d)
+        _, _, held, dropped, soft = self._times_terms()
+        a1, b0 = self._abs_terms()
+        Z = U.copy()
+        Z[held] = 0.0
+        s = Z.copy()                      # |L| z (rows not kept: 0)
+        s[1:] += a1 * Z[:-1]
+        s[:-1] += b0 * Z[1:]
+        if len(dropped):
+            s[dropped] = 0.0
+        out = s.copy()                    # |L|^T s
+        out[:-1] += a1 * s[1:]
+        out[1:] += b0 * s[:-1]
+        if soft is not None:
+            out += soft * Z
+        out *= 2.0
+        out[held] = U[held]
+        return out.ravel()
+
+    def _abs_terms(self):
+        """The absolute values of :meth:`_times_terms`' coefficient columns, computed once."""
+        terms = self.__dict__.get("_abs")
+        if terms is None:
+            a1, b0 = self._times_terms()[:2]
+            terms = self._abs = (np.abs(a1), np.abs(b0))
+        return terms
 
     def _times_terms(self):
         """What :meth:`times` uses, computed once: the coefficient columns, the held

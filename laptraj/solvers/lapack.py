@@ -11,18 +11,35 @@ files are not found (another layout of scipy). The routines are the same
 objects either way; the solvers call only the plain wrappers (``dgbtrf``,
 ``dgbtrs``, ``dpbtrf``, ``dpbtrs``, ``dpbsv``, ``dpttrf``, ``dpttrs``,
 ``dsbmv``), not the Python functions the public modules add.
+
+scipy's wheels link their own OpenBLAS, which starts its worker threads when
+it loads, and a new worker spins for about a tenth of a second before it
+sleeps: measured on an obstacle edit at n = 1000 (2 cores), 20 to 35 ms of
+CPU time per process on the spinning thread, a third of the edit's own.
+Every solver here runs scipy's routines on one thread anyway (banded and
+small dense systems, :mod:`laptraj.solvers.blas_threads`), so the library
+is loaded with ``OPENBLAS_NUM_THREADS=1`` unless a thread count is set in
+the environment already (``OPENBLAS_NUM_THREADS``, ``GOTO_NUM_THREADS``,
+``OMP_NUM_THREADS``: OpenBLAS's own settings, then left as they are); the
+variable is removed again once the library is loaded. Loaded by anything
+else first (``scipy.linalg``), the library keeps its own threads.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import importlib.machinery
 import importlib.util
 import os
 import sys
+from collections.abc import Iterator
 from types import ModuleType
 
 _MODULES: dict[str, ModuleType] = {}
+
+#: The environment variables OpenBLAS reads its thread count from.
+THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 
 #: (extension module, public module, a routine the extension must have)
 _LAPACK = ("_flapack", "lapack", "dgbtrf")
@@ -52,6 +69,24 @@ def load(which: tuple[str, str, str]) -> ModuleType:
     loaded = sys.modules.get("scipy.linalg." + extension)
     if loaded is not None:
         return loaded
+    with _one_thread():
+        return _load(extension, public, routine)
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """``OPENBLAS_NUM_THREADS=1`` for the block, unless a thread count is set already."""
+    if any(name in os.environ for name in THREAD_VARIABLES):
+        yield
+        return
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        yield
+    finally:
+        os.environ.pop("OPENBLAS_NUM_THREADS", None)
+
+
+def _load(extension: str, public: str, routine: str) -> ModuleType:
     try:
         module = _from_file(extension)
         getattr(module, routine)

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from laptraj._validate import unique_sorted
+
 #: Numbers in the largest temporary array of one chunk (8 MB of floats).
 CHUNK = 1 << 20
 #: Up to this many (segment, obstacle) pairs in all, every pair is bounded directly.
@@ -224,7 +226,7 @@ class Field:
         if len(s_long):
             seg.append(np.repeat(s_long, self.k))
             ob.append(np.tile(np.arange(self.k), len(s_long)))
-        codes = np.unique(np.concatenate(ob).astype(np.int64) * m + np.concatenate(seg))
+        codes = unique_sorted(np.concatenate(ob).astype(np.int64) * m + np.concatenate(seg))
         ob_all, seg_all = np.divmod(codes, m)
         return seg_all.astype(np.intp), ob_all.astype(np.intp)
 
@@ -323,7 +325,7 @@ class Field:
         """
         label = np.arange(self.k)
         size = np.ones(self.k, np.intp)
-        members = np.unique(among)
+        members = unique_sorted(among)
         if len(members) < 2:
             return label, size
         grow = 2.0 * clearance + 0.25 * self.size[members]

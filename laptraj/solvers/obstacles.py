@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from laptraj._validate import unique_sorted
 from laptraj.errors import ConstraintError, SolverError
 from laptraj.solvers.obstacle_field import FEW
 from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objective, solve_laplacian
@@ -278,7 +279,7 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
             normal[single] = _sides(points, seg[single], ob[single], field, n)
         t = np.where(inside | chosen, 0.5, t)
     offset = field.support(normal, ob) + clearance
-    ends = np.unique(np.concatenate([ob * n + seg, ob * n + (seg + 1) % n]))
+    ends = unique_sorted(np.concatenate([ob * n + seg, ob * n + (seg + 1) % n]))
     e_ob, e_at = (part.astype(np.intp) for part in np.divmod(ends, n))
     end_normal = field.normals(points[e_at], e_ob)
     end_inside = (field.distance(points[e_at], e_ob) <= 0) | (
@@ -327,7 +328,7 @@ def _cluster_sides(points, field, clearance: float, seg, ob, inside, normal) -> 
     always jointly feasible. Sets ``normal`` of those pairs; returns them.
     """
     chosen = np.zeros(len(seg), dtype=bool)
-    label, size = field.clusters(np.unique(ob[inside]), ob, clearance)
+    label, size = field.clusters(unique_sorted(ob[inside]), ob, clearance)
     multi = inside & (size[ob] > 1)
     if not multi.any():
         return chosen
@@ -593,7 +594,7 @@ class _Loop:
         margins = self.margins(moves)
         at.widen(margins)
         near = at.codes[at.dist < at.margin(margins)]
-        self.active = np.union1d(self.active, near)
+        self.active = unique_sorted(np.concatenate([self.active, near]))
         halfspaces = _linearise_pairs(at.points, self.field, self.clearance, self.active,
                                       at.found(self.active), self.closed, self.safe)
         new = self.solve(halfspaces)

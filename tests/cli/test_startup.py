@@ -84,6 +84,26 @@ def test_edit_align_laplace_loads_only_what_it_runs(tmp_path):
     assert result == {"code": 0, "heavy": []}
 
 
+SCIPY_PROBE = PROBE.replace(
+    "heavy = sorted(m for m in sys.modules if m.split(\".\")[0] in {heavy!r} or m in {heavy!r})",
+    "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'clarabel') "
+    "or m == 'numpy.ma' or m.startswith('numpy.ma.'))")
+
+
+def test_obstacle_edit_loads_scipys_lapack_module_alone(tmp_path):
+    # Obstacles and a tolerance ball (the active set on the banded LU): of scipy only its
+    # compiled LAPACK module, not the package (its __init__, scipy.linalg, scipy.sparse)
+    # nor its BLAS module; no numpy.ma (np.unique's first call imports it); no Clarabel.
+    probe = SCIPY_PROBE.format(
+        args=["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+              str(ROOT / "samples" / "jshape.obstacles.yaml"), "--stages", "align,laplace",
+              "-o", str(tmp_path / "out.csv")], heavy=())
+    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
+                          text=True, check=False, timeout=120)
+    result = {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
+    assert result == {"code": 0, "heavy": ["scipy.linalg._flapack"]}
+
+
 def test_stage_choices_named_for_start_up_match_the_solvers():
     from laptraj.retime import BOUNDARIES, METHODS
     from laptraj.solvers.arap import METHODS as ARAP_METHODS

@@ -433,6 +433,37 @@ def test_the_wrappers_loaded_from_file_are_scipys_routines():
     assert fresh_process_says(code) == ["False", "0", "0", "1.0", "2.0", "3.0"]
 
 
+def test_scipys_openblas_loads_on_one_thread_unless_a_count_is_set():
+    """Loading the wrappers starts no OpenBLAS worker thread (a new one spins for about a
+    tenth of a second) and leaves the environment as it was; a count set there is kept."""
+    import os
+    import subprocess
+    import sys
+
+    if not os.path.isdir("/proc/self/task"):
+        pytest.skip("counts threads in /proc/self/task")
+    code = (
+        "import os, numpy\n"
+        "def threads():\n"
+        "    return len(os.listdir('/proc/self/task'))\n"
+        "before = threads()\n"
+        "from laptraj.solvers.lapack import lapack\n"
+        "assert lapack().dgbtrf\n"
+        "print(threads() - before, os.environ.get('OPENBLAS_NUM_THREADS', '-'))\n")
+    env = {k: v for k, v in os.environ.items() if k not in lapack_module.THREAD_VARIABLES}
+
+    def says(extra):
+        done = subprocess.run([sys.executable, "-c", code], env={**env, **extra},
+                              capture_output=True, text=True, check=True)
+        return done.stdout.split()
+
+    assert says({}) == ["0", "-"]
+    started, kept = says({"OPENBLAS_NUM_THREADS": "2"})
+    assert kept == "2"
+    if len(os.sched_getaffinity(0)) >= 2:
+        assert int(started) >= 1
+
+
 def test_small_dense_solves_match_numpy_and_refuse_singular_matrices():
     rng = np.random.default_rng(3)
     A = rng.standard_normal((5, 5))
