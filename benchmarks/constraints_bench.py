@@ -9,9 +9,10 @@ runs through both, clearance 0.1.
   ``constraints-arap`` section): n = 1000; n = 1e4 (the demo resampled); a 3-D lift (z = 4 sin) with
   three spheres across the path;
 * large n (the demo resampled to 1e5 and 1e6 samples, the same edit): one timed
-  run each (wall and CPU time), a size skipped when the trend of the smaller
-  ones says it would not fit the section's time budget; the time exponent
-  from n = 1e4 to the largest size run;
+  run each (wall and CPU time, peak memory) in a child process, a size skipped
+  when the trend of the smaller ones says it would not fit the section's time
+  budget and stopped when it has used what is left of it (or 10 GiB of address
+  space); the time exponent from n = 1e4 to the largest size run;
 * many obstacles (:mod:`benchmarks.obstacle_field_bench`): the n = 1000 edit through
   fields of 1000 and 10000 random discs around a known clear path, and the final
   check of 20000 discs;
@@ -43,9 +44,11 @@ import numpy as np
 from benchmarks.common import (
     Column,
     Section,
+    Target,
     Timing,
     check,
     check_flag,
+    format_time,
     ratio,
     size_label,
     time_call,
@@ -136,46 +139,103 @@ def _in_process(section: Section, case: str, points: np.ndarray, budget: float) 
     return row
 
 
-def _large(section: Section, sizes, budget: float, small: dict) -> dict:
-    """One timed run per size (large n: no repeats), in increasing order.
+#: Address-space limit of a large-n run's child process (bytes).
+LARGE_MEMORY_LIMIT = 10 * 2**30
 
-    A size runs when the trend of the sizes before it (their time exponent,
-    at least 1) predicts it within what is left of ``budget`` seconds;
-    otherwise its row says so and its figures are not measured.
-    """
+
+def _large_child(n: int) -> None:
+    """One large-n edit in this (child) process; its figures as one JSON line on stdout."""
+    import json
+    import resource
+
     from laptraj.pipeline import build_pipeline, run_pipeline
     from laptraj.solvers.obstacles import clearances
 
     pipeline = build_pipeline(stages=["align", "laplace"])
+    traj, system = _problem(_demo(n), _constraints(_demo(n)))
+    began, cpu = time.perf_counter(), time.process_time()
+    state = run_pipeline(pipeline, traj, system)
+    wall, cpu = time.perf_counter() - began, time.process_time() - cpu
+    figures = state.reports[-1].figures
+    print(json.dumps({
+        "wall": wall, "cpu": cpu,
+        "scp_iterations": figures.get("scp_iterations"),
+        "qp_iterations": figures.get("qp_iterations"),
+        "converged": bool(figures.get("scp_converged")),
+        "qp_solvers": _solvers(figures.get("qp_solvers")),
+        "clearance": float(clearances(state.points, system.obstacles).min()),
+        "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
+
+
+def _run_large(n: int, timeout: float) -> tuple[dict | None, str]:
+    """:func:`_large_child` in a child process, stopped after ``timeout`` seconds
+    or at :data:`LARGE_MEMORY_LIMIT`; (figures, "") or (None, why it stopped)."""
+    import json
+    import resource
+
+    def limit():  # pragma: no cover - runs in the child
+        resource.setrlimit(resource.RLIMIT_AS, (LARGE_MEMORY_LIMIT, LARGE_MEMORY_LIMIT))
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = f"from benchmarks.constraints_bench import _large_child; _large_child({n})"
+    try:
+        done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True,
+                              text=True, timeout=timeout, preexec_fn=limit, check=False)
+    except subprocess.TimeoutExpired:
+        return None, f"stopped after {_seconds(timeout)} (the budget left): not finished"
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        if "MemoryError" in done.stderr:
+            return None, f"stopped at the {LARGE_MEMORY_LIMIT / 2**30:.0f} GiB memory limit"
+        return None, f"failed (exit {done.returncode}): {last}"
+    return json.loads(done.stdout.strip().splitlines()[-1]), ""
+
+
+def _large(section: Section, sizes, budget: float, small: dict) -> tuple[dict, dict]:
+    """One timed run per size (large n: no repeats), in increasing order, each in a
+    child process (its peak memory measured, bounded in time and memory).
+
+    A size runs when the trend of the sizes before it (their time exponent,
+    at least 1) predicts it within what is left of ``budget`` seconds, and is
+    stopped when it has used all that is left; otherwise its row says so and
+    its figures are not measured. Returns the measured wall times and, for the
+    sizes stopped, the time they had used.
+    """
     measured = {small["n"]: small["time"]["median"]}
+    stopped: dict[int, float] = {}
     left = budget
     for n in sizes:
         (n0, t0), (n1, t1) = sorted(measured.items())[-2:] if len(measured) > 1 else (
             (1, 0.0), next(iter(measured.items())))
         slope = max(1.0, math.log(t1 / t0) / math.log(n1 / n0)) if t0 > 0 else 1.0
         predicted = t1 * (n / n1) ** slope
-        if predicted > left:
+        if stopped or predicted > left:
             section.rows.append({"case": "the same, resampled (not run)", "n": n,
-                                 "note": f"predicted {_seconds(predicted)} from the smaller "
-                                         f"sizes, over the {_seconds(left)} left of the "
-                                         "budget"})
+                                 "note": "a smaller size did not finish" if stopped else
+                                 f"predicted {_seconds(predicted)} from the smaller "
+                                 f"sizes, over the {_seconds(left)} left of the budget"})
             continue
-        traj, system = _problem(_demo(n), _constraints(_demo(n)))
-        began, cpu = time.perf_counter(), time.process_time()
-        state = run_pipeline(pipeline, traj, system)
-        wall, cpu = time.perf_counter() - began, time.process_time() - cpu
-        left -= wall
-        measured[n] = wall
-        figures = state.reports[-1].figures
+        began = time.perf_counter()
+        figures, why = _run_large(n, left)
+        used = time.perf_counter() - began
+        left -= used
+        if figures is None:
+            stopped[n] = used
+            section.rows.append({"case": "the same, resampled (stopped)", "n": n,
+                                 "note": f"predicted {_seconds(predicted)}; {why}"})
+            continue
+        measured[n] = figures["wall"]
         section.rows.append({
-            "case": "the same, resampled (one run)", "n": n, "time": Timing.of([wall]).as_dict(),
-            "scp_iterations": figures.get("scp_iterations"),
-            "qp_iterations": figures.get("qp_iterations"),
-            "clearance": float(clearances(state.points, system.obstacles).min()),
-            "note": ("converged" if figures.get("scp_converged") else "iteration limit")
-            + f"; QP solves {_solvers(figures.get('qp_solvers'))}"
-            + f"; CPU time {_seconds(cpu)} (this process, all threads)"})
-    return measured
+            "case": "the same, resampled (one run)", "n": n,
+            "time": Timing.of([figures["wall"]]).as_dict(),
+            "scp_iterations": figures["scp_iterations"],
+            "qp_iterations": figures["qp_iterations"],
+            "clearance": figures["clearance"],
+            "note": ("converged" if figures["converged"] else "iteration limit")
+            + f"; QP solves {figures['qp_solvers']}"
+            + f"; CPU time {_seconds(figures['cpu'])} (all threads)"
+            + f"; peak memory {figures['peak_rss'] / 2**20:.0f} MiB (child process)"})
+    return measured, stopped
 
 
 def _exponent(measured: dict, n0: int, n1: int) -> float | None:
@@ -319,7 +379,7 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
     section = Section(NAME, TITLE, columns=COLUMNS)
     r1000 = _in_process(section, "LASA Angle, disc + box + tolerance (2-D)", _demo(), budget)
     rbig = _in_process(section, "the same, resampled", _demo(big), budget)
-    measured = _large(section, large, large_budget, rbig) if large else {}
+    measured, stopped = _large(section, large, large_budget, rbig) if large else ({}, {})
     r3d = _in_process(section, "3-D lift, 3 spheres + tolerance", _demo(1000, 3), budget)
     fields = {K: field_row(section, K, budget) for K in field_sizes}
     if field_sizes:
@@ -339,6 +399,8 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
     if large:
         top = max(large)
         section.targets += [
+            Target(f"n = {size_label(top)}, 2-D (one run)", "< 60 s",
+                   f"> {format_time(stopped[top])} (stopped)", False) if top in stopped else
             check(f"n = {size_label(top)}, 2-D (one run)", measured.get(top), 60.0, kind="time"),
             check(f"time exponent n = {size_label(big)} .. {size_label(top)}",
                   _exponent(measured, big, top), 1.15, op="<=", kind="float")]

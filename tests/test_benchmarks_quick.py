@@ -328,3 +328,17 @@ def test_the_report_counts_numpy_booleans_as_results():
         Target("a", "< 1", "0.5", True), Target("b", "< 1", "0.5", np.bool_(True)),
         Target("c", "< 1", "2", np.bool_(False)), Target("d", "< 1", "-", None)])
     assert text_report([section], "header").splitlines()[-1] == "targets: 2 PASS, 1 FAIL, 1 n/a"
+
+
+def test_a_large_constraints_run_is_bounded_in_time_and_reports_its_figures():
+    from benchmarks import constraints_bench
+
+    figures, why = constraints_bench._run_large(2000, 120.0)
+    assert why == "" and figures["converged"]
+    assert figures["clearance"] >= 0.1 - 1e-9 and figures["peak_rss"] > 0
+    section = constraints_bench.Section("constraints", "t", columns=constraints_bench.COLUMNS)
+    measured, stopped = constraints_bench._large(
+        section, (3000,), 0.0, {"n": 1000, "time": {"median": 1e-9}})
+    assert measured == {1000: 1e-9} and section.rows[-1]["case"].endswith("(not run)")
+    figures, why = constraints_bench._run_large(2000, 0.05)
+    assert figures is None and why.startswith("stopped after")
