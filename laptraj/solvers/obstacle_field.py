@@ -142,12 +142,7 @@ class Field:
         """
         out = np.empty(len(ob))
         for rows, is_sphere, c, r, olo, ohi in self._groups(ob):
-            if is_sphere:
-                gap = np.maximum(np.maximum(lo[rows] - c, c - hi[rows]), 0.0)
-                out[rows] = np.sqrt(np.einsum("ij,ij->i", gap, gap)) - r
-            else:
-                gap = np.maximum(np.maximum(lo[rows] - ohi, olo - hi[rows]), 0.0)
-                out[rows] = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+            out[rows] = _bound(lo[rows], hi[rows], is_sphere, c, r, olo, ohi)
         return out
 
     def pairs(self, lo, hi, reach, seg_reach=None):
@@ -191,9 +186,9 @@ class Field:
     def _each(self, lo, hi, reach):
         """:meth:`pairs` obstacle by obstacle, each against every segment."""
         found = []
-        for j in range(self.k):
-            bound = self.bounds(lo, hi, np.full(len(lo), j))
-            seg = np.flatnonzero(bound <= reach[j])
+        for j, one in enumerate(self._one):
+            bound = _bound(lo, hi, *one)
+            seg = (bound <= reach[j]).nonzero()[0]
             found.append((seg, np.full(len(seg), j, np.intp), bound[seg]))
         seg, ob, bound = (np.concatenate(part) for part in zip(*found, strict=True))
         return seg, ob, bound
@@ -348,6 +343,15 @@ class Field:
         size = counts[label]
         keep = np.isin(label, label[seeds])
         return np.where(keep, label, np.arange(self.k)), np.where(keep, size, 1)
+
+
+def _bound(lo, hi, is_sphere, c, r, olo, ohi) -> np.ndarray:
+    """:meth:`Field.bounds` of the boxes ``[lo, hi]`` to one obstacle (or one each)."""
+    if is_sphere:
+        gap = np.maximum(np.maximum(lo - c, c - hi), 0.0)
+        return np.sqrt(np.einsum("ij,ij->i", gap, gap)) - r
+    gap = np.maximum(np.maximum(lo - ohi, olo - hi), 0.0)
+    return np.sqrt(np.einsum("ij,ij->i", gap, gap))
 
 
 def _cells(lo, hi, origin, h, stride):

@@ -270,7 +270,7 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
     deep = dist <= 0
     if shallow:
         deep &= ~field.sphere[ob] | (dist <= -0.5 * field.size[ob])
-    inside = deep | (np.linalg.norm(normal, axis=1) == 0)
+    inside = deep | ~normal.any(axis=1)
     chosen = np.zeros(len(codes), dtype=bool)
     if inside.any():
         chosen = _cluster_sides(points, field, clearance, seg, ob, inside, normal)
@@ -282,8 +282,7 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
     ends = unique_sorted(np.concatenate([ob * n + seg, ob * n + (seg + 1) % n]))
     e_ob, e_at = (part.astype(np.intp) for part in np.divmod(ends, n))
     end_normal = field.normals(points[e_at], e_ob)
-    end_inside = (field.distance(points[e_at], e_ob) <= 0) | (
-        np.linalg.norm(end_normal, axis=1) == 0)
+    end_inside = (field.distance(points[e_at], e_ob) <= 0) | ~end_normal.any(axis=1)
     if end_inside.any() or chosen.any():
         # Samples inside take the side of the first active segment they end
         # (as do the ends of a crossing of a cluster, see _cluster_sides).
@@ -473,9 +472,9 @@ class _Iterate:
     def widen(self, reach) -> None:
         """Exact distances for every pair within ``reach`` too."""
         ob_reach, seg_reach = reach
-        wider = bool(np.any(ob_reach > self.reach))
+        wider = bool((ob_reach > self.reach).any())
         if seg_reach is not None:
-            wider |= self.seg_reach is None or bool(np.any(seg_reach > self.seg_reach))
+            wider |= self.seg_reach is None or bool((seg_reach > self.seg_reach).any())
             self.seg_reach = seg_reach if self.seg_reach is None else np.maximum(
                 self.seg_reach, seg_reach)
         if wider:
@@ -683,7 +682,7 @@ def _same_sides(loop: _Loop, a: _Iterate, b: _Iterate) -> bool:
     ob = (codes // a.m).astype(np.intp)
     na = loop.field.normals(a.found(codes)[1], ob)
     nb = loop.field.normals(b.found(codes)[1], ob)
-    return not np.any(np.einsum("ij,ij->i", na, nb) < 0)
+    return not (np.einsum("ij,ij->i", na, nb) < 0).any()
 
 
 def solve_with_obstacles(problem: Problem, obstacles, clearance: float, *, closed: bool = False,
