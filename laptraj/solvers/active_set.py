@@ -412,13 +412,14 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
     u0 = factor.step
     d = len(held[0].offset)
     ball_rows = {b.row for b in held}
-    at = {int(k): a for a, k in enumerate(work)}
-    lin = [a for a, k in enumerate(work) if int(k) not in ball_rows]
+    keys = np.asarray(work).tolist()
+    at = {key: a for a, key in enumerate(keys)}
+    lin = [a for a, key in enumerate(keys) if key not in ball_rows]
     k = len(lin)
     own = work[lin]
     G = np.concatenate([Z[:, lin]] + [factor.unit_columns(b.index, d) for b in held], axis=1)
     cl, vl = rows.cols[own], rows.vals[own]
-    pick = (np.array([b.index for b in held])[:, None] * d + np.arange(d)).ravel()
+    pick = np.array([b.index * d + c for b in held for c in range(d)], np.intp)
     offsets = np.concatenate([b.offset for b in held])
     A = np.concatenate([np.einsum("aw,awb->ab", vl, G[cl]), G[pick]])
     r0 = np.concatenate([np.einsum("aw,aw->a", vl, u0[cl]) - rows.rhs[own], offsets + u0[pick]])
@@ -444,17 +445,26 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
 
 
 def _sphere_residual(A, r0, z, k, radii, d, eye):
-    """``F(z)`` of :func:`on_spheres` and its Jacobian; None where a force vanishes."""
+    """``F(z)`` of :func:`on_spheres` and its Jacobian; None where a force vanishes.
+
+    The balls' blocks (``d`` numbers each) in Python floats: a handful of
+    numbers, for which numpy's per-call cost is most of the work.
+    """
     F = r0 + A @ z
     J = A.copy()
+    values = z.tolist()
     for j, radius in enumerate(radii):
-        s = slice(k + j * d, k + (j + 1) * d)
-        w = z[s]
-        size = math.sqrt(float(w @ w))
+        at = k + j * d
+        w = values[at: at + d]
+        size = math.sqrt(math.fsum(x * x for x in w))
         if size == 0:
             return None
-        F[s] += radius * w / size
-        J[s, s] += (radius / size) * (eye - w[:, None] * w / size**2)
+        scale = radius / size
+        for a in range(d):
+            F[at + a] += scale * w[a]
+            row = J[at + a]
+            for b in range(d):
+                row[at + b] += scale * ((a == b) - w[a] * w[b] / (size * size))
     return F, J
 
 
