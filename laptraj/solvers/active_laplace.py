@@ -55,6 +55,9 @@ PREFETCH_NUMBERS = 320_000
 #: through the free samples' tridiagonal rows (:mod:`laptraj.solvers.green`,
 #: a third of the banded augmented solve's cost) where they apply.
 TRIDIAGONAL_FROM = 20_000
+#: Samples apart (at most) that a cold start's prefetch counts as one stretch of violated
+#: rows (:meth:`LaplacianFactor.prefetch`).
+STRETCH_GAP = 2
 
 def _apply_l(a, b, rows, x):
     """``L x`` (rows not kept give 0) for the open path's coefficients; ``x`` (n, ...)."""
@@ -231,14 +234,26 @@ class LaplacianFactor(active_set.Factor):
         self.stored = need
 
     def prefetch(self, rows, which: np.ndarray) -> None:
-        """The Green's columns of the rows' samples, solved for in one banded solve
-        (a solve's cost is mostly per column of the band, not per right-hand side), the
-        first rows' first, as many as the budget holds without dropping any kept."""
+        """The Green's columns a cold start's first rows need, solved for in one banded
+        solve (a solve's cost is mostly per column of the band, not per right-hand side).
+
+        ``which``: the violated rows, the most violated first. Their samples fall into
+        stretches (samples at most ``STRETCH_GAP`` apart: an obstacle's crossing, a region's
+        or a ball's sample); the rows that join first are the most violated of each
+        stretch, and the rise then moves along a stretch, so the samples of each
+        stretch's most violated row are prepared, for up to ``active_set.PREFETCH``
+        stretches, as many as the budget holds without dropping any kept. (The sixteen
+        most violated rows' samples, prepared before, lay in one stretch on the
+        constraints benchmark's convex solve: one of their nine columns was used.)
+        """
         if not len(which):
             return
-        samples = self._row_samples(rows, which).ravel()
-        _, first = np.unique(samples, return_index=True)
-        samples = samples[np.sort(first)]
+        pairs = self._row_samples(rows, which)
+        ends = unique_sorted(pairs.ravel())
+        starts = ends[np.concatenate([[0], np.flatnonzero(np.diff(ends) > STRETCH_GAP) + 1])]
+        stretch = np.searchsorted(starts, pairs[:, 0], side="right")
+        _, first = np.unique(stretch, return_index=True)  # each stretch's first row
+        samples = pairs[np.sort(first)[: active_set.PREFETCH]].ravel()
         room = min(GREEN_BUDGET // self.n - self.stored, PREFETCH_NUMBERS // self.n)
         new = samples[self._slot[samples] < 0][: max(room, 0)]
         if len(new):

@@ -31,7 +31,8 @@ from laptraj.solvers.lapack import lapack as _lapack
 #: row the unconstrained step violates, before it gives the step up.
 MAX_CHANGES = 60
 
-#: Rows whose columns a cold start prepares at once (:meth:`Factor.prefetch`).
+#: Stretches of violated rows whose first rows' columns a cold start prepares at once
+#: (:meth:`Factor.prefetch`).
 PREFETCH = 16
 
 #: Rounds of moving the balls' rows to their tangents an active-set solve
@@ -249,7 +250,8 @@ class Factor:
         return blas.dsbmv(self.width, 1.0, self.abs_band, u) + np.abs(self.shift) * u
 
     def prefetch(self, rows: Rows, which: np.ndarray) -> None:
-        """Prepare for :meth:`solve_rows` of the rows ``which`` (here: nothing)."""
+        """Prepare for :meth:`solve_rows` of the rows likely to join a cold start first
+        (``which``: the violated rows, the most violated first; here: nothing)."""
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
         """``H^-1 R`` for the columns of ``R`` (n d, k), Fortran order."""
@@ -637,9 +639,16 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     violated = values < rows.rhs - tol
     limit = MAX_CHANGES + 4 * int(np.count_nonzero(violated))
     if not len(start) and violated.any():
-        # the rows likely to join first (the most violated), prepared at once
+        # the rows likely to join first, prepared at once (from the violated ones, the
+        # most violated first)
         slack = values - rows.rhs
-        factor.prefetch(rows, np.argsort(slack, kind="stable")[:PREFETCH])
+        factor.prefetch(rows, np.argsort(slack, kind="stable")[: int(violated.sum())])
+    # A cold start leaves a held ball's row where it is until the working set's exact
+    # solution (held_exactly) moves it: moved at every step, as a warm start moves it, the
+    # row leaves the working rows' step stale, and the rise drops the row and adds it
+    # again (the constraints benchmark's convex solve: 9 rises and one exact solve
+    # instead of 11 and 3; the same optimum).
+    cold = not len(start)
     if len(start):
         warm = sorted({int(k) for k in start if 0 <= k < len(rows.rhs)}
                       | {int(k) for k in pending})
@@ -652,7 +661,8 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
         if pending:
             p = int(pending.pop(0))
         else:
-            balls_outside(rows, u, balls, work, tol)
+            balls_outside(rows, u, [b for b in balls if b.row not in work] if cold else balls,
+                          work, tol)
             slack = rows.values(u) - rows.rhs
             slack[work] = np.inf
             p = int(np.argmin(slack)) if len(slack) else -1

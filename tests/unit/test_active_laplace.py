@@ -464,6 +464,37 @@ def test_scipys_openblas_loads_on_one_thread_unless_a_count_is_set():
         assert int(started) >= 1
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_a_cold_start_prepares_the_most_violated_row_of_each_stretch(seed):
+    """The prefetch: the samples of each stretch's most violated row (violated rows'
+    samples at most STRETCH_GAP apart form a stretch), found here by plain Python."""
+    problem, hs = random_case(seed)
+    qpo = active_laplace.LaplacianQP(problem)
+    rows = qpo.convex.join(active_set.halfspace_rows(hs, qpo.base, qpo.held))
+    slack = rows.values(qpo.factor.step) - rows.rhs
+    which = np.argsort(slack, kind="stable")[: int(np.sum(slack < -qpo.tol))]
+    samples = []
+    for k in which:
+        touched = {int(c) // 2 for c, v in zip(rows.cols[k], rows.vals[k], strict=True)
+                   if v != 0}
+        samples.append(sorted(touched))
+    ends = sorted({s for pair in samples for s in pair})
+    stretches = [[ends[0]]]
+    for s in ends[1:]:
+        if s - stretches[-1][-1] > active_laplace.STRETCH_GAP:
+            stretches.append([])
+        stretches[-1].append(s)
+    expected, seen = set(), set()
+    for pair in samples:
+        stretch = next(i for i, st in enumerate(stretches) if pair[0] in st)
+        if stretch not in seen:
+            seen.add(stretch)
+            expected |= set(pair)
+    assert len(stretches) >= 2
+    qpo.factor.prefetch(rows, which)
+    assert set(np.flatnonzero(qpo.factor._slot >= 0).tolist()) == expected
+
+
 def test_small_dense_solves_match_numpy_and_refuse_singular_matrices():
     rng = np.random.default_rng(3)
     A = rng.standard_normal((5, 5))
