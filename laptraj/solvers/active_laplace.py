@@ -99,6 +99,10 @@ class LaplacianFactor(active_set.Factor):
 
     settle = 1e-9
     rough_signs = True  # the augmented factor: solves to eps cond(L)
+    # an unrefined solve is hardly ever at rounding (eps cond(L), cond(L) of order n^2;
+    # none on the constraints benchmark): the first correction is made without testing
+    # for it (at worst a correction at rounding level)
+    rounding_first = False
 
     def __init__(self, problem, base: np.ndarray, held: np.ndarray):
         lapack = _lapack()

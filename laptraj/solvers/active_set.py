@@ -224,10 +224,13 @@ class Factor:
     ``settle``: a relative size of a refinement correction below which
     :func:`refine` stops early (0: it makes all its rounds). ``rough_signs``:
     whether :func:`held_exactly` may drop a clearly negative multiplier's row
-    before refining (``ROUGH``)."""
+    before refining (``ROUGH``). ``rounding_first``: whether an unrefined
+    solution may already be at rounding (:func:`refine` tests it before its
+    first correction)."""
 
     settle = 0.0
     rough_signs = False
+    rounding_first = True
 
     def __init__(self, factor: np.ndarray, step: np.ndarray, band, width: int, shift, grad):
         self.factor, self.step = factor, step
@@ -373,11 +376,12 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
     Zw = factor.solve_rows(rows, work)
     S = np.einsum("aw,awb->ab", vals, Zw[cols])
     flat, rhs, N = cols.ravel(), rows.rhs[work], len(u)
-    for _ in range(rounds):
+    for done in range(rounds):
         Cty = np.bincount(flat, (vals * y[:, None]).ravel(), N)
         r1 = -factor.grad - factor.times(u) + Cty
         r2 = rhs - np.einsum("aw,aw->a", vals, u[cols])
-        if _at_rounding(factor, cols, vals, u, y, r1, r2, rhs):
+        if (done or factor.rounding_first) and _at_rounding(factor, cols, vals, u, y, r1, r2,
+                                                            rhs):
             break
         du0 = factor.solve(r1)
         dy = solve_small(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
