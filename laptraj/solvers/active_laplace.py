@@ -396,6 +396,7 @@ class LaplacianQP:
         held[np.asarray(problem.fixed, np.intp)] = True
         self.held_samples = held
         self.held = np.repeat(held, d)
+        self.unknowns = int(np.count_nonzero(~self.held))
         self.base = np.array(problem.reference, dtype=float)
         if len(problem.fixed):
             self.base[problem.fixed] = problem.fixed_targets
@@ -442,7 +443,7 @@ class LaplacianQP:
         points = self.base + u.reshape(self.n, d)
         if len(self.problem.fixed):
             points[self.problem.fixed] = self.problem.fixed_targets
-        if not np.all(np.isfinite(points)):
+        if not np.isfinite(points).all():
             return None
         return points, self._info(rows, work, y, codes, first)
 
@@ -455,7 +456,7 @@ class LaplacianQP:
         working = codes[work[work < first + m]]
         return {"iterations": 0, "status": "Solved", "solver": SOLVER,
                 "halfspace_duals": duals, "working": working, "rows": len(rows.rhs),
-                "unknowns": int(np.count_nonzero(~self.held))}
+                "unknowns": self.unknowns}
 
 
 def supported(problem) -> bool:
