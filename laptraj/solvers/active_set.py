@@ -24,6 +24,7 @@ import math
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.solvers.lapack import blas as _blas
 from laptraj.solvers.lapack import lapack as _lapack
 
@@ -70,7 +71,7 @@ def cholesky_small(S: np.ndarray) -> np.ndarray:
         raise np.linalg.LinAlgError("matrix is not positive definite")
     return L
 
-@dataclasses.dataclass
+@record
 class Rows:
     """Linear rows ``vals . u[cols] >= rhs`` (``= rhs`` where ``equal``) in the step ``u``.
 
@@ -310,7 +311,7 @@ def row_keys(rows: Rows, which) -> list[bytes]:
     return [raw[a * width: (a + 1) * width] for a in range(len(which))]
 
 
-@dataclasses.dataclass(frozen=True)
+@record(frozen=True)
 class BallRow:
     """A tolerance ball in the active set: its tangent row ``row`` (moved along), the
     sample ``index``, ``offset = p_i - c`` at the iterate and the ``radius``."""

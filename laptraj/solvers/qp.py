@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from laptraj._records import record
 from laptraj.errors import ConstraintError, InputError, SolverError
 
 INSTALL = "pip install 'laptraj[constraints]'  (or: pip install clarabel)"
@@ -65,7 +66,7 @@ def clarabel():
     return module
 
 
-@dataclasses.dataclass
+@record
 class Problem:
     """A convex Laplacian problem on one trajectory.
 
@@ -90,7 +91,7 @@ class Problem:
     bounds: object = None
 
 
-@dataclasses.dataclass
+@record
 class LeastSquares:
     """An objective ``||J u + r||^2 + sum diag u^2`` in the displacements ``u``.
 
@@ -116,7 +117,7 @@ class LeastSquares:
         return value
 
 
-@dataclasses.dataclass
+@record
 class Halfspaces:
     """Rows ``normals[k] . ((1 - t[k]) p[index[k]] + t[k] p[other[k]]) >= offsets[k]``.
 

@@ -131,13 +131,15 @@ main()
 """
 
 
-def test_edit_defines_its_classes_without_compiling_methods(tmp_path):
+@pytest.mark.parametrize("constraints", ["jshape.constraints.yaml", "jshape.obstacles.yaml"])
+def test_edit_defines_its_classes_without_compiling_methods(tmp_path, constraints):
     # The dataclasses the command loads are laptraj._records records (methods
     # shared, not compiled from source at import), and its short options (-c,
-    # -o) are matched without click's spelling suggestions (difflib).
+    # -o) are matched without click's spelling suggestions (difflib); with
+    # obstacles and a tolerance too (the convex problem's and the active set's).
     probe = RECORDS_PROBE.format(args=[
         "edit", str(ROOT / "samples" / "jshape.csv"), "-c",
-        str(ROOT / "samples" / "jshape.constraints.yaml"), "--stages", "align,laplace",
+        str(ROOT / "samples" / constraints), "--stages", "align,laplace",
         "-o", str(tmp_path / "out.csv")])
     done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
                           text=True, check=False, timeout=120)
