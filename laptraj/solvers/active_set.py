@@ -549,16 +549,18 @@ def balls_outside(rows: Rows, u: np.ndarray, balls, work, tol: float) -> bool:
     return moved
 
 
-def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
+def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
     """Goldfarb and Idnani's step: add row ``p``, violated at the KKT point ``(u, work, y)``.
 
     Its multiplier rises from 0 along the direction that keeps the working
     rows tight and stationarity exact, until ``p`` is met (it joins the
     working set) or an inequality's multiplier reaches 0 first (it leaves,
     and the rise goes on). The dual objective rises at every step, so no
-    working set repeats. Returns ``(u, work, y, changes)``, or None when
+    working set repeats. Returns ``(u, work, y, changes, kept)``, or None when
     ``p`` cannot be met (the rows are infeasible) or the rise takes
-    ``MAX_CHANGES`` changes.
+    ``MAX_CHANGES`` changes. ``kept``: the working rows' columns and Schur
+    complement ``(idx, Z, vals, cols, S)`` when known (the last rise's, its
+    rows unchanged since), and so returned for the new working set.
     """
     zp = factor.solve_rows(rows, np.array([p]))[:, 0]
     cp, vp = rows.cols[p], rows.vals[p]
@@ -566,15 +568,19 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
     rhs_p = float(rows.rhs[p])
     raised = 0.0
     if work:  # the working rows' columns and Schur complement, shrunk as rows leave
-        idx = np.array(work, np.intp)
-        Z = factor.solve_rows(rows, idx)
-        vals, cols = rows.vals[idx], rows.cols[idx]
-        S = np.einsum("aw,awb->ab", vals, Z[cols])
+        if kept is None:
+            idx = np.array(work, np.intp)
+            Z = factor.solve_rows(rows, idx)
+            vals, cols = rows.vals[idx], rows.cols[idx]
+            S = np.einsum("aw,awb->ab", vals, Z[cols])
+        else:
+            idx, Z, vals, cols, S = kept
+        q = np.einsum("aw,aw->a", vals, zp[cols])  # C_W z_p
     for changes in range(1, MAX_CHANGES + 1):
         z = zp
         j, partial = -1, math.inf
         if work:
-            r = solve_small(S, np.einsum("aw,aw->a", vals, zp[cols]))
+            r = solve_small(S, q)
             z = zp - Z @ r
             blocking = ~rows.equal[idx] & (r > 0)
             if blocking.any():
@@ -592,13 +598,31 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int):
             y = y - t * r
         raised += t
         if full <= partial:
-            return u, work + [p], np.append(y, raised), changes
+            return u, work + [p], np.append(y, raised), changes, _bordered(
+                (idx, Z, vals, cols, S, q) if work else None, p, zp, cp, vp, cpp)
         del work[j]
         y = np.delete(y, j)
         keep = np.arange(len(idx)) != j
-        idx, Z, vals, cols = idx[keep], Z.T[keep].T, vals[keep], cols[keep]
+        idx, Z, vals, cols, q = idx[keep], Z.T[keep].T, vals[keep], cols[keep], q[keep]
         S = S[np.ix_(keep, keep)]
     return None
+
+
+def _bordered(known, p: int, zp, cp, vp, cpp: float):
+    """The columns and Schur complement ``(idx, Z, vals, cols, S)`` of the working rows
+    ``known = (idx, Z, vals, cols, S, C_W z_p)`` (None: none) with row ``p`` added."""
+    if known is None:
+        return (np.array([p], np.intp), zp[:, None], vp[None], cp[None],
+                np.array([[cpp]]))
+    idx, Z, vals, cols, S, q = known
+    k = len(idx)
+    bordered = np.empty((k + 1, k + 1))
+    bordered[:k, :k] = S
+    bordered[:k, k] = q
+    bordered[k, :k] = vp @ Z[cp]
+    bordered[k, k] = cpp
+    return (np.append(idx, p), np.column_stack([Z, zp]), np.vstack([vals, vp[None]]),
+            np.vstack([cols, cp[None]]), bordered)
 
 
 def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
@@ -662,12 +686,14 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
             return found[0], warm, found[2]
         if found is not None:
             work, u, y, pending, rounds = warm, found[1], found[2], [], 1
+    kept = None  # the working rows' columns and Schur complement (raise_row)
     while changes <= limit and rounds <= BALL_ROUNDS:
         if pending:
             p = int(pending.pop(0))
         else:
-            balls_outside(rows, u, [b for b in balls if b.row not in work] if cold else balls,
-                          work, tol)
+            if balls_outside(rows, u, [b for b in balls if b.row not in work] if cold
+                             else balls, work, tol):
+                kept = None  # a working row moved
             slack = rows.values(u) - rows.rhs
             slack[work] = np.inf
             p = int(np.argmin(slack)) if len(slack) else -1
@@ -679,11 +705,12 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
                     return found[0], work, found[2]
                 u, y = found[1], found[2]
                 rounds += 1
+                kept = None  # rows left or moved
                 continue
-        step = raise_row(factor, rows, u, list(work), y, p)
+        step = raise_row(factor, rows, u, list(work), y, p, kept)
         if step is None:
             return None
-        u, work, y, made = step
+        u, work, y, made, kept = step
         changes += made
     return None
 
