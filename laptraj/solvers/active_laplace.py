@@ -26,6 +26,7 @@ gives up on.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 
 import numpy as np
@@ -51,6 +52,10 @@ GREEN_BUDGET = 20_000_000
 #: Numbers a cold start's prefetched Green's columns may hold (:meth:`LaplacianFactor.prefetch`):
 #: 32 columns at n = 1e4, none from n = 3.2e5 on, where each column costs its own O(n) pass.
 PREFETCH_NUMBERS = 320_000
+#: Numbers the rows' columns ``H^-1 c_k`` on the touched samples (:class:`OnSamples`) kept
+#: during a solve may hold (128 MB): the least recently used ones beyond it are dropped
+#: (recomputed if needed again).
+ROW_NUMBERS = 16_000_000
 #: Samples from which the Green's columns and the KKT refinement's solves go
 #: through the free samples' tridiagonal rows (:mod:`laptraj.solvers.green`,
 #: a third of the banded augmented solve's cost) where they apply.
@@ -84,6 +89,59 @@ def _alpha(n: int, anchors: np.ndarray) -> float:
     from laptraj.solvers.banded import _alpha as estimate
 
     return estimate(n, unique_sorted(np.asarray(anchors)))
+
+
+class Columns(collections.OrderedDict):
+    """Columns by key within a budget of ``numbers``: the least recently used beyond it are
+    dropped by :meth:`trim` (never those of the call that asked for them)."""
+
+    def __init__(self, numbers: int):
+        super().__init__()
+        self.numbers, self.held = numbers, 0
+
+    def put(self, key, column: np.ndarray) -> None:
+        old = self.get(key)
+        if old is not None:
+            self.held -= old.size
+        self[key] = column
+        self.held += column.size
+
+    def take(self, keys) -> list:
+        """The columns of ``keys`` (all present), marked as the most recently used."""
+        out = []
+        for key in keys:
+            self.move_to_end(key)
+            out.append(self[key])
+        return out
+
+    def trim(self, keep: int) -> None:
+        """Drop the least recently used until within the budget, the last ``keep`` kept."""
+        while self.held > self.numbers and len(self) > keep:
+            _, column = self.popitem(last=False)
+            self.held -= column.size
+
+    def clear(self) -> None:
+        super().clear()
+        self.held = 0
+
+
+def solve_rows_within(factor, rows, which: np.ndarray) -> np.ndarray:
+    """:meth:`active_set.Factor.solve_rows` with ``factor.columns`` a :class:`Columns`."""
+    keys = active_set.row_keys(rows, which)
+    columns = factor.columns
+    missing = [a for a, key in enumerate(keys) if key not in columns]
+    if missing:
+        z = factor.row_columns(rows, np.asarray(which, np.intp)[missing])
+        for col, a in enumerate(missing):
+            columns.put(keys[a], z[:, col])
+    found = columns.take(keys)
+    columns.trim(len(set(keys)))
+    if len(found) == 1:
+        return found[0][:, None]
+    out = np.empty((len(found), len(found[0])))
+    for col, column in enumerate(found):
+        out[col] = column
+    return out.T
 
 
 class LaplacianFactor(active_set.Factor):
@@ -137,6 +195,7 @@ class LaplacianFactor(active_set.Factor):
             self.tri = green.build(self.a, self.b, self.rows, held, self.w,
                                    lambda s: self._augmented_green(np.array([s]))[:, 0])
         self.columns: dict[bytes, np.ndarray] = {}
+        self._semi = None
         self._store = np.zeros((0, n))     # the Green's columns, one per row
         self.stored = 0                    # how many are kept
         self._slot = np.full(n, -1, np.intp)
@@ -188,6 +247,38 @@ class LaplacianFactor(active_set.Factor):
         if info != 0:
             raise np.linalg.LinAlgError("dgbtrs failed")
         return np.ascontiguousarray(x[1::2]).reshape(n * d, k)
+
+    def refine_step(self, rounds: int = 4) -> None:
+        """The unconstrained step refined with ``H`` itself until its residual is at the
+        rounding error of computing it (once per factor)."""
+        if self.__dict__.get("_step_refined"):
+            return
+        self._step_refined = True
+        eps = 2.0 * active_set.EPS
+        for _ in range(rounds):
+            r = -self.grad - self.times(self.step)
+            if np.all(abs(r) <= eps * (abs(self.grad) + self.times_abs(abs(self.step)))):
+                break
+            self.step = self.step + self.solve(r)
+
+    def semiseparable(self) -> green.Semiseparable | None:
+        """The Green's function's entries one by one (:class:`green.Semiseparable`), where
+        the tridiagonal path applies and one column agrees with its solve; else None."""
+        if self._semi is None:
+            self._semi = False
+            semi = green.Semiseparable.of(self.tri) if self.tri is not None else None
+            if semi is not None:
+                tri = self.tri
+                sample = int(tri.free[len(tri.free) // 2])
+                unit = np.zeros((len(tri.free), 1))
+                unit[tri.place[sample], 0] = 1.0
+                theirs = tri.solve(unit)[:, 0]
+                mine = semi.entries(np.arange(len(tri.free)), tri.place[[sample]])[:, 0]
+                size = float(np.abs(theirs).max())
+                if float(np.abs(mine - theirs).max()) <= green.AGREEMENT * size:
+                    self._semi = semi
+                    self.refine_step()
+        return self._semi or None
 
     def green(self, samples: np.ndarray) -> np.ndarray:
         """The columns ``A^-1 e_s`` (n, len(samples)) of the free ``samples``."""
@@ -371,6 +462,124 @@ class LaplacianFactor(active_set.Factor):
         return out.ravel()
 
 
+class OnSamples(active_set.Factor):
+    """:class:`LaplacianFactor` seen on the samples the rows touch (``samples``, sorted).
+
+    The active set's rows, columns and step live on those samples only (the
+    rows' columns ``H^-1 c_k`` there from the Green's function's entries,
+    :class:`green.Semiseparable`: a number per touched sample, no pass over
+    the path), so a working-set change costs the rows' samples, not the path.
+    The whole step is needed only for the KKT refinement, which works on the
+    whole problem (:meth:`refine_kkt`): ``u = u0 + H^-1 C_W^T y`` by one solve,
+    then refined with ``H`` itself as :func:`active_set.refine` does, its
+    correction by two solves (no column of a working row over the path).
+    """
+
+    settle = LaplacianFactor.settle
+    rough_signs = LaplacianFactor.rough_signs
+    #: The step here is the refined unconstrained step (:meth:`LaplacianFactor.refine_step`)
+    #: plus the rows' columns from the Green's entries, both at about 1e-12 of their size
+    #: (the banded solves' ``eps cond(L)``, 1e-6 at n = 1e6, is the default's reason): a
+    #: point that misses a row by more is not refined before the method goes on.
+    far = 1e-9
+
+    def __init__(self, full: LaplacianFactor, semi: green.Semiseparable, samples: np.ndarray):
+        d = full.d
+        self.full, self.semi, self.d = full, semi, d
+        self.samples = samples
+        self.m = len(samples)
+        self.index = (samples[:, None] * d + np.arange(d)).ravel()  # unknowns on the path
+        self.step = full.step[self.index]
+        place = semi.tri.place[samples]
+        self._free = np.flatnonzero(place >= 0)       # the touched samples that are free
+        self._targets = place[self._free]
+        self._place = place
+        self.columns = Columns(ROW_NUMBERS)
+        self._green = Columns(GREEN_BUDGET)
+        self._units: dict[int, np.ndarray] = {}
+        self._out: np.ndarray | None = None           # the last refined step, here
+        self._whole: np.ndarray | None = None         # and on the whole path
+
+    def green_rows(self, at: np.ndarray) -> np.ndarray:
+        """``A^-1 e_s`` on the touched samples (len(at), m) for the touched samples ``at``
+        (positions in ``samples``; a held one gives zeros)."""
+        at = np.asarray(at, np.intp)
+        new = [int(c) for c in unique_sorted(at) if int(c) not in self._green]
+        if new:
+            new_at = np.array(new, np.intp)
+            out = np.zeros((len(new), self.m))
+            free = self._place[new_at] >= 0
+            if free.any():
+                out[np.flatnonzero(free)[:, None], self._free[None, :]] = self.semi.entries(
+                    self._targets, self._place[new_at[free]]).T
+            for r, c in enumerate(new):
+                self._green.put(c, out[r])
+        keys = at.tolist()
+        found = self._green.take(keys)
+        self._green.trim(len(set(keys)))
+        return np.array(found) if len(found) else np.zeros((0, self.m))
+
+    def solve_rows(self, rows, which: np.ndarray) -> np.ndarray:
+        return solve_rows_within(self, rows, which)
+
+    def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
+        """:meth:`LaplacianFactor.row_columns` on the touched samples."""
+        m, d = self.m, self.d
+        vals = rows.vals[which]
+        K = len(vals)
+        G = self.green_rows(LaplacianFactor._row_samples(self, rows, which).ravel())
+        out = np.matmul(G.reshape(K, 2, m).transpose(0, 2, 1), (0.5 * vals).reshape(K, 2, d))
+        return out.reshape(K, m * d).T
+
+    def unit_columns(self, index: int, d: int) -> np.ndarray:
+        out = self._units.get(index)
+        if out is None:
+            g = 0.5 * self.green_rows(np.array([index]))[0]
+            full = np.zeros((self.m, d, d))
+            full[:, np.arange(d), np.arange(d)] = g[:, None]
+            out = self._units[index] = full.reshape(self.m * d, d)
+        return out
+
+    def _forces(self, cols, vals, y) -> np.ndarray:
+        return np.bincount(cols.ravel(), (vals * y[:, None]).ravel(), len(self.full.step))
+
+    def whole(self, rows, work, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The step on the whole path of the result ``(u, y)`` of the rows ``work``."""
+        if u is not None and u is self._out:
+            return self._whole
+        if not len(work):
+            return self.full.step.copy()
+        cols = self.index[rows.cols[work]]
+        return self.full.step + self.full.solve(self._forces(cols, rows.vals[work], y))
+
+    def refine_kkt(self, rows, work, u, y, rounds: int = 3):
+        """:func:`active_set.refine` on the whole problem; the refined step here."""
+        full = self.full
+        work = np.asarray(work, np.intp)
+        vals = rows.vals[work]
+        cols = self.index[rows.cols[work]]
+        Zw = self.solve_rows(rows, work)
+        S = np.einsum("aw,awb->ab", vals, Zw[rows.cols[work]])
+        rhs = rows.rhs[work]
+        y = np.array(y, dtype=float)
+        uf = self.whole(rows, work, None, y)
+        for done in range(rounds):
+            r1 = -full.grad - full.times(uf) + self._forces(cols, vals, y)
+            r2 = rhs - np.einsum("aw,aw->a", vals, uf[cols])
+            # (the first round's step carries the lift's solve: never at rounding)
+            if done and active_set._at_rounding(full, cols, vals, uf, y, r1, r2, rhs):
+                break
+            du0 = full.solve(r1)
+            dy = active_set.solve_small(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
+            du = du0 + full.solve(self._forces(cols, vals, dy))
+            uf = uf + du
+            y = y + dy
+            if float(abs(du).max()) <= self.settle * float(abs(uf).max()):
+                break
+        self._whole, self._out = uf, uf[self.index]
+        return self._out, y
+
+
 def _codes(halfspaces) -> np.ndarray:
     """A code per half-space row that names it across linearisations.
 
@@ -433,10 +642,29 @@ class LaplacianQP:
         for b in balls:
             if b.row in start and b.row in self.normals:
                 b.place(rows, self.normals[b.row])
-        found = active_set.kkt(self.factor, rows, self.tol, start, balls)
-        if found is None:
-            return None
-        u, work, y = found
+        semi = self.factor.semiseparable() if self.factor.tri is not None else None
+        if semi is None:
+            found = active_set.kkt(self.factor, rows, self.tol, start, balls)
+            if found is None:
+                return None
+            u, work, y = found
+        else:
+            # the active set on the samples the rows touch (OnSamples)
+            d = self.d
+            samples = unique_sorted(np.concatenate([rows.cols.ravel() // d,
+                                                    [b.index for b in balls]]).astype(np.intp))
+            at = np.full(self.n, -1, np.intp)
+            at[samples] = np.arange(len(samples))
+            local = active_set.Rows(at[rows.cols // d] * d + rows.cols % d, rows.vals,
+                                    rows.rhs, rows.equal)
+            factor = OnSamples(self.factor, semi, samples)
+            balls = [dataclasses.replace(b, index=int(at[b.index])) for b in balls]
+            found = active_set.kkt(factor, local, self.tol, start, balls)
+            if found is None:
+                return None
+            u, work, y = found
+            u = factor.whole(local, np.asarray(work, np.intp), u, y)
+            rows = local
         d = self.d
         self.normals = {b.row: -rows.vals[b.row, :d].copy() for b in balls
                         if np.any(rows.vals[b.row, :d])}

@@ -37,8 +37,11 @@ MAX_CHANGES = 60
 PREFETCH = 16
 
 #: Rounds of moving the balls' rows to their tangents an active-set solve
-#: may make.
-BALL_ROUNDS = 6
+#: may make. Each one that finds the working set's point off a contact sends
+#: it on: the contact slides while the ball's tangent moves, about
+#: ``log n`` rounds (up to 8 at n = 5e5 on the constraints benchmark's edit,
+#: where a limit of 6 gave the QP up to the interior-point method).
+BALL_ROUNDS = 40
 
 #: A row violated by more than this fraction of its terms' size is violated whatever the
 #: KKT refinement changes (:func:`_far_outside`).
@@ -227,11 +230,13 @@ class Factor:
     whether :func:`held_exactly` may drop a clearly negative multiplier's row
     before refining (``ROUGH``). ``rounding_first``: whether an unrefined
     solution may already be at rounding (:func:`refine` tests it before its
-    first correction)."""
+    first correction). ``far``: the :func:`_far_outside` fraction of a row's
+    terms beyond which it is violated whatever a refinement changes."""
 
     settle = 0.0
     rough_signs = False
     rounding_first = True
+    far = FAR
 
     def __init__(self, factor: np.ndarray, step: np.ndarray, band, width: int, shift, grad):
         self.factor, self.step = factor, step
@@ -371,8 +376,13 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
     each correction with the factorization and the rows' current Schur
     complement; it stops early once both residuals are at the rounding
     error of their own terms (a correction would be rounding), or once a
-    correction is below ``factor.settle`` of the step.
+    correction is below ``factor.settle`` of the step. A factor with its own
+    ``refine_kkt(rows, work, u, y, rounds)`` refines instead (one that works on
+    part of the unknowns and refines on the whole problem).
     """
+    own = getattr(factor, "refine_kkt", None)
+    if own is not None:
+        return own(rows, work, u, y, rounds)
     cols, vals = rows.cols[work], rows.vals[work]
     Zw = factor.solve_rows(rows, work)
     S = np.einsum("aw,awb->ab", vals, Zw[cols])
@@ -715,11 +725,11 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     return None
 
 
-def _far_outside(rows: Rows, work, u) -> bool:
+def _far_outside(rows: Rows, work, u, far: float = FAR) -> bool:
     """Whether ``u`` violates a row outside ``work`` by far more than a refinement moves it.
 
     The refinement's corrections are at the rounding level of the factor
-    (``FAR`` of the row's own terms at most): such a point is not the
+    (``far`` of the row's own terms at most): such a point is not the
     optimum either way, and the method goes on from it unrefined (its
     last solve is refined).
     """
@@ -728,7 +738,7 @@ def _far_outside(rows: Rows, work, u) -> bool:
     miss[work] = -np.inf
     k = int(miss.argmax())
     size = abs(float(rows.rhs[k])) + float(abs(rows.vals[k]) @ abs(u[rows.cols[k]]))
-    return bool(miss[k] > FAR * size)
+    return bool(miss[k] > far * size)
 
 
 def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
@@ -755,7 +765,7 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
                 # clearly negative before refinement: it leaves, no refinement needed
                 del work[int(np.argmin(signed))]
                 continue
-            if rough and not _far_outside(rows, idx, u):
+            if rough and not _far_outside(rows, idx, u, factor.far):
                 u, y = refine(factor, rows, idx, u, y)
                 signed = np.where(rows.equal[idx], np.inf, y)
         except np.linalg.LinAlgError:

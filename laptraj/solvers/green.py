@@ -110,3 +110,80 @@ def build(a: np.ndarray, b: np.ndarray, rows: np.ndarray, held: np.ndarray, w: n
     if not np.all(np.isfinite(mine)) or float(np.abs(mine - theirs).max()) > AGREEMENT * size:
         return None
     return found
+
+
+class Semiseparable:
+    """The entries of ``A^-1`` for :class:`Tridiagonal`'s ``A``, each in O(1) after O(n).
+
+    On each free stretch (a block of ``T``, irreducible), ``G = T^-1`` is
+    semiseparable: ``G_ij = x_i y_j`` for ``i >= j`` and ``u_i v_j`` for
+    ``i <= j``, ``x`` and ``u`` the block's first and last columns, ``y``
+    and ``v`` its last and first rows scaled (four tridiagonal solves for
+    every block at once). Then ``B^-1 = G G^T`` is, for ``i <= k``,
+    ``x_i x_k sum_{j <= i} y_j^2 + u_i x_k sum_{i < j <= k} v_j y_j +
+    u_i u_k sum_{j > k} v_j^2``, from three running sums, and ``A^-1`` follows
+    by the Woodbury correction of :class:`Tridiagonal` (its columns ``B^-1 U``
+    at the entries asked for). ``T`` is an M-matrix (``a, b >= 0`` with
+    ``a + b = 1``), so ``G > 0`` and every term is positive: an entry has
+    the rounding error of its sums (about ``eps`` times a stretch's length
+    relative), far below a solve's ``eps cond(L)``. A column restricted to a
+    few samples costs that many entries, not a pass over the path.
+    :meth:`of` declines (None) when a generator is not positive and finite.
+    """
+
+    def __init__(self, tri: Tridiagonal, x, u, y, v, block):
+        self.tri = tri
+        self.x, self.u, self.block = x, u, block
+        self.yy = np.empty_like(y)       # sum_{j <= i} y_j^2 (within the block)
+        self.vy = np.empty_like(y)       # sum_{j <= i} v_j y_j
+        self.vv = np.empty_like(y)       # sum_{j > i} v_j^2
+        starts = np.flatnonzero(np.r_[True, block[1:] != block[:-1]])
+        ends = np.r_[starts[1:], len(block)]
+        for s, e in zip(starts, ends, strict=True):
+            np.cumsum(y[s:e] ** 2, out=self.yy[s:e])
+            np.cumsum(v[s:e] * y[s:e], out=self.vy[s:e])
+            tail = np.cumsum((v[s:e] ** 2)[::-1])[::-1]
+            self.vv[s:e - 1] = tail[1:]
+            self.vv[e - 1] = 0.0
+        self.Yt = np.ascontiguousarray(tri.Y.T) if tri.S.size else None  # (|H|, |F|)
+        self.W = (np.linalg.solve(tri.S, tri.Y.T).T.copy() if tri.S.size else None)  # Y S^-1
+
+    @classmethod
+    def of(cls, tri: Tridiagonal) -> Semiseparable | None:
+        lapack = _lapack()
+
+        m = len(tri.free)
+        if m == 0:
+            return None
+        block = np.cumsum(np.r_[0, np.diff(tri.free) != 1])
+        first = np.flatnonzero(np.r_[True, block[1:] != block[:-1]])
+        last = np.r_[first[1:] - 1, m - 1]
+        E = np.zeros((m, 2), order="F")
+        E[first, 0] = 1.0
+        E[last, 1] = 1.0
+        cols, info = lapack.dgttrs(*tri._lu, E)
+        rows, info2 = lapack.dgttrs(*tri._lu, E, trans="T")
+        if info or info2:
+            return None
+        x, u = cols[:, 0], cols[:, 1]          # the blocks' first and last columns of G
+        y = rows[:, 1] / np.repeat(x[last], np.diff(np.r_[first, m]))
+        v = rows[:, 0] / np.repeat(u[first], np.diff(np.r_[first, m]))
+        gens = np.concatenate([x, u, y, v])
+        if not (np.all(np.isfinite(gens)) and np.all(gens > 0)):
+            return None
+        return cls(tri, x, u, y, v, block)
+
+    def entries(self, targets: np.ndarray, sources: np.ndarray) -> np.ndarray:
+        """``A^-1[targets, sources]`` (positions among the free samples), (len(targets),
+        len(sources))."""
+        i, k = targets[:, None], sources[None, :]
+        lo, hi = np.minimum(i, k), np.maximum(i, k)
+        xh = self.x[hi]
+        ul = self.u[lo]
+        out = self.x[lo] * xh * self.yy[lo]
+        out += ul * xh * (self.vy[hi] - self.vy[lo])
+        out += ul * self.u[hi] * self.vv[hi]
+        out *= self.block[targets][:, None] == self.block[sources][None, :]
+        if self.W is not None:
+            out -= self.W[targets] @ self.Yt[:, sources]
+        return out

@@ -308,8 +308,8 @@ def test_a_warm_start_far_from_the_optimum_goes_on_unrefined_to_the_same_optimum
     far = []
     real = active_set._far_outside
 
-    def spy(rows, work, u):
-        far.append(real(rows, work, u))
+    def spy(rows, work, u, *threshold):
+        far.append(real(rows, work, u, *threshold))
         return far[-1]
 
     monkeypatch.setattr(active_set, "_far_outside", spy)

@@ -115,3 +115,147 @@ def test_it_declines_what_it_does_not_solve():
         assert green.build(*args, check) is None
     # a check that disagrees (another matrix's column) is declined too
     assert green.build(a, b, rows, held, w, lambda s: 2.0 * check(s)) is None
+
+
+def _thomas(lower, diag, upper, R):
+    """``T X = R`` in extended precision (np.longdouble), no pivoting (``T`` an M-matrix)."""
+    m = len(diag)
+    c = np.zeros(m, np.longdouble)
+    X = np.array(R, np.longdouble)
+    d = np.array(diag, np.longdouble)
+    lo, up = np.array(lower, np.longdouble), np.array(upper, np.longdouble)
+    c[0] = d[0]
+    for r in range(1, m):
+        f = lo[r - 1] / c[r - 1]
+        c[r] = d[r] - f * up[r - 1]
+        X[r] -= f * X[r - 1]
+    X[-1] /= c[-1]
+    for r in range(m - 2, -1, -1):
+        X[r] = (X[r] - up[r] * X[r + 1]) / c[r]
+    return X
+
+
+def _extended_green(a, b, held, sources):
+    """``A^-1 e_s`` on the free samples for free samples ``sources``, in extended precision:
+    ``B^-1 = T^-1 T^-T`` by two solves and Woodbury's formula, as the module does."""
+    n = len(a)
+    F = np.flatnonzero(~held)
+    near = np.diff(F) == 1
+    lower = np.where(near, -a[F[1:]], 0.0)
+    upper = np.where(near, -b[F[:-1]], 0.0)
+    ones = np.ones(len(F))
+
+    def b_inverse(V):
+        return _thomas(lower, ones, upper, _thomas(upper, ones, lower, V))
+
+    place = np.full(n, -1)
+    place[F] = np.arange(len(F))
+    H = np.flatnonzero(held)
+    U = np.zeros((len(F), len(H)), np.longdouble)
+    for k, h in enumerate(H):
+        for j, coef in ((h - 1, a[h]), (h + 1, b[h])):
+            if 0 <= j < n and not held[j]:
+                U[place[j], k] = -coef
+    E = np.zeros((len(F), len(sources)), np.longdouble)
+    E[place[sources], np.arange(len(sources))] = 1
+    Z = b_inverse(E)
+    if len(H):
+        Y = b_inverse(U)
+        S = np.eye(len(H), dtype=np.longdouble) + U.T @ Y
+        # S is at most 2 x 2 here: its inverse by the adjugate, in extended precision
+        inv = np.array([[1 / S[0, 0]]]) if len(H) == 1 else np.array(
+            [[S[1, 1], -S[0, 1]], [-S[1, 0], S[0, 0]]]) / (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0])
+        Z = Z - Y @ (inv @ (U.T @ Z))
+    return Z
+
+
+def scale_laplacian(n, rng):
+    """The scale-dependent weights of a path with random segment lengths (0.2 to 5):
+    ``a_i = l_i / (l_{i-1} + l_i)``, as :func:`laptraj.solvers.laplace.coefficients_from_edges`
+    gives them (independent random ``a_i`` would make the harmonic functions grow
+    exponentially, which no path's weights do)."""
+    lengths = np.exp(rng.uniform(np.log(0.2), np.log(5.0), n - 1))
+    a = np.zeros(n)
+    a[1:-1] = lengths[1:] / (lengths[:-1] + lengths[1:])
+    a[-1] = 1.0
+    b = 1.0 - a
+    b[-1] = 0.0
+    return a, b
+
+
+@pytest.mark.parametrize("pattern", [[0], [0, 2999], [1500, 1501], [0, 1000]])
+def test_entries_match_an_extended_precision_solve(pattern):
+    """The semiseparable entries against the same operator solved in long double (n = 3000:
+    ``cond(A)`` about 1e13, where a float64 solve keeps only a few digits)."""
+    rng = np.random.default_rng(7)
+    n = 3000
+    a, b = scale_laplacian(n, rng)
+    held = np.zeros(n, dtype=bool)
+    held[pattern] = True
+    tri = green.Tridiagonal(a, b, held)
+    semi = green.Semiseparable.of(tri)
+    assert semi is not None
+    sources = tri.free[[0, 1, 700, len(tri.free) // 2, -2, -1]]
+    exact = _extended_green(a, b, held, sources)
+    mine = semi.entries(np.arange(len(tri.free)), tri.place[sources])
+    size = np.abs(exact).max(axis=0).astype(float)
+    error = np.abs(mine - exact.astype(float)).max(axis=0) / size
+    # Next to a held sample the column is small against B^-1's (the Woodbury correction
+    # cancels most of it, in any float64 form: Tridiagonal.solve's two solves lose as much).
+    near = np.min(np.abs(sources[:, None] - np.array(pattern)[None, :]), axis=1) <= 2
+    assert float(error[~near].max()) < 1e-10
+    assert float(error.max()) < 1e-6
+    unit = np.zeros((len(tri.free), len(sources)))
+    unit[tri.place[sources], np.arange(len(sources))] = 1.0
+    solved = np.abs(tri.solve(unit) - exact.astype(float)).max(axis=0) / size
+    assert float(error[near].max(initial=0.0)) <= 20.0 * float(solved[near].max(initial=1e-300))
+
+
+def test_entries_decline_a_generator_that_is_not_positive():
+    rng = np.random.default_rng(0)
+    a, b = laplacian(30, rng)
+    held = np.zeros(30, dtype=bool)
+    held[0] = True
+    a[10], b[10] = -0.5, 1.5     # not an M-matrix: a row with a negative weight
+    tri = green.Tridiagonal(a, b, held)
+    assert green.Semiseparable.of(tri) is None
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_active_set_on_the_touched_samples_reaches_the_same_optimum(seed, monkeypatch):
+    """Without bounds the rows touch a few samples: the active set runs on those
+    (active_laplace.OnSamples, the Green's entries of Semiseparable) and refines on the
+    whole path; the same optimum and working set as the banded augmented factor's."""
+    problem, hs = random_case(seed, n=60)
+    problem = dataclasses.replace(problem, bounds=None)
+    X, slow = active_laplace.solve(dataclasses.replace(problem), hs)
+    seen = []
+    original = active_laplace.OnSamples.__init__
+
+    def record(self, full, semi, samples):
+        seen.append(len(samples))
+        original(self, full, semi, samples)
+
+    monkeypatch.setattr(active_laplace.OnSamples, "__init__", record)
+    monkeypatch.setattr(active_laplace, "TRIDIAGONAL_FROM", 0)
+    Y, fast = active_laplace.solve(dataclasses.replace(problem), hs)
+    assert seen and seen[0] < 60
+    assert sorted(fast["working"]) == sorted(slow["working"])
+    assert qp.objective(problem, Y) == pytest.approx(qp.objective(problem, X), rel=1e-12)
+    size = float(np.abs(X - problem.reference).max())
+    np.testing.assert_allclose(Y, X, rtol=0, atol=1e-10 * size)
+
+
+def test_kept_columns_stay_within_their_budget():
+    kept = active_laplace.Columns(10)
+    for key in range(4):
+        kept.put(key, np.full(4, float(key)))
+        kept.trim(1)
+    assert list(kept) == [2, 3] and kept.held == 8
+    kept.take([2])                       # 2 is now the most recently used
+    kept.put(9, np.zeros(4))
+    kept.trim(1)
+    assert list(kept) == [2, 9] and kept.held == 8
+    kept.put(5, np.zeros(30))            # larger than the budget: the call's own column stays
+    kept.trim(1)
+    assert list(kept) == [5] and kept.held == 30
