@@ -190,7 +190,9 @@ class LaplacianFactor(active_set.Factor):
             grad += 2.0 * self._free(self.w[:, None] * miss)
         self.grad = grad.ravel()
         self.tri = None
-        self.step = -self.solve(self.grad)
+        # (no gradient, as when every held sample's target is its reference point and
+        # no target is soft: the unconstrained step is 0, without a banded solve)
+        self.step = -self.solve(self.grad) if self.grad.any() else np.zeros(n * d)
         if n >= TRIDIAGONAL_FROM:
             self.tri = green.build(self.a, self.b, self.rows, held, self.w,
                                    lambda s: self._augmented_green(np.array([s]))[:, 0])
