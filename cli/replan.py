@@ -87,11 +87,15 @@ def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_f
 
 
 def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -> None:
-    from laptraj.io.text import arrow_available
-    from laptraj.replan import parse_update, plan_line
+    from laptraj.io.memory import release_freed_memory
+    from laptraj.replan import parse_update, plan_bytes
 
     columns = traj.coordinate_columns
-    use_arrow = output_dir is None and arrow_available()  # plans' numbers formatted in C
+    # An update's temporaries (a plan line's few hundred kB) then stay on the C heap
+    # for the next one: glibc's default would hand them back and fault them in anew.
+    release_freed_memory()
+    sys.stdout.flush()
+    out = getattr(sys.stdout, "buffer", None)  # plans go out as bytes (ASCII)
     for number, line in enumerate(_lines(), start=1):
         if line is None:
             click.echo(f"Error: <stdin>:{number}: {_too_long()}; the update is skipped", err=True)
@@ -101,24 +105,38 @@ def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -
         try:
             plan = session.update(parse_update(line), commit=False)
             if output_dir is None:
-                text = plan_line(number, plan, columns, session.pending_hold, traj.times,
-                                 use_arrow=use_arrow)
+                text = plan_bytes(number, plan, columns, session.pending_hold, traj.times,
+                                  end=b"\n")
             else:
                 path = _write_plan(output_dir, number, plan, traj, loaded, out_fmt)
-                text = f'{{"line":{number},"file":{_json_string(path)}}}'
+                text = f'{{"line":{number},"file":{_json_string(path)}}}\n'.encode()
         except LaptrajError as exc:
             click.echo(f"Error: {fail(f'<stdin>:{number}: {exc}').message}", err=True)
             continue
         except (ArithmeticError, ValueError) as exc:  # numbers beyond what the solve represents
-            text = f"<stdin>:{number}: cannot solve this update: {exc}"
-            click.echo(f"Error: {fail(text).message}", err=True)
+            message = f"<stdin>:{number}: cannot solve this update: {exc}"
+            click.echo(f"Error: {fail(message).message}", err=True)
             continue
         try:
-            sys.stdout.write(text + "\n")
-            sys.stdout.flush()
+            if out is not None:
+                _write_all(out, text)
+            else:
+                sys.stdout.write(text.decode("ascii"))
+                sys.stdout.flush()
         except OSError as exc:
             raise fail(f"<stdout>: cannot write: {exc.strerror or exc}") from None
         session.commit()  # delivered: a later hold keeps this plan's samples
+
+
+def _write_all(out, data: bytes) -> None:
+    """Write and flush ``data`` (a raw stream, as under ``python -u``, may take part)."""
+    view = memoryview(data)
+    while view:
+        written = out.write(view)
+        if written is None:  # a non-blocking stream that is full
+            raise BlockingIOError(11, "the reader does not keep up")
+        view = view[written:]
+    out.flush()
 
 
 def _lines():

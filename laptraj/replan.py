@@ -232,17 +232,23 @@ def plan_line(number: int, plan: np.ndarray, columns: Sequence[str],
 
     Numbers are the shortest text that reads back to the same float: the
     bytes of ``json.dumps(..., separators=(",", ":"))``, with the numbers
-    formatted in C (:func:`laptraj.io.text.json_table`, by pyarrow when
-    ``use_arrow`` is True or None and it is installed; the bytes are the
-    same either way). A non-finite number is a ValueError, as for
-    ``json.dumps(..., allow_nan=False)``.
+    formatted in numpy all at once (:func:`laptraj.io.shortest.json_numbers`;
+    ``use_arrow`` is accepted for compatibility and changes nothing). A
+    non-finite number is a ValueError, as for ``json.dumps(...,
+    allow_nan=False)``.
     """
-    from laptraj.io.text import json_table
+    return plan_bytes(number, plan, columns, hold, times).decode("ascii")
+
+
+def plan_bytes(number: int, plan: np.ndarray, columns: Sequence[str],
+               hold: int | None, times: np.ndarray | None = None, end: bytes = b"") -> bytes:
+    """:func:`plan_line` as ASCII bytes, followed by ``end``."""
+    from laptraj.io.text import json_pieces
 
     head = json.dumps({"line": number, "hold_until": hold, "columns": list(columns)},
                       separators=(",", ":"))
-    parts = [head[:-1]]
+    parts = [head[:-1].encode()]
     if times is not None:
-        parts.append(',"t":' + json_table(np.reshape(times, (-1, 1)), False, use_arrow))
-    parts.append(',"points":' + json_table(plan, True, use_arrow) + "}")
-    return "".join(parts)
+        parts += [b',"t":', *json_pieces(np.reshape(times, (-1, 1)), False)]
+    parts += [b',"points":', *json_pieces(plan, True), b"}", end]
+    return b"".join(parts)

@@ -176,36 +176,26 @@ def json_table(table: np.ndarray, rows: bool = True, use_arrow: bool | None = No
     """``json.dumps(table.tolist(), separators=(",", ":"))`` of a float table (n, k).
 
     A list of rows, or with ``rows=False`` (k == 1) a flat list of the
-    numbers: the lines :func:`write_rows` writes (the canonical forms,
-    joined by ``,``), each row in brackets. ``use_arrow`` as for
-    :func:`write_rows`, but None takes pyarrow for any size when it is
-    installed (a replanning session's plans: a few thousand numbers each).
-    The bytes are the same either way. A non-finite number is a ValueError,
-    as for ``json.dumps(..., allow_nan=False)``.
+    numbers. The numbers are formatted in numpy, all at once
+    (:func:`laptraj.io.shortest.json_numbers`: repr's bytes, faster than
+    pyarrow's cast at a plan's few thousand numbers); ``use_arrow`` is
+    accepted for compatibility and changes nothing. A non-finite number is a
+    ValueError, as for ``json.dumps(..., allow_nan=False)``.
     """
-    import io
+    return b"".join(json_pieces(table, rows)).decode("ascii")
+
+
+def json_pieces(table: np.ndarray, rows: bool = True) -> list:
+    """:func:`json_table` as pieces of ASCII bytes (bytes and uint8 arrays) to be
+    joined (:func:`laptraj.io.shortest.json_pieces`), after the same checks."""
+    from laptraj.io.shortest import json_pieces as pieces
 
     table = np.asarray(table, dtype=float)
     if not np.all(np.isfinite(table)):
         raise ValueError("Out of range float values are not JSON compliant")
     if not table.size:
-        return "[" + ",".join(["[]"] * len(table) if rows else []) + "]"
-    arrow = (arrow_wanted(table.size, 0) if use_arrow is None else use_arrow) and \
-        arrow_available()
-    exact = [True] * table.shape[1]
-    if arrow:
-        import pyarrow as pa
-
-        sink = pa.BufferOutputStream()  # pyarrow's writer fills it without Python calls
-        write_rows(sink, table, exact, None, ",", use_arrow=True)
-        text = sink.getvalue().to_pybytes()[:-1]
-    else:
-        stream = io.BytesIO()
-        write_rows(stream, table, exact, None, ",", use_arrow=False)
-        text = stream.getvalue()[:-1]
-    if rows:
-        return "[[" + text.replace(b"\n", b"],[").decode("ascii") + "]]"
-    return "[" + text.replace(b"\n", b",").decode("ascii") + "]"
+        return [("[" + ",".join(["[]"] * len(table) if rows else []) + "]").encode()]
+    return pieces(table, rows)
 
 
 #: Up to this many re-formatted cells are joined in between pyarrow's, not masked in.
