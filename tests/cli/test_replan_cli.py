@@ -322,3 +322,32 @@ def test_plain_plan_lines_are_json_dumps_bytes():
         assert plan_line(1, plan, "xy", None, use_arrow=True) == json.dumps(
             {"line": 1, "hold_until": None, "columns": ["x", "y"], "points": plan.tolist()},
             separators=(",", ":"))
+
+
+def test_plan_bytes_go_out_whole_through_a_stream_that_takes_part():
+    # An unbuffered stdout (python -u) may take part of a write: the rest follows.
+    from cli.replan import _write_all
+
+    class Part:
+        def __init__(self):
+            self.data, self.flushed = b"", False
+
+        def write(self, view):
+            taken = bytes(view[:1000])
+            self.data += taken
+            return len(taken)
+
+        def flush(self):
+            self.flushed = True
+
+    stream = Part()
+    payload = bytes(range(256)) * 40
+    _write_all(stream, payload)
+    assert stream.data == payload and stream.flushed
+
+    class Full(Part):
+        def write(self, view):
+            return None
+
+    with pytest.raises(BlockingIOError):
+        _write_all(Full(), payload)
