@@ -240,7 +240,8 @@ class LaplacianFactor(active_set.Factor):
         R = rhs.reshape(n, d * k)
         if self.tri is not None:
             out = R.copy()
-            out[self.tri.free] = self.tri.solve(0.5 * R[self.tri.free])
+            span = self.tri.span
+            out[span] = self.tri.solve(0.5 * R[span])
             return out.reshape(n * d, k)
         aug = np.zeros((2 * n, d * k), order="F")
         # K [s; z] = [0; -c / alpha] gives (L^T L + W) z = c, here c = R / 2.
@@ -494,7 +495,7 @@ class OnSamples(active_set.Factor):
         self.step = full.step[self.index]
         place = semi.tri.place[samples]
         self._free = np.flatnonzero(place >= 0)       # the touched samples that are free
-        self._targets = place[self._free]
+        self._targets = semi.on(place[self._free])
         self._place = place
         self.columns = Columns(ROW_NUMBERS)
         self._green = Columns(GREEN_BUDGET)
@@ -512,8 +513,8 @@ class OnSamples(active_set.Factor):
             out = np.zeros((len(new), self.m))
             free = self._place[new_at] >= 0
             if free.any():
-                out[np.flatnonzero(free)[:, None], self._free[None, :]] = self.semi.entries(
-                    self._targets, self._place[new_at[free]]).T
+                out[np.flatnonzero(free)[:, None], self._free[None, :]] = \
+                    self._targets.columns(self._place[new_at[free]]).T
             for r, c in enumerate(new):
                 self._green.put(c, out[r])
         keys = at.tolist()

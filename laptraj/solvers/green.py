@@ -50,6 +50,9 @@ class Tridiagonal:
         F = self.free
         self.place = np.full(n, -1, np.intp)
         self.place[F] = np.arange(len(F))
+        #: The free samples as a slice when they are one stretch (a view, no gather).
+        self.span = slice(int(F[0]), int(F[-1]) + 1) if len(F) and F[-1] - F[0] + 1 == len(F) \
+            else F
         near = np.diff(F) == 1                      # F[r + 1] == F[r] + 1
         lower = np.where(near, -a[F[1:]], 0.0)
         upper = np.where(near, -b[F[:-1]], 0.0)
@@ -186,4 +189,44 @@ class Semiseparable:
         out *= self.block[targets][:, None] == self.block[sources][None, :]
         if self.W is not None:
             out -= self.W[targets] @ self.Yt[:, sources]
+        return out
+
+    def on(self, targets: np.ndarray) -> OnTargets:
+        """:meth:`entries` for these ``targets`` (sorted) and any sources (:class:`OnTargets`)."""
+        return OnTargets(self, targets)
+
+
+class OnTargets:
+    """:meth:`Semiseparable.entries` at fixed sorted ``targets``: their generators gathered
+    once, each source's column then by slices on either side of it (no gather)."""
+
+    def __init__(self, semi: Semiseparable, targets: np.ndarray):
+        self.semi, self.targets = semi, targets
+        self.x, self.u = semi.x[targets], semi.u[targets]
+        self.xyy = self.x * semi.yy[targets]
+        self.vy, self.uvv = semi.vy[targets], self.u * semi.vv[targets]
+        self.block = semi.block[targets]
+        self.one_block = bool(semi.block[-1] == semi.block[0])
+        self.W = None if semi.W is None else semi.W[targets]
+
+    def columns(self, sources: np.ndarray) -> np.ndarray:
+        """``A^-1[targets, sources]`` (len(targets), len(sources))."""
+        semi = self.semi
+        out = np.empty((len(sources), len(self.targets)))
+        split = np.searchsorted(self.targets, sources, side="right")
+        for r, k in enumerate(np.asarray(sources, np.intp).tolist()):
+            p = int(split[r])
+            xk, uk, vyk = semi.x[k], semi.u[k], semi.vy[k]
+            row = out[r]
+            # targets i <= k: x_i x_k yy_i + u_i (x_k (vy_k - vy_i) + u_k vv_k)
+            row[:p] = self.xyy[:p] * xk + self.u[:p] * (xk * (vyk - self.vy[:p])
+                                                         + uk * semi.vv[k])
+            # targets i > k: x_k yy_k x_i + u_k (x_i (vy_i - vy_k) + u_i vv_i)
+            row[p:] = (xk * semi.yy[k]) * self.x[p:] + uk * (self.x[p:] * (self.vy[p:] - vyk)
+                                                             + self.uvv[p:])
+            if not self.one_block:
+                row[self.block != semi.block[k]] = 0.0
+        out = out.T
+        if self.W is not None:
+            out = out - self.W @ semi.Yt[:, sources]
         return out

@@ -259,3 +259,17 @@ def test_kept_columns_stay_within_their_budget():
     kept.put(5, np.zeros(30))            # larger than the budget: the call's own column stays
     kept.trim(1)
     assert list(kept) == [5] and kept.held == 30
+
+
+@pytest.mark.parametrize("pattern", [[0], [0, 29], [3, 20, 27], [14, 15]])
+def test_entries_at_fixed_targets_are_the_entries(pattern):
+    rng = np.random.default_rng(3)
+    a, b = scale_laplacian(30, rng)
+    held = np.zeros(30, dtype=bool)
+    held[pattern] = True
+    semi = green.Semiseparable.of(green.Tridiagonal(a, b, held))
+    m = int(np.count_nonzero(~held))
+    targets = np.sort(rng.choice(m, 11, replace=False))
+    sources = np.array([0, targets[3], targets[3] + 1, m - 1])
+    np.testing.assert_allclose(semi.on(targets).columns(sources),
+                               semi.entries(targets, sources), rtol=1e-13, atol=0)
