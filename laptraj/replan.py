@@ -226,15 +226,13 @@ def parse_update(line: str) -> Any:
 
 
 def plan_line(number: int, plan: np.ndarray, columns: Sequence[str],
-              hold: int | None, times: np.ndarray | None = None,
-              use_arrow: bool | None = None) -> str:
+              hold: int | None, times: np.ndarray | None = None) -> str:
     """A plan as one JSON line: ``{"line", "hold_until", "columns", ["t",] "points"}``.
 
     Numbers are the shortest text that reads back to the same float: the
     bytes of ``json.dumps(..., separators=(",", ":"))``, with the numbers
-    formatted in numpy all at once (:func:`laptraj.io.shortest.json_numbers`;
-    ``use_arrow`` is accepted for compatibility and changes nothing). A
-    non-finite number is a ValueError, as for ``json.dumps(...,
+    formatted in numpy all at once (:func:`laptraj.io.shortest.json_numbers`).
+    A non-finite number is a ValueError, as for ``json.dumps(...,
     allow_nan=False)``.
     """
     return plan_bytes(number, plan, columns, hold, times).decode("ascii")

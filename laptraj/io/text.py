@@ -172,15 +172,14 @@ def arrow_strings(values: np.ndarray):
     return pa.concat_arrays(pieces)
 
 
-def json_table(table: np.ndarray, rows: bool = True, use_arrow: bool | None = None) -> str:
+def json_table(table: np.ndarray, rows: bool = True) -> str:
     """``json.dumps(table.tolist(), separators=(",", ":"))`` of a float table (n, k).
 
     A list of rows, or with ``rows=False`` (k == 1) a flat list of the
     numbers. The numbers are formatted in numpy, all at once
     (:func:`laptraj.io.shortest.json_numbers`: repr's bytes, faster than
-    pyarrow's cast at a plan's few thousand numbers); ``use_arrow`` is
-    accepted for compatibility and changes nothing. A non-finite number is a
-    ValueError, as for ``json.dumps(..., allow_nan=False)``.
+    pyarrow's cast at a plan's few thousand numbers). A non-finite number
+    is a ValueError, as for ``json.dumps(..., allow_nan=False)``.
     """
     return b"".join(json_pieces(table, rows)).decode("ascii")
 

@@ -265,9 +265,8 @@ def test_an_undelivered_plan_does_not_become_current():
     np.testing.assert_array_equal(held[-1], [11.5, 1.0])  # and its targets
 
 
-@pytest.mark.parametrize("use_arrow", [True, False])
-def test_plan_lines_are_json_dumps_bytes(use_arrow):
-    # The C-formatted plan line is byte for byte what json.dumps writes, for
+def test_plan_lines_are_json_dumps_bytes():
+    # The numpy-formatted plan line is byte for byte what json.dumps writes, for
     # numbers whose layouts differ between formatters (whole numbers, -0.0,
     # exponents at repr's switch points, subnormals, the largest float).
     from laptraj.replan import plan_line
@@ -285,20 +284,17 @@ def test_plan_lines_are_json_dumps_bytes(use_arrow):
                     record["t"] = t.tolist()
                 record["points"] = plan.tolist()
                 expected = json.dumps(record, allow_nan=False, separators=(",", ":"))
-                line = plan_line(12, plan, "xyz"[:d], hold, t, use_arrow=use_arrow)
+                line = plan_line(12, plan, "xyz"[:d], hold, t)
                 assert line == expected
                 assert json.loads(line)["points"] == plan.tolist()  # exact round trip
     with pytest.raises(ValueError, match="not JSON compliant"):
-        plan_line(1, np.array([[0.0, np.nan]]), "xy", None, use_arrow=use_arrow)
+        plan_line(1, np.array([[0.0, np.nan]]), "xy", None)
 
 
 def test_plain_plan_lines_are_json_dumps_bytes():
-    # Plans of ordinary numbers take the float-column path (pyarrow's CSV writer
-    # formats them, no string column); a number whose layout differs from repr's
-    # (a whole number, an exponent below 1e-4, -0.0) sends the table to the string
-    # cells re-formatted by repr. Both give json.dumps's bytes, rows and the flat time
-    # list alike.
-    pytest.importorskip("pyarrow")
+    # Plans of ordinary numbers and plans with a number whose layout differs from
+    # repr's in a float column (a whole number, an exponent below 1e-4, -0.0) give
+    # json.dumps's bytes, rows and the flat time list alike.
     from laptraj.io.text import _differs, json_table
     from laptraj.replan import plan_line
 
@@ -306,20 +302,20 @@ def test_plain_plan_lines_are_json_dumps_bytes():
     for d in (1, 2, 3):
         for n in (1, 2, 3, 57):
             plan = rng.normal(scale=30.0, size=(n, d)) + 0.5
-            assert not _differs(plan.ravel()).any()  # the float-column path
+            assert not _differs(plan.ravel()).any()  # no layout differs from repr's
             times = np.cumsum(rng.random(n) + 0.01)
-            assert json_table(plan, True, True) == json.dumps(plan.tolist(),
+            assert json_table(plan, True) == json.dumps(plan.tolist(),
                                                               separators=(",", ":"))
             record = {"line": 3, "hold_until": None, "columns": list("xyz"[:d]),
                       "t": times.tolist(), "points": plan.tolist()}
             expected = json.dumps(record, allow_nan=False, separators=(",", ":"))
-            assert plan_line(3, plan, "xyz"[:d], None, times, use_arrow=True) == expected
-    # 1e16: scientific in both layouts (the float-column path), the others repr's cells
+            assert plan_line(3, plan, "xyz"[:d], None, times) == expected
+    # 1e16: scientific in both layouts, the others laid out otherwise in a float column
     for odd, cells in ((2.0, True), (1e-5, True), (1e16, False), (-0.0, True)):
         plan = np.array([[1.5, odd], [0.25, -3.75]])
         assert bool(_differs(plan.ravel()).any()) is cells
-        assert json_table(plan, True, True) == json.dumps(plan.tolist(), separators=(",", ":"))
-        assert plan_line(1, plan, "xy", None, use_arrow=True) == json.dumps(
+        assert json_table(plan, True) == json.dumps(plan.tolist(), separators=(",", ":"))
+        assert plan_line(1, plan, "xy", None) == json.dumps(
             {"line": 1, "hold_until": None, "columns": ["x", "y"], "points": plan.tolist()},
             separators=(",", ":"))
 
