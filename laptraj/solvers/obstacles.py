@@ -250,7 +250,7 @@ def linearise(points: np.ndarray, obstacles, clearance: float, active: list[np.n
 
 
 def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
-                     closed: bool, shallow: bool = False) -> Halfspaces:
+                     closed: bool, shallow: bool = False, keep: dict | None = None) -> Halfspaces:
     """:func:`linearise` of the active pairs ``codes`` (obstacle * m + segment, sorted)
     with their ``found = (distance, nearest point, t)``; the rows obstacle by obstacle,
     each one's segment rows then its sample rows (as :func:`linearise` orders them).
@@ -259,6 +259,8 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
     exact expansion at its nearest point (the signed distance is smooth
     there) instead of its run's side, so the iteration near a fixed point
     that grazes a sphere does not switch between two linearisations.
+    ``keep``: receives the obstacles' normals at the pairs' nearest points
+    (``keep["normals"]``, before any side is chosen).
     """
     n, d = points.shape
     if not len(codes):
@@ -267,6 +269,8 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
     ob, seg = (part.astype(np.intp) for part in np.divmod(codes, m))
     dist, nearest, t = found
     normal = field.normals(nearest, ob)
+    if keep is not None:
+        keep["normals"] = normal.copy()
     deep = dist <= 0
     if shallow:
         deep &= ~field.sphere[ob] | (dist <= -0.5 * field.size[ob])
@@ -453,6 +457,9 @@ class _Iterate:
         self.m = len(p0)
         self.reach = np.array(reach[0], dtype=float)
         self.seg_reach = None if reach[1] is None else np.array(reach[1], dtype=float)
+        #: ``(codes, normals)``: the obstacles' normals at the pairs ``codes`` when it was
+        #: linearised at (:meth:`_Loop.step`), for :func:`_same_sides`.
+        self.sides = None
         self._measure()
 
     def _measure(self) -> None:
@@ -594,8 +601,11 @@ class _Loop:
         at.widen(margins)
         near = at.codes[at.dist < at.margin(margins)]
         self.active = unique_sorted(np.concatenate([self.active, near]))
+        keep: dict = {}
         halfspaces = _linearise_pairs(at.points, self.field, self.clearance, self.active,
-                                      at.found(self.active), self.closed, self.safe)
+                                      at.found(self.active), self.closed, self.safe, keep)
+        if "normals" in keep:
+            at.sides = (self.active, keep["normals"])
         new = self.solve(halfspaces)
         found = self.iterate(new, (np.full(self.field.k, self.clearance), None))
         if self.accept is not None:
@@ -680,7 +690,10 @@ def _same_sides(loop: _Loop, a: _Iterate, b: _Iterate) -> bool:
     if not len(codes):
         return True
     ob = (codes // a.m).astype(np.intp)
-    na = loop.field.normals(a.found(codes)[1], ob)
+    if a.sides is not None and a.sides[0] is codes:  # as linearised at a (the same normals)
+        na = a.sides[1]
+    else:
+        na = loop.field.normals(a.found(codes)[1], ob)
     nb = loop.field.normals(b.found(codes)[1], ob)
     return not (np.einsum("ij,ij->i", na, nb) < 0).any()
 
