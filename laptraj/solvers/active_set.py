@@ -631,8 +631,11 @@ def _bordered(known, p: int, zp, cp, vp, cpp: float):
     bordered[:k, k] = q
     bordered[k, :k] = vp @ Z[cp]
     bordered[k, k] = cpp
-    return (np.append(idx, p), np.column_stack([Z, zp]), np.vstack([vals, vp[None]]),
-            np.vstack([cols, cp[None]]), bordered)
+    grown = np.empty((len(zp), k + 1))  # (np.column_stack's Python wrapper costs more)
+    grown[:, :k] = Z
+    grown[:, k] = zp
+    return (np.concatenate([idx, [p]]), grown, np.concatenate([vals, vp[None]]),
+            np.concatenate([cols, cp[None]]), bordered)
 
 
 def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
