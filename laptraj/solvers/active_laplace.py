@@ -196,6 +196,10 @@ class LaplacianFactor(active_set.Factor):
         if n >= TRIDIAGONAL_FROM:
             self.tri = green.build(self.a, self.b, self.rows, held, self.w,
                                    lambda s: self._augmented_green(np.array([s]))[:, 0])
+            if self.tri is not None:
+                # every later solve goes through the tridiagonal rows: the augmented
+                # LU (20 n numbers, 160 MB at n = 1e6) is not kept
+                self.lu = self.piv = None
         self.columns: dict[bytes, np.ndarray] = {}
         self._semi = None
         self._store = np.zeros((0, n))     # the Green's columns, one per row
