@@ -201,7 +201,7 @@ class LaplacianFactor(active_set.Factor):
                 # LU (20 n numbers, 160 MB at n = 1e6) is not kept
                 self.lu = self.piv = None
         self.columns: dict[bytes, np.ndarray] = {}
-        self._semi = None
+        self._semi: green.Semiseparable | bool | None = None
         self._store = np.zeros((0, n))     # the Green's columns, one per row
         self.stored = 0                    # how many are kept
         self._slot = np.full(n, -1, np.intp)
@@ -271,11 +271,11 @@ class LaplacianFactor(active_set.Factor):
     def semiseparable(self) -> green.Semiseparable | None:
         """The Green's function's entries one by one (:class:`green.Semiseparable`), where
         the tridiagonal path applies and one column agrees with its solve; else None."""
+        tri = self.tri
         if self._semi is None:
             self._semi = False
-            semi = green.Semiseparable.of(self.tri) if self.tri is not None else None
-            if semi is not None:
-                tri = self.tri
+            semi = green.Semiseparable.of(tri) if tri is not None else None
+            if semi is not None and tri is not None:
                 sample = int(tri.free[len(tri.free) // 2])
                 unit = np.zeros((len(tri.free), 1))
                 unit[tri.place[sample], 0] = 1.0
@@ -285,7 +285,7 @@ class LaplacianFactor(active_set.Factor):
                 if float(np.abs(mine - theirs).max()) <= green.AGREEMENT * size:
                     self._semi = semi
                     self.refine_step()
-        return self._semi or None
+        return self._semi if isinstance(self._semi, green.Semiseparable) else None
 
     def green(self, samples: np.ndarray) -> np.ndarray:
         """The columns ``A^-1 e_s`` (n, len(samples)) of the free ``samples``."""
@@ -534,7 +534,7 @@ class OnSamples(active_set.Factor):
         m, d = self.m, self.d
         vals = rows.vals[which]
         K = len(vals)
-        G = self.green_rows(LaplacianFactor._row_samples(self, rows, which).ravel())
+        G = self.green_rows(LaplacianFactor._row_samples(self, rows, which).ravel())  # type: ignore[arg-type]
         out = np.matmul(G.reshape(K, 2, m).transpose(0, 2, 1), (0.5 * vals).reshape(K, 2, d))
         return out.reshape(K, m * d).T
 
@@ -550,9 +550,9 @@ class OnSamples(active_set.Factor):
     def _forces(self, cols, vals, y) -> np.ndarray:
         return np.bincount(cols.ravel(), (vals * y[:, None]).ravel(), len(self.full.step))
 
-    def whole(self, rows, work, u: np.ndarray, y: np.ndarray) -> np.ndarray:
+    def whole(self, rows, work, u: np.ndarray | None, y: np.ndarray) -> np.ndarray:
         """The step on the whole path of the result ``(u, y)`` of the rows ``work``."""
-        if u is not None and u is self._out:
+        if u is not None and u is self._out and self._whole is not None:
             return self._whole
         if not len(work):
             return self.full.step.copy()

@@ -187,7 +187,7 @@ class Semiseparable:
         out += ul * xh * (self.vy[hi] - self.vy[lo])
         out += ul * self.u[hi] * self.vv[hi]
         out *= self.block[targets][:, None] == self.block[sources][None, :]
-        if self.W is not None:
+        if self.W is not None and self.Yt is not None:
             out -= self.W[targets] @ self.Yt[:, sources]
         return out
 
@@ -227,6 +227,6 @@ class OnTargets:
             if not self.one_block:
                 row[self.block != semi.block[k]] = 0.0
         out = out.T
-        if self.W is not None:
+        if self.W is not None and semi.Yt is not None:
             out = out - self.W @ semi.Yt[:, sources]
         return out
