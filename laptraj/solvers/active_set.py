@@ -611,8 +611,8 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
             return u, work + [p], np.append(y, raised), changes, _bordered(
                 (idx, Z, vals, cols, S, q) if work else None, p, zp, cp, vp, cpp)
         del work[j]
-        y = np.delete(y, j)
         keep = np.arange(len(idx)) != j
+        y = y[keep]  # (np.delete's wrapper costs more)
         idx, Z, vals, cols, q = idx[keep], Z.T[keep].T, vals[keep], cols[keep], q[keep]
         S = S[np.ix_(keep, keep)]
     return None
