@@ -33,10 +33,12 @@ import importlib.machinery
 import importlib.util
 import os
 import sys
+import threading
 from collections.abc import Iterator
 from types import ModuleType
 
 _MODULES: dict[str, ModuleType] = {}
+_LOADING = threading.Lock()
 
 #: The environment variables OpenBLAS reads its thread count from.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
@@ -59,7 +61,10 @@ def blas() -> ModuleType:
 def _cached(which: tuple[str, str, str]) -> ModuleType:
     module = _MODULES.get(which[0])
     if module is None:
-        module = _MODULES[which[0]] = load(which)
+        with _LOADING:  # one load at a time: it sets the environment for a moment
+            module = _MODULES.get(which[0])
+            if module is None:
+                module = _MODULES[which[0]] = load(which)
     return module
 
 
