@@ -53,9 +53,9 @@ GREEN_BUDGET = 20_000_000
 #: 32 columns at n = 1e4, none from n = 3.2e5 on, where each column costs its own O(n) pass.
 PREFETCH_NUMBERS = 320_000
 #: Numbers the rows' columns ``H^-1 c_k`` on the touched samples (:class:`OnSamples`) kept
-#: during a solve may hold (128 MB): the least recently used ones beyond it are dropped
-#: (recomputed if needed again).
-ROW_NUMBERS = 16_000_000
+#: during a solve may hold (64 MB; as many for their samples' Green's columns there): the
+#: least recently used ones beyond it are dropped (recomputed if needed again).
+ROW_NUMBERS = 8_000_000
 #: Samples from which the Green's columns and the KKT refinement's solves go
 #: through the free samples' tridiagonal rows (:mod:`laptraj.solvers.green`,
 #: a third of the banded augmented solve's cost) where they apply.
@@ -502,7 +502,7 @@ class OnSamples(active_set.Factor):
         self._targets = semi.on(place[self._free])
         self._place = place
         self.columns = Columns(ROW_NUMBERS)
-        self._green = Columns(GREEN_BUDGET)
+        self._green = Columns(ROW_NUMBERS)
         self._units: dict[int, np.ndarray] = {}
         self._out: np.ndarray | None = None           # the last refined step, here
         self._whole: np.ndarray | None = None         # and on the whole path
