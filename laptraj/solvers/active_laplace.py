@@ -182,8 +182,10 @@ class LaplacianFactor(active_set.Factor):
         if info != 0:
             raise np.linalg.LinAlgError("the augmented Laplacian system is singular")
         move = base - problem.reference
+        # (no move, as when every held sample's target is its reference point: no gradient)
         grad = 2.0 * self._free(_apply_lt(self.a, self.b, self.rows,
-                                          _apply_l(self.a, self.b, self.rows, move)))
+                                          _apply_l(self.a, self.b, self.rows, move))) \
+            if move.any() else np.zeros_like(base)
         if len(problem.soft):
             miss = np.zeros_like(base)
             miss[problem.soft] = base[problem.soft] - problem.soft_targets
