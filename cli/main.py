@@ -148,6 +148,11 @@ def _stdout_failed(exc: OSError) -> int:
 
 def main() -> None:  # pragma: no cover - console entry point (tested via subprocess)
     _fill_closed_descriptors()
+    # The command owns its process: scipy's OpenBLAS (banded and small systems
+    # only) loads without worker threads, which spin for a tenth of a second.
+    from laptraj.solvers import lapack
+
+    lapack.ONE_THREAD = True
     if sys.stdout is None:  # closed at start: --help and --version fail too, not silently
         sys.stdout = _ClosedStdout()
     install_signal_handlers()

@@ -17,12 +17,16 @@ it loads, and a new worker spins for about a tenth of a second before it
 sleeps: measured on an obstacle edit at n = 1000 (2 cores), 20 to 35 ms of
 CPU time per process on the spinning thread, a third of the edit's own.
 Every solver here runs scipy's routines on one thread anyway (banded and
-small dense systems, :mod:`laptraj.solvers.blas_threads`), so the library
-is loaded with ``OPENBLAS_NUM_THREADS=1`` unless a thread count is set in
-the environment already (``OPENBLAS_NUM_THREADS``, ``GOTO_NUM_THREADS``,
-``OMP_NUM_THREADS``: OpenBLAS's own settings, then left as they are); the
-variable is removed again once the library is loaded. Loaded by anything
-else first (``scipy.linalg``), the library keeps its own threads.
+small dense systems, :mod:`laptraj.solvers.blas_threads`), so in the
+``laptraj`` command's process (:data:`ONE_THREAD`, set by the command line,
+which owns its process) the library is loaded with
+``OPENBLAS_NUM_THREADS=1`` unless a thread count is set in the environment
+already (``OPENBLAS_NUM_THREADS``, ``GOTO_NUM_THREADS``, ``OMP_NUM_THREADS``:
+OpenBLAS's own settings, then left as they are); the variable is removed
+again once the library is loaded. In a program that uses laptraj as a
+library, scipy's OpenBLAS keeps its own thread count (the program's later
+dense scipy.linalg work may want every core), as it does when anything else
+(``scipy.linalg``) loaded it first.
 """
 
 from __future__ import annotations
@@ -39,6 +43,9 @@ from types import ModuleType
 
 _MODULES: dict[str, ModuleType] = {}
 _LOADING = threading.Lock()
+
+#: Load scipy's OpenBLAS on one thread (set by the command line for its own process).
+ONE_THREAD = False
 
 #: The environment variables OpenBLAS reads its thread count from.
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
@@ -80,8 +87,9 @@ def load(which: tuple[str, str, str]) -> ModuleType:
 
 @contextlib.contextmanager
 def _one_thread() -> Iterator[None]:
-    """``OPENBLAS_NUM_THREADS=1`` for the block, unless a thread count is set already."""
-    if any(name in os.environ for name in THREAD_VARIABLES):
+    """``OPENBLAS_NUM_THREADS=1`` for the block when :data:`ONE_THREAD`, unless a
+    thread count is set already."""
+    if not ONE_THREAD or any(name in os.environ for name in THREAD_VARIABLES):
         yield
         return
     os.environ["OPENBLAS_NUM_THREADS"] = "1"

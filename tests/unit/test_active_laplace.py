@@ -433,9 +433,11 @@ def test_the_wrappers_loaded_from_file_are_scipys_routines():
     assert fresh_process_says(code) == ["False", "0", "0", "1.0", "2.0", "3.0"]
 
 
-def test_scipys_openblas_loads_on_one_thread_unless_a_count_is_set():
-    """Loading the wrappers starts no OpenBLAS worker thread (a new one spins for about a
-    tenth of a second) and leaves the environment as it was; a count set there is kept."""
+@pytest.mark.parametrize("command", [True, False])
+def test_scipys_openblas_loads_on_one_thread_unless_a_count_is_set(command):
+    """In the command's process, loading the wrappers starts no OpenBLAS worker thread
+    (a new one spins for about a tenth of a second) and leaves the environment as it
+    was; a count set there is kept. A library user's process keeps OpenBLAS's threads."""
     import os
     import subprocess
     import sys
@@ -447,8 +449,9 @@ def test_scipys_openblas_loads_on_one_thread_unless_a_count_is_set():
         "def threads():\n"
         "    return len(os.listdir('/proc/self/task'))\n"
         "before = threads()\n"
-        "from laptraj.solvers.lapack import lapack\n"
-        "assert lapack().dgbtrf\n"
+        "from laptraj.solvers import lapack as module\n"
+        f"module.ONE_THREAD = {command}\n"
+        "assert module.lapack().dgbtrf\n"
         "print(threads() - before, os.environ.get('OPENBLAS_NUM_THREADS', '-'))\n")
     env = {k: v for k, v in os.environ.items() if k not in lapack_module.THREAD_VARIABLES}
 
@@ -457,7 +460,12 @@ def test_scipys_openblas_loads_on_one_thread_unless_a_count_is_set():
                               capture_output=True, text=True, check=True)
         return done.stdout.split()
 
-    assert says({}) == ["0", "-"]
+    started, kept = says({})
+    assert kept == "-"
+    if command:
+        assert started == "0"
+    elif len(os.sched_getaffinity(0)) >= 2:
+        assert int(started) >= 1
     started, kept = says({"OPENBLAS_NUM_THREADS": "2"})
     assert kept == "2"
     if len(os.sched_getaffinity(0)) >= 2:
