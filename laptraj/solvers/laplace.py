@@ -36,6 +36,7 @@ not depend on the targets.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -51,9 +52,17 @@ METHODS = ("auto", "closed", "reduced", "banded")
 
 #: Knot systems of at most this many knots are solved densely with numpy.
 DENSE_KNOTS = 64
-#: Samples per block when evaluating the cubics (the block stays in cache); a
-#: power of two, so the block's polynomial basis is exact.
-BLOCK = 8192
+#: Samples per block when evaluating the cubics (the block and its reference rows
+#: stay in cache between the block's passes); a power of two, so the block's
+#: polynomial basis is exact.
+BLOCK = 16384
+#: Most values one product of :func:`evaluate` writes: OpenBLAS runs a product of
+#: more than 4 * 65536 multiply-adds on several threads, whose start-up and
+#: spinning cost more than such a product (measured: 1.5-2x the CPU time at n = 1e6).
+PRODUCT_VALUES = 65536
+#: Paths of at most this many samples (and at most one block) are evaluated per
+#: sample, without the runs' set-up.
+PER_SAMPLE = 8192
 #: Samples per row of a run's product (:func:`_grouped`); a power of two.
 GROUP = 16
 #: Blocks meeting at most this many stretches are evaluated stretch by stretch
@@ -564,7 +573,7 @@ def _group_basis(group: int) -> np.ndarray:
     return basis
 
 
-_BASES: dict[tuple[int, int], np.ndarray] = {}
+_BASES: dict[tuple[int, ...], np.ndarray] = {}
 
 
 def _shifted(coefs, origins, lengths, lo):
@@ -587,24 +596,40 @@ def _shifted(coefs, origins, lengths, lo):
     return q
 
 
+def _expansion(group: int) -> np.ndarray:
+    """The exact matrix (4, 4 * group) taking a run's shifted cubic to its right factors.
+
+    Sample ``group * r + s`` of a run has ``t = tau + sigma``, ``tau = group * r /
+    BLOCK``, ``sigma = s / BLOCK``; ``sum_j q_j (tau + sigma)^j = sum_p tau^p
+    sum_{j >= p} C(j, p) sigma^(j - p) q_j``. Entry ``[j, p * group + s]`` is
+    ``C(j, p) sigma_s^(j - p)``: powers of two times small integers, exact.
+    Computed once per block and group size.
+    """
+    key = (BLOCK, group, 4)
+    matrix = _BASES.get(key)
+    if matrix is None:
+        sigma = np.arange(group) / BLOCK
+        matrix = np.zeros((4, 4, group))
+        for j in range(4):
+            for p in range(j + 1):
+                matrix[j, p] = math.comb(j, p) * sigma ** (j - p)
+        matrix = matrix.reshape(4, 4 * group)
+        _BASES[key] = matrix
+    return matrix
+
+
 def _grouped(q, group: int) -> np.ndarray:
     """The shifted cubics ``q`` (R, d, 4) as right factors (R, 4, group * d).
 
-    Sample ``group * r + s`` of a run has ``t = tau + sigma``, ``tau = group * r /
-    BLOCK``, ``sigma = s / BLOCK``; expanding ``sum_q q_q (tau + sigma)^q`` in
-    powers of ``tau`` gives, per ``s`` and coordinate, the coefficients of the
-    basis of :func:`_group_basis`: one row of the product is ``group``
-    consecutive samples (a product with ``group * d`` columns, which BLAS runs
-    much faster than one with ``d``).
+    Expanding each sample's ``sum_q q_q (tau + sigma)^q`` in powers of ``tau``
+    (:func:`_expansion`, one small product for every run) gives, per ``s`` and
+    coordinate, the coefficients of the basis of :func:`_group_basis`: one row
+    of a run's product is ``group`` consecutive samples (a product with
+    ``group * d`` columns, which BLAS runs much faster than one with ``d``).
     """
-    sigma = (np.arange(group) / BLOCK)[None, :, None]
-    q0, q1, q2, q3 = (q[:, None, :, p] for p in range(4))
-    m = np.empty((len(q), 4, group, q.shape[1]))
-    m[:, 0] = q0 + sigma * (q1 + sigma * (q2 + sigma * q3))
-    m[:, 1] = q1 + sigma * (2.0 * q2 + 3.0 * sigma * q3)
-    m[:, 2] = q2 + 3.0 * sigma * q3
-    m[:, 3] = q3
-    return m.reshape(len(q), 4, group * q.shape[1])
+    runs, d = q.shape[0], q.shape[1]
+    m = (q.reshape(runs * d, 4) @ _expansion(group)).reshape(runs, d, 4, group)
+    return np.ascontiguousarray(m.transpose(0, 2, 3, 1)).reshape(runs, 4, group * d)
 
 
 def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
@@ -615,16 +640,23 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     at most :data:`BLOCK_RUNS` stretches is written run by run, each run one
     ``(m / g, 4) @ (4, g d)`` product of the fixed basis of :func:`_group_basis`
     with its shifted cubic (:func:`_shifted`, :func:`_grouped`; ``g`` =
-    :data:`GROUP` samples per row), straight into the output; a block that
-    meets more gathers per sample. With ``with_sum``, also returns the sum of
-    the result's values, added up block by block while each block is in cache
-    (a finite sum means finite values, without another pass over the result).
+    :data:`GROUP` samples per row; split so that no product writes more than
+    :data:`PRODUCT_VALUES` values), straight into the output; a block that
+    meets more gathers per sample. The block's reference rows are then added
+    while it is in cache. With ``with_sum``, also returns the sum of the
+    result's values, added up block by block in the same way (a finite sum
+    means finite values, without another pass over the result).
+
+    Measured at n = 1e6, d = 3 (three knots): the products cost about half of a
+    ``P + D`` pass, adding the reference (the one pass that reads it from
+    memory, and the first write of the output) about one, the sum about a
+    fifth; every step is a separate numpy call, so these do not overlap.
     """
     total = 0.0
     d = coefs.shape[2]
     out = np.empty((n, d))
     by_power = np.ascontiguousarray(coefs.transpose(1, 0, 2))
-    if n <= BLOCK:  # one block: per sample, without the runs' set-up
+    if n <= min(BLOCK, PER_SAMPLE):  # one block: per sample, without the runs' set-up
         with np.errstate(over="ignore", invalid="ignore"):
             _gather(out, 0, n, starts, origins, lengths, by_power)
             if base is not None:
@@ -633,30 +665,29 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
                 total = float(np.add.reduce(out, axis=None))
         return (out, total) if with_sum else out
     runs, blocks = _runs(n, starts)
-    shifted = _shifted(coefs[runs[:, 2]], origins[runs[:, 2]], lengths[runs[:, 2]],
-                       runs[:, 0].astype(float))
+    stretch = runs[:, 2]
     group = min(GROUP, BLOCK)
-    right = _grouped(shifted, group)
+    right = _grouped(_shifted(coefs[stretch], origins[stretch], lengths[stretch],
+                              runs[:, 0].astype(float)), group)
     basis = _group_basis(group)
-    bounds = runs[:, :2].tolist()
+    width = group * d
+    flat = out.reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):  # the sum tells
-        for lo, first, stop in blocks.tolist():
-            hi = min(lo + BLOCK, n)
+        for lo, hi, pieces in _plan(n, runs, blocks, group, d):
             block = out[lo:hi]
-            if first < 0:
+            if pieces is None:
                 _gather(block, lo, hi, starts, origins, lengths, by_power)
-            for r in range(first, stop):  # no runs for a gathered block
-                i, j = bounds[r]
-                rows, rest = divmod(j - i, group)
-                mid = i + rows * group
-                if rows:
-                    np.matmul(basis[:rows], right[r], out=out[i:mid].reshape(rows, group * d))
-                if rest:
-                    out[mid:j] = (basis[rows] @ right[r])[:rest * d].reshape(rest, d)
+            for r, i, row, stop, j in pieces or ():
+                # Rows row..stop of run r's product (samples i + group * row onwards).
+                a, b = (i + row * group) * d, (i + stop * group) * d
+                if stop > row:
+                    np.matmul(basis[row:stop], right[r], out=flat[a:b].reshape(-1, width))
+                if j * d > b:
+                    flat[b:j * d] = (basis[stop] @ right[r])[:j * d - b]
             if base is not None:
                 block += base[lo:hi]
-            if with_sum:
-                total += float(np.add.reduce(block, axis=None))
+            if with_sum:  # einsum's sum: one vectorised pass (the order does not matter here)
+                total += float(np.einsum("i->", flat[lo * d:hi * d]))
     return (out, total) if with_sum else out
 
 
@@ -683,6 +714,33 @@ def _runs(n: int, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                      np.minimum(hi[owner], ends[stretch]), stretch], axis=1)
     blocks = np.stack([lo, np.where(few, begin, -1), np.where(few, stop, -1)], axis=1)
     return runs, blocks
+
+
+def _plan(n, runs, blocks, group, d):
+    """``(lo, hi, pieces)`` per block of :func:`evaluate`, ``pieces`` None for a
+    gathered block, else one ``(run, start, row, stop, end)`` per product: rows
+    ``row..stop`` of the run's product (``group`` samples each, at most
+    :data:`PRODUCT_VALUES` values), and for the run's last product the samples
+    after its whole rows up to ``end`` (else ``end`` is the samples' end of the rows).
+    """
+    bounds = runs[:, :2].tolist()
+    most = max(1, PRODUCT_VALUES // (group * d))
+    plan: list[tuple[int, int, list | None]] = []
+    for lo, first, stop in blocks.tolist():
+        hi = min(lo + BLOCK, n)
+        if first < 0:
+            plan.append((lo, hi, None))
+            continue
+        pieces = []
+        for r in range(first, stop):
+            i, j = bounds[r]
+            rows = (j - i) // group
+            last = (rows - 1) // most * most if rows else 0
+            for row in range(0, last, most):
+                pieces.append((r, i, row, row + most, i + (row + most) * group))
+            pieces.append((r, i, last, rows, j))
+        plan.append((lo, hi, pieces))
+    return plan
 
 
 def _gather(block, lo, hi, starts, origins, lengths, by_power):
@@ -784,7 +842,6 @@ class LaplaceSystem:
         # form's result is finite exactly when they are, so its own finiteness
         # check covers them (no pass over the input); other paths check first.
         self._finite = _checked != "shape"
-        n = len(points)
         penalties = _penalties(hard, omega, constraint_weights, len(indices))
         self.weights = weights
         self._coefficients: tuple[np.ndarray, np.ndarray] | None = None
@@ -793,8 +850,8 @@ class LaplaceSystem:
         self.knots = indices[self.order]
         self.points = points
         self.hard = hard
-        self.rows = row_mask(n, ends)
         self.ends = ends
+        self._rows: np.ndarray | None = None
         self.refine_from = refine_from
         self.penalties = None if penalties is None else penalties[self.order]
         self._closed: ClosedForm | None = None
@@ -852,6 +909,14 @@ class LaplaceSystem:
             name = "reduced" if isinstance(self._banded, ReducedLaplace) else "banded"
             self.path = f"{name} + refinement" if self._banded.refined else name
             self.unknowns = self._banded.size
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The rows of eq 3 that take part (:func:`laptraj.solvers.banded.row_mask`),
+        formed when first asked for (an n-sample mask the solve does not need)."""
+        if self._rows is None:
+            self._rows = row_mask(len(self.points), self.ends)
+        return self._rows
 
     @property
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:

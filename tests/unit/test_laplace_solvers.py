@@ -460,15 +460,19 @@ def test_finiteness_checks_survive_sums_that_overflow():
         laplace(far, indices, np.full((2, 2), 1.7e308))
 
 
-@pytest.mark.parametrize(("block", "runs"), [(16, 8), (16, 1), (64, 0), (4, 8), (256, 8)])
+@pytest.mark.parametrize(("block", "runs", "products"),
+                         [(16, 8, 65536), (16, 1, 65536), (64, 0, 65536), (4, 8, 65536),
+                          (256, 8, 65536), (64, 8, 100), (64, 8, 1)])
 @pytest.mark.parametrize("hard", [True, False])
-def test_block_evaluation_matches_the_exact_optimum(block, runs, hard, monkeypatch):
+def test_block_evaluation_matches_the_exact_optimum(block, runs, products, hard, monkeypatch):
     # The cubics are evaluated in blocks, a block inside few stretches run by run
     # (each run's cubic shifted to the run's start), others per sample. Small
     # blocks put knots at, next to and between block boundaries; a block longer
-    # than the path evaluates the whole path per sample.
+    # than the path evaluates the whole path per sample; a small product limit
+    # splits each run's product into several (down to one row each).
     monkeypatch.setattr(laplace_module, "BLOCK", block)
     monkeypatch.setattr(laplace_module, "BLOCK_RUNS", runs)
+    monkeypatch.setattr(laplace_module, "PRODUCT_VALUES", products)
     n = 203
     points = random_walk(n, 3, 9)
     indices = np.array([0, 15, 16, 17, 40, 63, 64, 130, 131, 202])
