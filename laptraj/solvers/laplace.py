@@ -67,7 +67,7 @@ PER_SAMPLE = 8192
 GROUP = 16
 #: Blocks meeting at most this many stretches are evaluated stretch by stretch
 #: (one small matrix product each), others per sample.
-BLOCK_RUNS = 8
+BLOCK_RUNS = 16
 #: :class:`LaplaceSystem` keeps the (n, k) response matrix when n * k is at most
 #: this and k at most ``RESPONSE_KNOTS``.
 RESPONSE_LIMIT = 1_000_000
