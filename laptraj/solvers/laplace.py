@@ -58,7 +58,9 @@ DENSE_KNOTS = 64
 BLOCK = 16384
 #: Most values one product of :func:`evaluate` writes: OpenBLAS runs a product of
 #: more than 4 * 65536 multiply-adds on several threads, whose start-up and
-#: spinning cost more than such a product (measured: 1.5-2x the CPU time at n = 1e6).
+#: spinning cost more than such a product does (measured, CPU time per value of a
+#: (rows, 4) @ (4, 48) product: 0.54 ns up to this size, 0.61 ns at twice, 1.6 ns at
+#: four times it).
 PRODUCT_VALUES = 65536
 #: Paths of at most this many samples (and at most one block) are evaluated per
 #: sample, without the runs' set-up.
