@@ -666,16 +666,16 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
             if with_sum:
                 total = float(np.add.reduce(out, axis=None))
         return (out, total) if with_sum else out
-    runs, blocks = _runs(n, starts)
-    stretch = runs[:, 2]
     group = min(GROUP, BLOCK)
+    runs, plan = _layout(n, starts, group, d)
+    stretch = runs[:, 2]
     right = _grouped(_shifted(coefs[stretch], origins[stretch], lengths[stretch],
                               runs[:, 0].astype(float)), group)
     basis = _group_basis(group)
     width = group * d
     flat = out.reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):  # the sum tells
-        for lo, hi, pieces in _plan(n, runs, blocks, group, d):
+        for lo, hi, pieces in plan:
             block = out[lo:hi]
             if pieces is None:
                 _gather(block, lo, hi, starts, origins, lengths, by_power)
@@ -716,6 +716,48 @@ def _runs(n: int, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
                      np.minimum(hi[owner], ends[stretch]), stretch], axis=1)
     blocks = np.stack([lo, np.where(few, begin, -1), np.where(few, stop, -1)], axis=1)
     return runs, blocks
+
+
+#: Paths of at most this many stretches lay out their blocks' runs in Python
+#: numbers (:func:`_layout`): a few dozen numpy calls on tiny arrays cost more.
+FEW_STRETCHES = 1024
+
+
+def _layout(n: int, starts: np.ndarray, group: int, d: int):
+    """The runs (R, 3) of :func:`_runs` and the products of :func:`_plan`, for
+    :func:`evaluate`; for at most :data:`FEW_STRETCHES` stretches, by one walk over
+    the blocks and stretches (the same runs and plan)."""
+    if len(starts) > FEW_STRETCHES:
+        runs, blocks = _runs(n, starts)
+        return runs, _plan(n, runs, blocks, group, d)
+    begins = starts.tolist()
+    ends = begins[1:] + [n]
+    count = len(begins)
+    most = max(1, PRODUCT_VALUES // (group * d))
+    found: list[tuple[int, int, int]] = []
+    plan: list[tuple[int, int, list | None]] = []
+    first = 0
+    for lo in range(0, n, BLOCK):
+        hi = min(lo + BLOCK, n)
+        while ends[first] <= lo:  # the stretch holding sample lo
+            first += 1
+        stop = first
+        while stop < count and begins[stop] < hi:
+            stop += 1
+        if stop - first > BLOCK_RUNS:
+            plan.append((lo, hi, None))
+            continue
+        pieces = []
+        for k in range(first, stop):
+            i, j, r = max(lo, begins[k]), min(hi, ends[k]), len(found)
+            found.append((i, j, k))
+            rows = (j - i) // group
+            last = (rows - 1) // most * most if rows else 0
+            for row in range(0, last, most):
+                pieces.append((r, i, row, row + most, i + (row + most) * group))
+            pieces.append((r, i, last, rows, j))
+        plan.append((lo, hi, pieces))
+    return np.array(found, dtype=np.intp).reshape(-1, 3), plan
 
 
 def _plan(n, runs, blocks, group, d):

@@ -516,3 +516,25 @@ def test_an_overflow_near_the_float_limit_is_one_error_without_numpy_warnings():
         with pytest.raises(SolverError, match="non-finite values"):
             laplace(np.full((60, 2), -1.7e308), np.array([0, 59]), np.full((2, 2), 1.7e308))
     assert [str(w.message) for w in caught] == []
+
+
+def test_block_layout_for_few_stretches_is_the_general_one(monkeypatch):
+    # Few stretches lay out the blocks' runs and products in Python numbers; the
+    # result must be the numpy layout's, block sizes, run limits and product
+    # limits included.
+    rng = np.random.default_rng(4)
+    for trial in range(120):
+        monkeypatch.setattr(laplace_module, "BLOCK", int(rng.choice([4, 16, 64, 16384])))
+        monkeypatch.setattr(laplace_module, "BLOCK_RUNS", int(rng.choice([0, 1, 8, 16])))
+        monkeypatch.setattr(laplace_module, "PRODUCT_VALUES", int(rng.choice([1, 100, 65536])))
+        n = int(rng.integers(3, 3000 if trial % 10 else 100_000))
+        k = int(rng.integers(1, min(n, 40)))
+        starts = np.unique(np.append(0, rng.choice(np.arange(1, n), size=k - 1,
+                                                   replace=False))).astype(np.intp)
+        d = int(rng.integers(1, 5))
+        group = min(laplace_module.GROUP, laplace_module.BLOCK)
+        runs, blocks = laplace_module._runs(n, starts)
+        plan = laplace_module._plan(n, runs, blocks, group, d)
+        few_runs, few_plan = laplace_module._layout(n, starts, group, d)
+        np.testing.assert_array_equal(few_runs, runs.reshape(-1, 3))
+        assert few_plan == plan
