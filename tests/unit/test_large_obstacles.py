@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from laptraj import Trajectory, read_constraints, resolve
+from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.solvers import active_laplace, qp
 from laptraj.solvers.constrained import laplace_constrained
 
@@ -123,5 +124,51 @@ def test_the_result_is_clear_and_locally_optimal(case, solved):
             continue
         tried += 1
         lowered += objective(points, system, trial) < base * (1 - 1e-12)
+    assert tried >= 5
+    assert lowered == 0
+
+
+def test_a_ball_whose_contacts_slide_stays_on_the_active_set():
+    """The 3-D lift of the edit (z = 4 sin, three spheres across the path, n = 3000): the
+    tolerance ball's tangent takes more than six rounds in one QP (the limit before, which
+    sent that QP to the interior-point method); every QP is now solved by the active set,
+    to a clear local optimum (no small move that keeps every constraint lowers it)."""
+    flat = demo(3000)
+    n = len(flat)
+    points = np.column_stack([flat, 4.0 * np.sin(np.linspace(0.0, np.pi, n))])
+    goal = points[-1] + [1.0, 2.0, 0.0]
+    spheres = "".join(f"  - sphere: {{center: {points[k * n // 100].tolist()!r}, radius: 2.0}}\n"
+                      for k in (25, 50, 75))
+    text = (f"constraints:\n  - {{index: 0, position: {points[0].tolist()!r}}}\n"
+            f"  - {{index: -1, position: {goal.tolist()!r}, tolerance: 0.5}}\n"
+            f"obstacles:\n{spheres}clearance: 0.1\n")
+    traj = Trajectory(("x", "y", "z"), points, None)
+    system = resolve(read_constraints(io.StringIO(text), "c.yaml"), traj)
+    pipeline = build_pipeline(stages=["align", "laplace"])
+    state = run_pipeline(pipeline, traj, system)
+    figures = state.reports[-1].figures
+    assert figures["scp_converged"]
+    assert figures["qp_solvers"] == {"active set": figures["scp_iterations"] + 1}
+    X = state.points
+    assert brute_clearance(X, system.obstacles, 16) >= 0.1 * (1 - 1e-9)
+    ball = system.balls[0]
+    assert float(np.linalg.norm(X[ball.index] - ball.center)) <= ball.radius * (1 + 1e-9)
+    aligned = state.reference                # (laplace edits the aligned reference)
+    base = objective(aligned, system, X)
+    assert base == pytest.approx(figures["objective"], rel=1e-9)
+    rng = np.random.default_rng(5)
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    tried = lowered = 0
+    for _ in range(60):
+        # a smooth random move, zero at the held start and at the ball's sample
+        k = rng.integers(1, 6, size=3)
+        move = np.sin(np.pi * k * s) * rng.standard_normal(3)
+        move[[0, -1]] = 0.0
+        trial = X + 1e-5 * move
+        if (brute_clearance(trial, system.obstacles, 16) < 0.1
+                or np.linalg.norm(trial[ball.index] - ball.center) > ball.radius):
+            continue
+        tried += 1
+        lowered += objective(aligned, system, trial) < base * (1 - 1e-12)
     assert tried >= 5
     assert lowered == 0
