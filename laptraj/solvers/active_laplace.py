@@ -167,8 +167,10 @@ class LaplacianFactor(active_set.Factor):
 
         n, d = base.shape
         self.n, self.d = n, d
-        self.a = np.where(np.arange(n) > 0, problem.a, 0.0)
-        self.b = np.where(np.arange(n) < n - 1, problem.b, 0.0)
+        self.a = np.array(problem.a, dtype=float)   # no neighbour beyond the ends
+        self.a[0] = 0.0
+        self.b = np.array(problem.b, dtype=float)
+        self.b[-1] = 0.0
         self.rows = np.asarray(problem.rows, dtype=bool)
         self.held = held                      # (n,) samples held
         self.w = np.zeros(n)                  # soft weights squared
@@ -366,6 +368,11 @@ class LaplacianFactor(active_set.Factor):
     def _row_samples(self, rows, which):
         """The two samples ``(K, 2)`` of each row, an all-zero half on its other half's."""
         d = self.d
+        if len(which) == 1:  # (a rise's row: the same in Python numbers, a third of the cost)
+            k = int(which[0])
+            c, v = rows.cols[k].tolist(), rows.vals[k].tolist()
+            i, j = c[0] // d, c[d] // d
+            return np.array([[i if any(v[:d]) else j, j if any(v[d:]) else i]], np.intp)
         cols, vals = rows.cols[which], rows.vals[which]
         samples = cols[:, ::d] // d
         on = (vals != 0).reshape(len(cols), 2, d).any(axis=2)
@@ -620,7 +627,9 @@ class LaplacianQP:
             self.base[problem.fixed] = problem.fixed_targets
         self.factor = LaplacianFactor(problem, self.base, held)
         self.convex, self.balls = active_set.step_rows(problem, self.base, self.held)
-        extent = float(np.max(np.ptp(self.base, axis=0))) if n > 1 else 1.0
+        # column by column (np.ptp's reduction over samples costs 8 times more; the same
+        # value: maxima and minima are exact)
+        extent = max(float(c.max() - c.min()) for c in self.base.T) if n > 1 else 1.0
         self.tol = 1e-14 * max(extent, 1e-300)
         self.normals: dict[int, np.ndarray] = {}  # each ball's tangent at the last optimum
 
@@ -633,13 +642,15 @@ class LaplacianQP:
         convex = self.convex
         first = len(convex.rhs)
         self.factor.columns.clear()  # the last solve's rows (re-linearised since)
-        rows = active_set.Rows(convex.cols.copy(), convex.vals.copy(), convex.rhs.copy(),
-                               convex.equal.copy())
         codes = -1 - np.arange(first)
         if halfspaces is not None and len(halfspaces.index):
-            # No repeats to remove: a repeated row is met once its twin is tight.
-            rows = rows.join(active_set.halfspace_rows(halfspaces, self.base, self.held))
+            # No repeats to remove: a repeated row is met once its twin is tight. (The
+            # join's arrays are new: the convex rows are not changed in place.)
+            rows = convex.join(active_set.halfspace_rows(halfspaces, self.base, self.held))
             codes = np.concatenate([codes, _codes(halfspaces)])
+        else:
+            rows = active_set.Rows(convex.cols.copy(), convex.vals.copy(), convex.rhs.copy(),
+                                   convex.equal.copy())
         balls = [dataclasses.replace(b, cuts=[]) for b in self.balls]
         start: list = []
         if warm is not None and len(warm):

@@ -586,17 +586,18 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
         else:
             idx, Z, vals, cols, S = kept
         q = np.einsum("aw,aw->a", vals, zp[cols])  # C_W z_p
+        equal = rows.equal[idx].tolist()
     for changes in range(1, MAX_CHANGES + 1):
         z = zp
         j, partial = -1, math.inf
         if work:
             r = solve_small(S, q)
             z = zp - Z @ r
-            blocking = ~rows.equal[idx] & (r > 0)
-            if blocking.any():
-                ratios = np.where(blocking, y / np.where(blocking, r, 1.0), np.inf)
-                j = int(ratios.argmin())
-                partial = float(ratios[j])
+            # the ratio test over the few working rows in Python numbers (numpy's calls
+            # cost more than the arithmetic): the first smallest ratio, as argmin takes it
+            for a, (ya, ra) in enumerate(zip(y.tolist(), r.tolist(), strict=True)):
+                if ra > 0 and not equal[a] and ya / ra < partial:
+                    j, partial = a, ya / ra
         cz = float(vp @ z[cp])
         full = (rhs_p - float(vp @ u[cp])) / cz if cz > 1e-12 * cpp else math.inf
         t = min(full, partial)
@@ -608,13 +609,14 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
             y = y - t * r
         raised += t
         if full <= partial:
-            return u, work + [p], np.append(y, raised), changes, _bordered(
+            return u, work + [p], np.concatenate([y, [raised]]), changes, _bordered(
                 (idx, Z, vals, cols, S, q) if work else None, p, zp, cp, vp, cpp)
         del work[j]
-        keep = np.arange(len(idx)) != j
-        y = y[keep]  # (np.delete's wrapper costs more)
+        del equal[j]
+        keep = [a for a in range(len(idx)) if a != j]  # (np.delete's wrapper costs more)
+        y = y[keep]
         idx, Z, vals, cols, q = idx[keep], Z.T[keep].T, vals[keep], cols[keep], q[keep]
-        S = S[np.ix_(keep, keep)]
+        S = S[keep][:, keep]
     return None
 
 
