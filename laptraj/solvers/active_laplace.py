@@ -299,7 +299,7 @@ class LaplacianFactor(active_set.Factor):
         """:meth:`green` transposed, (len(samples), n): each column kept as a row."""
         samples = np.asarray(samples, np.intp)
         slots = self._slot[samples]
-        if (slots < 0).any():
+        if slots.size and slots.min() < 0:
             new = unique_sorted(samples[slots < 0])
             if (self.stored + len(new)) * self.n > GREEN_BUDGET:
                 self.stored, self._slot[:] = 0, -1

@@ -163,18 +163,20 @@ def halfspace_rows(hs, points, held) -> Rows:
 def convex_rows(system, points, held) -> Rows:
     """Regions, bounds and directions as rows in the step from ``points`` (exact: linear)."""
     n, d = points.shape
-    parts = [Rows.empty(d)]
+    parts = []
     boxes = [(np.array([r.index]), r.lo, r.hi) for r in system.regions]
     if system.bounds is not None:
         boxes.append((np.arange(n), system.bounds.lo, system.bounds.hi))
     eye = np.eye(d)
     for idx, lo, hi in boxes:
+        # a box's lower rows, then its upper ones, in one call
         i = np.repeat(idx, d)
         e = np.tile(eye, (len(idx), 1))
         p = points[idx].ravel()
-        zero = np.zeros_like(e)
-        parts.append(pair_rows(i, i, e, zero, np.tile(lo, len(idx)) - p, d, held))
-        parts.append(pair_rows(i, i, -e, zero, p - np.tile(hi, len(idx)), d, held))
+        ii = np.concatenate([i, i])
+        parts.append(pair_rows(ii, ii, np.concatenate([e, -e]), np.zeros((len(ii), d)),
+                               np.concatenate([np.tile(lo, len(idx)) - p,
+                                               p - np.tile(hi, len(idx))]), d, held))
     for dr in system.directions:
         i, j = dr.index, (dr.index + 1) % n
         w = points[j] - points[i]
@@ -184,8 +186,11 @@ def convex_rows(system, points, held) -> Rows:
         rows = pair_rows(i * ones, j * ones, -a, a, -(a @ w), d, held)
         rows.equal[: d - 1] = True
         parts.append(rows)
-    out = parts[0].join(*parts[1:])
+    out = (parts[0].join(*parts[1:]) if len(parts) > 1 else parts[0]) if parts \
+        else Rows.empty(d)
     keep = np.any(out.vals != 0, axis=1)  # a row on held samples only is met as it stands
+    if keep.all():
+        return out
     return Rows(out.cols[keep], out.vals[keep], out.rhs[keep], out.equal[keep])
 
 
@@ -203,7 +208,7 @@ def step_rows(system, points, held, halfspaces=None):
         if held[ball.index * d]:
             continue
         off = points[ball.index] - ball.center
-        length = float(np.linalg.norm(off))
+        length = math.sqrt(float(off @ off))  # (np.linalg.norm's sum, without its wrapper)
         balls.append(BallRow(len(rows.rhs), ball.index, off, ball.radius))
         rows = rows.join(pair_rows([ball.index], [ball.index], np.zeros((1, d)),
                                     np.zeros((1, d)), [0.0], d, held))
@@ -356,7 +361,7 @@ def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=(), refin
     S = np.einsum("aw,awb->ab", vals, Z[cols])
     S = 0.5 * (S + S.T)
     L = cholesky_small(S)
-    if float(L.diagonal().min()) ** 2 <= 1e-13 * float(S.diagonal().max()):
+    if min(L.diagonal().tolist()) ** 2 <= 1e-13 * max(S.diagonal().tolist()):
         raise np.linalg.LinAlgError("dependent rows")
     y, _ = _lapack().dpotrs(L, rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]), lower=1)
     u = u0 + Z @ y
@@ -711,7 +716,7 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
                 kept = None  # a working row moved
             slack = rows.values(u) - rows.rhs
             slack[work] = np.inf
-            p = int(np.argmin(slack)) if len(slack) else -1
+            p = int(slack.argmin()) if len(slack) else -1
             if p < 0 or slack[p] >= -tol:
                 found = held_exactly(factor, rows, work, balls, tol)
                 if found is None:
@@ -768,7 +773,7 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
             signed = np.where(rows.equal[idx], np.inf, y) if len(idx) else y
             if rough and signed.min() < -ROUGH * max(float(np.abs(y).max()), 1e-300):
                 # clearly negative before refinement: it leaves, no refinement needed
-                del work[int(np.argmin(signed))]
+                del work[int(signed.argmin())]
                 continue
             if rough and not _far_outside(rows, idx, u, factor.far):
                 u, y = refine(factor, rows, idx, u, y)
@@ -777,7 +782,7 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
             return None
         if not len(idx) or signed.min() >= -1e-9 * max(float(np.abs(y).max()), 1e-300):
             break
-        del work[int(np.argmin(signed))]
+        del work[int(signed.argmin())]
     moved = balls_outside(rows, u, balls, work, tol)
     slack = rows.values(u) - rows.rhs
     slack[idx] = np.inf
