@@ -574,7 +574,7 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
     working set repeats. Returns ``(u, work, y, changes, kept)``, or None when
     ``p`` cannot be met (the rows are infeasible) or the rise takes
     ``MAX_CHANGES`` changes. ``kept``: the working rows' columns and Schur
-    complement ``(idx, Z, vals, cols, S)`` when known (the last rise's, its
+    complement ``(idx, Z, vals, cols, S, room)`` when known (the last rise's, its
     rows unchanged since), and so returned for the new working set.
     """
     zp = factor.solve_rows(rows, np.array([p]))[:, 0]
@@ -583,13 +583,14 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
     rhs_p = float(rows.rhs[p])
     raised = 0.0
     if work:  # the working rows' columns and Schur complement, shrunk as rows leave
+        room = None  # an array whose first columns are Z, with room for more
         if kept is None:
             idx = np.array(work, np.intp)
             Z = factor.solve_rows(rows, idx)
             vals, cols = rows.vals[idx], rows.cols[idx]
             S = np.einsum("aw,awb->ab", vals, Z[cols])
         else:
-            idx, Z, vals, cols, S = kept
+            idx, Z, vals, cols, S, room = kept
         q = np.einsum("aw,aw->a", vals, zp[cols])  # C_W z_p
         equal = rows.equal[idx].tolist()
     for changes in range(1, MAX_CHANGES + 1):
@@ -615,7 +616,8 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
         raised += t
         if full <= partial:
             return u, work + [p], np.concatenate([y, [raised]]), changes, _bordered(
-                (idx, Z, vals, cols, S, q) if work else None, p, zp, cp, vp, cpp)
+                (idx, Z, vals, cols, S, q, room) if work else None, p, zp, cp, vp, cpp)
+        room = None
         del work[j]
         del equal[j]
         keep = [a for a in range(len(idx)) if a != j]  # (np.delete's wrapper costs more)
@@ -626,23 +628,27 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
 
 
 def _bordered(known, p: int, zp, cp, vp, cpp: float):
-    """The columns and Schur complement ``(idx, Z, vals, cols, S)`` of the working rows
-    ``known = (idx, Z, vals, cols, S, C_W z_p)`` (None: none) with row ``p`` added."""
+    """The columns and Schur complement ``(idx, Z, vals, cols, S, room)`` of the working
+    rows ``known = (idx, Z, vals, cols, S, C_W z_p, room)`` (None: none) with row ``p``
+    added. ``room``: None, or the array whose first columns ``Z`` is, with room for more
+    columns (a row that joins then copies no column: ``Z`` grows in place)."""
     if known is None:
         return (np.array([p], np.intp), zp[:, None], vp[None], cp[None],
-                np.array([[cpp]]))
-    idx, Z, vals, cols, S, q = known
+                np.array([[cpp]]), None)
+    idx, Z, vals, cols, S, q, room = known
     k = len(idx)
     bordered = np.empty((k + 1, k + 1))
     bordered[:k, :k] = S
     bordered[:k, k] = q
     bordered[k, :k] = vp @ Z[cp]
     bordered[k, k] = cpp
-    grown = np.empty((len(zp), k + 1))  # (np.column_stack's Python wrapper costs more)
-    grown[:, :k] = Z
-    grown[:, k] = zp
-    return (np.concatenate([idx, [p]]), grown, np.concatenate([vals, vp[None]]),
-            np.concatenate([cols, cp[None]]), bordered)
+    if room is None or room.shape[1] <= k:
+        # (np.column_stack's Python wrapper costs more)
+        room = np.empty((len(zp), max(2 * (k + 1), 4)))
+        room[:, :k] = Z
+    room[:, k] = zp
+    return (np.concatenate([idx, [p]]), room[:, :k + 1], np.concatenate([vals, vp[None]]),
+            np.concatenate([cols, cp[None]]), bordered, room)
 
 
 def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
