@@ -651,7 +651,7 @@ class LaplacianQP:
         else:
             rows = active_set.Rows(convex.cols.copy(), convex.vals.copy(), convex.rhs.copy(),
                                    convex.equal.copy())
-        balls = [dataclasses.replace(b, cuts=[]) for b in self.balls]
+        balls = [active_set.BallRow(b.row, b.index, b.offset, b.radius) for b in self.balls]
         start: list = []
         if warm is not None and len(warm):
             # the first row of each code the last working set held

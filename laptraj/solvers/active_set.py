@@ -365,7 +365,7 @@ def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=(), refin
         raise np.linalg.LinAlgError("dependent rows")
     y, _ = _lapack().dpotrs(L, rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]), lower=1)
     u = u0 + Z @ y
-    place = {int(k): a for a, k in enumerate(work)} if balls else {}
+    place = {k: a for a, k in enumerate(np.asarray(work).tolist())} if balls else {}
     held = [b for b in balls if b.row in place]
     if held and min(float(y[place[b.row]]) for b in held) > 0:
         exact = on_spheres(factor, rows, work, Z, y, held, u)
@@ -682,13 +682,13 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     ``H u + g = sum_{k in work} y_k c_k``, ``y_k >= 0`` for the inequality
     rows (to rounding).
     """
-    for k in np.flatnonzero(rows.equal):  # oriented so that each is added as violated
+    pending = np.flatnonzero(rows.equal).tolist()
+    for k in pending:  # oriented so that each is added as violated
         if float(rows.vals[k] @ factor.step[rows.cols[k]]) > rows.rhs[k]:
             rows.vals[k], rows.rhs[k] = -rows.vals[k], -rows.rhs[k]
     work: list[int] = []
     u, y = factor.step.copy(), np.zeros(0)
     changes = rounds = 0
-    pending = list(np.flatnonzero(rows.equal))
     # Each violated row joins about once; MAX_CHANGES more for the rest.
     values = rows.values(u)
     violated = values < rows.rhs - tol
