@@ -153,6 +153,9 @@ def _large_child(n: int) -> None:
 
     pipeline = build_pipeline(stages=["align", "laplace"])
     traj, system = _problem(_demo(n), _constraints(_demo(n)))
+    # when the edit starts (the clock's time): a stopped run's parent knows how long
+    # the edit itself ran
+    print(json.dumps({"started": time.time()}), flush=True)
     began, cpu = time.perf_counter(), time.process_time()
     state = run_pipeline(pipeline, traj, system)
     wall, cpu = time.perf_counter() - began, time.process_time() - cpu
@@ -167,9 +170,10 @@ def _large_child(n: int) -> None:
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024}))
 
 
-def _run_large(n: int, timeout: float) -> tuple[dict | None, str]:
+def _run_large(n: int, timeout: float) -> tuple[dict | None, str, float | None]:
     """:func:`_large_child` in a child process, stopped after ``timeout`` seconds
-    or at :data:`LARGE_MEMORY_LIMIT`; (figures, "") or (None, why it stopped)."""
+    or at :data:`LARGE_MEMORY_LIMIT`; (figures, "", None) or (None, why it stopped,
+    the seconds the edit itself had run when stopped for time: None before it began)."""
     import json
     import resource
 
@@ -181,14 +185,20 @@ def _run_large(n: int, timeout: float) -> tuple[dict | None, str]:
     try:
         done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True,
                               text=True, timeout=timeout, preexec_fn=limit, check=False)
-    except subprocess.TimeoutExpired:
-        return None, f"stopped after {_seconds(timeout)} (the budget left): not finished"
+    except subprocess.TimeoutExpired as exc:
+        stopped = time.time()
+        out = exc.stdout or b""
+        text = out.decode(errors="replace") if isinstance(out, bytes) else out
+        began = [json.loads(line)["started"] for line in text.splitlines()
+                 if line.startswith('{"started"')]
+        ran = stopped - began[0] if began else None
+        return None, f"stopped after {_seconds(timeout)} (the budget left): not finished", ran
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["no message"])[-1]
         if "MemoryError" in done.stderr:
-            return None, f"stopped at the {LARGE_MEMORY_LIMIT / 2**30:.0f} GiB memory limit"
-        return None, f"failed (exit {done.returncode}): {last}"
-    return json.loads(done.stdout.strip().splitlines()[-1]), ""
+            return None, f"stopped at the {LARGE_MEMORY_LIMIT / 2**30:.0f} GiB memory limit", None
+        return None, f"failed (exit {done.returncode}): {last}", None
+    return json.loads(done.stdout.strip().splitlines()[-1]), "", None
 
 
 def _large(section: Section, sizes, budget: float, small: dict) -> tuple[dict, dict]:
@@ -202,7 +212,7 @@ def _large(section: Section, sizes, budget: float, small: dict) -> tuple[dict, d
     sizes stopped, the time they had used.
     """
     measured = {small["n"]: small["time"]["median"]}
-    stopped: dict[int, float] = {}
+    stopped: dict[int, tuple[float, float | None, str]] = {}
     left = budget
     for n in sizes:
         (n0, t0), (n1, t1) = sorted(measured.items())[-2:] if len(measured) > 1 else (
@@ -216,11 +226,11 @@ def _large(section: Section, sizes, budget: float, small: dict) -> tuple[dict, d
                                  f"sizes, over the {_seconds(left)} left of the budget"})
             continue
         began = time.perf_counter()
-        figures, why = _run_large(n, left)
+        figures, why, ran = _run_large(n, left)
         used = time.perf_counter() - began
         left -= used
         if figures is None:
-            stopped[n] = used
+            stopped[n] = (used, ran, why)
             section.rows.append({"case": "the same, resampled (stopped)", "n": n,
                                  "note": f"predicted {_seconds(predicted)}; {why}"})
             continue
@@ -236,6 +246,28 @@ def _large(section: Section, sizes, budget: float, small: dict) -> tuple[dict, d
             + f"; CPU time {_seconds(figures['cpu'])} (all threads)"
             + f"; peak memory {figures['peak_rss'] / 2**20:.0f} MiB (child process)"})
     return measured, stopped
+
+
+#: The largest size's time target (seconds, one run).
+LARGE_LIMIT = 60.0
+
+
+def _top_target(top: int, measured: dict, stopped: dict) -> Target:
+    """The time target of the largest size: its one run's time; a run stopped for the
+    budget fails it only when the edit itself had run past the limit (else not
+    measured: the budget ran out first), one out of memory or failed fails it."""
+    label = f"n = {size_label(top)}, 2-D (one run)"
+    if top not in stopped:
+        return check(label, measured.get(top), LARGE_LIMIT, kind="time")
+    used, ran, why = stopped[top]
+    limit = f"< {format_time(LARGE_LIMIT)}"
+    if why.startswith("stopped after"):
+        if ran is None:
+            return Target(label, limit, f"not measured (stopped after {format_time(used)}, "
+                          "before the edit began)", None)
+        return Target(label, limit, f"> {format_time(ran)} (stopped: the budget left)",
+                      False if ran >= LARGE_LIMIT else None)
+    return Target(label, limit, why, False)
 
 
 def _exponent(measured: dict, n0: int, n1: int) -> float | None:
@@ -399,9 +431,7 @@ def run(*, budget: float = 2.0, big: int = 10_000, process_repeats: int = 5,
     if large:
         top = max(large)
         section.targets += [
-            Target(f"n = {size_label(top)}, 2-D (one run)", "< 60 s",
-                   f"> {format_time(stopped[top])} (stopped)", False) if top in stopped else
-            check(f"n = {size_label(top)}, 2-D (one run)", measured.get(top), 60.0, kind="time"),
+            _top_target(top, measured, stopped),
             check(f"time exponent n = {size_label(big)} .. {size_label(top)}",
                   _exponent(measured, big, top), 1.15, op="<=", kind="float")]
     if field_sizes:

@@ -333,12 +333,34 @@ def test_the_report_counts_numpy_booleans_as_results():
 def test_a_large_constraints_run_is_bounded_in_time_and_reports_its_figures():
     from benchmarks import constraints_bench
 
-    figures, why = constraints_bench._run_large(2000, 120.0)
-    assert why == "" and figures["converged"]
+    figures, why, ran = constraints_bench._run_large(2000, 120.0)
+    assert why == "" and ran is None and figures["converged"]
     assert figures["clearance"] >= 0.1 - 1e-9 and figures["peak_rss"] > 0
     section = constraints_bench.Section("constraints", "t", columns=constraints_bench.COLUMNS)
     measured, stopped = constraints_bench._large(
         section, (3000,), 0.0, {"n": 1000, "time": {"median": 1e-9}})
     assert measured == {1000: 1e-9} and section.rows[-1]["case"].endswith("(not run)")
-    figures, why = constraints_bench._run_large(2000, 0.05)
+    figures, why, ran = constraints_bench._run_large(2000, 0.05)
     assert figures is None and why.startswith("stopped after")
+
+
+def test_a_stopped_large_constraints_run_fails_its_time_target_only_past_the_limit():
+    # Stopped for the budget before the edit itself had run 60 s (the child's start-up
+    # and set-up are not the edit's time): not measured; past 60 s, or out of memory,
+    # or failed: the target fails, its value says why.
+    from benchmarks import constraints_bench
+
+    def target(stopped):
+        return constraints_bench._top_target(1_000_000, {}, stopped)
+
+    early = target({1_000_000: (50.0, 45.0, "stopped after 50.00 s (the budget left)")})
+    assert early.passed is None and "45 s" in early.value
+    late = target({1_000_000: (80.0, 75.0, "stopped after 80.00 s (the budget left)")})
+    assert late.passed is False and "75 s" in late.value
+    for why in ("stopped at the 10 GiB memory limit", "failed (exit 1): ValueError: x"):
+        failed = target({1_000_000: (20.0, 15.0, why)})
+        assert failed.passed is False and why in failed.value
+    ran = constraints_bench._top_target(1_000_000, {1_000_000: 50.0}, {})
+    assert ran.passed is True
+    figures, why, ran = constraints_bench._run_large(2000, 0.05)
+    assert figures is None and why.startswith("stopped after") and ran is None
