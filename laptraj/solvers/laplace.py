@@ -747,15 +747,11 @@ def _layout(n: int, starts: np.ndarray, group: int, d: int):
         if stop - first > BLOCK_RUNS:
             plan.append((lo, hi, None))
             continue
-        pieces = []
+        pieces: list[tuple[int, int, int, int, int]] = []
         for k in range(first, stop):
             i, j, r = max(lo, begins[k]), min(hi, ends[k]), len(found)
             found.append((i, j, k))
-            rows = (j - i) // group
-            last = (rows - 1) // most * most if rows else 0
-            for row in range(0, last, most):
-                pieces.append((r, i, row, row + most, i + (row + most) * group))
-            pieces.append((r, i, last, rows, j))
+            _add_products(pieces, r, i, j, group, most)
         plan.append((lo, hi, pieces))
     return np.array(found, dtype=np.intp).reshape(-1, 3), plan
 
@@ -775,16 +771,22 @@ def _plan(n, runs, blocks, group, d):
         if first < 0:
             plan.append((lo, hi, None))
             continue
-        pieces = []
+        pieces: list[tuple[int, int, int, int, int]] = []
         for r in range(first, stop):
             i, j = bounds[r]
-            rows = (j - i) // group
-            last = (rows - 1) // most * most if rows else 0
-            for row in range(0, last, most):
-                pieces.append((r, i, row, row + most, i + (row + most) * group))
-            pieces.append((r, i, last, rows, j))
+            _add_products(pieces, r, i, j, group, most)
         plan.append((lo, hi, pieces))
     return plan
+
+
+def _add_products(pieces: list[tuple[int, int, int, int, int]], r: int, i: int, j: int,
+                  group: int, most: int) -> None:
+    """The products of run ``r`` (samples ``i..j``) for :func:`_plan`'s ``pieces``."""
+    rows = (j - i) // group
+    last = (rows - 1) // most * most if rows else 0
+    for row in range(0, last, most):
+        pieces.append((r, i, row, row + most, i + (row + most) * group))
+    pieces.append((r, i, last, rows, j))
 
 
 def _gather(block, lo, hi, starts, origins, lengths, by_power):
