@@ -152,7 +152,8 @@ def _large_child(n: int) -> None:
     from laptraj.solvers.obstacles import clearances
 
     pipeline = build_pipeline(stages=["align", "laplace"])
-    traj, system = _problem(_demo(n), _constraints(_demo(n)))
+    points = _demo(n)
+    traj, system = _problem(points, _constraints(points))
     # when the edit starts (the clock's time): a stopped run's parent knows how long
     # the edit itself ran
     print(json.dumps({"started": time.time()}), flush=True)

@@ -662,29 +662,25 @@ class LaplacianQP:
         for b in balls:
             if b.row in start and b.row in self.normals:
                 b.place(rows, self.normals[b.row])
-        semi = self.factor.semiseparable() if self.factor.tri is not None else None
-        if semi is None:
-            found = active_set.kkt(self.factor, rows, self.tol, start, balls)
-            if found is None:
-                return None
-            u, work, y = found
-        else:
+        semi = self.factor.semiseparable()
+        factor: active_set.Factor = self.factor
+        if semi is not None:
             # the active set on the samples the rows touch (OnSamples)
             d = self.d
             samples = unique_sorted(np.concatenate([rows.cols.ravel() // d,
                                                     [b.index for b in balls]]).astype(np.intp))
             at = np.full(self.n, -1, np.intp)
             at[samples] = np.arange(len(samples))
-            local = active_set.Rows(at[rows.cols // d] * d + rows.cols % d, rows.vals,
-                                    rows.rhs, rows.equal)
+            rows = active_set.Rows(at[rows.cols // d] * d + rows.cols % d, rows.vals,
+                                   rows.rhs, rows.equal)
             factor = OnSamples(self.factor, semi, samples)
             balls = [dataclasses.replace(b, index=int(at[b.index])) for b in balls]
-            found = active_set.kkt(factor, local, self.tol, start, balls)
-            if found is None:
-                return None
-            u, work, y = found
-            u = factor.whole(local, np.asarray(work, np.intp), u, y)
-            rows = local
+        found = active_set.kkt(factor, rows, self.tol, start, balls)
+        if found is None:
+            return None
+        u, work, y = found
+        if isinstance(factor, OnSamples):
+            u = factor.whole(rows, np.asarray(work, np.intp), u, y)
         d = self.d
         self.normals = {b.row: -rows.vals[b.row, :d].copy() for b in balls
                         if np.any(rows.vals[b.row, :d])}

@@ -43,7 +43,7 @@ import numpy as np
 
 from laptraj._validate import unique_sorted
 from laptraj.errors import ConstraintError, SolverError
-from laptraj.solvers.obstacle_field import FEW
+from laptraj.solvers.obstacle_field import FEW, _clamp
 from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objective, solve_laplacian
 
 #: Relative objective change, and largest step in units of the edit's size,
@@ -116,11 +116,6 @@ def _exact_segments(p0: np.ndarray, p1: np.ndarray, obstacle):
         t = _box_segment_t(p0, e, obstacle.lo, obstacle.hi)
     nearest = p0 + t[:, None] * e
     return obstacle.distance(nearest), nearest, t
-
-
-def _clamp(x, lo, hi):
-    """``np.clip(x, lo, hi)`` for ``lo <= hi`` (two ufuncs, without clip's Python wrapper)."""
-    return np.minimum(np.maximum(x, lo), hi)
 
 
 def _segment_bounds(p0: np.ndarray, p1: np.ndarray, obstacle, box=None) -> np.ndarray:
@@ -512,7 +507,7 @@ class _Loop:
     def __init__(self, problem: Problem, obstacles, clearance: float, closed: bool, accept):
         from laptraj.solvers.obstacle_field import field_of
 
-        self.problem, self.obstacles = problem, obstacles
+        self.problem = problem
         self.field = field_of(obstacles)
         self.clearance, self.closed, self.accept = clearance, closed, accept
         self.operator = laplacian_operator(problem.a, problem.b, problem.rows, problem.closed)
@@ -655,25 +650,26 @@ class _Accelerator:
 
 
 def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate,
-                         safe: bool = False) -> _Iterate:
+                         moves: np.ndarray) -> _Iterate:
     """Where to linearise next: the accelerated point, pulled back while it is unsafe.
 
     The accelerated point is kept within ``REACH`` plain steps of ``found``
     (the plain iteration's point). One with a segment inside an obstacle, or
     whose nearest obstacle point is on the other side of an active segment
     than at the last linearisation point ``at``, could push the path out on
-    another side: it is moved back towards ``found``.
+    another side: it is moved back towards ``found``. ``moves``: each sample's
+    move from ``at`` to ``found`` (max norm).
     """
     if accelerator is None:
         return found
     target = accelerator.next(at.points, found.points)
-    plain = float(np.abs(found.points - at.points).max())
-    reach = loop.margins(np.abs(found.points - at.points).max(axis=1))
+    plain = float(moves.max())
+    reach = loop.margins(moves)
     jump = float(np.abs(target - found.points).max())
     theta = min(1.0, REACH * plain / jump) if jump > 0 else 1.0
     for _ in range(4):
         candidate = loop.iterate(found.points + theta * (target - found.points), reach)
-        clear = candidate.clearance >= loop.tolerated if safe else candidate.clearance > 0
+        clear = candidate.clearance >= loop.tolerated if loop.safe else candidate.clearance > 0
         if clear and _same_sides(loop, at, candidate):
             return candidate
         theta *= 0.5
@@ -780,7 +776,7 @@ def _iterate(loop, at, safe: bool, figures, tol, step_tol, max_iterations, memor
         if clear and full and change <= tol and step <= step_tol * edit:
             converged = True
             break
-        at = _linearisation_point(loop, accelerator, at, found, safe)
+        at = _linearisation_point(loop, accelerator, at, found, moves)
     figures["scp_converged"] = converged
     if converged:
         points = found.points
