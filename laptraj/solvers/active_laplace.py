@@ -493,6 +493,10 @@ class OnSamples(active_set.Factor):
 
     settle = LaplacianFactor.settle
     rough_signs = LaplacianFactor.rough_signs
+    # on the touched samples (``n`` of them here): the same code as on the path
+    _row_samples = LaplacianFactor._row_samples
+    row_columns = LaplacianFactor.row_columns
+    unit_columns = LaplacianFactor.unit_columns
     #: The step here is the refined unconstrained step (:meth:`LaplacianFactor.refine_step`)
     #: plus the rows' columns from the Green's entries, both at about 1e-12 of their size
     #: (the banded solves' ``eps cond(L)``, 1e-6 at n = 1e6, is the default's reason): a
@@ -503,7 +507,7 @@ class OnSamples(active_set.Factor):
         d = full.d
         self.full, self.semi, self.d = full, semi, d
         self.samples = samples
-        self.m = len(samples)
+        self.n = len(samples)
         self.index = (samples[:, None] * d + np.arange(d)).ravel()  # unknowns on the path
         self.step = full.step[self.index]
         place = semi.tri.place[samples]
@@ -523,7 +527,7 @@ class OnSamples(active_set.Factor):
         new = [int(c) for c in unique_sorted(at) if int(c) not in self._green]
         if new:
             new_at = np.array(new, np.intp)
-            out = np.zeros((len(new), self.m))
+            out = np.zeros((len(new), self.n))
             free = self._place[new_at] >= 0
             if free.any():
                 out[np.flatnonzero(free)[:, None], self._free[None, :]] = \
@@ -533,28 +537,10 @@ class OnSamples(active_set.Factor):
         keys = at.tolist()
         found = self._green.take(keys)
         self._green.trim(len(set(keys)))
-        return np.array(found) if len(found) else np.zeros((0, self.m))
+        return np.array(found) if len(found) else np.zeros((0, self.n))
 
     def solve_rows(self, rows, which: np.ndarray) -> np.ndarray:
         return solve_rows_within(self, rows, which)
-
-    def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
-        """:meth:`LaplacianFactor.row_columns` on the touched samples."""
-        m, d = self.m, self.d
-        vals = rows.vals[which]
-        K = len(vals)
-        G = self.green_rows(LaplacianFactor._row_samples(self, rows, which).ravel())  # type: ignore[arg-type]
-        out = np.matmul(G.reshape(K, 2, m).transpose(0, 2, 1), (0.5 * vals).reshape(K, 2, d))
-        return out.reshape(K, m * d).T
-
-    def unit_columns(self, index: int, d: int) -> np.ndarray:
-        out = self._units.get(index)
-        if out is None:
-            g = 0.5 * self.green_rows(np.array([index]))[0]
-            full = np.zeros((self.m, d, d))
-            full[:, np.arange(d), np.arange(d)] = g[:, None]
-            out = self._units[index] = full.reshape(self.m * d, d)
-        return out
 
     def _forces(self, cols, vals, y) -> np.ndarray:
         return np.bincount(cols.ravel(), (vals * y[:, None]).ravel(), len(self.full.step))
