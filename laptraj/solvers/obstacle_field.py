@@ -45,7 +45,10 @@ def _norms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.add.reduce(x * x, axis=1))
 
 
-def _box_size(ob) -> float:
+def obstacle_size(ob) -> float:
+    """The radius of a ball around the obstacle's centre that contains it."""
+    if ob.shape == "sphere":
+        return float(ob.radius)
     return 0.5 * float(np.linalg.norm(ob.hi - ob.lo))
 
 
@@ -75,7 +78,7 @@ class Field:
             else:
                 self.lo[j], self.hi[j] = ob.lo, ob.hi
                 self.centre[j] = 0.5 * (ob.lo + ob.hi)
-                self.size[j] = _box_size(ob)
+                self.size[j] = obstacle_size(ob)
         self.spheres = np.flatnonzero(self.sphere)
         self.boxes = np.flatnonzero(~self.sphere)
         self._index()

@@ -107,6 +107,7 @@ from laptraj.solvers.arap.objective import _reference_terms, _Report
 from laptraj.solvers.arap.planar import _planar_system
 from laptraj.solvers.lapack import blas as _blas
 from laptraj.solvers.lapack import lapack as _lapack
+from laptraj.solvers.obstacle_field import obstacle_size as _obstacle_size
 
 #: Relative cost decrease that counts as converged for a QP step (the
 #: interior-point method's steps carry noise of about 1e-10 of their scale).
@@ -482,13 +483,6 @@ class _Stepper:
                 return None, solves
             at = trial
         return None, solves
-
-
-def _obstacle_size(ob) -> float:
-    """The radius of a ball around the obstacle's centre that contains it."""
-    if ob.shape == "sphere":
-        return float(ob.radius)
-    return 0.5 * float(np.linalg.norm(ob.hi - ob.lo))
 
 
 def _chords(points, closed: bool):
