@@ -33,8 +33,10 @@ main()
 """
 
 
-def loaded(args, cwd) -> dict:
-    probe = PROBE.format(args=list(args), heavy=HEAVY)
+def loaded(args, cwd, probe=PROBE, heavy=HEAVY) -> dict:
+    """The exit status as ``"code"`` and what ``probe`` (the command run with an
+    atexit report, a template taking ``args`` and ``heavy``) reports on its last line."""
+    probe = probe.format(args=list(args), heavy=heavy)
     done = subprocess.run([sys.executable, "-c", probe], cwd=cwd, capture_output=True,
                           text=True, check=False, timeout=120)
     return {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
@@ -74,13 +76,10 @@ DEFERRED_PROBE = PROBE.replace(
 
 
 def test_edit_align_laplace_loads_only_what_it_runs(tmp_path):
-    probe = DEFERRED_PROBE.format(
-        args=["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
-              str(ROOT / "samples" / "jshape.constraints.yaml"), "--stages", "align,laplace",
-              "-o", str(tmp_path / "out.csv")], heavy=DEFERRED)
-    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
-                          text=True, check=False, timeout=120)
-    result = {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
+    result = loaded(["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+                     str(ROOT / "samples" / "jshape.constraints.yaml"), "--stages",
+                     "align,laplace", "-o", str(tmp_path / "out.csv")], tmp_path,
+                    DEFERRED_PROBE, DEFERRED)
     assert result == {"code": 0, "heavy": []}
 
 
@@ -94,13 +93,10 @@ def test_obstacle_edit_loads_scipys_lapack_module_alone(tmp_path):
     # Obstacles and a tolerance ball (the active set on the banded LU): of scipy only its
     # compiled LAPACK module, not the package (its __init__, scipy.linalg, scipy.sparse)
     # nor its BLAS module; no numpy.ma (np.unique's first call imports it); no Clarabel.
-    probe = SCIPY_PROBE.format(
-        args=["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
-              str(ROOT / "samples" / "jshape.obstacles.yaml"), "--stages", "align,laplace",
-              "-o", str(tmp_path / "out.csv")], heavy=())
-    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
-                          text=True, check=False, timeout=120)
-    result = {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
+    result = loaded(["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+                     str(ROOT / "samples" / "jshape.obstacles.yaml"), "--stages",
+                     "align,laplace", "-o", str(tmp_path / "out.csv")], tmp_path,
+                    SCIPY_PROBE, ())
     assert result == {"code": 0, "heavy": ["scipy.linalg._flapack"]}
 
 
@@ -137,13 +133,9 @@ def test_edit_defines_its_classes_without_compiling_methods(tmp_path, constraint
     # shared, not compiled from source at import), and its short options (-c,
     # -o) are matched without click's spelling suggestions (difflib); with
     # obstacles and a tolerance too (the convex problem's and the active set's).
-    probe = RECORDS_PROBE.format(args=[
-        "edit", str(ROOT / "samples" / "jshape.csv"), "-c",
-        str(ROOT / "samples" / constraints), "--stages", "align,laplace",
-        "-o", str(tmp_path / "out.csv")])
-    done = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True,
-                          text=True, check=False, timeout=120)
-    result = {"code": done.returncode, **json.loads(done.stderr.strip().splitlines()[-1])}
+    result = loaded(["edit", str(ROOT / "samples" / "jshape.csv"), "-c",
+                     str(ROOT / "samples" / constraints), "--stages", "align,laplace",
+                     "-o", str(tmp_path / "out.csv")], tmp_path, RECORDS_PROBE)
     assert result == {"code": 0, "compiled": [], "difflib": False}
 
 

@@ -56,10 +56,10 @@ def dense_hessian(problem):
     return H, held
 
 
-@pytest.mark.parametrize("ends, soft", [("keep", False), ("keep", True), ("free", False)])
-def test_factor_solves_with_the_dense_hessian(ends, soft):
-    P = wave(14)
-    n, d = P.shape
+def factor_case(n, ends, soft=False):
+    """``(problem, base, held, factor)`` on a wave of ``n`` samples: the start held (and
+    sample 9 with ``ends="free"``, whose end rows are dropped), two soft targets if ``soft``."""
+    P = wave(n)
     a, b = coefficients(n)
     rows = np.ones(n, dtype=bool)
     fixed = np.array([0]) if ends == "keep" else np.array([0, 9])
@@ -72,7 +72,13 @@ def test_factor_solves_with_the_dense_hessian(ends, soft):
     base[fixed] = problem.fixed_targets
     held = np.zeros(n, dtype=bool)
     held[fixed] = True
-    factor = active_laplace.LaplacianFactor(problem, base, held)
+    return problem, base, held, active_laplace.LaplacianFactor(problem, base, held)
+
+
+@pytest.mark.parametrize("ends, soft", [("keep", False), ("keep", True), ("free", False)])
+def test_factor_solves_with_the_dense_hessian(ends, soft):
+    problem, base, held, factor = factor_case(14, ends, soft)
+    n, d = base.shape
     H, held_cols = dense_hessian(problem)
     rng = np.random.default_rng(1)
     v = rng.standard_normal(n * d)
@@ -118,19 +124,8 @@ def test_row_columns_match_the_dense_hessian_for_every_kind_of_row(ends):
     """Rows on a held end (one half all zero), on one sample, on a segment, with a zero
     normal component, repeated, and a ball's tangent row: each ``H^-1 c`` against the
     dense solve, computed afresh, from the cache, alone and with others."""
-    P = wave(16)
-    n, d = P.shape
-    a, b = coefficients(n)
-    rows = np.ones(n, dtype=bool)
-    fixed = np.array([0]) if ends == "keep" else np.array([0, 9])
-    if ends == "free":
-        rows[0] = rows[-1] = False
-    problem = qp.Problem(P, a, b, rows, fixed=fixed, fixed_targets=P[fixed] + 0.5)
-    base = P.copy()
-    base[fixed] = problem.fixed_targets
-    held = np.zeros(n, dtype=bool)
-    held[fixed] = True
-    factor = active_laplace.LaplacianFactor(problem, base, held)
+    problem, base, held, factor = factor_case(16, ends)
+    n, d = base.shape
     H, _ = dense_hessian(problem)
     hs = qp.Halfspaces(np.array([0, 3, 8, 5, 5, 12]),
                        np.array([[0.6, 0.8], [0.0, 1.0], [-1.0, 0.0], [0.28, -0.96],
@@ -157,7 +152,7 @@ def test_row_columns_match_the_dense_hessian_for_every_kind_of_row(ends):
     np.testing.assert_allclose(factor.solve_rows(r, np.array([6]))[:, 0],
                                np.linalg.solve(H, C6), rtol=1e-9, atol=1e-12)
     if ends == "keep":
-        assert not np.any(factor._slot[fixed] >= 0)  # no Green's column of a held sample
+        assert not np.any(factor._slot[problem.fixed] >= 0)  # no Green's column of a held sample
 
 
 def random_case(seed, n=40):
