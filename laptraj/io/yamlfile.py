@@ -46,6 +46,10 @@ _FLOAT = re.compile(r"^(?:[-+]?(?:\.[0-9]+|[0-9]+\.[0-9]*)(?:[eE][-+]?[0-9]+)?"
                     r"|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$")
 _INT_TAG = "tag:yaml.org,2002:int"
 _FLOAT_TAG = "tag:yaml.org,2002:float"
+_STR_TAG = "tag:yaml.org,2002:str"
+_BOOL_TAG = "tag:yaml.org,2002:bool"
+#: PyYAML's (YAML 1.1) boolean words, matched without case.
+_BOOL = {"true": True, "false": False, "yes": True, "no": False, "on": True, "off": False}
 
 
 def _where(node: yaml.Node) -> str:
@@ -77,8 +81,8 @@ def _sequence(loader: yaml.constructor.SafeConstructor, node: yaml.SequenceNode)
     return out
 
 
-def _int(loader: yaml.constructor.SafeConstructor, node: yaml.ScalarNode) -> int:
-    text = loader.construct_scalar(node)
+def _int(loader: yaml.constructor.SafeConstructor | None, node: yaml.ScalarNode) -> int:
+    text = node.value if loader is None else loader.construct_scalar(node)
     if not _INT.match(text):  # an explicit !!int tag on something else
         raise InputError(f"{_where(node)}: {excerpt(text)} is not a decimal integer")
     try:
@@ -87,14 +91,29 @@ def _int(loader: yaml.constructor.SafeConstructor, node: yaml.ScalarNode) -> int
         raise InputError(f"{_where(node)}: the integer {excerpt(text)} is too long") from None
 
 
-def _float(loader: yaml.constructor.SafeConstructor, node: yaml.ScalarNode) -> float:
-    text = loader.construct_scalar(node)
+def _float(loader: yaml.constructor.SafeConstructor | None, node: yaml.ScalarNode) -> float:
+    text = node.value if loader is None else loader.construct_scalar(node)
     if _INT.match(text):
         return float(int(text)) if len(text) < 400 else float(text)
     if not _FLOAT.match(text):
         raise InputError(f"{_where(node)}: {excerpt(text)} is not a YAML 1.2 number")
     return float(text.replace(".inf", "inf").replace(".Inf", "inf").replace(".INF", "inf")
                  .replace(".nan", "nan").replace(".NaN", "nan").replace(".NAN", "nan"))
+
+
+def _bool(loader: yaml.constructor.SafeConstructor | None, node: yaml.ScalarNode) -> bool:
+    text = node.value if loader is None else loader.construct_scalar(node)
+    if text.lower() not in _BOOL:  # an explicit !!bool tag on something else
+        raise InputError(f"{_where(node)}: {excerpt(text)} is not a boolean (true or false)")
+    return _BOOL[text.lower()]
+
+
+def _timestamp(loader: yaml.constructor.SafeConstructor, node: yaml.ScalarNode) -> Any:
+    try:
+        return yaml.constructor.SafeConstructor.construct_yaml_timestamp(loader, node)
+    except (AttributeError, ValueError):  # no date (an explicit tag) or no such day
+        raise InputError(f"{_where(node)}: {excerpt(loader.construct_scalar(node))} is not a "
+                         "valid date or time") from None
 
 
 def _check_aliases(root: yaml.Node) -> None:
@@ -141,6 +160,69 @@ def _children(node: yaml.Node) -> list[yaml.Node]:
     return []
 
 
+class _Unusual(Exception):
+    """A document :func:`_construct` leaves to PyYAML's constructor (and its messages)."""
+
+
+
+
+def _scalar(node: yaml.ScalarNode) -> Any:
+    tag = node.tag
+    if tag == _STR_TAG:
+        return node.value
+    if tag == _FLOAT_TAG:
+        return _float(None, node)
+    if tag == _INT_TAG:
+        return _int(None, node)
+    if tag == "tag:yaml.org,2002:null":
+        return None
+    if tag == _BOOL_TAG:
+        return _bool(None, node)
+    raise _Unusual
+
+
+def _construct(root: yaml.Node) -> Any:
+    """The document of ``root``, as the loader's constructors make it, for documents of
+    plain mappings, lists, strings, numbers, booleans and nulls, with distinct plain
+    keys; anything else raises :class:`_Unusual`. One pass over the nodes (an alias gives
+    the same object), without PyYAML's per-node generators: several times faster."""
+    done: dict[int, Any] = {}
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, ready = stack.pop()
+        if id(node) in done:
+            continue
+        if isinstance(node, yaml.ScalarNode):
+            done[id(node)] = _scalar(node)
+            continue
+        if not ready:
+            stack.append((node, True))
+            stack.extend((child, False) for child in _children(node))
+            continue
+        if isinstance(node, yaml.MappingNode):
+            if node.tag != yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG:
+                raise _Unusual
+            out: Any = Located()
+            for key_node, value_node in node.value:
+                if not isinstance(key_node, yaml.ScalarNode):
+                    raise _Unusual
+                key = done[id(key_node)]
+                if key in out or key_node.tag not in _KEY_TAGS:
+                    raise _Unusual
+                out[key] = done[id(value_node)]
+        else:
+            if node.tag != yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG:
+                raise _Unusual
+            out = LocatedList([done[id(child)] for child in node.value])
+        out.line = node.start_mark.line + 1
+        done[id(node)] = out
+    return done[id(root)]
+
+
+#: Key tags :func:`_construct` takes (a merge key ``<<`` or value key ``=`` is PyYAML's).
+_KEY_TAGS = frozenset({_STR_TAG, _INT_TAG, _FLOAT_TAG, "tag:yaml.org,2002:null", _BOOL_TAG})
+
+
 def _loader(base: Any) -> type:
     """``base`` (PyYAML's safe loader, pure Python or libyaml) with laptraj's rules."""
 
@@ -149,8 +231,16 @@ def _loader(base: Any) -> type:
             node = self.get_single_node()
             if node is None:
                 return None
-            _check_aliases(node)
-            return self.construct_document(node)
+            if "&" in self.laptraj_text:  # (no anchor, no alias)
+                _check_aliases(node)
+            try:
+                return _construct(node)
+            except _Unusual:
+                return self.construct_document(node)
+
+        def __init__(self, stream: str) -> None:
+            super().__init__(stream)
+            self.laptraj_text = stream
 
     # Number resolution from scratch: drop YAML 1.1's int/float patterns.
     Loader.yaml_implicit_resolvers = {
@@ -161,6 +251,8 @@ def _loader(base: Any) -> type:
     Loader.add_implicit_resolver(_FLOAT_TAG, _FLOAT, list("-+0123456789."))
     Loader.add_constructor(_INT_TAG, _int)
     Loader.add_constructor(_FLOAT_TAG, _float)
+    Loader.add_constructor(_BOOL_TAG, _bool)
+    Loader.add_constructor("tag:yaml.org,2002:timestamp", _timestamp)
     Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping)
     Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_SEQUENCE_TAG, _sequence)
     return Loader

@@ -17,6 +17,7 @@ import pytest
 import yaml
 
 from laptraj.errors import InputError, excerpt
+from laptraj.io import yamlfile
 from laptraj.io.yamlfile import ALIAS_LIMIT, C_LOADER, PY_LOADER, load_yaml
 from tests.cli.test_edit_errors import check_failure, populate, run_inprocess, snapshot
 
@@ -136,6 +137,57 @@ def test_both_loaders_read_every_bundled_file_alike(path):
     assert repr(python) == repr(c)  # also the types: int stays int, float float
 
 
+def shape(value):
+    """``value`` with every container's type and line and every scalar's type spelled out."""
+    if isinstance(value, dict):
+        return ("map", type(value).__name__, getattr(value, "line", None),
+                [(shape(k), shape(v)) for k, v in value.items()])
+    if isinstance(value, list):
+        return ("list", type(value).__name__, getattr(value, "line", None),
+                [shape(v) for v in value])
+    return (type(value).__name__, repr(value))
+
+
+#: Documents the one-pass construction leaves to PyYAML's (tags, merge keys, equal keys
+#: of two types, an alias), or takes itself (booleans, nulls, explicit plain tags).
+UNUSUAL_DOCUMENTS = [
+    "a: &x [1, {b: 2}]\nc: *x\n", "a: yes\nb: Off\nc: ~\nd: null\ne: !!bool maybe\n",
+    "<<: {a: 1}\nb: 2\n", "1: a\n1.0: b\n", "!!set {a, b}\n", "a: !!binary aGVsbG8=\n",
+    "x: 2001-12-14\n", "- !!str 1\n- !!float 3\n- !!int 4\n", "= : 3\n", "[]\n", "{}\n",
+    "!!int [1]\n", "- !!map {a: 1}\n- !!seq [2]\n", "true: 1\nnull: 2\n.inf: 3\n",
+]
+
+
+@pytest.mark.parametrize("loader", LOADERS, ids=lambda L: L.__mro__[1].__name__)
+@pytest.mark.parametrize("text", [p.read_text(encoding="utf-8") for p in corpus()]
+                         + UNUSUAL_DOCUMENTS, ids=lambda t: repr(t[:20]))
+def test_the_one_pass_construction_equals_pyyamls(loader, text):
+    class Reference(loader):  # PyYAML's constructor, node by node
+        def get_single_data(self):
+            node = self.get_single_node()
+            yamlfile._check_aliases(node)
+            return self.construct_document(node)
+
+    def outcome(how):
+        try:
+            return shape(load_yaml(text, "f.yaml", loader=how))
+        except InputError as exc:
+            return str(exc)
+
+    assert outcome(loader) == outcome(Reference)
+
+
+def test_the_one_pass_construction_takes_plain_documents_itself():
+    node = yaml.compose("a: [1, 2.5, x, true, null]\nb: {c: -3}\n", Loader=PY_LOADER)
+    data = yamlfile._construct(node)
+    assert shape(data)[3][0][1][3] == [("int", "1"), ("float", "2.5"), ("str", "'x'"),
+                                       ("bool", "True"), ("NoneType", "None")]
+    assert data == {"a": [1, 2.5, "x", True, None], "b": {"c": -3}}
+    assert (data.line, data["a"].line, data["b"].line) == (1, 1, 2)
+    with pytest.raises(yamlfile._Unusual):
+        yamlfile._construct(yaml.compose("a: !!set {x}\n", Loader=PY_LOADER))
+
+
 def test_the_corpus_is_not_empty():
     assert len(corpus()) >= 10
 
@@ -191,6 +243,9 @@ HOSTILE_VALUES = {
     "sexagesimal": ("1:30", "1:30"),
     "underscore": ("1_000", "1_000"),
     "hex": ("0x10", "0x10"),
+    "not-a-boolean": ("!!bool maybe", "'maybe' is not a boolean"),
+    "no-such-day": ("2001-02-30", "'2001-02-30' is not a valid date or time"),
+    "not-a-date": ("!!timestamp soon", "'soon' is not a valid date or time"),
 }
 
 
