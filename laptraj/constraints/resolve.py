@@ -7,7 +7,7 @@ import numpy as np
 from laptraj.constraints.kinds import KINDS, Context
 from laptraj.constraints.spec import Constraint, ConstraintSet
 from laptraj.constraints.system import Builder, System
-from laptraj.errors import ConstraintError
+from laptraj.errors import ConstraintError, excerpt
 from laptraj.trajectory import Trajectory
 
 
@@ -85,7 +85,7 @@ def _sample(c: Constraint, trajectory: Trajectory) -> int:
         i = c.index + n if c.index < 0 else c.index
         if not 0 <= i < n:
             raise ConstraintError(
-                f"{c.where}: index {c.index} is out of range for {n} samples "
+                f"{c.where}: index {excerpt(c.index)} is out of range for {n} samples "
                 f"(valid: 0..{n - 1} or -{n}..-1)"
             )
         return i

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from laptraj.errors import InputError
+from laptraj.errors import InputError, excerpt
 from laptraj.retime import limits
 from laptraj.retime.boundary import EndState, ramped_knots, recorded_states
 from laptraj.retime.limits import Motion
@@ -97,10 +97,11 @@ def _executed(points: np.ndarray, times, hold: int, recorded: np.ndarray):
     if times is None:
         raise InputError("retiming with a hold needs the time column of the executed motion")
     if hold < 0:
-        raise InputError(f"a hold until sample {hold} is out of range for {n} samples "
+        raise InputError(f"a hold until sample {excerpt(hold)} is out of range for {n} samples "
                          f"(valid: 0..{n - 2}, leaving a sample to time)")
     if hold > n - 2:
-        raise InputError(f"a hold until sample {hold} leaves nothing to time ({n} samples)")
+        raise InputError(f"a hold until sample {excerpt(hold)} leaves nothing to time "
+                         f"({n} samples)")
     states = recorded_states(times, recorded)
     return quintic_spline(times, recorded, *states), float(times[hold]), states[1]
 

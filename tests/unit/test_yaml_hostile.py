@@ -304,3 +304,13 @@ def test_the_command_line_caps_any_error_line():
 
     text = fail("f.csv: " + "x" * 10**6 + " the end").format_message()
     assert len(text) <= MESSAGE_LIMIT and text.startswith("f.csv: ") and text.endswith("the end")
+
+
+@pytest.mark.parametrize("entry", [
+    "  - index: -1e308\n    position: [1.0, 1.0]\n",
+    "  - index: -1\n    position: [1.0, 1.0]\nhold: {until: 1e300}\n",
+])
+def test_a_huge_index_is_quoted_short(entry, tmp_path):
+    message = edit_case({"c.yaml": f"constraints:\n{entry}"}, ["traj.csv", "-c", "c.yaml"],
+                        "c.yaml", "is out of range for 30 samples", "...", tmp_path=tmp_path)
+    assert len(message) < 160

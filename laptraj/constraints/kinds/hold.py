@@ -22,7 +22,7 @@ import numpy as np
 from laptraj._records import record
 from laptraj.constraints import values
 from laptraj.constraints.kinds.base import Context, Kind
-from laptraj.errors import ConstraintError, InputError
+from laptraj.errors import ConstraintError, InputError, excerpt
 from laptraj.io.yamlfile import line_of
 
 #: Samples after the last executed one whose positions the junction pins.
@@ -55,7 +55,7 @@ def last_executed(how: str, value: float, times, n: int, where: str) -> int:
     if how == "index":
         k = int(value) + n if value < 0 else int(value)
         if not 0 <= k < n:
-            raise ConstraintError(f"{where}: until {int(value)} is out of range for {n} "
+            raise ConstraintError(f"{where}: until {excerpt(int(value))} is out of range for {n} "
                                   f"samples (valid: 0..{n - 1} or -{n}..-1)")
         return k
     if times is None:
