@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 
-from laptraj.errors import ConstraintError
 from laptraj.stages.base import EditState, Param, Stage
 
 #: The solvers of :func:`laptraj.solvers.arap.arap` (its ``METHODS``), named here so
@@ -20,28 +19,14 @@ from laptraj.stages.base import EditState, Param, Stage
 #: align,laplace`` never loads the ARAP solvers.
 METHODS = ("relaxed", "relaxed-fast", "svd")
 
-#: Kinds that ARAP on a loop does not keep yet (``closed: true`` with them is refused).
-_NOT_ON_A_LOOP = ("ball", "region", "direction", "bounds", "obstacle")
-
-#: Constraint kinds beyond equality rows that method ``relaxed`` keeps (open paths).
-INEQUALITY_KINDS = frozenset(_NOT_ON_A_LOOP)
-
-
-def _check_loop(system) -> None:
-    """A closed path: only exact targets (and holds) are kept by ARAP on a loop."""
-    if system is None or not system.closed:
-        return
-    for kind in _NOT_ON_A_LOOP:
-        if kind in system.kinds:
-            raise ConstraintError(f"stage 'arap' does not support {kind} constraints on a "
-                                  "closed path (closed: true); use --stages align,laplace "
-                                  "with them, or leave out closed: true")
+#: Constraint kinds beyond equality rows that method ``relaxed`` keeps (open paths and
+#: loops).
+INEQUALITY_KINDS = frozenset({"ball", "region", "direction", "bounds", "obstacle"})
 
 
 def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     from laptraj.solvers.arap import arap, arap_constrained
 
-    _check_loop(state.system)
     start = np.array(state.points, dtype=float)
     start[state.indices] = state.targets
     kinds = state.system.kinds & INEQUALITY_KINDS if state.system is not None else frozenset()

@@ -50,10 +50,11 @@ def assert_meets(system, X):
         assert brute_clearance(X, ob) >= system.clearance - 1e-9 * max(system.clearance, 1.0)
 
 
-def active_gradients(system, X, free, tol):
+def active_gradients(system, X, free, tol, closed=False):
     """Columns: gradients (on the free samples) of the active constraints written g(X) >= 0.
 
-    Equality-like rows (directions across) come as +/- pairs.
+    Equality-like rows (directions across) come as +/- pairs. ``closed``: a loop (the
+    segment from the last sample to the first is one more, a direction may be at the last).
     """
     n, d = X.shape
     cols = []
@@ -80,32 +81,32 @@ def active_gradients(system, X, free, tol):
                 if X[i, c] >= hi[c] - tol:
                     cols.append(column([(i, -e)]))
     for dr in system.directions:
-        i = dr.index
+        i, j = dr.index, (dr.index + 1) % n
         for e in np.linalg.svd(np.eye(d) - np.outer(dr.unit, dr.unit))[0][:, : d - 1].T:
-            cols += [column([(i + 1, e), (i, -e)]), column([(i + 1, -e), (i, e)])]
+            cols += [column([(j, e), (i, -e)]), column([(j, -e), (i, e)])]
     for ob in system.obstacles:
-        dist, nearest, t = segment_distances(X, ob)
+        dist, nearest, t = segment_distances(X, ob, closed)
         for k in np.flatnonzero(dist <= system.clearance + tol):
             q = nearest[k]  # the segment's point nearest to the obstacle
             normal = q - (ob.center if ob.shape == "sphere" else np.clip(q, ob.lo, ob.hi))
             normal /= np.linalg.norm(normal)
-            cols.append(column([(k, (1 - t[k]) * normal), (k + 1, t[k] * normal)]))
+            cols.append(column([(k, (1 - t[k]) * normal), ((k + 1) % n, t[k] * normal)]))
     return np.array(cols).T if cols else np.zeros((n * d, 0))
 
 
-def kkt_residual(system, X, P, free):
+def kkt_residual(system, X, P, free, closed=False):
     """Relative residual of grad f = sum lambda_k grad g_k, lambda >= 0 (NNLS)."""
-    g = cost_gradient(X, P, free, MU).ravel()
-    G = active_gradients(system, X, free, 1e-7 * np.ptp(P))
+    g = cost_gradient(X, P, free, MU, closed).ravel()
+    G = active_gradients(system, X, free, 1e-7 * np.ptp(P), closed)
     if G.shape[1] == 0:
         return float(np.linalg.norm(g)), float(np.linalg.norm(g))
     _, residual = nnls(G, g, maxiter=50 * G.shape[1])
     return residual / np.linalg.norm(g), float(np.linalg.norm(g))
 
 
-def probe_lowers(system, X, P, free, rng, trials=120):
+def probe_lowers(system, X, P, free, rng, trials=120, closed=False):
     """How many random small feasible steps lower the cost (relative 1e-9)."""
-    f0 = arap_cost(X, P, MU)
+    f0 = arap_cost(X, P, MU, closed)
     lowered = 0
     for _ in range(trials):
         v = rng.standard_normal(X.shape) * free[:, None]
@@ -113,7 +114,7 @@ def probe_lowers(system, X, P, free, rng, trials=120):
         for eps in (1e-3, 1e-4):
             Y = X + eps * np.ptp(P) * v
             if all(w.amount <= 0 for w in worst(system, Y).values()) and \
-                    arap_cost(Y, P, MU) < f0 * (1 - 1e-9):
+                    arap_cost(Y, P, MU, closed) < f0 * (1 - 1e-9):
                 lowered += 1
     return lowered
 
@@ -273,15 +274,14 @@ def test_golden_default_pipeline_case_is_lasa_data_and_meets_every_constraint():
                                                                      laplace.reference, MU)
 
 
-def test_inequality_kinds_on_a_closed_path_are_refused_naming_them():
+@pytest.mark.parametrize("method", ["svd", "relaxed-fast"])
+def test_other_arap_methods_refuse_inequality_kinds_on_a_closed_path(method):
+    """On a loop, as on an open path, only method relaxed keeps the inequality kinds."""
     t = np.linspace(0, 2 * np.pi, 30, endpoint=False)
     P = np.column_stack([np.cos(t), np.sin(2 * t)])
     text = ("constraints:\n- {index: 0, position: [1.2, 0]}\n"
             "bounds: {min: [-2, -2], max: [2, 2]}\nclosed: true\n")
-    with pytest.raises(ConstraintError, match=r"stage 'arap' does not support bounds "
-                                              r"constraints on a closed path"):
-        edit(P, text)
-    system = system_of(text, P)
-    with pytest.raises(ConstraintError, match=r"arap: bounds constraints on a closed path "
-                                              r"\(closed: true\) are not supported yet"):
-        arap_constrained(P, P, system.indices, system)
+    with pytest.raises(ConstraintError, match=rf"c.yaml:3: bounds: stage 'arap' with method "
+                                              rf"'{method}' does not support bounds "
+                                              "constraints"):
+        edit(P, text, method=method)

@@ -303,20 +303,21 @@ def test_default_pipeline_on_a_loop_keeps_the_closing_segment_shape():
             < arap_cost(results[False], reference, MU, closed=True))
 
 
-def test_arap_refuses_inequality_kinds_on_a_loop():
-    """ARAP on a loop keeps exact targets only: with a tolerance ball the stage refuses
-    (whatever the pipeline's own check of the kinds allows)."""
-    from laptraj.stages.arap import STAGE
-    from laptraj.stages.base import EditState
-
+def test_arap_stage_keeps_a_tolerance_ball_on_a_loop():
+    """The arap stage on a loop keeps a tolerance ball (method relaxed, the default)."""
     trajectory = loop_trajectory()
     text = ("constraints:\n  - {index: 0, offset: [0.3, 0.2], tolerance: 0.01}\n"
-            "closed: true\n")
+            "  - {index: 15, offset: [0, 0]}\nclosed: true\n")
     system = resolve(read_constraints(io.StringIO(text), "c.yaml"), trajectory)
-    state = EditState.start(trajectory.points, system.indices, system.targets, system=system)
-    with pytest.raises(ConstraintError, match="stage 'arap' does not support ball constraints "
-                                              r"on a closed path \(closed: true\)"):
-        STAGE.run(state, STAGE.defaults())
+    laplace = run_pipeline(build_pipeline(stages=["laplace"]), trajectory, system)
+    state = run_pipeline(build_pipeline(stages=["laplace", "arap"]), trajectory, system)
+    ball = system.balls[0]
+    assert np.linalg.norm(state.points[0] - ball.center) <= ball.radius * (1 + 1e-9)
+    np.testing.assert_array_equal(state.points[15], trajectory.points[15])
+    reference = trajectory.points
+    # the loop moved rigidly onto the ball: eq 21 at its rounding floor
+    assert arap_cost(state.points, reference, MU, closed=True) < 1e-20 < arap_cost(
+        laplace.points, reference, MU, closed=True)
 
 
 def test_closed_benchmark_section_tiny():

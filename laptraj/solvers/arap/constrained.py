@@ -62,6 +62,16 @@ from the residuals, :func:`.planar._planar_system`), again only when the
 points or the cone curvature changed, and factorized in lower band storage
 (:func:`_factored_step`; :class:`_StepFactor` solves with that factor).
 
+A loop (``closed: true``) is solved the same way on its own normal
+equations (:mod:`.cyclic`: a term of eq 21 at every sample, the unknowns in
+the interleaved order 0, n-1, 1, n-2, ... that makes the cyclic band an
+ordinary one): the QP's rows stay in the samples' order, the closing
+segment ``p_{n-1} - p_0`` linearised like any other, and
+:class:`_CyclicStepFactor` permutes every product and solve with the
+interleaved factor; the interior-point fallback gets the wrapped Jacobian
+on the loop's samples (:func:`_unwrapping`), and the coarse level of a long
+loop is a loop, its displacement interpolated by a periodic spline.
+
 When the constraints are inactive at the unconstrained optimum, that
 optimum is the answer: :func:`arap_constrained` runs the unconstrained
 exact solver and keeps its result if it meets every constraint; first
@@ -85,7 +95,8 @@ from laptraj.solvers.active_set import Factor as _Factor
 from laptraj.solvers.active_set import halfspace_rows as _halfspace_rows
 from laptraj.solvers.active_set import solve as _active_set
 from laptraj.solvers.active_set import step_rows as _step_rows
-from laptraj.solvers.arap.geometry import _columns
+from laptraj.solvers.arap.cyclic import normal_equations
+from laptraj.solvers.arap.geometry import _columns, _wrapped
 from laptraj.solvers.arap.linearization import _linearize
 from laptraj.solvers.arap.lm import (
     _CONE_DECAY,
@@ -102,7 +113,7 @@ from laptraj.solvers.arap.lm import (
     _start,
     _stopped,
 )
-from laptraj.solvers.arap.normal import _MAX_DAMPING, _NormalEquations
+from laptraj.solvers.arap.normal import _MAX_DAMPING
 from laptraj.solvers.arap.objective import _reference_terms, _Report
 from laptraj.solvers.arap.planar import _planar_system
 from laptraj.solvers.lapack import blas as _blas
@@ -200,6 +211,18 @@ def _jacobian(lin, cone=None, curvature=None):
 
 
 
+def _unwrapping(n: int, d: int):
+    """The sparse map ((n + 2) d, n d) from a loop's samples to the wrapped polyline's
+    (:func:`.geometry._wrapped`: ``p_{n-1}, p_0, ..., p_{n-1}, p_0``), sample-major:
+    ``J @ _unwrapping(n, d)`` is a wrapped Jacobian on the loop's own samples."""
+    import scipy.sparse as sp
+
+    wrapped = np.concatenate(([n - 1], np.arange(n), [0]))
+    cols = (wrapped[:, None] * d + np.arange(d)).ravel()
+    return sp.csr_matrix((np.ones(len(cols)), (np.arange(len(cols)), cols)),
+                         shape=(len(cols), n * d))
+
+
 class _StepFactor(_Factor):
     """:class:`~laptraj.solvers.active_set.Factor` of a factorization in lower band
     storage (:func:`_factored_step`); the band itself (for products) stays upper."""
@@ -209,6 +232,51 @@ class _StepFactor(_Factor):
         if info != 0:
             raise np.linalg.LinAlgError("dpbtrs failed")
         return z
+
+
+class _CyclicStepFactor(_Factor):
+    """:class:`~laptraj.solvers.active_set.Factor` of a loop's damped system (``closed``).
+
+    The band, its lower factor and the damping are in the interleaved order of
+    :class:`.cyclic._CyclicNormalEquations`; the active set sees the samples'
+    own order (its rows, the step ``u``, the gradient): every product and solve
+    permutes its vectors into the interleaved order and back (``perm``: the
+    sample-order place of each interleaved unknown; ``inv``: its inverse).
+    """
+
+    def __init__(self, factor, step, band, width, shift, grad, perm, inv):
+        super().__init__(factor, step[inv], band, width, shift[inv], grad[inv])
+        self.perm, self.inv = perm, inv
+        self.shift_order = shift  # interleaved, as the band
+
+    def times(self, u: np.ndarray) -> np.ndarray:
+        blas = _blas()
+
+        v = u[self.perm]
+        return (blas.dsbmv(self.width, 1.0, self.band, v) + self.shift_order * v)[self.inv]
+
+    def times_abs(self, u: np.ndarray) -> np.ndarray:
+        blas = _blas()
+
+        if self.abs_band is None:
+            self.abs_band = np.abs(self.band)
+        v = u[self.perm]
+        return (blas.dsbmv(self.width, 1.0, self.abs_band, v)
+                + np.abs(self.shift_order) * v)[self.inv]
+
+    def solve_many(self, rhs: np.ndarray) -> np.ndarray:
+        z, info = _lapack().dpbtrs(self.factor, np.asfortranarray(rhs[self.perm]), lower=1)
+        if info != 0:
+            raise np.linalg.LinAlgError("dpbtrs failed")
+        return z[self.inv]
+
+
+def _interleaving(normal):
+    """``(perm, inv)`` of a loop's normal equations: the sample-major place of each
+    interleaved unknown, and the interleaved place of each sample-major one."""
+    k = normal.k
+    c = np.arange(k)
+    return ((normal.order[:, None] * k + c).ravel(), (normal.position[:, None] * k + c).ravel())
 
 
 class _WorkingSet:
@@ -555,13 +623,14 @@ def _descend(start, reference, system, free, sqrt_mu, max_iterations, tolerance,
     """
     n, d = start.shape
     fixed = np.flatnonzero(~free)
-    terms = _reference_terms(reference)
-    normal = _NormalEquations(n, d, free)
+    closed = system.closed
+    terms = _reference_terms(_wrapped(reference, closed))
+    normal = normal_equations(n, d, free, closed)
     margin = 1e-10 * max(system.clearance, 1e-300)
     extent = max(float(np.max(np.ptp(start, axis=0))), 1e-300)
     stepper = _Stepper(system, fixed, system.clearance + margin, n, d, extent)
     points = start.copy()  # (n, d)
-    begin = _start(_columns(points), terms, sqrt_mu, normal, damping0)
+    begin = _start(normal.columns(_columns(points)), terms, sqrt_mu, normal, damping0)
     cost, fixed_part, floor = begin[0], begin[1], begin[5]
     report = _ConstrainedReport(cost=cost)
     if cost - fixed_part <= floor:
@@ -615,7 +684,10 @@ def _coarse_system(system, coarse: np.ndarray, start: np.ndarray):
     place = {int(i): k for k, i in enumerate(coarse)}
     clearance = system.clearance
     if system.obstacles:
-        chord = float(np.max(np.linalg.norm(np.diff(start[coarse], axis=0), axis=1)))
+        kept = start[coarse]
+        if system.closed:  # the closing segment too
+            kept = np.concatenate([kept, kept[:1]])
+        chord = float(np.max(np.linalg.norm(np.diff(kept, axis=0), axis=1)))
         size = min(_obstacle_size(ob) for ob in system.obstacles)
         clearance += chord * chord / (8.0 * max(size, chord))
 
@@ -653,14 +725,23 @@ def _descend_levels(start, reference, system, free, sqrt_mu, max_iterations, tol
     coarse_result, coarse_report = _descend_levels(
         start[coarse], reference[coarse], _coarse_system(system, coarse, start),
         free[coarse], sqrt_mu, max_iterations, max(tolerance, COARSE_TOLERANCE))
-    guess = start + CubicSpline(coarse, coarse_result - start[coarse])(np.arange(n))
+    change = coarse_result - start[coarse]
+    if system.closed:  # a loop's displacement by a periodic spline, as .lm's
+        guess = start + CubicSpline(np.append(coarse, n), np.vstack((change, change[:1])),
+                                    bc_type="periodic")(np.arange(n))
+    else:
+        guess = start + CubicSpline(coarse, change)(np.arange(n))
     guess[~free] = start[~free]
-    terms = _reference_terms(reference)
-    start_cost = _cost_parts(_columns(start), terms, sqrt_mu)[0]
+    terms = _reference_terms(_wrapped(reference, system.closed))
+
+    def columns(points):
+        return _columns(_wrapped(points, system.closed))
+
+    start_cost = _cost_parts(columns(start), terms, sqrt_mu)[0]
     extent = max(float(np.max(np.ptp(start, axis=0))), 1e-300)
     margin = 1e-10 * max(system.clearance, 1e-300)
     stepper = _Stepper(system, np.flatnonzero(~free), system.clearance + margin, n, d, extent)
-    if stepper.meets(guess) and _cost_parts(_columns(guess), terms, sqrt_mu)[0] < start_cost:
+    if stepper.meets(guess) and _cost_parts(columns(guess), terms, sqrt_mu)[0] < start_cost:
         # near the coarse minimum: its damping, as .lm's warm starts continue with
         # the damping the last descent ended with (not below where the active set
         # stays reliable)
@@ -696,7 +777,10 @@ class _ConstrainedDescent:
         self.cone_on = d > 2
         # 2-D open paths: the system straight from the residuals (as :mod:`.lm`)
         self.planar = d == 2 and normal.k == 2 and normal.open_path
-        self.curvature = np.full(n - 2, _CONE_INITIAL)
+        self.curvature = np.full(len(terms.phi), _CONE_INITIAL)
+        # a loop (closed): its band in the interleaved order, the step mapped back
+        self.closed = not normal.open_path
+        self.interleaving = _interleaving(normal) if self.closed else None
         self.fresh = True
         self.stale = True  # the damped system's band no longer that of the points and curvature
         self.slow = 0
@@ -758,12 +842,21 @@ class _ConstrainedDescent:
         points = self.points
         if step is None:
             return None, predicted, "model"
-        trial = points + step.reshape(n, d)
+        if self.closed:
+            perm, inv = self.interleaving
+            trial = points + step[inv].reshape(n, d)
+        else:
+            trial = points + step.reshape(n, d)
         if self.stepper.meets(trial):
             report.held = False
             return trial, predicted, "model"
-        model = _StepFactor(factor, step, self.band, self.normal.u,
-                            self.damping.value * self.damping.weights, self.grad)
+        if self.closed:
+            model = _CyclicStepFactor(factor, step, self.band, self.normal.u,
+                                      self.damping.value * self.damping.weights, self.grad,
+                                      perm, inv)
+        else:
+            model = _StepFactor(factor, step, self.band, self.normal.u,
+                                self.damping.value * self.damping.weights, self.grad)
         # Below ILL_CONDITIONED a warm start that gives up is not retried cold: the
         # cold start gives up there too, at many times the cost, and either way
         # the step is rejected and the damping grows.
@@ -798,6 +891,8 @@ class _ConstrainedDescent:
         blas = _blas()
 
         u = move.ravel()
+        if self.closed:
+            u = u[self.interleaving[0]]
         Au = blas.dsbmv(self.normal.u, 1.0, self.band, u)
         return float(-2.0 * (self.grad @ u) - u @ Au)
 
@@ -807,9 +902,13 @@ class _ConstrainedDescent:
         cone = self.cone
         J, r = _jacobian(self.linearization(), cone,
                          self.curvature if cone is not None else None)
+        weights = damping.weights
+        if self.closed:  # the wrapped samples' columns onto the loop's, sample order
+            J = J @ _unwrapping(*points.shape)
+            weights = weights[self.interleaving[1]]
         extent = self.extent
         scale = extent * 1e-6 if step is None else float(np.abs(step).max())
-        ls = self.stepper.qp.LeastSquares(J, r, damping.value * damping.weights,
+        ls = self.stepper.qp.LeastSquares(J, r, damping.value * weights,
                                           scale=max(scale, 1e-12 * extent))
         trial, solves = self.stepper.step(points, ls, self.last_step)
         report.qp_solves += solves
@@ -818,19 +917,21 @@ class _ConstrainedDescent:
         if trial is not None:
             move = trial - points
             predicted = self.cost - ls.value(move) + float(
-                (damping.value * damping.weights) @ (move.ravel() ** 2))
+                (damping.value * weights) @ (move.ravel() ** 2))
         report.held = False
         return trial, predicted, "clarabel"
 
     def try_step(self, trial, predicted, kind, tolerance, report):
         """Take ``trial`` if it lowers the true cost; why the descent stops, or None."""
         move = trial - self.points
-        parts = _cost_parts(_columns(trial), self.terms, self.sqrt_mu)
+        columns = self.normal.columns
+        parts = _cost_parts(columns(_columns(trial)), self.terms, self.sqrt_mu)
         shown: Any = None
         if self.cone is not None:
             x, y = self.lin.x, self.lin.y
             angle_rows = np.stack((-x[:1], x[:1] - y[:1], y[:1]), axis=1)
-            shown = _cone_curvature(self.cone, self.terms, angle_rows, _columns(move))
+            shown = _cone_curvature(self.cone, self.terms, angle_rows,
+                                    columns(_columns(move)))
         if parts[0] < self.cost:
             return self._accept(trial, move, parts, predicted, kind, shown, tolerance,
                                 report)

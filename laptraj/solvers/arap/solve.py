@@ -307,7 +307,10 @@ def arap_constrained(points, reference, fixed, system, *, mu: float = 0.1,
     constraints were active at the result and how many QPs were solved.
     ``gradient_norm`` is the gradient's norm when the constraints are
     inactive and None otherwise (it need not vanish at a constrained
-    optimum).
+    optimum). A closed ``system`` (``closed: true``, n >= 3) is solved as a
+    loop: the terms of eq 21 at every sample, the cyclic band of
+    :mod:`laptraj.solvers.arap.cyclic`, the closing segment ``p_0 - p_{n-1}``
+    kept clear of the obstacles like any other.
 
     Warns
     -----
@@ -317,24 +320,22 @@ def arap_constrained(points, reference, fixed, system, *, mu: float = 0.1,
     """
     from laptraj.solvers.arap.constrained import arap_constrained as solve_constrained
 
-    if system.closed:
-        kinds = ", ".join(sorted(system.kinds - {"position", "closed"}))
-        raise ConstraintError(f"arap: {kinds} constraints on a closed path (closed: true) are "
-                              "not supported yet; leave arap out of the stages "
-                              "(--stages align,laplace)")
     points, reference = _check_pair(points, reference)
     check_scale(reference, "edited by arap", "arap")
     check_scale(points, "edited by arap", "arap")
     mu = _check_mu(mu)
     max_iterations, tolerance = _check_options("relaxed", max_iterations, tolerance)
     n = len(points)
+    closed = bool(system.closed)
+    if closed:
+        _check_closed("relaxed", n)
     fixed = check_fixed(fixed, n)
     free = np.ones(n, dtype=bool)
     free[fixed] = False
 
     def unconstrained(start):
         return _solve(start, reference, fixed, free, "relaxed", mu, max_iterations, tolerance,
-                      False)
+                      closed)
 
     with one_blas_thread():
         if n < 3:
@@ -355,8 +356,8 @@ def arap_constrained(points, reference, fixed, system, *, mu: float = 0.1,
     if not np.all(np.isfinite(result)):
         raise SolverError("arap (relaxed) produced non-finite values")
     gradient = None if active else float(
-        np.linalg.norm(cost_gradient(result, reference, free, mu)))
-    out = ArapReport("relaxed", int(report.iterations), arap_cost(points, reference, mu),
-                     arap_cost(result, reference, mu), bool(report.converged), report.stop,
-                     gradient)
+        np.linalg.norm(cost_gradient(result, reference, free, mu, closed)))
+    out = ArapReport("relaxed", int(report.iterations), arap_cost(points, reference, mu, closed),
+                     arap_cost(result, reference, mu, closed), bool(report.converged),
+                     report.stop, gradient)
     return result, out, {"constraints_active": active, "qp_solves": qp_solves}
