@@ -246,3 +246,29 @@ def test_coarse_to_fine_on_a_loop(monkeypatch):
     assert kkt_residual(system, X, P, free, closed=True)[0] <= 1e-4
     assert probe_lowers(system, X, P, free, np.random.default_rng(7), trials=30,
                         closed=True) == 0
+
+
+def test_golden_closed_default_pipeline_case_meets_every_constraint():
+    """tests/golden/edit_closed_obstacles_default: `laptraj edit` of a closed wavy loop
+    with a disc across its closing segment, a box, a tolerance ball and a region, the
+    default stages (align, laplace, arap)."""
+    from pathlib import Path
+
+    from laptraj import read_constraints, resolve
+
+    case = Path(__file__).resolve().parent.parent / "golden" / "edit_closed_obstacles_default"
+    assert (case / "command").read_text().split() == ["edit", "loop.csv", "-c", "moves.yaml"]
+    P = np.loadtxt(case / "loop.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(P, wavy_loop(150), atol=1e-6)
+    out = np.loadtxt(case / "expected.csv", delimiter=",", skiprows=1)
+    trajectory = Trajectory(("x", "y"), P, None)
+    with open(case / "moves.yaml") as f:
+        system = resolve(read_constraints(f, "moves.yaml"), trajectory)
+    assert system.closed
+    for ob in system.obstacles:  # the recorded loop runs through both
+        assert segment_distances(P, ob, True)[0].min() < 0
+    assert segment_distances(P, system.obstacles[0], True)[0][-1] < 0  # the closing one
+    assert_meets_loop(system, out)
+    laplace = run_pipeline(build_pipeline(stages=["align", "laplace"]), trajectory, system)
+    assert arap_cost(out, laplace.reference, MU, closed=True) < 0.1 * arap_cost(
+        laplace.points, laplace.reference, MU, closed=True)
