@@ -780,7 +780,7 @@ class _ConstrainedDescent:
         self.curvature = np.full(len(terms.phi), _CONE_INITIAL)
         # a loop (closed): its band in the interleaved order, the step mapped back
         self.closed = not normal.open_path
-        self.interleaving = _interleaving(normal) if self.closed else None
+        self.interleaving: Any = _interleaving(normal) if self.closed else None
         self.fresh = True
         self.stale = True  # the damped system's band no longer that of the points and curvature
         self.slow = 0
@@ -850,6 +850,7 @@ class _ConstrainedDescent:
         if self.stepper.meets(trial):
             report.held = False
             return trial, predicted, "model"
+        model: _Factor
         if self.closed:
             model = _CyclicStepFactor(factor, step, self.band, self.normal.u,
                                       self.damping.value * self.damping.weights, self.grad,
