@@ -686,7 +686,8 @@ class LaplacianQP:
         working = codes[work[work < first + m]]
         return {"iterations": 0, "status": "Solved", "solver": SOLVER,
                 "halfspace_duals": duals, "working": working, "rows": len(rows.rhs),
-                "unknowns": self.unknowns}
+                "unknowns": self.unknowns, "working_rows": work, "working_y": np.asarray(y),
+                "first": first}
 
 
 def supported(problem) -> bool:

@@ -65,6 +65,11 @@ MEMORY = 2
 #: The accelerated point's largest distance from the plain one, in units of
 #: the plain iteration's last step.
 REACH = 1.0
+#: Whether the next linearisation point is the contacts' Newton point when it is near.
+NEWTON = True
+#: Segments either side of a working contact's own that its row may slide to between
+#: iterations (:meth:`_Loop.slid`).
+SLIDE = 12
 
 
 def segment_distances(points: np.ndarray, obstacle, closed: bool = False,
@@ -289,6 +294,8 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
         take = end_inside | chosen[owners]
         end_normal[take] = normal[owners[take]]
     order = np.argsort(np.concatenate([ob, e_ob]), kind="stable")
+    if keep is not None:
+        keep["obstacles"] = np.concatenate([ob, e_ob])[order]
     return Halfspaces(np.concatenate([seg, e_at])[order],
                       np.concatenate([normal, end_normal])[order],
                       np.concatenate([offset, field.support(end_normal, e_ob) + clearance])[order],
@@ -521,6 +528,9 @@ class _Loop:
         self.qp_iterations = 0
         self.solvers: dict[str, int] = {}
         self.warm = None
+        self.info: dict = {}
+        #: The last step's half-spaces, their obstacles, its QP's figures and solution.
+        self.last = None
 
     def solve(self, halfspaces=None):
         """The QP with these half-spaces, warm-started from the last working set.
@@ -536,9 +546,57 @@ class _Loop:
                 raise
             raise _Infeasible from None
         self.warm = info["working"]
+        self.info = info
         self.qp_iterations += info["iterations"]
         self.solvers[info["solver"]] = self.solvers.get(info["solver"], 0) + 1
         return points
+
+    def slid(self, at: _Iterate):
+        """The last working set's codes with each obstacle contact moved to where it is at
+        ``points``: the segment within ``SLIDE`` of its own nearest to its obstacle, and
+        on it its nearest point's code (a sample's, at an end; else the segment's).
+
+        Contacts slide along an obstacle from one iteration to the next (a sample or two,
+        more after a Newton point): the working set the QP starts from then holds the
+        rows that will be tight, not their neighbours', which the active set would
+        otherwise add one by one (and drop the old ones).
+        """
+        if self.last is None or self.last[1] is None or self.warm is None:
+            return self.warm
+        points = at.points
+        n = len(points)
+        halfspaces, obstacle_of, info, _ = self.last
+        work = info.get("working_rows")
+        first = info.get("first")
+        if work is None or first is None:
+            return self.warm
+        work = np.asarray(work, np.intp)
+        j = work[(work >= first) & (work < first + len(halfspaces.index))] - first
+        if not len(j):
+            return self.warm
+        m = n if self.closed else n - 1
+        ob = np.asarray(obstacle_of, np.intp)[j]
+        own = np.asarray(halfspaces.index, np.intp)[j]
+        shifts = np.arange(-SLIDE, SLIDE + 1)
+        seg = own[:, None] + shifts[None, :]         # (w, 2 SLIDE + 1) candidate segments
+        if self.closed:
+            seg %= m
+        else:
+            seg = np.clip(seg, 0, m - 1)
+        # (measured at the linearisation point, or beyond the reach there: not a contact)
+        dist, _, t = at.found(np.repeat(ob, len(shifts)).astype(np.int64) * m + seg.ravel())
+        dist = dist.reshape(seg.shape)
+        best = np.argmin(dist, axis=1)
+        rows = np.arange(len(j))
+        s_best = seg[rows, best]
+        t_best = t.reshape(seg.shape)[rows, best]
+        codes = np.where(t_best <= 0, 2 * s_best,
+                         np.where(t_best >= 1, 2 * ((s_best + 1) % n), 2 * s_best + 1))
+        lost = ~np.isfinite(dist[rows, best])   # none measured: the row's own code
+        if lost.any():
+            codes[lost] = _codes_of(halfspaces, j[lost])
+        kept = [int(c) for c in np.asarray(self.warm).tolist() if c < 0]
+        return np.array(sorted(set(kept) | set(codes.tolist())), np.int64)
 
     def margins(self, moves):
         """How near a segment must come to an obstacle to be linearised, after the last
@@ -601,11 +659,25 @@ class _Loop:
                                       at.found(self.active), self.closed, self.safe, keep)
         if "normals" in keep:
             at.sides = (self.active, keep["normals"])
+        if SLIDE:
+            self.warm = self.slid(at)
         new = self.solve(halfspaces)
+        self.last = (halfspaces, keep.get("obstacles"), self.info, new)
         found = self.iterate(new, (np.full(self.field.k, self.clearance), None))
         if self.accept is not None:
             found = self.extrapolate(at.points, found)
         return found
+
+
+def _codes_of(halfspaces, rows) -> np.ndarray:
+    """The warm-start codes of the half-space ``rows`` (see
+    :func:`laptraj.solvers.active_laplace._codes`)."""
+    from laptraj.solvers.active_laplace import _codes
+
+    return _codes(Halfspaces(halfspaces.index[rows], halfspaces.normals[rows],
+                             halfspaces.offsets[rows],
+                             None if halfspaces.other is None else halfspaces.other[rows],
+                             None if halfspaces.t is None else halfspaces.t[rows]))
 
 
 class _Accelerator:
@@ -664,6 +736,9 @@ def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate
         return found
     target = accelerator.next(at.points, found.points)
     plain = float(moves.max())
+    newton = _newton_point(loop, found)
+    if newton is not None and float(np.abs(newton - found.points).max()) <= REACH * plain:
+        target = newton
     reach = loop.margins(moves)
     jump = float(np.abs(target - found.points).max())
     theta = min(1.0, REACH * plain / jump) if jump > 0 else 1.0
@@ -675,6 +750,22 @@ def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate
         theta *= 0.5
     accelerator.restart()
     return found
+
+
+def _newton_point(loop: _Loop, found: _Iterate):
+    """The Newton (SQP) point on the last QP's contacts (:mod:`laptraj.solvers.obstacle_newton`)
+    from ``found``, or None."""
+    if not NEWTON or loop.last is None or loop.last[1] is None:
+        return None
+    qp = loop.problem.__dict__.get("_active")
+    halfspaces, obstacle_of, info, _ = loop.last
+    if qp is None or info.get("solver") != "active set":
+        return None
+
+    from laptraj.solvers.obstacle_newton import predict
+
+    return predict(qp, loop.field, loop.clearance, found.points, halfspaces, obstacle_of, info,
+                   None if loop.closed else found.found)
 
 
 def _same_sides(loop: _Loop, a: _Iterate, b: _Iterate) -> bool:
