@@ -87,8 +87,8 @@ def _segment_hessian(t: float, e: np.ndarray, n: np.ndarray, hess: np.ndarray):
 
 class _Contacts:
     """The held rows of the Newton step, on the step ``u = P - base`` (full coordinates):
-    each one's samples, gradient (one block of d per sample) and right-hand side, and the
-    Lagrangian's curvature blocks ``-y grad^2 phi`` by pair of samples."""
+    each one's samples, gradient (one block of d per sample), right-hand side and the
+    Lagrangian's curvature ``-y grad^2 phi`` on its samples (None: a linear row)."""
 
     def __init__(self, d: int):
         self.d = d
@@ -96,21 +96,18 @@ class _Contacts:
         self.grads: list[np.ndarray] = []
         self.rhs: list[float] = []
         self.inequality: list[bool] = []
-        self.curv: dict[tuple[int, int], np.ndarray] = {}
+        self.curv: list[np.ndarray | None] = []
 
     def row(self, samples, grad, rhs: float, inequality: bool = True) -> None:
         self.inequality.append(inequality)
         self.samples.append(list(samples))
         self.grads.append(np.asarray(grad, float))
         self.rhs.append(float(rhs))
+        self.curv.append(None)
 
-    def bend(self, samples, block: np.ndarray) -> None:
-        d = self.d
-        for a, i in enumerate(samples):
-            for b, j in enumerate(samples):
-                part = block[a * d:(a + 1) * d, b * d:(b + 1) * d]
-                key = (i, j)
-                self.curv[key] = self.curv.get(key, 0.0) + part
+    def bend(self, block: np.ndarray) -> None:
+        """The last row's curvature block (on its samples, in their order)."""
+        self.curv[-1] = block
 
 
 def predict(qp, field, clearance: float, x: np.ndarray, halfspaces, obstacle_of, info,
@@ -159,7 +156,7 @@ def predict(qp, field, clearance: float, x: np.ndarray, halfspaces, obstacle_of,
             normal = v / rho
             # r - |p_i - c| >= 0, linearised at x, held; its curvature -y grad^2 = y (I - nn^T)/rho
             contacts.row([i], -normal, (rho - ball.radius) - float(normal @ ux[i]))
-            contacts.bend([i], max(yw, 0.0) * (np.eye(d) - np.outer(normal, normal)) / rho)
+            contacts.bend(max(yw, 0.0) * (np.eye(d) - np.outer(normal, normal)) / rho)
             continue
         j = w - first
         i = int(halfspaces.index[j])
@@ -201,7 +198,7 @@ def predict(qp, field, clearance: float, x: np.ndarray, halfspaces, obstacle_of,
                 return None
             dist, normal, hess = found
             contacts.row([i], normal, (clearance - dist) + float(normal @ ux[i]))
-            contacts.bend([i], -max(yw, 0.0) * hess)
+            contacts.bend(-max(yw, 0.0) * hess)
             continue
         _, _, i, o, t, q = key
         found = _curvature(field, q, k, clearance)
@@ -214,15 +211,18 @@ def predict(qp, field, clearance: float, x: np.ndarray, halfspaces, obstacle_of,
         grad = np.concatenate([(1 - t) * normal, t * normal])
         moved = float(grad @ np.concatenate([ux[i], ux[o]]))
         contacts.row([i, o], grad, (clearance - dist) + moved)
-        contacts.bend([i, o], -max(yw, 0.0) * block)
+        contacts.bend(-max(yw, 0.0) * block)
     return _solve(qp, factor, contacts, ux, n, d)
 
 
 def _solve(qp, factor, contacts: _Contacts, ux: np.ndarray, n: int, d: int):
-    """The Newton step's point from its held rows and curvature (see the module)."""
+    """The Newton step's point from its held rows and curvature (see the module).
+
+    None when a contact's multiplier comes out negative: it would leave, and the working
+    set is still changing (so is the step's model).
+    """
     held = qp.held_samples
-    touched = sorted({s for row in contacts.samples for s in row}
-                     | {s for key in contacts.curv for s in key})
+    touched = sorted({s for row in contacts.samples for s in row})
     S = np.array([s for s in touched if not held[s]], np.intp)
     if not len(S):
         return None
@@ -233,20 +233,26 @@ def _solve(qp, factor, contacts: _Contacts, ux: np.ndarray, n: int, d: int):
     K = np.zeros((N, N))                            # H^-1 on the touched coordinates
     for c in range(d):
         K[c::d, c::d] = 0.5 * G[:, S]
-    M = np.zeros((N, N))
-    for (i, j), block in contacts.curv.items():
-        if i in place and j in place:
-            a, b = place[i], place[j]
-            M[a * d:(a + 1) * d, b * d:(b + 1) * d] += block
     C = np.zeros((nw, N))
-    for r, (samples, grad) in enumerate(zip(contacts.samples, contacts.grads, strict=True)):
+    bends = []
+    for r, (samples, grad, block) in enumerate(zip(contacts.samples, contacts.grads,
+                                                   contacts.curv, strict=True)):
+        cols = [c for s in samples for c in range(place[s] * d, place[s] * d + d)
+                if s in place] if all(s in place for s in samples) else None
         for a, s in enumerate(samples):
             if s in place:
                 C[r, place[s] * d:(place[s] + 1) * d] += grad[a * d:(a + 1) * d]
+        if block is not None:
+            if cols is None:
+                return None   # (a contact's curvature on a held sample)
+            bends.append((r, np.array(cols, np.intp), block))
     if not np.any(C, axis=1).all():
         return None
     u0 = factor.step.reshape(n, d)
     u0s, uxs = u0[S].ravel(), ux[S].ravel()
+    M = np.zeros((N, N))
+    for _, cols, block in bends:
+        M[np.ix_(cols, cols)] += block
     KM = K @ M
     system = np.zeros((N + nw, N + nw))
     system[:N, :N] = np.eye(N) + KM
@@ -259,7 +265,7 @@ def _solve(qp, factor, contacts: _Contacts, ux: np.ndarray, n: int, d: int):
         return None
     us, yy = sol[:N], sol[N:]
     if (np.array(contacts.inequality) & (yy < 0)).any():
-        return None   # a contact would leave: the working set is still changing
+        return None
     force = C.T @ yy - M @ (us - uxs)
     u = u0 + 0.5 * (G.T @ force.reshape(ns, d))
     points = qp.base + u
