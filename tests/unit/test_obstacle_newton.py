@@ -51,8 +51,8 @@ def test_segment_hessian_is_the_second_derivative_of_the_segment_distance(case):
     assert 0.05 < t < 0.95 and dist > 0.1
     found = obstacle_newton._curvature(field, near, 0, clearance=0.1)
     assert found is not None
-    D, normal, hess = found
-    assert D == pytest.approx(dist, rel=1e-12)
+    reach, normal, hess = found
+    assert abs(reach - dist) <= 1e-12 * dist
     mine = obstacle_newton._segment_hessian(float(t), seg[d:] - seg[:d], normal, hess)
     theirs = _fd_hessian(lambda x: _segment_distance(ob, x, d), seg, 1e-4)
     np.testing.assert_allclose(mine, theirs, atol=1e-5 * np.abs(theirs).max())
