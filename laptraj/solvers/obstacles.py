@@ -462,6 +462,8 @@ class _Iterate:
         #: ``(codes, normals)``: the obstacles' normals at the pairs ``codes`` when it was
         #: linearised at (:meth:`_Loop.step`), for :func:`_same_sides`.
         self.sides = None
+        #: Whether the point is a Newton point (:func:`_linearisation_point`).
+        self.newton = False
         self._measure()
 
     def _measure(self) -> None:
@@ -664,7 +666,8 @@ class _Loop:
         new = self.solve(halfspaces)
         self.last = (halfspaces, keep.get("obstacles"), self.info, new)
         found = self.iterate(new, (np.full(self.field.k, self.clearance), None))
-        if self.accept is not None:
+        if self.accept is not None and not at.newton:
+            # (from a Newton point the step's length already has the obstacles' curvature)
             found = self.extrapolate(at.points, found)
         return found
 
@@ -739,6 +742,8 @@ def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate
     newton = _newton_point(loop, found)
     if newton is not None and float(np.abs(newton - found.points).max()) <= REACH * plain:
         target = newton
+    else:
+        newton = None
     reach = loop.margins(moves)
     jump = float(np.abs(target - found.points).max())
     theta = min(1.0, REACH * plain / jump) if jump > 0 else 1.0
@@ -746,6 +751,7 @@ def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate
         candidate = loop.iterate(found.points + theta * (target - found.points), reach)
         clear = candidate.clearance >= loop.tolerated if loop.safe else candidate.clearance > 0
         if clear and _same_sides(loop, at, candidate):
+            candidate.newton = newton is not None and theta == 1.0
             return candidate
         theta *= 0.5
     accelerator.restart()
