@@ -16,11 +16,17 @@ iteration converges only linearly (a sample sliding around an obstacle
 advances by a fixed fraction of its remaining way per iteration). The
 point where the obstacles are linearised next is therefore extrapolated
 from the last iterations (Anderson acceleration of the fixed-point map,
-see :class:`_Accelerator`): on the constraints benchmark's edits it takes
-11 iterations instead of 15 (2-D) and 20 (3-D). Every iterate is still the
-solution of a QP with valid half-spaces, and segment distances are
-measured exactly only for the segments whose bounding box comes near an
-obstacle (:func:`segment_distances` with ``within``).
+see :class:`_Accelerator`), or, once the last QP's contacts are known,
+it is their Newton (SQP) point, with the obstacles' curvature
+(:mod:`laptraj.solvers.obstacle_newton`), which converges quadratically
+where the contacts have settled: on the constraints benchmark's edits 7
+iterations (2-D) and 9 (3-D) instead of 11 with Anderson's point only
+and 15 and 20 with neither. Every iterate is still the solution of a QP
+with valid half-spaces, and segment distances are measured exactly only
+for the segments whose bounding box comes near an obstacle
+(:func:`segment_distances` with ``within``). Each QP starts from the last
+one's working set with every obstacle contact slid to its nearest segment
+at the new linearisation point (:meth:`_Loop.slid`).
 
 The iteration stops when the iterate keeps the clearance for every sample
 and segment, the objective changes by less than ``tol`` (relative) and no
@@ -728,7 +734,9 @@ def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate
                          moves: np.ndarray) -> _Iterate:
     """Where to linearise next: the accelerated point, pulled back while it is unsafe.
 
-    The accelerated point is kept within ``REACH`` plain steps of ``found``
+    The accelerated point is the contacts' Newton point (:func:`_newton_point`)
+    when there is one within ``REACH`` plain steps of ``found``, else
+    Anderson's. It is kept within ``REACH`` plain steps of ``found``
     (the plain iteration's point). One with a segment inside an obstacle, or
     whose nearest obstacle point is on the other side of an active segment
     than at the last linearisation point ``at``, could push the path out on
