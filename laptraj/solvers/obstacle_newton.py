@@ -174,6 +174,7 @@ def predict(qp, field, clearance: float, x: np.ndarray, halfspaces, obstacle_of,
             _, near, ts = field.exact(x[ends[:, 0]], x[ends[:, 1]], obs)
         at_segment = dict(zip(segments, zip(ts.tolist(), near, strict=True), strict=True))
     for a, (yw, k, i, o) in enumerate(pairs):
+        key: tuple
         if o != i:
             t, q = at_segment[a]
             if t <= 0.0:
@@ -251,8 +252,8 @@ def _solve(qp, factor, contacts: _Contacts, ux: np.ndarray, n: int, d: int):
     u0 = factor.step.reshape(n, d)
     u0s, uxs = u0[S].ravel(), ux[S].ravel()
     M = np.zeros((N, N))
-    for _, cols, block in bends:
-        M[np.ix_(cols, cols)] += block
+    for _, at, block in bends:
+        M[np.ix_(at, at)] += block
     KM = K @ M
     system = np.zeros((N + nw, N + nw))
     system[:N, :N] = np.eye(N) + KM

@@ -538,7 +538,7 @@ class _Loop:
         self.warm = None
         self.info: dict = {}
         #: The last step's half-spaces, their obstacles, its QP's figures and solution.
-        self.last = None
+        self.last: tuple | None = None
 
     def solve(self, halfspaces=None):
         """The QP with these half-spaces, warm-started from the last working set.
