@@ -253,11 +253,23 @@ class LaplacianFactor(active_set.Factor):
             return out.reshape(n * d, k)
         aug = np.zeros((2 * n, d * k), order="F")
         # K [s; z] = [0; -c / alpha] gives (L^T L + W) z = c, here c = R / 2.
-        aug[1::2] = np.where(self.held[:, None], R, (-0.5 / self.alpha) * R)
+        if k == 1:  # (one factor per number: a broadcast over d columns costs more)
+            np.multiply(R, self._rhs_scale(), out=aug[1::2])
+        else:
+            aug[1::2] = np.where(self.held[:, None], R, (-0.5 / self.alpha) * R)
         x, info = lapack.dgbtrs(self.lu, self.kl, self.ku, aug, self.piv)
         if info != 0:
             raise np.linalg.LinAlgError("dgbtrs failed")
         return np.ascontiguousarray(x[1::2]).reshape(n * d, k)
+
+    def _rhs_scale(self) -> np.ndarray:
+        """The factor (n, d) of each right-hand side number in :meth:`solve_many`'s
+        augmented system: 1 on the held samples, ``-1 / (2 alpha)`` on the others."""
+        scale = self.__dict__.get("_scale")
+        if scale is None:
+            scale = self._scale = np.where(self.held, 1.0, -0.5 / self.alpha).repeat(
+                self.d).reshape(self.n, self.d)
+        return scale
 
     def refine_step(self, rounds: int = 4) -> None:
         """The unconstrained step refined with ``H`` itself until its residual is at the
@@ -384,6 +396,27 @@ class LaplacianFactor(active_set.Factor):
         cache by the rows' bytes, and the same bits)."""
         return self.row_columns(rows, np.asarray(which, np.intp))
 
+    def solve_row(self, rows, k: int) -> np.ndarray:
+        """:meth:`row_columns` of the one row ``k`` (n d,), from its samples' Green's
+        columns and its halves in Python numbers (a rise's row: the batched gather and
+        product cost several times more for one row)."""
+        n, d = self.n, self.d
+        c, v = rows.cols[k], rows.vals[k]
+        half = v.tolist()
+        terms = [(int(c[0]) // d, v[:d]) if any(half[:d]) else None,
+                 (int(c[d]) // d, v[d:]) if any(half[d:]) else None]
+        terms = [t for t in terms if t is not None]
+        if not terms:
+            return np.zeros(n * d)
+        slot = self._slot
+        if min(int(slot[s]) for s, _ in terms) < 0:
+            self.green_rows(np.array([s for s, _ in terms], np.intp))  # solved for, kept
+        # one product (n, 1 or 2) @ (1 or 2, d) by BLAS: numpy's broadcast products with
+        # an inner length of d cost several times more
+        G = self._store[[int(slot[s]) for s, _ in terms]]
+        W = np.array([w.tolist() for _, w in terms]) * 0.5
+        return np.dot(G.T, W).ravel()
+
     def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` from the Green's columns of the rows' samples.
 
@@ -397,9 +430,13 @@ class LaplacianFactor(active_set.Factor):
         vals = rows.vals[which]
         K = len(vals)
         G = self.green_rows(self._row_samples(rows, which).ravel()).reshape(K, 2, n)
-        # (K, n, 2) @ (K, 2, d): one batched product (broadcast products and sums over
-        # arrays of n d numbers cost several times more)
-        out = np.matmul(G.transpose(0, 2, 1), (0.5 * vals).reshape(K, 2, d))
+        W = (0.5 * vals).reshape(K, 2, d)
+        # (n, 2) @ (2, d) for each row by BLAS (numpy's batched product of these
+        # shapes, and its broadcast products with an inner length of d, cost several
+        # times more)
+        out = np.empty((K, n, d))
+        for k in range(K):
+            np.dot(G[k].T, W[k], out=out[k])
         return out.reshape(K, n * d).T
 
     def unit_columns(self, index: int, d: int) -> np.ndarray:
@@ -408,9 +445,10 @@ class LaplacianFactor(active_set.Factor):
         out = self._units.get(index)
         if out is None:
             g = 0.5 * self.green_rows(np.array([index]))[0]
-            full = np.zeros((self.n, d, d))
-            full[:, np.arange(d), np.arange(d)] = g[:, None]
-            out = self._units[index] = full.reshape(self.n * d, d)
+            out = np.zeros((self.n * d, d))
+            for c in range(d):  # (a broadcast assignment costs several times more)
+                out[c::d, c] = g
+            self._units[index] = out
         return out
 
     def times_abs(self, u: np.ndarray) -> np.ndarray:
@@ -446,12 +484,19 @@ class LaplacianFactor(active_set.Factor):
         return terms
 
     def _times_terms(self):
-        """What :meth:`times` uses, computed once: the coefficient columns, the held
-        samples and the rows not kept (as indices), the soft weights (None: all 0)."""
+        """What :meth:`times` uses, computed once: the coefficients (each repeated over the
+        ``d`` coordinates: numpy's broadcast products with an inner length of ``d`` cost
+        several times more than products of equal shapes), the held samples and the rows
+        not kept (as indices), the soft weights (None: all 0)."""
         terms = self.__dict__.get("_terms")
         if terms is None:
-            soft = self.w[:, None] if np.any(self.w) else None
-            terms = self._terms = (self.a[1:, None], self.b[:-1, None],
+            d = self.d
+
+            def spread(c):
+                return np.repeat(c, d).reshape(len(c), d)
+
+            soft = spread(self.w) if np.any(self.w) else None
+            terms = self._terms = (spread(self.a[1:]), spread(self.b[:-1]),
                                    np.flatnonzero(self.held), np.flatnonzero(~self.rows), soft)
         return terms
 

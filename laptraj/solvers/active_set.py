@@ -305,6 +305,10 @@ class Factor:
             out[col] = columns[key]
         return out.T
 
+    def solve_row(self, rows: Rows, k: int) -> np.ndarray:
+        """``H^-1 c_k`` (n d,) of the one row ``k`` (:meth:`solve_rows`' column)."""
+        return self.solve_rows(rows, np.array([k]))[:, 0]
+
     def row_columns(self, rows: Rows, which: np.ndarray) -> np.ndarray:
         """``H^-1 c_k`` (n d, len(which)) computed afresh."""
         rhs = np.zeros((len(self.step), len(which)), order="F")
@@ -341,7 +345,8 @@ class BallRow:
         rows.rhs[self.row] = float(normal @ self.offset) - self.radius
 
 
-def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=(), refined=True):
+def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=(), refined=True,
+                   known=None, columns=None):
     """The model's minimiser with the rows ``work`` held as equalities; ``(u, y)``.
 
     ``u = u0 + Z y`` with ``Z = H^-1 C_W^T`` and ``(C_W Z) y = b_W - C_W u0``
@@ -351,30 +356,42 @@ def equality_solve(factor: Factor, rows: Rows, work: np.ndarray, balls=(), refin
     the motions the objective does not see (relaxed ARAP, eq 21), so ``u0`` and ``Z y``
     cancel: the KKT residuals, computed with ``H`` itself, are corrected by
     iterative refinement (``refined``; else :func:`refine` is the caller's).
+    ``known``: ``(Z, S)`` of these rows when already at hand (the last rise's);
+    ``columns``: a list, given the rows' ``Z`` at the result (their balls' rows moved).
     Raises LinAlgError when the rows are (numerically) dependent.
     """
     u0 = factor.step
     if not len(work):
         return u0, np.zeros(0)
-    Z = factor.solve_rows(rows, work)
     cols, vals = rows.cols[work], rows.vals[work]
-    S = np.einsum("aw,awb->ab", vals, Z[cols])
+    if known is not None:
+        Z, S = known
+    else:
+        Z = factor.solve_rows(rows, work)
+        S = np.einsum("aw,awb->ab", vals, Z[cols])
     S = 0.5 * (S + S.T)
     L = cholesky_small(S)
     if min(L.diagonal().tolist()) ** 2 <= 1e-13 * max(S.diagonal().tolist()):
         raise np.linalg.LinAlgError("dependent rows")
     y, _ = _lapack().dpotrs(L, rows.rhs[work] - np.einsum("aw,aw->a", vals, u0[cols]), lower=1)
-    u = u0 + Z @ y
+    u = u0 + np.dot(y, Z.T)  # (Z^T is C-ordered: its product costs less)
     place = {k: a for a, k in enumerate(np.asarray(work).tolist())} if balls else {}
     held = [b for b in balls if b.row in place]
     if held and min(float(y[place[b.row]]) for b in held) > 0:
         exact = on_spheres(factor, rows, work, Z, y, held, u)
         if exact is not None:  # the balls' rows are now their tangents there
             u, y = exact
-    return refine(factor, rows, work, u, y) if refined else (u, y)
+            # their columns: H^-1 E^T times the row's (one sample's) values
+            d = len(held[0].offset)
+            Z = np.array(Z)
+            for b in held:
+                Z[:, place[b.row]] = factor.unit_columns(b.index, d) @ rows.vals[b.row, :d]
+    if columns is not None:
+        columns.append(Z)
+    return refine(factor, rows, work, u, y, Z) if refined else (u, y)
 
 
-def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
+def refine(factor: Factor, rows: Rows, work, u, y, Z=None, rounds: int = 3):
     """Iterative refinement of the KKT system ``H u - C^T y = -g``, ``C u = b`` of ``work``.
 
     The residuals are computed with ``H`` itself (:meth:`Factor.times`),
@@ -383,13 +400,14 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
     error of their own terms (a correction would be rounding), or once a
     correction is below ``factor.settle`` of the step. A factor with its own
     ``refine_kkt(rows, work, u, y, rounds)`` refines instead (one that works on
-    part of the unknowns and refines on the whole problem).
+    part of the unknowns and refines on the whole problem). ``Z``: the rows'
+    columns ``H^-1 C_W^T`` when at hand.
     """
     own = getattr(factor, "refine_kkt", None)
     if own is not None:
         return own(rows, work, u, y, rounds)
     cols, vals = rows.cols[work], rows.vals[work]
-    Zw = factor.solve_rows(rows, work)
+    Zw = factor.solve_rows(rows, work) if Z is None else Z
     S = np.einsum("aw,awb->ab", vals, Zw[cols])
     flat, rhs, N = cols.ravel(), rows.rhs[work], len(u)
     for done in range(rounds):
@@ -401,7 +419,7 @@ def refine(factor: Factor, rows: Rows, work, u, y, rounds: int = 3):
             break
         du0 = factor.solve(r1)
         dy = solve_small(S, r2 - np.einsum("aw,aw->a", vals, du0[cols]))
-        du = du0 + Zw @ dy
+        du = du0 + np.dot(dy, Zw.T)
         u = u + du
         y = y + dy
         if float(abs(du).max()) <= factor.settle * float(abs(u).max()):
@@ -439,14 +457,15 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
     lin = [a for a, key in enumerate(keys) if key not in ball_rows]
     k = len(lin)
     own = work[lin]
-    G = np.concatenate([Z[:, lin]] + [factor.unit_columns(b.index, d) for b in held], axis=1)
+    # G^T (its columns as rows, C-ordered: gathered and multiplied at less cost than G)
+    Gt = np.concatenate([Z.T[lin]] + [factor.unit_columns(b.index, d).T for b in held])
     cl, vl = rows.cols[own], rows.vals[own]
     pick = np.array([b.index * d + c for b in held for c in range(d)], np.intp)
     offsets = np.concatenate([b.offset for b in held])
-    A = np.concatenate([np.einsum("aw,awb->ab", vl, G[cl]), G[pick]])
+    A = np.concatenate([np.einsum("aw,baw->ab", vl, Gt[:, cl]), Gt[:, pick].T])
     r0 = np.concatenate([np.einsum("aw,aw->a", vl, u0[cl]) - rows.rhs[own], offsets + u0[pick]])
     if linear is None:
-        linear = u0 + Z @ y
+        linear = u0 + np.dot(y, Z.T)
     off = offsets + linear[pick]
     z = np.empty(k + d * len(held))
     z[:k] = y[lin]
@@ -463,7 +482,7 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
         size = math.sqrt(float(w @ w))
         y[at[b.row]] = size
         b.place(rows, -w / size)
-    return u0 + G @ z, y
+    return u0 + np.dot(z, Gt), y
 
 
 def _sphere_residual(A, r0, z, k, radii, d, eye):
@@ -577,13 +596,13 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
     complement ``(idx, Z, vals, cols, S, room)`` when known (the last rise's, its
     rows unchanged since), and so returned for the new working set.
     """
-    zp = factor.solve_rows(rows, np.array([p]))[:, 0]
+    zp = factor.solve_row(rows, p)
     cp, vp = rows.cols[p], rows.vals[p]
     cpp = float(vp @ zp[cp])
     rhs_p = float(rows.rhs[p])
     raised = 0.0
     if work:  # the working rows' columns and Schur complement, shrunk as rows leave
-        room = None  # an array whose first columns are Z, with room for more
+        room = None  # an array whose first rows are Z's columns, with room for more
         if kept is None:
             idx = np.array(work, np.intp)
             Z = factor.solve_rows(rows, idx)
@@ -598,7 +617,7 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
         j, partial = -1, math.inf
         if work:
             r = solve_small(S, q)
-            z = zp - Z @ r
+            z = zp - np.dot(r, Z.T)  # (Z^T is C-ordered: its product costs less)
             # the ratio test over the few working rows in Python numbers (numpy's calls
             # cost more than the arithmetic): the first smallest ratio, as argmin takes it
             for a, (ya, ra) in enumerate(zip(y.tolist(), r.tolist(), strict=True)):
@@ -617,24 +636,38 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
         if full <= partial:
             return u, work + [p], np.concatenate([y, [raised]]), changes, _bordered(
                 (idx, Z, vals, cols, S, q, room) if work else None, p, zp, cp, vp, cpp)
-        room = None
         del work[j]
         del equal[j]
         keep = [a for a in range(len(idx)) if a != j]  # (np.delete's wrapper costs more)
         y = y[keep]
-        idx, Z, vals, cols, q = idx[keep], Z.T[keep].T, vals[keep], cols[keep], q[keep]
+        k = len(idx)
+        if room is None:
+            room = _room(Z.T[keep], k - 1)
+        else:  # the later columns move up one row of the room (no new array)
+            room[j:k - 1] = room[j + 1:k]
+        idx, Z, vals, cols, q = idx[keep], room[:k - 1].T, vals[keep], cols[keep], q[keep]
         S = S[keep][:, keep]
     return None
+
+
+def _room(columns: np.ndarray, k: int) -> np.ndarray:
+    """A room for working rows' columns (their columns as its first ``k`` rows, ``columns``
+    (k, N)), with space for more: a row that joins is copied in, none is moved."""
+    room = np.empty((max(2 * (k + 1), 8), columns.shape[1]))
+    room[:k] = columns
+    return room
 
 
 def _bordered(known, p: int, zp, cp, vp, cpp: float):
     """The columns and Schur complement ``(idx, Z, vals, cols, S, room)`` of the working
     rows ``known = (idx, Z, vals, cols, S, C_W z_p, room)`` (None: none) with row ``p``
-    added. ``room``: None, or the array whose first columns ``Z`` is, with room for more
-    columns (a row that joins then copies no column: ``Z`` grows in place)."""
+    added. ``room``: None, or the array (:func:`_room`) whose first rows are ``Z``'s
+    columns (``Z`` is a view of it), with room for more (a row that joins then copies only
+    its own column: ``Z`` grows in place)."""
     if known is None:
-        return (np.array([p], np.intp), zp[:, None], vp[None], cp[None],
-                np.array([[cpp]]), None)
+        room = _room(zp[None], 1)
+        return (np.array([p], np.intp), room[:1].T, vp[None], cp[None],
+                np.array([[cpp]]), room)
     idx, Z, vals, cols, S, q, room = known
     k = len(idx)
     bordered = np.empty((k + 1, k + 1))
@@ -642,12 +675,10 @@ def _bordered(known, p: int, zp, cp, vp, cpp: float):
     bordered[:k, k] = q
     bordered[k, :k] = vp @ Z[cp]
     bordered[k, k] = cpp
-    if room is None or room.shape[1] <= k:
-        # (np.column_stack's Python wrapper costs more)
-        room = np.empty((len(zp), max(2 * (k + 1), 4)))
-        room[:, :k] = Z
-    room[:, k] = zp
-    return (np.concatenate([idx, [p]]), room[:, :k + 1], np.concatenate([vals, vp[None]]),
+    if room is None or len(room) <= k:
+        room = _room(Z.T, k)
+    room[k] = zp
+    return (np.concatenate([idx, [p]]), room[:k + 1].T, np.concatenate([vals, vp[None]]),
             np.concatenate([cols, cp[None]]), bordered, room)
 
 
@@ -724,7 +755,7 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
             slack[work] = np.inf
             p = int(slack.argmin()) if len(slack) else -1
             if p < 0 or slack[p] >= -tol:
-                found = held_exactly(factor, rows, work, balls, tol)
+                found = held_exactly(factor, rows, work, balls, tol, kept)
                 if found is None:
                     return None
                 if found[0] is not None:
@@ -757,7 +788,7 @@ def _far_outside(rows: Rows, work, u, far: float = FAR) -> bool:
     return bool(miss[k] > far * size)
 
 
-def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
+def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float, kept=None):
     """The working set's exact solution, balls on their spheres.
 
     Returns ``(u, None, y)`` if it is the QP's optimum; ``(None, u, y)``
@@ -766,7 +797,9 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
     ``work`` shrinks in place); None if the rows are dependent. A ball's
     cuts leave the working set while the ball's own row is in it: on its
     sphere the sample meets every tangent, and a cut held with the sphere
-    makes the conditions singular (the cut's multiplier is 0 there).
+    makes the conditions singular (the cut's multiplier is 0 there). ``kept``:
+    :func:`raise_row`'s columns and Schur complement of the working rows, when known
+    (used while the working set is theirs).
     """
     cuts = {c for b in balls if b.row in work for c in b.cuts}
     if cuts:
@@ -774,15 +807,20 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float):
     while True:
         idx = np.array(work, np.intp)
         rough = factor.rough_signs and len(idx) > 0
+        known = None
+        if kept is not None and kept[0].tolist() == work:
+            known = kept[1], kept[4]
+        columns: list = []
         try:
-            u, y = equality_solve(factor, rows, idx, balls, refined=not rough)
+            u, y = equality_solve(factor, rows, idx, balls, refined=not rough, known=known,
+                                  columns=columns)
             signed = np.where(rows.equal[idx], np.inf, y) if len(idx) else y
             if rough and signed.min() < -ROUGH * max(float(np.abs(y).max()), 1e-300):
                 # clearly negative before refinement: it leaves, no refinement needed
                 del work[int(signed.argmin())]
                 continue
             if rough and not _far_outside(rows, idx, u, factor.far):
-                u, y = refine(factor, rows, idx, u, y)
+                u, y = refine(factor, rows, idx, u, y, columns[0] if columns else None)
                 signed = np.where(rows.equal[idx], np.inf, y)
         except np.linalg.LinAlgError:
             return None
