@@ -742,10 +742,11 @@ def supported(problem) -> bool:
         return False
     held = np.zeros(n, dtype=bool)
     held[np.asarray(problem.fixed, np.intp)] = True
-    anchors = unique_sorted(np.concatenate([np.flatnonzero(held),
-                                           np.asarray(problem.soft, np.intp)]))
+    # the held and soft samples, each once
+    anchors = int(np.count_nonzero(held)) if not len(problem.soft) else len(unique_sorted(
+        np.concatenate([np.flatnonzero(held), np.asarray(problem.soft, np.intp)])))
     rows = np.asarray(problem.rows, dtype=bool)
-    if len(anchors) < (1 if rows[0] and rows[-1] else 2):
+    if anchors < (1 if rows[0] and rows[-1] else 2):
         return False  # L^T L is singular without the constraints
     if any(held[b.index] for b in problem.balls) or any(held[r.index]
                                                          for r in problem.regions):

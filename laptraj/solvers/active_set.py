@@ -143,8 +143,11 @@ class Rows:
 def pair_rows(i, j, a, b, rhs, d, held, equal=False) -> Rows:
     """Rows ``a[k] . u_{i[k]} + b[k] . u_{j[k]} >= rhs[k]``; held unknowns dropped (u = 0)."""
     i, j = np.asarray(i, np.intp), np.asarray(j, np.intp)
-    c = np.arange(d)
-    cols = np.concatenate([i[:, None] * d + c, j[:, None] * d + c], axis=1)
+    # sample i's d columns, then sample j's (numpy's broadcast sums with an inner length
+    # of d cost several times more than these whole-array steps)
+    cols = np.repeat(np.stack([i, j], axis=1) * d, d, axis=1)
+    for c in range(1, d):
+        cols[:, c::d] += c
     vals = np.concatenate([np.asarray(a, float), np.asarray(b, float)], axis=1)
     vals = np.where(held[cols], 0.0, vals)
     return Rows(cols, vals, np.asarray(rhs, float), np.full(len(rhs), equal))
@@ -164,10 +167,20 @@ def convex_rows(system, points, held) -> Rows:
     """Regions, bounds and directions as rows in the step from ``points`` (exact: linear)."""
     n, d = points.shape
     parts = []
-    boxes = [(np.array([r.index]), r.lo, r.hi) for r in system.regions]
+    eye = np.eye(d)
+    if system.regions:
+        # every region (one sample each) in one call: its lower rows, then its upper ones
+        idx = np.array([r.index for r in system.regions], np.intp)
+        lo = np.array([r.lo for r in system.regions], float)
+        hi = np.array([r.hi for r in system.regions], float)
+        p = points[idx]
+        ii = np.repeat(idx, 2 * d)
+        parts.append(pair_rows(ii, ii, np.tile(np.concatenate([eye, -eye]), (len(idx), 1)),
+                               np.zeros((len(ii), d)),
+                               np.concatenate([lo - p, p - hi], axis=1).ravel(), d, held))
+    boxes = []
     if system.bounds is not None:
         boxes.append((np.arange(n), system.bounds.lo, system.bounds.hi))
-    eye = np.eye(d)
     for idx, lo, hi in boxes:
         # a box's lower rows, then its upper ones, in one call
         i = np.repeat(idx, d)
@@ -204,14 +217,16 @@ def step_rows(system, points, held, halfspaces=None):
     d = points.shape[1]
     rows = convex_rows(system, points, held)
     balls = []
-    for ball in system.balls:
-        if held[ball.index * d]:
-            continue
+    free = [ball for ball in system.balls if not held[ball.index * d]]
+    if free:  # one row each (placed below), joined at once
+        first = len(rows.rhs)
+        idx = [ball.index for ball in free]
+        zeros = np.zeros((len(free), d))
+        rows = rows.join(pair_rows(idx, idx, zeros, zeros, np.zeros(len(free)), d, held))
+    for k, ball in enumerate(free):
         off = points[ball.index] - ball.center
         length = math.sqrt(float(off @ off))  # (np.linalg.norm's sum, without its wrapper)
-        balls.append(BallRow(len(rows.rhs), ball.index, off, ball.radius))
-        rows = rows.join(pair_rows([ball.index], [ball.index], np.zeros((1, d)),
-                                    np.zeros((1, d)), [0.0], d, held))
+        balls.append(BallRow(first + k, ball.index, off, ball.radius))
         balls[-1].place(rows, off / length if length > 0 else np.eye(d)[0])
     if halfspaces is not None:
         rows = rows.join(halfspace_rows(halfspaces, points, held).unique())
