@@ -60,6 +60,12 @@ ROW_NUMBERS = 8_000_000
 #: through the free samples' tridiagonal rows (:mod:`laptraj.solvers.green`,
 #: a third of the banded augmented solve's cost) where they apply.
 TRIDIAGONAL_FROM = 20_000
+#: Below ``TRIDIAGONAL_FROM`` samples, the tridiagonal rows' solves where they apply too
+#: (checked by their backward error, :func:`green.build`), without the augmented LU: at
+#: n = 1000 the tridiagonal factorization costs a tenth of the augmented one and a column's
+#: solve about half (a solve's error is ``eps cond(L)`` either way, which the KKT
+#: refinement with the operator itself removes).
+CHECKED_TRIDIAGONAL = True
 #: Samples apart (at most) that a cold start's prefetch counts as one stretch of violated
 #: rows (:meth:`LaplacianFactor.prefetch`).
 STRETCH_GAP = 2
@@ -179,10 +185,19 @@ class LaplacianFactor(active_set.Factor):
         self.w[held] = 0.0
         anchors = np.concatenate([np.flatnonzero(held), np.asarray(problem.soft, np.intp)])
         self.alpha = _alpha(n, anchors)
-        ab, self.kl, self.ku = self._band()
-        self.lu, self.piv, info = lapack.dgbtrf(ab, self.kl, self.ku, overwrite_ab=True)
-        if info != 0:
-            raise np.linalg.LinAlgError("the augmented Laplacian system is singular")
+        self.tri = None
+        self.lu = self.piv = None
+        self._semi: green.Semiseparable | bool | None = None
+        if n < TRIDIAGONAL_FROM and CHECKED_TRIDIAGONAL:
+            # checked by its backward error (no augmented LU to compare with), and used
+            # without the semiseparable entries (OnSamples)
+            self.tri = green.build(self.a, self.b, self.rows, held, self.w)
+            self._semi = False
+        if self.tri is None:
+            ab, self.kl, self.ku = self._band()
+            self.lu, self.piv, info = lapack.dgbtrf(ab, self.kl, self.ku, overwrite_ab=True)
+            if info != 0:
+                raise np.linalg.LinAlgError("the augmented Laplacian system is singular")
         move = base - problem.reference
         # (no move, as when every held sample's target is its reference point: no gradient)
         grad = 2.0 * self._free(_apply_lt(self.a, self.b, self.rows,
@@ -193,7 +208,6 @@ class LaplacianFactor(active_set.Factor):
             miss[problem.soft] = base[problem.soft] - problem.soft_targets
             grad += 2.0 * self._free(self.w[:, None] * miss)
         self.grad = grad.ravel()
-        self.tri = None
         # (no gradient, as when every held sample's target is its reference point and
         # no target is soft: the unconstrained step is 0, without a banded solve)
         self.step = -self.solve(self.grad) if self.grad.any() else np.zeros(n * d)
@@ -205,7 +219,6 @@ class LaplacianFactor(active_set.Factor):
                 # LU (20 n numbers, 160 MB at n = 1e6) is not kept
                 self.lu = self.piv = None
         self.columns: dict[bytes, np.ndarray] = {}
-        self._semi: green.Semiseparable | bool | None = None
         self._store = np.zeros((0, n))     # the Green's columns, one per row
         self.stored = 0                    # how many are kept
         self._slot = np.full(n, -1, np.intp)

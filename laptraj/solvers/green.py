@@ -24,6 +24,8 @@ anything else.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from laptraj.solvers.lapack import lapack as _lapack
@@ -56,6 +58,7 @@ class Tridiagonal:
         near = np.diff(F) == 1                      # F[r + 1] == F[r] + 1
         lower = np.where(near, -a[F[1:]], 0.0)
         upper = np.where(near, -b[F[:-1]], 0.0)
+        self._entries = (lower, upper)              # T's off-diagonals (its diagonal is 1)
         dl, d, du, du2, ipiv, info = lapack.dgttrf(lower, np.ones(len(F)), upper)
         if info != 0:
             raise np.linalg.LinAlgError("the free samples' Laplacian rows are singular")
@@ -70,6 +73,9 @@ class Tridiagonal:
         self.U = U
         self.Y = self._b_inverse(U)                   # B^-1 U
         self.S = np.eye(len(H)) + U.T @ self.Y        # I + U^T B^-1 U
+        #: Y S^-1, for :meth:`solve`'s correction (S = I + U^T B^-1 U has its eigenvalues
+        #: at 1 or above: no conditioning to lose)
+        self.W = np.linalg.solve(self.S, self.Y.T).T if len(H) else None
 
     def _b_inverse(self, V: np.ndarray) -> np.ndarray:
         """``B^-1 V = T^-1 T^-T V`` for the columns of ``V`` (free samples)."""
@@ -81,20 +87,53 @@ class Tridiagonal:
             raise np.linalg.LinAlgError("dgttrs failed")
         return z
 
+    def b_times(self, X: np.ndarray, absolute: bool = False) -> np.ndarray:
+        """``B X = T^T (T X)`` for the columns of ``X`` (free samples), from the entries
+        themselves; ``absolute``: with their absolute values (for ``X >= 0``, a bound of
+        the rounding of computing ``B X`` in units of eps)."""
+        lower, upper = self._entries
+        if absolute:
+            lower, upper = abs(lower), abs(upper)
+        if X.ndim == 2:
+            lower, upper = lower[:, None], upper[:, None]
+        t = X.copy()                       # T X: x_r + lower_r-1 x_r-1 + upper_r x_r+1
+        t[1:] += lower * X[:-1]
+        t[:-1] += upper * X[1:]
+        out = t.copy()                     # T^T t
+        out[:-1] += lower * t[1:]
+        out[1:] += upper * t[:-1]
+        return out
+
+    def backward_error(self) -> float:
+        """The residual of ``B Y = U`` relative to the size of its terms (a few eps for a
+        stable factorization; also checks it where no sample is held: 0)."""
+        if not self.U.size:
+            return 0.0
+        residual = self.b_times(self.Y) - self.U
+        size = self.b_times(abs(self.Y), absolute=True) + abs(self.U)
+        return float(abs(residual).max()) / max(float(size.max()), 1e-300)
+
     def solve(self, C: np.ndarray) -> np.ndarray:
         """``A^-1 C`` for the columns of ``C`` (free samples, (|F|, k))."""
         Z = self._b_inverse(C)
-        if self.S.size:
-            Z = Z - self.Y @ np.linalg.solve(self.S, self.U.T @ Z)
+        if self.W is not None:
+            Z = Z - self.W @ (self.U.T @ Z)
         return Z
 
 
+#: The largest backward error of :func:`build`'s check without a ``check`` function
+#: (:meth:`Tridiagonal.backward_error`; a stable solve's is a few eps).
+BACKWARD = 1e-12
+
+
 def build(a: np.ndarray, b: np.ndarray, rows: np.ndarray, held: np.ndarray, w: np.ndarray,
-          check) -> Tridiagonal | None:
+          check=None) -> Tridiagonal | None:
     """A :class:`Tridiagonal` where it applies and agrees with ``check``, else None.
 
     ``check(sample)``: the augmented factor's Green's column of one free
-    sample (n,), compared with this one's.
+    sample (n,), compared with this one's. Without it, the held samples'
+    columns ``Y = B^-1 U`` (solved for anyway) must have a backward error within
+    ``BACKWARD`` (:meth:`Tridiagonal.backward_error`).
     """
     n = len(a)
     count = int(np.count_nonzero(held))
@@ -104,6 +143,10 @@ def build(a: np.ndarray, b: np.ndarray, rows: np.ndarray, held: np.ndarray, w: n
         found = Tridiagonal(a, b, held)
     except np.linalg.LinAlgError:
         return None
+    if check is None:
+        error = found.backward_error()
+        ok = math.isfinite(error) and error <= BACKWARD and np.all(np.isfinite(found.Y))
+        return found if ok else None
     sample = int(found.free[len(found.free) // 2])
     unit = np.zeros((len(found.free), 1))
     unit[found.place[sample], 0] = 1.0

@@ -536,3 +536,32 @@ def test_the_wrappers_load_without_running_the_scipy_package():
             "lapack().dgbtrs, blas().dsbmv\n"
             "print('scipy' in sys.modules, 'scipy.linalg' in sys.modules)\n")
     assert fresh_process_says(code) == ["False", "False"]
+
+
+def test_rises_that_drop_rows_and_the_kept_columns_give_the_optimum(monkeypatch):
+    """The rises' working columns (kept in a room: a row that leaves moves the later ones
+    up in place) and the last rise's columns reused by the exact solve: taken on these
+    cases, and the optimum is the interior-point method's."""
+    taken = {"drop": 0, "kept": 0}
+    rise, exact = active_set.raise_row, active_set.held_exactly
+
+    def counted_rise(*args, **kwargs):
+        step = rise(*args, **kwargs)
+        if step is not None and step[3] > 1:
+            taken["drop"] += 1
+        return step
+
+    def counted_exact(factor, rows, work, balls, tol, kept=None):
+        if kept is not None and kept[0].tolist() == work:
+            taken["kept"] += 1
+        return exact(factor, rows, work, balls, tol, kept)
+
+    monkeypatch.setattr(active_set, "raise_row", counted_rise)
+    monkeypatch.setattr(active_set, "held_exactly", counted_exact)
+    for seed in range(6):
+        problem, hs = random_case(seed)
+        X, info = active_laplace.solve(dataclasses_copy(problem), hs)
+        check_feasible(problem, hs, X)
+        Y, _ = qp.solve(dataclasses_copy(problem), hs)
+        assert qp.objective(problem, X) == pytest.approx(qp.objective(problem, Y), rel=1e-9)
+    assert taken["drop"] and taken["kept"]

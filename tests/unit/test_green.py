@@ -49,8 +49,9 @@ def test_solves_match_the_dense_inverse(pattern):
     np.testing.assert_allclose(tri.solve(C), np.linalg.solve(A, C), rtol=1e-9, atol=1e-12)
 
 
-def factor(problem, monkeypatch, threshold):
+def factor(problem, monkeypatch, threshold, checked=True):
     monkeypatch.setattr(active_laplace, "TRIDIAGONAL_FROM", threshold)
+    monkeypatch.setattr(active_laplace, "CHECKED_TRIDIAGONAL", checked)
     n = len(problem.reference)
     held = np.zeros(n, dtype=bool)
     held[problem.fixed] = True
@@ -59,11 +60,15 @@ def factor(problem, monkeypatch, threshold):
     return active_laplace.LaplacianFactor(problem, base, held)
 
 
-def test_the_factor_takes_the_same_columns_either_way(monkeypatch):
+@pytest.mark.parametrize("checked", [False, True])
+def test_the_factor_takes_the_same_columns_either_way(monkeypatch, checked):
+    # checked: below TRIDIAGONAL_FROM, the tridiagonal rows checked by their backward
+    # error (no augmented LU); else checked against the augmented factor's column
     problem, _ = random_case(1)
-    fast = factor(problem, monkeypatch, 0)
-    slow = factor(problem, monkeypatch, 10**9)
+    fast = factor(problem, monkeypatch, 10**9 if checked else 0, checked)
+    slow = factor(problem, monkeypatch, 10**9, checked=False)
     assert fast.tri is not None and slow.tri is None
+    assert (fast.lu is None) and (slow.lu is not None)
     samples = np.array([1, 7, 8, 20, 39])
     np.testing.assert_allclose(fast.green_rows(samples), slow.green_rows(samples), rtol=1e-10,
                                atol=1e-10 * float(np.abs(slow.green_rows(samples)).max()))
@@ -71,6 +76,31 @@ def test_the_factor_takes_the_same_columns_either_way(monkeypatch):
     R = rng.standard_normal((problem.reference.size, 3))
     np.testing.assert_allclose(fast.solve_many(R), slow.solve_many(R), rtol=1e-10,
                                atol=1e-10 * float(np.abs(slow.solve_many(R)).max()))
+    if checked:
+        assert fast.semiseparable() is None  # (OnSamples only from TRIDIAGONAL_FROM on)
+
+
+def test_a_soft_target_keeps_the_augmented_factor(monkeypatch):
+    problem, _ = random_case(1)
+    soft = dataclasses.replace(problem, soft=np.array([5]),
+                               soft_targets=problem.reference[[5]] + 0.1,
+                               soft_penalties=np.array([2.0]))
+    assert factor(soft, monkeypatch, 10**9).tri is None
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_checked_tridiagonal_reaches_the_augmented_optimum(seed, monkeypatch):
+    problem, hs = random_case(seed)
+    monkeypatch.setattr(active_laplace, "CHECKED_TRIDIAGONAL", False)
+    X, slow = active_laplace.solve(dataclasses.replace(problem), hs)
+    monkeypatch.setattr(active_laplace, "CHECKED_TRIDIAGONAL", True)
+    fresh = dataclasses.replace(problem)
+    Y, fast = active_laplace.solve(fresh, hs)
+    assert fresh.__dict__["_active"].factor.tri is not None
+    assert sorted(fast["working"]) == sorted(slow["working"])
+    assert qp.objective(problem, Y) == pytest.approx(qp.objective(problem, X), rel=1e-12)
+    size = float(np.abs(X - problem.reference).max())
+    np.testing.assert_allclose(Y, X, rtol=0, atol=1e-10 * size)
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -104,6 +134,8 @@ def test_it_declines_what_it_does_not_solve():
         return out
 
     assert green.build(a, b, rows, held, w, check) is not None
+    assert green.build(a, b, rows, held, w) is not None   # checked by its backward error
+    assert exact.backward_error() < 1e-14
     ends_free = rows.copy()
     ends_free[[0, -1]] = False
     soft = w.copy()
@@ -113,6 +145,7 @@ def test_it_declines_what_it_does_not_solve():
     for args in ((a, b, ends_free, held, w), (a, b, rows, held, soft),
                  (a, b, rows, np.zeros(n, dtype=bool), w), (a, b, rows, many, w)):
         assert green.build(*args, check) is None
+        assert green.build(*args) is None
     # a check that disagrees (another matrix's column) is declined too
     assert green.build(a, b, rows, held, w, lambda s: 2.0 * check(s)) is None
 
