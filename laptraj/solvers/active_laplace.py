@@ -351,7 +351,7 @@ class LaplacianFactor(active_set.Factor):
             x = np.zeros((self.n, len(new)))
             unit = np.zeros((len(self.tri.free), len(new)))
             unit[self.tri.place[new], np.arange(len(new))] = 1.0
-            x[self.tri.free] = self.tri.solve(unit)
+            x[self.tri.span] = self.tri.solve(unit)
         else:
             x = self._augmented_green(new)
         need = self.stored + len(new)

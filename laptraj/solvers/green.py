@@ -75,7 +75,12 @@ class Tridiagonal:
         self.S = np.eye(len(H)) + U.T @ self.Y        # I + U^T B^-1 U
         #: Y S^-1, for :meth:`solve`'s correction (S = I + U^T B^-1 U has its eigenvalues
         #: at 1 or above: no conditioning to lose)
-        self.W = np.linalg.solve(self.S, self.Y.T).T if len(H) else None
+        self.W = None
+        if len(H):
+            _, _, WT, info = lapack.dgesv(self.S, self.Y.T)  # (np.linalg.solve's wrapper
+            if info != 0:                                     # costs more)
+                raise np.linalg.LinAlgError("the held samples' correction is singular")
+            self.W = WT.T
 
     def _b_inverse(self, V: np.ndarray) -> np.ndarray:
         """``B^-1 V = T^-1 T^-T V`` for the columns of ``V`` (free samples)."""
