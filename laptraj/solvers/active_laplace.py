@@ -416,9 +416,8 @@ class LaplacianFactor(active_set.Factor):
         n, d = self.n, self.d
         c, v = rows.cols[k], rows.vals[k]
         half = v.tolist()
-        terms = [(int(c[0]) // d, v[:d]) if any(half[:d]) else None,
-                 (int(c[d]) // d, v[d:]) if any(half[d:]) else None]
-        terms = [t for t in terms if t is not None]
+        # (sample, values) of each half that is not all zero
+        terms = [(int(c[at]) // d, v[at:at + d]) for at in (0, d) if any(half[at:at + d])]
         if not terms:
             return np.zeros(n * d)
         slot = self._slot
