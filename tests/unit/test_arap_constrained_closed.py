@@ -19,6 +19,7 @@ from laptraj import Trajectory
 from laptraj.constraints.check import worst
 from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.solvers.arap import arap_cost, cost_gradient
+from laptraj.solvers.blas_threads import one_blas_thread
 from laptraj.solvers.obstacles import segment_distances
 from tests.unit.test_arap_constrained import MU, kkt_residual, probe_lowers
 from tests.unit.test_constrained_laplace import brute_clearance, system_of
@@ -172,14 +173,16 @@ def _slsqp(P, system, start):
     bounds = [(None, None)] * (2 * int(free.sum()))
     for c2 in range(2):
         bounds[2 * where[region.index] + c2] = (region.lo[c2], region.hi[c2])
-    found = minimize(
-        lambda z: arap_cost(full(z), P, MU, closed=True) / scale, start[free].ravel(),
-        jac=lambda z: cost_gradient(full(z), P, free, MU, closed=True)[free].ravel() / scale,
-        method="SLSQP", bounds=bounds,
-        constraints=[{"type": "ineq", "fun": lambda z: segments(z)[0] - reach, "jac": clear_jac},
-                     {"type": "ineq", "fun": lambda z: [ball.radius ** 2 - np.sum(
-                         (z[b: b + 2] - ball.center) ** 2)], "jac": ball_jac}],
-        options={"ftol": 1e-14, "maxiter": 1000})
+    with one_blas_thread():  # SLSQP's small dense solves: 10x the CPU with BLAS threads
+        found = minimize(
+            lambda z: arap_cost(full(z), P, MU, closed=True) / scale, start[free].ravel(),
+            jac=lambda z: cost_gradient(full(z), P, free, MU, closed=True)[free].ravel() / scale,
+            method="SLSQP", bounds=bounds,
+            constraints=[{"type": "ineq", "fun": lambda z: segments(z)[0] - reach,
+                          "jac": clear_jac},
+                         {"type": "ineq", "fun": lambda z: [ball.radius ** 2 - np.sum(
+                             (z[b: b + 2] - ball.center) ** 2)], "jac": ball_jac}],
+            options={"ftol": 1e-14, "maxiter": 1000})
     assert found.success, found.message
     return full(found.x)
 
@@ -272,3 +275,51 @@ def test_golden_closed_default_pipeline_case_meets_every_constraint():
     laplace = run_pipeline(build_pipeline(stages=["align", "laplace"]), trajectory, system)
     assert arap_cost(out, laplace.reference, MU, closed=True) < 0.1 * arap_cost(
         laplace.points, laplace.reference, MU, closed=True)
+
+
+def test_three_dimensional_loop_with_spheres_across_it():
+    """d = 3 (the cone rows of eq 17 on a loop): spheres across the closing segment and a
+    third of the way round, a moved target and a tolerance ball; the loop twists clear of
+    both to eq 21's rounding floor."""
+    n = 90
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 2 * np.pi / n
+    P = np.column_stack([10 * np.cos(t), 10 * np.sin(t), 2 * np.sin(3 * t)])
+    w, q = (0.5 * (P[-2] + P[-1])).tolist(), P[n // 3].tolist()
+    text = (f"constraints:\n- {{index: {n // 8}, offset: [0.5, 0.5, 0.5]}}\n"
+            f"- {{index: {n // 2}, offset: [0, 0.5, -0.5], tolerance: 0.3}}\n"
+            f"obstacles:\n- sphere: {{center: [{w[0]!r}, {w[1]!r}, {w[2]!r}], radius: 1.5}}\n"
+            f"- sphere: {{center: [{q[0]!r}, {q[1]!r}, {q[2]!r}], radius: 1.0}}\n"
+            "clearance: 0.05\nclosed: true\n")
+    system = system_of(text, P)
+    trajectory = Trajectory(("x", "y", "z"), P, None)
+    state = run_pipeline(build_pipeline(stages=["laplace", "arap"]), trajectory, system)
+    X = state.points
+    f = state.reports[-1].figures
+    assert f["converged"] and f["constraints_active"]
+    assert_meets_loop(system, X)
+    for ob in system.obstacles:  # both held the descent
+        assert segment_distances(X, ob, True)[0].min() == pytest.approx(system.clearance,
+                                                                         abs=1e-8)
+    assert f["cost_end"] <= 1e-12 * f["cost_start"]
+
+
+def test_inactive_constraints_on_a_loop_give_the_unconstrained_loop_result():
+    """Bounds and an obstacle that the unconstrained loop optimum keeps clear of: the result
+    is arap(closed=True)'s, bit for bit; and a closed reference with them and no target
+    comes out of the default pipeline unchanged."""
+    from laptraj.solvers.arap import arap
+
+    n = 80
+    P = wavy_loop(n)
+    kept = ("bounds: {min: [-100, -100], max: [100, 100]}\n"
+            "obstacles:\n- sphere: {center: [0, 0], radius: 2}\nclosed: true\n")
+    text = "constraints:\n- {index: 0, offset: [0.5, 0.3]}\n- {index: 40, offset: [0, 0]}\n" + kept
+    state, system = run(P, text)
+    laplace, _ = run(P, text, stages=("laplace",))
+    expected = arap(laplace.points, P, system.indices, mu=MU, closed=True)
+    np.testing.assert_array_equal(state.points, expected)
+    assert state.reports[-1].figures["constraints_active"] is False
+    system = system_of(kept, P)
+    trajectory = Trajectory(("x", "y"), P, None)
+    default = run_pipeline(build_pipeline(), trajectory, system)
+    np.testing.assert_array_equal(default.points, P)
