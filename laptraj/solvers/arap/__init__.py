@@ -73,7 +73,9 @@ Modules, in the order they build on each other:
     SVD ARAP (``"svd"``).
 ``constrained``
     ``"relaxed"`` under tolerance balls, regions, bounds, directions and
-    obstacles: the same descent with each step solved inside the constraints.
+    obstacles: the same descent with each step solved inside the constraints
+    (open paths and loops: on a loop the ``cyclic`` normal equations, every
+    segment kept clear, the closing one included).
 ``solve``
     :func:`arap`: input checks, the choice of method, the subspace reduction;
     :func:`arap_constrained`.
