@@ -210,8 +210,21 @@ def test_interior_point_fallback_on_a_loop(monkeypatch):
 
     P, text = wrap_problem(60, box=False)
     exact, system = run(P, text)
+    import laptraj.solvers.qp as qp
+
     monkeypatch.setattr(constrained, "_active_set", lambda *args, **kwargs: None)
+    solved = []
+    solve = qp.solve
+
+    def counted(problem, halfspaces=None, least_squares=None):
+        out = solve(problem, halfspaces, least_squares)
+        if least_squares is not None:  # arap's steps (laplace's QPs have none)
+            solved.append(out[1]["solver"])
+        return out
+
+    monkeypatch.setattr(qp, "solve", counted)
     state, _ = run(P, text)
+    assert solved and set(solved) == {"banded interior point"}  # the loop's band, no Clarabel
     X = state.points
     assert state.reports[-1].figures["converged"]
     assert_meets_loop(system, X)

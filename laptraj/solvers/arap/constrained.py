@@ -526,7 +526,8 @@ class _Stepper:
         return qp.Problem(points, np.zeros(n), np.zeros(n), np.ones(n, dtype=bool),
                           fixed=self.fixed, fixed_targets=points[self.fixed],
                           balls=system.balls, regions=system.regions,
-                          directions=system.directions, bounds=system.bounds)
+                          directions=system.directions, bounds=system.bounds,
+                          closed=system.closed)
 
     def step(self, points, least_squares, last_step):
         """A feasible trial point from Clarabel and the number of QP solves; None when none
