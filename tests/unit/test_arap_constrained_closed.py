@@ -336,3 +336,38 @@ def test_inactive_constraints_on_a_loop_give_the_unconstrained_loop_result():
     trajectory = Trajectory(("x", "y"), P, None)
     default = run_pipeline(build_pipeline(), trajectory, system)
     np.testing.assert_array_equal(default.points, P)
+
+
+def test_lasa_demo_closed_with_discs_across_the_path_and_the_closing_segment():
+    """Real data: LASA GShape demo 0 (every 5th sample) taken as a loop (its closing
+    segment, from the end back to the start, is 17% of the path's length), a disc across
+    the recorded path and one across the closing segment, a moved target and a tolerance
+    goal, the default pipeline; both discs hold the result, which is clear and a
+    first-order point."""
+    from tests.lasa import lasa_demo
+
+    P = lasa_demo("GShape", 0)[0][::5]
+    n = len(P)
+    m, c, q = P[int(0.6 * n)], 0.5 * (P[0] + P[-1]), P[n // 3]
+    text = (f"constraints:\n- {{index: {n // 3}, position: [{q[0] + 1:.4f}, {q[1]:.4f}]}}\n"
+            "- {index: -1, position: [0.5, 0.5], tolerance: 2.0}\n"
+            f"obstacles:\n- sphere: {{center: [{m[0]:.4f}, {m[1]:.4f}], radius: 2.0}}\n"
+            f"- sphere: {{center: [{c[0]:.4f}, {c[1]:.4f}], radius: 1.0}}\n"
+            "clearance: 0.2\nclosed: true\n")
+    system = system_of(text, P)
+    trajectory = Trajectory(("x", "y"), P, None)
+    for ob in system.obstacles:  # the recorded loop runs through both
+        assert segment_distances(P, ob, True)[0].min() < 0
+    state = run_pipeline(build_pipeline(), trajectory, system)
+    X, R = state.points, state.reference
+    f = state.reports[-1].figures
+    assert f["converged"] and f["constraints_active"]
+    assert_meets_loop(system, X)
+    touching = [segment_distances(X, ob, True)[0] <= system.clearance + 1e-8
+                for ob in system.obstacles]
+    assert touching[0].any() and touching[1][n - 1]  # the closing segment on its disc
+    assert f["cost_end"] <= 0.02 * f["cost_start"]
+    free = free_of(system, n)
+    assert kkt_residual(system, X, R, free, closed=True)[0] <= 1e-4
+    assert probe_lowers(system, X, R, free, np.random.default_rng(1), trials=30,
+                        closed=True) == 0
