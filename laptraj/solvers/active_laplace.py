@@ -10,7 +10,9 @@ each coordinate's ``(L^T L + W) z = c`` is the banded augmented system
 ``[alpha I, L; L^T, -W / alpha] [s; z] = [0; -alpha c]`` (Bjorck's, as in
 :mod:`laptraj.solvers.banded`), factored by LAPACK's banded LU, so a solve
 with ``H`` has the error of ``eps cond(L)``, not ``eps cond(L)^2``
-(:class:`LaplacianFactor`).
+(:class:`LaplacianFactor`); where every row is kept, no target is soft and 1
+to 16 samples are held, by the free samples' own tridiagonal rows instead
+(:mod:`laptraj.solvers.green`, the same error, about half the cost).
 
 :func:`solve` then runs the dual active-set method of
 :mod:`laptraj.solvers.active_set` (Goldfarb and Idnani; the balls held on
