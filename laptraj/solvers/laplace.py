@@ -52,10 +52,12 @@ METHODS = ("auto", "closed", "reduced", "banded")
 
 #: Knot systems of at most this many knots are solved densely with numpy.
 DENSE_KNOTS = 64
-#: Samples per block when evaluating the cubics (the block and its reference rows
-#: stay in cache between the block's passes); a power of two, so the block's
-#: polynomial basis is exact.
-BLOCK = 16384
+#: Samples per block when evaluating the cubics (the block's products, its
+#: reference rows and its result stay in cache between the block's passes); a power
+#: of two, so the block's polynomial basis is exact. Measured at n = 1e6, d = 3 (CPU
+#: time against the same run's ``P + D``): 16384 to 131072 samples evaluate alike;
+#: 65536 has a quarter of the runs of 16384 to lay out and shift (0.25 ms less).
+BLOCK = 65536
 #: Most values one product of :func:`evaluate` writes: OpenBLAS runs a product of
 #: more than 4 * 65536 multiply-adds on several threads, whose start-up and
 #: spinning cost more than such a product does (measured, CPU time per value of a
@@ -66,10 +68,11 @@ PRODUCT_VALUES = 65536
 #: sample, without the runs' set-up.
 PER_SAMPLE = 8192
 #: Samples per row of a run's product (:func:`_grouped`); a power of two.
-GROUP = 16
+GROUP = 64
 #: Blocks meeting at most this many stretches are evaluated stretch by stretch
-#: (one small matrix product each), others per sample.
-BLOCK_RUNS = 16
+#: (one small matrix product each), others per sample (the per-sample cost grows
+#: with the block, a product's call cost does not: this scales with ``BLOCK``).
+BLOCK_RUNS = 64
 #: :class:`LaplaceSystem` keeps the (n, k) response matrix when n * k is at most
 #: this and k at most ``RESPONSE_KNOTS``.
 RESPONSE_LIMIT = 1_000_000
@@ -643,16 +646,18 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     ``(m / g, 4) @ (4, g d)`` product of the fixed basis of :func:`_group_basis`
     with its shifted cubic (:func:`_shifted`, :func:`_grouped`; ``g`` =
     :data:`GROUP` samples per row; split so that no product writes more than
-    :data:`PRODUCT_VALUES` values), straight into the output; a block that
-    meets more gathers per sample. The block's reference rows are then added
-    while it is in cache. With ``with_sum``, also returns the sum of the
-    result's values, added up block by block in the same way (a finite sum
-    means finite values, without another pass over the result).
+    :data:`PRODUCT_VALUES` values), into a scratch block that stays in cache
+    (straight into the output without a reference); a block that meets more
+    gathers per sample. One addition of the block's reference rows then writes
+    its result. With ``with_sum``, also returns the sum of the result's values,
+    added up block by block while each is in cache (a finite sum means finite
+    values, without another pass over the result).
 
-    Measured at n = 1e6, d = 3 (three knots): the products cost about half of a
-    ``P + D`` pass, adding the reference (the one pass that reads it from
-    memory, and the first write of the output) about one, the sum about a
-    fifth; every step is a separate numpy call, so these do not overlap.
+    Measured at n = 1e6, d = 3 (three knots; CPU time against a ``P + D`` pass in
+    the same process): the products cost about 0.6 of that pass, the addition
+    (the one pass that reads the reference from memory and the only write of the
+    output) about 0.8, the sum about 0.25; every step is a separate numpy call,
+    so these do not overlap.
     """
     total = 0.0
     d = coefs.shape[2]
@@ -674,22 +679,32 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     basis = _group_basis(group)
     width = group * d
     flat = out.reshape(-1)
+    # With a reference, a block's products go to a scratch block (in cache from one
+    # block to the next) and one addition writes the result, once.
+    scratch = None if base is None else np.empty(BLOCK * d)
+    add, reduce = np.add, np.add.reduce
     with np.errstate(over="ignore", invalid="ignore"):  # the sum tells
         for lo, hi, pieces in plan:
-            block = out[lo:hi]
             if pieces is None:
+                block = out[lo:hi]
                 _gather(block, lo, hi, starts, origins, lengths, by_power)
-            for r, i, row, stop, j in pieces or ():
-                # Rows row..stop of run r's product (samples i + group * row onwards).
-                a, b = (i + row * group) * d, (i + stop * group) * d
-                if stop > row:
-                    np.matmul(basis[row:stop], right[r], out=flat[a:b].reshape(-1, width))
-                if j * d > b:
-                    flat[b:j * d] = (basis[stop] @ right[r])[:j * d - b]
-            if base is not None:
-                block += base[lo:hi]
-            if with_sum:  # einsum's sum: one vectorised pass (the order does not matter here)
-                total += float(np.einsum("i->", flat[lo * d:hi * d]))
+                if base is not None:
+                    block += base[lo:hi]
+            else:
+                target, shift = (flat, 0) if scratch is None else (scratch, lo * d)
+                for r, i, row, stop, j in pieces:
+                    # Rows row..stop of run r's product (samples i + group * row onwards).
+                    a, b, e = (i + row * group) * d - shift, (i + stop * group) * d - shift, \
+                        j * d - shift
+                    if stop > row:
+                        np.matmul(basis[row:stop], right[r],
+                                  out=target[a:b].reshape(-1, width))
+                    if e > b:
+                        target[b:e] = (basis[stop] @ right[r])[:e - b]
+                if scratch is not None:
+                    add(base[lo:hi], scratch[:(hi - lo) * d].reshape(-1, d), out=out[lo:hi])
+            if with_sum:  # a pairwise sum: one vectorised pass over the block in cache
+                total += float(reduce(flat[lo * d:hi * d]))
     return (out, total) if with_sum else out
 
 
@@ -751,7 +766,11 @@ def _layout(n: int, starts: np.ndarray, group: int, d: int):
         for k in range(first, stop):
             i, j, r = max(lo, begins[k]), min(hi, ends[k]), len(found)
             found.append((i, j, k))
-            _add_products(pieces, r, i, j, group, most)
+            rows = (j - i) // group
+            if rows <= most:  # one product (the common case, inline)
+                pieces.append((r, i, 0, rows, j))
+            else:
+                _add_products(pieces, r, i, j, group, most)
         plan.append((lo, hi, pieces))
     return np.array(found, dtype=np.intp).reshape(-1, 3), plan
 
