@@ -436,7 +436,8 @@ class ClosedForm:
                         with_sum=True)
 
 
-#: Hard constraints on at most this many knots use :class:`TinyClosedForm`.
+#: Constraints on at most this many knots use :class:`TinyClosedForm` (hard) or
+#: :class:`TinySoftClosedForm` (soft).
 TINY_KNOTS = 8
 
 
@@ -476,6 +477,7 @@ class TinyClosedForm(ClosedForm):
         self._lo = [0.0 if self._forced[j + 1] else beta[j] for j in range(k - 1)]
         if free:
             diag[0] = diag[-1] = 1.0
+        self._diag, self._beta = diag, beta
         pivots, ratios = [diag[0]], []
         for j in range(k - 1):
             ratios.append(up[j] / pivots[j])
@@ -484,7 +486,19 @@ class TinyClosedForm(ClosedForm):
 
     def _rho(self, values: list) -> list:
         """``rho`` per knot (lists of d) from ``T rho = -B V``."""
-        k, inv, lo, pivots, ratios = self.k, self._inv, self._lo, self._pivots, self._ratios
+        k, lo, pivots, ratios = self.k, self._lo, self._pivots, self._ratios
+        rows = self._minus_bv(values)
+        y = [[r / pivots[0] for r in rows[0]]]
+        for j in range(1, k):
+            y.append([(r - lo[j - 1] * p) / pivots[j]
+                      for r, p in zip(rows[j], y[j - 1], strict=True)])
+        for j in range(k - 2, -1, -1):
+            y[j] = [a - ratios[j] * b for a, b in zip(y[j], y[j + 1], strict=True)]
+        return y
+
+    def _minus_bv(self, values: list) -> list:
+        """``-B V`` per knot (lists of d), zero on a forced row."""
+        k, inv = self.k, self._inv
         rows = []
         for j in range(k):
             if self._forced[j]:
@@ -497,13 +511,7 @@ class TinyClosedForm(ClosedForm):
             if j < k - 1:
                 row = [r + inv[j] * v for r, v in zip(row, values[j + 1], strict=True)]
             rows.append([-r for r in row])
-        y = [[r / pivots[0] for r in rows[0]]]
-        for j in range(1, k):
-            y.append([(r - lo[j - 1] * p) / pivots[j]
-                      for r, p in zip(rows[j], y[j - 1], strict=True)])
-        for j in range(k - 2, -1, -1):
-            y[j] = [a - ratios[j] * b for a, b in zip(y[j], y[j + 1], strict=True)]
-        return y
+        return rows
 
     def _pieces(self, rho: list, values: list):
         """:meth:`ClosedForm.coefficients` from Python lists."""
@@ -554,10 +562,77 @@ class TinyClosedForm(ClosedForm):
         return evaluate(self.n, starts, origins, lengths, coefs, base, with_sum=True)
 
 
+class TinySoftClosedForm(TinyClosedForm):
+    """:class:`ClosedForm` for soft constraints on a few knots, set up in Python numbers.
+
+    The same 2k-unknown knot system as :meth:`ClosedForm._build_soft` (rows
+    ``T rho + B x = -B shift``, columns ``B rho - 2 w^2 x = 0``, ``x = V -
+    shift``), assembled from the per-knot quantities of :class:`TinyClosedForm`
+    as Python numbers (for a few knots, the numpy assembly's dozens of calls cost
+    several times its arithmetic), then equilibrated, inverted and solved with one
+    step of iterative refinement and the same residual test
+    (:data:`SOFT_RESIDUAL_LIMIT`; the banded solve above it) as the numpy form.
+    """
+
+    def __init__(self, n: int, knots: np.ndarray, penalties: np.ndarray, ends: str = "keep"):
+        super().__init__(n, knots, ends)
+        self.penalties, self.soft = penalties, True
+        w = penalties.tolist()
+        longest = max(max(self._g, default=1.0), self.head, self.tail, 1.0)
+        if min(w) ** 2 * longest**3 < SOFT_STIFFNESS_LIMIT:
+            raise _Fallback
+        k, inv, beta, forced = self.k, self._inv, self._beta, self._forced
+        size = self.size = 2 * k
+        a = [[0.0] * size for _ in range(size)]
+        for j in range(k):
+            r, c = 2 * j, 2 * j + 1
+            bdiag = -(inv[j - 1] if j else 0.0) - (inv[j] if j < k - 1 else 0.0)
+            if forced[j]:
+                a[r][r] = 1.0
+            else:
+                a[r][r], a[r][c] = self._diag[j], bdiag
+                if j < k - 1:
+                    a[r][r + 2], a[r][r + 3] = beta[j], inv[j]
+                if j:
+                    a[r][r - 2], a[r][r - 1] = beta[j - 1], inv[j - 1]
+            a[c][r], a[c][c] = bdiag, -2.0 * w[j] * w[j]
+            if j < k - 1:
+                a[c][r + 2] = inv[j]
+            if j:
+                a[c][r - 2] = inv[j - 1]
+        matrix = np.array(a)
+        self.colscale, self.rowscale = _equilibrate_dense(matrix)
+        self.dense, self.inverse = matrix, np.linalg.inv(matrix)
+
+    def _knots(self, values: list) -> tuple[list, list]:
+        """``rho`` and ``V`` per knot (lists of d) for the shifts ``values``."""
+        rhs = np.zeros((self.size, len(values[0])))
+        rhs[0::2] = self._minus_bv(values)
+        rhs /= self.rowscale[:, None]
+        matrix, inverse = self.dense, self.inverse
+        y = inverse @ rhs
+        y += inverse @ (rhs - matrix @ y)
+        scale = np.abs(rhs).max() + np.abs(matrix @ np.abs(y)).max()
+        if np.abs(rhs - matrix @ y).max() > SOFT_RESIDUAL_LIMIT * max(scale, 1e-300):
+            raise _Fallback
+        y /= self.colscale[:, None]
+        rho, x = y[0::2].tolist(), y[1::2].tolist()
+        return rho, [[a + b for a, b in zip(v, w, strict=True)]
+                     for v, w in zip(values, x, strict=True)]
+
+    def displacement_and_sum(self, shifts: np.ndarray, base: np.ndarray | None = None):
+        rho, values = self._knots(np.asarray(shifts, dtype=float).tolist())
+        starts, origins, lengths, coefs = self._pieces(rho, values)
+        return evaluate(self.n, starts, origins, lengths, coefs, base, with_sum=True)
+
+
 def closed_form(n: int, knots: np.ndarray, penalties=None, ends: str = "keep") -> ClosedForm:
-    """The closed form for these knots: :class:`TinyClosedForm` for a few hard ones."""
-    if penalties is None and len(knots) <= TINY_KNOTS:
-        return TinyClosedForm(n, knots, ends)
+    """The closed form for these knots: :class:`TinyClosedForm` for a few hard ones,
+    :class:`TinySoftClosedForm` for a few soft ones."""
+    if len(knots) <= TINY_KNOTS:
+        if penalties is None:
+            return TinyClosedForm(n, knots, ends)
+        return TinySoftClosedForm(n, knots, penalties, ends)
     return ClosedForm(n, knots, penalties, ends)
 
 

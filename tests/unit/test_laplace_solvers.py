@@ -432,6 +432,35 @@ def test_tiny_closed_form_matches_the_numpy_one_and_the_exact_optimum(n, knots, 
         assert relative(tiny[samples], exact, points[samples]) < 1e-13
 
 
+@pytest.mark.parametrize(("n", "knots", "ends"), [
+    (n, knots, ends) for ends in ("keep", "free") for n, knots in TINY_CASES
+    if ends == "keep" or len(knots) >= 2
+], ids=lambda v: str(v)[:12])
+def test_tiny_soft_closed_form_matches_the_numpy_one_and_the_exact_optimum(n, knots, ends):
+    # The Python-number assembly of a few soft knots' system against the numpy
+    # closed form's (the same equilibrated matrix) and the exact reference.
+    from laptraj.solvers.laplace import TINY_KNOTS, TinySoftClosedForm, closed_form
+
+    knots = np.array(knots)
+    rng = np.random.default_rng(n + 7 * len(knots))
+    penalties = 10.0 ** rng.uniform(0.0, 2.0, size=len(knots))
+    assert len(knots) <= TINY_KNOTS and isinstance(
+        closed_form(n, knots, penalties, ends), TinySoftClosedForm)
+    points = random_walk(n, 3, n) * 0.01
+    shifts = rng.normal(size=(len(knots), 3))
+    tiny = TinySoftClosedForm(n, knots, penalties, ends).displacement(shifts, base=points)
+    numpy_form = ClosedForm(n, knots, penalties, ends).displacement(shifts, base=points)
+    edit = np.abs(numpy_form - points).max()
+    assert edit > 0.01
+    assert np.abs(tiny - numpy_form).max() <= 1e-13 * edit
+    if n <= 1000:
+        omega = 1.0  # the penalties are omega times the weights
+        samples, exact = exact_laplace(points, knots, points[knots] + shifts, ends=ends,
+                                       hard=False, omega=omega, constraint_weights=penalties,
+                                       samples=np.unique(np.r_[0:n:7, knots, n - 1]))
+        assert relative(tiny[samples], exact, points[samples]) < 1e-12
+
+
 def test_closed_form_knot_system_is_diagonally_dominant():
     # The hard knot system (moment equations) is symmetric and strictly
     # diagonally dominant for any gaps: no pivoting needed, well conditioned.
