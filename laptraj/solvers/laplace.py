@@ -70,9 +70,10 @@ PER_SAMPLE = 8192
 #: Samples per row of a run's product (:func:`_grouped`); a power of two.
 GROUP = 64
 #: Blocks meeting at most this many stretches are evaluated stretch by stretch
-#: (one small matrix product each), others per sample (the per-sample cost grows
-#: with the block, a product's call cost does not: this scales with ``BLOCK``).
-BLOCK_RUNS = 64
+#: (one small matrix product each), others per sample. Measured at n = 1e6 (hard,
+#: CPU): 128 takes the time of 16 on blocks of 16384 samples at 1000, 3000 and 6000
+#: knots; 64 takes 1.7 times that at 1000 knots, 256 1.2 times at 3000.
+BLOCK_RUNS = 128
 #: :class:`LaplaceSystem` keeps the (n, k) response matrix when n * k is at most
 #: this and k at most ``RESPONSE_KNOTS``.
 RESPONSE_LIMIT = 1_000_000
