@@ -21,11 +21,12 @@ values ``rho_a`` and ``V_a = D`` at the k knots:
 
 Evaluating the cubics is O(n) in blocks: each run of samples inside one block
 and one stretch is one matrix product of a fixed exact basis with the cubic,
-shifted to the run's start (16 consecutive samples per row of the product),
-written into the result and added to the reference while the block is in
-cache. The result's sum, taken in the same pass, checks that it and the
-reference are finite: the solve costs little more than reading the reference
-and writing the result. Only numpy is needed for up to
+shifted to the run's start (64 consecutive samples per row of the product),
+written into a scratch block that stays in cache; one addition of the
+reference then writes the block's result, and the block's sum, taken while it
+is in cache, checks that it and the reference are finite: the solve reads the
+reference and writes the result once each, with two passes in cache (the
+products and the sum) besides. Only numpy is needed for up to
 :data:`DENSE_KNOTS` knots; larger knot systems use ``scipy.linalg.solve_banded``.
 
 :class:`LaplaceSystem` is the factor-once, solve-many interface for any
