@@ -604,14 +604,15 @@ class TinySoftClosedForm(TinyClosedForm):
                 a[c][r - 2] = inv[j - 1]
         matrix = np.array(a)
         self.colscale, self.rowscale = _equilibrate_dense(matrix)
-        self.dense, self.inverse = matrix, np.linalg.inv(matrix)
+        self._matrix = self.dense = matrix
+        self.inverse = np.linalg.inv(matrix)
 
     def _knots(self, values: list) -> tuple[list, list]:
         """``rho`` and ``V`` per knot (lists of d) for the shifts ``values``."""
         rhs = np.zeros((self.size, len(values[0])))
         rhs[0::2] = self._minus_bv(values)
         rhs /= self.rowscale[:, None]
-        matrix, inverse = self.dense, self.inverse
+        matrix, inverse = self._matrix, self.inverse
         y = inverse @ rhs
         y += inverse @ (rhs - matrix @ y)
         scale = np.abs(rhs).max() + np.abs(matrix @ np.abs(y)).max()
