@@ -7,12 +7,17 @@ a 3-D lift with three spheres) through ``align,laplace,arap``, in-process.
 Each row gives the whole pipeline's wall and CPU time (the machine is
 shared: its load moves the wall time several-fold) and the ``arap`` stage's share,
 its iterations and QP solves, the eq-21 cost before and after, and the
-smallest clearance of the result.
+smallest clearance of the result. One more row edits a closed loop
+(``closed: true``: a wavy circle, a disc across its closing segment, a box,
+a moved target and a tolerance goal; :func:`_loop`), with no target of its
+own.
 """
 
 from __future__ import annotations
 
 import time
+
+import numpy as np
 
 from benchmarks.common import Column, Section, Timing, check, time_call
 from benchmarks.constraints_bench import _constraints, _demo, _problem
@@ -35,11 +40,28 @@ COLUMNS = [
 ]
 
 
-def _row(section: Section, case: str, points, budget: float) -> dict:
+def _loop(n: int = 1000):
+    """A closed wavy circle (radius 10 +- 1, five waves) of n samples and its constraints
+    YAML: a disc (radius 2) across the closing segment, a 2 x 2 box across the loop a
+    third of the way round, sample n/8 moved by (1, 0.5), sample n/2 to within 0.4 of a
+    point off the loop, clearance 0.1."""
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False) + 2 * np.pi / n
+    r = 10 + np.sin(5 * t)
+    points = np.column_stack([r * np.cos(t), r * np.sin(t)])
+    w, q, f = 0.5 * (points[-2] + points[-1]), points[n // 3], points[n // 8]
+    text = (f"constraints:\n- {{index: {n // 8}, position: {(f + [1.0, 0.5]).tolist()!r}}}\n"
+            f"- {{index: {n // 2}, position: [-10.5, 1.0], tolerance: 0.4}}\n"
+            f"obstacles:\n- sphere: {{center: {w.tolist()!r}, radius: 2.0}}\n"
+            f"- box: {{min: {(q - 1).tolist()!r}, max: {(q + 1).tolist()!r}}}\n"
+            "clearance: 0.1\nclosed: true\n")
+    return points, text
+
+
+def _row(section: Section, case: str, points, budget: float, text: str | None = None) -> dict:
     from laptraj.pipeline import build_pipeline, run_pipeline
     from laptraj.solvers.obstacles import clearances
 
-    traj, system = _problem(points, _constraints(points))
+    traj, system = _problem(points, _constraints(points) if text is None else text)
     pipeline = build_pipeline(stages=["align", "laplace", "arap"])
     small = len(points) <= 1000
     if small:  # a warm-up run (imports); the large edit takes minutes: its one run counts
@@ -58,7 +80,8 @@ def _row(section: Section, case: str, points, budget: float) -> dict:
            "cpu": cpu, "arap_time": report.seconds, "iterations": figures["iterations"],
            "qp_solves": figures.get("qp_solves"), "cost_start": figures["cost_start"],
            "cost_end": figures["cost_end"],
-           "clearance": float(clearances(state.points, system.obstacles).min()),
+           "clearance": float(clearances(state.points, system.obstacles,
+                                         system.closed).min()),
            "note": ("converged" if figures["converged"] else "iteration limit")
            + ("" if figures.get("constraints_active") else ", constraints inactive")}
     section.rows.append(row)
@@ -72,6 +95,9 @@ def run(*, budget: float = 2.0, big: int = 10_000) -> Section:
     r1000 = _row(section, "LASA Angle, disc + box + tolerance (2-D)", _demo(), budget)
     rbig = _row(section, "the same, resampled", _demo(big), budget)
     r3d = _row(section, "3-D lift, 3 spheres + tolerance", _demo(1000, 3), budget)
+    loop, text = _loop()
+    _row(section, "closed wavy loop, disc across the closing segment + box + tolerance", loop,
+         budget, text)
     section.targets += [
         check("n = 1000, 2-D, align,laplace,arap", r1000["time"]["median"], 0.05, kind="time"),
         check(f"n = {big}, 2-D, align,laplace,arap", rbig["time"]["median"], 1.0, kind="time"),
