@@ -86,7 +86,17 @@ def restore(loop, start):
             # crossing of a cluster to one side (see _cluster_sides).
             jumped, growth = True, 1.0 - lam
     if lam < 1.0:
-        raise ConstraintError(_blocked(loop, k, seg, lam))
+        # Pinched (no clear path in this homotopy class near here): a route
+        # of free cells around the obstacles that close in on the path.
+        from laptraj.solvers.obstacle_route import reroute
+
+        for base in (start.points, z):
+            y = reroute(loop, base)
+            if y is not None:
+                z, loop.rerouted = y, True
+                break
+        else:
+            raise ConstraintError(_blocked(loop, k, seg, lam))
     return loop.iterate(z, loop.margins(0.0))
 
 

@@ -58,6 +58,9 @@ from laptraj.solvers.qp import Halfspaces, Problem, laplacian_operator, objectiv
 TOL = 1e-8
 STEP_TOL = 1e-5
 MAX_ITERATIONS = 100
+#: The iteration limit's multiple from a path routed around the obstacles that pinch
+#: the size homotopy (:mod:`laptraj.solvers.obstacle_route`).
+ROUTED_ITERATIONS = 4
 #: Step doublings tried after each iteration.
 EXTRAPOLATIONS = 10
 #: Segments linearised: those within the clearance plus this fraction of
@@ -533,6 +536,9 @@ class _Loop:
         self.tolerated = clearance - SHALLOW * float(self.field.size.min())
         #: Whether the iteration runs from a clear path (see :func:`_iterate`).
         self.safe = False
+        #: Whether the first clear path was routed around obstacles that pinch the
+        #: size homotopy (see :func:`laptraj.solvers.obstacle_homotopy.restore`).
+        self.rerouted = False
         self.qp_iterations = 0
         self.solvers: dict[str, int] = {}
         self.warm = None
@@ -839,8 +845,12 @@ def _solve_with_obstacles(problem, obstacles, clearance, closed, accept, tol, st
             loop.active = np.zeros(0, np.int64)
     from laptraj.solvers.obstacle_homotopy import restore
 
-    return _iterate(loop, restore(loop, current), True, figures, tol, step_tol,
-                    max_iterations, memory)
+    at = restore(loop, current)
+    if loop.rerouted:
+        # A path routed around the obstacles that pinch the homotopy starts
+        # farther from its local optimum (see laptraj.solvers.obstacle_route).
+        max_iterations *= ROUTED_ITERATIONS
+    return _iterate(loop, at, True, figures, tol, step_tol, max_iterations, memory)
 
 
 def _iterate(loop, at, safe: bool, figures, tol, step_tol, max_iterations, memory):

@@ -268,6 +268,13 @@ def test_edit_through_a_random_field_is_clear_and_locally_optimal(seed, d):
     obstacles = system.obstacles
     assert brute_clearance(X0, obstacles) < -0.15      # the convex optimum runs through discs
     assert brute_clearance(C, obstacles) > 0.04        # and a clear path exists
+    _assert_clear_local_optimum(P, system, seed)
+
+
+def _assert_clear_local_optimum(P, system, seed):
+    """The edit converges, keeps clear (brute force) and no feasible small step along
+    random directions (the held samples kept) lowers its objective."""
+    obstacles = system.obstacles
     X, figures = laplace_constrained(P, system)
     assert figures["scp_converged"]
     assert brute_clearance(X, obstacles) >= -1e-9 * 0.25
@@ -286,6 +293,49 @@ def test_edit_through_a_random_field_is_clear_and_locally_optimal(seed, d):
             if objective(P, Y) < f0 * (1 - 1e-7) and brute_clearance(Y, near, PROBE) >= 0:
                 lowered += 1
     assert lowered == 0
+
+
+@pytest.mark.parametrize("seed,n,k", [(9, 80, 100), (10, 80, 100), (2, 120, 150)])
+def test_a_pinched_homotopy_is_routed_around_to_a_clear_local_optimum(seed, n, k, monkeypatch):
+    """Fields where the size homotopy is pinched between discs that overlap at full size
+    (it stops short of full size, as it did before routing): a route of free cells
+    around them gives a first clear path, and the loop a clear local optimum."""
+    from laptraj.solvers import obstacle_route
+
+    P, X0, C, system = field_case(seed, 2, n=n, k=k)
+    assert brute_clearance(X0, system.obstacles) < -0.15
+    assert brute_clearance(C, system.obstacles) > 0.04
+    routed = []
+    reroute = obstacle_route.reroute
+
+    def recorded(loop, z):
+        y = reroute(loop, z)
+        routed.append(y is not None)
+        return y
+
+    monkeypatch.setattr(obstacle_route, "reroute", recorded)
+    _assert_clear_local_optimum(P, system, seed)
+    assert routed and routed[-1]
+
+
+def test_routes_keep_to_free_boxes_that_share_cells():
+    """The route's boxes: each free of occupied cells, consecutive ones overlapping, the
+    route's cells face-adjacent and inside the boxes."""
+    from laptraj.solvers.obstacle_route import _pieces
+
+    occupied = np.zeros((12, 9), dtype=bool)
+    occupied[3:9, 2:6] = True                 # a block to go around
+    cells = [(1, 1)] + [(1, j) for j in range(2, 8)] + [(i, 7) for i in range(2, 11)] \
+        + [(10, j) for j in range(6, 0, -1)]
+    cells = np.array(cells)
+    assert (np.abs(np.diff(cells, axis=0)).sum(axis=1) == 1).all()
+    pieces = _pieces(cells, occupied)
+    for (lo, hi, first), nxt in zip(pieces, pieces[1:] + [None], strict=True):
+        assert not occupied[lo[0]:hi[0] + 1, lo[1]:hi[1] + 1].any()
+        last = nxt[2] if nxt is not None else len(cells) - 1
+        inside = cells[first:last + 1]
+        assert ((inside >= lo) & (inside <= hi)).all()
+    assert [p[2] for p in pieces][0] == 0 and len(pieces) == 3
 
 
 def test_a_start_enclosed_by_discs_is_an_honest_error():
