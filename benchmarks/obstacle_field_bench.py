@@ -8,7 +8,8 @@ a known clear path: the convex optimum without obstacles bent aside by up
 to 0.8 (``0.8 sin(pi s)`` along its normal, so the start and the goal stay)
 nor of the start and the goal's tolerance ball. The convex optimum runs
 through some of the discs, so the obstacle loop (from a clear path found by
-the homotopy on the discs' sizes) has to move it around them. Built as
+the homotopy on the discs' sizes, routed through free cells where that is
+pinched) has to move it around them. Built as
 arrays (``K`` obstacles would take a YAML file of ``K`` lines to read).
 """
 
@@ -83,9 +84,10 @@ def field_row(section, K: int, budget: float) -> dict:
 
     def once():
         began = time.process_time()
-        state = run_pipeline(pipeline, traj, system)
-        cpu.append(time.process_time() - began)
-        return state
+        try:
+            return run_pipeline(pipeline, traj, system)
+        finally:
+            cpu.append(time.process_time() - began)
 
     row = {"case": f"{K} discs (r = {radius:.3g}, {100 * COVER:g} % cover) around a clear path",
            "n": len(traj.points), "ok": False}

@@ -16,11 +16,15 @@ larger factor, linearised at ``z`` (tangent half-spaces, sides from where
 ``z`` lies) and the convex problem solved again. A solution clear at a
 larger factor replaces ``z``; otherwise the growth is halved. The
 obstacles push the path aside the way it already passes them, so
-neighbouring samples keep one side. At full size the path is clear; if the
+neighbouring samples keep one side. At full size the path is clear. If the
 growth cannot continue (the path is pinched between obstacles that close
 in on it from both sides, or a held sample or convex constraint stops it),
-one error names the obstacle and the sample, distinct from the convex
-constraints being infeasible (those are solved first).
+the stretches that are not clear are routed around the obstacles through
+free cells (:func:`laptraj.solvers.obstacle_route.reroute`, from the
+convex optimum, then from the homotopy's path); when that finds no clear
+path either, one error names the obstacle and the sample that stop the
+homotopy, distinct from the convex constraints being infeasible (those are
+solved first).
 """
 
 from __future__ import annotations
