@@ -225,7 +225,17 @@ def _unwrapping(n: int, d: int):
 
 class _StepFactor(_Factor):
     """:class:`~laptraj.solvers.active_set.Factor` of a factorization in lower band
-    storage (:func:`_factored_step`); the band itself (for products) stays upper."""
+    storage (:func:`_factored_step`); the band itself (for products) stays upper.
+
+    A working row whose multiplier is clearly negative before the KKT
+    refinement leaves the working set without that refinement
+    (``rough_signs``): a warm start whose contact has slid on to the next
+    segment drops its old row for the price of an unrefined solve. The
+    signs that make a working set the optimum are still judged after
+    refinement (:func:`~laptraj.solvers.active_set.held_exactly`).
+    """
+
+    rough_signs = True
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
         z, info = _lapack().dpbtrs(self.factor, rhs, lower=1)
@@ -353,8 +363,15 @@ class _Stepper:
         self.work: list = []
         self.known: list = []  # see _geometry
 
-    def meets(self, points) -> bool:
-        """:func:`meets`, with exact segment distances only for segments that may be near."""
+    def meets(self, points, ahead: bool = True) -> bool:
+        """:func:`meets`, with exact segment distances only for segments that may be near.
+
+        ``ahead``: ``points`` are likely the next iterate (a QP's step): the
+        segments :meth:`_halfspaces` would linearise there are measured in the
+        same pass. Else (the unconstrained model step, which mostly misses an
+        obstacle) only the segments that may be short, obstacle by obstacle
+        until one is.
+        """
         if not all(v.amount <= ACCEPT_SLACK * v.slack
                    for v in worst(self.convex, points).values()):
             return False
@@ -366,15 +383,51 @@ class _Stepper:
             near = np.flatnonzero(bounds <= clearance)
             if not len(near):
                 continue
-            # the segments :meth:`_halfspaces` linearises at these points if they are
-            # taken, measured in the same pass (one call per obstacle instead of two)
-            self._segments(points, k, unique_sorted(np.concatenate([
-                np.flatnonzero(bounds < self.clearance + _obstacle_size(ob)), self.active[k]])))
+            if ahead:
+                # the segments :meth:`_halfspaces` linearises at these points if they
+                # are taken, measured in the same pass (one call per obstacle, not two)
+                self._segments(points, k, unique_sorted(np.concatenate([
+                    np.flatnonzero(bounds < self.clearance + _obstacle_size(ob)),
+                    self.active[k]])))
             dist = self._segments(points, k, near)[0]
             slack = RELATIVE * max(clearance, _obstacle_size(ob))
             if clearance - float(dist.min()) > ACCEPT_SLACK * slack:
                 return False
         return True
+
+    def _derive(self, points, base, moved: np.ndarray) -> None:
+        """The geometry of ``points``, which differ from ``base`` only at the samples
+        ``moved``: what is known of ``base`` (:meth:`_geometry`), the segments that
+        end at a moved sample made afresh (the same values as computed from scratch:
+        every segment's are its own)."""
+        known = self._geometry(base)
+        if "chords" not in known:
+            return
+        n = len(points)
+        closed = self.system.closed
+        m = n if closed else n - 1
+        changed = unique_sorted(np.concatenate([(moved - 1) % n, moved]))
+        changed = changed[changed < m]
+        mid, half = known["chords"]
+        mid, half = mid.copy(), half.copy()
+        if len(changed):
+            p0, p1 = points[changed], points[(changed + 1) % n]
+            e = p1 - p0
+            mid[changed] = 0.5 * (p0 + p1)
+            half[changed] = 0.5 * np.sqrt(np.einsum("ij,ij->i", e, e))
+        out: dict = {"chords": (mid, half)}
+        for k, ob in enumerate(self.system.obstacles):
+            if ("bounds", k) in known:
+                bounds = known["bounds", k].copy()
+                if len(changed):
+                    bounds[changed] = _lower_bounds((mid[changed], half[changed]), ob)
+                out["bounds", k] = bounds
+            if ("segments", k) in known:
+                dist, nearest, t, done = (a.copy() for a in known["segments", k])
+                done[changed] = False
+                out["segments", k] = (dist, nearest, t, done)
+        self.known = [(points, out), *[kv for kv in self.known if kv[0] is not points]
+                      ][: self.KNOWN]
 
     def _geometry(self, points) -> dict:
         """What is known of the segments of ``points`` (one of the last ``KNOWN`` point
@@ -419,20 +472,19 @@ class _Stepper:
         obstacles = self.system.obstacles
         if not obstacles:
             return None
-        n, d = at.shape
-        closed = self.system.closed
-        m = n if closed else n - 1
         segments = []
+        known = self._geometry(at)
         for k, ob in enumerate(obstacles):
             margin = self.clearance + max(_obstacle_size(ob), 4.0 * last_step)
             near = unique_sorted(np.concatenate([np.flatnonzero(self._bounds(at, k) < margin),
                                                  self.active[k]]))
-            dist, nearest, t = self._segments(at, k, near)
+            dist = self._segments(at, k, near)[0]
             self.active[k] = unique_sorted(np.concatenate([self.active[k], near[dist < margin]]))
-            full = (np.full(m, np.inf), np.zeros((m, d)), np.zeros(m))
-            full[0][near], full[1][near], full[2][near] = dist, nearest, t
-            segments.append(full)
-        return linearise(at, obstacles, self.clearance, self.active, closed, segments)
+            # every active segment is among ``near``, measured: linearise reads only
+            # those of the per-segment arrays
+            segments.append(known["segments", k][:3])
+        return linearise(at, obstacles, self.clearance, self.active, self.system.closed,
+                         segments)
 
     def active_step(self, points, factor: _Factor, last_step, retry: bool = True,
                     decrease=None):
@@ -445,7 +497,7 @@ class _Stepper:
         warm-started solve gives up, a cold one is tried only if ``retry``.
         A step short of the obstacles is pushed out (:meth:`pushed`) when
         that keeps at least ``PUSH_KEEPS`` of the model decrease
-        (``decrease(move)``) of the step; the push works against the
+        (``decrease(trial)``) of the step; the push works against the
         multipliers of the obstacles' rows, and near a constrained optimum
         both are of the second order of the step.
         :attr:`work` is the last solve's working set.
@@ -470,8 +522,7 @@ class _Stepper:
                 return None, solves, True
             pushed = self.pushed(trial)
             if pushed is not None and self.meets(pushed) and (
-                    decrease is None or decrease(pushed - points)
-                    >= PUSH_KEEPS * decrease(trial - points)):
+                    decrease is None or decrease(pushed) >= PUSH_KEEPS * decrease(trial)):
                 return pushed, solves, True
             rows = rows.join(_halfspace_rows(self._halfspaces(trial, last_step), points,
                                              self.held).unique())
@@ -496,6 +547,7 @@ class _Stepper:
         held = np.zeros(n, dtype=bool)
         held[self.fixed] = True
         target = self.clearance
+        moved = []
         for k, ob in enumerate(self.system.obstacles):
             near = np.flatnonzero(self._bounds(trial, k) <= target)
             dist, nearest, _ = self._segments(trial, k, near)
@@ -511,6 +563,9 @@ class _Stepper:
                 return None
             push = ((target - dist) / size)[:, None] * normal
             np.add.at(out, ends, np.concatenate([push, push]))
+            moved.append(ends)
+        if moved:
+            self._derive(out, trial, np.concatenate(moved))
         return out
 
     def _polished(self, points, trial):
@@ -848,7 +903,7 @@ class _ConstrainedDescent:
             trial = points + step[inv].reshape(n, d)
         else:
             trial = points + step.reshape(n, d)
-        if self.stepper.meets(trial):
+        if self.stepper.meets(trial, ahead=False):
             report.held = False
             return trial, predicted, "model"
         model: _Factor
@@ -859,17 +914,26 @@ class _ConstrainedDescent:
         else:
             model = _StepFactor(factor, step, self.band, self.normal.u,
                                 self.damping.value * self.damping.weights, self.grad)
+        known: list = []
+
+        def decrease(at):  # of the trial ``at``, each computed once (the push's test)
+            for seen, value in known:
+                if seen is at:
+                    return value
+            known.append((at, self._predicted(at - points)))
+            return known[-1][1]
+
         # Below ILL_CONDITIONED a warm start that gives up is not retried cold: the
         # cold start gives up there too, at many times the cost, and either way
         # the step is rejected and the damping grows.
         trial, solves, decided = self.stepper.active_step(
             points, model, self.last_step, retry=self.damping.value >= ILL_CONDITIONED,
-            decrease=lambda move: self._predicted(move))
+            decrease=decrease)
         report.qp_solves += solves
         if decided:
             report.held = bool(len(self.stepper.work))
             if trial is not None:
-                predicted = self._predicted(trial - points)
+                predicted = decrease(trial)
             else:
                 # Not clear of the obstacles after RELINEARISE rounds: the step
                 # slides too far along them. Rejected, and the damping stays
