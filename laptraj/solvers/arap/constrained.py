@@ -105,8 +105,8 @@ from laptraj.solvers.arap.lm import (
     MULTILEVEL_SIZE,
     _accepted_stop,
     _cone,
-    _cone_blocks,
     _cone_curvature,
+    _cone_edge_blocks,
     _cost_noise,
     _cost_parts,
     _rounding,
@@ -872,9 +872,11 @@ class _ConstrainedDescent:
             return
         self.stale = False
         lin, cone = self.lin, self.cone
-        extra = _cone_blocks(cone, self.curvature) if cone is not None else None
-        self.band, self.grad, diag = self.normal.assemble_edges(lin.x, lin.y, lin.r, extra,
-                                                                None)
+        # the cone curvature on the edges, summed with the Gauss-Newton blocks before
+        # they are written into the band (not added to the band block by block)
+        edge = _cone_edge_blocks(cone, self.curvature) if cone is not None else None
+        self.band, self.grad, diag = self.normal.assemble_edges(lin.x, lin.y, lin.r, None,
+                                                                edge)
         self.damping.rescale(diag)
 
     def linearization(self):

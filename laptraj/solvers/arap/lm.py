@@ -175,13 +175,17 @@ def _cone(edges: _Edges, terms: _Terms) -> _Cone:
 
 def _cone_blocks(cone: _Cone, curvature: np.ndarray) -> dict:
     """Sample blocks of ``sum_i curvature_i q_i^2`` (see :class:`_Cone`)."""
+    return _edge_to_sample_blocks(*_cone_edge_blocks(cone, curvature))
+
+
+def _cone_edge_blocks(cone: _Cone, curvature: np.ndarray) -> tuple:
+    """``(haa, hbb, hab)`` of ``sum_i curvature_i q_i^2`` on the edges ``a``, ``b`` of each
+    term (:meth:`~.normal._NormalEquations.assemble_edges`' ``edge_curvature``)."""
     k = curvature * cone.weight
     scale_a = cone.cos / cone.la
     inv_b = 1.0 / cone.lb
-    return _edge_to_sample_blocks(
-        (k * scale_a * scale_a) * cone.plane, (k * inv_b * inv_b) * cone.plane,
-        (-k * scale_a * inv_b) * cone.plane,
-    )
+    return ((k * scale_a * scale_a) * cone.plane, (k * inv_b * inv_b) * cone.plane,
+            (-k * scale_a * inv_b) * cone.plane)
 
 
 def _cone_curvature(cone: _Cone, terms: _Terms, g: np.ndarray, move: np.ndarray) -> np.ndarray:

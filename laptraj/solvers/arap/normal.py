@@ -137,9 +137,11 @@ class _NormalEquations:
             As :class:`~laptraj.solvers.arap.linearization._Linearization`.
         r, curvature
             As :meth:`assemble`.
-        edge_curvature : (haa, hbb), optional
+        edge_curvature : (haa, hbb) or (haa, hbb, hab), optional
             Curvature blocks (k, k, m) on ``a`` and on ``b`` (2-D Newton
-            terms): added to the edges' diagonal blocks of ``H``.
+            terms): added to the edges' diagonal blocks of ``H``; ``hab``
+            (rows ``a``, columns ``b``: the cone curvature of
+            :func:`.lm._cone_edge_blocks`) to the blocks between them.
         """
         if not self.open_path:
             return self._assemble_edge_blocks(x, y, r, curvature, edge_curvature)
@@ -156,9 +158,11 @@ class _NormalEquations:
         diag = hdd[:-1] + hdd[1:]
         diag -= 2.0 * hod
         if edge_curvature is not None:
-            haa, hbb = edge_curvature
+            haa, hbb = edge_curvature[:2]
             hd[:, :, 1:m + 1] += haa
             hd[:, :, 2:m + 2] += hbb
+            if len(edge_curvature) > 2:
+                ho[:, :, 1:m + 1] += edge_curvature[2]
         a0 = hd[:, :, :-1] + hd[:, :, 1:]
         a0 -= ho
         a0 -= ho.transpose(1, 0, 2)
@@ -206,9 +210,14 @@ class _NormalEquations:
         ey = y[0] * r[0] + y[1] * r[1]
         extra = _signed(curvature)
         if edge_curvature is not None:
-            haa, hbb = edge_curvature
+            haa, hbb = edge_curvature[:2]
             extra += [(0, 0, haa, 1.0), (0, 1, haa, -1.0), (1, 1, haa, 1.0),
                       (1, 1, hbb, 1.0), (1, 2, hbb, -1.0), (2, 2, hbb, 1.0)]
+            if len(edge_curvature) > 2:
+                hab = edge_curvature[2]
+                extra += [(0, 1, hab, 1.0), (1, 1, hab, -1.0),
+                          (1, 1, np.swapaxes(hab, 0, 1), -1.0), (1, 2, hab, 1.0),
+                          (0, 2, hab, -1.0)]
         return self._fill(blocks, (-ex, ex - ey, ey), extra)
 
     def _fill(self, blocks: list, local, curvature: list):
