@@ -232,10 +232,16 @@ class _StepFactor(_Factor):
     (``rough_signs``): a warm start whose contact has slid on to the next
     segment drops its old row for the price of an unrefined solve. The
     signs that make a working set the optimum are still judged after
-    refinement (:func:`~laptraj.solvers.active_set.held_exactly`).
+    refinement (:func:`~laptraj.solvers.active_set.held_exactly`). An
+    unrefined solution is not tested for being at rounding already
+    (``rounding_first``): at the damping of a constrained step its KKT
+    residuals are not (the first correction moved the step by 1e-9 to 1 of
+    its size on the constraints-arap benchmark), so the test only cost a
+    product with ``|H|``.
     """
 
     rough_signs = True
+    rounding_first = False
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
         z, info = _lapack().dpbtrs(self.factor, rhs, lower=1)
