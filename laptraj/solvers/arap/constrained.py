@@ -313,8 +313,9 @@ class _WorkingSet:
         self.balls: set[int] = set()
 
     @staticmethod
-    def _keys(rows, d: int) -> np.ndarray:
-        samples = np.where(rows.vals != 0, rows.cols // d, -1)
+    def _keys(cols: np.ndarray, vals: np.ndarray, d: int) -> np.ndarray:
+        """Each row's key: its first and last sample (of the rows ``cols``, ``vals``)."""
+        samples = np.where(vals != 0, cols // d, -1)
         high = samples.max(axis=1)
         low = np.where(samples < 0, np.iinfo(np.intp).max, samples).min(axis=1)
         return low * (1 << 32) + high
@@ -323,7 +324,8 @@ class _WorkingSet:
         """Remember the rows ``work`` of ``rows`` (balls by their sample)."""
         special = {b.row for b in balls} | {c for b in balls for c in b.cuts}
         plain = np.array([k for k in work if k not in special], np.intp)
-        self.keys = self._keys(rows, d)[plain] if len(plain) else np.zeros(0, np.intp)
+        self.keys = (self._keys(rows.cols[plain], rows.vals[plain], d) if len(plain)
+                     else np.zeros(0, np.intp))
         self.vals = rows.vals[plain]
         self.balls = {b.index for b in balls if b.row in work}
 
@@ -332,14 +334,14 @@ class _WorkingSet:
         found = [b.row for b in balls if b.index in self.balls]
         if not len(self.keys) or not len(rows.rhs):
             return found
-        keys = self._keys(rows, d)
-        norms = np.linalg.norm(rows.vals, axis=1)
+        keys = self._keys(rows.cols, rows.vals, d)
         for key, vals in zip(self.keys, self.vals, strict=True):
             same = np.flatnonzero(keys == key)
             if not len(same):
                 continue
-            cos = rows.vals[same] @ vals / np.maximum(norms[same] * np.linalg.norm(vals),
-                                                      1e-300)
+            near = rows.vals[same]  # the norms of these rows only (np.linalg.norm's sums)
+            cos = near @ vals / np.maximum(np.sqrt(np.add.reduce(near * near, axis=1))
+                                           * np.linalg.norm(vals), 1e-300)
             best = int(np.argmax(cos))
             if cos[best] > self.SAME_ROW:
                 found.append(int(same[best]))
