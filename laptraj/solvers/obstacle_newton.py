@@ -110,6 +110,26 @@ class _Contacts:
         self.curv[-1] = block
 
 
+def _twins(merged: dict) -> None:
+    """A segment's contact held with its end sample's on the same obstacle: one contact.
+
+    Their rows are nearly dependent near that end (the segment's gradient is its end's
+    there): held together, their multipliers come out large and of opposite signs. The
+    segment's stays (its point may reach the end), with both multipliers.
+    """
+    samples = {(key[0], key[2]) for key, _ in merged.values() if key[1] == "sample"}
+    for name in [name for name in merged if name[1] == "segment"]:
+        key = merged[name][0]
+        k, i, o = key[0], key[2], key[3]
+        end = (k, o) if (k, o) in samples else (k, i) if (k, i) in samples else None
+        if end is None:
+            continue
+        other = (end[0], "sample", end[1])
+        merged[name][1] += merged[other][1]
+        del merged[other]
+        samples.discard(end)
+
+
 def predict(qp, field, clearance: float, x: np.ndarray, halfspaces, obstacle_of, info,
             measured=None):
     """The Newton (SQP) point from ``x`` for the working rows of the QP's ``info``, or None.
@@ -190,6 +210,7 @@ def predict(qp, field, clearance: float, x: np.ndarray, halfspaces, obstacle_of,
             merged[name][1] += yw
         else:
             merged[name] = [key, yw]
+    _twins(merged)
     for key, yw in merged.values():
         k = key[0]
         if key[1] == "sample":
