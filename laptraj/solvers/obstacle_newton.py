@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from laptraj.solvers.active_set import solve_small
+
 #: A segment's inner contact whose ``F_tt`` is below this fraction of ``|e|^2 / rho``
 #: (the segment nearly parallel to a flat face) has no well-defined ``t``: no prediction.
 FLAT = 1e-9
@@ -78,11 +80,9 @@ def _segment_hessian(t: float, e: np.ndarray, n: np.ndarray, hess: np.ndarray):
     if not ftt > FLAT * max(scale, 1e-300):
         return None
     fpt = np.concatenate([(1 - t) * he - n, t * he + n])
-    out = np.outer(fpt, fpt) / -ftt
-    for a, wa in enumerate((1 - t, t)):
-        for b, wb in enumerate((1 - t, t)):
-            out[a * d:(a + 1) * d, b * d:(b + 1) * d] += (wa * wb) * hess
-    return out
+    w = np.array([1 - t, t])
+    fpp = (np.outer(w, w)[:, None, :, None] * hess[None, :, None, :]).reshape(2 * d, 2 * d)
+    return fpp + np.outer(fpt, fpt) / -ftt
 
 
 class _Contacts:
@@ -256,25 +256,25 @@ def _solve(qp, factor, contacts: _Contacts, ux: np.ndarray, n: int, d: int):
     for c in range(d):
         K[c::d, c::d] = 0.5 * G[:, S]
     C = np.zeros((nw, N))
-    bends = []
+    M = np.zeros((N, N))
+    coordinates = np.arange(d)
     for r, (samples, grad, block) in enumerate(zip(contacts.samples, contacts.grads,
                                                    contacts.curv, strict=True)):
-        cols = [c for s in samples for c in range(place[s] * d, place[s] * d + d)
-                if s in place] if all(s in place for s in samples) else None
+        if all(s in place for s in samples):
+            cols = (np.array([place[s] for s in samples])[:, None] * d + coordinates).ravel()
+            C[r, cols] += grad
+            if block is not None:
+                M[cols[:, None], cols] += block
+            continue
+        if block is not None:
+            return None   # (a contact's curvature on a held sample)
         for a, s in enumerate(samples):
             if s in place:
                 C[r, place[s] * d:(place[s] + 1) * d] += grad[a * d:(a + 1) * d]
-        if block is not None:
-            if cols is None:
-                return None   # (a contact's curvature on a held sample)
-            bends.append((r, np.array(cols, np.intp), block))
     if not np.any(C, axis=1).all():
         return None
     u0 = factor.step.reshape(n, d)
     u0s, uxs = u0[S].ravel(), ux[S].ravel()
-    M = np.zeros((N, N))
-    for _, at, block in bends:
-        M[np.ix_(at, at)] += block
     KM = K @ M
     system = np.zeros((N + nw, N + nw))
     system[:N, :N] = np.eye(N) + KM
@@ -282,7 +282,7 @@ def _solve(qp, factor, contacts: _Contacts, ux: np.ndarray, n: int, d: int):
     system[N:, :N] = C
     rhs = np.concatenate([u0s + KM @ uxs, np.array(contacts.rhs)])
     try:
-        sol = np.linalg.solve(system, rhs)
+        sol = solve_small(system, rhs)
     except np.linalg.LinAlgError:
         return None
     us, yy = sol[:N], sol[N:]

@@ -713,7 +713,8 @@ class _Accelerator:
         self.g: list[np.ndarray] = []
         self.residual = np.inf
 
-    def next(self, z: np.ndarray, g: np.ndarray) -> np.ndarray:
+    def record(self, z: np.ndarray, g: np.ndarray) -> None:
+        """Keep the pair ``(z, G(z))`` (restarting when the residual grew)."""
         residual = float(np.abs(g - z).max())
         if self.z and residual > self.residual:
             # The residual grew (the contacts changed): start again from here.
@@ -723,6 +724,9 @@ class _Accelerator:
         self.g.append(g.ravel())
         if len(self.z) > self.memory + 1:
             del self.z[0], self.g[0]
+
+    def target(self, g: np.ndarray) -> np.ndarray:
+        """The accelerated point from the pairs kept, ``g`` the last ``G(z)``."""
         if len(self.z) < 2 or self.memory == 0:
             return g
         F = np.array(self.g) - np.array(self.z)              # residuals, oldest first
@@ -751,13 +755,14 @@ def _linearisation_point(loop: _Loop, accelerator, at: _Iterate, found: _Iterate
     """
     if accelerator is None:
         return found
-    target = accelerator.next(at.points, found.points)
+    accelerator.record(at.points, found.points)
     plain = float(moves.max())
     newton = _newton_point(loop, found)
     if newton is not None and float(np.abs(newton - found.points).max()) <= REACH * plain:
         target = newton
     else:
         newton = None
+        target = accelerator.target(found.points)
     reach = loop.margins(moves)
     jump = float(np.abs(target - found.points).max())
     theta = min(1.0, REACH * plain / jump) if jump > 0 else 1.0
