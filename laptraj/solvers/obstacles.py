@@ -19,7 +19,7 @@ from the last iterations (Anderson acceleration of the fixed-point map,
 see :class:`_Accelerator`), or, once the last QP's contacts are known,
 it is their Newton (SQP) point, with the obstacles' curvature
 (:mod:`laptraj.solvers.obstacle_newton`), which converges quadratically
-where the contacts have settled: on the constraints benchmark's edits 7
+where the contacts have settled: on the constraints benchmark's edits 6
 iterations (2-D) and 9 (3-D) instead of 11 with Anderson's point only
 and 15 and 20 with neither. Every iterate is still the solution of a QP
 with valid half-spaces, and segment distances are measured exactly only
