@@ -34,7 +34,8 @@ one of those rows, so the problem is feasible unless a convex constraint of
 a run sample (a region, a direction) excludes its box. The result keeps
 clear of every obstacle at full size; the obstacle loop then moves it to a
 local optimum. Every step is deterministic; the grid holds at most
-``MAX_CELLS`` cells per window.
+``MAX_CELLS`` cells per window. Only open paths are routed (on a closed
+one the homotopy's error stands).
 """
 
 from __future__ import annotations
