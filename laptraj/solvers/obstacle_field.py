@@ -187,10 +187,13 @@ class Field:
         return seg, ob, bound
 
     def _each(self, lo, hi, reach):
-        """:meth:`pairs` obstacle by obstacle, each against every segment."""
+        """:meth:`pairs` obstacle by obstacle, each against every segment (in up to
+        three dimensions on the boxes' coordinates as rows, :func:`_bound_rows`)."""
         found = []
+        rows = (np.ascontiguousarray(lo.T), np.ascontiguousarray(hi.T)) \
+            if 0 < self.d <= 3 else None
         for j, one in enumerate(self._one):
-            bound = _bound(lo, hi, *one)
+            bound = _bound(lo, hi, *one) if rows is None else _bound_rows(*rows, *one)
             seg = (bound <= reach[j]).nonzero()[0]
             found.append((seg, np.full(len(seg), j, np.intp), bound[seg]))
         seg, ob, bound = (np.concatenate(part) for part in zip(*found, strict=True))
@@ -355,6 +358,33 @@ def _bound(lo, hi, is_sphere, c, r, olo, ohi) -> np.ndarray:
         return np.sqrt(np.einsum("ij,ij->i", gap, gap)) - r
     gap = np.maximum(np.maximum(lo - ohi, olo - hi), 0.0)
     return np.sqrt(np.einsum("ij,ij->i", gap, gap))
+
+
+def _bound_rows(lo, hi, is_sphere, c, r, olo, ohi) -> np.ndarray:
+    """:func:`_bound` of the boxes given by coordinate rows ``lo``, ``hi`` (d, P), d <= 3,
+    to one obstacle: the same values, bit for bit.
+
+    A row-major (P, d) array against one obstacle's (d,) coordinates runs
+    numpy's loops d elements at a time; on rows each pass spans all P boxes.
+    The squares are summed in the order ``np.einsum("ij,ij->i")`` sums d <= 3
+    terms (the first and the third, then the second: :func:`_row_sums`).
+    """
+    if is_sphere:
+        c = c[:, None]
+        gap = np.maximum(np.maximum(lo - c, c - hi), 0.0)
+    else:
+        gap = np.maximum(np.maximum(lo - ohi[:, None], olo[:, None] - hi), 0.0)
+    np.multiply(gap, gap, out=gap)
+    out = np.sqrt(_row_sums(gap))
+    return out - r if is_sphere else out
+
+
+def _row_sums(x: np.ndarray) -> np.ndarray:
+    """The column sums of ``x`` (d, P), d <= 3, rounded as ``np.einsum("ij,ij->i")`` rounds
+    the same sums of a (P, d) array's rows: ``(x0 + x2) + x1`` in three dimensions."""
+    if len(x) == 3:
+        return (x[0] + x[2]) + x[1]
+    return x[0] + x[1] if len(x) == 2 else x[0].copy()
 
 
 def _cells(lo, hi, origin, h, stride):
