@@ -80,6 +80,7 @@ class Field:
                 self.centre[j] = 0.5 * (ob.lo + ob.hi)
                 self.size[j] = obstacle_size(ob)
         self.spheres = np.flatnonzero(self.sphere)
+        self.all_spheres = bool(self.sphere.all())
         self.boxes = np.flatnonzero(~self.sphere)
         self._index()
 
@@ -116,11 +117,13 @@ class Field:
 
     # -- bounds and pairs ------------------------------------------------------------
 
-    def _groups(self, ob):
+    def _groups(self, ob, by_shape: bool = False):
         """The pairs ``ob`` (obstacle of each) in groups of one shape:
         ``(rows, sphere, centre, radius, lo, hi)``, the data either one obstacle's
-        (few obstacles, ``ob`` sorted: each one's contiguous rows) or one row's each."""
-        if self.k <= FEW and (len(ob) < 2 or (ob[1:] >= ob[:-1]).all()):
+        (few obstacles, ``ob`` sorted: each one's contiguous rows) or one row's each.
+        ``by_shape``: one row's each always (one group per shape, for passes whose
+        every operation is elementwise: the same values either way)."""
+        if not by_shape and self.k <= FEW and (len(ob) < 2 or (ob[1:] >= ob[:-1]).all()):
             edges = ob.searchsorted(self._probe).tolist()
             for j, one in enumerate(self._one):
                 if edges[j] < edges[j + 1]:
@@ -242,7 +245,7 @@ class Field:
         e = p1 - p0
         t = np.empty(len(ob))
         step = max(1, CHUNK // max(2 * self.d * (2 * self.d + 1), 1))
-        for rows, is_sphere, c, _, lo, hi in self._groups(ob):
+        for rows, is_sphere, c, _, lo, hi in self._groups(ob, self.all_spheres):
             if is_sphere:
                 es = e[rows]
                 ee = np.einsum("ij,ij->i", es, es)
@@ -265,7 +268,7 @@ class Field:
     def distance(self, x, ob) -> np.ndarray:
         """Signed distance of each point ``x`` (P, d) to its obstacle ``ob`` (P,)."""
         out = np.empty(len(ob))
-        for rows, is_sphere, c, r, lo, hi in self._groups(ob):
+        for rows, is_sphere, c, r, lo, hi in self._groups(ob, True):
             if is_sphere:
                 out[rows] = _norms(x[rows] - c) - r
                 continue
@@ -278,10 +281,12 @@ class Field:
     def normals(self, x, ob) -> np.ndarray:
         """Unit vectors from each obstacle's nearest point towards ``x`` (0 at a centre/inside)."""
         toward = np.empty_like(x)
-        for rows, is_sphere, c, _, lo, hi in self._groups(ob):
+        for rows, is_sphere, c, _, lo, hi in self._groups(ob, True):
             toward[rows] = x[rows] - c if is_sphere else x[rows] - _clamp(x[rows], lo, hi)
         length = _norms(toward)
         ok = length > 1e-12 * np.maximum(self.size[ob], 1e-300)
+        if ok.all():
+            return toward / length[:, None]
         out = np.zeros_like(toward)
         out[ok] = toward[ok] / length[ok, None]
         return out
