@@ -277,7 +277,13 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
     m = n if closed else n - 1
     ob, seg = (part.astype(np.intp) for part in np.divmod(codes, m))
     dist, nearest, t = found
-    normal = field.normals(nearest, ob)
+    # the end samples of the pairs: their normals in the same pass as the nearest points'
+    # (each row's own: the same values as two passes)
+    ends = unique_sorted(np.concatenate([ob * n + seg, ob * n + (seg + 1) % n]))
+    e_ob, e_at = (part.astype(np.intp) for part in np.divmod(ends, n))
+    at_ends = points[e_at]
+    both = field.normals(np.concatenate([nearest, at_ends]), np.concatenate([ob, e_ob]))
+    normal, end_normal = both[:len(ob)], both[len(ob):]
     if keep is not None:
         keep["normals"] = normal.copy()
     deep = dist <= 0
@@ -292,10 +298,7 @@ def _linearise_pairs(points, field, clearance: float, codes: np.ndarray, found,
             normal[single] = _sides(points, seg[single], ob[single], field, n)
         t = np.where(inside | chosen, 0.5, t)
     offset = field.support(normal, ob) + clearance
-    ends = unique_sorted(np.concatenate([ob * n + seg, ob * n + (seg + 1) % n]))
-    e_ob, e_at = (part.astype(np.intp) for part in np.divmod(ends, n))
-    end_normal = field.normals(points[e_at], e_ob)
-    end_inside = (field.distance(points[e_at], e_ob) <= 0) | ~end_normal.any(axis=1)
+    end_inside = (field.distance(at_ends, e_ob) <= 0) | ~end_normal.any(axis=1)
     if end_inside.any() or chosen.any():
         # Samples inside take the side of the first active segment they end
         # (as do the ends of a crossing of a cluster, see _cluster_sides).

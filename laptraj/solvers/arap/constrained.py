@@ -453,7 +453,13 @@ class _Stepper:
         if ("bounds", k) not in known:
             if "chords" not in known:
                 known["chords"] = _chords(points, self.system.closed)
-            known["bounds", k] = _lower_bounds(known["chords"], self.system.obstacles[k])
+            if points.shape[1] > 3:
+                known["bounds", k] = _lower_bounds(known["chords"], self.system.obstacles[k])
+            else:
+                if "rows" not in known:  # the midpoints' coordinates as rows (d, m)
+                    known["rows"] = np.ascontiguousarray(known["chords"][0].T)
+                known["bounds", k] = _lower_bounds_rows(known["rows"], known["chords"][1],
+                                                        self.system.obstacles[k])
         return known["bounds", k]
 
     def _segments(self, points, k: int, idx: np.ndarray):
@@ -631,6 +637,17 @@ def _lower_bounds(chords, ob) -> np.ndarray:
     centre = ob.center if ob.shape == "sphere" else 0.5 * (ob.lo + ob.hi)
     off = mid - centre
     return np.sqrt(np.einsum("ij,ij->i", off, off)) - half - _obstacle_size(ob)
+
+
+def _lower_bounds_rows(mid_rows, half, ob) -> np.ndarray:
+    """:func:`_lower_bounds` from the midpoints' coordinate rows (d, m), d <= 3: the same
+    values bit for bit (see :func:`~laptraj.solvers.obstacle_field._bound_rows`)."""
+    from laptraj.solvers.obstacle_field import _row_sums
+
+    centre = ob.center if ob.shape == "sphere" else 0.5 * (ob.lo + ob.hi)
+    off = mid_rows - np.asarray(centre, dtype=float)[:, None]
+    np.multiply(off, off, out=off)
+    return np.sqrt(_row_sums(off)) - half - _obstacle_size(ob)
 
 
 def _segment_subset(points, ob, idx, closed: bool):
