@@ -129,6 +129,9 @@ class Field:
                 if edges[j] < edges[j + 1]:
                     yield (slice(edges[j], edges[j + 1]), *one)
             return
+        if by_shape and self.all_spheres:  # (what a sphere's passes read)
+            yield slice(None), True, self.centre[ob], self.radius[ob], None, None
+            return
         sphere = self.sphere[ob]
         for rows, is_sphere in ((sphere, True), (~sphere, False)):
             if rows.all():
@@ -294,11 +297,12 @@ class Field:
     def support(self, normal, ob) -> np.ndarray:
         """``max over obstacle ob[j] of normal[j] . x`` for unit normals (P, d)."""
         out = np.empty(len(ob))
+        size = _norms(normal) if self.all_spheres else None  # (each row's own)
         for rows, is_sphere, c, r, lo, hi in self._groups(ob):
             nrm = normal[rows]
             if is_sphere:
                 out[rows] = (nrm @ c if c.ndim == 1 else np.einsum("ij,ij->i", nrm, c)) \
-                    + r * _norms(nrm)
+                    + r * (_norms(nrm) if size is None else size[rows])
             else:
                 out[rows] = np.sum(np.maximum(nrm * lo, nrm * hi), axis=-1)
         return out

@@ -129,6 +129,9 @@ def _exact_segments(p0: np.ndarray, p1: np.ndarray, obstacle):
     else:
         t = _box_segment_t(p0, e, obstacle.lo, obstacle.hi)
     nearest = p0 + t[:, None] * e
+    if obstacle.shape == "sphere":  # (obstacle.distance's sums, without its wrappers)
+        off = nearest - obstacle.center
+        return np.sqrt(np.add.reduce(off * off, axis=1)) - obstacle.radius, nearest, t
     return obstacle.distance(nearest), nearest, t
 
 
