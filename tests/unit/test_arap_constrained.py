@@ -285,3 +285,19 @@ def test_other_arap_methods_refuse_inequality_kinds_on_a_closed_path(method):
                                               rf"'{method}' does not support bounds "
                                               "constraints"):
         edit(P, text, method=method)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_lower_bounds_from_coordinate_rows_are_the_row_major_ones_bit_for_bit(d):
+    from laptraj.constraints.system import Obstacle
+    from laptraj.solvers.arap.constrained import _chords, _lower_bounds, _lower_bounds_rows
+
+    rng = np.random.default_rng(d)
+    points = np.cumsum(rng.normal(0, 1, (500, d)), axis=0) * np.exp(rng.normal(0, 2, (500, 1)))
+    mid, half = _chords(points, False)
+    for ob in (Obstacle("sphere", "s", center=rng.normal(0, 1, d), radius=0.8),
+               Obstacle("box", "b", lo=-np.ones(d), hi=np.linspace(1.0, 2.0, d))):
+        want = _lower_bounds((mid, half), ob)
+        assert np.array_equal(_lower_bounds_rows(np.ascontiguousarray(mid.T), half, ob), want)
+        # and a lower bound indeed: no sample of a segment is nearer
+        assert np.all(ob.distance(points[:-1]) >= want - 1e-12)

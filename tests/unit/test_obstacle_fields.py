@@ -356,3 +356,53 @@ def test_a_start_enclosed_by_discs_is_an_honest_error():
     assert "no path clear of every obstacle" in message
     assert "c.yaml:" in message and "obstacles[" in message
     assert "cannot all be met" not in message
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+@pytest.mark.parametrize("spheres_only", [True, False])
+def test_few_obstacles_passes_match_one_obstacle_at_a_time_bit_for_bit(d, spheres_only):
+    # A few obstacles (the coordinate-row bounds, the passes per shape) against a
+    # field of each obstacle alone and the row-major bound: the same bits.
+    from laptraj.solvers.obstacle_field import _bound
+
+    rng = np.random.default_rng(40 + d)
+    if d == 1:
+        obstacles = (Obstacle("sphere", "a", center=np.array([0.5]), radius=0.7),
+                     Obstacle("box", "b", lo=np.array([2.0]), hi=np.array([2.5])))
+    else:
+        obstacles = mixed_field(d, 3, rng, spread=2.0)
+    if spheres_only:
+        obstacles = tuple(ob for ob in obstacles if ob.shape == "sphere")
+    field = Field(obstacles)
+    points = np.cumsum(rng.normal(0, 0.4, (400, d)), axis=0) * np.exp(rng.normal(0, 1, (400, 1)))
+    p0, p1 = points[:-1], points[1:]
+    lo, hi = np.minimum(p0, p1), np.maximum(p0, p1)
+    seg, ob, bound = field.pairs(lo, hi, np.full(field.k, 1.5))
+    for k, one in enumerate(field._one):
+        whole = _bound(lo, hi, *one)
+        want = np.flatnonzero(whole <= 1.5)
+        assert np.array_equal(seg[ob == k], want)
+        assert np.array_equal(bound[ob == k], whole[want])
+    pair = np.repeat(np.arange(len(p0)), field.k), np.tile(np.arange(field.k), len(p0))
+    order = np.argsort(pair[1], kind="stable")
+    s, o = pair[0][order], pair[1][order]
+    dist, nearest, t = field.exact(p0[s], p1[s], o)
+    normal = field.normals(nearest, o)
+    support = field.support(normal, o)
+    for k, obstacle in enumerate(obstacles):
+        mine = o == k
+        want = segment_distances(points, obstacle)
+        assert np.array_equal(s[mine], np.arange(len(p0)))
+        assert np.array_equal(t[mine], want[2]) and np.array_equal(nearest[mine], want[1])
+        assert np.array_equal(dist[mine], obstacle.distance(nearest[mine]))
+        x = nearest[mine]
+        toward = x - (obstacle.center if obstacle.shape == "sphere"
+                      else np.clip(x, obstacle.lo, obstacle.hi))
+        length = np.linalg.norm(toward, axis=1)
+        ok = length > 1e-12 * field.size[k]
+        assert np.array_equal(normal[mine][ok], toward[ok] / length[ok, None])
+        assert not normal[mine][~ok].any()
+        alone = Field((obstacle,))
+        assert np.array_equal(support[mine], alone.support(normal[mine], np.zeros(ok.size, int)))
+        assert np.array_equal(field.distance(points, np.full(len(points), k)),
+                              obstacle.distance(points))
