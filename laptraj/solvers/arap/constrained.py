@@ -386,17 +386,17 @@ class _Stepper:
         from laptraj.constraints.check import RELATIVE
 
         clearance = self.system.clearance
+        if ahead:
+            # the segments :meth:`_halfspaces` linearises at these points if they are
+            # taken, measured in the same pass (one pass for every obstacle)
+            self._measure(points, [unique_sorted(np.concatenate([
+                np.flatnonzero(self._bounds(points, k) < self.clearance + _obstacle_size(ob)),
+                self.active[k]])) for k, ob in enumerate(self.system.obstacles)])
         for k, ob in enumerate(self.system.obstacles):
             bounds = self._bounds(points, k)
             near = np.flatnonzero(bounds <= clearance)
             if not len(near):
                 continue
-            if ahead:
-                # the segments :meth:`_halfspaces` linearises at these points if they
-                # are taken, measured in the same pass (one call per obstacle, not two)
-                self._segments(points, k, unique_sorted(np.concatenate([
-                    np.flatnonzero(bounds < self.clearance + _obstacle_size(ob)),
-                    self.active[k]])))
             dist = self._segments(points, k, near)[0]
             slack = RELATIVE * max(clearance, _obstacle_size(ob))
             if clearance - float(dist.min()) > ACCEPT_SLACK * slack:
@@ -462,15 +462,45 @@ class _Stepper:
                                                         self.system.obstacles[k])
         return known["bounds", k]
 
-    def _segments(self, points, k: int, idx: np.ndarray):
-        """:func:`_segment_subset` of obstacle ``k``, each segment once per points."""
+    def _known_segments(self, points, k: int) -> tuple:
+        """The per-segment arrays of obstacle ``k`` at ``points``: ``(dist, nearest, t, done)``."""
         known = self._geometry(points)
         if ("segments", k) not in known:
             m = len(known["bounds", k]) if ("bounds", k) in known else len(
                 self._bounds(points, k))
             known["segments", k] = (np.zeros(m), np.zeros((m, points.shape[1])),
                                     np.zeros(m), np.zeros(m, dtype=bool))
-        dist, nearest, t, done = known["segments", k]
+        return known["segments", k]
+
+    def _measure(self, points, wanted: list) -> None:
+        """:meth:`_segments` of the segments ``wanted[k]`` of every obstacle ``k``, the
+        missing ones of all obstacles in one :meth:`~laptraj.solvers.obstacle_field.Field.exact`
+        pass (each pair's own closed form: the values :func:`_segment_subset` gives)."""
+        from laptraj.solvers.obstacle_field import field_of
+
+        n = len(points)
+        parts = []
+        for k, idx in enumerate(wanted):
+            done = self._known_segments(points, k)[3]
+            parts.append(idx[~done[idx]])
+        count = [len(part) for part in parts]
+        if not sum(count):
+            return
+        seg = np.concatenate(parts)
+        ob = np.repeat(np.arange(len(parts)), count)
+        found = field_of(self.system.obstacles).exact(points[seg], points[(seg + 1) % n], ob)
+        start = 0
+        for k, missing in enumerate(parts):
+            if len(missing):
+                dist, nearest, t, done = self._known_segments(points, k)
+                end = start + len(missing)
+                dist[missing], nearest[missing], t[missing] = (a[start:end] for a in found)
+                done[missing] = True
+                start = end
+
+    def _segments(self, points, k: int, idx: np.ndarray):
+        """:func:`_segment_subset` of obstacle ``k``, each segment once per points."""
+        dist, nearest, t, done = self._known_segments(points, k)
         missing = idx[~done[idx]]
         if len(missing):
             found = _segment_subset(points, self.system.obstacles[k], missing,
@@ -488,10 +518,12 @@ class _Stepper:
             return None
         segments = []
         known = self._geometry(at)
-        for k, ob in enumerate(obstacles):
-            margin = self.clearance + max(_obstacle_size(ob), 4.0 * last_step)
-            near = unique_sorted(np.concatenate([np.flatnonzero(self._bounds(at, k) < margin),
-                                                 self.active[k]]))
+        margins = [self.clearance + max(_obstacle_size(ob), 4.0 * last_step) for ob in obstacles]
+        wanted = [unique_sorted(np.concatenate([np.flatnonzero(self._bounds(at, k) < margin),
+                                                self.active[k]]))
+                  for k, margin in enumerate(margins)]
+        self._measure(at, wanted)
+        for k, (margin, near) in enumerate(zip(margins, wanted, strict=True)):
             dist = self._segments(at, k, near)[0]
             self.active[k] = unique_sorted(np.concatenate([self.active[k], near[dist < margin]]))
             # every active segment is among ``near``, measured: linearise reads only
