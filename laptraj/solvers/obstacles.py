@@ -470,7 +470,15 @@ class _Iterate:
         self._field = field
         self._ends = _segment_ends(points, closed)
         p0, p1 = self._ends
-        self._box = np.minimum(p0, p1), np.maximum(p0, p1)
+        if field.k <= FEW and points.shape[1] <= 3:
+            # the boxes made on the coordinates as rows, which the few obstacles' bounds
+            # read (see :meth:`~laptraj.solvers.obstacle_field.Field.pairs`): no copies
+            rows = np.ascontiguousarray(points.T)
+            r0, r1 = (rows, np.roll(rows, -1, axis=1)) if closed else (rows[:, :-1],
+                                                                         rows[:, 1:])
+            self._box = np.minimum(r0, r1).T, np.maximum(r0, r1).T
+        else:
+            self._box = np.minimum(p0, p1), np.maximum(p0, p1)
         self.m = len(p0)
         self.reach = np.array(reach[0], dtype=float)
         self.seg_reach = None if reach[1] is None else np.array(reach[1], dtype=float)

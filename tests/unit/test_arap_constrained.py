@@ -290,11 +290,20 @@ def test_other_arap_methods_refuse_inequality_kinds_on_a_closed_path(method):
 @pytest.mark.parametrize("d", [1, 2, 3])
 def test_lower_bounds_from_coordinate_rows_are_the_row_major_ones_bit_for_bit(d):
     from laptraj.constraints.system import Obstacle
-    from laptraj.solvers.arap.constrained import _chords, _lower_bounds, _lower_bounds_rows
+    from laptraj.solvers.arap.constrained import (
+        _chord_rows,
+        _chords,
+        _lower_bounds,
+        _lower_bounds_rows,
+    )
 
     rng = np.random.default_rng(d)
     points = np.cumsum(rng.normal(0, 1, (500, d)), axis=0) * np.exp(rng.normal(0, 2, (500, 1)))
     mid, half = _chords(points, False)
+    for closed in (False, True):
+        rows, halves = _chord_rows(points, closed)
+        want = _chords(points, closed)
+        assert np.array_equal(rows.T, want[0]) and np.array_equal(halves, want[1])
     for ob in (Obstacle("sphere", "s", center=rng.normal(0, 1, d), radius=0.8),
                Obstacle("box", "b", lo=-np.ones(d), hi=np.linspace(1.0, 2.0, d))):
         want = _lower_bounds((mid, half), ob)

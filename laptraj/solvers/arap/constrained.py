@@ -451,13 +451,17 @@ class _Stepper:
         """:func:`_lower_bounds` of obstacle ``k``, once per points."""
         known = self._geometry(points)
         if ("bounds", k) not in known:
-            if "chords" not in known:
-                known["chords"] = _chords(points, self.system.closed)
             if points.shape[1] > 3:
+                if "chords" not in known:
+                    known["chords"] = _chords(points, self.system.closed)
                 known["bounds", k] = _lower_bounds(known["chords"], self.system.obstacles[k])
             else:
                 if "rows" not in known:  # the midpoints' coordinates as rows (d, m)
-                    known["rows"] = np.ascontiguousarray(known["chords"][0].T)
+                    if "chords" in known:
+                        known["rows"] = np.ascontiguousarray(known["chords"][0].T)
+                    else:
+                        known["rows"], half = _chord_rows(points, self.system.closed)
+                        known["chords"] = known["rows"].T, half
                 known["bounds", k] = _lower_bounds_rows(known["rows"], known["chords"][1],
                                                         self.system.obstacles[k])
         return known["bounds", k]
@@ -660,6 +664,19 @@ def _chords(points, closed: bool):
     p0, p1 = (points, np.roll(points, -1, axis=0)) if closed else (points[:-1], points[1:])
     e = p1 - p0
     return 0.5 * (p0 + p1), 0.5 * np.sqrt(np.einsum("ij,ij->i", e, e))
+
+
+def _chord_rows(points, closed: bool):
+    """:func:`_chords` with the midpoints' coordinates as rows ``(d, m)``, d <= 3: the same
+    values bit for bit (the half lengths' squares summed as ``np.einsum`` sums them,
+    :func:`~laptraj.solvers.obstacle_field._row_sums`)."""
+    from laptraj.solvers.obstacle_field import _row_sums
+
+    rows = np.ascontiguousarray(points.T)
+    p0, p1 = (rows, np.roll(rows, -1, axis=1)) if closed else (rows[:, :-1], rows[:, 1:])
+    e = p1 - p0
+    np.multiply(e, e, out=e)
+    return 0.5 * (p0 + p1), 0.5 * np.sqrt(_row_sums(e))
 
 
 def _lower_bounds(chords, ob) -> np.ndarray:
