@@ -389,9 +389,9 @@ class _Stepper:
         if ahead:
             # the segments :meth:`_halfspaces` linearises at these points if they are
             # taken, measured in the same pass (one pass for every obstacle)
-            self._measure(points, [unique_sorted(np.concatenate([
-                np.flatnonzero(self._bounds(points, k) < self.clearance + _obstacle_size(ob)),
-                self.active[k]])) for k, ob in enumerate(self.system.obstacles)])
+            self._measure(points, [_with(self._bounds(points, k) < self.clearance
+                                         + _obstacle_size(ob), self.active[k])
+                                   for k, ob in enumerate(self.system.obstacles)])
         for k, ob in enumerate(self.system.obstacles):
             bounds = self._bounds(points, k)
             near = np.flatnonzero(bounds <= clearance)
@@ -523,8 +523,7 @@ class _Stepper:
         segments = []
         known = self._geometry(at)
         margins = [self.clearance + max(_obstacle_size(ob), 4.0 * last_step) for ob in obstacles]
-        wanted = [unique_sorted(np.concatenate([np.flatnonzero(self._bounds(at, k) < margin),
-                                                self.active[k]]))
+        wanted = [_with(self._bounds(at, k) < margin, self.active[k])
                   for k, margin in enumerate(margins)]
         self._measure(at, wanted)
         for k, (margin, near) in enumerate(zip(margins, wanted, strict=True)):
@@ -657,6 +656,13 @@ class _Stepper:
                 return None, solves
             at = trial
         return None, solves
+
+
+def _with(mask: np.ndarray, extra: np.ndarray) -> np.ndarray:
+    """The places of ``mask`` (a fresh array: changed) and the indices ``extra`` together,
+    sorted and distinct (``unique_sorted`` of both, without its sort)."""
+    mask[extra] = True
+    return np.flatnonzero(mask)
 
 
 def _chords(points, closed: bool):
