@@ -97,7 +97,7 @@ from laptraj.solvers.active_set import solve as _active_set
 from laptraj.solvers.active_set import step_rows as _step_rows
 from laptraj.solvers.arap.cyclic import normal_equations
 from laptraj.solvers.arap.geometry import _columns, _wrapped
-from laptraj.solvers.arap.linearization import _linearize
+from laptraj.solvers.arap.linearization import _bend_directions, _linearize
 from laptraj.solvers.arap.lm import (
     _CONE_DECAY,
     _CONE_INITIAL,
@@ -943,10 +943,17 @@ class _ConstrainedDescent:
             self.damping.rescale(diag)
             return
         if self.fresh:
+            turning = bend = None
+            if self.cone_on and self.residuals is not None:
+                # the turning and the bend directions the linearization and the cone
+                # both read, made once (the same values)
+                turning = self.residuals[2][:3]
+                bend = _bend_directions(self.edges.units[:, :-1], turning[1], turning[2],
+                                        self.terms)
             self.lin = _linearize(self.edges, self.terms, self.sqrt_mu,
-                                  residuals=self.residuals)
+                                  residuals=self.residuals, bend=bend)
             self.r = self.lin.r
-            self.cone = _cone(self.edges, self.terms) if self.cone_on else None
+            self.cone = _cone(self.edges, self.terms, turning, bend) if self.cone_on else None
             self.fresh, self.stale = False, True
         if not self.stale:
             return

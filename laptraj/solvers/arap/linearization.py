@@ -73,15 +73,16 @@ class _Linearization:
 
 
 def _linearize(edges: _Edges, terms: _Terms, sqrt_mu: float, second_order: bool = False,
-               tilt: bool = True, residuals: tuple | None = None):
+               tilt: bool = True, residuals: tuple | None = None, bend=None):
     """The linearization at ``edges``; ``residuals``: what :func:`_residuals` returned
-    for these edges, when already computed (the cost of an accepted trial)."""
+    for these edges, when already computed (the cost of an accepted trial); ``bend``:
+    their :func:`_bend_directions`, when already computed."""
     ua, ub = edges.units[:, :-1], edges.units[:, 1:]
     la, lb = edges.lengths[:-1], edges.lengths[1:]
     if residuals is None:
         residuals = _residuals(ua, la, ub, lb, terms, sqrt_mu)
     theta, s, (cos, sin, side, dl, mag) = residuals
-    w = _bend_directions(ua, sin, side, terms)
+    w = _bend_directions(ua, sin, side, terms) if bend is None else bend
     # d phi / d a = -w / |a|;  d phi / d b = (cos w - sin ua) / |b|;  theta = phi_ref - phi.
     # (In signed 2-D mode w has no sign flip and ``side`` is the signed sine.)
     sine = side if terms.signed else sin

@@ -162,10 +162,16 @@ class _Cone:
     lb: np.ndarray  # (m,)
 
 
-def _cone(edges: _Edges, terms: _Terms) -> _Cone:
+def _cone(edges: _Edges, terms: _Terms, turning: tuple | None = None, bend=None) -> _Cone:
+    """The cone of the terms at ``edges``; ``turning``: their ``(cos, sin, side)`` (of
+    :func:`_turning`) and ``bend`` their :func:`_bend_directions`, when already computed."""
     ua, ub = edges.units[:, :-1], edges.units[:, 1:]
-    cos, sin, phi, side = _turning(ua, ub)
-    w = _bend_directions(ua, sin, side, terms)
+    if turning is None:
+        cos, sin, phi, side = _turning(ua, ub)
+    else:  # (the angle as _turning makes it)
+        cos, sin, side = turning
+        phi = np.arctan2(sin, cos)
+    w = _bend_directions(ua, sin, side, terms) if bend is None else bend
     ok = terms.active & ~edges.degenerate[:-1] & ~edges.degenerate[1:]
     tip = np.minimum(phi, np.pi - phi)
     ratio = np.where(sin > COLLINEAR_SINE, tip / np.maximum(sin, np.finfo(float).tiny), 1.0)
