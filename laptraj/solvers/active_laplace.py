@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import math
 
 import numpy as np
 
@@ -94,9 +95,12 @@ def _apply_lt(a, b, rows, s):
 
 def _alpha(n: int, anchors: np.ndarray) -> float:
     """Bjorck's scale: about the smallest singular value of ``L`` with ``anchors`` held."""
-    from laptraj.solvers.banded import _alpha as estimate
-
-    return estimate(n, unique_sorted(np.asarray(anchors)))
+    # (banded._alpha's estimate in Python numbers, the same value: the gaps are
+    # integers, exact as floats)
+    at = sorted(set(np.asarray(anchors).tolist()))
+    gaps = [b - a for a, b in zip(at[:-1], at[1:], strict=True)]
+    g = float(max(max(gaps, default=1), 2 * at[0] + 1, 2 * (n - 1 - at[-1]) + 1, 1))
+    return min(1.0, 0.5 * math.pi**2 / g**2)
 
 
 class Columns(collections.OrderedDict):
@@ -202,9 +206,7 @@ class LaplacianFactor(active_set.Factor):
                 raise np.linalg.LinAlgError("the augmented Laplacian system is singular")
         move = base - problem.reference
         # (no move, as when every held sample's target is its reference point: no gradient)
-        grad = 2.0 * self._free(_apply_lt(self.a, self.b, self.rows,
-                                          _apply_l(self.a, self.b, self.rows, move))) \
-            if move.any() else np.zeros_like(base)
+        grad = 2.0 * self._free(self._lt_l(move)) if move.any() else np.zeros_like(base)
         if len(problem.soft):
             miss = np.zeros_like(base)
             miss[problem.soft] = base[problem.soft] - problem.soft_targets
@@ -384,9 +386,18 @@ class LaplacianFactor(active_set.Factor):
         pairs = self._row_samples(rows, which)
         ends = unique_sorted(pairs.ravel())
         starts = ends[np.concatenate([[0], np.flatnonzero(np.diff(ends) > STRETCH_GAP) + 1])]
-        stretch = np.searchsorted(starts, pairs[:, 0], side="right")
-        _, first = np.unique(stretch, return_index=True)  # each stretch's first row
-        samples = pairs[np.sort(first)[: active_set.PREFETCH]].ravel()
+        stretch = np.searchsorted(starts, pairs[:, 0], side="right").tolist()
+        # each stretch's first row, in row order, up to PREFETCH of them (in Python
+        # numbers: np.unique's sort and its wrapper cost more for these few rows)
+        seen: set = set()
+        first = []
+        for r, s in enumerate(stretch):
+            if s not in seen:
+                seen.add(s)
+                first.append(r)
+                if len(first) == active_set.PREFETCH:
+                    break
+        samples = pairs[first].ravel()
         room = min(GREEN_BUDGET // self.n - self.stored, PREFETCH_NUMBERS // self.n)
         new = samples[self._slot[samples] < 0][: max(room, 0)]
         if len(new):
@@ -402,7 +413,12 @@ class LaplacianFactor(active_set.Factor):
             return np.array([[i if any(v[:d]) else j, j if any(v[d:]) else i]], np.intp)
         cols, vals = rows.cols[which], rows.vals[which]
         samples = cols[:, ::d] // d
-        on = (vals != 0).reshape(len(cols), 2, d).any(axis=2)
+        # whether each half has a nonzero value: coordinate c of both halves is
+        # nz[:, c::d] (an or over d slices, not a reduction over a length-2 axis)
+        nz = vals != 0
+        on = nz[:, ::d]
+        for c in range(1, d):
+            on = on | nz[:, c::d]
         return np.where(on, samples, samples[:, ::-1])
 
     def solve_rows(self, rows, which) -> np.ndarray:
@@ -416,19 +432,21 @@ class LaplacianFactor(active_set.Factor):
         columns and its halves in Python numbers (a rise's row: the batched gather and
         product cost several times more for one row)."""
         n, d = self.n, self.d
-        c, v = rows.cols[k], rows.vals[k]
-        half = v.tolist()
+        c, half = rows.cols[k].tolist(), rows.vals[k].tolist()
         # (sample, values) of each half that is not all zero
-        terms = [(int(c[at]) // d, v[at:at + d]) for at in (0, d) if any(half[at:at + d])]
+        terms = [(c[at] // d, half[at:at + d]) for at in (0, d) if any(half[at:at + d])]
         if not terms:
             return np.zeros(n * d)
         slot = self._slot
-        if min(int(slot[s]) for s, _ in terms) < 0:
+        at = [int(slot[s]) for s, _ in terms]
+        if min(at) < 0:
             self.green_rows(np.array([s for s, _ in terms], np.intp))  # solved for, kept
+            at = [int(slot[s]) for s, _ in terms]
         # one product (n, 1 or 2) @ (1 or 2, d) by BLAS: numpy's broadcast products with
-        # an inner length of d cost several times more
-        G = self._store[[int(slot[s]) for s, _ in terms]]
-        W = np.array([w.tolist() for _, w in terms]) * 0.5
+        # an inner length of d cost several times more (one column: a slice of the store,
+        # no gather)
+        G = self._store[at[0]: at[0] + 1] if len(at) == 1 else self._store[at]
+        W = np.array([w for _, w in terms]) * 0.5
         return np.dot(G.T, W).ravel()
 
     def row_columns(self, rows, which: np.ndarray) -> np.ndarray:
@@ -513,6 +531,21 @@ class LaplacianFactor(active_set.Factor):
             terms = self._terms = (spread(self.a[1:]), spread(self.b[:-1]),
                                    np.flatnonzero(self.held), np.flatnonzero(~self.rows), soft)
         return terms
+
+    def _lt_l(self, x: np.ndarray) -> np.ndarray:
+        """``L^T (L x)`` (rows not kept give 0) for ``x`` (n, d): the numbers of
+        ``_apply_lt(_apply_l(x))``, with :meth:`_times_terms`' coefficients spread over
+        the coordinates (their broadcasts over ``d`` cost several times more)."""
+        a1, b0, _, dropped, _ = self._times_terms()
+        s = x.copy()                      # L x
+        s[1:] -= a1 * x[:-1]
+        s[:-1] -= b0 * x[1:]
+        if len(dropped):
+            s[dropped] = 0.0
+        out = s.copy()                    # L^T s
+        out[:-1] -= a1 * s[1:]
+        out[1:] -= b0 * s[:-1]
+        return out
 
     def times(self, u: np.ndarray) -> np.ndarray:
         """``H u`` with the operator itself: ``2 (L^T (L z) + W z)``, ``z`` the step on the

@@ -220,9 +220,11 @@ def step_rows(system, points, held, halfspaces=None):
     free = [ball for ball in system.balls if not held[ball.index * d]]
     if free:  # one row each (placed below), joined at once
         first = len(rows.rhs)
-        idx = [ball.index for ball in free]
-        zeros = np.zeros((len(free), d))
-        rows = rows.join(pair_rows(idx, idx, zeros, zeros, np.zeros(len(free)), d, held))
+        # pair_rows' layout (the sample's d columns twice; values 0 until placed), built
+        # from Python numbers: its array steps cost more for these few rows
+        cols = [[ball.index * d + c for c in range(d)] * 2 for ball in free]
+        rows = rows.join(Rows(np.array(cols, np.intp), np.zeros((len(free), 2 * d)),
+                              np.zeros(len(free)), np.zeros(len(free), dtype=bool)))
     for k, ball in enumerate(free):
         off = points[ball.index] - ball.center
         length = math.sqrt(float(off @ off))  # (np.linalg.norm's sum, without its wrapper)
@@ -500,11 +502,12 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
     return u0 + np.dot(z, Gt), y
 
 
-def _sphere_residual(A, r0, z, k, radii, d, eye):
+def _sphere_residual(A, r0, z, k, radii, d):
     """``F(z)`` of :func:`on_spheres` and its Jacobian; None where a force vanishes.
 
     The balls' blocks (``d`` numbers each) in Python floats: a handful of
-    numbers, for which numpy's per-call cost is most of the work.
+    numbers, for which numpy's per-call cost is most of the work; each block
+    added to ``F`` and ``J`` by one slice (the same sums as entry by entry).
     """
     F = r0 + A @ z
     J = A.copy()
@@ -516,11 +519,10 @@ def _sphere_residual(A, r0, z, k, radii, d, eye):
         if size == 0:
             return None
         scale = radius / size
-        for a in range(d):
-            F[at + a] += scale * w[a]
-            row = J[at + a]
-            for b in range(d):
-                row[at + b] += scale * ((a == b) - w[a] * w[b] / (size * size))
+        square = size * size
+        F[at: at + d] += [scale * x for x in w]
+        J[at: at + d, at: at + d] += [[scale * ((a == b) - w[a] * w[b] / square)
+                                       for b in range(d)] for a in range(d)]
     return F, J
 
 
@@ -533,8 +535,7 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
     or no longer falling (rounding) below 1e-10 of it.
     """
     scale = max(float(abs(r0).max()), max(radii))
-    eye = np.eye(d)
-    found = _sphere_residual(A, r0, z, k, radii, d, eye)
+    found = _sphere_residual(A, r0, z, k, radii, d)
     terms = None
     for _ in range(40):
         if found is None:
@@ -555,7 +556,7 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
             return None
         t = 1.0
         for _ in range(30):
-            trial = _sphere_residual(A, r0, z - t * delta, k, radii, d, eye)
+            trial = _sphere_residual(A, r0, z - t * delta, k, radii, d)
             if trial is not None and float(abs(trial[0]).max()) < size:
                 break
             if size <= 1e-10 * scale:  # at the rounding floor: Newton has converged
