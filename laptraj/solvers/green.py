@@ -122,7 +122,15 @@ class Tridiagonal:
         """``A^-1 C`` for the columns of ``C`` (free samples, (|F|, k))."""
         Z = self._b_inverse(C)
         if self.W is not None:
-            Z = Z - self.W @ (self.U.T @ Z)
+            V = self.U.T @ Z
+            if self.W.shape[1] == 1 and Z.flags.f_contiguous:
+                # one held sample: the correction's entries are single products, the same
+                # numbers in either order; formed as the transpose of (V^T W^T) it has Z's
+                # (Fortran) order, and is taken from Z in place (a product in the other
+                # order and a subtraction across orders cost twice as much)
+                Z -= np.dot(V.T, self.W.T).T
+            else:
+                Z = Z - self.W @ V
         return Z
 
 
