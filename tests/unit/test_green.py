@@ -306,3 +306,68 @@ def test_entries_at_fixed_targets_are_the_entries(pattern):
     sources = np.array([0, targets[3], targets[3] + 1, m - 1])
     np.testing.assert_allclose(semi.on(targets).columns(sources),
                                semi.entries(targets, sources), rtol=1e-13, atol=0)
+
+
+@pytest.mark.parametrize("pattern", [[0], [29], [11], [0, 29]])
+def test_the_correction_and_the_stored_columns_are_the_woodbury_formulas(pattern):
+    """One held sample's in-place correction gives the formula's numbers bit for bit, and
+    the factor's stored Green's columns are its solve's columns, zero on the held samples."""
+    rng = np.random.default_rng(7)
+    n = 30
+    a, b = laplacian(n, rng)
+    held = np.zeros(n, dtype=bool)
+    held[pattern] = True
+    tri = green.Tridiagonal(a, b, held)
+    for k in (1, 2, 5):
+        C = rng.standard_normal((len(tri.free), k))
+        Z = tri._b_inverse(C)
+        assert np.array_equal(tri.solve(C), Z - tri.W @ (tri.U.T @ Z))
+    problem = qp.Problem(rng.standard_normal((n, 2)), a, b, np.ones(n, dtype=bool),
+                         fixed=np.array(pattern), fixed_targets=np.zeros((len(pattern), 2)))
+    factor = active_laplace.LaplacianFactor(problem, problem.reference, held)
+    assert factor.tri is not None
+    samples = tri.free[[0, 3, len(tri.free) - 1]]
+    rows = factor.green_rows(samples)
+    unit = np.zeros((len(tri.free), len(samples)))
+    unit[tri.place[samples], np.arange(len(samples))] = 1.0
+    assert np.array_equal(rows[:, tri.free], tri.solve(unit).T)
+    assert not rows[:, held].any()
+
+
+def test_bjorcks_scale_is_the_banded_estimate():
+    from laptraj._validate import unique_sorted
+    from laptraj.solvers.banded import _alpha
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(3, 3000))
+        anchors = rng.integers(0, n, int(rng.integers(1, 6)))
+        assert active_laplace._alpha(n, anchors) == _alpha(n, unique_sorted(anchors))
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_the_balls_rows_have_the_pair_rows_layout(d):
+    """step_rows' ball rows: pair_rows' columns on the ball's sample, the tangent's values."""
+    from laptraj.constraints.system import Ball, Box
+    from laptraj.solvers import active_set
+
+    rng = np.random.default_rng(d)
+    n = 12
+    points = rng.standard_normal((n, d))
+    held = np.zeros(n * d, dtype=bool)
+    held[:d] = True
+    balls = (Ball(4, points[4] + 0.3, 0.1, "ball"), Ball(9, points[9] - 0.2, 0.05, "ball"))
+    system = qp.Problem(points, np.full(n, 0.5), np.full(n, 0.5), np.ones(n, dtype=bool),
+                        balls=balls, regions=(Box(6, points[6] - 1, points[6] + 1, "r"),))
+    rows, rows_balls = active_set.step_rows(system, points, held)
+    idx = [b.index for b in balls]
+    zeros = np.zeros((2, d))
+    ref = active_set.pair_rows(idx, idx, zeros, zeros, np.zeros(2), d, held)
+    first = rows_balls[0].row
+    assert [b.row for b in rows_balls] == [first, first + 1]
+    assert np.array_equal(rows.cols[first:], ref.cols)
+    assert rows.cols.dtype == ref.cols.dtype and not rows.equal[first:].any()
+    for b, ball in zip(rows_balls, balls, strict=True):
+        off = points[ball.index] - ball.center
+        assert np.allclose(rows.vals[b.row, :d], -off / np.linalg.norm(off), rtol=0, atol=1e-15)
+        assert not rows.vals[b.row, d:].any()
