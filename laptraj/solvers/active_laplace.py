@@ -351,11 +351,11 @@ class LaplacianFactor(active_set.Factor):
         return x[1::2]
 
     def _add_green(self, new: np.ndarray) -> None:
-        x = None
-        if self.tri is not None:
-            unit = np.zeros((len(self.tri.free), len(new)))
-            unit[self.tri.place[new], np.arange(len(new))] = 1.0
-            free = self.tri.solve(unit)  # (Fortran order: its transpose is C-ordered)
+        tri, x = self.tri, None
+        if tri is not None:
+            unit = np.zeros((len(tri.free), len(new)))
+            unit[tri.place[new], np.arange(len(new))] = 1.0
+            free = tri.solve(unit)  # (Fortran order: its transpose is C-ordered)
         else:
             x = self._augmented_green(new)
         need = self.stored + len(new)
@@ -364,11 +364,11 @@ class LaplacianFactor(active_set.Factor):
             grown = np.empty((room, self.n))
             grown[: self.stored] = self._store[: self.stored]
             self._store = grown
-        if x is None:  # the columns written as rows on the free samples, zeros elsewhere
+        if tri is not None:  # the columns written as rows on the free samples, zeros elsewhere
             block = self._store[self.stored: need]
             block[:] = 0.0
-            block[:, self.tri.span] = free.T
-        else:
+            block[:, tri.span] = free.T
+        elif x is not None:
             self._store[self.stored: need] = x.T
         self._slot[new] = self.stored + np.arange(len(new))
         self.stored = need
