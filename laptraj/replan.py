@@ -163,14 +163,16 @@ class Session:
         if "hold_until" in update:
             value = update["hold_until"]
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
-                raise InputError(f"hold_until: expected a sample index or null, got {value!r}")
+                raise InputError(f"hold_until: expected a sample index or null, got "
+                                 f"{_shown(value)}")
             hold = value
             if hold is not None:
                 hold = last_executed("index", hold, None, self.n, "hold_until")
         elif "hold_until_time" in update:
             value = update["hold_until_time"]
             if not _is_number(value):
-                raise InputError(f"hold_until_time: expected a finite number, got {value!r}")
+                raise InputError(f"hold_until_time: expected a finite number, got "
+                                 f"{_shown(value)}")
             hold = last_executed("time", float(value), self.free.times, self.n,
                                  "hold_until_time")
         else:
@@ -180,6 +182,12 @@ class Session:
         if hold is None:
             return self.free, np.ones(len(self._slot), dtype=bool)
         return self._held(hold)
+
+
+def _shown(value: Any) -> str:
+    """A JSON value for a message: null, true and false as JSON spells them, anything
+    else as a short excerpt."""
+    return json.dumps(value) if value is None or isinstance(value, bool) else excerpt(value)
 
 
 def _is_number(value: Any) -> bool:

@@ -221,6 +221,8 @@ def test_plot_draws_the_executed_part(tmp_path):
     ('{"targets": {" 5": [1, 1]}}', "is not a sample index"),
     ('{"targets": {"0_0": [1, 1]}}', "is not a sample index"),
     ('{"hold_until": "%s"}' % ("a" * 100000), "expected a sample index or null"),
+    ('{"hold_until": true}', "expected a sample index or null, got true"),
+    ('{"hold_until_time": null}', "expected a finite number, got null"),
     ('{"targets": {"0": [5, 5]}, "hold_until": 20}', "sample 0 is held"),
     ('{"hold_until_time": 1e9}', "after the last sample's time"),
     ('{"targets": {"-1": [11, 1], "-1": [12, 1]}}', "key '-1' is given twice"),
@@ -235,6 +237,16 @@ def test_session_survives_hostile_updates(tmp_path, line, message):
     assert len(errors) == 1 and errors[0].startswith("Error: <stdin>:1: ")
     assert message in errors[0] and len(errors[0]) <= 700
     assert [json.loads(x)["line"] for x in result.stdout.splitlines()] == [2]
+
+
+@pytest.mark.parametrize("key", ["hold_until", "hold_until_time"])
+def test_a_huge_hold_value_is_quoted_short(tmp_path, key):
+    _write_inputs(tmp_path)
+    result = _run(tmp_path, json.dumps({key: [1] * 100000}) + "\n")
+    assert result.exit_code == 0
+    (error,) = result.stderr.splitlines()
+    assert error.startswith(f"Error: <stdin>:1: {key}: expected") and "..." in error
+    assert len(error) < 160
 
 
 @pytest.mark.parametrize("entry, what", [
