@@ -111,7 +111,8 @@ def build_pipeline(
         names = list(stages) if stages is not None else _config_stages(config, where)
     if append is not None and append not in names:
         names.append(append)
-    _check_stage_list(names, source)
+    # the list's own line when it is the file's
+    _check_stage_list(names, line_of(config.get("stages"), source) if stages is None else source)
     overrides = overrides or {}
     for name in overrides:
         if name not in STAGES:

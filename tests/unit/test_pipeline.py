@@ -43,6 +43,18 @@ def test_config_errors(text, message):
         build_pipeline(config(text))
 
 
+@pytest.mark.parametrize(("text", "message"), [
+    ("# a pipeline\nstages: [align, warp]\n", "pipeline.yaml:2: unknown stage 'warp'"),
+    ("stages:\n  - align\n  - align\n", "pipeline.yaml:2: stage 'align' is listed more"),
+    ("laplace: {}\nstages: [retime, laplace]\n", "pipeline.yaml:2: 'retime' must be the last"),
+    ("stages: []\n", "pipeline.yaml:1: the pipeline has no stages"),
+])
+def test_stage_list_errors_name_the_lists_line(text, message):
+    with pytest.raises(InputError) as caught:
+        build_pipeline(config(text))
+    assert str(caught.value).startswith(message)
+
+
 def test_options_for_a_stage_that_does_not_run_are_an_error():
     with pytest.raises(InputError, match="does not run it"):
         build_pipeline(stages=["align"], overrides={"laplace": {"omega": 2.0}})
