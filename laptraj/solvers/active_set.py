@@ -503,15 +503,17 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
 
 
 def _sphere_residual(A, r0, z, k, radii, d):
-    """``F(z)`` of :func:`on_spheres` and its Jacobian; None where a force vanishes.
+    """``F(z)`` of :func:`on_spheres` and its balls' blocks ``(at, w, scale, square)``
+    (:func:`_sphere_jacobian`); None where a force vanishes.
 
     The balls' blocks (``d`` numbers each) in Python floats: a handful of
     numbers, for which numpy's per-call cost is most of the work; each block
-    added to ``F`` and ``J`` by one slice (the same sums as entry by entry).
+    added to ``F`` by one slice (the same sums as entry by entry). The Jacobian
+    is made only where a Newton step needs it (not at the point that converges).
     """
     F = r0 + A @ z
-    J = A.copy()
     values = z.tolist()
+    blocks = []
     for j, radius in enumerate(radii):
         at = k + j * d
         w = values[at: at + d]
@@ -519,11 +521,18 @@ def _sphere_residual(A, r0, z, k, radii, d):
         if size == 0:
             return None
         scale = radius / size
-        square = size * size
         F[at: at + d] += [scale * x for x in w]
+        blocks.append((at, w, scale, size * size))
+    return F, blocks
+
+
+def _sphere_jacobian(A, blocks, d):
+    """The Jacobian of :func:`_sphere_residual`'s ``F`` from its balls' ``blocks``."""
+    J = A.copy()
+    for at, w, scale, square in blocks:
         J[at: at + d, at: at + d] += [[scale * ((a == b) - w[a] * w[b] / square)
                                        for b in range(d)] for a in range(d)]
-    return F, J
+    return J
 
 
 def _newton_on_spheres(A, r0, z, k, radii, d):
@@ -540,7 +549,7 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
     for _ in range(40):
         if found is None:
             return None
-        F, J = found
+        F, blocks = found
         size = float(abs(F).max())
         if size <= 1e-15 * scale:
             return z
@@ -551,7 +560,7 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
             if size <= 8.0 * EPS * float((terms + abs(A) @ abs(z)).max()):
                 return z
         try:
-            delta = solve_small(J, F)
+            delta = solve_small(_sphere_jacobian(A, blocks, d), F)
         except np.linalg.LinAlgError:
             return None
         t = 1.0
