@@ -503,8 +503,8 @@ def on_spheres(factor: Factor, rows: Rows, work, Z, y, held, linear=None):
 
 
 def _sphere_residual(A, r0, z, k, radii, d):
-    """``F(z)`` of :func:`on_spheres` and its balls' blocks ``(at, w, scale, square)``
-    (:func:`_sphere_jacobian`); None where a force vanishes.
+    """``F(z)`` of :func:`on_spheres`, its balls' blocks ``(at, w, scale, square)``
+    (:func:`_sphere_jacobian`) and ``max |F|``; None where a force vanishes.
 
     The balls' blocks (``d`` numbers each) in Python floats: a handful of
     numbers, for which numpy's per-call cost is most of the work; each block
@@ -523,7 +523,7 @@ def _sphere_residual(A, r0, z, k, radii, d):
         scale = radius / size
         F[at: at + d] += [scale * x for x in w]
         blocks.append((at, w, scale, size * size))
-    return F, blocks
+    return F, blocks, float(abs(F).max())
 
 
 def _sphere_jacobian(A, blocks, d):
@@ -549,8 +549,7 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
     for _ in range(40):
         if found is None:
             return None
-        F, blocks = found
-        size = float(abs(F).max())
+        F, blocks, size = found  # (the size a trial step was accepted by)
         if size <= 1e-15 * scale:
             return z
         if size <= 1e-12 * scale:
@@ -565,15 +564,16 @@ def _newton_on_spheres(A, r0, z, k, radii, d):
             return None
         t = 1.0
         for _ in range(30):
-            trial = _sphere_residual(A, r0, z - t * delta, k, radii, d)
-            if trial is not None and float(abs(trial[0]).max()) < size:
+            moved = z - t * delta
+            trial = _sphere_residual(A, r0, moved, k, radii, d)
+            if trial is not None and trial[2] < size:
                 break
             if size <= 1e-10 * scale:  # at the rounding floor: Newton has converged
                 return z
             t *= 0.5
         else:
             return None
-        z, found = z - t * delta, trial
+        z, found = moved, trial
     return None
 
 
