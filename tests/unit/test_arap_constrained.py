@@ -21,6 +21,7 @@ from laptraj.errors import ConvergenceWarning, InputError
 from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.solvers.arap import arap, arap_constrained, arap_cost, cost_gradient
 from laptraj.solvers.obstacles import segment_distances
+from tests.constraint_problems import lowering_steps
 from tests.unit.test_constrained_laplace import (
     CONVEX,
     OBSTACLES,
@@ -107,16 +108,12 @@ def kkt_residual(system, X, P, free, closed=False):
 def probe_lowers(system, X, P, free, rng, trials=120, closed=False):
     """How many random small feasible steps lower the cost (relative 1e-9)."""
     f0 = arap_cost(X, P, MU, closed)
-    lowered = 0
-    for _ in range(trials):
-        v = rng.standard_normal(X.shape) * free[:, None]
-        v /= np.linalg.norm(v)
-        for eps in (1e-3, 1e-4):
-            Y = X + eps * np.ptp(P) * v
-            if all(w.amount <= 0 for w in worst(system, Y).values()) and \
-                    arap_cost(Y, P, MU, closed) < f0 * (1 - 1e-9):
-                lowered += 1
-    return lowered
+
+    def lowers(Y):
+        return (all(w.amount <= 0 for w in worst(system, Y).values())
+                and arap_cost(Y, P, MU, closed) < f0 * (1 - 1e-9))
+
+    return lowering_steps(X, free, rng, trials, lowers, scale=np.ptp(P))
 
 
 CASES = {

@@ -20,7 +20,7 @@ from laptraj.pipeline import build_pipeline, run_pipeline
 from laptraj.solvers import qp
 from laptraj.solvers.constrained import laplace_constrained
 from laptraj.solvers.obstacles import segment_distances
-from tests.constraint_problems import system_of, wave
+from tests.constraint_problems import lowering_steps, system_of, wave
 
 cp = pytest.importorskip("cvxpy", reason="cvxpy is a test dependency (the 'test' extra)")
 
@@ -163,16 +163,12 @@ def test_obstacle_result_is_a_local_optimum():
     rng = np.random.default_rng(3)
     free = np.ones(len(P), dtype=bool)
     free[system.indices] = False
-    lowered = 0
-    for _ in range(200):
-        v = rng.standard_normal(X.shape) * free[:, None]
-        v /= np.linalg.norm(v)
-        for eps in (1e-3, 1e-4):
-            Y = X + eps * v
-            clear = all(segment_distances(Y, ob)[0].min() >= 0.25 for ob in system.obstacles)
-            if clear and objective(P, Y) < f0 * (1 - 1e-7):
-                lowered += 1
-    assert lowered == 0
+
+    def lowers(Y):
+        clear = all(segment_distances(Y, ob)[0].min() >= 0.25 for ob in system.obstacles)
+        return clear and objective(P, Y) < f0 * (1 - 1e-7)
+
+    assert lowering_steps(X, free, rng, 200, lowers) == 0
     # and the probe can find lower feasible points near a point that is not optimal
     Z = X.copy()
     Z[5:8, 1] += 0.05

@@ -102,6 +102,23 @@ def test_both_methods_reach_the_same_optimum(case, solved):
     np.testing.assert_allclose(X, Y, rtol=0, atol=1e-7 * size)
 
 
+def smooth_probe(X, reference, system, rng, trials, move, steps):
+    """``(tried, lowered)``: of ``trials`` steps ``X + 1e-5 move(rng)``, those that keep
+    0.1 from every obstacle (:func:`brute_clearance` with ``steps``) and the sample in the
+    tolerance ball, and of those the ones that lower the objective (relative 1e-12)."""
+    ball = system.balls[0]
+    base = objective(reference, system, X)
+    tried = lowered = 0
+    for _ in range(trials):
+        trial = X + 1e-5 * move(rng)
+        if (brute_clearance(trial, system.obstacles, steps) < 0.1
+                or np.linalg.norm(trial[ball.index] - ball.center) > ball.radius):
+            continue
+        tried += 1
+        lowered += objective(reference, system, trial) < base * (1 - 1e-12)
+    return tried, lowered
+
+
 def test_the_result_is_clear_and_locally_optimal(case, solved):
     points, system = case
     X = solved[0][0]
@@ -109,21 +126,15 @@ def test_the_result_is_clear_and_locally_optimal(case, solved):
     ball = system.balls[0]
     assert float(np.linalg.norm(X[ball.index] - ball.center)) <= ball.radius * (1 + 1e-9)
     np.testing.assert_array_equal(X[0], system.targets[0])
-    base = objective(points, system, X)
-    rng = np.random.default_rng(3)
     s = np.linspace(0.0, 1.0, len(points))[:, None]
-    tried = lowered = 0
-    for _ in range(40):
-        # a smooth random move, zero at the held start
+
+    def move(rng):  # a smooth random move, zero at the held start
         k = rng.integers(1, 6, size=2)
-        move = np.sin(np.pi * k * s) * rng.standard_normal(2) + s * rng.standard_normal(2)
-        move[0] = 0.0
-        trial = X + 1e-5 * move
-        if (brute_clearance(trial, system.obstacles, 8) < 0.1
-                or np.linalg.norm(trial[ball.index] - ball.center) > ball.radius):
-            continue
-        tried += 1
-        lowered += objective(points, system, trial) < base * (1 - 1e-12)
+        out = np.sin(np.pi * k * s) * rng.standard_normal(2) + s * rng.standard_normal(2)
+        out[0] = 0.0
+        return out
+
+    tried, lowered = smooth_probe(X, points, system, np.random.default_rng(3), 40, move, 8)
     assert tried >= 5
     assert lowered == 0
 
@@ -156,19 +167,14 @@ def test_a_ball_whose_contacts_slide_stays_on_the_active_set():
     aligned = state.reference                # (laplace edits the aligned reference)
     base = objective(aligned, system, X)
     assert base == pytest.approx(figures["objective"], rel=1e-9)
-    rng = np.random.default_rng(5)
     s = np.linspace(0.0, 1.0, n)[:, None]
-    tried = lowered = 0
-    for _ in range(60):
-        # a smooth random move, zero at the held start and at the ball's sample
+
+    def move(rng):  # a smooth random move, zero at the held start and at the ball's sample
         k = rng.integers(1, 6, size=3)
-        move = np.sin(np.pi * k * s) * rng.standard_normal(3)
-        move[[0, -1]] = 0.0
-        trial = X + 1e-5 * move
-        if (brute_clearance(trial, system.obstacles, 16) < 0.1
-                or np.linalg.norm(trial[ball.index] - ball.center) > ball.radius):
-            continue
-        tried += 1
-        lowered += objective(aligned, system, trial) < base * (1 - 1e-12)
+        out = np.sin(np.pi * k * s) * rng.standard_normal(3)
+        out[[0, -1]] = 0.0
+        return out
+
+    tried, lowered = smooth_probe(X, aligned, system, np.random.default_rng(5), 60, move, 16)
     assert tried >= 5
     assert lowered == 0

@@ -30,6 +30,7 @@ from laptraj.solvers.obstacles import (
     linearise,
     segment_distances,
 )
+from tests.constraint_problems import lowering_steps
 
 T = np.linspace(0.0, 1.0, 201)
 PROBE = np.linspace(0.0, 1.0, 41)
@@ -284,15 +285,11 @@ def _assert_clear_local_optimum(P, system, seed):
     rng = np.random.default_rng(seed)
     free = np.ones(len(P), dtype=bool)
     free[system.indices] = False
-    lowered = 0
-    for _ in range(100):
-        v = rng.standard_normal(X.shape) * free[:, None]
-        v /= np.linalg.norm(v)
-        for eps in (1e-3, 1e-4):
-            Y = X + eps * v
-            if objective(P, Y) < f0 * (1 - 1e-7) and brute_clearance(Y, near, PROBE) >= 0:
-                lowered += 1
-    assert lowered == 0
+
+    def lowers(Y):
+        return objective(P, Y) < f0 * (1 - 1e-7) and brute_clearance(Y, near, PROBE) >= 0
+
+    assert lowering_steps(X, free, rng, 100, lowers) == 0
 
 
 @pytest.mark.parametrize("seed,n,k", [(9, 80, 100), (10, 80, 100), (2, 120, 150)])
