@@ -557,17 +557,10 @@ class LaplacianFactor(active_set.Factor):
         free samples (the residuals of the KKT refinement: ``L z`` is a second difference,
         computed before the products that cancel), the identity on the held ones."""
         U = u.reshape(self.n, self.d)
-        a1, b0, held, dropped, soft = self._times_terms()
+        _, _, held, _, soft = self._times_terms()
         Z = U.copy()
         Z[held] = 0.0
-        s = Z.copy()                      # L z (rows not kept: 0)
-        s[1:] -= a1 * Z[:-1]
-        s[:-1] -= b0 * Z[1:]
-        if len(dropped):
-            s[dropped] = 0.0
-        out = s.copy()                    # L^T s
-        out[:-1] -= a1 * s[1:]
-        out[1:] -= b0 * s[:-1]
+        out = self._lt_l(Z)
         if soft is not None:
             out += soft * Z
         out *= 2.0
