@@ -263,28 +263,17 @@ class _CyclicStepFactor(_Factor):
     def __init__(self, factor, step, band, width, shift, grad, perm, inv):
         super().__init__(factor, step[inv], band, width, shift[inv], grad[inv])
         self.perm, self.inv = perm, inv
-        self.shift_order = shift  # interleaved, as the band
+        # the products and solves of the interleaved system, as an open path's
+        self.interleaved = _StepFactor(factor, step, band, width, shift, grad)
 
     def times(self, u: np.ndarray) -> np.ndarray:
-        blas = _blas()
-
-        v = u[self.perm]
-        return (blas.dsbmv(self.width, 1.0, self.band, v) + self.shift_order * v)[self.inv]
+        return self.interleaved.times(u[self.perm])[self.inv]
 
     def times_abs(self, u: np.ndarray) -> np.ndarray:
-        blas = _blas()
-
-        if self.abs_band is None:
-            self.abs_band = np.abs(self.band)
-        v = u[self.perm]
-        return (blas.dsbmv(self.width, 1.0, self.abs_band, v)
-                + np.abs(self.shift_order) * v)[self.inv]
+        return self.interleaved.times_abs(u[self.perm])[self.inv]
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
-        z, info = _lapack().dpbtrs(self.factor, np.asfortranarray(rhs[self.perm]), lower=1)
-        if info != 0:
-            raise np.linalg.LinAlgError("dpbtrs failed")
-        return z[self.inv]
+        return self.interleaved.solve_many(np.asfortranarray(rhs[self.perm]))[self.inv]
 
 
 def _interleaving(normal):
