@@ -49,7 +49,7 @@ _FLOAT_TAG = "tag:yaml.org,2002:float"
 _STR_TAG = "tag:yaml.org,2002:str"
 _BOOL_TAG = "tag:yaml.org,2002:bool"
 #: PyYAML's (YAML 1.1) boolean words, matched without case.
-_BOOL = {"true": True, "false": False, "yes": True, "no": False, "on": True, "off": False}
+_BOOL = yaml.constructor.SafeConstructor.bool_values
 
 
 def _where(node: yaml.Node) -> str:
