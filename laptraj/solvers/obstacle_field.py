@@ -97,6 +97,7 @@ class Field:
         out.radius, out.size = self.radius * factor, self.size * factor
         out.lo = self.centre - factor * (self.centre - self.lo)
         out.hi = self.centre + factor * (self.hi - self.centre)
+        out._grids = {}
         out._index()
         return out
 
@@ -207,26 +208,23 @@ class Field:
 
     def _grid_candidates(self, lo, hi, reach):
         """Pairs sharing a grid cell, plus every pair of a box too big for the grid
-        (each candidate once, sorted by obstacle then segment)."""
+        (each candidate once, sorted by obstacle then segment).
+
+        The obstacles' cells are found once per reach and cell side
+        (:meth:`_obstacle_grid`); the segments' boxes are clamped to the grid
+        (the obstacles' boxes grown by the reach, so a box that meets one of
+        them keeps meeting it) and looked up in the obstacles' sorted keys."""
         m, d = lo.shape
-        olo, ohi = self.lo - reach[:, None], self.hi + reach[:, None]
-        origin = np.minimum(olo.min(axis=0), lo.min(axis=0))
-        top = np.maximum(ohi.max(axis=0), hi.max(axis=0))
-        span = float(np.max(top - origin))
-        h = max(float(np.median(np.max(ohi - olo, axis=1))),
-                float(np.median(np.max(hi - lo, axis=1))), span / 2.0 ** (60 // d - 1), 1e-300)
-        ncell = np.floor((top - origin) / h).astype(np.int64) + 1
-        stride = np.concatenate([[1], np.cumprod(ncell[:-1])]).astype(np.int64)
-        o_keys, o_items, o_big = _cells(olo, ohi, origin, h, stride)
-        s_keys, s_items, s_long = _cells(lo, hi, origin, h, stride)
-        order = np.argsort(s_keys, kind="stable")
-        s_keys, s_items = s_keys[order], s_items[order]
-        left = np.searchsorted(s_keys, o_keys, "left")
-        count = np.searchsorted(s_keys, o_keys, "right") - left
-        rep = np.repeat(np.arange(len(o_keys)), count)
+        grid = self._obstacle_grid(reach, float(np.median(np.max(hi - lo, axis=1))))
+        origin, top, h, stride, o_keys, o_items, o_big = grid
+        s_keys, s_items, s_long = _cells(_clamp(lo, origin, top), _clamp(hi, origin, top),
+                                         origin, h, stride)
+        left = np.searchsorted(o_keys, s_keys, "left")
+        count = np.searchsorted(o_keys, s_keys, "right") - left
+        rep = np.repeat(np.arange(len(s_keys)), count)
         pos = np.arange(len(rep)) - np.repeat(np.cumsum(count) - count, count) \
             + np.repeat(left, count)
-        seg, ob = [s_items[pos]], [o_items[rep]]
+        seg, ob = [s_items[rep]], [o_items[pos]]
         if len(o_big):
             seg.append(np.tile(np.arange(m), len(o_big)))
             ob.append(np.repeat(o_big, m))
@@ -236,6 +234,38 @@ class Field:
         codes = unique_sorted(np.concatenate(ob).astype(np.int64) * m + np.concatenate(seg))
         ob_all, seg_all = np.divmod(codes, m)
         return seg_all.astype(np.intp), ob_all.astype(np.intp)
+
+    def _obstacle_grid(self, reach, seg_size: float):
+        """The obstacles' boxes grown by ``reach`` on a uniform grid: ``(origin, top, h,
+        stride, keys, items, too_big)``, the keys sorted; kept per reach and cell side.
+
+        The side is the obstacles' median box size, doubled until it is at least the
+        segments' median box size ``seg_size`` (so few sides occur)."""
+        grids = self.__dict__.setdefault("_grids", {})
+        key = reach.tobytes()
+        kept = grids.get(key)
+        if kept is None:
+            olo, ohi = self.lo - reach[:, None], self.hi + reach[:, None]
+            base = max(float(np.median(np.max(ohi - olo, axis=1))), 1e-300)
+            if len(grids) >= 8:
+                grids.pop(next(iter(grids)))
+            kept = grids[key] = (olo, ohi, base, {})
+        olo, ohi, base, levels = kept
+        ratio = seg_size / base
+        level = 0 if not ratio > 1.0 else 64 if ratio >= 2.0**64 else int(np.ceil(np.log2(ratio)))
+        found = levels.get(level)
+        if found is not None:
+            return found
+        d = self.d
+        origin, top = olo.min(axis=0), ohi.max(axis=0)
+        span = float(np.max(top - origin))
+        h = max(base * 2.0**level, span / 2.0 ** (60 // d - 1), 1e-300)
+        ncell = np.floor((top - origin) / h).astype(np.int64) + 1
+        stride = np.concatenate([[1], np.cumprod(ncell[:-1])]).astype(np.int64)
+        o_keys, o_items, o_big = _cells(olo, ohi, origin, h, stride)
+        order = np.argsort(o_keys, kind="stable")
+        found = levels[level] = (origin, top, h, stride, o_keys[order], o_items[order], o_big)
+        return found
 
     # -- exact geometry of pairs --------------------------------------------------------
 
