@@ -82,6 +82,8 @@ class Field:
         self.spheres = np.flatnonzero(self.sphere)
         self.all_spheres = bool(self.sphere.all())
         self.boxes = np.flatnonzero(~self.sphere)
+        #: The obstacles' grid cells per reach (:meth:`_obstacle_grid`).
+        self._grids: dict[bytes, tuple] = {}
         self._index()
 
     def _index(self) -> None:
@@ -241,7 +243,7 @@ class Field:
 
         The side is the obstacles' median box size, doubled until it is at least the
         segments' median box size ``seg_size`` (so few sides occur)."""
-        grids = self.__dict__.setdefault("_grids", {})
+        grids = self._grids
         key = reach.tobytes()
         kept = grids.get(key)
         if kept is None:
