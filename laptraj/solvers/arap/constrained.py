@@ -145,6 +145,11 @@ COARSE_TOLERANCE = 1e-4
 #: (:meth:`_Stepper.active_step`).
 PUSH_KEEPS = 0.5
 
+#: Segments linearised at an iterate: those within the clearance plus this fraction of
+#: the obstacle's size, or four times the last step when that is larger (the rule of
+#: the laplace stage's obstacle loop, :data:`laptraj.solvers.obstacles.MARGIN`).
+MARGIN = 0.25
+
 #: Kinds solved here (``closed`` is not).
 KINDS = frozenset({"ball", "region", "direction", "bounds", "obstacle"})
 
@@ -360,14 +365,20 @@ class _Stepper:
         self.work: list = []
         self.known: list = []  # see _geometry
 
-    def meets(self, points, ahead: bool = True) -> bool:
+    def margin(self, ob, step: float) -> float:
+        """How near obstacle ``ob`` a segment must come to be linearised, after a step
+        of ``step`` (max norm): the clearance plus ``MARGIN`` of the obstacle's size or
+        four times the step."""
+        return self.clearance + max(MARGIN * _obstacle_size(ob), 4.0 * step)
+
+    def meets(self, points, ahead: bool = True, step: float = 0.0) -> bool:
         """:func:`meets`, with exact segment distances only for segments that may be near.
 
-        ``ahead``: ``points`` are likely the next iterate (a QP's step): the
-        segments :meth:`_halfspaces` would linearise there are measured in the
-        same pass. Else (the unconstrained model step, which mostly misses an
-        obstacle) only the segments that may be short, obstacle by obstacle
-        until one is.
+        ``ahead``: ``points`` are likely the next iterate (a QP's step of
+        ``step``, max norm): the segments :meth:`_halfspaces` would linearise
+        there are measured in the same pass. Else (the unconstrained model
+        step, which mostly misses an obstacle) only the segments that may be
+        short, obstacle by obstacle until one is.
         """
         if not all(v.amount <= ACCEPT_SLACK * v.slack
                    for v in worst(self.convex, points).values()):
@@ -378,8 +389,8 @@ class _Stepper:
         if ahead:
             # the segments :meth:`_halfspaces` linearises at these points if they are
             # taken, measured in the same pass (one pass for every obstacle)
-            self._measure(points, [_with(self._bounds(points, k) < self.clearance
-                                         + _obstacle_size(ob), self.active[k])
+            self._measure(points, [_with(self._bounds(points, k) < self.margin(ob, step),
+                                         self.active[k])
                                    for k, ob in enumerate(self.system.obstacles)])
         for k, ob in enumerate(self.system.obstacles):
             bounds = self._bounds(points, k)
@@ -511,7 +522,7 @@ class _Stepper:
             return None
         segments = []
         known = self._geometry(at)
-        margins = [self.clearance + max(_obstacle_size(ob), 4.0 * last_step) for ob in obstacles]
+        margins = [self.margin(ob, last_step) for ob in obstacles]
         wanted = [_with(self._bounds(at, k) < margin, self.active[k])
                   for k, margin in enumerate(margins)]
         self._measure(at, wanted)
@@ -554,12 +565,12 @@ class _Stepper:
             self.work = work
             self.warm.keep(rows, work, balls, d)
             trial = self._polished(points, points + u.reshape(n, d))
-            if self.meets(trial):
+            if self.meets(trial, step=_largest_move(trial, points)):
                 return trial, solves, True
             if not self.system.obstacles:
                 return None, solves, True
             pushed = self.pushed(trial)
-            if pushed is not None and self.meets(pushed) and (
+            if pushed is not None and self.meets(pushed, step=_largest_move(pushed, points)) and (
                     decrease is None or decrease(pushed) >= PUSH_KEEPS * decrease(trial)):
                 return pushed, solves, True
             rows = rows.join(_halfspace_rows(self._halfspaces(trial, last_step), points,
@@ -645,6 +656,11 @@ class _Stepper:
                 return None, solves
             at = trial
         return None, solves
+
+
+def _largest_move(points: np.ndarray, base: np.ndarray) -> float:
+    """The largest coordinate change from ``base`` to ``points`` (the max norm)."""
+    return float(np.abs(points - base).max())
 
 
 def _with(mask: np.ndarray, extra: np.ndarray) -> np.ndarray:
