@@ -242,11 +242,17 @@ class _StepFactor(_Factor):
     (``rounding_first``): at the damping of a constrained step its KKT
     residuals are not (the first correction moved the step by 1e-9 to 1 of
     its size on the constraints-arap benchmark), so the test only cost a
-    product with ``|H|``.
+    product with ``|H|``. A correction below ``settle`` (1e-6) of the step
+    ends the refinement without computing the residuals again (``settle``
+    of :func:`~laptraj.solvers.active_set.refine`): on the constraints-arap
+    benchmark every such correction was followed by residuals at rounding,
+    so the next round only confirmed it (the same bits); where it would not
+    be, the step is still within about 1e-7 of itself of the exact one.
     """
 
     rough_signs = True
     rounding_first = False
+    settle = 1e-6
 
     def solve_many(self, rhs: np.ndarray) -> np.ndarray:
         z, info = _lapack().dpbtrs(self.factor, rhs, lower=1)
