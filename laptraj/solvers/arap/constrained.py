@@ -370,12 +370,17 @@ class _Stepper:
         self.warm = _WorkingSet()
         self.work: list = []
         self.known: list = []  # see _geometry
+        obstacles = system.obstacles
+        # each obstacle's size and the centre of its enclosing ball (see _lower_bounds)
+        self.sizes = np.array([_obstacle_size(ob) for ob in obstacles], dtype=float)
+        self.centres = np.array([ob.center if ob.shape == "sphere" else 0.5 * (ob.lo + ob.hi)
+                                 for ob in obstacles], dtype=float).reshape(len(obstacles), d)
 
-    def margin(self, ob, step: float) -> float:
-        """How near obstacle ``ob`` a segment must come to be linearised, after a step
+    def margin(self, k: int, step: float) -> float:
+        """How near obstacle ``k`` a segment must come to be linearised, after a step
         of ``step`` (max norm): the clearance plus ``MARGIN`` of the obstacle's size or
         four times the step."""
-        return self.clearance + max(MARGIN * _obstacle_size(ob), 4.0 * step)
+        return self.clearance + max(MARGIN * float(self.sizes[k]), 4.0 * step)
 
     def meets(self, points, ahead: bool = True, step: float = 0.0) -> bool:
         """:func:`meets`, with exact segment distances only for segments that may be near.
@@ -395,16 +400,16 @@ class _Stepper:
         if ahead:
             # the segments :meth:`_halfspaces` linearises at these points if they are
             # taken, measured in the same pass (one pass for every obstacle)
-            self._measure(points, [_with(self._bounds(points, k) < self.margin(ob, step),
+            self._measure(points, [_with(self._bounds(points, k) < self.margin(k, step),
                                          self.active[k])
-                                   for k, ob in enumerate(self.system.obstacles)])
-        for k, ob in enumerate(self.system.obstacles):
+                                   for k in range(len(self.sizes))])
+        for k in range(len(self.sizes)):
             bounds = self._bounds(points, k)
             near = np.flatnonzero(bounds <= clearance)
             if not len(near):
                 continue
             dist = self._segments(points, k, near)[0]
-            slack = RELATIVE * max(clearance, _obstacle_size(ob))
+            slack = RELATIVE * max(clearance, float(self.sizes[k]))
             if clearance - float(dist.min()) > ACCEPT_SLACK * slack:
                 return False
         return True
@@ -468,8 +473,12 @@ class _Stepper:
                     else:
                         known["rows"], half = _chord_rows(points, self.system.closed)
                         known["chords"] = known["rows"].T, half
-                known["bounds", k] = _lower_bounds_rows(known["rows"], known["chords"][1],
-                                                        self.system.obstacles[k])
+                # every obstacle's not yet known, in one pass (each its own values)
+                missing = [j for j in range(len(self.sizes)) if ("bounds", j) not in known]
+                found = _lower_bounds_all(known["rows"], known["chords"][1],
+                                          self.centres[missing], self.sizes[missing])
+                for j, bounds in zip(missing, found, strict=True):
+                    known["bounds", j] = bounds
         return known["bounds", k]
 
     def _known_segments(self, points, k: int) -> tuple:
@@ -528,7 +537,7 @@ class _Stepper:
             return None
         segments = []
         known = self._geometry(at)
-        margins = [self.margin(ob, last_step) for ob in obstacles]
+        margins = [self.margin(k, last_step) for k in range(len(obstacles))]
         wanted = [_with(self._bounds(at, k) < margin, self.active[k])
                   for k, margin in enumerate(margins)]
         self._measure(at, wanted)
@@ -714,6 +723,20 @@ def _lower_bounds_rows(mid_rows, half, ob) -> np.ndarray:
     off = mid_rows - np.asarray(centre, dtype=float)[:, None]
     np.multiply(off, off, out=off)
     return np.sqrt(_row_sums(off)) - half - _obstacle_size(ob)
+
+
+def _lower_bounds_all(mid_rows, half, centres, sizes) -> np.ndarray:
+    """:func:`_lower_bounds_rows` of the obstacles of ``centres`` (k, d) and ``sizes``
+    (k,), d <= 3, as rows (k, m): the same values bit for bit (the same differences,
+    squares and sums, :func:`~laptraj.solvers.obstacle_field._row_sums`' order)."""
+    off = mid_rows[None, :, :] - centres[:, :, None]
+    np.multiply(off, off, out=off)
+    d = off.shape[1]
+    if d == 3:
+        sums = (off[:, 0] + off[:, 2]) + off[:, 1]
+    else:
+        sums = off[:, 0] + off[:, 1] if d == 2 else off[:, 0].copy()
+    return np.sqrt(sums) - half - sizes[:, None]
 
 
 def _segment_subset(points, ob, idx, closed: bool):
