@@ -35,10 +35,13 @@ def number(value: Any, where: str) -> float:
     """
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"{where}: expected a number, got {excerpt(value)}")
-    value = float(value)
-    if not math.isfinite(value):
+    try:
+        out = float(value)
+    except OverflowError:  # an integer beyond the float range (YAML reads 400 digits as one)
+        out = math.inf
+    if not math.isfinite(out):
         raise InputError(f"{where}: expected a finite number, got {excerpt(value)}")
-    return value
+    return out
 
 
 def check_scale(points: np.ndarray, done: str, doing: str) -> None:

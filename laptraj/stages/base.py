@@ -205,7 +205,11 @@ class Param:
                 raise InputError(f"{where}: expected a whole number, got {excerpt(value)}")
             value = int(value)
         else:
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:  # an integer beyond the float range
+                raise InputError(f"{where}: expected a finite number, got "
+                                 f"{excerpt(value)}") from None
             if not math.isfinite(value):
                 raise InputError(f"{where}: expected a finite number, got {excerpt(value)}")
         if self.minimum is not None:

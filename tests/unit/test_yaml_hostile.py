@@ -246,6 +246,8 @@ HOSTILE_VALUES = {
     "not-a-boolean": ("!!bool maybe", "'maybe' is not a boolean"),
     "no-such-day": ("2001-02-30", "'2001-02-30' is not a valid date or time"),
     "not-a-date": ("!!timestamp soon", "'soon' is not a valid date or time"),
+    # an integer beyond the float range (an OverflowError traceback in float())
+    "huge-integer": ("1" + "0" * 400, "100000000000000000...0000000000000000000"),
 }
 
 
