@@ -73,6 +73,36 @@ def check_scale(points: np.ndarray, done: str, doing: str) -> None:
             f"{MIN_RELATIVE_EXTENT:.0e} of their largest coordinate: subtract an offset")
 
 
+def check_time_scale(points: np.ndarray, times: np.ndarray, doing: str) -> None:
+    """Refuse a (finite, strictly increasing) time column the timing cannot represent.
+
+    Accepted: times within +-1e100 s, steps of at least 1e-100 s, and a
+    recorded speed (a segment's length over its step) of at most 1e100 per
+    second; beyond these the splines' velocities and accelerations overflow.
+    ``doing``: the word for the message ("retiming").
+    """
+    largest = float(np.max(np.abs(times)))
+    if largest > MAX_COORDINATE:
+        i = int(np.argmax(np.abs(times)))
+        raise InputError(
+            f"sample {i} has t = {float(times[i])!r}: {doing} accepts times within "
+            f"+-{MAX_COORDINATE:.0e} s (their powers overflow beyond): rescale the units")
+    steps = np.diff(times)
+    i = int(np.argmin(steps))
+    if steps[i] < MIN_EXTENT:
+        raise InputError(
+            f"sample {i + 1} comes only {float(steps[i]):.3g} s after sample {i}: {doing} "
+            f"accepts time steps of at least {MIN_EXTENT:.0e} s (velocities overflow below): "
+            "rescale the units")
+    speeds = np.sqrt(np.sum(np.diff(points, axis=0) ** 2, axis=1)) / steps
+    i = int(np.argmax(speeds))
+    if speeds[i] > MAX_COORDINATE:
+        raise InputError(
+            f"the path moves at {float(speeds[i]):.3g} per second from sample {i} to sample "
+            f"{i + 1}: {doing} accepts recorded speeds up to {MAX_COORDINATE:.0e} (the "
+            "accelerations overflow beyond): rescale the units")
+
+
 def has_duplicates(index: np.ndarray) -> bool:
     """Whether a 1-D integer array repeats a value.
 

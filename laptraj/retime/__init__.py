@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from laptraj._validate import check_points, check_scale
+from laptraj._validate import check_points, check_scale, check_time_scale
 from laptraj.errors import InputError
 from laptraj.retime import limits
 from laptraj.retime.boundary import BOUNDARIES, EndState, recorded_states
@@ -303,6 +303,7 @@ def _validated_path(points, times) -> tuple[np.ndarray, np.ndarray | None]:
             f"`times` must be strictly increasing: row {i} (t={times[i]:g}) "
             f"does not come after row {i - 1} (t={times[i - 1]:g})"
         )
+    check_time_scale(points, times, "retiming")
     return points, times
 
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from laptraj.errors import InputError
 from laptraj.retime.boundary import EndState, ramped_knots, recorded_states
 from laptraj.retime.limits import Motion, arc_lengths, distinct_samples
 
@@ -139,7 +140,14 @@ def quintic_spline(
     for state in (start, end):
         state = EndState.rest(dof) if state is None else state
         conditions.append([(1, state.velocity), (2, state.acceleration)])
-    return make_interp_spline(knots, points, k=5, bc_type=tuple(conditions))
+    try:
+        return make_interp_spline(knots, points, k=5, bc_type=tuple(conditions))
+    except np.linalg.LinAlgError:  # knots too uneven for the end conditions' scale
+        steps = np.diff(knots)
+        raise InputError(
+            f"the quintic spline through the samples cannot be fitted (its collocation "
+            f"system is singular): the time steps range from {float(steps.min()):.3g} s to "
+            f"{float(steps.max()):.3g} s; resample the path more evenly") from None
 
 
 def quintic_motion(

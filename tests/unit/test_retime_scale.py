@@ -134,3 +134,41 @@ def test_alignment_overflow_names_the_file_and_the_range(tmp_path):
         "1e+200; the alignment accepts coordinates within +-1e+100 (squared distances overflow "
         "beyond): rescale the units\n")
     assert not (tmp_path / "out.csv").exists()
+
+
+STEPS = np.arange(6.0)
+
+
+@pytest.mark.parametrize("options", OPTIONS[:1] + [dict(method="quintic", at_knots=True,
+                                                       boundary="recorded")] + OPTIONS[1:],
+                         ids=["quintic", "recorded", "toppra"])
+@pytest.mark.parametrize(("times", "message"), [
+    (1e300 * STEPS, r"^sample 5 has t = 5e\+300: retiming accepts times within \+-1e\+100 s"),
+    (-1e300 + 1e299 * STEPS, r"^sample 0 has t = -1e\+300: retiming accepts times within"),
+    (1e-300 * STEPS, r"^sample \d comes only 1e-300 s after sample \d: retiming accepts time "
+                     r"steps of at least 1e-100 s"),
+    (np.r_[0.0, 1e-200, 1.0, 2.0, 3.0, 4.0], r"^sample 1 comes only 1e-200 s after sample 0"),
+    (2e-100 * STEPS, r"^the path moves at 9.98e\+100 per second from sample \d to sample \d: "
+                     r"retiming accepts recorded speeds up to 1e\+100"),
+])
+def test_unrepresentable_time_columns_are_one_clear_error(times, message, options):
+    """Such times ended in an OverflowError or a scipy ValueError (infs in the spline)."""
+    options = {k: v for k, v in options.items() if k != "duration"}
+    with pytest.raises(InputError, match=message):
+        retime(arc(100.0), times, **options)
+
+
+def test_a_singular_spline_system_is_one_clear_error():
+    """Steps 1e21 s next to 1e30 s: scipy's collocation matrix is singular (a LinAlgError)."""
+    k = np.arange(10.0)
+    times = 1e30 * np.r_[0.0, 1e-9, 1.0 + k[:-2]]
+    with pytest.raises(InputError, match=r"^the quintic spline through the samples cannot be "
+                                         r"fitted .* from 1e\+21 s to 1e\+30 s; resample"):
+        retime(np.c_[0.5 * k, np.sin(k)], times, at_knots=True, boundary="recorded")
+
+
+def test_time_columns_inside_the_range_retime(tmp_path):
+    for times in (1e99 / 5 * STEPS, 1e-99 * STEPS, 1e15 + STEPS):
+        timed = retime(arc(1.0), times, at_knots=True, boundary="recorded")
+        for values in (timed.t, timed.positions, timed.velocities, timed.accelerations):
+            assert np.all(np.isfinite(values))
