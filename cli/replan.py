@@ -9,7 +9,7 @@ from typing import Any
 import click
 
 from laptraj.errors import ConstraintError, InputError, LaptrajError
-from laptraj.io.atomic import stdout_closed
+from laptraj.io.atomic import stdout_closed, write_whole
 from laptraj.io.registry import Output
 
 from .common import Command, command_errors, fail, source_name
@@ -119,24 +119,13 @@ def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -
             continue
         try:
             if out is not None:
-                _write_all(out, text)
+                write_whole(out, text)
             else:
                 sys.stdout.write(text.decode("ascii"))
                 sys.stdout.flush()
         except OSError as exc:
             raise fail(f"<stdout>: cannot write: {exc.strerror or exc}") from None
         session.commit()  # delivered: a later hold keeps this plan's samples
-
-
-def _write_all(out, data: bytes) -> None:
-    """Write and flush ``data`` (a raw stream, as under ``python -u``, may take part)."""
-    view = memoryview(data)
-    while view:
-        written = out.write(view)
-        if written is None:  # a non-blocking stream that is full
-            raise BlockingIOError(11, "the reader does not keep up")
-        view = view[written:]
-    out.flush()
 
 
 def _lines():

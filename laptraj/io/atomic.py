@@ -329,9 +329,20 @@ def write_stdout(write: Callable[[IO[Any]], object], *, binary: bool = False) ->
             stdout.write(data.decode("utf-8"))
         else:
             stdout.flush()
-            buffer.write(data)
-            buffer.flush()
+            write_whole(buffer, data)
         stdout.flush()
+
+
+def write_whole(out: IO[bytes], data: bytes) -> None:
+    """Write and flush all of ``data``: a raw stream (stdout under ``python -u`` or
+    ``PYTHONUNBUFFERED``) may take only part of it, as a pipe whose reader leaves does."""
+    view = memoryview(data)
+    while view:
+        written = out.write(view)
+        if written is None:  # a non-blocking stream that is full
+            raise BlockingIOError(11, "the reader does not keep up")
+        view = view[written:]
+    out.flush()
 
 
 def write_all_atomic(outputs: Sequence[tuple[str | os.PathLike, Callable[[IO[Any]], object], bool]]

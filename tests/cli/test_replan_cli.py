@@ -334,7 +334,7 @@ def test_plain_plan_lines_are_json_dumps_bytes():
 
 def test_plan_bytes_go_out_whole_through_a_stream_that_takes_part():
     # An unbuffered stdout (python -u) may take part of a write: the rest follows.
-    from cli.replan import _write_all
+    from laptraj.io.atomic import write_whole
 
     class Part:
         def __init__(self):
@@ -350,7 +350,7 @@ def test_plan_bytes_go_out_whole_through_a_stream_that_takes_part():
 
     stream = Part()
     payload = bytes(range(256)) * 40
-    _write_all(stream, payload)
+    write_whole(stream, payload)
     assert stream.data == payload and stream.flushed
 
     class Full(Part):
@@ -358,4 +358,4 @@ def test_plan_bytes_go_out_whole_through_a_stream_that_takes_part():
             return None
 
     with pytest.raises(BlockingIOError):
-        _write_all(Full(), payload)
+        write_whole(Full(), payload)

@@ -9,6 +9,7 @@ errors name the user's path; SIGTERM cleans up like SIGINT.
 
 from __future__ import annotations
 
+import io
 import os
 import stat
 import subprocess
@@ -23,6 +24,7 @@ from laptraj.io.atomic import (
     cleanup_temporaries,
     remove_stale_temporaries,
     write_atomic,
+    write_stdout,
 )
 
 
@@ -122,6 +124,41 @@ def test_a_full_device_is_one_error_naming_it(binary):
     with pytest.raises(OutputError, match=r"^/dev/full: cannot write: No space left on device$"):
         write_atomic("/dev/full", lambda s: s.write(b"x" if binary else "x"), binary=binary)
     assert stat.S_ISCHR(os.stat("/dev/full").st_mode)
+
+
+class _Partial(io.RawIOBase):
+    """A raw stdout (``python -u``) that takes at most 1000 bytes a write."""
+
+    def __init__(self):
+        self.data = b""
+
+    def writable(self):
+        return True
+
+    def write(self, view):
+        self.data += bytes(view[:1000])
+        return min(len(view), 1000)
+
+
+def test_an_unbuffered_stdout_gets_the_whole_output(monkeypatch):
+    """Only the first part reached stdout (the rest was dropped) and the exit status was 0."""
+    raw = _Partial()
+    monkeypatch.setattr(sys, "stdout", io.TextIOWrapper(raw, write_through=True))
+    payload = "".join(f"{i},{i * i}\n" for i in range(3000))
+    write_stdout(lambda s: s.write(payload))
+    assert raw.data == payload.encode()
+
+
+def test_a_reader_leaving_an_unbuffered_stdout_early_is_one_error(tmp_path):
+    (tmp_path / "line.csv").write_text("x,y\n0,0\n1,0\n2,1\n")
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "laptraj_cli.main", "retime", "line.csv",
+                             "--duration", "10", "--dt", "0.001"], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.read(10) == b"t,x,y,v_x,"
+    proc.stdout.close()  # as `| head -1` does, with 500 kB still to come
+    err = proc.stderr.read()
+    assert (proc.wait(timeout=60), err) == (1, b"Error: <stdout>: cannot write: Broken pipe\n")
 
 
 def test_a_failing_writer_sends_nothing_to_a_device(tmp_path):
