@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import io
 import math
+import tokenize
 import zipfile
+import zlib
 from typing import IO
 
 import numpy as np
@@ -26,6 +28,11 @@ from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.trajectory import TIME_COLUMNS, Trajectory
 
 _LAYOUT_POINTS, _LAYOUT_COLUMNS = "points", "columns"
+#: What a damaged archive raises from ``zipfile`` and ``zlib`` (an unsupported method or
+#: version, a name or CRC that does not match, a corrupt deflate stream; RuntimeError: a
+#: member marked encrypted).
+_DAMAGED = (OSError, EOFError, zipfile.BadZipFile, NotImplementedError, RuntimeError,
+            zlib.error)
 
 
 def _load(data: bytes, source: str):
@@ -56,7 +63,7 @@ def _load(data: bytes, source: str):
                              "read); expected numbers") from None
         raise InputError(f"{source}: not a readable NumPy file: {text.splitlines()[0]}") \
             from None
-    except (OSError, EOFError, zipfile.BadZipFile) as exc:
+    except _DAMAGED as exc:
         raise InputError(f"{source}: not a readable NumPy file ({exc})") from None
 
 
@@ -91,6 +98,9 @@ def _check_size(stream: IO[bytes], size: int, source: str, what: str) -> None:
         read_header = fmt.read_array_header_1_0 if version == (1, 0) else \
             fmt.read_array_header_2_0
         shape, _, dtype = read_header(stream)
+    except (SyntaxError, tokenize.TokenError):  # a damaged header, from numpy's parser
+        raise InputError(f"{source}: {what}not a readable NumPy file: its header is not a "
+                         "Python dictionary literal") from None
     except (ValueError, EOFError) as exc:
         raise InputError(f"{source}: {what}not a readable NumPy file: "
                          f"{excerpt(str(exc) or 'a short header', 80)}") from None
@@ -166,7 +176,16 @@ def _from_archive(archive, source: str, options: ReadOptions) -> Loaded:
 def _member(archive, key: str, source: str) -> np.ndarray:
     """One array of an archive; a member that is not an ``.npy`` array is an error
     (numpy gives its bytes)."""
-    array = archive[key]
+    try:
+        array = archive[key]
+    except ValueError as exc:  # an object array: numpy refuses it without allow_pickle
+        if "pickle" not in str(exc):
+            raise InputError(f"{source}: {key!r}: not a readable NumPy array: "
+                             f"{excerpt(str(exc), 80)}") from None
+        raise InputError(f"{source}: {key!r}: holds Python objects (pickled arrays are not "
+                         "read); expected numbers") from None
+    except _DAMAGED as exc:  # the member's bytes, read only now
+        raise InputError(f"{source}: {key!r}: not a readable NumPy array ({exc})") from None
     if not isinstance(array, np.ndarray):
         raise InputError(f"{source}: {key!r}: not a NumPy array (the archive's member is "
                          "not an .npy file)")

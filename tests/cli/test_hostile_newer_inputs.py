@@ -10,7 +10,10 @@
 - an ``.npz`` holding a member that is not ``.npy`` (numpy gives its bytes) ended
   in an AttributeError traceback; it is one error naming the member;
 - ``batch`` of a LeRobot dataset whose data file is a link to ``/dev/zero`` (or a
-  pipe) read it until memory ran out; it is refused before anything is read.
+  pipe) read it until memory ran out; it is refused before anything is read;
+- a damaged ``.npy`` header (numpy's tokenizer error), an archive member of an
+  unsupported method, marked encrypted, or holding Python objects ended in a
+  traceback; each is one error naming the file (and the member).
 """
 
 from __future__ import annotations
@@ -162,3 +165,50 @@ def test_a_dataset_data_file_that_is_not_a_regular_file_is_refused(tmp_path, kin
     assert (result.exit_code, result.stdout) == (1, "")
     assert result.stderr == f"Error: ds/{DATA[1]}: {reason}\n"
     assert sorted(os.listdir(tmp_path)) == before  # no output, no temporary folder
+
+
+def _npz(**arrays) -> bytes:
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+def _central(data: bytes, offset: int, value: bytes) -> bytes:
+    """``data`` with the field at ``offset`` of its (one) central directory entry set."""
+    at = data.index(b"PK\x01\x02") + offset
+    return data[:at] + value + data[at + len(value):]
+
+
+def _damaged(kind: str) -> tuple[str, bytes]:
+    xs = np.linspace(0.0, 1.0, 4)
+    if kind == "header":  # the header's dictionary cut open (numpy's tokenizer fails)
+        buffer = io.BytesIO()
+        np.save(buffer, np.c_[xs, xs])
+        return "demo.npy", buffer.getvalue().replace(b"'shape': (", b"'shape':  ", 1)
+    plain = _npz(x=xs)
+    if kind == "crc":  # a stored member's last value changed under its checksum
+        return "demo.npz", plain[:plain.index(b"PK\x01\x02") - 1] + b"\x7f" + \
+            plain[plain.index(b"PK\x01\x02"):]
+    if kind == "method":  # compression method 99
+        return "demo.npz", _central(plain, 10, b"\x63\x00")
+    assert kind == "encrypted"  # general-purpose flag bit 0
+    return "demo.npz", _central(plain, 8, b"\x01\x00")
+
+
+@pytest.mark.parametrize("kind", ["header", "crc", "method", "encrypted"])
+def test_a_damaged_numpy_file_is_one_error(kind):
+    """A tokenizer error in the header, BadZipFile, NotImplementedError and RuntimeError of a
+    member were tracebacks."""
+    name, data = _damaged(kind)
+    with pytest.raises(InputError, match=rf"^{name.replace('.', '[.]')}: (?:'x': )?not a "
+                                         r"readable NumPy (?:file|array)"):
+        load(io.BytesIO(data), name, None, ReadOptions())
+
+
+def test_an_object_member_of_an_archive_is_named():
+    """A ValueError traceback (numpy's allow_pickle) when the member was read."""
+    data = _npz(x=np.array([1, "a"], dtype=object), y=np.zeros(2))
+    with pytest.raises(InputError) as info:
+        load(io.BytesIO(data), "demo.npz", None, ReadOptions())
+    assert str(info.value) == ("demo.npz: 'x': holds Python objects (pickled arrays are not "
+                               "read); expected numbers")
