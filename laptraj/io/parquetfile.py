@@ -52,6 +52,9 @@ def _read_table(stream: IO[bytes], source: str):
     except (pa.ArrowInvalid, pa.ArrowException, OSError) as exc:
         raise InputError(f"{source}: not a readable Parquet file: {str(exc).splitlines()[0]}") \
             from None
+    except UnicodeDecodeError:  # a column name in the footer
+        raise InputError(f"{source}: not a readable Parquet file: a column name is not UTF-8") \
+            from None
 
 
 def _check_unpacked(meta, source: str) -> None:
@@ -64,8 +67,14 @@ def _check_unpacked(meta, source: str) -> None:
     """
     from laptraj.io.bounded import limits
 
-    values = sum(meta.row_group(i).column(j).num_values
-                 for i in range(meta.num_row_groups) for j in range(meta.num_columns))
+    # A column that repeats no field holds one value per row. Only a repeated (list)
+    # column's count is read from its chunks' metadata, which pyarrow aborts the process
+    # on when the footer is damaged (an uncaught C++ exception, not an ArrowException).
+    repeated = [j for j in range(meta.num_columns)
+                if meta.schema.column(j).max_repetition_level > 0]
+    values = (meta.num_columns - len(repeated)) * meta.num_rows + sum(
+        meta.row_group(i).column(j).num_values
+        for i in range(meta.num_row_groups) for j in repeated)
     if values * 8 > limits.max_unpacked:
         raise InputError(f"{source}: the table holds {values} values ({values * 8} bytes "
                          f"as numbers), more than {limits.max_unpacked}, the limit for "

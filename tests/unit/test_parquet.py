@@ -110,3 +110,29 @@ def test_a_missing_extra_is_one_line_naming_the_install(monkeypatch):
                        match=r"the parquet format needs the optional package 'pyarrow': "
                              r"pip install 'laptraj\[arrow\]'"):
         read_trajectory(io.BytesIO(b"PAR1...."), "a.parquet")
+
+
+def test_a_footer_that_contradicts_its_chunks_is_one_error(tmp_path):
+    """Column 'x' marked required in the schema while its chunk is optional: pyarrow aborted
+    the process (an uncaught C++ exception) when the values were counted from the chunks'
+    metadata; the counted values come from the rows for columns without lists."""
+    import subprocess
+    import sys
+
+    data = parquet_bytes(pa.table({"x": np.arange(4.0), "y": np.arange(4.0)}))
+    at = data.rindex(b"%\x02\x18\x01x") + 1  # x's repetition type: OPTIONAL (1) -> REQUIRED
+    (tmp_path / "bad.parquet").write_bytes(data[:at] + b"\x00" + data[at + 1:])
+    (tmp_path / "m.yaml").write_text("constraints:\n  - {index: 0, position: [0, 0]}\n")
+    proc = subprocess.run([sys.executable, "-m", "laptraj_cli.main", "edit", "bad.parquet", "-c",
+                           "m.yaml"], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert (proc.returncode, proc.stdout) == (1, "")
+    assert proc.stderr.startswith("Error: bad.parquet: not a readable Parquet file: ")
+    assert len(proc.stderr.splitlines()) == 1
+
+
+def test_a_column_name_that_is_not_utf8_is_one_error():
+    data = parquet_bytes(pa.table({"x": np.arange(4.0), "y": np.arange(4.0)}))
+    at = data.index(b"\x18\x01x") + 2  # x's path in its column chunk's metadata
+    with pytest.raises(InputError) as info:  # a UnicodeDecodeError traceback
+        load_trajectory(io.BytesIO(data[:at] + b"\xff" + data[at + 1:]), "bad.parquet")
+    assert str(info.value) == "bad.parquet: not a readable Parquet file: a column name is not UTF-8"
