@@ -763,12 +763,14 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
     if len(start):
         warm = sorted({int(k) for k in start if 0 <= k < len(rows.rhs)}
                       | {int(k) for k in pending})
+    kept = None  # the working rows' columns and Schur complement (raise_row)
+    if len(start):
         found = held_exactly(factor, rows, warm, balls, tol)
         if found is not None and found[0] is not None:
             return found[0], warm, found[2]
         if found is not None:
             work, u, y, pending, rounds = warm, found[1], found[2], [], 1
-    kept = None  # the working rows' columns and Schur complement (raise_row)
+            kept = found[3]
     while changes <= limit and rounds <= BALL_ROUNDS:
         if pending:
             p = int(pending.pop(0))
@@ -787,7 +789,7 @@ def kkt(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
                     return found[0], work, found[2]
                 u, y = found[1], found[2]
                 rounds += 1
-                kept = None  # rows left or moved
+                kept = found[3]  # (None: a held ball's row moved)
                 continue
         step = raise_row(factor, rows, u, list(work), y, p, kept)
         if step is None:
@@ -829,32 +831,56 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float, kept
     cuts = {c for b in balls if b.row in work for c in b.cuts}
     if cuts:
         work[:] = [k for k in work if k not in cuts]
+    known = None
+    if kept is not None and kept[0].tolist() == work:
+        known = kept[1], kept[4]
+    Z = None  # the rows' columns at the last solve (its balls' rows moved)
     while True:
         idx = np.array(work, np.intp)
         rough = factor.rough_signs and len(idx) > 0
-        known = None
-        if kept is not None and kept[0].tolist() == work:
-            known = kept[1], kept[4]
         columns: list = []
         try:
             u, y = equality_solve(factor, rows, idx, balls, refined=not rough, known=known,
                                   columns=columns)
+            Z = columns[0] if columns else None
             signed = np.where(rows.equal[idx], np.inf, y) if len(idx) else y
+            drop = -1
             if rough and signed.min() < -ROUGH * max(float(np.abs(y).max()), 1e-300):
                 # clearly negative before refinement: it leaves, no refinement needed
-                del work[int(signed.argmin())]
-                continue
-            if rough and not _far_outside(rows, idx, u, factor.far):
-                u, y = refine(factor, rows, idx, u, y, columns[0] if columns else None)
-                signed = np.where(rows.equal[idx], np.inf, y)
+                drop = int(signed.argmin())
+            else:
+                if rough and not _far_outside(rows, idx, u, factor.far):
+                    u, y = refine(factor, rows, idx, u, y, Z)
+                    signed = np.where(rows.equal[idx], np.inf, y)
+                if not len(idx) or signed.min() >= -1e-9 * max(float(np.abs(y).max()),
+                                                                1e-300):
+                    break
+                drop = int(signed.argmin())
+            del work[drop]
+            # the other rows' columns stay (the balls' rows as the last solve left them)
+            known = _without(Z, rows, work, drop) if Z is not None else None
         except np.linalg.LinAlgError:
             return None
-        if not len(idx) or signed.min() >= -1e-9 * max(float(np.abs(y).max()), 1e-300):
-            break
-        del work[int(signed.argmin())]
     moved = balls_outside(rows, u, balls, work, tol)
     slack = rows.values(u) - rows.rhs
     slack[idx] = np.inf
     if not moved and (not len(slack) or slack.min() >= -tol):
-        return u, None, y
-    return None, u, np.where(rows.equal[idx], y, np.maximum(y, 0.0)) if len(y) else y
+        return u, None, y, None
+    # the working rows' columns and Schur complement for the rises that go on (none when a
+    # held ball's row moved)
+    going = None
+    if not moved and Z is not None and len(idx):
+        vals, cols = rows.vals[idx], rows.cols[idx]
+        going = (idx, Z, vals, cols, np.einsum("aw,awb->ab", vals, Z[cols]), None)
+    return (None, u, np.where(rows.equal[idx], y, np.maximum(y, 0.0)) if len(y) else y,
+            going)
+
+
+def _without(Z: np.ndarray, rows: Rows, work: list, drop: int):
+    """``(Z, S)`` of the rows ``work`` from the columns ``Z`` of the rows before row
+    position ``drop`` left: the column dropped, ``S = C_W Z`` formed as
+    :func:`equality_solve` forms it."""
+    keep = [a for a in range(Z.shape[1]) if a != drop]
+    Zw = Z.T[keep].T  # (its columns as C-ordered rows, as the solves give them)
+    idx = np.array(work, np.intp)
+    return Zw, np.einsum("aw,awb->ab", rows.vals[idx], Zw[rows.cols[idx]])
