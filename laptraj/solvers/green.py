@@ -6,10 +6,14 @@ square tridiagonal ``T = L[F, F]`` (the free samples' own rows) and the
 held samples' rows ``U^T = L[H, F]`` (at most two entries each), so
 ``A = T^T T + U U^T``. Every free stretch ends at a held sample, so ``T``
 is nonsingular (its rows sum to zero but for those next to a held
-sample). ``B^-1 = T^-1 T^-T`` takes two of LAPACK's tridiagonal solves
-with partial pivoting (``dgttrs`` on ``dgttrf``'s factor), and ``A^-1``
-follows by Woodbury's formula from the ``|H|`` columns ``B^-1 U``, solved
-once.
+sample). ``B^-1 = T^-1 T^-T`` takes two of LAPACK's tridiagonal solves:
+where a diagonal scaling ``T = S T_s S^-1`` (within a factor of ``SCALING``;
+none at all for uniform weights) makes it symmetric positive definite, with
+``T_s``'s ``L D L^T`` (``dpttrs``: no pivoting and no division in its
+recurrences, half the time of the pivoted solve: 16 against 30 us per
+column at n = 1000), else with partial pivoting (``dgttrs`` on
+``dgttrf``'s factor); and ``A^-1`` follows by Woodbury's formula from the
+``|H|`` columns ``B^-1 U``, solved once.
 
 A solve costs about a third of the banded augmented system's
 (:class:`laptraj.solvers.active_laplace.LaplacianFactor`: ``2 n``
@@ -59,10 +63,11 @@ class Tridiagonal:
         lower = np.where(near, -a[F[1:]], 0.0)
         upper = np.where(near, -b[F[:-1]], 0.0)
         self._entries = (lower, upper)              # T's off-diagonals (its diagonal is 1)
-        dl, d, du, du2, ipiv, info = lapack.dgttrf(lower, np.ones(len(F)), upper)
-        if info != 0:
-            raise np.linalg.LinAlgError("the free samples' Laplacian rows are singular")
-        self._lu = (dl, d, du, du2, ipiv)
+        #: ``T`` made symmetric by a diagonal scaling and factored (``dpttrf``), or None
+        self._sym = _symmetric(lower, upper)
+        self._factor: tuple | None = None
+        if self._sym is None:
+            self._pivoted()  # (factored now: singular rows raise here)
         # U: one column per held sample, its row's entries on free neighbours.
         H = np.flatnonzero(held)
         U = np.zeros((len(F), len(H)))
@@ -82,14 +87,40 @@ class Tridiagonal:
                 raise np.linalg.LinAlgError("the held samples' correction is singular")
             self.W = WT.T
 
+    def _pivoted(self) -> tuple:
+        """``T``'s LU factor with partial pivoting (``dgttrf``), made when first needed."""
+        if self._factor is None:
+            lower, upper = self._entries
+            dl, d, du, du2, ipiv, info = _lapack().dgttrf(lower, np.ones(len(self.free)),
+                                                            upper)
+            if info != 0:
+                raise np.linalg.LinAlgError("the free samples' Laplacian rows are singular")
+            self._factor = (dl, d, du, du2, ipiv)
+        return self._factor
+
     def _b_inverse(self, V: np.ndarray) -> np.ndarray:
-        """``B^-1 V = T^-1 T^-T V`` for the columns of ``V`` (free samples)."""
+        """``B^-1 V = T^-1 T^-T V`` for the columns of ``V`` (free samples).
+
+        Where ``T = S T_s S^-1`` with ``T_s`` symmetric positive definite
+        (:func:`_symmetric`), ``B^-1 = S T_s^-1 S^-2 T_s^-1 S``: two of LAPACK's
+        ``dpttrs`` on ``T_s``'s ``L D L^T`` (no pivoting, no division in its
+        recurrences: half the time of ``dgttrs`` on ``T``'s pivoted LU); else by
+        ``dgttrs``."""
         lapack = _lapack()
 
-        x, info = lapack.dgttrs(*self._lu, V, trans="T")
-        z, info2 = lapack.dgttrs(*self._lu, x)
+        if self._sym is not None:
+            df, ef, scale = self._sym
+            x, info = lapack.dpttrs(df, ef, V if scale is None else scale[:, None] * V)
+            if scale is not None:
+                x /= (scale * scale)[:, None]
+            z, info2 = lapack.dpttrs(df, ef, x, overwrite_b=1)
+            if scale is not None:
+                z *= scale[:, None]
+        else:
+            x, info = lapack.dgttrs(*self._pivoted(), V, trans="T")
+            z, info2 = lapack.dgttrs(*self._pivoted(), x)
         if info or info2:
-            raise np.linalg.LinAlgError("dgttrs failed")
+            raise np.linalg.LinAlgError("the tridiagonal solve failed")
         return z
 
     def b_times(self, X: np.ndarray, absolute: bool = False) -> np.ndarray:
@@ -132,6 +163,46 @@ class Tridiagonal:
             else:
                 Z = Z - self.W @ V
         return Z
+
+
+#: The largest ratio of :func:`_symmetric`'s scaling factors (beyond it, ``T``'s pivoted LU).
+SCALING = 4.0
+
+
+def _symmetric(lower: np.ndarray, upper: np.ndarray):
+    """``(d, e, s)``: ``T = S T_s S^-1`` (``S = diag(s)``, None: the identity) with ``T_s``
+    symmetric positive definite, factored as ``L D L^T`` by ``dpttrf`` (``d``, ``e``); or
+    None where ``T`` is not so (an off-diagonal pair of different signs or one zero, a
+    scaling beyond ``SCALING``, a factorization that fails).
+
+    ``T`` has a unit diagonal and off-diagonals ``lower`` (``T[r + 1, r]``) and ``upper``
+    (``T[r, r + 1]``): with ``s_{r+1} / s_r = sqrt(lower_r / upper_r)`` the pair becomes
+    ``-sqrt(lower_r upper_r)`` twice. ``T`` is an M-matrix (the Laplacian's ``a, b >= 0``),
+    so ``T_s``, similar to it, has positive eigenvalues.
+    """
+    lapack = _lapack()
+
+    if not len(lower):
+        return None
+    product = lower * upper
+    coupled = product > 0
+    if not np.all(coupled | ((lower == 0) & (upper == 0))):
+        return None
+    m = len(lower) + 1
+    e = np.where(coupled, np.copysign(np.sqrt(np.where(coupled, product, 0.0)), upper), 0.0)
+    scale = None
+    if not np.array_equal(lower, upper):
+        ratio = np.sqrt(np.where(coupled, lower, 1.0) / np.where(coupled, upper, 1.0))
+        scale = np.empty(m)
+        scale[0] = 1.0
+        np.cumprod(ratio, out=scale[1:])
+        if not (np.all(np.isfinite(scale))
+                and float(scale.max()) <= SCALING * float(scale.min())):
+            return None
+    d, ef, info = lapack.dpttrf(np.ones(m), e)
+    if info != 0 or not np.all(d > 0):
+        return None
+    return d, ef, scale
 
 
 #: The largest backward error of :func:`build`'s check without a ``check`` function
@@ -220,8 +291,8 @@ class Semiseparable:
         E = np.zeros((m, 2), order="F")
         E[first, 0] = 1.0
         E[last, 1] = 1.0
-        cols, info = lapack.dgttrs(*tri._lu, E)
-        rows, info2 = lapack.dgttrs(*tri._lu, E, trans="T")
+        cols, info = lapack.dgttrs(*tri._pivoted(), E)
+        rows, info2 = lapack.dgttrs(*tri._pivoted(), E, trans="T")
         if info or info2:
             return None
         x, u = cols[:, 0], cols[:, 1]          # the blocks' first and last columns of G

@@ -49,6 +49,28 @@ def test_solves_match_the_dense_inverse(pattern):
     np.testing.assert_allclose(tri.solve(C), np.linalg.solve(A, C), rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("spread, trend, symmetric", [(0.0, 0.0, True), (0.02, 0.0, True),
+                                                     (0.05, 0.25, False)])
+@pytest.mark.parametrize("pattern", [[0, 29], [0, 14, 15], [3, 20, 27]])
+def test_the_symmetric_scaling_where_it_applies_and_the_pivoted_lu_elsewhere(
+        pattern, spread, trend, symmetric):
+    """Coefficients near 1/2 take ``T``'s symmetric scaling (``dpttrs``), widely varying
+    ones (a scaling beyond ``SCALING``) the pivoted LU; both match the dense inverse."""
+    rng = np.random.default_rng(7)
+    n = 30
+    a = 0.5 + rng.uniform(-spread, spread, n) + np.linspace(-trend, trend, n)
+    a[0], a[-1] = 0.0, 1.0
+    b = 1.0 - a
+    b[-1] = 0.0
+    held = np.zeros(n, dtype=bool)
+    held[pattern] = True
+    tri = green.Tridiagonal(a, b, held)
+    assert (tri._sym is not None) is symmetric
+    A, F = dense_a(a, b, held)
+    C = rng.standard_normal((len(F), 2))
+    np.testing.assert_allclose(tri.solve(C), np.linalg.solve(A, C), rtol=1e-8, atol=1e-12)
+
+
 def factor(problem, monkeypatch, threshold, checked=True):
     monkeypatch.setattr(active_laplace, "TRIDIAGONAL_FROM", threshold)
     monkeypatch.setattr(active_laplace, "CHECKED_TRIDIAGONAL", checked)
