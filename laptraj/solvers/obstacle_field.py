@@ -87,10 +87,18 @@ class Field:
         self._index()
 
     def _index(self) -> None:
-        """Each obstacle's data as :meth:`_groups` yields it, gathered once."""
+        """Forget the obstacles' data as :meth:`_groups` yields it (:attr:`_one`)."""
         self._probe = np.arange(self.k + 1)
-        self._one = [(bool(self.sphere[j]), self.centre[j], self.radius[j], self.lo[j],
-                      self.hi[j]) for j in range(self.k)]
+        self._ones: list[tuple] | None = None
+
+    @property
+    def _one(self) -> list[tuple]:
+        """Each obstacle's data as :meth:`_groups` yields it, gathered on first use (only
+        passes over few obstacles read it, obstacle by obstacle)."""
+        if self._ones is None:
+            self._ones = [(bool(self.sphere[j]), self.centre[j], self.radius[j], self.lo[j],
+                           self.hi[j]) for j in range(self.k)]
+        return self._ones
 
     def scaled(self, factor: float) -> Field:
         """The obstacles shrunk (``factor`` < 1) about their centres, the same order."""

@@ -61,6 +61,9 @@ def restore(loop, start):
     growth = 1.0 - lam
     moves = np.full(len(z), growth * float(loop.field.size.max()))
     jumped = False
+    # whether the growth to full size (1 - lam) failed from this z: the jump below
+    # would then solve the same problems again
+    tried_full = False
     for _ in range(MAX_SOLVES):
         if lam >= 1.0:
             break
@@ -81,10 +84,12 @@ def restore(loop, start):
                 moves = np.abs(y - z).max(axis=1)
                 z, lam, k, seg = y, lam_y, k_y, seg_y
                 growth = min(2.0 * growth, 1.0 - lam) if lam < 1.0 else growth
+                tried_full = False
                 continue
+        tried_full |= growth == 1.0 - lam
         growth *= 0.5
         if growth < MIN_GROWTH:
-            if jumped:
+            if jumped or tried_full:
                 break
             # Pinched: the obstacles at full size, linearised here, push each
             # crossing of a cluster to one side (see _cluster_sides).
