@@ -390,10 +390,13 @@ def _corridor_solve(loop, z, runs, boxes):
                           np.concatenate([box_normals, normal, normal]),
                           np.concatenate([box_offsets, offset, offset]))
         y = _solve(loop, rows)
-        found = loop.iterate(y, (np.full(field.k, clearance), None), value=0.0)
+        found = loop.iterate(y, loop.margins(0.0), value=0.0)
         low = (found.dist < clearance) & ~routed[found.seg]
         if not low.any():
             break
+        # (with every pair the solution brings near, as the loop's first linearisation
+        # would take, not only those it brings within the clearance: fewer rounds)
+        low = (found.dist < found.margin(loop.margins(0.0))) & ~routed[found.seg]
         at.widen((np.full(field.k, clearance + float(np.abs(y - z).max())), None))
         near = unique_sorted(np.concatenate([near, found.codes[low]]))
     return y
