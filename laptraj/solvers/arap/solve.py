@@ -357,7 +357,12 @@ def arap_constrained(points, reference, fixed, system, *, mu: float = 0.1,
         raise SolverError("arap (relaxed) produced non-finite values")
     gradient = None if active else float(
         np.linalg.norm(cost_gradient(result, reference, free, mu, closed)))
-    out = ArapReport("relaxed", int(report.iterations), arap_cost(points, reference, mu, closed),
-                     arap_cost(result, reference, mu, closed), bool(report.converged),
-                     report.stop, gradient)
+    # arap_cost of both, the reference's terms made once (the same values)
+    start_cost = end_cost = 0.0
+    if n >= 3:
+        terms = _reference_terms(_wrapped(reference, closed))
+        start_cost, end_cost = (_cost_and_edges(_columns(_wrapped(p, closed)), terms,
+                                                math.sqrt(mu))[0] for p in (points, result))
+    out = ArapReport("relaxed", int(report.iterations), start_cost, end_cost,
+                     bool(report.converged), report.stop, gradient)
     return result, out, {"constraints_active": active, "qp_solves": qp_solves}
