@@ -150,6 +150,11 @@ PUSH_KEEPS = 0.5
 #: the laplace stage's obstacle loop, :data:`laptraj.solvers.obstacles.MARGIN`).
 MARGIN = 0.25
 
+#: A distance's rounding, relative to the path's extent, that :meth:`_Stepper._short_sample`
+#: allows beyond the slack of an accepted step (the sample's and the segment's distance
+#: are computed by different sums).
+ROUNDING = 1e-12
+
 #: Kinds solved here (``closed`` is not).
 KINDS = frozenset({"ball", "region", "direction", "bounds", "obstacle"})
 
@@ -366,6 +371,7 @@ class _Stepper:
         self.held = np.zeros(n * d, dtype=bool)
         self.held[(fixed[:, None] * d + np.arange(d)).ravel()] = True
         self.tol = 1e-14 * extent
+        self.extent = extent
         self.active = [np.zeros(0, np.intp) for _ in system.obstacles]
         self.warm = _WorkingSet()
         self.work: list = []
@@ -397,6 +403,8 @@ class _Stepper:
         from laptraj.constraints.check import RELATIVE
 
         clearance = self.system.clearance
+        if not ahead and self._short_sample(points):
+            return False
         if ahead:
             # the segments :meth:`_halfspaces` linearises at these points if they are
             # taken, measured in the same pass (one pass for every obstacle)
@@ -413,6 +421,25 @@ class _Stepper:
             if clearance - float(dist.min()) > ACCEPT_SLACK * slack:
                 return False
         return True
+
+    def _short_sample(self, points) -> bool:
+        """Whether some sample is short of the clearance by more than :meth:`meets`
+        allows, beyond the rounding of computing it (``ROUNDING`` of the path's
+        extent): then so is each segment that ends at it, and :meth:`meets` is False.
+
+        Obstacle by obstacle until one is; the samples' own distances cost a few
+        array operations, where a segment's cost a dozen (the unconstrained model
+        step mostly presses a sample into an obstacle its contact held).
+        """
+        from laptraj.constraints.check import RELATIVE
+
+        clearance = self.system.clearance
+        for k, ob in enumerate(self.system.obstacles):
+            allowed = (ACCEPT_SLACK * RELATIVE * max(clearance, float(self.sizes[k]))
+                       + ROUNDING * self.extent)
+            if clearance - float(ob.distance(points).min()) > allowed:
+                return True
+        return False
 
     def _derive(self, points, base, moved: np.ndarray) -> None:
         """The geometry of ``points``, which differ from ``base`` only at the samples
