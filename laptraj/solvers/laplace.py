@@ -23,10 +23,11 @@ Evaluating the cubics is O(n) in blocks: each run of samples inside one block
 and one stretch is one matrix product of a fixed exact basis with the cubic,
 shifted to the run's start (64 consecutive samples per row of the product),
 written into a scratch block that stays in cache; one addition of the
-reference then writes the block's result, and the block's sum, taken while it
-is in cache, checks that it and the reference are finite: the solve reads the
-reference and writes the result once each, with two passes in cache (the
-products and the sum) besides. Only numpy is needed for up to
+reference then writes the block's result, and the block's sum (``einsum``'s
+vectorised one, about 0.7 of the time of numpy's pairwise ``add.reduce``),
+taken while it is in cache, checks that it and the reference are finite: the
+solve reads the reference and writes the result once each, with two passes in
+cache (the products and the sum) besides. Only numpy is needed for up to
 :data:`DENSE_KNOTS` knots; larger knot systems use ``scipy.linalg.solve_banded``.
 
 :class:`LaplaceSystem` is the factor-once, solve-many interface for any
@@ -431,7 +432,8 @@ class ClosedForm:
         return self.displacement_and_sum(shifts, base)[0]
 
     def displacement_and_sum(self, shifts: np.ndarray, base: np.ndarray | None = None):
-        """:meth:`displacement` and the sum of its values (finite: every value is)."""
+        """:meth:`displacement` and the sum of its values (finite when every value is;
+        an overflow of huge finite values makes it infinite, see :func:`evaluate`)."""
         rho, values = self.knot_values(shifts)
         starts, origins, lengths, coefs = self.coefficients(rho, values)
         return evaluate(self.n, starts.astype(np.intp), origins, lengths, coefs, base,
@@ -729,13 +731,22 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     gathers per sample. One addition of the block's reference rows then writes
     its result. With ``with_sum``, also returns the sum of the result's values,
     added up block by block while each is in cache (a finite sum means finite
-    values, without another pass over the result).
+    values, without another pass over the result; a sum that overflows for huge
+    finite values is cleared by the caller's element check). The block sums are
+    ``einsum``'s (vectorised, several accumulators), not the pairwise
+    ``add.reduce``: only their finiteness is used.
 
     Measured at n = 1e6, d = 3 (three knots; CPU time against a ``P + D`` pass in
     the same process): the products cost about 0.6 of that pass, the addition
     (the one pass that reads the reference from memory and the only write of the
-    output) about 0.8, the sum about 0.25; every step is a separate numpy call,
-    so these do not overlap.
+    output) about 0.8, the sum about 0.2 (``add.reduce``: 0.3); every step is a
+    separate numpy call, so these do not overlap. Measured and not kept: the
+    addition and the sum per product (a third of a block) instead of per block,
+    the sum over the reference's block before the products (both slower), blocks
+    of 16384 to 262144 samples (65536 is the fastest), the sum as a maximum and
+    a minimum, or as a BLAS dot product with zeros (OpenBLAS runs a dot product
+    of a block's length on several threads: 10 to 40 times slower on a loaded
+    host).
     """
     total = 0.0
     d = coefs.shape[2]
@@ -760,7 +771,7 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     # With a reference, a block's products go to a scratch block (in cache from one
     # block to the next) and one addition writes the result, once.
     scratch = None if base is None else np.empty(BLOCK * d)
-    add, reduce = np.add, np.add.reduce
+    add, einsum = np.add, np.einsum
     with np.errstate(over="ignore", invalid="ignore"):  # the sum tells
         for lo, hi, pieces in plan:
             if pieces is None:
@@ -781,8 +792,8 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
                         target[b:e] = (basis[stop] @ right[r])[:e - b]
                 if scratch is not None:
                     add(base[lo:hi], scratch[:(hi - lo) * d].reshape(-1, d), out=out[lo:hi])
-            if with_sum:  # a pairwise sum: one vectorised pass over the block in cache
-                total += float(reduce(flat[lo * d:hi * d]))
+            if with_sum:  # one vectorised pass over the block in cache
+                total += float(einsum("i->", flat[lo * d:hi * d]))
     return (out, total) if with_sum else out
 
 
