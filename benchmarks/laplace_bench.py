@@ -13,8 +13,12 @@ scale-dependent weights), the naive solve (eq 14 through the normal
 equations, :func:`benchmarks.reference.naive_penalty`) and, for hard
 constraints, the normal equations after eliminating the constraints
 (:func:`benchmarks.reference.naive_eliminated`). The floor row is one array
-pass over the same data, ``P + D`` (reference plus the exact displacement,
-allocating the result), timed in the same run. Figures: median time with
+pass over the same data, ``P + D`` (reference plus laptraj's displacement,
+allocating the result as laptraj does), timed in the same run in CPU time in a
+pair with laptraj alone, the two alternated call by call after one untimed call
+each (:func:`_floor_pair`), so that both allocate their result in the same
+memory state; laptraj's floor ratio is the pair's (the two pair rows' times are
+CPU time, every other row's wall time). Figures: median time with
 spread, peak traced memory and its ratio to the output array, the relative
 error ``max |P' - P'_ref| / max |P'_ref - P|`` against the exact
 reference, and the speed and error ratios of each peer to laptraj.
@@ -34,6 +38,10 @@ uniform-weight row ``laptraj reduced``.
 
 from __future__ import annotations
 
+import gc
+import math
+import resource
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -43,6 +51,7 @@ from benchmarks import reference as ref
 from benchmarks.common import (
     Column,
     Section,
+    Timing,
     check,
     fit_exponent,
     format_value,
@@ -78,8 +87,10 @@ COLUMNS = [
 ]
 
 
-#: Name of the array-pass floor row.
-FLOOR = "floor: P + D"
+#: Name of the array-pass floor row (CPU time, in the pair with laptraj).
+FLOOR = "floor: P + D (CPU, paired)"
+#: laptraj timed in the pair with the floor, CPU time (its floor ratio).
+PAIRED = "laptraj (CPU, paired with floor)"
 
 
 def _oracle(points, indices, targets, **options):
@@ -117,6 +128,7 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
 
     section = Section(NAME, TITLE, columns=COLUMNS)
     reference_check = []
+    floor_pairs: list[dict] = []
     medians: dict[tuple[str, str], list[float]] = {}
     for n in sizes:
         points = ref.smooth_path(n)
@@ -144,16 +156,27 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
                 result = solve()  # also the warm-up call
                 errors[method] = relative_error(result[samples], exact, points[samples])
                 del result
-            # The floor: one array pass over the same data, P + D.
+            timings = time_group(solvers, budget=budget * len(solvers),
+                                 min_repeats=min_repeats, warmup=False)
+            # The floor: one array pass over the same data, P + D, timed against laptraj
+            # alone (see _floor_pair).
             displacement = laptraj.laplace(points, indices, targets, hard=hard,
                                            omega=SOFT_OMEGA) - points
             solvers[FLOOR] = lambda p=points, dp=displacement: p + dp
-            timings = time_group(solvers, budget=budget * len(solvers),
-                                 min_repeats=min_repeats, warmup=False)
+            pair, pair_notes = _floor_pair(solvers["laptraj"], solvers[FLOOR], budget,
+                                           min_repeats)
+            timings[FLOOR], timings[PAIRED] = pair[FLOOR], pair["laptraj"]
+            solvers[PAIRED] = solvers["laptraj"]
+            floor_pairs.append({"mode": mode, "n": n, **pair_notes})
+            peaks: dict[str, int | None] = {}
             for method, solve in solvers.items():
-                _add_row(section, mode, n, method, timings, errors, ref_name,
-                         peak_memory(solve) if memory else None, points.nbytes)
-                medians.setdefault((mode, method), []).append(timings[method].median)
+                # The paired row is the same call as laptraj's: the same peak.
+                peaks[method] = peaks["laptraj"] if method == PAIRED else (
+                    peak_memory(solve) if memory else None)
+                _add_row(section, mode, n, method, timings, errors, ref_name, peaks[method],
+                         points.nbytes)
+                if method != PAIRED:
+                    medians.setdefault((mode, method), []).append(timings[method].median)
             del displacement, solvers
         for mode in ("hard scale", "soft scale"):
             hard = mode == "hard scale"
@@ -185,6 +208,7 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
         "reference_agreement_hard": reference_check,
         "align_laplace_n1000": align,
         "soft_omega": SOFT_OMEGA,
+        "floor_pairs": floor_pairs,
     }
     _targets(section, sizes, exponents, align)
     section.notes += [
@@ -204,8 +228,24 @@ def run(sizes: Sequence[int] = FULL_SIZES, *, budget: float = 1.5, min_repeats: 
         "(hard and soft), at every 1/1000 of the samples and around each constraint; "
         "tests/oracles.py piecewise_cubic_laplace and benchmarks/reference.py "
         "piecewise_cubic_solve are the cross-checks above.",
-        f"'{FLOOR}' = one array pass over the same data (reference plus displacement, "
-        "allocating the result); t/t_floor = time over the floor's time in the same run; "
+        f"'{FLOOR}' = one array pass over the same data, P + D (reference plus laptraj's "
+        "displacement, allocating the (n, d) result as laptraj does), timed in CPU time "
+        f"(process_time) in a pair with laptraj alone ('{PAIRED}'): one untimed call "
+        "each, then the two alternated call by call, so that each allocates its result "
+        "right after the other's was freed (the same memory state). t/t_floor (laptraj's "
+        "rows only) = the pair's CPU median of laptraj over the floor's. Pair figures "
+        "(CPU medians in the rows; wall medians and minor page faults per call, laptraj / "
+        "floor): "
+        + "; ".join(f"{p['mode']} n={size_label(p['n'])}: wall "
+                    f"{format_value(p['laptraj_wall_median'], 'time')} / "
+                    f"{format_value(p['floor_wall_median'], 'time')}, faults "
+                    f"{p['laptraj_page_faults_per_call']:.0f} / "
+                    f"{p['floor_page_faults_per_call']:.0f}" for p in floor_pairs)
+        + ". Before, the floor was one more member of the peers' round robin, whose "
+        "large allocations and frees left its result on fresh pages (page faults and "
+        "the kernel's zeroing) in some blocks and not others (5.85 against 3.31 ms in "
+        "one run), and at a load above the two cores the wall time of a call of "
+        "several ms includes preemption that a 3 ms call mostly escapes. "
         "mem/out = peak traced memory over the size of the output array.",
         "'laptraj banded' = the banded augmented solve on the same problem (the uniform-"
         "weight path before the closed form; the path for scale-dependent weights); "
@@ -263,10 +303,60 @@ def _align_laplace(repeats: int) -> dict:
     }
 
 
+def _floor_pair(solve, floor, budget: float, min_repeats: int, max_repeats: int = 50):
+    """laptraj and the ``P + D`` floor alternated call by call, in CPU time.
+
+    Each is called once untimed, then the two take turns: every call allocates its
+    ``(n, d)`` result right after the other's result was freed, so both find the
+    allocator and the pages in the same state. Both are single-threaded numpy
+    (laptraj's products stay below OpenBLAS's threading size), so CPU time
+    (:func:`time.process_time`, every thread of the process) is their work
+    without the time the shared host's scheduler gives to other processes (at a
+    load above the core count a call of several milliseconds is often preempted
+    part way, a shorter one less often). Returns the CPU timings, and the wall
+    medians and minor page faults per call of each, for the notes.
+    """
+    fns = {"laptraj": solve, FLOOR: floor}
+    for fn in fns.values():
+        fn()
+    cpu: dict[str, list[float]] = {name: [] for name in fns}
+    wall: dict[str, list[float]] = {name: [] for name in fns}
+    faults = dict.fromkeys(fns, 0)
+    repeats = max_repeats
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        while len(cpu[FLOOR]) < repeats:
+            for name, fn in fns.items():
+                minflt = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+                start_wall, start = time.perf_counter(), time.process_time()
+                fn()
+                cpu[name].append(time.process_time() - start)
+                wall[name].append(time.perf_counter() - start_wall)
+                faults[name] += resource.getrusage(resource.RUSAGE_SELF).ru_minflt - minflt
+            if len(cpu[FLOOR]) == 1:  # repetitions for about 2 * budget seconds
+                rounds = math.ceil(2 * budget / max(wall["laptraj"][0] + wall[FLOOR][0], 1e-9))
+                repeats = max(min_repeats, 5, min(max_repeats, rounds))
+    finally:
+        if enabled:
+            gc.enable()
+    timings = {name: Timing.of(values) for name, values in cpu.items()}
+    notes = {
+        "laptraj_wall_median": float(np.median(wall["laptraj"])),
+        "floor_wall_median": float(np.median(wall[FLOOR])),
+        "laptraj_page_faults_per_call": faults["laptraj"] / repeats,
+        "floor_page_faults_per_call": faults[FLOOR] / repeats,
+    }
+    return timings, notes
+
+
 def _add_row(section, mode, n, method, timings, errors, ref_name, memory, out_bytes):
     timing, base = timings[method], timings.get("laptraj")
     floor = timings.get(FLOOR)
-    error, base_error = errors.get(method), errors.get("laptraj")
+    own = method in ("laptraj", PAIRED, FLOOR)
+    # laptraj's floor ratio is the pair's (laptraj and the floor, CPU time, together).
+    paired = method in ("laptraj", PAIRED) and floor is not None and PAIRED in timings
+    error = errors.get("laptraj" if method == PAIRED else method)
     section.rows.append({
         "mode": mode,
         "n": n,
@@ -274,13 +364,10 @@ def _add_row(section, mode, n, method, timings, errors, ref_name, memory, out_by
         "time": timing.as_dict(),
         "peak_memory": memory,
         "memory_ratio": None if memory is None else memory / out_bytes,
-        "floor_ratio": None if floor is None or method == FLOOR else ratio(
-            timing.median, floor.median),
+        "floor_ratio": ratio(timings[PAIRED].median, floor.median) if paired else None,
         "rel_error": error,
-        "speed_ratio": None if method in ("laptraj", FLOOR) else ratio(
-            timing.median, base.median),
-        "error_ratio": None if method in ("laptraj", FLOOR) or error is None else ratio(
-            error, base_error),
+        "speed_ratio": None if own else ratio(timing.median, base.median),
+        "error_ratio": None if own or error is None else ratio(error, errors.get("laptraj")),
         "reference": ref_name if method != FLOOR else None,
     })
 

@@ -89,14 +89,15 @@ def test_timing_summary_and_interleaving():
 def test_laplace_section_tiny():
     section = laplace_bench.run(sizes=(200, 2_000), budget=0.0, min_repeats=1, align_repeats=2)
     data = _serializable(section)
-    floor = laplace_bench.FLOOR
-    assert [(r["mode"], r["method"]) for r in section.rows[:13]] == [
+    floor, paired = laplace_bench.FLOOR, laplace_bench.PAIRED
+    assert [(r["mode"], r["method"]) for r in section.rows[:15]] == [
         ("hard", "laptraj"), ("hard", "laptraj banded"), ("hard", "laptraj reduced"),
         ("hard", "naive eq14 NE w=1e9"), ("hard", "naive elim. NE"), ("hard", floor),
+        ("hard", paired),
         ("soft", "laptraj"), ("soft", "laptraj banded"), ("soft", "laptraj reduced"),
-        ("soft", "naive eq14 NE"), ("soft", floor), ("hard scale", "laptraj"),
+        ("soft", "naive eq14 NE"), ("soft", floor), ("soft", paired), ("hard scale", "laptraj"),
         ("soft scale", "laptraj")]
-    assert len(section.rows) == 26
+    assert len(section.rows) == 30
     for row in section.rows:
         assert row["time"]["repeats"] >= 1 and row["peak_memory"] > 0
         assert row["memory_ratio"] == pytest.approx(row["peak_memory"] / (row["n"] * 3 * 8))
@@ -107,11 +108,15 @@ def test_laplace_section_tiny():
             # augmented banded solve with refinement.
             assert row["rel_error"] < 1e-10 and row["reference"] == "banded aug."
             assert row["floor_ratio"] is None
-        elif row["method"] == "laptraj":
+        elif row["method"] in ("laptraj", paired):
+            # laptraj's floor ratio is the pair's (laptraj and the floor in CPU time).
             assert row["rel_error"] < 1e-12 and row["speed_ratio"] is None
             assert row["floor_ratio"] > 0
         else:
             assert row["speed_ratio"] > 0 and row["error_ratio"] > 0
+            assert row["floor_ratio"] is None
+    for pair in section.summary["floor_pairs"]:
+        assert pair["laptraj_wall_median"] > 0 and pair["floor_page_faults_per_call"] >= 0
     for check in section.summary["reference_agreement_hard"]:
         assert check["agreement"] < 1e-12 and check["oracle_vs_exact"] < 1e-12
     assert set(section.summary["exponents"]) == {
