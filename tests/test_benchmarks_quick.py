@@ -268,7 +268,7 @@ def test_main_writes_results_and_markdown(tmp_path, monkeypatch, capsys):
     assert results["mode"] == "quick"
     assert {"cpu_count", "python", "numpy", "scipy"} <= set(results["machine"])
     assert [s["name"] for s in results["sections"]] == ["laplace"]
-    assert len(results["sections"][0]["rows"]) == 26  # 13 rows per n
+    assert len(results["sections"][0]["rows"]) == 30  # 15 rows per n
     assert "| mode | n | method |" in md.read_text()
 
 
