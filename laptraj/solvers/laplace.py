@@ -726,7 +726,9 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
     ``(m / g, 4) @ (4, g d)`` product of the fixed basis of :func:`_group_basis`
     with its shifted cubic (:func:`_shifted`, :func:`_grouped`; ``g`` =
     :data:`GROUP` samples per row; split so that no product writes more than
-    :data:`PRODUCT_VALUES` values), into a scratch block that stays in cache
+    :data:`PRODUCT_VALUES` values; a run's whole products in one batched
+    ``matmul`` call, about 0.1 ms less at n = 1e6 than a call each), into a
+    scratch block that stays in cache
     (straight into the output without a reference); a block that meets more
     gathers per sample. One addition of the block's reference rows then writes
     its result. With ``with_sum``, also returns the sum of the result's values,
@@ -767,6 +769,7 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
                               runs[:, 0].astype(float)), group)
     basis = _group_basis(group)
     width = group * d
+    most = max(1, PRODUCT_VALUES // width)  # rows per product (see _plan)
     flat = out.reshape(-1)
     # With a reference, a block's products go to a scratch block (in cache from one
     # block to the next) and one addition writes the result, once.
@@ -785,7 +788,10 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
                     # Rows row..stop of run r's product (samples i + group * row onwards).
                     a, b, e = (i + row * group) * d - shift, (i + stop * group) * d - shift, \
                         j * d - shift
-                    if stop > row:
+                    if stop - row > most:  # whole products of `most` rows, one call
+                        np.matmul(basis[row:stop].reshape(-1, most, 4), right[r],
+                                  out=target[a:b].reshape(-1, most, width))
+                    elif stop > row:
                         np.matmul(basis[row:stop], right[r],
                                   out=target[a:b].reshape(-1, width))
                     if e > b:
@@ -868,8 +874,10 @@ def _plan(n, runs, blocks, group, d):
     """``(lo, hi, pieces)`` per block of :func:`evaluate`, ``pieces`` None for a
     gathered block, else one ``(run, start, row, stop, end)`` per product: rows
     ``row..stop`` of the run's product (``group`` samples each, at most
-    :data:`PRODUCT_VALUES` values), and for the run's last product the samples
-    after its whole rows up to ``end`` (else ``end`` is the samples' end of the rows).
+    :data:`PRODUCT_VALUES` values, or a whole number of such products when there
+    are more rows: :func:`evaluate` makes them in one batched call, each the same
+    BLAS product as alone), and for the run's last product the samples after its
+    whole rows up to ``end`` (else ``end`` is the samples' end of the rows).
     """
     bounds = runs[:, :2].tolist()
     most = max(1, PRODUCT_VALUES // (group * d))
@@ -889,11 +897,13 @@ def _plan(n, runs, blocks, group, d):
 
 def _add_products(pieces: list[tuple[int, int, int, int, int]], r: int, i: int, j: int,
                   group: int, most: int) -> None:
-    """The products of run ``r`` (samples ``i..j``) for :func:`_plan`'s ``pieces``."""
+    """The products of run ``r`` (samples ``i..j``) for :func:`_plan`'s ``pieces``: its
+    whole products of ``most`` rows as one piece (one batched matmul call), then the
+    rest."""
     rows = (j - i) // group
     last = (rows - 1) // most * most if rows else 0
-    for row in range(0, last, most):
-        pieces.append((r, i, row, row + most, i + (row + most) * group))
+    if last:
+        pieces.append((r, i, 0, last, i + last * group))
     pieces.append((r, i, last, rows, j))
 
 
