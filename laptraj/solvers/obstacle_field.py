@@ -225,7 +225,7 @@ class Field:
         (the obstacles' boxes grown by the reach, so a box that meets one of
         them keeps meeting it) and looked up in the obstacles' sorted keys."""
         m, d = lo.shape
-        grid = self._obstacle_grid(reach, float(np.median(np.max(hi - lo, axis=1))))
+        grid = self._obstacle_grid(reach, _median(_widest(lo, hi)))
         origin, top, h, stride, o_keys, o_items, o_big = grid
         s_keys, s_items, s_long = _cells(_clamp(lo, origin, top), _clamp(hi, origin, top),
                                          origin, h, stride)
@@ -437,21 +437,53 @@ def _row_sums(x: np.ndarray) -> np.ndarray:
 
 
 def _cells(lo, hi, origin, h, stride):
-    """Grid cells covered by the boxes ``[lo, hi]``: ``(keys, items, too_big)``."""
+    """Grid cells covered by the boxes ``[lo, hi]``: ``(keys, items, too_big)``.
+
+    On the coordinates as columns (numpy's reductions over a short second axis run
+    d elements at a time); a box in one cell each, its key directly."""
+    d = lo.shape[1]
     a = np.floor((lo - origin) / h).astype(np.int64)
     ext = np.floor((hi - origin) / h).astype(np.int64) - a + 1
-    count = np.prod(ext, axis=1)
+    first = [a[:, j] for j in range(d)]
+    width = [ext[:, j] for j in range(d)]
+    count = width[0].copy()
+    for j in range(1, d):
+        count *= width[j]
     small = count <= SPREAD
-    items = np.flatnonzero(small)
-    a, ext, count = a[small], ext[small], count[small]
+    if small.all():
+        items = np.arange(len(count))
+    else:
+        items = np.flatnonzero(small)
+        first, width, count = [c[small] for c in first], [c[small] for c in width], count[small]
+    big = np.flatnonzero(~small)
+    if (count == 1).all():
+        keys = first[0] * stride[0]
+        for j in range(1, d):
+            keys += first[j] * stride[j]
+        return keys, items, big
     rep = np.repeat(np.arange(len(items)), count)
     local = np.arange(len(rep)) - np.repeat(np.cumsum(count) - count, count)
     keys = np.zeros(len(rep), np.int64)
-    for j in range(lo.shape[1]):
-        e = ext[rep, j]
-        keys += (a[rep, j] + local % e) * stride[j]
+    for j in range(d):
+        e = width[j][rep]
+        keys += (first[j][rep] + local % e) * stride[j]
         local //= e
-    return keys, items[rep], np.flatnonzero(~small)
+    return keys, items[rep], big
+
+
+def _widest(lo, hi) -> np.ndarray:
+    """``np.max(hi - lo, axis=1)`` on the coordinates as columns (the same values)."""
+    span = hi - lo
+    out = span[:, 0].copy()
+    for j in range(1, span.shape[1]):
+        np.maximum(out, span[:, j], out=out)
+    return out
+
+
+def _median(x: np.ndarray) -> float:
+    """The upper median of ``x`` (one partition; a cell size only, not a statistic)."""
+    half = len(x) // 2
+    return float(np.partition(x, half)[half])
 
 
 _FIELDS: dict[int, tuple] = {}
