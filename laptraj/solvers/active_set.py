@@ -169,15 +169,28 @@ def convex_rows(system, points, held) -> Rows:
     parts = []
     eye = np.eye(d)
     if system.regions:
-        # every region (one sample each) in one call: its lower rows, then its upper ones
-        idx = np.array([r.index for r in system.regions], np.intp)
-        lo = np.array([r.lo for r in system.regions], float)
-        hi = np.array([r.hi for r in system.regions], float)
-        p = points[idx]
-        ii = np.repeat(idx, 2 * d)
-        parts.append(pair_rows(ii, ii, np.tile(np.concatenate([eye, -eye]), (len(idx), 1)),
-                               np.zeros((len(ii), d)),
-                               np.concatenate([lo - p, p - hi], axis=1).ravel(), d, held))
+        # each region (one sample) its lower rows, then its upper ones, in pair_rows' layout
+        # (the sample's d columns twice), built from Python numbers: the array steps cost
+        # more for these few rows (the same values; a held sample's rows are all zero,
+        # dropped below)
+        cols, vals, rhs = [], [], []
+        for region in system.regions:
+            sample = int(region.index)
+            on = not held[sample * d]
+            p = points[sample].tolist()
+            at = [sample * d + c for c in range(d)] * 2
+            for sign, bound in ((1.0, region.lo), (-1.0, region.hi)):
+                for c, (pc, bc) in enumerate(zip(p, np.asarray(bound, float).tolist(),
+                                                 strict=True)):
+                    cols.append(at)
+                    # (the upper rows' other entries -0.0, as -I has them)
+                    row = ([0.0 * sign] * d if on else [0.0] * d) + [0.0] * d
+                    if on:
+                        row[c] = sign
+                    vals.append(row)
+                    rhs.append(bc - pc if sign > 0 else pc - bc)
+        parts.append(Rows(np.array(cols, np.intp), np.array(vals), np.array(rhs),
+                          np.zeros(len(rhs), dtype=bool)))
     boxes = []
     if system.bounds is not None:
         boxes.append((np.arange(n), system.bounds.lo, system.bounds.hi))
