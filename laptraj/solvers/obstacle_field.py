@@ -226,11 +226,15 @@ class Field:
         them keeps meeting it) and looked up in the obstacles' sorted keys."""
         m, d = lo.shape
         grid = self._obstacle_grid(reach, _median(_widest(lo, hi)))
-        origin, top, h, stride, o_keys, o_items, o_big = grid
+        origin, top, h, stride, o_keys, o_items, o_big, starts = grid
         s_keys, s_items, s_long = _cells(_clamp(lo, origin, top), _clamp(hi, origin, top),
                                          origin, h, stride)
-        left = np.searchsorted(o_keys, s_keys, "left")
-        count = np.searchsorted(o_keys, s_keys, "right") - left
+        if starts is not None:
+            left = starts[s_keys]
+            count = starts[s_keys + 1] - left
+        else:
+            left = np.searchsorted(o_keys, s_keys, "left")
+            count = np.searchsorted(o_keys, s_keys, "right") - left
         rep = np.repeat(np.arange(len(s_keys)), count)
         pos = np.arange(len(rep)) - np.repeat(np.cumsum(count) - count, count) \
             + np.repeat(left, count)
@@ -247,7 +251,9 @@ class Field:
 
     def _obstacle_grid(self, reach, seg_size: float):
         """The obstacles' boxes grown by ``reach`` on a uniform grid: ``(origin, top, h,
-        stride, keys, items, too_big)``, the keys sorted; kept per reach and cell side.
+        stride, keys, items, too_big, starts)``, the keys sorted (``starts``: each cell's
+        first key, or None for a grid of many more cells than keys); kept per reach and
+        cell side.
 
         The side is the obstacles' median box size, doubled until it is at least the
         segments' median box size ``seg_size`` (so few sides occur)."""
@@ -274,7 +280,13 @@ class Field:
         stride = np.concatenate([[1], np.cumprod(ncell[:-1])]).astype(np.int64)
         o_keys, o_items, o_big = _cells(olo, ohi, origin, h, stride)
         order = np.argsort(o_keys, kind="stable")
-        found = levels[level] = (origin, top, h, stride, o_keys[order], o_items[order], o_big)
+        o_keys = o_keys[order]
+        cells = int(np.prod(ncell))
+        # each cell's first key (a table of the cells, where it is not much larger than
+        # the keys: one lookup per segment cell instead of two binary searches)
+        starts = np.searchsorted(o_keys, np.arange(cells + 1)) \
+            if cells <= 8 * len(o_keys) + 1024 else None
+        found = levels[level] = (origin, top, h, stride, o_keys, o_items[order], o_big, starts)
         return found
 
     # -- exact geometry of pairs --------------------------------------------------------
