@@ -50,9 +50,13 @@ def _load(data: bytes, source: str):
             _check_unpacked(loaded.zip.infolist(), source)
             for info in loaded.zip.infolist():
                 if info.filename.endswith(".npy"):
-                    with loaded.zip.open(info) as member:
-                        _check_size(member, info.file_size, source,
-                                    f"{info.filename.removesuffix('.npy')!r}: ")
+                    what = f"{info.filename.removesuffix('.npy')!r}: "
+                    try:
+                        with loaded.zip.open(info) as member:
+                            _check_size(member, info.file_size, source, what)
+                    except _DAMAGED as exc:  # the member's header (a small one: all of it)
+                        raise InputError(f"{source}: {what}not a readable NumPy array "
+                                         f"({_damage(exc)})") from None
         return loaded
     except InputError:
         raise
@@ -65,6 +69,14 @@ def _load(data: bytes, source: str):
             from None
     except _DAMAGED as exc:
         raise InputError(f"{source}: not a readable NumPy file ({exc})") from None
+
+
+def _damage(exc: BaseException) -> str:
+    """What is wrong with an archive member, from ``zipfile``'s or ``zlib``'s error
+    (for a member marked encrypted ``zipfile`` gives its ``ZipInfo`` repr)."""
+    if isinstance(exc, RuntimeError) and "encrypted" in str(exc):
+        return "it is marked encrypted: laptraj reads archives without a password"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 
 def _check_unpacked(members: list[zipfile.ZipInfo], source: str) -> None:
@@ -185,7 +197,8 @@ def _member(archive, key: str, source: str) -> np.ndarray:
         raise InputError(f"{source}: {key!r}: holds Python objects (pickled arrays are not "
                          "read); expected numbers") from None
     except _DAMAGED as exc:  # the member's bytes, read only now
-        raise InputError(f"{source}: {key!r}: not a readable NumPy array ({exc})") from None
+        raise InputError(f"{source}: {key!r}: not a readable NumPy array "
+                         f"({_damage(exc)})") from None
     if not isinstance(array, np.ndarray):
         raise InputError(f"{source}: {key!r}: not a NumPy array (the archive's member is "
                          "not an .npy file)")

@@ -179,8 +179,8 @@ def _central(data: bytes, offset: int, value: bytes) -> bytes:
     return data[:at] + value + data[at + len(value):]
 
 
-def _damaged(kind: str) -> tuple[str, bytes]:
-    xs = np.linspace(0.0, 1.0, 4)
+def _damaged(kind: str, values: int = 4) -> tuple[str, bytes]:
+    xs = np.linspace(0.0, 1.0, values)
     if kind == "header":  # the header's dictionary cut open (numpy's tokenizer fails)
         buffer = io.BytesIO()
         np.save(buffer, np.c_[xs, xs])
@@ -195,14 +195,27 @@ def _damaged(kind: str) -> tuple[str, bytes]:
     return "demo.npz", _central(plain, 8, b"\x01\x00")
 
 
+DAMAGE = {
+    "header": "demo.npy: not a readable NumPy file: its header is not a Python dictionary "
+              "literal",
+    "crc": "demo.npz: 'x': not a readable NumPy array (Bad CRC-32 for file 'x.npy')",
+    "method": "demo.npz: 'x': not a readable NumPy array (That compression method is not "
+              "supported)",
+    "encrypted": "demo.npz: 'x': not a readable NumPy array (it is marked encrypted: laptraj "
+                 "reads archives without a password)",
+}
+
+
+@pytest.mark.parametrize("values", [4, 2000], ids=["small", "large"])
 @pytest.mark.parametrize("kind", ["header", "crc", "method", "encrypted"])
-def test_a_damaged_numpy_file_is_one_error(kind):
+def test_a_damaged_numpy_file_is_one_error(kind, values):
     """A tokenizer error in the header, BadZipFile, NotImplementedError and RuntimeError of a
-    member were tracebacks."""
-    name, data = _damaged(kind)
-    with pytest.raises(InputError, match=rf"^{name.replace('.', '[.]')}: (?:'x': )?not a "
-                                         r"readable NumPy (?:file|array)"):
+    member were tracebacks. A member's damage names it, whether it shows in the header
+    (a small member is read whole with it) or only in the data after it (a large one)."""
+    name, data = _damaged(kind, values)
+    with pytest.raises(InputError) as info:
         load(io.BytesIO(data), name, None, ReadOptions())
+    assert str(info.value) == DAMAGE[kind]
 
 
 def test_an_object_member_of_an_archive_is_named():
