@@ -72,7 +72,7 @@ def beyond(value: float, where: str) -> None:
 
 def known_keys(value: dict[str, Any], keys: Sequence[str], where: str = "") -> None:
     """Refuse a key of ``value`` that is not in ``keys``, naming the first (sorted)."""
-    unknown = sorted(set(value) - set(keys))
+    unknown = sorted(set(value) - set(keys), key=str)  # keys of any type (1, null)
     if unknown:
         at = f"{where}: " if where else ""
         raise InputError(f"{at}unknown key {unknown[0]!r} (expected {', '.join(keys)})")

@@ -279,6 +279,20 @@ def test_hostile_values_in_a_pipeline_file(kind, tmp_path):
               tmp_path=tmp_path)
 
 
+@pytest.mark.parametrize(("text", "needle"), [
+    ("constraints:\n  - {index: 0, position: [1.0, 1.0], ~: 1, foo: 2}\n",
+     "c.yaml:2: constraints[0]: unknown key None"),
+    ("constraints:\n  - {index: 0, position: [1.0, 1.0]}\n1: 2\nfoo: 3\n",
+     "c.yaml:1: unknown key 1"),
+    ("constraints:\n  - {index: 0, position: [1.0, 1.0]}\nobstacles:\n"
+     "  - sphere: {center: [5, 0.5], radius: 0.3, ~: 1, a: 2}\n",
+     "c.yaml:4: obstacles[0]: sphere: unknown key None"),
+])
+def test_unknown_keys_of_mixed_types_are_named(text, needle, tmp_path):
+    """A null or number key beside an unknown text key: a TypeError traceback (sorting)."""
+    edit_case({"c.yaml": text}, ["traj.csv", "-c", "c.yaml"], needle, tmp_path=tmp_path)
+
+
 def test_a_pipeline_key_named_source_is_an_unknown_key(tmp_path):
     edit_case({"p.yaml": f"{PIPELINE}__source__: elsewhere.yaml\n"},
               ["traj.csv", "-c", "moves.yaml", "--config", "p.yaml"], "p.yaml",
