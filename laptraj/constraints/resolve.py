@@ -38,23 +38,27 @@ def resolve(constraints: ConstraintSet, trajectory: Trajectory) -> System:
         compile_ = KINDS[name].compile
         if compile_ is not None:
             compile_(part, ctx)
-    chosen = ctx.builder.equalities
+    # align fits exact targets and the centres of tolerance balls: a list chooses among them
+    balls = [b.index for b in ctx.builder.balls]
+    chosen = set(ctx.builder.equalities) | set(balls)
+    wanted = set()
+    for raw in constraints.align or ():
+        i = raw + n if raw < 0 else raw
+        if not 0 <= i < n or i not in chosen:
+            raise ConstraintError(
+                f"{constraints.align_where}: align lists sample {raw}, which has no target "
+                "(align chooses among the samples with a position or offset, tolerance balls "
+                "included)"
+            )
+        wanted.add(i)
 
     def align_mask(indices: np.ndarray) -> np.ndarray:
         if constraints.align is None:
             return np.ones(len(indices), dtype=bool)
-        wanted = set()
-        for raw in constraints.align:
-            i = raw + n if raw < 0 else raw
-            if not 0 <= i < n or i not in chosen:
-                raise ConstraintError(
-                    f"{constraints.align_where}: align lists sample {raw}, which has no "
-                    "constraint (align chooses among the constrained samples)"
-                )
-            wanted.add(i)
         return np.isin(indices, sorted(wanted))
 
-    system = ctx.builder.build(align_mask)
+    ball_mask = None if constraints.align is None else tuple(i in wanted for i in balls)
+    system = ctx.builder.build(align_mask, ball_mask)
     if not np.all(np.isfinite(system.targets)):
         raise ConstraintError(f"{constraints.source}: constraint targets are not finite")
     for kind in KINDS.values():

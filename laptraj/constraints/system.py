@@ -153,6 +153,9 @@ class System:
     closed: bool = False
     extra: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     kinds: frozenset[str] = dataclasses.field(default=None)  # type: ignore[arg-type]
+    #: Which tolerance balls (in ``balls``' order) ``align`` fits their centres of; all when
+    #: None (an ``align`` list of samples chooses among them too).
+    ball_align_mask: tuple[bool, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.kinds is None:
@@ -186,9 +189,11 @@ class System:
         idx = self.indices[self.align_mask]
         tg = self.targets[self.align_mask]
         w = self.weights[self.align_mask]
-        if self.balls:
-            bi = np.array([b.index for b in self.balls], dtype=np.intp)
-            bc = np.array([b.center for b in self.balls], dtype=float)
+        balls = self.balls if self.ball_align_mask is None else tuple(
+            b for b, kept in zip(self.balls, self.ball_align_mask, strict=True) if kept)
+        if balls:
+            bi = np.array([b.index for b in balls], dtype=np.intp)
+            bc = np.array([b.center for b in balls], dtype=float)
             idx = np.concatenate([idx, bi])
             tg = np.concatenate([tg, bc.reshape(len(bi), tg.shape[1])])
             w = np.concatenate([w, np.ones(len(bi))])
@@ -214,8 +219,9 @@ class Builder:
         self.closed = False
         self.extra: dict[str, Any] = {}
 
-    def build(self, align_mask_of) -> System:
-        """The System; ``align_mask_of(indices)`` gives the alignment mask."""
+    def build(self, align_mask_of, ball_align_mask=None) -> System:
+        """The System; ``align_mask_of(indices)`` gives the alignment mask (and
+        ``ball_align_mask`` the balls' one, all when None)."""
         d = self.d
         indices = np.array(sorted(self.equalities), dtype=np.intp)
         targets = np.array([self.equalities[i][0] for i in indices], dtype=float)
@@ -223,4 +229,5 @@ class Builder:
         weights = np.array([self.equalities[i][1] for i in indices], dtype=float)
         return System(indices, targets, weights, align_mask_of(indices), tuple(self.balls),
                       tuple(self.regions), tuple(self.directions), self.bounds,
-                      tuple(self.obstacles), self.clearance, self.closed, dict(self.extra))
+                      tuple(self.obstacles), self.clearance, self.closed, dict(self.extra),
+                      ball_align_mask=ball_align_mask)

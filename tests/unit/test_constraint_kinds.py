@@ -163,6 +163,23 @@ def test_resolution_errors_name_the_entry(text, message):
         resolve(load(text), traj())
 
 
+@pytest.mark.parametrize(("align", "samples"), [("[0, -1]", [0, 9]), ("[-1]", [9]), ("[0]", [0]),
+                                              (None, [0, 9])])
+def test_an_align_list_chooses_among_targets_and_tolerance_balls(align, samples):
+    """A tolerance ball's sample in the list was refused ('which has no constraint'), and a
+    ball left out of the list was fitted all the same."""
+    text = ("constraints:\n- {index: 0, position: [0, 0]}\n"
+            "- {index: -1, position: [9, 1], tolerance: 0.5}\n"
+            "- {index: 4, region: {min: [3, -2], max: [5, 0]}}\n")
+    system = resolve(load(text + (f"align: {align}\n" if align else "")), traj())
+    indices, targets, _ = system.align_targets()
+    assert sorted(indices.tolist()) == samples
+    assert len(system.balls) == 1  # the ball is kept as a constraint either way
+    with pytest.raises(ConstraintError, match=r"^moves.yaml:5: align lists sample 4, which has "
+                                              r"no target \(align chooses among the samples"):
+        resolve(load(text + "align: [0, 4]\n"), traj())
+
+
 def test_region_next_to_an_obstacle_is_reachable():
     text = ("constraints:\n- {index: 1, region: {min: [4, -1], max: [5, 1]}}\nobstacles:\n"
             "- sphere: {center: [4.5, 0], radius: 1.1}\n")
