@@ -17,6 +17,7 @@ targets.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -162,6 +163,8 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
     kinds = state.system.kinds if state.system is not None else frozenset()
     if "hold" in kinds:
         _check_hold(state, params)
+    if "direction" in kinds and params["hard"]:
+        _check_held_directions(state)
     # The stage's parameters are the solvers' keyword arguments.
     options = {name: params[name] for name in ("hard", "omega", "weights", "ends")}
     if kinds & GEOMETRIC_KINDS:
@@ -187,6 +190,31 @@ def _run(state: EditState, params: Mapping[str, Any]) -> EditState:
 OVERFLOW = ("the constrained Laplacian solve overflowed: a target, region, bound or "
             "obstacle lies too far out; the solve accepts coordinates within +-1e+100 "
             "(squared distances overflow beyond): rescale the units")
+
+
+def _check_held_directions(state: EditState) -> None:
+    """A direction between two exact targets is met by the targets or by nothing.
+
+    Checked here, where the entry is known, so the message names it (the solver
+    finds only that a row on held samples is violated). Loose (1e-6 rad), so a
+    pair the solver accepts is never refused here.
+    """
+    system = state.system
+    n = len(state.reference)
+    exact = {int(i): k for k, i in enumerate(system.indices)}
+    for dr in system.directions:
+        i, j = dr.index, (dr.index + 1) % n
+        if i not in exact or j not in exact:
+            continue
+        w = system.targets[exact[j]] - system.targets[exact[i]]
+        along = float(w @ dr.unit)
+        across = float(np.linalg.norm(w - along * dr.unit))
+        angle = math.atan2(across, along)
+        if angle > 1e-6:
+            raise ConstraintError(
+                f"{dr.where}: the exact targets of samples {i} and {j} leave sample {i} at "
+                f"{angle:.3g} rad from its direction, and both are held; give one of them a "
+                "tolerance or leave one out (or --soft)")
 
 
 def _check_hold(state: EditState, params: Mapping[str, Any]) -> None:

@@ -194,6 +194,26 @@ def test_a_stage_refuses_a_kind_it_does_not_support():
         run_pipeline(build_pipeline(stages=["shear"]), traj(), s)
 
 
+@pytest.mark.parametrize(("text", "message"), [
+    ("- {index: 0, position: [0, 0], direction: [-1, 0]}\n- {index: 1, position: [1, 0]}\n",
+     r"^moves.yaml:2: constraints\[0\]: the exact targets of samples 0 and 1 leave sample 0 at "
+     r"3.14 rad from its direction, and both are held"),
+    ("- {index: -1, position: [9, 0], direction: [1, 0]}\n- {index: 0, position: [0, 0]}\n"
+     "closed: true\n", r"^moves.yaml:2: constraints\[0\]: the exact targets of samples 9 and 0 "
+                      r"leave sample 9 at 3.14 rad"),
+])
+def test_a_direction_between_two_exact_targets_they_miss_names_the_entry(text, message):
+    """The solver's 'a row on held samples only is violated' named only the file."""
+    s = resolve(load("constraints:\n" + text), traj())
+    with pytest.raises(ConstraintError, match=message):
+        run_pipeline(build_pipeline(stages=["laplace"]), traj(), s)
+    # met by the targets (or soft): solved
+    ok = text.replace("[-1, 0]}", "[1, 0]}").replace("direction: [1, 0]}\n- {index: 0",
+                                                       "direction: [-1, 0]}\n- {index: 0")
+    run_pipeline(build_pipeline(stages=["laplace"]), traj(), resolve(load("constraints:\n" + ok),
+                                                                     traj()))
+
+
 def test_edit_command_refuses_unsupported_kinds_in_one_error_line(tmp_path):
     from click.testing import CliRunner
     from laptraj_cli.main import cli
