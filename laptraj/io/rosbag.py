@@ -144,7 +144,19 @@ def _read_topic(reader, source: str, options: ReadOptions, kind: str, storage: s
     msgtype = topics[topic]
     connections = [c for c in reader.connections if c.topic == topic]
     messages = []
-    for index, (connection, receive_ns, raw) in enumerate(reader.messages(connections=connections)):
+    records = reader.messages(connections=connections)
+    while True:
+        index = len(messages)
+        try:
+            record = next(records, None)
+        except Exception as exc:  # a corrupt record: rosbags' own errors, KeyError, ...
+            why = f"it refers to an unknown entry {exc}" if isinstance(exc, KeyError) else \
+                _line(exc)
+            raise InputError(f"{source}: {topic} message {index}: cannot be read (a damaged "
+                             f"record): {why}") from None
+        if record is None:
+            break
+        connection, receive_ns, raw = record
         try:
             messages.append((receive_ns, reader.deserialize(raw, connection.msgtype)))
         except Exception as exc:  # a corrupt message

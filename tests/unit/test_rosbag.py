@@ -149,6 +149,23 @@ def test_bad_bags_are_one_clear_error(tmp_path, kind):
         read(path)
 
 
+def test_a_damaged_message_record_is_one_error(tmp_path):
+    """A record naming a connection the bag lacks: a KeyError from rosbags' message
+    iteration (and its ReaderError, AssertionError, UnicodeDecodeError on other damage)
+    was a traceback; only the decoding of a message was guarded."""
+    path = bag_path(tmp_path, "rosbag1")
+    _, messages = joint_states(ROS1, 4)
+    write_bag(path, "rosbag1", "/joint_states", "sensor_msgs/msg/JointState", messages)
+    data = path.read_bytes()
+    key = b"op=\x02\t\x00\x00\x00conn="  # the first message's connection
+    at = data.index(key) + len(key)
+    path.write_bytes(data[:at] + b"\xff\xff\xff\xff" + data[at + 4:])
+    with pytest.raises(InputError) as info:
+        read(path)
+    assert str(info.value) == (f"{path}: /joint_states message 0: cannot be read (a damaged "
+                               "record): it refers to an unknown entry 4294967295")
+
+
 def test_joint_state_names_that_change_name_the_message(tmp_path):
     _, messages = joint_states(ROS2, 4)
     messages[2][1].name[1] = "other"
