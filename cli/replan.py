@@ -60,7 +60,11 @@ def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_f
         raise InputError("<stdin>: standard input is closed; replan reads its updates there")
     if output_dir is None and stdout_closed():
         raise InputError("<stdout>: standard output is closed; give a folder with -o")
+    if trajectory == "-":
+        raise click.BadParameter("stdin carries the updates; give the trajectory as a file",
+                                 param_hint="TRAJECTORY")
     pipeline = load_pipeline(config_path, stages, stage_overrides(kwargs))
+    _check_stages(pipeline.names, stages, config_path)
     loaded, resolved = load_loaded(trajectory, constraints_path, None)
     cname = source_name(constraints_path)
     extra = sorted(resolved.kinds - REPLAN_KINDS)
@@ -84,6 +88,22 @@ def replan(trajectory: str, constraints_path: str, output_dir: str | None, out_f
     except LaptrajError as exc:
         raise fail(f"{cname}: {exc}") from None
     _serve(session, traj, loaded, output_dir, out_fmt)
+
+
+def _check_stages(names, stages: str | None, config_path: str | None) -> None:
+    """replan runs align, laplace and arap (the Editor's stages), laplace among them; the
+    error names where the list came from (``--stages`` is a usage error)."""
+    from laptraj.editor import EDITOR_STAGES
+
+    other = [name for name in names if name not in EDITOR_STAGES]
+    problem = (f"replan runs the stages {', '.join(EDITOR_STAGES)}; got {other[0]!r}"
+               + (" (retime a plan with laptraj retime)" if other[0] == "retime" else "")
+               if other else None if "laplace" in names else "replan needs the laplace stage")
+    if problem is None:
+        return
+    if stages is not None:
+        raise click.BadParameter(problem, param_hint="'--stages'")
+    raise InputError(f"{source_name(config_path or 'pipeline')}: {problem}")
 
 
 def _serve(session, traj, loaded, output_dir: str | None, out_fmt: str | None) -> None:

@@ -418,8 +418,9 @@ class _Aligner:
 def _check_stages(names: Sequence[str]) -> None:
     unknown = [s for s in names if s not in EDITOR_STAGES]
     if unknown:
+        hint = " (retime a plan with laptraj.retime)" if unknown[0] == "retime" else ""
         raise InputError(f"an Editor runs the stages {', '.join(EDITOR_STAGES)}; got "
-                         f"{unknown[0]!r} (retime a plan with laptraj.retime)")
+                         f"{unknown[0]!r}{hint}")
     if "laplace" not in names:
         raise InputError("an Editor needs the laplace stage")
     if list(names) != [s for s in EDITOR_STAGES if s in names]:

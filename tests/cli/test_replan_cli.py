@@ -99,8 +99,42 @@ def test_replan_refuses_what_it_cannot_take(tmp_path):
     assert "replan takes position constraints and a hold, not ball constraints" in result.stderr
     _write_inputs(tmp_path)
     result = _run(tmp_path, "", "--stages", "align,shear")
-    assert result.exit_code == 1
-    assert "an Editor runs the stages align, laplace, arap; got 'shear'" in result.stderr
+    assert result.exit_code == 2  # a bad --stages value: a usage error naming the option
+    assert result.stderr.splitlines()[-1] == (
+        "Error: Invalid value for '--stages': replan runs the stages align, laplace, arap; "
+        "got 'shear'")
+
+
+@pytest.mark.parametrize(("args", "code", "message"), [
+    # the constraints file was named, with a hint about retime for any stage
+    (["--stages", "align,smooth"], 2, "Error: Invalid value for '--stages': replan runs the "
+                                      "stages align, laplace, arap; got 'smooth'"),
+    (["--stages", "align"], 2, "Error: Invalid value for '--stages': replan needs the laplace "
+                               "stage"),
+    (["--config", "p.yaml"], 1, "Error: p.yaml: replan runs the stages align, laplace, arap; "
+                                "got 'retime' (retime a plan with laptraj retime)"),
+])
+def test_replan_names_where_a_stage_it_cannot_run_comes_from(tmp_path, args, code, message):
+    _write_inputs(tmp_path)
+    (tmp_path / "p.yaml").write_text("stages: [align, laplace, retime]\n")
+    here = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        result = _run(tmp_path, "", *args)
+    finally:
+        os.chdir(here)
+    assert (result.exit_code, result.stdout) == (code, "")
+    assert result.stderr.splitlines()[-1] == message
+
+
+def test_replan_refuses_stdin_as_the_trajectory(tmp_path):
+    """stdin carries the updates: the first update was read as the CSV's header."""
+    _write_inputs(tmp_path)
+    result = CliRunner().invoke(cli, ["replan", "-", "-c", str(tmp_path / "spec.yaml")],
+                                input='{"targets": {"0": [0, 0]}}\n')
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[-1] == ("Error: Invalid value for TRAJECTORY: stdin "
+                                              "carries the updates; give the trajectory as a file")
 
 
 def test_replan_through_a_pipe(tmp_path):
