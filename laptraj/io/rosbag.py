@@ -143,7 +143,7 @@ def _read_topic(reader, source: str, options: ReadOptions, kind: str, storage: s
     topic = _chosen_topic(topics, options.topic, source)
     msgtype = topics[topic]
     connections = [c for c in reader.connections if c.topic == topic]
-    messages = []
+    messages: list[tuple[int, Any]] = []
     records = reader.messages(connections=connections)
     while True:
         index = len(messages)
