@@ -319,18 +319,27 @@ def _draw_constraints(ax, system, a: int, b: int) -> None:
         return Rectangle((lo[a], lo[b]), hi[a] - lo[a], hi[b] - lo[b], **style)
 
     data = ax.dataLim.frozen()  # the paths and targets, drawn before
+    room = _room(data)
+
+    def disc(center, radius, **style):
+        return _disc(Circle, (center[a], center[b]), radius, room, style)
+
     first = True
     for ob in system.obstacles:
         style = {"facecolor": (0.85, 0.2, 0.2, 0.35), "edgecolor": (0.6, 0.0, 0.0),
                  "linewidth": 1.0, "zorder": 1, "label": "obstacles" if first else None}
-        patch = (Circle((ob.center[a], ob.center[b]), ob.radius, **style)
+        patch = (disc(ob.center, ob.radius, **style)
                  if ob.shape == "sphere" else box(ob.lo, ob.hi, **style))
-        ax.add_patch(patch)
-        first = False
-    for k, ball in enumerate(system.balls):
-        ax.add_patch(Circle((ball.center[a], ball.center[b]), ball.radius, fill=False,
-                            edgecolor="tab:blue", linewidth=1.0, zorder=3,
-                            label="tolerances" if k == 0 else None))
+        if patch is not None:
+            ax.add_patch(patch)
+            first = False
+    labelled = False
+    for ball in system.balls:
+        patch = disc(ball.center, ball.radius, fill=False, edgecolor="tab:blue",
+                     linewidth=1.0, zorder=3, label=None if labelled else "tolerances")
+        if patch is not None:
+            ax.add_patch(patch)
+            labelled = True
     for k, region in enumerate(system.regions):
         ax.add_patch(box(region.lo, region.hi, facecolor=(0.2, 0.7, 0.3, 0.25),
                          edgecolor="tab:green", linewidth=1.0, zorder=1,
@@ -344,6 +353,49 @@ def _draw_constraints(ax, system, a: int, b: int) -> None:
 
 #: Constraint shapes widen a panel's view by at most this many times the data's extent.
 VIEW_REACH = 1.5
+#: A circle this many times larger than the widest view is drawn as its part of the view,
+#: its boundary there a straight line (off by at most 1/2000 of the view).
+HUGE_CIRCLE = 1e3
+
+
+def _room(data) -> tuple[np.ndarray, np.ndarray] | None:
+    """A box around every view :func:`_frame_data` can give (None for no finite data)."""
+    lo, hi = np.array([data.x0, data.y0]), np.array([data.x1, data.y1])
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return None
+    span = float(np.max(hi - lo)) or max(float(np.max(np.abs(hi))), 1.0)
+    reach = 2 * (VIEW_REACH + 1) * span
+    return lo - reach, hi + reach
+
+
+def _disc(circle, center, radius: float, room, style):
+    """``circle(center, radius)``, or for a radius :data:`HUGE_CIRCLE` times ``room``'s size
+    or more, the disc's part of ``room`` as a polygon (None when it misses ``room``).
+
+    Agg draws a circle in steps along its length in pixels: a radius 1e12 times the view
+    took 40 s to draw, one of 1e100 did not finish.
+    """
+    if room is None or not radius > HUGE_CIRCLE * float(np.max(room[1] - room[0])):
+        return circle(center, radius, **style)
+    from matplotlib.patches import Polygon
+
+    lo, hi = room
+    c = np.asarray(center, dtype=float)
+    corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    toward = (lo + hi) / 2 - c
+    length = float(np.hypot(*toward))
+    normal = toward / length if length > 0 else np.array([1.0, 0.0])
+    side = (corners - c) @ normal - radius  # <= 0: inside the disc's tangent half-plane
+    kept = []
+    for k in range(4):  # the box cut by the half-plane (Sutherland-Hodgman, one edge)
+        p, q, sp, sq = corners[k], corners[(k + 1) % 4], side[k], side[(k + 1) % 4]
+        if sp <= 0:
+            kept.append(p)
+        if (sp < 0 < sq) or (sq < 0 < sp):
+            kept.append(p + (q - p) * (sp / (sp - sq)))
+    if len(kept) < 3:
+        return None
+    return Polygon(np.array(kept), closed=True, **style)
 
 
 def _frame_data(ax, data) -> None:

@@ -2,7 +2,9 @@
 
 An obstacle 1e90 away widened the view until the paths were a dot; the view now
 reaches at most ``VIEW_REACH`` times the data's extent beyond the data, and a note
-says that shapes go on beyond it. Shapes near the data are framed as before.
+says that shapes go on beyond it. Shapes near the data are framed as before. A disc
+far larger than the view (radius 1e12 to 1e100) is drawn as its part of the view (Agg
+took 40 s to forever to draw it as a circle).
 """
 
 from __future__ import annotations
@@ -61,3 +63,26 @@ def test_compare_with_a_far_obstacle_writes_its_report(tmp_path):
                                 "--methods", "laplace"])
     assert result.exit_code == 0, result.stderr
     assert (folder / "report/overlay.png").stat().st_size > 1000
+
+
+HUGE = ("obstacles:\n  - sphere: {center: [5, 1000000000003], radius: 1e12}\n"
+        "  - sphere: {center: [-1000000000000, -2], radius: 1e12}\n"
+        "  - sphere: {center: [1e100, 1e100], radius: 1e100}\n")
+
+
+def test_a_huge_disc_is_drawn_as_its_part_of_the_view(tmp_path):
+    """Agg drew a circle in steps along its length in pixels: a radius 1e12 times the view
+    took 40 s, 1e100 did not finish (and SIGTERM waited for it)."""
+    pytest.importorskip("matplotlib")
+    from matplotlib.patches import Polygon
+
+    from laptraj.plot import plot_trajectories
+
+    points, resolved = _system(_line(tmp_path), MOVES + HUGE)
+    figure = plot_trajectories(points, [points], system=resolved)
+    (ax,) = figure.axes
+    above, left = ax.patches  # the third disc misses the view: not drawn
+    assert all(isinstance(patch, Polygon) for patch in ax.patches)
+    assert above.get_path().contains_point((5, 10)) and not above.get_path().contains_point((5, 2))
+    assert left.get_path().contains_point((-5, 0)) and not left.get_path().contains_point((1, 0))
+    figure.savefig(io.BytesIO(), format="png")  # drawn at once
