@@ -28,7 +28,7 @@ from typing import IO
 
 import numpy as np
 
-from laptraj.errors import InputError
+from laptraj.errors import InputError, excerpt
 from laptraj.io.memory import release_freed_memory
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.io.text import arrow_available, arrow_wanted, parse_number, write_rows
@@ -324,12 +324,12 @@ def _parse_slow(data: bytes, body: int, columns: list[str], source: str,
             value = parse_number(cell)
             if value is None:
                 raise InputError(
-                    f"{source}:{number}: column {name!r}: not a number: {cell.strip()[:40]!r}"
+                    f"{source}:{number}: column {name!r}: not a number: {excerpt(cell.strip())}"
                 )
             if not math.isfinite(value):
                 raise InputError(
                     f"{source}:{number}: column {name!r}: not a finite number: "
-                    f"{cell.strip()[:40]!r}"
+                    f"{excerpt(cell.strip())}"
                 )
             row.append(value)
         rows.append(row)

@@ -71,6 +71,9 @@ def test_round_trip_is_exact(table, fmt):
         ("x,y\n1,2\n3,abc\n", r"demo.csv:3: column 'y': not a number: 'abc'"),
         ("x,y\n1,2\n3,nan\n", r"demo.csv:3: column 'y': not a finite number"),
         ("x,y\n1,2\n3,1e309\n", r"demo.csv:3: column 'y': not a finite number"),
+        # 401 digits, quoted cut in the middle (the first 40 read as a finite 1e39)
+        ("x,y\n1,2\n3,1" + "0" * 400 + "\n",
+         r"demo.csv:3: column 'y': not a finite number: '10000+\.\.\.0000+'$"),
         ("x,y\n1,2\n", "at least 2 samples"),
         ("x,x\n1,2\n3,4\n", "appears more than once"),
         ("t,x\n0,1\n# note\n0,2\n", r"demo.csv:4: time must increase strictly, got t = 0.0"),
