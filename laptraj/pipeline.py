@@ -25,7 +25,7 @@ from laptraj._validate import constraint_weights as check_constraint_weights
 from laptraj.constraints import Resolved
 from laptraj.constraints.check import check_result
 from laptraj.errors import ConstraintError, InputError
-from laptraj.io.yamlfile import Located, line_of, load_yaml
+from laptraj.io.yamlfile import Located, key_line_of, line_of, load_yaml
 from laptraj.report import StageReport, laptraj_warnings, recorded_warnings
 from laptraj.stages import DEFAULT_STAGES, STAGES, EditState, Stage
 from laptraj.trajectory import Trajectory
@@ -65,6 +65,7 @@ def read_config(stream: IO[str], source: str) -> dict[str, Any]:
         raise InputError(f"{source}: expected a mapping with 'stages' and stage parameters")
     copy = Located(data)
     copy.line = getattr(data, "line", 0)
+    copy.key_lines = getattr(data, "key_lines", None)
     copy.source = source  # an attribute, so no key of the file can stand for it
     return copy
 
@@ -97,12 +98,13 @@ def build_pipeline(
     """
     line = getattr(config, "line", 0)
     source = getattr(config, "source", None) or "pipeline"
+    located = config
     config = dict(config or {})
     where = f"{source}:{line}" if line else source
     for key in config:
         if key != "stages" and key not in STAGES:
             raise InputError(
-                f"{where}: unknown key {key!r} "
+                f"{key_line_of(located, key, source) if line else where}: unknown key {key!r} "
                 f"(expected 'stages' or a stage name: {', '.join(sorted(STAGES))})"
             )
     if isinstance(stages, str):

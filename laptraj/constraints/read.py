@@ -22,7 +22,7 @@ from laptraj.constraints.kinds import KINDS
 from laptraj.constraints.spec import Constraint, ConstraintSet
 from laptraj.errors import InputError, excerpt
 from laptraj.io.text import parse_number
-from laptraj.io.yamlfile import line_of, load_yaml
+from laptraj.io.yamlfile import key_line_of, line_of, load_yaml
 
 
 def _entry_keys() -> set[str]:
@@ -51,7 +51,8 @@ def read_constraints(stream: IO[str], source: str, fmt: str = "yaml") -> Constra
     top = _top_keys()
     if not isinstance(data, dict) or not set(data) & (set(top) - {"align"}):
         raise InputError(f"{source}: expected a mapping with a 'constraints' list")
-    values.known_keys(data, top, line_of(data, source))
+    values.known_keys(data, top, line_of(data, source),
+                      key_where=lambda key: key_line_of(data, key, source))
     entries = data.get("constraints")
     if entries is None:
         entries = []

@@ -6,7 +6,7 @@ entry: key``) in front of the problem.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from laptraj._validate import MAX_COORDINATE, number
@@ -70,10 +70,13 @@ def beyond(value: float, where: str) -> None:
                          "beyond): rescale the units")
 
 
-def known_keys(value: dict[str, Any], keys: Sequence[str], where: str = "") -> None:
-    """Refuse a key of ``value`` that is not in ``keys``, naming the first (sorted)."""
+def known_keys(value: dict[str, Any], keys: Sequence[str], where: str = "",
+               key_where: Callable[[Any], str] | None = None) -> None:
+    """Refuse a key of ``value`` that is not in ``keys``, naming the first (sorted);
+    ``key_where(key)``, when given, says where (else ``where``)."""
     unknown = sorted(set(value) - set(keys), key=str)  # keys of any type (1, null)
     if unknown:
+        where = key_where(unknown[0]) if key_where is not None else where
         at = f"{where}: " if where else ""
         raise InputError(f"{at}unknown key {unknown[0]!r} (expected {', '.join(keys)})")
 

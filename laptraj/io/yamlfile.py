@@ -21,10 +21,12 @@ from laptraj.errors import InputError, excerpt
 
 
 class Located(dict):
-    """A YAML mapping with the line it starts on (and, for whole files, their name)."""
+    """A YAML mapping with the line it starts on (and, for whole files, their name); the
+    document's own mapping also with the line of each key (``key_lines``)."""
 
     line: int = 0
     source: str | None = None
+    key_lines: dict | None = None
 
 
 class LocatedList(list):
@@ -234,9 +236,14 @@ def _loader(base: Any) -> type:
             if "&" in self.laptraj_text:  # (no anchor, no alias)
                 _check_aliases(node)
             try:
-                return _construct(node)
+                data = _construct(node)
             except _Unusual:
-                return self.construct_document(node)
+                data = self.construct_document(node)
+            if isinstance(data, Located) and isinstance(node, yaml.MappingNode):
+                # distinct keys, in the file's order (a merge key << is refused)
+                data.key_lines = {key: key_node.start_mark.line + 1
+                                  for key, (key_node, _) in zip(data, node.value, strict=True)}
+            return data
 
         def __init__(self, stream: str) -> None:
             super().__init__(stream)
@@ -304,3 +311,9 @@ def line_of(value: Any, source: str) -> str:
     """``source:line`` for a located value, else ``source``."""
     line = getattr(value, "line", 0)
     return f"{source}:{line}" if line else source
+
+
+def key_line_of(mapping: Any, key: Any, source: str) -> str:
+    """``source:line`` of ``key`` in a document's mapping, else :func:`line_of` the mapping."""
+    line = (getattr(mapping, "key_lines", None) or {}).get(key, 0)
+    return f"{source}:{line}" if line else line_of(mapping, source)

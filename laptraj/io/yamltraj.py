@@ -16,7 +16,7 @@ from laptraj._validate import number
 from laptraj.errors import InputError
 from laptraj.io.registry import Loaded, Output, ReadOptions
 from laptraj.io.text import CHUNK_ROWS, number_formatter
-from laptraj.io.yamlfile import line_of, load_yaml
+from laptraj.io.yamlfile import key_line_of, line_of, load_yaml
 from laptraj.trajectory import TIME_COLUMNS, Trajectory
 
 
@@ -44,7 +44,7 @@ def from_data(data, source: str, **layout) -> Trajectory:
         raise InputError(f"{source}: expected a mapping with 'columns' and 'points', got {kind}")
     unknown = sorted(set(data) - {"columns", "points", "t", "time"}, key=str)
     if unknown:
-        raise InputError(f"{line_of(data, source)}: unknown key {unknown[0]!r} "
+        raise InputError(f"{key_line_of(data, unknown[0], source)}: unknown key {unknown[0]!r} "
                          "(expected columns, points, t)")
     columns = data.get("columns")
     if not isinstance(columns, list) or not columns or \

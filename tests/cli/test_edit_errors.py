@@ -300,7 +300,7 @@ CONSTRAINT_CASES = [
     case("top-level-string", C, "c.yaml", files={"c.yaml": "just some words\n"}),
     case("no-constraints-key", C, "c.yaml", "constraints",
          files={"c.yaml": "moves:\n  - {index: 0, position: [1, 1]}\n"}),
-    case("unknown-top-key", C, "c.yaml:1", "extra",
+    case("unknown-top-key", C, "c.yaml:4", "extra",
          files={"c.yaml": constraints(entry("index", 0)) + "extra: 1\n"}),
     case("constraints-is-a-mapping", C, "c.yaml", "constraints",
          files={"c.yaml": "constraints: {index: 0, position: [1, 1]}\n"}),

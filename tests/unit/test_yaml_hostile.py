@@ -283,7 +283,7 @@ def test_hostile_values_in_a_pipeline_file(kind, tmp_path):
     ("constraints:\n  - {index: 0, position: [1.0, 1.0], ~: 1, foo: 2}\n",
      "c.yaml:2: constraints[0]: unknown key None"),
     ("constraints:\n  - {index: 0, position: [1.0, 1.0]}\n1: 2\nfoo: 3\n",
-     "c.yaml:1: unknown key 1"),
+     "c.yaml:3: unknown key 1"),
     ("constraints:\n  - {index: 0, position: [1.0, 1.0]}\nobstacles:\n"
      "  - sphere: {center: [5, 0.5], radius: 0.3, ~: 1, a: 2}\n",
      "c.yaml:4: obstacles[0]: sphere: unknown key None"),
@@ -291,6 +291,19 @@ def test_hostile_values_in_a_pipeline_file(kind, tmp_path):
 def test_unknown_keys_of_mixed_types_are_named(text, needle, tmp_path):
     """A null or number key beside an unknown text key: a TypeError traceback (sorting)."""
     edit_case({"c.yaml": text}, ["traj.csv", "-c", "c.yaml"], needle, tmp_path=tmp_path)
+
+
+@pytest.mark.parametrize(("files", "args", "needle"), [
+    ({"c.yaml": "constraints:\n  - {index: 0, position: [1.0, 1.0]}\n\nobstacle: []\n"},
+     ["traj.csv", "-c", "c.yaml"], "c.yaml:4: unknown key 'obstacle'"),
+    ({"p.yaml": f"{PIPELINE}laplace: {{hard: true}}\nlaplce: {{}}\n"},
+     ["traj.csv", "-c", "moves.yaml", "--config", "p.yaml"], "p.yaml:3: unknown key 'laplce'"),
+    ({"t.yaml": TRAJ_YAML + "colour: red\n"}, ["t.yaml", "-c", "moves.yaml"],
+     "t.yaml:15: unknown key 'colour'"),
+])
+def test_an_unknown_key_of_a_file_names_its_own_line(files, args, needle, tmp_path):
+    """The line of the file's first key was named (line 1), wherever the unknown key was."""
+    edit_case(files, args, needle, tmp_path=tmp_path)
 
 
 def test_a_pipeline_key_named_source_is_an_unknown_key(tmp_path):
