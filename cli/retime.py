@@ -42,9 +42,9 @@ from .stageopts import FloatList, check_effective, param_callback
               callback=param_callback("retime", "duration"),
               help="quintic: total duration (default: the time column's, or the shortest "
                    "that respects --vmax/--amax). Needed without a time column or limits.")
-@click.option("--dt", type=float, default=0.01, show_default=True, metavar="SECONDS",
+@click.option("--dt", type=float, metavar="SECONDS",  # None unless given (see --at-knots)
               callback=param_callback("retime", "dt"),
-              help="Output sampling period.")
+              help="Output sampling period.  [default: 0.01]")
 @click.option("--vmax", type=FloatList(), callback=param_callback("retime", "vmax"),
               help="Velocity limit: one value, or one per axis.")
 @click.option("--amax", type=FloatList(), callback=param_callback("retime", "amax"),
@@ -67,7 +67,7 @@ from .stageopts import FloatList, check_effective, param_callback
 @report_options
 @command_errors
 def retime(path: str, output: str, method: str, boundary: str, duration: float | None,
-           dt: float, vmax: list[float] | None, amax: list[float] | None, wmax: float | None,
+           dt: float | None, vmax: list[float] | None, amax: list[float] | None, wmax: float | None,
            alphamax: float | None, at_knots: bool, closed: bool,
            fmt: str | None, out_fmt: str | None, topic: str | None,
            columns: tuple[str, ...] | None, precision: int | None,
@@ -91,9 +91,8 @@ def retime(path: str, output: str, method: str, boundary: str, duration: float |
     """
     check_not_same(output, path)
     check_report_path(report_path, path, output)
-    params: dict[str, Any] = {"method": method, "dt": dt, "at_knots": at_knots,
-                              "boundary": boundary}
-    for key, value in (("duration", duration), ("vmax", vmax), ("amax", amax),
+    params: dict[str, Any] = {"method": method, "at_knots": at_knots, "boundary": boundary}
+    for key, value in (("dt", dt), ("duration", duration), ("vmax", vmax), ("amax", amax),
                        ("wmax", wmax), ("alphamax", alphamax)):
         if value is not None:
             params[key] = value

@@ -157,5 +157,8 @@ def check_effective(pipeline: Any, overrides: dict[str, dict[str, Any]],
     flags = flags or {}
     for stage, param, needed, values in inert_overrides(pipeline, overrides):
         flag = flags.get(needed.name, needed.flag)
+        given = flags.get(param.name, param.flag)
+        if needed.kind is bool and values == (False,) and flag and "/" not in flag:
+            raise click.UsageError(f"{given} has no effect with {flag}")  # --dt, --at-knots
         ways = " or ".join(_setting(stage.name, needed, v, flag) for v in values)
-        raise click.UsageError(f"{flags.get(param.name, param.flag)} has no effect without {ways}")
+        raise click.UsageError(f"{given} has no effect without {ways}")

@@ -144,6 +144,7 @@ STAGE = Stage(
             minimum=0.0,
             exclusive_minimum=True,
             flag="--dt",
+            applies_when=("at_knots", (False,)),
         ),
         Param(
             "vmax",

@@ -30,6 +30,8 @@ def invoke(folder, *args):
      "--mu has no effect without --arap relaxed or --arap relaxed-fast"),
     (["--retime", "toppra", "--vmax", "1", "--amax", "2", "--duration", "3"],
      "--duration has no effect without --retime quintic"),
+    # the output is sampled at the samples' times: --dt was silently ignored
+    (["--retime", "quintic", "--at-knots", "--dt", "0.5"], "--dt has no effect with --at-knots"),
 ])
 @pytest.mark.parametrize("command", ["edit", "batch"])
 def test_an_option_without_effect_is_a_usage_error(folder, flags, message, command):
@@ -46,6 +48,8 @@ def test_an_option_without_effect_is_a_usage_error(folder, flags, message, comma
     ["--soft", "--omega", "5"],
     ["--arap", "relaxed-fast", "--mu", "0.3"],
     ["--retime", "quintic", "--duration", "3"],
+    ["--retime", "quintic", "--duration", "3", "--dt", "0.5"],
+    ["--retime", "quintic", "--duration", "3", "--at-knots"],
 ])
 def test_the_same_options_in_the_mode_they_belong_to_work(folder, flags):
     result = invoke(folder, "edit", "demos/t.csv", "-c", "m.yaml", "-o", "out.csv", *flags)
@@ -85,3 +89,12 @@ def test_retime_duration_with_toppra_is_a_usage_error_naming_method(folder):
     result = invoke(folder, "retime", "demos/t.csv", "--method", "quintic", "--duration", "3",
                     "-o", "out.csv")
     assert result.exit_code == 0, result.output
+
+
+def test_retime_dt_with_at_knots_is_a_usage_error(folder):
+    result = invoke(folder, "retime", "demos/t.csv", "--at-knots", "--dt", "0.5", "-o", "out.csv")
+    assert (result.exit_code, result.stdout) == (2, "")
+    assert result.stderr.splitlines()[-1] == "Error: --dt has no effect with --at-knots"
+    for flags in (["--at-knots"], ["--dt", "0.5"]):
+        result = invoke(folder, "retime", "demos/t.csv", "--duration", "3", *flags, "-o", "out.csv")
+        assert result.exit_code == 0, result.output
