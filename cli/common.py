@@ -64,6 +64,24 @@ class Command(click.Command):
         parser._match_long_opt = match
         return parser
 
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        rest = super().parse_args(ctx, args)
+        for param in self.params:
+            if param.name not in PATH_PARAMS:
+                continue
+            value = ctx.params.get(param.name)
+            if value == "" or (isinstance(value, tuple) and "" in value):
+                # -o "" wrote to stdout, a report or summary named a folder, compare failed
+                # with "cannot access" (an unset shell variable, -o "$OUT", most likely)
+                raise click.BadParameter("an empty name", ctx=ctx, param=param)
+        return rest
+
+
+#: The parameters that name a file or a folder (an empty name is a usage error).
+PATH_PARAMS = frozenset({"trajectory", "path", "reference", "result", "results",
+                         "constraints_path", "config_path", "output", "output_dir",
+                         "report_path", "summary_path", "input_dir", "folder"})
+
 
 def fail(message: str) -> click.ClickException:
     """A one-line ``Error: ...`` with exit status 1."""

@@ -21,6 +21,12 @@ COMPARE = ["compare", "traj.csv", "-c", "moves.yaml", "-o", "report"]
 RETIME = ["retime", "traj.csv", "-o", "timed-out.csv"]
 
 BAD = [
+    # an empty name (-o "$OUT" unset): stdout for edit, retime and metrics; compare failed
+    # with "cannot access", a report named a folder
+    (EDIT, "-o", "", "an empty name"), (RETIME, "-o", "", "an empty name"),
+    (METRICS, "-o", "", "an empty name"), (COMPARE, "-o", "", "an empty name"),
+    (PLOT, "-o", "", "an empty name"), (EDIT, "--report", "", "an empty name"),
+    (EDIT, "-c", "", "an empty name"),
     (METRICS, "--mu", "nan", "finite"), (METRICS, "--mu", "inf", "finite"),
     (METRICS, "--mu", "-1", "at least 0"), (METRICS, "--mu", "1e300", "at most"),
     (COMPARE, "--mu", "nan", "finite"), (COMPARE, "--mu", "-inf", "finite"),
