@@ -56,6 +56,13 @@ EPS = float(np.finfo(float).eps)
 #: rounding level); nearer 0, the sign is judged after refinement.
 ROUGH = 1e-6
 
+#: A rise over a working set of more than this many rows solves the working rows' Schur
+#: complement by its Cholesky factor, bordered as rows join (two triangular solves a
+#: change instead of an LU of the whole complement: with hundreds of direction rows the
+#: LUs made the solve's time grow as the fourth power of their number); smaller ones by
+#: :func:`solve_small`.
+SCHUR_CHOLESKY = 96
+
 
 def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``A^-1 b`` for a small dense ``A`` (LAPACK's ``dgesv``: LU with partial pivoting,
@@ -73,6 +80,18 @@ def cholesky_small(S: np.ndarray) -> np.ndarray:
     if info != 0:
         raise np.linalg.LinAlgError("matrix is not positive definite")
     return L
+
+
+def _schur_solve(S: np.ndarray, q: np.ndarray, L):
+    """``(S^-1 q, L)``: by ``L``, the lower Cholesky factor of ``S`` (factored here when
+    None); by :func:`solve_small` (and ``L`` None) where ``S`` has no Cholesky factor."""
+    if L is None:
+        try:
+            L = cholesky_small(S)
+        except np.linalg.LinAlgError:
+            return solve_small(S, q), None
+    x, _ = _lapack().dpotrs(L, q[:, None], lower=1)
+    return x[:, 0], L
 
 @record
 class Rows:
@@ -631,7 +650,7 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
     working set repeats. Returns ``(u, work, y, changes, kept)``, or None when
     ``p`` cannot be met (the rows are infeasible) or the rise takes
     ``MAX_CHANGES`` changes. ``kept``: the working rows' columns and Schur
-    complement ``(idx, Z, vals, cols, S, room)`` when known (the last rise's, its
+    complement ``(idx, Z, vals, cols, S, room, chol)`` when known (the last rise's, its
     rows unchanged since), and so returned for the new working set.
     """
     zp = factor.solve_row(rows, p)
@@ -641,20 +660,24 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
     raised = 0.0
     if work:  # the working rows' columns and Schur complement, shrunk as rows leave
         room = None  # an array whose first rows are Z's columns, with room for more
+        chol = None  # S's Cholesky factor, for working sets over SCHUR_CHOLESKY rows
         if kept is None:
             idx = np.array(work, np.intp)
             Z = factor.solve_rows(rows, idx)
             vals, cols = rows.vals[idx], rows.cols[idx]
             S = np.einsum("aw,awb->ab", vals, Z[cols])
         else:
-            idx, Z, vals, cols, S, room = kept
+            idx, Z, vals, cols, S, room, chol = kept
         q = np.einsum("aw,aw->a", vals, zp[cols])  # C_W z_p
         equal = rows.equal[idx].tolist()
     for changes in range(1, MAX_CHANGES + 1):
         z = zp
         j, partial = -1, math.inf
         if work:
-            r = solve_small(S, q)
+            if len(q) > SCHUR_CHOLESKY:
+                r, chol = _schur_solve(S, q, chol)
+            else:
+                r = solve_small(S, q)
             z = zp - np.dot(r, Z.T)  # (Z^T is C-ordered: its product costs less)
             # the ratio test over the few working rows in Python numbers (numpy's calls
             # cost more than the arithmetic): the first smallest ratio, as argmin takes it
@@ -673,7 +696,8 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
         raised += t
         if full <= partial:
             return u, work + [p], np.concatenate([y, [raised]]), changes, _bordered(
-                (idx, Z, vals, cols, S, q, room) if work else None, p, zp, cp, vp, cpp)
+                (idx, Z, vals, cols, S, q, room, chol) if work else None, p, zp, cp, vp,
+                cpp)
         del work[j]
         del equal[j]
         keep = [a for a in range(len(idx)) if a != j]  # (np.delete's wrapper costs more)
@@ -685,6 +709,7 @@ def raise_row(factor: Factor, rows: Rows, u, work: list, y, p: int, kept=None):
             room[j:k - 1] = room[j + 1:k]
         idx, Z, vals, cols, q = idx[keep], room[:k - 1].T, vals[keep], cols[keep], q[keep]
         S = S[keep][:, keep]
+        chol = None  # (factored again when needed)
     return None
 
 
@@ -697,16 +722,18 @@ def _room(columns: np.ndarray, k: int) -> np.ndarray:
 
 
 def _bordered(known, p: int, zp, cp, vp, cpp: float):
-    """The columns and Schur complement ``(idx, Z, vals, cols, S, room)`` of the working
-    rows ``known = (idx, Z, vals, cols, S, C_W z_p, room)`` (None: none) with row ``p``
-    added. ``room``: None, or the array (:func:`_room`) whose first rows are ``Z``'s
-    columns (``Z`` is a view of it), with room for more (a row that joins then copies only
-    its own column: ``Z`` grows in place)."""
+    """The columns, Schur complement and its Cholesky factor ``(idx, Z, vals, cols, S,
+    room, L)`` of the working rows ``known = (idx, Z, vals, cols, S, C_W z_p, room, L)``
+    (None: none) with row ``p`` added. ``room``: None, or the array (:func:`_room`) whose
+    first rows are ``Z``'s columns (``Z`` is a view of it), with room for more (a row that
+    joins then copies only its own column: ``Z`` grows in place). ``L``: None, or ``S``'s
+    lower Cholesky factor, then bordered by the new row (None where the new pivot is not
+    clearly positive: factored again when needed)."""
     if known is None:
         room = _room(zp[None], 1)
         return (np.array([p], np.intp), room[:1].T, vp[None], cp[None],
-                np.array([[cpp]]), room)
-    idx, Z, vals, cols, S, q, room = known
+                np.array([[cpp]]), room, None)
+    idx, Z, vals, cols, S, q, room, L = known
     k = len(idx)
     bordered = np.empty((k + 1, k + 1))
     bordered[:k, :k] = S
@@ -716,8 +743,19 @@ def _bordered(known, p: int, zp, cp, vp, cpp: float):
     if room is None or len(room) <= k:
         room = _room(Z.T, k)
     room[k] = zp
+    if L is not None:  # S' = [[S, q], [q^T, c]]: L' = [[L, 0], [w^T, sqrt(c - w.w)]]
+        w, info = _lapack().dtrtrs(L, bordered[k, :k][:, None], lower=1)
+        pivot = cpp - float(w[:, 0] @ w[:, 0]) if info == 0 else -1.0
+        if pivot > 1e3 * k * EPS * cpp:
+            grown = np.zeros((k + 1, k + 1))
+            grown[:k, :k] = L
+            grown[k, :k] = w[:, 0]
+            grown[k, k] = math.sqrt(pivot)
+            L = grown
+        else:
+            L = None
     return (np.concatenate([idx, [p]]), room[:k + 1].T, np.concatenate([vals, vp[None]]),
-            np.concatenate([cols, cp[None]]), bordered, room)
+            np.concatenate([cols, cp[None]]), bordered, room, L)
 
 
 def solve(factor: Factor, rows: Rows, tol: float, start=(), balls=()):
@@ -884,7 +922,7 @@ def held_exactly(factor: Factor, rows: Rows, work: list, balls, tol: float, kept
     going = None
     if not moved and Z is not None and len(idx):
         vals, cols = rows.vals[idx], rows.cols[idx]
-        going = (idx, Z, vals, cols, np.einsum("aw,awb->ab", vals, Z[cols]), None)
+        going = (idx, Z, vals, cols, np.einsum("aw,awb->ab", vals, Z[cols]), None, None)
     return (None, u, np.where(rows.equal[idx], y, np.maximum(y, 0.0)) if len(y) else y,
             going)
 

@@ -9,8 +9,9 @@ folder (found from its import spec: the ``scipy`` package itself is not
 imported either), once per process, and fall back to the public modules when the
 files are not found (another layout of scipy). The routines are the same
 objects either way; the solvers call only the plain wrappers (``dgbtrf``,
-``dgbtrs``, ``dpbtrf``, ``dpbtrs``, ``dpbsv``, ``dpttrf``, ``dpttrs``,
-``dsbmv``), not the Python functions the public modules add.
+``dgbtrs``, ``dpbtrf``, ``dpbtrs``, ``dpbsv``, ``dpttrf``, ``dpttrs``, ``dgesv``,
+``dpotrf``, ``dpotrs``, ``dtrtrs``, ``dsbmv``), not the Python functions the public
+modules add.
 
 scipy's wheels link their own OpenBLAS, which starts its worker threads when
 it loads, and a new worker spins for about a tenth of a second before it

@@ -565,3 +565,50 @@ def test_rises_that_drop_rows_and_the_kept_columns_give_the_optimum(monkeypatch)
         Y, _ = qp.solve(dataclasses_copy(problem), hs)
         assert qp.objective(problem, X) == pytest.approx(qp.objective(problem, Y), rel=1e-9)
     assert taken["drop"] and taken["kept"]
+
+
+def test_rises_by_the_bordered_cholesky_factor_give_the_optimum(monkeypatch):
+    """Working sets over ``SCHUR_CHOLESKY`` rows solve their Schur complement by its
+    Cholesky factor, bordered as rows join and factored again after a row leaves: with the
+    threshold at 1 every rise of the random cases takes it (bordered factors and fresh
+    ones both used), and the optimum is the interior-point method's."""
+    used = {"bordered": 0, "factored": 0}
+    schur = active_set._schur_solve
+
+    def counted(S, q, L):
+        used["bordered" if L is not None else "factored"] += 1
+        return schur(S, q, L)
+
+    monkeypatch.setattr(active_set, "SCHUR_CHOLESKY", 1)
+    monkeypatch.setattr(active_set, "_schur_solve", counted)
+    for seed in range(6):
+        problem, hs = random_case(seed)
+        X, info = active_laplace.solve(dataclasses_copy(problem), hs)
+        check_feasible(problem, hs, X)
+        Y, _ = qp.solve(dataclasses_copy(problem), hs)
+        assert qp.objective(problem, X) == pytest.approx(qp.objective(problem, Y), rel=1e-9)
+    assert used["bordered"] and used["factored"]
+
+
+def test_hundreds_of_directions_solve_as_by_dense_lus(monkeypatch):
+    """A path held at both ends with every third segment turned to +x (133 direction
+    rows, so over ``SCHUR_CHOLESKY``): the bordered Cholesky factor gives the optimum the
+    rises by a dense LU of the whole complement give, to 1e-12 of the path's size, and
+    every direction is met."""
+    n = 400
+    t = np.linspace(0.0, 1.0, n)
+    points = np.column_stack([10.0 * t, np.sin(6.0 * t)])
+    text = "constraints:\n- {index: 0, position: [0, 0]}\n- {index: -1, position: [0, 3]}\n"
+    text += "".join(f"- {{index: {i}, direction: [1, 0]}}\n" for i in range(1, n - 1, 3))
+    assert text.count("direction") > active_set.SCHUR_CHOLESKY
+    system = system_of(text, points)
+    factored, figures = laplace_constrained(points, system)
+    assert figures["solver"] == "active set"
+    monkeypatch.setattr(active_set, "SCHUR_CHOLESKY", 10**9)
+    dense, _ = laplace_constrained(points, system)
+    assert np.abs(factored - dense).max() <= 1e-12 * np.ptp(dense, axis=0).max()
+    steps = factored[2:n:3] - factored[1:n - 1:3]
+    # along +x (a step of length 0 meets its direction too: many are, where the path
+    # bunches against the held ends)
+    assert np.all(steps[:, 0] >= 0.0) and steps[:, 0].max() > 0.0
+    assert np.all(np.abs(steps[:, 1]) <= 1e-9 * steps[:, 0] + 1e-15)
