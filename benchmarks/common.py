@@ -277,6 +277,9 @@ def check(label: str, value: float | None, limit: float, *, op: str = "<", unit:
         passed = value > limit
     else:  # pragma: no cover - programming error
         raise ValueError(f"unknown comparison {op!r}")
+    if passed is False and kind in ("ratio", "float") and shown == format_value(limit, kind):
+        # a miss that rounds to the limit is shown to the digits that miss it
+        shown = f"{value:.6g}" + ("x" if kind == "ratio" else "")
     return Target(label, limit_text, shown, passed, note)
 
 

@@ -72,6 +72,16 @@ def test_relative_error_is_relative_to_the_edit():
     assert relative_error(exact + 0.02, exact, start) == pytest.approx(0.01)
 
 
+def test_a_missed_target_that_rounds_to_its_limit_shows_the_digits_that_miss_it():
+    from benchmarks.common import check
+
+    missed = check("ratio", 2.0021, 2.0, op="<=", kind="ratio")
+    assert (missed.passed, missed.value) == (False, "2.0021x")
+    met = check("ratio", 1.9999, 2.0, op="<=", kind="ratio")
+    assert (met.passed, met.value) == (True, "2x")
+    assert check("ratio", 2.12, 2.0, op="<=", kind="ratio").value == "2.12x"
+
+
 def test_timing_summary_and_interleaving():
     calls = []
     timings = time_group({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")},
