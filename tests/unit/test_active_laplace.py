@@ -538,6 +538,17 @@ def test_the_wrappers_load_without_running_the_scipy_package():
     assert fresh_process_says(code) == ["False", "False"]
 
 
+def random_cases_reach_the_optimum(seeds):
+    """The active set's optimum of the random cases is feasible and the interior-point
+    method's (objective to 1e-9 relative)."""
+    for seed in seeds:
+        problem, hs = random_case(seed)
+        X, _ = active_laplace.solve(dataclasses_copy(problem), hs)
+        check_feasible(problem, hs, X)
+        Y, _ = qp.solve(dataclasses_copy(problem), hs)
+        assert qp.objective(problem, X) == pytest.approx(qp.objective(problem, Y), rel=1e-9)
+
+
 def test_rises_that_drop_rows_and_the_kept_columns_give_the_optimum(monkeypatch):
     """The rises' working columns (kept in a room: a row that leaves moves the later ones
     up in place) and the last rise's columns reused by the exact solve: taken on these
@@ -558,12 +569,7 @@ def test_rises_that_drop_rows_and_the_kept_columns_give_the_optimum(monkeypatch)
 
     monkeypatch.setattr(active_set, "raise_row", counted_rise)
     monkeypatch.setattr(active_set, "held_exactly", counted_exact)
-    for seed in range(6):
-        problem, hs = random_case(seed)
-        X, info = active_laplace.solve(dataclasses_copy(problem), hs)
-        check_feasible(problem, hs, X)
-        Y, _ = qp.solve(dataclasses_copy(problem), hs)
-        assert qp.objective(problem, X) == pytest.approx(qp.objective(problem, Y), rel=1e-9)
+    random_cases_reach_the_optimum(range(6))
     assert taken["drop"] and taken["kept"]
 
 
@@ -581,12 +587,7 @@ def test_rises_by_the_bordered_cholesky_factor_give_the_optimum(monkeypatch):
 
     monkeypatch.setattr(active_set, "SCHUR_CHOLESKY", 1)
     monkeypatch.setattr(active_set, "_schur_solve", counted)
-    for seed in range(6):
-        problem, hs = random_case(seed)
-        X, info = active_laplace.solve(dataclasses_copy(problem), hs)
-        check_feasible(problem, hs, X)
-        Y, _ = qp.solve(dataclasses_copy(problem), hs)
-        assert qp.objective(problem, X) == pytest.approx(qp.objective(problem, Y), rel=1e-9)
+    random_cases_reach_the_optimum(range(6))
     assert used["bordered"] and used["factored"]
 
 
