@@ -18,6 +18,13 @@ from laptraj.solvers import active_laplace, green, qp
 from tests.unit.test_active_laplace import random_case
 
 
+def held_on(n, samples):
+    """The mask of ``n`` samples, True on ``samples``."""
+    held = np.zeros(n, dtype=bool)
+    held[samples] = True
+    return held
+
+
 def laplacian(n, rng):
     """Row coefficients with a_0 = 0, b_{n-1} = 0 (end rows one-sided), a + b = 1 inside."""
     a = rng.uniform(0.2, 0.8, n)
@@ -40,8 +47,7 @@ def test_solves_match_the_dense_inverse(pattern):
     rng = np.random.default_rng(len(pattern))
     n = 30
     a, b = laplacian(n, rng)
-    held = np.zeros(n, dtype=bool)
-    held[pattern] = True
+    held = held_on(n, pattern)
     tri = green.Tridiagonal(a, b, held)
     A, F = dense_a(a, b, held)
     np.testing.assert_array_equal(tri.free, F)
@@ -62,8 +68,7 @@ def test_the_symmetric_scaling_where_it_applies_and_the_pivoted_lu_elsewhere(
     a[0], a[-1] = 0.0, 1.0
     b = 1.0 - a
     b[-1] = 0.0
-    held = np.zeros(n, dtype=bool)
-    held[pattern] = True
+    held = held_on(n, pattern)
     tri = green.Tridiagonal(a, b, held)
     assert (tri._sym is not None) is symmetric
     A, F = dense_a(a, b, held)
@@ -75,8 +80,7 @@ def factor(problem, monkeypatch, threshold, checked=True):
     monkeypatch.setattr(active_laplace, "TRIDIAGONAL_FROM", threshold)
     monkeypatch.setattr(active_laplace, "CHECKED_TRIDIAGONAL", checked)
     n = len(problem.reference)
-    held = np.zeros(n, dtype=bool)
-    held[problem.fixed] = True
+    held = held_on(n, problem.fixed)
     base = problem.reference.copy()
     base[problem.fixed] = problem.fixed_targets
     return active_laplace.LaplacianFactor(problem, base, held)
@@ -142,8 +146,7 @@ def test_it_declines_what_it_does_not_solve():
     rng = np.random.default_rng(0)
     n = 30
     a, b = laplacian(n, rng)
-    held = np.zeros(n, dtype=bool)
-    held[0] = True
+    held = held_on(n, [0])
     rows = np.ones(n, dtype=bool)
     w = np.zeros(n)
     exact = green.Tridiagonal(a, b, held)
@@ -245,8 +248,7 @@ def test_entries_match_an_extended_precision_solve(pattern):
     rng = np.random.default_rng(7)
     n = 3000
     a, b = scale_laplacian(n, rng)
-    held = np.zeros(n, dtype=bool)
-    held[pattern] = True
+    held = held_on(n, pattern)
     tri = green.Tridiagonal(a, b, held)
     semi = green.Semiseparable.of(tri)
     assert semi is not None
@@ -337,8 +339,7 @@ def test_the_correction_and_the_stored_columns_are_the_woodbury_formulas(pattern
     rng = np.random.default_rng(7)
     n = 30
     a, b = laplacian(n, rng)
-    held = np.zeros(n, dtype=bool)
-    held[pattern] = True
+    held = held_on(n, pattern)
     tri = green.Tridiagonal(a, b, held)
     for k in (1, 2, 5):
         C = rng.standard_normal((len(tri.free), k))
