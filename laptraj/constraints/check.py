@@ -69,11 +69,7 @@ def _boxes(system, points: np.ndarray) -> Iterator[Violation]:
 def _directions(system, points: np.ndarray) -> Iterator[Violation]:
     n = len(points)
     for dr in system.directions:
-        w = points[(dr.index + 1) % n] - points[dr.index]
-        norm = float(np.linalg.norm(w))
-        along = float(w @ dr.unit)
-        across = float(np.linalg.norm(w - along * dr.unit))
-        angle = 0.0 if norm == 0 else float(np.arctan2(across, along))
+        angle = dr.angle(points[(dr.index + 1) % n] - points[dr.index])
         yield Violation("direction", angle, dr.index, dr.where,
                         f"leaves at {angle:.3g} rad from its direction", RELATIVE)
 

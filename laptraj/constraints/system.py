@@ -21,6 +21,7 @@ others with an error naming the stage and the kind.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -69,6 +70,13 @@ class Direction:
     index: int
     unit: np.ndarray
     where: str
+
+    def angle(self, step: np.ndarray) -> float:
+        """The angle (rad) between ``step`` and ``unit``; 0 for a step of length 0."""
+        if not np.any(step):
+            return 0.0
+        along = float(step @ self.unit)
+        return math.atan2(float(np.linalg.norm(step - along * self.unit)), along)
 
 
 @record(frozen=True)

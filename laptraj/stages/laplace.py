@@ -17,7 +17,6 @@ targets.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -206,10 +205,7 @@ def _check_held_directions(state: EditState) -> None:
         i, j = dr.index, (dr.index + 1) % n
         if i not in exact or j not in exact:
             continue
-        w = system.targets[exact[j]] - system.targets[exact[i]]
-        along = float(w @ dr.unit)
-        across = float(np.linalg.norm(w - along * dr.unit))
-        angle = math.atan2(across, along)
+        angle = dr.angle(system.targets[exact[j]] - system.targets[exact[i]])
         if angle > 1e-6:
             raise ConstraintError(
                 f"{dr.where}: the exact targets of samples {i} and {j} leave sample {i} at "
