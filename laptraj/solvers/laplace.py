@@ -769,7 +769,7 @@ def evaluate(n, starts, origins, lengths, coefs, base=None, *, with_sum=False):
                               runs[:, 0].astype(float)), group)
     basis = _group_basis(group)
     width = group * d
-    most = max(1, PRODUCT_VALUES // width)  # rows per product (see _plan)
+    most = _rows_per_product(group, d)
     flat = out.reshape(-1)
     # With a reference, a block's products go to a scratch block (in cache from one
     # block to the next) and one addition writes the result, once.
@@ -843,7 +843,7 @@ def _layout(n: int, starts: np.ndarray, group: int, d: int):
     begins = starts.tolist()
     ends = begins[1:] + [n]
     count = len(begins)
-    most = max(1, PRODUCT_VALUES // (group * d))
+    most = _rows_per_product(group, d)
     found: list[tuple[int, int, int]] = []
     plan: list[tuple[int, int, list | None]] = []
     first = 0
@@ -870,6 +870,12 @@ def _layout(n: int, starts: np.ndarray, group: int, d: int):
     return np.array(found, dtype=np.intp).reshape(-1, 3), plan
 
 
+def _rows_per_product(group: int, d: int) -> int:
+    """Rows of ``group`` samples in ``d`` dimensions per product of :func:`evaluate`: at
+    most :data:`PRODUCT_VALUES` values (one row at least)."""
+    return max(1, PRODUCT_VALUES // (group * d))
+
+
 def _plan(n, runs, blocks, group, d):
     """``(lo, hi, pieces)`` per block of :func:`evaluate`, ``pieces`` None for a
     gathered block, else one ``(run, start, row, stop, end)`` per product: rows
@@ -880,7 +886,7 @@ def _plan(n, runs, blocks, group, d):
     whole rows up to ``end`` (else ``end`` is the samples' end of the rows).
     """
     bounds = runs[:, :2].tolist()
-    most = max(1, PRODUCT_VALUES // (group * d))
+    most = _rows_per_product(group, d)
     plan: list[tuple[int, int, list | None]] = []
     for lo, first, stop in blocks.tolist():
         hi = min(lo + BLOCK, n)
